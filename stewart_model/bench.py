@@ -1,0 +1,136 @@
+"""``stewart bench kinematics``: timing of the kinematics solvers (median, p99, max).
+
+Timings on a shared machine are noisy: the benchmark reports percentiles of many solves
+and the machine it ran on, and no test asserts a time.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+
+from . import geometry as geo
+from .analytic_ik import analytic_ik
+from .kinematics import Kinematics
+from .model import build_model
+from .params import PlatformParams
+
+
+def operating_box_poses(params: PlatformParams, count: int, seed: int = 0,
+                        tilt: float = 0.2, shift: float = 0.005) -> np.ndarray:
+    """Random poses around home, shape (count, 6).
+
+    ``|alpha|, |beta| <= tilt`` [rad], ``|gamma| <= tilt / 2``, translations within
+    ``shift`` [m].
+    """
+    rng = np.random.default_rng(seed)
+    offsets = np.column_stack([
+        rng.uniform(-shift, shift, (count, 3)),
+        rng.uniform(-tilt, tilt, (count, 2)),
+        rng.uniform(-tilt / 2, tilt / 2, count),
+    ])
+    return geo.home_pose(params) + offsets
+
+
+def trajectory_poses(params: PlatformParams, count: int, rate: float = 200.0) -> np.ndarray:
+    """A smooth tilt trajectory sampled at ``rate`` [Hz]: a 1 Hz circle of 0.15 rad tilt."""
+    t = np.arange(count) / rate
+    poses = np.tile(geo.home_pose(params), (count, 1))
+    poses[:, 3] = 0.15 * np.sin(2 * np.pi * t)
+    poses[:, 4] = 0.15 * np.cos(2 * np.pi * t)
+    return poses
+
+
+def _stats(times_s: list[float], iterations: list[int] | None = None) -> dict:
+    us = np.asarray(times_s) * 1e6
+    out = {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+           "max_us": float(np.max(us)), "samples": int(us.size)}
+    if iterations is not None:
+        out["median_iterations"] = float(np.median(iterations))
+        out["max_iterations"] = int(np.max(iterations))
+    return out
+
+
+def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dict:
+    """Time FK and IK, cold (from home) and warm (from the previous 5 ms sample).
+
+    Returns:
+        ``{case: {median_us, p99_us, max_us, samples, ...}, "machine": {...}}``.
+    """
+    sm = build_model(params)
+    kin = Kinematics(sm)
+    box = operating_box_poses(params, samples)
+    path = trajectory_poses(params, samples)
+    figures: dict = {}
+
+    ik_cold = [kin.inverse(pose) for pose in box]
+    figures["ik_cold"] = _stats([r.solve_time for r in ik_cold], [r.iterations for r in ik_cold])
+    servo_box = [r.servo_angles for r in ik_cold if r.found]
+    fk_cold = [kin.forward(q) for q in servo_box]
+    figures["fk_cold"] = _stats([r.solve_time for r in fk_cold], [r.iterations for r in fk_cold])
+
+    q_prev = None
+    ik_warm = []
+    for pose in path:
+        r = kin.inverse(pose, q_init=q_prev)
+        q_prev = r.q
+        ik_warm.append(r)
+    figures["ik_warm"] = _stats([r.solve_time for r in ik_warm][1:],
+                                [r.iterations for r in ik_warm][1:])
+    q_prev = ik_warm[0].q
+    fk_warm = []
+    for r_ik in ik_warm[1:]:
+        r = kin.forward(r_ik.servo_angles, q_init=q_prev)
+        q_prev = r.q
+        fk_warm.append(r)
+    figures["fk_warm"] = _stats([r.solve_time for r in fk_warm], [r.iterations for r in fk_warm])
+
+    single = []
+    for pose in box[: min(samples, 2000)]:
+        t0 = time.perf_counter()
+        analytic_ik(params, pose)
+        single.append(time.perf_counter() - t0)
+    figures["analytic_ik_single"] = _stats(single)
+    t0 = time.perf_counter()
+    analytic_ik(params, box)
+    figures["analytic_ik_batch_per_pose"] = {
+        "median_us": (time.perf_counter() - t0) / len(box) * 1e6, "samples": len(box)}
+
+    jac_times = []
+    for r in fk_warm[: min(len(fk_warm), 2000)]:
+        t0 = time.perf_counter()
+        kin.platform_jacobian(r.q)
+        jac_times.append(time.perf_counter() - t0)
+    figures["platform_jacobian"] = _stats(jac_times)
+    figures["accuracy"] = {
+        "fk_warm_max_pose_error": float(max(np.max(np.abs(f.pose - p))
+                                            for f, p in zip(fk_warm, path[1:], strict=True))),
+        "all_found": bool(all(r.found for r in ik_warm + fk_warm + fk_cold)),
+    }
+    figures["machine"] = {"platform": platform.platform(), "processor": platform.machine(),
+                          "cpus": os.cpu_count(), "python": platform.python_version()}
+    return figures
+
+
+def format_table(figures: dict) -> str:
+    """A human-readable table of :func:`run_kinematics_benchmark`'s figures."""
+    lines = [f"{'case':28s} {'median [us]':>12s} {'p99 [us]':>10s} {'max [us]':>10s} "
+             f"{'iters (med/max)':>16s}"]
+    for case, f in figures.items():
+        if "median_us" not in f:
+            continue
+        iters = (f"{f['median_iterations']:.0f}/{f['max_iterations']}"
+                 if "median_iterations" in f else "")
+        p99 = f"{f['p99_us']:10.1f}" if "p99_us" in f else " " * 10
+        mx = f"{f['max_us']:10.1f}" if "max_us" in f else " " * 10
+        lines.append(f"{case:28s} {f['median_us']:12.1f} {p99} {mx} {iters:>16s}")
+    acc = figures["accuracy"]
+    lines.append(f"warm FK max pose error {acc['fk_warm_max_pose_error']:.2e}; "
+                 f"all solves found: {acc['all_found']}")
+    m = figures["machine"]
+    lines.append(f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']} "
+                 "(shared machine: timings are noisy)")
+    return "\n".join(lines)

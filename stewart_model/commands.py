@@ -1,0 +1,323 @@
+"""Subcommands owned by :mod:`stewart_model`: geometry, urdf, ik, fk, view, bench kinematics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .cli import Command, Registry
+from .exceptions import InputError
+from .params import load_params
+
+
+def _floats(text: str, count: int, name: str) -> np.ndarray:
+    parts = [t for t in text.replace(";", ",").split(",") if t.strip()]
+    if len(parts) != count:
+        raise InputError(f"{name} needs {count} comma-separated numbers; got {len(parts)} "
+                         f"in {text!r}")
+    try:
+        values = np.array([float(t) for t in parts])
+    except ValueError:
+        raise InputError(f"{name}: {text!r} contains something that is not a number") from None
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{name}: every entry must be finite; got {text!r}")
+    return values
+
+
+def read_rows(path: str, count: int, name: str) -> np.ndarray:
+    """Rows of ``count`` numbers from a CSV file, shape (N, count).
+
+    Blank lines, ``#`` comments and one header line of non-numbers are skipped.
+    """
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        try:
+            rows.append(_floats(text, count, f"{path} line {number}"))
+        except InputError:
+            if not rows and number == 1 and not any(c.isdigit() for c in text):
+                continue  # a header line
+            raise
+    if not rows:
+        raise InputError(f"{path} holds no rows of {count} numbers ({name})")
+    return np.array(rows)
+
+
+def _angles_to_rad(values: np.ndarray, columns: slice, deg: bool) -> np.ndarray:
+    out = np.array(values, dtype=float)
+    if deg:
+        out[..., columns] = np.radians(out[..., columns])
+    return out
+
+
+def _json_list(values: np.ndarray) -> list:
+    return [None if not math.isfinite(v) else float(v) for v in np.asarray(values, float)]
+
+
+# ---------------------------------------------------------------------------- geometry
+def _configure_geometry(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print JSON (SI units, radians)")
+
+
+def _run_geometry(args: argparse.Namespace) -> int:
+    from .geometry import geometry_summary
+    from .kinematics import Kinematics, condition_number
+    from .model import build_model
+
+    params = load_params(args.params)
+    summary = geometry_summary(params)
+    sm = build_model(params)
+    kin = Kinematics(sm)
+    jac = kin.platform_jacobian(sm.q_home)
+    summary["home_condition_number"] = condition_number(jac, params.plate_joint_radius)
+    summary["condition_length_scale"] = params.plate_joint_radius
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f"platform {params.name!r} from {params.source}")
+    for key in ("base_radius", "plate_joint_radius", "arm_length", "rod_length",
+                "plate_surface_height", "ball_radius"):
+        print(f"  {key:22s} {summary[key]:.4f} m")
+    home = summary["home_pose"]
+    print(f"  home height            {home[2]:.4f} m (plate level, arms horizontal)")
+    print(f"  home condition number  {summary['home_condition_number']:.2f} "
+          f"(translations scaled by r_p = {params.plate_joint_radius:.3f} m)")
+    print("  servo  base point [m]                 plate point [m]          r_t [deg]")
+    for i in range(6):
+        b, p = summary["base_points"][i], summary["plate_points"][i]
+        rt_deg = math.degrees(params.servo_mount_angles[i])
+        print(f"  {i + 1}      [{b[0]:+.4f} {b[1]:+.4f} {b[2]:+.4f}]   "
+              f"[{p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}]   {rt_deg:6.1f}")
+    print("  convention: " + summary["servo_angle_convention"])
+    return 0
+
+
+# ---------------------------------------------------------------------------- urdf
+def _configure_urdf(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="folder to write into (default: the checkout's urdf/)")
+    parser.add_argument("--check", action="store_true",
+                        help="do not write: exit 1 if the file on disk differs")
+
+
+def _run_urdf(args: argparse.Namespace) -> int:
+    from .urdf import URDF_DIR, URDF_FILENAME, generate_urdf, write_urdf
+
+    params = load_params(args.params)
+    folder = Path(args.out) if args.out else URDF_DIR
+    if args.check:
+        name = URDF_FILENAME if params.name == "default" else f"stewart_{params.name}.urdf"
+        path = folder / name
+        current = path.read_text(encoding="utf-8") if path.exists() else ""
+        if current != generate_urdf(params):
+            print(f"{path} is out of date: run `stewart urdf`", file=sys.stderr)
+            return 1
+        print(f"{path} is up to date")
+        return 0
+    print(write_urdf(params, folder))
+    return 0
+
+
+# ---------------------------------------------------------------------------- ik
+def _configure_ik(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--pose", metavar="X,Y,Z,ALPHA,BETA,GAMMA",
+                       help="plate pose in the base frame: metres, radians (degrees with "
+                            "--deg); R = Rz(gamma) Ry(beta) Rx(alpha)")
+    group.add_argument("--poses", metavar="FILE",
+                       help="CSV file, one pose a line; prints one JSON object a line")
+    parser.add_argument("--deg", action="store_true", help="input angles are in degrees")
+    parser.add_argument("--json", action="store_true", help="print JSON (radians)")
+
+
+def ik_record(kin, params, pose: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
+    """The JSON record of ``stewart ik`` for one pose, and the configuration reached."""
+    from .analytic_ik import Variant, analytic_ik
+
+    result = kin.inverse(pose, q_init=q_init)
+    corrected = analytic_ik(params, pose, Variant.CORRECTED)
+    printed = analytic_ik(params, pose, Variant.AS_PRINTED)
+    record = {
+        "pose": _json_list(pose),
+        "reachable": bool(result.found),
+        "reason": result.reason,
+        "servo_angles": {
+            "pinocchio": _json_list(result.servo_angles) if result.found else None,
+            "analytic": _json_list(corrected.servo_angles[0]),
+            "analytic_as_printed": _json_list(printed.servo_angles[0]),
+        },
+        "analytic_reachable": bool(corrected.found[0]),
+        "residual": result.residual,
+        "iterations": result.iterations,
+    }
+    if result.found:
+        diff = corrected.servo_angles[0] - result.servo_angles
+        record["difference"] = {
+            "analytic_minus_pinocchio": _json_list(diff),
+            "analytic_as_printed_minus_pinocchio": _json_list(
+                printed.servo_angles[0] - result.servo_angles),
+            "max_abs_analytic": float(np.nanmax(np.abs(diff))),
+        }
+    return record, result.q
+
+
+def _run_ik(args: argparse.Namespace) -> int:
+    from .kinematics import Kinematics
+    from .model import build_model
+
+    params = load_params(args.params)
+    kin = Kinematics(build_model(params))
+    if args.poses:
+        poses = _angles_to_rad(read_rows(args.poses, 6, "poses"), slice(3, 6), args.deg)
+        all_found = True
+        q_prev = None
+        for pose in poses:
+            record, q = ik_record(kin, params, pose, q_init=q_prev)
+            q_prev = q if record["reachable"] else None
+            all_found &= record["reachable"]
+            print(json.dumps(record))
+        return 0 if all_found else 1
+    pose = _angles_to_rad(_floats(args.pose, 6, "--pose"), slice(3, 6), args.deg)
+    record, _ = ik_record(kin, params, pose)
+    if args.json:
+        print(json.dumps(record, indent=2))
+        return 0 if record["reachable"] else 1
+    print(f"pose [m, rad]: {np.round(pose, 6).tolist()}")
+    if not record["reachable"]:
+        print(f"NOT REACHABLE: {record['reason']}")
+    print("servo   pinocchio [rad]  analytic [rad]  printed eq.6 [rad]  pinocchio [deg]")
+    sa = record["servo_angles"]
+    for i in range(6):
+        pv = sa["pinocchio"][i] if sa["pinocchio"] else None
+        an, pr = sa["analytic"][i], sa["analytic_as_printed"][i]
+        fmt = lambda v: f"{v:+.9f}" if v is not None else "   (none)   "  # noqa: E731
+        deg = f"{math.degrees(pv):+9.4f}" if pv is not None else "     -"
+        print(f"  {i + 1}     {fmt(pv)}     {fmt(an)}    {fmt(pr)}        {deg}")
+    if "difference" in record:
+        print(f"max |analytic - pinocchio| = {record['difference']['max_abs_analytic']:.3e} rad")
+    return 0 if record["reachable"] else 1
+
+
+# ---------------------------------------------------------------------------- fk
+def _configure_fk(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--servos", metavar="Q1,...,Q6",
+                       help="six servo angles: radians (degrees with --deg), project "
+                            "convention (0 = arm horizontal, positive lifts the tip)")
+    group.add_argument("--poses", "--servos-file", dest="poses", metavar="FILE",
+                       help="CSV file, six servo angles a line; prints one JSON object a line")
+    parser.add_argument("--deg", action="store_true", help="servo angles are in degrees")
+    parser.add_argument("--json", action="store_true", help="print JSON (SI, radians)")
+
+
+def fk_record(kin, servo: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
+    """The JSON record of ``stewart fk`` for one set of servo angles."""
+    result = kin.forward(servo, q_init=q_init)
+    return {
+        "servo_angles": _json_list(servo),
+        "reachable": bool(result.found),
+        "reason": result.reason,
+        "pose": _json_list(result.pose) if result.found else None,
+        "residual": result.residual,
+        "iterations": result.iterations,
+    }, result.q
+
+
+def _run_fk(args: argparse.Namespace) -> int:
+    from .kinematics import Kinematics
+    from .model import build_model
+
+    params = load_params(args.params)
+    kin = Kinematics(build_model(params))
+    if args.poses:
+        rows = _angles_to_rad(read_rows(args.poses, 6, "servo angles"), slice(0, 6), args.deg)
+        ok = True
+        q_prev = None
+        for servo in rows:
+            record, q = fk_record(kin, servo, q_init=q_prev)
+            q_prev = q if record["reachable"] else None
+            ok &= record["reachable"]
+            print(json.dumps(record))
+        return 0 if ok else 1
+    servo = _angles_to_rad(_floats(args.servos, 6, "--servos"), slice(0, 6), args.deg)
+    record, _ = fk_record(kin, servo)
+    if args.json:
+        print(json.dumps(record, indent=2))
+    elif record["reachable"]:
+        pose = record["pose"]
+        print("pose: x, y, z [m] = " + ", ".join(f"{v:+.9f}" for v in pose[:3]))
+        print("      alpha, beta, gamma [rad] = " + ", ".join(f"{v:+.9f}" for v in pose[3:])
+              + "  [deg] = " + ", ".join(f"{math.degrees(v):+.5f}" for v in pose[3:]))
+        print(f"loop residual {record['residual']:.2e} m after {record['iterations']} "
+              "iterations")
+    else:
+        print(f"NOT FOUND: {record['reason']}")
+    return 0 if record["reachable"] else 1
+
+
+# ---------------------------------------------------------------------------- bench
+def _configure_bench(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--samples", type=int, default=2000,
+                        help="solves per case (default 2000)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from .bench import format_table, run_kinematics_benchmark
+
+    if not 10 <= args.samples <= 1_000_000:
+        raise InputError(f"--samples = {args.samples}: allowed [10, 1000000]")
+    figures = run_kinematics_benchmark(load_params(args.params), samples=args.samples)
+    print(json.dumps(figures, indent=2) if args.json else format_table(figures))
+    return 0
+
+
+# ---------------------------------------------------------------------------- view
+def _configure_view(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--pose", metavar="X,Y,Z,ALPHA,BETA,GAMMA",
+                       help="plate pose to show (metres, radians; degrees with --deg); "
+                            "default: home")
+    group.add_argument("--servos", metavar="Q1,...,Q6",
+                       help="servo angles to show (through FK) instead of a pose")
+    parser.add_argument("--deg", action="store_true", help="angles are in degrees")
+    parser.add_argument("--sweep", action="store_true",
+                        help="animate a tilt sweep around the operating box")
+    parser.add_argument("--html", metavar="FILE",
+                        help="write a self-contained HTML file instead of serving meshcat")
+    parser.add_argument("--hold", type=float, default=None, metavar="SECONDS",
+                        help="with the live viewer: keep it open this long (default: until "
+                             "Ctrl-C)")
+
+
+def _run_view(args: argparse.Namespace) -> int:
+    from .view import run
+
+    return run(args)
+
+
+def register(registry: Registry) -> None:
+    """Register this package's subcommands."""
+    registry.add(Command(("geometry",), "print the resolved platform geometry",
+                         _configure_geometry, _run_geometry))
+    registry.add(Command(("urdf",), "write (or --check) the URDF generated from the "
+                         "parameter file", _configure_urdf, _run_urdf))
+    registry.add(Command(("ik",), "servo angles for a plate pose: Pinocchio, eq. 6 corrected "
+                         "and eq. 6 as printed", _configure_ik, _run_ik))
+    registry.add(Command(("fk",), "plate pose for six servo angles (closed-loop Pinocchio "
+                         "FK)", _configure_fk, _run_fk))
+    registry.add(Command(("bench", "kinematics"), "time FK and IK solves (median, p99)",
+                         _configure_bench, _run_bench))
+    registry.add(Command(("view",), "show the platform in meshcat, or write an HTML file",
+                         _configure_view, _run_view))

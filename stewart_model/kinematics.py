@@ -1,0 +1,466 @@
+"""Closed-loop forward and inverse kinematics with Pinocchio's constraint Jacobians.
+
+Both solvers are the same damped Newton / Levenberg-Marquardt iteration on the 18 loop
+residuals (six 3-D point constraints, ``PointAnchorConstraintModel``), over a different
+set of unknowns:
+
+* forward kinematics: the servo angles are fixed; the 12 universal-joint angles and the
+  plate's 6 free-flyer coordinates are solved for;
+* inverse kinematics: the plate pose is fixed; the 6 servo and 12 universal-joint angles
+  are solved for.
+
+Steps are capped (a trust region in v-space) and a step that does not reduce the residual
+is retried with more damping, so the iteration stays in the assembly mode it starts from.
+The solvers check that it did (the sign of the Jacobian's determinant per leg is kept, no
+universal joint flips) and report ``found=False`` otherwise, never a pose of another mode.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import lapack
+
+from . import geometry as geo
+from .exceptions import InputError, UnreachablePoseError
+from .model import StewartModel
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Settings of the loop-closure Newton solver.
+
+    Attributes:
+        tolerance: convergence threshold on the largest loop residual [m].
+        max_iterations: iteration cap (each iteration is one Jacobian and one solve).
+        max_step: largest step in any coordinate of v per iteration [rad or m].
+        damping: initial Levenberg-Marquardt damping when a Newton step is rejected.
+        check_limits: IK reports poses beyond servo and passive-joint limits as not found.
+        mode_check_distance: the assembly-mode check at the end is done when the unknowns
+            moved more than this from the start [rad or m], or when the start was close
+            to singular; a smaller move cannot cross a singularity of a well-conditioned
+            start. 0 checks every solve.
+    """
+
+    tolerance: float = 1e-11
+    max_iterations: int = 60
+    max_step: float = 0.15
+    damping: float = 1e-6
+    check_limits: bool = True
+    mode_check_distance: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not 0 < self.tolerance < 1e-3:
+            raise InputError(f"tolerance = {self.tolerance!r} m: allowed (0, 1e-3)")
+        if not 1 <= self.max_iterations <= 10_000:
+            raise InputError(f"max_iterations = {self.max_iterations!r}: allowed [1, 10000]")
+        if not 0 < self.max_step <= 1.0:
+            raise InputError(f"max_step = {self.max_step!r}: allowed (0, 1]")
+
+
+@dataclass(frozen=True)
+class FKResult:
+    """Result of forward kinematics.
+
+    Attributes:
+        found: the loops closed to tolerance in the starting assembly mode.
+        pose: plate pose ``[x, y, z, alpha, beta, gamma]`` in the base frame (6,).
+        q: full configuration (nq,), usable as the next warm start.
+        residual: largest loop-closure residual [m].
+        iterations: Newton iterations used.
+        reason: why not found ("" when found).
+        solve_time: wall time of the solve [s].
+    """
+
+    found: bool
+    pose: np.ndarray
+    q: np.ndarray
+    residual: float
+    iterations: int
+    reason: str = ""
+    solve_time: float = 0.0
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Result of inverse kinematics.
+
+    Attributes:
+        found: the pose is reachable: loops closed, within servo and passive-joint limits.
+        servo_angles: crank angles (6,) [rad] in the project convention; NaN-free even when
+            not found (then the best attempt, never to be sent to a servo).
+        q: full configuration (nq,).
+        residual: largest loop-closure residual [m].
+        iterations: Newton iterations used.
+        reason: why not found, naming the leg and by how much ("" when found).
+        leg: thesis number (1-6) of the first offending leg, or ``None``.
+        solve_time: wall time of the solve [s].
+    """
+
+    found: bool
+    servo_angles: np.ndarray
+    q: np.ndarray
+    residual: float
+    iterations: int
+    reason: str = ""
+    leg: int | None = None
+    solve_time: float = 0.0
+
+    def raise_if_not_found(self) -> IKResult:
+        """Return ``self`` when found, else raise :class:`UnreachablePoseError`."""
+        if not self.found:
+            raise UnreachablePoseError(self.reason)
+        return self
+
+
+@dataclass
+class _Workspace:
+    data: pin.Data
+    constraint_datas: list
+    dv: np.ndarray
+    jacobian: np.ndarray
+    residual: np.ndarray = field(default_factory=lambda: np.zeros(18))
+
+
+class Kinematics:
+    """Forward/inverse kinematics and Jacobians of one :class:`StewartModel`.
+
+    Holds its own Pinocchio data: one instance per thread.
+    """
+
+    def __init__(self, stewart: StewartModel, settings: SolverSettings | None = None) -> None:
+        self.stewart = stewart
+        self.settings = settings or SolverSettings()
+        self.model = stewart.model
+        data, cds = stewart.create_data()
+        self._ws = _Workspace(data=data, constraint_datas=cds, dv=np.zeros(self.model.nv),
+                              jacobian=np.zeros((18, self.model.nv)))
+        legs = np.arange(6)
+        self._ik_block_rows = (3 * legs[:, None, None] + np.arange(3)[None, :, None])
+        self._ik_block_cols = np.stack([legs, 6 + 2 * legs, 7 + 2 * legs], 1)[:, None, :]
+        self._arange = np.arange(18)
+        self._near_singular = False  # LAPACK pivots, 0-based in scipy
+        self._pairs = list(zip(stewart.constraint_models, cds, strict=True))
+        p = stewart.params
+        self._servo_limits = (p.servo.angle_min, p.servo.angle_max)
+        # Home rod directions in the plate frame, for the spherical-joint cone check.
+        pose0 = stewart.plate_pose(stewart.q_home)
+        rot0 = geo.rotation_matrix(*pose0[3:])
+        rods0 = self._rod_directions(stewart.q_home)
+        self._rod_home_in_plate = rods0 @ rot0
+
+    # ------------------------------------------------------------------ residuals
+    def residual(self, q: np.ndarray) -> np.ndarray:
+        """Loop residuals (18,) [m]: per loop, the plate anchor seen from the rod tip.
+
+        Leg ``i`` is rows ``3(i-1) .. 3i-1``, expressed in the rod-tip frame.
+        """
+        ws = self._ws
+        pin.forwardKinematics(self.model, ws.data, q)
+        return self._read_residual()
+
+    def _read_residual(self) -> np.ndarray:
+        ws = self._ws
+        out = ws.residual
+        for k, (cm, cd) in enumerate(self._pairs):
+            cm.calc(self.model, ws.data, cd)
+            out[3 * k:3 * k + 3] = cd.constraint_position_error
+        return out
+
+    def constraint_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Jacobian of :meth:`residual` with respect to ``v`` (18, nv).
+
+        Columns follow Pinocchio's tangent space (free-flyer velocities in the local frame),
+        the derivative being ``d residual(integrate(q, v)) / dv`` at ``v = 0``.
+        """
+        ws = self._ws
+        pin.computeJointJacobians(self.model, ws.data, q)
+        self._read_residual()
+        return self._jacobian_rows()
+
+    def _jacobian_rows(self) -> np.ndarray:
+        """Constraint Jacobian (18, nv) at the configuration last evaluated."""
+        ws = self._ws
+        out = ws.jacobian
+        for k, (cm, cd) in enumerate(self._pairs):
+            out[3 * k:3 * k + 3] = cm.jacobian(self.model, ws.data, cd)
+        return out
+
+    def _evaluate(self, q: np.ndarray, with_jacobians: bool = True
+                  ) -> tuple[np.ndarray, float]:
+        """Residual (18,) and its largest entry at ``q``; joint Jacobians on request."""
+        if with_jacobians:
+            pin.computeJointJacobians(self.model, self._ws.data, q)
+        else:
+            pin.forwardKinematics(self.model, self._ws.data, q)
+        r = self._read_residual().copy()
+        return r, float(np.max(np.abs(r)))
+
+    # ------------------------------------------------------------------ the solver
+    def _solve(self, q0: np.ndarray, unknowns_v: np.ndarray
+               ) -> tuple[np.ndarray, float, int, str]:
+        """Damped Newton on the loop residuals over ``unknowns_v``.
+
+        Newton steps reuse an LU factorisation while the residual contracts by 10x or more
+        per step (chord steps); otherwise the Jacobian is refactorised at the current point,
+        and a step that still fails is retried with Levenberg-Marquardt damping.
+
+        Returns:
+            ``(q, largest residual, iterations, reason)``, reason "" when converged.
+        """
+        s = self.settings
+        model = self.model
+        dv_full = self._ws.dv
+        q = q0.copy()
+        r, err = self._evaluate(q)
+        signs0 = None
+        lu = piv = None
+        iterations = 0
+        at_q = True  # whether the Pinocchio data (with joint Jacobians) is at q
+        while err > s.tolerance and iterations < s.max_iterations:
+            iterations += 1
+            fresh = lu is None
+            if fresh:
+                if not at_q:
+                    self._evaluate(q)
+                jac = self._jacobian_rows()[:, unknowns_v]
+                lu, piv, info = lapack.dgetrf(jac)
+                if signs0 is None:
+                    signs0 = self._mode_signs(jac, lu, piv, unknowns_v)
+                    pivots = np.abs(np.diag(lu))
+                    self._near_singular = bool(pivots.min() < 1e-6 * pivots.max())
+                if info != 0:  # singular: go straight to damped steps
+                    lu = None
+            if lu is not None:
+                step = lapack.dgetrs(lu, piv, -r)[0]
+                q_try, r_try, err_try = self._try_step(q, step, unknowns_v, dv_full)
+                at_q = False
+                if err_try <= s.tolerance or err_try < (0.1 if not fresh else 1.0) * err:
+                    # Keep the factors (a chord step next) only where one chord step is
+                    # predicted to finish (it contracts about as much as this step did);
+                    # a fresh Newton step converges quadratically and costs little more.
+                    contraction = err_try / err
+                    if err_try * contraction > s.tolerance or contraction > 0.1:
+                        lu = None
+                    q, r, err = q_try, r_try, err_try
+                    continue
+                if not fresh:  # the chord step failed: refactorise at q
+                    lu = None
+                    continue
+            # Levenberg-Marquardt: damped normal equations with growing damping.
+            self._evaluate(q)
+            self._near_singular = True  # a hard solve: always check the mode at the end
+            jac = self._jacobian_rows()[:, unknowns_v]
+            jt_j, jt_r = jac.T @ jac, jac.T @ r
+            damping = s.damping * max(1.0, float(np.max(np.diag(jt_j))))
+            for _ in range(30):
+                step = np.linalg.solve(jt_j + damping * np.eye(jt_j.shape[0]), -jt_r)
+                q_try, r_try, err_try = self._try_step(q, step, unknowns_v, dv_full)
+                if err_try < err:
+                    q, r, err = q_try, r_try, err_try
+                    break
+                damping *= 10.0
+            else:
+                return q, err, iterations, "the iteration stalled (no step reduces the residual)"
+            lu = None
+            at_q = False
+        if err > s.tolerance:
+            return q, err, iterations, f"no convergence in {iterations} iterations"
+        moved = np.max(np.abs(pin.difference(model, q0, q)[unknowns_v])) if signs0 is not None \
+            else 0.0
+        if signs0 is not None and (moved > s.mode_check_distance or self._near_singular):
+            self._evaluate(q)
+            jac = self._jacobian_rows()[:, unknowns_v]
+            lu, piv, _ = lapack.dgetrf(jac)
+            flipped = np.flatnonzero(self._mode_signs(jac, lu, piv, unknowns_v) != signs0)
+            if flipped.size:
+                return q, err, iterations, (
+                    "converged to another assembly mode (the Jacobian's sign flipped"
+                    + (f" for leg {int(flipped[0]) + 1})" if flipped.size < 6 else ")"))
+        if np.any(np.abs(q[self.stewart.index.ujoint_q]) > np.pi / 2):
+            return q, err, iterations, "converged with a universal joint folded over"
+        return q, err, iterations, ""
+
+    def _try_step(self, q: np.ndarray, step: np.ndarray, unknowns_v: np.ndarray,
+                  dv_full: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        biggest = float(np.max(np.abs(step)))
+        if biggest > self.settings.max_step:
+            step = step * (self.settings.max_step / biggest)
+        dv_full[:] = 0.0
+        dv_full[unknowns_v] = step
+        q_try = pin.integrate(self.model, q, dv_full)
+        r_try, err_try = self._evaluate(q_try, with_jacobians=False)
+        return q_try, r_try, err_try
+
+    def _mode_signs(self, jac: np.ndarray, lu: np.ndarray, piv: np.ndarray,
+                    unknowns_v: np.ndarray) -> np.ndarray:
+        """Assembly-mode signature: determinant signs, per leg for IK, global for FK.
+
+        IK unknowns are ``[servo (6), ujoint (12)]`` and the Jacobian is block diagonal, one
+        3x3 block per leg; FK couples every leg through the plate, so one global sign
+        (from the LU factors) is repeated for every leg.
+        """
+        if unknowns_v[0] == self.stewart.index.servo_v[0]:
+            return np.sign(np.linalg.det(jac[self._ik_block_rows, self._ik_block_cols]))
+        negatives = np.count_nonzero(np.diag(lu) < 0) + np.count_nonzero(piv != self._arange)
+        return np.full(6, -1.0 if negatives % 2 else 1.0)
+
+    # ------------------------------------------------------------------ FK / IK
+    def forward(self, servo_angles: np.ndarray | list, q_init: np.ndarray | None = None
+                ) -> FKResult:
+        """Plate pose from six servo angles.
+
+        Args:
+            servo_angles: crank angles [rad], shape (6,).
+            q_init: warm start (nq,), e.g. the ``q`` of the previous result; default home.
+        """
+        t0 = time.perf_counter()
+        q_servo = geo.check_servo_angles(servo_angles)[0]
+        q = self._start(q_init)
+        q[self.stewart.index.servo_q] = q_servo
+        q, err, it, reason = self._solve(q, self.stewart.index.fk_unknowns_v)
+        return FKResult(found=not reason, pose=self.stewart.plate_pose(q), q=q, residual=err,
+                        iterations=it, reason=reason, solve_time=time.perf_counter() - t0)
+
+    def inverse(self, pose: np.ndarray | list, q_init: np.ndarray | None = None) -> IKResult:
+        """Six servo angles for a plate pose.
+
+        Args:
+            pose: ``[x, y, z, alpha, beta, gamma]`` of the plate frame in the base frame,
+                metres and radians, shape (6,).
+            q_init: warm start (nq,); default home.
+        """
+        t0 = time.perf_counter()
+        pose_arr = geo.check_poses(pose)[0]
+        q = self._start(q_init)
+        self.stewart.set_plate_pose(q, pose_arr)
+        q, err, it, reason = self._solve(q, self.stewart.index.ik_unknowns_v)
+        leg = None
+        if reason:
+            reach = leg_reach(self.stewart.params, pose_arr)
+            worst = int(np.argmax(reach))
+            if reach[worst] > 0:
+                leg = worst + 1
+                short = geo.plate_points_in_base(self.stewart.params, pose_arr[None])[0][worst]
+                reason = (f"leg {leg} cannot reach its plate joint: the rod misses the arm-tip "
+                          f"circle by {reach[worst] * 1e3:.3f} mm "
+                          f"(plate joint at {np.round(short, 4).tolist()} m); " + reason)
+        elif self.settings.check_limits:
+            leg, reason = self._limit_violation(q)
+        servo = q[self.stewart.index.servo_q].copy()
+        return IKResult(found=not reason, servo_angles=servo, q=q, residual=err, iterations=it,
+                        reason=reason, leg=leg, solve_time=time.perf_counter() - t0)
+
+    def _start(self, q_init: np.ndarray | None) -> np.ndarray:
+        if q_init is None:
+            return self.stewart.q_home.copy()
+        q = np.asarray(q_init, dtype=float)
+        if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+            raise InputError(f"q_init must be a finite configuration of shape "
+                             f"({self.model.nq},); got shape {q.shape}")
+        return q.copy()
+
+    # ------------------------------------------------------------------ limits
+    def _rod_directions(self, q: np.ndarray) -> np.ndarray:
+        ws = self._ws
+        pin.forwardKinematics(self.model, ws.data, q)
+        pin.updateFramePlacements(self.model, ws.data)
+        ids = self.stewart.frame_ids
+        out = np.empty((6, 3))
+        for k in range(6):
+            tip = ws.data.oMf[ids[f"rod_{k + 1}_tip"]].translation
+            root = ws.data.oMf[ids[f"rod_{k + 1}"]].translation
+            out[k] = (tip - root) / np.linalg.norm(tip - root)
+        return out
+
+    def joint_usage(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Angles that the joint limits apply to, at configuration ``q`` (nq,).
+
+        Returns:
+            ``servo`` (6,), ``universal`` (6, 2) and ``spherical`` (6,) cone angles between
+            each rod and its home direction in the plate frame [rad].
+        """
+        idx = self.stewart.index
+        rods = self._rod_directions(q)
+        rot = geo.rotation_matrix(*self.stewart.plate_pose(q)[3:])
+        rods_in_plate = rods @ rot
+        cosang = np.clip(np.sum(rods_in_plate * self._rod_home_in_plate, axis=1), -1.0, 1.0)
+        return {"servo": q[idx.servo_q].copy(), "universal": q[idx.ujoint_q].reshape(6, 2),
+                "spherical": np.arccos(cosang)}
+
+    def _limit_violation(self, q: np.ndarray) -> tuple[int | None, str]:
+        p = self.stewart.params
+        usage = self.joint_usage(q)
+        low, high = self._servo_limits
+        for k, a in enumerate(usage["servo"]):
+            if not low <= a <= high:
+                return k + 1, (f"servo {k + 1} would need {a:.4f} rad ({np.degrees(a):.2f} deg), "
+                               f"outside its limits [{low:.4f}, {high:.4f}] rad")
+        lim_u = p.universal_joint_max_angle
+        for k, pair in enumerate(usage["universal"]):
+            if np.any(np.abs(pair) > lim_u):
+                return k + 1, (f"universal joint {k + 1} would bend {np.max(np.abs(pair)):.4f} "
+                               f"rad, beyond its limit {lim_u:.4f} rad")
+        lim_s = p.spherical_joint_max_angle
+        for k, a in enumerate(usage["spherical"]):
+            if a > lim_s:
+                return k + 1, (f"spherical joint {k + 1} would tilt {a:.4f} rad, beyond its "
+                               f"cone limit {lim_s:.4f} rad")
+        return None, ""
+
+    # ------------------------------------------------------------------ Jacobian
+    def platform_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Map from servo rates to the plate twist, at an assembled configuration ``q``.
+
+        Returns:
+            ``J`` (6, 6) with ``[v; omega] = J @ dq_servo``: ``v`` the velocity of the plate
+            frame's origin and ``omega`` the plate's angular velocity, both in the base
+            frame [m/s, rad/s per rad/s].
+        """
+        idx = self.stewart.index
+        jac = self.constraint_jacobian(q)
+        j_servo = jac[:, idx.servo_v]
+        j_unknown = jac[:, idx.fk_unknowns_v]
+        d_unknown = -np.linalg.solve(j_unknown, j_servo)
+        twist_local = d_unknown[-6:]  # plate free-flyer: linear and angular, local frame
+        rot = pin.Quaternion(*np.roll(q[idx.plate_q][3:], 1)).toRotationMatrix()
+        return np.vstack([rot @ twist_local[:3], rot @ twist_local[3:]])
+
+
+def condition_number(jacobian: np.ndarray, length_scale: float) -> float:
+    """Condition number of a platform Jacobian with translations divided by a length [m].
+
+    ``cond(diag(1/L, 1/L, 1/L, 1, 1, 1) J)``: a plate translation of ``L`` weighs as much as
+    a rotation of 1 rad.
+    """
+    scale = np.array([1 / length_scale] * 3 + [1.0] * 3)
+    return float(np.linalg.cond(scale[:, None] * jacobian))
+
+
+def leg_reach(params, pose: np.ndarray) -> np.ndarray:
+    """How far each rod is from being able to close its loop, in closed form.
+
+    For leg ``i`` the arm tip moves on a circle (centre ``b_i``, radius ``r_m``, in the plane
+    normal to the servo axis); the rod closes the loop iff ``d`` lies between the nearest
+    and the farthest distance from the plate joint to that circle.
+
+    Args:
+        params: platform parameters.
+        pose: plate pose (6,).
+
+    Returns:
+        Per leg, the amount [m] by which ``d`` falls outside that interval (0 if inside),
+        shape (6,).
+    """
+    joints = geo.plate_points_in_base(params, np.asarray(pose, float)[None])[0]
+    w = joints - geo.base_points(params)
+    axes = geo.servo_axes(params)
+    along = np.sum(w * axes, axis=1)
+    rho = np.linalg.norm(w - along[:, None] * axes, axis=1)
+    nearest = np.hypot(along, rho - params.arm_length)
+    farthest = np.hypot(along, rho + params.arm_length)
+    d = params.rod_length
+    return np.maximum.reduce([nearest - d, d - farthest, np.zeros(6)])

@@ -1,0 +1,463 @@
+"""Platform parameters: the one source of truth for the geometry, masses and limits.
+
+A parameter file is TOML (see ``stewart_model/platforms/default.toml``). Lengths are in
+metres, masses in kilograms, inertias in kg m^2, speeds in rad/s. Angles are written in
+degrees in the file, under keys that end in ``_deg`` (the file is an edge where people
+type numbers from drawings and from the thesis's Table II); inside the code they are
+radians. :func:`load_params` reads and validates a file into :class:`PlatformParams`;
+every invalid field raises :class:`~stewart_model.exceptions.ParameterError` naming the
+field, the value and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .exceptions import ParameterError
+
+#: Path of the bundled default platform's parameter file.
+DEFAULT_PARAMS_PATH = Path(str(resources.files("stewart_model") / "platforms" / "default.toml"))
+
+N_LEGS = 6
+
+
+def _check_range(
+    name: str, value: float, low: float, high: float, *, open_low: bool = True, unit: str = ""
+) -> float:
+    """Return ``value`` as float if ``low < value <= high`` (or ``<=`` when not open)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value,
+                             f"a number in {_range_text(low, high, open_low, unit)}") from None
+    lower_ok = v > low if open_low else v >= low
+    if not (math.isfinite(v) and lower_ok and v <= high):
+        raise ParameterError(name, value, _range_text(low, high, open_low, unit))
+    return v
+
+
+def _range_text(low: float, high: float, open_low: bool, unit: str) -> str:
+    bracket = "(" if open_low else "["
+    return f"{bracket}{low:g}, {high:g}]{(' ' + unit) if unit else ''}"
+
+
+def _check_vector(
+    name: str, value: Any, length: int, low: float, high: float, *, open_low: bool = True,
+    unit: str = "",
+) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != length:
+        raise ParameterError(name, value, f"a list of {length} numbers in "
+                             f"{_range_text(low, high, open_low, unit)}")
+    return tuple(
+        _check_range(f"{name}[{i}]", v, low, high, open_low=open_low, unit=unit)
+        for i, v in enumerate(value)
+    )
+
+
+def _check_inertia(name: str, value: Any) -> tuple[float, float, float]:
+    inertia = _check_vector(name, value, 3, 0.0, 10.0, unit="kg m^2")
+    a, b, c = inertia
+    if a + b < c or b + c < a or a + c < b:
+        raise ParameterError(name, value, "principal moments that satisfy the triangle "
+                             "inequality (Ixx + Iyy >= Izz, and so on)")
+    return inertia  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """Mass properties and the visual/collision radius of one kind of moving link.
+
+    Attributes:
+        mass: mass [kg].
+        inertia: principal moments about the link's centre of mass, in the link frame
+            [kg m^2], shape (3,).
+        radius: radius of the cylinder that draws the link and checks its collisions [m].
+    """
+
+    mass: float
+    inertia: tuple[float, float, float]
+    radius: float
+
+    def validated(self, prefix: str) -> LinkParams:
+        return LinkParams(
+            mass=_check_range(f"{prefix}.mass", self.mass, 0.0, 100.0, unit="kg"),
+            inertia=_check_inertia(f"{prefix}.inertia", self.inertia),
+            radius=_check_range(f"{prefix}.radius", self.radius, 0.0, 0.05, unit="m"),
+        )
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """Servo limits in the project's servo convention (see :mod:`stewart_model.geometry`).
+
+    Attributes:
+        angle_min: lower crank angle limit [rad].
+        angle_max: upper crank angle limit [rad].
+        max_speed: maximum crank speed [rad/s].
+        body_size: servo body box (along the arm, across, vertical) [m], shape (3,).
+    """
+
+    angle_min: float
+    angle_max: float
+    max_speed: float
+    body_size: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PlatformParams:
+    """A validated rotary 6-6 Stewart platform with its plate and ball.
+
+    Angles are radians. Servo ``i`` (thesis numbering ``i = 1..6``) is index ``i - 1`` of
+    every per-leg tuple. Shapes are given as (6,) for per-leg tuples.
+
+    Attributes:
+        name: short name of the platform.
+        servo_position_angles: r_i of Table II, angle of servo ``i``'s rotation centre
+            about the base z axis [rad], shape (6,).
+        plate_joint_angles: r_i^p of Table II, angle of the rod-to-plate joint ``i`` about
+            the plate z axis [rad], shape (6,).
+        servo_mount_angles: r_ti of Table II, the servo mounting angle [rad], shape (6,).
+        base_radius: r_b, radius of the circle of servo rotation centres [m].
+        plate_joint_radius: r_p, radius of the circle of rod-to-plate joints [m].
+        arm_length: r_m, servo crank length, rotation centre to arm-tip joint [m].
+        rod_length: d, rod length, arm-tip joint centre to plate joint centre [m].
+        servo: servo limits.
+        plate_size: plate outline (x, y) [m], shape (2,).
+        plate_thickness: plate thickness [m].
+        plate_mass: plate mass, film and joint brackets included [kg].
+        plate_inertia: plate principal moments about its centre of mass [kg m^2].
+        plate_surface_height: height of the plate's top surface above the plane of the
+            rod-to-plate joints (the plate frame's xy plane) [m].
+        touch_film_half_size: half extents (x, y) of the area where the touch film measures
+            the ball [m], shape (2,). The thesis's state bounds give (0.09, 0.11).
+        ball_radius: ball radius [m].
+        ball_mass: ball mass [kg].
+        crank: mass properties of one servo crank arm.
+        rod: mass properties of one rod.
+        cross: mass properties of one universal-joint cross (the small link between the
+            two revolute joints of the universal joint).
+        base_thickness: thickness of the base plate drawn under the servos [m].
+        universal_joint_max_angle: largest bend of each universal-joint axis away from its
+            home angle [rad].
+        spherical_joint_max_angle: largest cone angle between the rod and the plate
+            normal's home direction at the rod-to-plate joint [rad].
+    """
+
+    name: str
+    servo_position_angles: tuple[float, ...]
+    plate_joint_angles: tuple[float, ...]
+    servo_mount_angles: tuple[float, ...]
+    base_radius: float
+    plate_joint_radius: float
+    arm_length: float
+    rod_length: float
+    servo: ServoParams
+    plate_size: tuple[float, float]
+    plate_thickness: float
+    plate_mass: float
+    plate_inertia: tuple[float, float, float]
+    plate_surface_height: float
+    touch_film_half_size: tuple[float, float]
+    ball_radius: float
+    ball_mass: float
+    crank: LinkParams
+    rod: LinkParams
+    cross: LinkParams
+    base_thickness: float
+    universal_joint_max_angle: float
+    spherical_joint_max_angle: float
+    source: str = field(default="<memory>", compare=False)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # Numpy views (copies: the dataclass stays immutable) --------------------------------
+    @property
+    def servo_position_angles_array(self) -> np.ndarray:
+        """r_i as an array [rad], shape (6,)."""
+        return np.array(self.servo_position_angles)
+
+    @property
+    def plate_joint_angles_array(self) -> np.ndarray:
+        """r_i^p as an array [rad], shape (6,)."""
+        return np.array(self.plate_joint_angles)
+
+    @property
+    def servo_mount_angles_array(self) -> np.ndarray:
+        """r_ti as an array [rad], shape (6,)."""
+        return np.array(self.servo_mount_angles)
+
+    def with_changes(self, **changes: Any) -> PlatformParams:
+        """Return a validated copy with some fields replaced."""
+        return replace(self, **changes)
+
+
+def _validate(p: PlatformParams) -> None:
+    """Check every field; raise :class:`ParameterError` on the first bad one."""
+    if not isinstance(p.name, str) or not p.name:
+        raise ParameterError("meta.name", p.name, "a non-empty string")
+    two_pi = 2.0 * math.pi
+    for key in ("servo_position_angles", "plate_joint_angles", "servo_mount_angles"):
+        object.__setattr__(
+            p, key, _check_vector(f"layout.{key}", getattr(p, key), N_LEGS, 0.0, two_pi,
+                                  open_low=False, unit="rad")
+        )
+    object.__setattr__(p, "base_radius",
+                       _check_range("geometry.base_radius", p.base_radius, 0.01, 1.0, unit="m"))
+    object.__setattr__(p, "plate_joint_radius", _check_range(
+        "geometry.plate_joint_radius", p.plate_joint_radius, 0.01, 1.0, unit="m"))
+    object.__setattr__(p, "arm_length",
+                       _check_range("geometry.arm_length", p.arm_length, 0.005, 0.5, unit="m"))
+    object.__setattr__(p, "rod_length",
+                       _check_range("geometry.rod_length", p.rod_length, 0.01, 1.0, unit="m"))
+    s = p.servo
+    amin = _check_range("servo.angle_min", s.angle_min, -math.pi, 0.0, open_low=False,
+                        unit="rad")
+    amax = _check_range("servo.angle_max", s.angle_max, 0.0, math.pi, unit="rad")
+    if amin >= 0.0:
+        raise ParameterError("servo.angle_min", s.angle_min, "[-pi, 0) rad (below zero)")
+    object.__setattr__(p, "servo", ServoParams(
+        angle_min=amin, angle_max=amax,
+        max_speed=_check_range("servo.max_speed", s.max_speed, 0.0, 100.0, unit="rad/s"),
+        body_size=_check_vector("servo.body_size", s.body_size, 3, 0.0, 0.2, unit="m"),
+    ))
+    object.__setattr__(p, "plate_size",
+                       _check_vector("plate.size", p.plate_size, 2, 0.0, 2.0, unit="m"))
+    object.__setattr__(p, "plate_thickness", _check_range(
+        "plate.thickness", p.plate_thickness, 0.0, 0.1, unit="m"))
+    object.__setattr__(p, "plate_mass",
+                       _check_range("plate.mass", p.plate_mass, 0.0, 100.0, unit="kg"))
+    object.__setattr__(p, "plate_inertia", _check_inertia("plate.inertia", p.plate_inertia))
+    object.__setattr__(p, "plate_surface_height", _check_range(
+        "plate.surface_height", p.plate_surface_height, 0.0, 0.2, unit="m"))
+    half_film = _check_vector("plate.touch_film_half_size", p.touch_film_half_size, 2, 0.0,
+                              1.0, unit="m")
+    object.__setattr__(p, "touch_film_half_size", half_film)
+    for axis, (half, size) in enumerate(zip(half_film, p.plate_size, strict=True)):
+        if half > size / 2:
+            raise ParameterError(f"plate.touch_film_half_size[{axis}]", half,
+                                 f"(0, {size / 2:g}] m (half the plate size)")
+    object.__setattr__(p, "ball_radius",
+                       _check_range("ball.radius", p.ball_radius, 0.001, 0.2, unit="m"))
+    object.__setattr__(p, "ball_mass",
+                       _check_range("ball.mass", p.ball_mass, 0.0, 50.0, unit="kg"))
+    object.__setattr__(p, "crank", p.crank.validated("links.crank"))
+    object.__setattr__(p, "rod", p.rod.validated("links.rod"))
+    object.__setattr__(p, "cross", p.cross.validated("links.cross"))
+    object.__setattr__(p, "base_thickness", _check_range(
+        "base.thickness", p.base_thickness, 0.0, 0.1, unit="m"))
+    object.__setattr__(p, "universal_joint_max_angle", _check_range(
+        "limits.universal_joint_max_angle", p.universal_joint_max_angle, 0.0, math.pi / 2,
+        unit="rad"))
+    object.__setattr__(p, "spherical_joint_max_angle", _check_range(
+        "limits.spherical_joint_max_angle", p.spherical_joint_max_angle, 0.0, math.pi / 2,
+        unit="rad"))
+    _check_assembly(p)
+
+
+def _check_assembly(p: PlatformParams) -> None:
+    """The mechanism must assemble at the home pose (arms horizontal, plate level)."""
+    # Imported here: geometry depends on this module for the dataclass.
+    from .geometry import home_leg_heights
+
+    heights = home_leg_heights(p)
+    min_height = p.servo.body_size[2] / 2 + p.plate_thickness
+    for i, h in enumerate(heights):
+        if not np.isfinite(h) or h <= min_height:
+            horizontal = math.sqrt(max(p.rod_length**2 - (h if np.isfinite(h) else 0.0) ** 2, 0))
+            raise ParameterError(
+                "geometry.rod_length", p.rod_length,
+                f"a rod longer than the horizontal distance from arm tip {i + 1} to plate "
+                f"joint {i + 1} with the plate at least {min_height:g} m above the servo axes",
+                detail=(f"leg {i + 1}: home height {h:.4g} m" if np.isfinite(h)
+                        else f"leg {i + 1} cannot reach its plate joint with the arm "
+                        f"horizontal (horizontal distance > {horizontal:.4g} m)"),
+            )
+    if np.ptp(heights) > 0.25 * p.arm_length:
+        raise ParameterError(
+            "layout", "per-leg home heights " + ", ".join(f"{h:.4f}" for h in heights),
+            f"legs whose level-plate heights agree within r_m/4 = {p.arm_length / 4:.4f} m",
+            detail="the plate cannot be level with all arms near horizontal")
+
+
+# ----------------------------------------------------------------------------------------
+# Reading and writing files
+
+
+def _get(table: dict[str, Any], section: str, key: str) -> Any:
+    try:
+        return table[section][key]
+    except KeyError:
+        raise ParameterError(f"{section}.{key}", None, "a value: the key is missing "
+                             "from the parameter file") from None
+
+
+def _deg(values: Any, name: str) -> Any:
+    try:
+        if isinstance(values, (list, tuple)):
+            return tuple(math.radians(float(v)) for v in values)
+        return math.radians(float(values))
+    except (TypeError, ValueError):
+        raise ParameterError(name, values, "numbers in degrees") from None
+
+
+def _link(table: dict[str, Any], name: str) -> LinkParams:
+    links = {f"links.{name}": table["links"][name]}
+    return LinkParams(
+        mass=_get(links, f"links.{name}", "mass"),
+        inertia=tuple(_get(links, f"links.{name}", "inertia")),
+        radius=_get(links, f"links.{name}", "radius"),
+    )
+
+
+def params_from_dict(table: dict[str, Any], source: str = "<memory>") -> PlatformParams:
+    """Build :class:`PlatformParams` from a parsed parameter file (degrees under ``_deg``)."""
+    for section in ("meta", "layout", "geometry", "servo", "plate", "ball", "links", "base",
+                    "limits"):
+        if section not in table or not isinstance(table[section], dict):
+            raise ParameterError(section, None, "a [" + section + "] table in the file")
+    for link in ("crank", "rod", "cross"):
+        if link not in table["links"]:
+            raise ParameterError(f"links.{link}", None, f"a [links.{link}] table in the file")
+    layout = table["layout"]
+    servo = table["servo"]
+    return PlatformParams(
+        name=_get(table, "meta", "name"),
+        servo_position_angles=_deg(_get(table, "layout", "servo_position_angles_deg"),
+                                   "layout.servo_position_angles_deg"),
+        plate_joint_angles=_deg(_get(table, "layout", "plate_joint_angles_deg"),
+                                "layout.plate_joint_angles_deg"),
+        servo_mount_angles=_deg(layout.get("servo_mount_angles_deg"),
+                                "layout.servo_mount_angles_deg"),
+        base_radius=_get(table, "geometry", "base_radius"),
+        plate_joint_radius=_get(table, "geometry", "plate_joint_radius"),
+        arm_length=_get(table, "geometry", "arm_length"),
+        rod_length=_get(table, "geometry", "rod_length"),
+        servo=ServoParams(
+            angle_min=_deg(_get(table, "servo", "angle_min_deg"), "servo.angle_min_deg"),
+            angle_max=_deg(_get(table, "servo", "angle_max_deg"), "servo.angle_max_deg"),
+            max_speed=_get(table, "servo", "max_speed"),
+            body_size=tuple(servo.get("body_size", ())),
+        ),
+        plate_size=tuple(_get(table, "plate", "size")),
+        plate_thickness=_get(table, "plate", "thickness"),
+        plate_mass=_get(table, "plate", "mass"),
+        plate_inertia=tuple(_get(table, "plate", "inertia")),
+        plate_surface_height=_get(table, "plate", "surface_height"),
+        touch_film_half_size=tuple(_get(table, "plate", "touch_film_half_size")),
+        ball_radius=_get(table, "ball", "radius"),
+        ball_mass=_get(table, "ball", "mass"),
+        crank=_link(table, "crank"),
+        rod=_link(table, "rod"),
+        cross=_link(table, "cross"),
+        base_thickness=_get(table, "base", "thickness"),
+        universal_joint_max_angle=_deg(_get(table, "limits", "universal_joint_max_angle_deg"),
+                                       "limits.universal_joint_max_angle_deg"),
+        spherical_joint_max_angle=_deg(_get(table, "limits", "spherical_joint_max_angle_deg"),
+                                       "limits.spherical_joint_max_angle_deg"),
+        source=source,
+    )
+
+
+def load_params(path: str | Path | None = None) -> PlatformParams:
+    """Read and validate a parameter file; ``None`` reads the bundled default platform."""
+    file = Path(path) if path is not None else DEFAULT_PARAMS_PATH
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError("--params", str(file), "a readable TOML file",
+                             detail=exc.strerror or str(exc)) from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("--params", str(file), "valid TOML", detail=str(exc)) from None
+    return params_from_dict(table, source=str(file))
+
+
+def params_to_dict(p: PlatformParams) -> dict[str, Any]:
+    """The inverse of :func:`params_from_dict` (angles back to degrees)."""
+
+    def deg(values: tuple[float, ...] | float) -> Any:
+        if isinstance(values, tuple):
+            return [math.degrees(v) for v in values]
+        return math.degrees(values)
+
+    def link(lp: LinkParams) -> dict[str, Any]:
+        return {"mass": lp.mass, "inertia": list(lp.inertia), "radius": lp.radius}
+
+    return {
+        "meta": {"name": p.name},
+        "layout": {
+            "servo_position_angles_deg": deg(p.servo_position_angles),
+            "plate_joint_angles_deg": deg(p.plate_joint_angles),
+            "servo_mount_angles_deg": deg(p.servo_mount_angles),
+        },
+        "geometry": {
+            "base_radius": p.base_radius,
+            "plate_joint_radius": p.plate_joint_radius,
+            "arm_length": p.arm_length,
+            "rod_length": p.rod_length,
+        },
+        "servo": {
+            "angle_min_deg": deg(p.servo.angle_min),
+            "angle_max_deg": deg(p.servo.angle_max),
+            "max_speed": p.servo.max_speed,
+            "body_size": list(p.servo.body_size),
+        },
+        "plate": {
+            "size": list(p.plate_size),
+            "thickness": p.plate_thickness,
+            "mass": p.plate_mass,
+            "inertia": list(p.plate_inertia),
+            "surface_height": p.plate_surface_height,
+            "touch_film_half_size": list(p.touch_film_half_size),
+        },
+        "ball": {"radius": p.ball_radius, "mass": p.ball_mass},
+        "links": {"crank": link(p.crank), "rod": link(p.rod), "cross": link(p.cross)},
+        "base": {"thickness": p.base_thickness},
+        "limits": {
+            "universal_joint_max_angle_deg": deg(p.universal_joint_max_angle),
+            "spherical_joint_max_angle_deg": deg(p.spherical_joint_max_angle),
+        },
+    }
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value))
+
+
+def dump_params(p: PlatformParams) -> str:
+    """Serialise parameters to TOML text that :func:`load_params` reads back exactly."""
+    lines = [f"# Platform parameters '{p.name}'. SI units; angles in degrees under *_deg keys."]
+
+    def emit(prefix: str, table: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        if scalars:
+            lines.append("")
+            lines.append(f"[{prefix}]")
+            lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in table.items():
+            if isinstance(v, dict):
+                emit(f"{prefix}.{k}", v)
+
+    for section, table in params_to_dict(p).items():
+        emit(section, table)
+    return "\n".join(lines) + "\n"
+
+
+def field_names() -> list[str]:
+    """Names of the :class:`PlatformParams` fields (for documentation and tests)."""
+    return [f.name for f in fields(PlatformParams)]

@@ -1,0 +1,1 @@
+"""Bundled platform parameter files."""

@@ -1,0 +1,1 @@
+"""Studies that judge the models and controllers against the full Pinocchio model."""
