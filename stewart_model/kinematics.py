@@ -17,6 +17,7 @@ universal joint flips) and report ``found=False`` otherwise, never a pose of ano
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -34,9 +35,11 @@ class SolverSettings:
     """Settings of the loop-closure Newton solver.
 
     Attributes:
-        tolerance: convergence threshold on the largest loop residual [m].
+        tolerance: convergence threshold on the Euclidean norm of the 18 loop residuals,
+            which bounds every loop's residual [m].
         max_iterations: iteration cap (each iteration is one Jacobian and one solve).
         max_step: largest step in any coordinate of v per iteration [rad or m].
+
         damping: initial Levenberg-Marquardt damping when a Newton step is rejected.
         check_limits: IK reports poses beyond servo and passive-joint limits as not found.
         mode_check_distance: the assembly-mode check at the end is done when the unknowns
@@ -98,6 +101,8 @@ class IKResult:
         reason: why not found, naming the leg and by how much ("" when found).
         leg: thesis number (1-6) of the first offending leg, or ``None``.
         solve_time: wall time of the solve [s].
+        loops_closed: the six loops closed (in the starting assembly mode), whatever the
+            joint limits say; ``found`` adds the limits.
     """
 
     found: bool
@@ -108,6 +113,7 @@ class IKResult:
     reason: str = ""
     leg: int | None = None
     solve_time: float = 0.0
+    loops_closed: bool = False
 
     def raise_if_not_found(self) -> IKResult:
         """Return ``self`` when found, else raise :class:`UnreachablePoseError`."""
@@ -191,13 +197,13 @@ class Kinematics:
 
     def _evaluate(self, q: np.ndarray, with_jacobians: bool = True
                   ) -> tuple[np.ndarray, float]:
-        """Residual (18,) and its largest entry at ``q``; joint Jacobians on request."""
+        """Residual (18,) and its Euclidean norm at ``q``; joint Jacobians on request."""
         if with_jacobians:
             pin.computeJointJacobians(self.model, self._ws.data, q)
         else:
             pin.forwardKinematics(self.model, self._ws.data, q)
         r = self._read_residual().copy()
-        return r, float(np.max(np.abs(r)))
+        return r, math.sqrt(float(r @ r))
 
     # ------------------------------------------------------------------ the solver
     def _solve(self, q0: np.ndarray, unknowns_v: np.ndarray
@@ -339,6 +345,7 @@ class Kinematics:
         self.stewart.set_plate_pose(q, pose_arr)
         q, err, it, reason = self._solve(q, self.stewart.index.ik_unknowns_v)
         leg = None
+        closed = not reason
         if reason:
             reach = leg_reach(self.stewart.params, pose_arr)
             worst = int(np.argmax(reach))
@@ -352,7 +359,8 @@ class Kinematics:
             leg, reason = self._limit_violation(q)
         servo = q[self.stewart.index.servo_q].copy()
         return IKResult(found=not reason, servo_angles=servo, q=q, residual=err, iterations=it,
-                        reason=reason, leg=leg, solve_time=time.perf_counter() - t0)
+                        reason=reason, leg=leg, solve_time=time.perf_counter() - t0,
+                        loops_closed=closed)
 
     def _start(self, q_init: np.ndarray | None) -> np.ndarray:
         if q_init is None:

@@ -385,9 +385,11 @@ def params_to_dict(p: PlatformParams) -> dict[str, Any]:
     """The inverse of :func:`params_from_dict` (angles back to degrees)."""
 
     def deg(values: tuple[float, ...] | float) -> Any:
+        # Rounded to 1e-10 deg (2e-12 rad) so that a file's round numbers survive a
+        # radians -> degrees -> radians round trip exactly.
         if isinstance(values, tuple):
-            return [math.degrees(v) for v in values]
-        return math.degrees(values)
+            return [round(math.degrees(v), 10) for v in values]
+        return round(math.degrees(values), 10)
 
     def link(lp: LinkParams) -> dict[str, Any]:
         return {"mass": lp.mass, "inertia": list(lp.inertia), "radius": lp.radius}

@@ -63,8 +63,13 @@ class LoopClosure:
     p_in_link2: tuple[float, float, float]
 
 
+def _num(value: float) -> str:
+    """Shortest text that reads back as the same double."""
+    return repr(float(value))
+
+
 def _fmt(values: np.ndarray | tuple | list) -> str:
-    return " ".join(f"{float(v):.12g}" if abs(float(v)) > 1e-15 else "0" for v in values)
+    return " ".join(repr(float(v)) if abs(float(v)) > 1e-15 else "0" for v in values)
 
 
 def _rpy(rotation: np.ndarray) -> np.ndarray:
@@ -86,10 +91,10 @@ def _inertial(link: ET.Element, mass: float, inertia: tuple[float, float, float]
               com: np.ndarray) -> None:
     inertial = ET.SubElement(link, "inertial")
     _origin(inertial, com)
-    ET.SubElement(inertial, "mass", {"value": f"{mass:.12g}"})
+    ET.SubElement(inertial, "mass", {"value": _num(mass)})
     ixx, iyy, izz = inertia
-    ET.SubElement(inertial, "inertia", {"ixx": f"{ixx:.12g}", "ixy": "0", "ixz": "0",
-                                        "iyy": f"{iyy:.12g}", "iyz": "0", "izz": f"{izz:.12g}"})
+    ET.SubElement(inertial, "inertia", {"ixx": _num(ixx), "ixy": "0", "ixz": "0",
+                                        "iyy": _num(iyy), "iyz": "0", "izz": _num(izz)})
 
 
 def _shape(link: ET.Element, color: str, xyz: np.ndarray, rotation: np.ndarray | None,
@@ -116,9 +121,9 @@ def _joint(robot: ET.Element, name: str, kind: str, parent: str, child: str,
         ET.SubElement(joint, "axis", {"xyz": _fmt(axis)})
     if limits is not None:
         lower, upper, effort, velocity = limits
-        ET.SubElement(joint, "limit", {"lower": f"{lower:.12g}", "upper": f"{upper:.12g}",
-                                       "effort": f"{effort:.12g}",
-                                       "velocity": f"{velocity:.12g}"})
+        ET.SubElement(joint, "limit", {"lower": _num(lower), "upper": _num(upper),
+                                       "effort": _num(effort),
+                                       "velocity": _num(velocity)})
 
 
 def universal_joint_frames(p: PlatformParams) -> np.ndarray:
@@ -162,7 +167,7 @@ def generate_urdf(p: PlatformParams) -> str:
     base = ET.SubElement(robot, "link", {"name": "base_link"})
     base_radius = p.base_radius + body[0] / 2
     _shape(base, "base", np.array([0, 0, -body[2] / 2 - p.base_thickness / 2]), None,
-           "cylinder", radius=f"{base_radius:.12g}", length=f"{p.base_thickness:.12g}")
+           "cylinder", radius=_num(base_radius), length=_num(p.base_thickness))
 
     for i in range(6):
         n = i + 1
@@ -176,7 +181,7 @@ def generate_urdf(p: PlatformParams) -> str:
         _inertial(crank, p.crank.mass, p.crank.inertia, np.array([p.arm_length / 2, 0, 0]))
         _shape(crank, "crank", np.array([p.arm_length / 2, 0, 0]),
                _frame([np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])]),
-               "cylinder", radius=f"{p.crank.radius:.12g}", length=f"{p.arm_length:.12g}")
+               "cylinder", radius=_num(p.crank.radius), length=_num(p.arm_length))
         # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
         _joint(robot, f"servo_{n}", "revolute", "base_link", f"crank_{n}", base_points[i],
                r_servo[i], axis=(0.0, -1.0, 0.0),
@@ -184,7 +189,7 @@ def generate_urdf(p: PlatformParams) -> str:
 
         cross = ET.SubElement(robot, "link", {"name": f"cross_{n}"})
         _inertial(cross, p.cross.mass, p.cross.inertia, np.zeros(3))
-        _shape(cross, "cross", np.zeros(3), None, "sphere", radius=f"{p.cross.radius:.12g}")
+        _shape(cross, "cross", np.zeros(3), None, "sphere", radius=_num(p.cross.radius))
         lim = p.universal_joint_max_angle
         _joint(robot, f"ujoint_{n}_a", "revolute", f"crank_{n}", f"cross_{n}",
                np.array([p.arm_length, 0, 0]), r_servo[i].T @ r_ujoint[i],
@@ -193,7 +198,7 @@ def generate_urdf(p: PlatformParams) -> str:
         rod = ET.SubElement(robot, "link", {"name": f"rod_{n}"})
         _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0, 0, p.rod_length / 2]))
         _shape(rod, "rod", np.array([0, 0, p.rod_length / 2]), None, "cylinder",
-               radius=f"{p.rod.radius:.12g}", length=f"{p.rod_length:.12g}")
+               radius=_num(p.rod.radius), length=_num(p.rod_length))
         _joint(robot, f"ujoint_{n}_b", "revolute", f"cross_{n}", f"rod_{n}", np.zeros(3),
                None, axis=(0.0, 1.0, 0.0), limits=(-lim, lim, 0.0, 100.0))
 
@@ -218,7 +223,7 @@ def generate_urdf(p: PlatformParams) -> str:
     ball = ET.SubElement(robot, "link", {"name": "ball"})
     inertia_ball = 0.4 * p.ball_mass * p.ball_radius**2
     _inertial(ball, p.ball_mass, (inertia_ball,) * 3, np.zeros(3))
-    _shape(ball, "ball", np.zeros(3), None, "sphere", radius=f"{p.ball_radius:.12g}")
+    _shape(ball, "ball", np.zeros(3), None, "sphere", radius=_num(p.ball_radius))
     _joint(robot, "ball_free", "floating", "base_link", "ball", np.zeros(3))
 
     for i in range(6):

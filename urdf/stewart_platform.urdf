@@ -8,7 +8,7 @@
         <cylinder radius="0.1" length="0.006" />
       </geometry>
       <material name="base">
-        <color rgba="0.35 0.35 0.38 1" />
+        <color rgba="0.35 0.35 0.38 1.0" />
       </material>
     </visual>
     <collision name="base_link_collision">
@@ -25,7 +25,7 @@
         <box size="0.04 0.02 0.038" />
       </geometry>
       <material name="servo">
-        <color rgba="0.1 0.12 0.45 1" />
+        <color rgba="0.1 0.12 0.45 1.0" />
       </material>
     </visual>
     <collision name="servo_1_body_collision">
@@ -36,7 +36,7 @@
     </collision>
   </link>
   <joint name="servo_1_mount" type="fixed">
-    <origin xyz="-0.04 0.0692820323028 0" rpy="0 0 3.14159265359" />
+    <origin xyz="-0.03999999999999998 0.06928203230275509 0" rpy="0 0 3.141592653589793" />
     <parent link="base_link" />
     <child link="servo_1_body" />
   </joint>
@@ -47,27 +47,27 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1.07e-06" iyz="0" izz="1.07e-06" />
     </inertial>
     <visual name="crank_1_visual">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
       <material name="crank">
-        <color rgba="0.95 0.55 0.05 1" />
+        <color rgba="0.95 0.55 0.05 1.0" />
       </material>
     </visual>
     <collision name="crank_1_collision">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
     </collision>
   </link>
   <joint name="servo_1" type="revolute">
-    <origin xyz="-0.04 0.0692820323028 0" rpy="0 0 3.14159265359" />
+    <origin xyz="-0.03999999999999998 0.06928203230275509 0" rpy="0 0 3.141592653589793" />
     <parent link="base_link" />
     <child link="crank_1" />
-    <axis xyz="0 -1 0" />
-    <limit lower="-1.2217304764" upper="1.2217304764" effort="1.5" velocity="10.47" />
+    <axis xyz="0 -1.0 0" />
+    <limit lower="-1.2217304763960306" upper="1.2217304763960306" effort="1.5" velocity="10.47" />
   </joint>
   <link name="cross_1">
     <inertial>
@@ -81,7 +81,7 @@
         <sphere radius="0.005" />
       </geometry>
       <material name="cross">
-        <color rgba="0.2 0.2 0.2 1" />
+        <color rgba="0.2 0.2 0.2 1.0" />
       </material>
     </visual>
     <collision name="cross_1_collision">
@@ -92,11 +92,11 @@
     </collision>
   </link>
   <joint name="ujoint_1_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.362957147163 -0.207624102471 -1.64892372439" />
+    <origin xyz="0.04 0 0" rpy="0.3629571471627601 -0.2076241024711224 -1.6489237243910297" />
     <parent link="crank_1" />
     <child link="cross_1" />
-    <axis xyz="1 0 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="1.0 0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_1">
     <inertial>
@@ -110,7 +110,7 @@
         <cylinder radius="0.003" length="0.09" />
       </geometry>
       <material name="rod">
-        <color rgba="0.75 0.75 0.78 1" />
+        <color rgba="0.75 0.75 0.78 1.0" />
       </material>
     </visual>
     <collision name="rod_1_collision">
@@ -124,8 +124,8 @@
     <origin xyz="0 0 0" rpy="0 0 0" />
     <parent link="cross_1" />
     <child link="rod_1" />
-    <axis xyz="0 1 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="0 1.0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_1_tip" />
   <joint name="rod_1_tip_fixed" type="fixed">
@@ -140,7 +140,7 @@
         <box size="0.04 0.02 0.038" />
       </geometry>
       <material name="servo">
-        <color rgba="0.1 0.12 0.45 1" />
+        <color rgba="0.1 0.12 0.45 1.0" />
       </material>
     </visual>
     <collision name="servo_2_body_collision">
@@ -151,7 +151,7 @@
     </collision>
   </link>
   <joint name="servo_2_mount" type="fixed">
-    <origin xyz="0.04 0.0692820323028 0" rpy="0 0 0" />
+    <origin xyz="0.04000000000000001 0.06928203230275509 0" rpy="0 0 0" />
     <parent link="base_link" />
     <child link="servo_2_body" />
   </joint>
@@ -162,27 +162,27 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1.07e-06" iyz="0" izz="1.07e-06" />
     </inertial>
     <visual name="crank_2_visual">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
       <material name="crank">
-        <color rgba="0.95 0.55 0.05 1" />
+        <color rgba="0.95 0.55 0.05 1.0" />
       </material>
     </visual>
     <collision name="crank_2_collision">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
     </collision>
   </link>
   <joint name="servo_2" type="revolute">
-    <origin xyz="0.04 0.0692820323028 0" rpy="0 0 0" />
+    <origin xyz="0.04000000000000001 0.06928203230275509 0" rpy="0 0 0" />
     <parent link="base_link" />
     <child link="crank_2" />
-    <axis xyz="0 -1 0" />
-    <limit lower="-1.2217304764" upper="1.2217304764" effort="1.5" velocity="10.47" />
+    <axis xyz="0 -1.0 0" />
+    <limit lower="-1.2217304763960306" upper="1.2217304763960306" effort="1.5" velocity="10.47" />
   </joint>
   <link name="cross_2">
     <inertial>
@@ -196,7 +196,7 @@
         <sphere radius="0.005" />
       </geometry>
       <material name="cross">
-        <color rgba="0.2 0.2 0.2 1" />
+        <color rgba="0.2 0.2 0.2 1.0" />
       </material>
     </visual>
     <collision name="cross_2_collision">
@@ -207,11 +207,11 @@
     </collision>
   </link>
   <joint name="ujoint_2_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.362957147163 0.207624102471 -1.4926689292" />
+    <origin xyz="0.04 0 0" rpy="0.36295714716276034 0.20762410247112242 -1.4926689291987634" />
     <parent link="crank_2" />
     <child link="cross_2" />
-    <axis xyz="1 0 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="1.0 0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_2">
     <inertial>
@@ -225,7 +225,7 @@
         <cylinder radius="0.003" length="0.09" />
       </geometry>
       <material name="rod">
-        <color rgba="0.75 0.75 0.78 1" />
+        <color rgba="0.75 0.75 0.78 1.0" />
       </material>
     </visual>
     <collision name="rod_2_collision">
@@ -239,8 +239,8 @@
     <origin xyz="0 0 0" rpy="0 0 0" />
     <parent link="cross_2" />
     <child link="rod_2" />
-    <axis xyz="0 1 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="0 1.0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_2_tip" />
   <joint name="rod_2_tip_fixed" type="fixed">
@@ -255,7 +255,7 @@
         <box size="0.04 0.02 0.038" />
       </geometry>
       <material name="servo">
-        <color rgba="0.1 0.12 0.45 1" />
+        <color rgba="0.1 0.12 0.45 1.0" />
       </material>
     </visual>
     <collision name="servo_3_body_collision">
@@ -266,7 +266,7 @@
     </collision>
   </link>
   <joint name="servo_3_mount" type="fixed">
-    <origin xyz="0.08 0 0" rpy="0 0 1.0471975512" />
+    <origin xyz="0.08 0 0" rpy="0 0 1.0471975511965972" />
     <parent link="base_link" />
     <child link="servo_3_body" />
   </joint>
@@ -277,27 +277,27 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1.07e-06" iyz="0" izz="1.07e-06" />
     </inertial>
     <visual name="crank_3_visual">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
       <material name="crank">
-        <color rgba="0.95 0.55 0.05 1" />
+        <color rgba="0.95 0.55 0.05 1.0" />
       </material>
     </visual>
     <collision name="crank_3_collision">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
     </collision>
   </link>
   <joint name="servo_3" type="revolute">
-    <origin xyz="0.08 0 0" rpy="0 0 1.0471975512" />
+    <origin xyz="0.08 0 0" rpy="0 0 1.0471975511965972" />
     <parent link="base_link" />
     <child link="crank_3" />
-    <axis xyz="0 -1 0" />
-    <limit lower="-1.2217304764" upper="1.2217304764" effort="1.5" velocity="10.47" />
+    <axis xyz="0 -1.0 0" />
+    <limit lower="-1.2217304763960306" upper="1.2217304763960306" effort="1.5" velocity="10.47" />
   </joint>
   <link name="cross_3">
     <inertial>
@@ -311,7 +311,7 @@
         <sphere radius="0.005" />
       </geometry>
       <material name="cross">
-        <color rgba="0.2 0.2 0.2 1" />
+        <color rgba="0.2 0.2 0.2 1.0" />
       </material>
     </visual>
     <collision name="cross_3_collision">
@@ -322,11 +322,11 @@
     </collision>
   </link>
   <joint name="ujoint_3_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.362957147163 -0.207624102471 -1.64892372439" />
+    <origin xyz="0.04 0 0" rpy="0.3629571471627603 -0.20762410247112237 -1.64892372439103" />
     <parent link="crank_3" />
     <child link="cross_3" />
-    <axis xyz="1 0 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="1.0 0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_3">
     <inertial>
@@ -340,7 +340,7 @@
         <cylinder radius="0.003" length="0.09" />
       </geometry>
       <material name="rod">
-        <color rgba="0.75 0.75 0.78 1" />
+        <color rgba="0.75 0.75 0.78 1.0" />
       </material>
     </visual>
     <collision name="rod_3_collision">
@@ -354,8 +354,8 @@
     <origin xyz="0 0 0" rpy="0 0 0" />
     <parent link="cross_3" />
     <child link="rod_3" />
-    <axis xyz="0 1 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="0 1.0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_3_tip" />
   <joint name="rod_3_tip_fixed" type="fixed">
@@ -370,7 +370,7 @@
         <box size="0.04 0.02 0.038" />
       </geometry>
       <material name="servo">
-        <color rgba="0.1 0.12 0.45 1" />
+        <color rgba="0.1 0.12 0.45 1.0" />
       </material>
     </visual>
     <collision name="servo_4_body_collision">
@@ -381,7 +381,7 @@
     </collision>
   </link>
   <joint name="servo_4_mount" type="fixed">
-    <origin xyz="0.04 -0.0692820323028 0" rpy="0 0 -2.09439510239" />
+    <origin xyz="0.04000000000000001 -0.06928203230275509 0" rpy="0 0 -2.0943951023931957" />
     <parent link="base_link" />
     <child link="servo_4_body" />
   </joint>
@@ -392,27 +392,27 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1.07e-06" iyz="0" izz="1.07e-06" />
     </inertial>
     <visual name="crank_4_visual">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
       <material name="crank">
-        <color rgba="0.95 0.55 0.05 1" />
+        <color rgba="0.95 0.55 0.05 1.0" />
       </material>
     </visual>
     <collision name="crank_4_collision">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
     </collision>
   </link>
   <joint name="servo_4" type="revolute">
-    <origin xyz="0.04 -0.0692820323028 0" rpy="0 0 -2.09439510239" />
+    <origin xyz="0.04000000000000001 -0.06928203230275509 0" rpy="0 0 -2.0943951023931957" />
     <parent link="base_link" />
     <child link="crank_4" />
-    <axis xyz="0 -1 0" />
-    <limit lower="-1.2217304764" upper="1.2217304764" effort="1.5" velocity="10.47" />
+    <axis xyz="0 -1.0 0" />
+    <limit lower="-1.2217304763960306" upper="1.2217304763960306" effort="1.5" velocity="10.47" />
   </joint>
   <link name="cross_4">
     <inertial>
@@ -426,7 +426,7 @@
         <sphere radius="0.005" />
       </geometry>
       <material name="cross">
-        <color rgba="0.2 0.2 0.2 1" />
+        <color rgba="0.2 0.2 0.2 1.0" />
       </material>
     </visual>
     <collision name="cross_4_collision">
@@ -437,11 +437,11 @@
     </collision>
   </link>
   <joint name="ujoint_4_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.362957147163 0.207624102471 -1.4926689292" />
+    <origin xyz="0.04 0 0" rpy="0.36295714716275984 0.20762410247112273 -1.4926689291987634" />
     <parent link="crank_4" />
     <child link="cross_4" />
-    <axis xyz="1 0 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="1.0 0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_4">
     <inertial>
@@ -455,7 +455,7 @@
         <cylinder radius="0.003" length="0.09" />
       </geometry>
       <material name="rod">
-        <color rgba="0.75 0.75 0.78 1" />
+        <color rgba="0.75 0.75 0.78 1.0" />
       </material>
     </visual>
     <collision name="rod_4_collision">
@@ -469,8 +469,8 @@
     <origin xyz="0 0 0" rpy="0 0 0" />
     <parent link="cross_4" />
     <child link="rod_4" />
-    <axis xyz="0 1 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="0 1.0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_4_tip" />
   <joint name="rod_4_tip_fixed" type="fixed">
@@ -485,7 +485,7 @@
         <box size="0.04 0.02 0.038" />
       </geometry>
       <material name="servo">
-        <color rgba="0.1 0.12 0.45 1" />
+        <color rgba="0.1 0.12 0.45 1.0" />
       </material>
     </visual>
     <collision name="servo_5_body_collision">
@@ -496,7 +496,7 @@
     </collision>
   </link>
   <joint name="servo_5_mount" type="fixed">
-    <origin xyz="-0.04 -0.0692820323028 0" rpy="0 0 -1.0471975512" />
+    <origin xyz="-0.040000000000000036 -0.06928203230275508 0" rpy="0 0 -1.0471975511965976" />
     <parent link="base_link" />
     <child link="servo_5_body" />
   </joint>
@@ -507,27 +507,27 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1.07e-06" iyz="0" izz="1.07e-06" />
     </inertial>
     <visual name="crank_5_visual">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
       <material name="crank">
-        <color rgba="0.95 0.55 0.05 1" />
+        <color rgba="0.95 0.55 0.05 1.0" />
       </material>
     </visual>
     <collision name="crank_5_collision">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
     </collision>
   </link>
   <joint name="servo_5" type="revolute">
-    <origin xyz="-0.04 -0.0692820323028 0" rpy="0 0 -1.0471975512" />
+    <origin xyz="-0.040000000000000036 -0.06928203230275508 0" rpy="0 0 -1.0471975511965976" />
     <parent link="base_link" />
     <child link="crank_5" />
-    <axis xyz="0 -1 0" />
-    <limit lower="-1.2217304764" upper="1.2217304764" effort="1.5" velocity="10.47" />
+    <axis xyz="0 -1.0 0" />
+    <limit lower="-1.2217304763960306" upper="1.2217304763960306" effort="1.5" velocity="10.47" />
   </joint>
   <link name="cross_5">
     <inertial>
@@ -541,7 +541,7 @@
         <sphere radius="0.005" />
       </geometry>
       <material name="cross">
-        <color rgba="0.2 0.2 0.2 1" />
+        <color rgba="0.2 0.2 0.2 1.0" />
       </material>
     </visual>
     <collision name="cross_5_collision">
@@ -552,11 +552,11 @@
     </collision>
   </link>
   <joint name="ujoint_5_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.362957147163 -0.207624102471 -1.64892372439" />
+    <origin xyz="0.04 0 0" rpy="0.3629571471627598 -0.20762410247112278 -1.64892372439103" />
     <parent link="crank_5" />
     <child link="cross_5" />
-    <axis xyz="1 0 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="1.0 0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_5">
     <inertial>
@@ -570,7 +570,7 @@
         <cylinder radius="0.003" length="0.09" />
       </geometry>
       <material name="rod">
-        <color rgba="0.75 0.75 0.78 1" />
+        <color rgba="0.75 0.75 0.78 1.0" />
       </material>
     </visual>
     <collision name="rod_5_collision">
@@ -584,8 +584,8 @@
     <origin xyz="0 0 0" rpy="0 0 0" />
     <parent link="cross_5" />
     <child link="rod_5" />
-    <axis xyz="0 1 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="0 1.0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_5_tip" />
   <joint name="rod_5_tip_fixed" type="fixed">
@@ -600,7 +600,7 @@
         <box size="0.04 0.02 0.038" />
       </geometry>
       <material name="servo">
-        <color rgba="0.1 0.12 0.45 1" />
+        <color rgba="0.1 0.12 0.45 1.0" />
       </material>
     </visual>
     <collision name="servo_6_body_collision">
@@ -611,7 +611,7 @@
     </collision>
   </link>
   <joint name="servo_6_mount" type="fixed">
-    <origin xyz="-0.08 0 0" rpy="0 0 2.09439510239" />
+    <origin xyz="-0.08 0 0" rpy="0 0 2.0943951023931957" />
     <parent link="base_link" />
     <child link="servo_6_body" />
   </joint>
@@ -622,27 +622,27 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1.07e-06" iyz="0" izz="1.07e-06" />
     </inertial>
     <visual name="crank_6_visual">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
       <material name="crank">
-        <color rgba="0.95 0.55 0.05 1" />
+        <color rgba="0.95 0.55 0.05 1.0" />
       </material>
     </visual>
     <collision name="crank_6_collision">
-      <origin xyz="0.02 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.02 0 0" rpy="0 1.5707963267948966 0" />
       <geometry>
         <cylinder radius="0.004" length="0.04" />
       </geometry>
     </collision>
   </link>
   <joint name="servo_6" type="revolute">
-    <origin xyz="-0.08 0 0" rpy="0 0 2.09439510239" />
+    <origin xyz="-0.08 0 0" rpy="0 0 2.0943951023931957" />
     <parent link="base_link" />
     <child link="crank_6" />
-    <axis xyz="0 -1 0" />
-    <limit lower="-1.2217304764" upper="1.2217304764" effort="1.5" velocity="10.47" />
+    <axis xyz="0 -1.0 0" />
+    <limit lower="-1.2217304763960306" upper="1.2217304763960306" effort="1.5" velocity="10.47" />
   </joint>
   <link name="cross_6">
     <inertial>
@@ -656,7 +656,7 @@
         <sphere radius="0.005" />
       </geometry>
       <material name="cross">
-        <color rgba="0.2 0.2 0.2 1" />
+        <color rgba="0.2 0.2 0.2 1.0" />
       </material>
     </visual>
     <collision name="cross_6_collision">
@@ -667,11 +667,11 @@
     </collision>
   </link>
   <joint name="ujoint_6_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.362957147163 0.207624102471 -1.4926689292" />
+    <origin xyz="0.04 0 0" rpy="0.3629571471627601 0.2076241024711225 -1.4926689291987634" />
     <parent link="crank_6" />
     <child link="cross_6" />
-    <axis xyz="1 0 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="1.0 0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_6">
     <inertial>
@@ -685,7 +685,7 @@
         <cylinder radius="0.003" length="0.09" />
       </geometry>
       <material name="rod">
-        <color rgba="0.75 0.75 0.78 1" />
+        <color rgba="0.75 0.75 0.78 1.0" />
       </material>
     </visual>
     <collision name="rod_6_collision">
@@ -699,8 +699,8 @@
     <origin xyz="0 0 0" rpy="0 0 0" />
     <parent link="cross_6" />
     <child link="rod_6" />
-    <axis xyz="0 1 0" />
-    <limit lower="-0.785398163397" upper="0.785398163397" effort="0" velocity="100" />
+    <axis xyz="0 1.0 0" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" effort="0.0" velocity="100.0" />
   </joint>
   <link name="rod_6_tip" />
   <joint name="rod_6_tip_fixed" type="fixed">
@@ -720,7 +720,7 @@
         <box size="0.21 0.25 0.006" />
       </geometry>
       <material name="plate">
-        <color rgba="0.15 0.65 0.3 1" />
+        <color rgba="0.15 0.65 0.3 1.0" />
       </material>
     </visual>
     <collision name="plate_collision">
@@ -737,37 +737,37 @@
   </joint>
   <link name="plate_anchor_1" />
   <joint name="plate_anchor_1_fixed" type="fixed">
-    <origin xyz="-0.0494974746831 0.0494974746831 0" rpy="0 0 0" />
+    <origin xyz="-0.049497474683058325 0.04949747468305833 0" rpy="0 0 0" />
     <parent link="plate" />
     <child link="plate_anchor_1" />
   </joint>
   <link name="plate_anchor_2" />
   <joint name="plate_anchor_2_fixed" type="fixed">
-    <origin xyz="0.0494974746831 0.0494974746831 0" rpy="0 0 0" />
+    <origin xyz="0.04949747468305833 0.049497474683058325 0" rpy="0 0 0" />
     <parent link="plate" />
     <child link="plate_anchor_2" />
   </joint>
   <link name="plate_anchor_3" />
   <joint name="plate_anchor_3_fixed" type="fixed">
-    <origin xyz="0.0676148078402 0.0181173331572 0" rpy="0 0 0" />
+    <origin xyz="0.06761480784023478 0.018117333157176452 0" rpy="0 0 0" />
     <parent link="plate" />
     <child link="plate_anchor_3" />
   </joint>
   <link name="plate_anchor_4" />
   <joint name="plate_anchor_4_fixed" type="fixed">
-    <origin xyz="0.0181173331572 -0.0676148078402 0" rpy="0 0 0" />
+    <origin xyz="0.018117333157176424 -0.0676148078402348 0" rpy="0 0 0" />
     <parent link="plate" />
     <child link="plate_anchor_4" />
   </joint>
   <link name="plate_anchor_5" />
   <joint name="plate_anchor_5_fixed" type="fixed">
-    <origin xyz="-0.0181173331572 -0.0676148078402 0" rpy="0 0 0" />
+    <origin xyz="-0.018117333157176445 -0.06761480784023478 0" rpy="0 0 0" />
     <parent link="plate" />
     <child link="plate_anchor_5" />
   </joint>
   <link name="plate_anchor_6" />
   <joint name="plate_anchor_6_fixed" type="fixed">
-    <origin xyz="-0.0676148078402 0.0181173331572 0" rpy="0 0 0" />
+    <origin xyz="-0.06761480784023478 0.018117333157176473 0" rpy="0 0 0" />
     <parent link="plate" />
     <child link="plate_anchor_6" />
   </joint>
@@ -781,7 +781,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.263" />
-      <inertia ixx="4.208e-05" ixy="0" ixz="0" iyy="4.208e-05" iyz="0" izz="4.208e-05" />
+      <inertia ixx="4.208000000000001e-05" ixy="0" ixz="0" iyy="4.208000000000001e-05" iyz="0" izz="4.208000000000001e-05" />
     </inertial>
     <visual name="ball_visual">
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -789,7 +789,7 @@
         <sphere radius="0.02" />
       </geometry>
       <material name="ball">
-        <color rgba="0.85 0.1 0.1 1" />
+        <color rgba="0.85 0.1 0.1 1.0" />
       </material>
     </visual>
     <collision name="ball_collision">

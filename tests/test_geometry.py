@@ -1,0 +1,84 @@
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from stewart_model import geometry as geo
+from stewart_model.exceptions import InputError
+
+angles = st.floats(-1.4, 1.4)
+
+
+@given(a=angles, b=angles, g=angles)
+def test_rotation_matches_pinocchio_rpy_and_round_trips(a, b, g):
+    rot = geo.rotation_matrix(a, b, g)
+    assert np.allclose(rot, pin.rpy.rpyToMatrix(a, b, g), atol=1e-14)
+    assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-14)
+    assert np.allclose(geo.angles_from_rotation(rot), [a, b, g], atol=1e-10)
+
+
+def test_rotation_is_eq3_entry_by_entry():
+    a, b, g = 0.1, -0.2, 0.3
+    ca, sa, cb, sb, cg, sg = (np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g),
+                              np.sin(g))
+    eq3 = np.array([[cg * cb, cg * sb * sa - sg * ca, cg * sb * ca + sg * sa],
+                    [sg * cb, sg * sb * sa + cg * ca, sg * sb * ca - cg * sa],
+                    [-sb, cb * sa, cb * ca]])
+    assert np.allclose(geo.rotation_matrix(a, b, g), eq3, atol=1e-15)
+
+
+def test_points_lie_on_their_circles(params):
+    assert np.allclose(np.linalg.norm(geo.base_points(params), axis=1), params.base_radius)
+    assert np.allclose(np.linalg.norm(geo.plate_points(params), axis=1),
+                       params.plate_joint_radius)
+
+
+@given(q=st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6))
+def test_arm_tips_move_on_circles_normal_to_the_axes(params, q):
+    tips = geo.arm_tips(params, np.array(q))
+    arm = tips - geo.base_points(params)
+    assert np.allclose(np.linalg.norm(arm, axis=1), params.arm_length)
+    assert np.allclose(np.sum(arm * geo.servo_axes(params), axis=1), 0, atol=1e-15)
+    # Positive q lifts the tip.
+    assert np.allclose(arm[:, 2], params.arm_length * np.sin(q))
+
+
+def test_arms_point_away_from_their_pair_partner(params):
+    b = geo.base_points(params)
+    u = geo.arm_directions(params)
+    for i, j in ((0, 1), (2, 3), (4, 5)):
+        assert u[i] @ (b[j] - b[i]) < 0
+        assert u[j] @ (b[i] - b[j]) < 0
+
+
+def test_home_pose_closes_every_rod(params):
+    home = geo.home_pose(params)
+    rods = geo.plate_points_in_base(params, home[None])[0] - geo.arm_tips(params, np.zeros(6))
+    assert np.allclose(np.linalg.norm(rods, axis=1), params.rod_length, atol=1e-12)
+
+
+def test_layout_has_120_degree_symmetry(params):
+    rot = geo.rotation_matrix(0, 0, 2 * np.pi / 3)
+    b = geo.base_points(params)
+    p = geo.plate_points(params)
+    u = geo.arm_directions(params)
+    # Leg i rotated by +120 deg is leg (i + 4) mod 6.
+    perm = (np.arange(6) + 4) % 6
+    assert np.allclose((rot @ b.T).T, b[perm], atol=1e-15)
+    assert np.allclose((rot @ p.T).T, p[perm], atol=1e-15)
+    assert np.allclose((rot @ u.T).T, u[perm], atol=1e-15)
+
+
+@pytest.mark.parametrize("bad", [[0, 0, 0.1, 0, 0], [0, 0, 0.1, np.nan, 0, 0],
+                                 [0, 0, 0.1, 0, 1.6, 0], "abc"])
+def test_bad_poses_raise_input_error(bad):
+    with pytest.raises((InputError, ValueError)):
+        geo.check_poses(bad)
+
+
+def test_bad_servo_angles_raise_input_error():
+    with pytest.raises(InputError, match="servo 2"):
+        geo.check_servo_angles([0, np.inf, 0, 0, 0, 0])
+    with pytest.raises(InputError, match="6 entries"):
+        geo.check_servo_angles([0, 0, 0])
