@@ -42,10 +42,11 @@ class SolverSettings:
 
         damping: initial Levenberg-Marquardt damping when a Newton step is rejected.
         check_limits: IK reports poses beyond servo and passive-joint limits as not found.
-        mode_check_distance: the assembly-mode check at the end is done when the unknowns
-            moved more than this from the start [rad or m], or when the start was close
-            to singular; a smaller move cannot cross a singularity of a well-conditioned
-            start. 0 checks every solve.
+        mode_check_distance: forward kinematics checks its assembly mode at the end when
+            the unknowns moved more than this from the start [rad or m], or when the start
+            was close to singular; a smaller move cannot cross a singularity of a
+            well-conditioned start (0 checks every solve). Inverse kinematics checks every
+            leg's working mode on every solve (six 3x3 determinants, cheap).
     """
 
     tolerance: float = 1e-11
@@ -277,7 +278,9 @@ class Kinematics:
             return q, err, iterations, f"no convergence in {iterations} iterations"
         moved = np.max(np.abs(pin.difference(model, q0, q)[unknowns_v])) if signs0 is not None \
             else 0.0
-        if signs0 is not None and (moved > s.mode_check_distance or self._near_singular):
+        is_ik = unknowns_v[0] == self.stewart.index.servo_v[0]
+        if signs0 is not None and (is_ik or moved > s.mode_check_distance
+                                   or self._near_singular):
             self._evaluate(q)
             jac = self._jacobian_rows()[:, unknowns_v]
             lu, piv, _ = lapack.dgetrf(jac)
@@ -356,7 +359,7 @@ class Kinematics:
                           f"circle by {reach[worst] * 1e3:.3f} mm "
                           f"(plate joint at {np.round(short, 4).tolist()} m); " + reason)
         elif self.settings.check_limits:
-            leg, reason = self._limit_violation(q)
+            leg, reason = self.limit_violation(q)
         servo = q[self.stewart.index.servo_q].copy()
         return IKResult(found=not reason, servo_angles=servo, q=q, residual=err, iterations=it,
                         reason=reason, leg=leg, solve_time=time.perf_counter() - t0,
@@ -399,7 +402,15 @@ class Kinematics:
         return {"servo": q[idx.servo_q].copy(), "universal": q[idx.ujoint_q].reshape(6, 2),
                 "spherical": np.arccos(cosang)}
 
-    def _limit_violation(self, q: np.ndarray) -> tuple[int | None, str]:
+    def limit_violation(self, q: np.ndarray) -> tuple[int | None, str]:
+        """The first joint limit that configuration ``q`` (nq,) violates.
+
+        Checks servo limits, universal-joint bends and spherical-joint cones in that order.
+
+        Returns:
+            ``(leg, reason)``: the thesis number of the leg and a sentence with the angle
+            and the limit, or ``(None, "")`` when every joint is within its limits.
+        """
         p = self.stewart.params
         usage = self.joint_usage(q)
         low, high = self._servo_limits

@@ -143,7 +143,10 @@ class PlatformParams:
         rod: mass properties of one rod.
         cross: mass properties of one universal-joint cross (the small link between the
             two revolute joints of the universal joint).
-        base_thickness: thickness of the base plate drawn under the servos [m].
+        base_thickness: thickness of the base plate under the servos [m].
+        base_axis_height: height of the servo axes (the base frame's xy plane) above the
+            base plate's top [m]; the servos stand on brackets of that height, and the
+            arms must clear the plate when they swing down.
         universal_joint_max_angle: largest bend of each universal-joint axis away from its
             home angle [rad].
         spherical_joint_max_angle: largest cone angle between the rod and the plate
@@ -171,6 +174,7 @@ class PlatformParams:
     rod: LinkParams
     cross: LinkParams
     base_thickness: float
+    base_axis_height: float
     universal_joint_max_angle: float
     spherical_joint_max_angle: float
     source: str = field(default="<memory>", compare=False)
@@ -253,6 +257,8 @@ def _validate(p: PlatformParams) -> None:
     object.__setattr__(p, "cross", p.cross.validated("links.cross"))
     object.__setattr__(p, "base_thickness", _check_range(
         "base.thickness", p.base_thickness, 0.0, 0.1, unit="m"))
+    object.__setattr__(p, "base_axis_height", _check_range(
+        "base.axis_height", p.base_axis_height, p.servo.body_size[2] / 2, 0.3, unit="m"))
     object.__setattr__(p, "universal_joint_max_angle", _check_range(
         "limits.universal_joint_max_angle", p.universal_joint_max_angle, 0.0, math.pi / 2,
         unit="rad"))
@@ -358,6 +364,7 @@ def params_from_dict(table: dict[str, Any], source: str = "<memory>") -> Platfor
         rod=_link(table, "rod"),
         cross=_link(table, "cross"),
         base_thickness=_get(table, "base", "thickness"),
+        base_axis_height=_get(table, "base", "axis_height"),
         universal_joint_max_angle=_deg(_get(table, "limits", "universal_joint_max_angle_deg"),
                                        "limits.universal_joint_max_angle_deg"),
         spherical_joint_max_angle=_deg(_get(table, "limits", "spherical_joint_max_angle_deg"),
@@ -423,7 +430,7 @@ def params_to_dict(p: PlatformParams) -> dict[str, Any]:
         },
         "ball": {"radius": p.ball_radius, "mass": p.ball_mass},
         "links": {"crank": link(p.crank), "rod": link(p.rod), "cross": link(p.cross)},
-        "base": {"thickness": p.base_thickness},
+        "base": {"thickness": p.base_thickness, "axis_height": p.base_axis_height},
         "limits": {
             "universal_joint_max_angle_deg": deg(p.universal_joint_max_angle),
             "spherical_joint_max_angle_deg": deg(p.spherical_joint_max_angle),

@@ -166,16 +166,19 @@ def generate_urdf(p: PlatformParams) -> str:
 
     base = ET.SubElement(robot, "link", {"name": "base_link"})
     base_radius = p.base_radius + body[0] / 2
-    _shape(base, "base", np.array([0, 0, -body[2] / 2 - p.base_thickness / 2]), None,
+    _shape(base, "base", np.array([0, 0, -p.base_axis_height - p.base_thickness / 2]), None,
            "cylinder", radius=_num(base_radius), length=_num(p.base_thickness))
+    # Servo body and its bracket: from the base plate up to the top of the servo case.
+    block = np.array([body[0], body[1], p.base_axis_height + body[2] / 2])
+    block_centre = np.array([0.0, 0.0, (body[2] / 2 - p.base_axis_height) / 2])
 
     for i in range(6):
         n = i + 1
         # Servo body: fixed to the base, drawn as a box below the axis.
         servo = ET.SubElement(robot, "link", {"name": f"servo_{n}_body"})
-        _shape(servo, "servo", np.zeros(3), None, "box", size=_fmt(body))
+        _shape(servo, "servo", block_centre, None, "box", size=_fmt(block))
         _joint(robot, f"servo_{n}_mount", "fixed", "base_link", f"servo_{n}_body",
-               base_points[i] - np.array([0, 0, 0.0]), r_servo[i])
+               base_points[i], r_servo[i])
 
         crank = ET.SubElement(robot, "link", {"name": f"crank_{n}"})
         _inertial(crank, p.crank.mass, p.crank.inertia, np.array([p.arm_length / 2, 0, 0]))

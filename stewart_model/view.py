@@ -9,14 +9,15 @@ all inside); without it a meshcat server is started and its URL printed.
 
 The functions are public for other code (the validation report):
 :func:`configuration_with_ball`, :func:`sweep_configurations`, :func:`create_visualizer`,
-:func:`set_camera`, :func:`scene_html` and :func:`write_html`.
+:func:`scene_offset`, :func:`set_camera`, :func:`scene_html` and :func:`write_html`.
 
 Notes on the stack (Pinocchio 4.1, meshcat 0.3.2):
 
 * Pinocchio's ``MeshcatVisualizer`` camera helpers call ``set_cam_pos``/``set_cam_target``,
   which meshcat 0.3.2 does not have: :func:`set_camera` sets the camera nodes directly.
-  meshcat 0.3.2's orbit controls always look at the world origin (the centre of the
-  servo circle, at the height of the servo axes), so only the camera position is chosen.
+  meshcat 0.3.2's orbit controls always turn about, and look at, the viewer's origin: the
+  scene root ``/meshcat`` is lowered by :func:`scene_offset` so that the origin is the
+  platform's middle, and only the camera position (and field of view) is chosen.
 * ``Visualizer.static_html()`` asks a meshcat server for its scene. For HTML files no
   server is started: :class:`_SceneRecorder` stands in for meshcat's ``ViewerWindow`` and
   keeps the scene tree in memory the way the server does, then packs it with the viewer's
@@ -32,9 +33,12 @@ degrees only at the command line with ``--deg``.
 from __future__ import annotations
 
 import base64
+import itertools
 import math
+import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -54,7 +58,7 @@ SWEEP_AMPLITUDE = 0.2
 SWEEP_FRAMES = 80
 #: Playback rate of the sweep [frames/s] (one revolution in 4 s by default).
 SWEEP_FPS = 20
-#: Direction from the target (world origin) to the camera, in the base frame (unit-less).
+#: Direction from the orbit target (the platform's middle) to the camera, base frame axes.
 CAMERA_DIRECTION = (1.0, 0.4, 0.42)
 #: Camera distance from the origin, in units of the platform's horizontal extent.
 CAMERA_DISTANCE_FACTOR = 3.0
@@ -151,6 +155,18 @@ def sweep_configurations(sm: StewartModel, kin: Kinematics | None = None,
 
 
 # ---------------------------------------------------------------------------- the scene
+def _import_meshcat() -> Any:
+    """Import meshcat, silencing the pyzmq deprecation warning its server module raises."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module="meshcat")
+        warnings.filterwarnings("ignore", message=".*zmq.eventloop.ioloop is deprecated.*")
+        import meshcat
+        import meshcat.animation
+        import meshcat.servers.tree
+
+    return meshcat
+
+
 class _SceneRecorder:
     """In-memory stand-in for meshcat's ``ViewerWindow``: no server, no sockets.
 
@@ -165,6 +181,7 @@ class _SceneRecorder:
     server_proc: Any = None
 
     def __init__(self) -> None:
+        _import_meshcat()
         from meshcat.servers.tree import SceneTree
 
         self._new_tree = SceneTree
@@ -262,7 +279,7 @@ def scene_offset(sm: StewartModel) -> float:
     from . import geometry as geo
 
     p = sm.params
-    bottom = -p.servo.body_size[2] / 2.0 - p.base_thickness
+    bottom = -p.base_axis_height - p.base_thickness
     top = geo.home_pose(p)[2] + p.plate_surface_height + 2.0 * p.ball_radius
     return 0.5 * (bottom + top)
 
@@ -299,7 +316,7 @@ def set_camera(viewer: Any, sm: StewartModel) -> None:
     camera.set_property("fov", CAMERA_FOV)
     # meshcat's grid is 20 m wide with 40 cells: scale it to GRID_CELL cells.
     grid = np.diag([GRID_CELL / 0.5] * 3 + [1.0])
-    grid[2, 3] = -body[2] / 2.0 - p.base_thickness - offset
+    grid[2, 3] = -p.base_axis_height - p.base_thickness - offset
     viewer["/Grid"].set_transform(grid)
     viewer["/Axes"].set_property("visible", False)
     top, bottom = BACKGROUND
@@ -319,6 +336,7 @@ def create_visualizer(sm: StewartModel, viewer: Any = None) -> Any:
         The ``pinocchio.visualize.MeshcatVisualizer``; colours are the URDF materials
         (``GeometryObject.meshColor``).
     """
+    _import_meshcat()
     from pinocchio.visualize import MeshcatVisualizer
 
     viz = MeshcatVisualizer(sm.model, sm.collision_model, sm.visual_model)
@@ -351,8 +369,7 @@ def scene_html(sm: StewartModel, q: np.ndarray | None = None, sweep: bool | list
                frames: int = SWEEP_FRAMES, amplitude: float = SWEEP_AMPLITUDE,
                fps: int = SWEEP_FPS) -> str:
     """The self-contained HTML page of the scene (see :func:`write_html`)."""
-    import meshcat
-
+    meshcat = _import_meshcat()
     viewer = meshcat.Visualizer(window=_SceneRecorder())
     viz = create_visualizer(sm, viewer)
     if sweep is not False and sweep is not None:
@@ -415,9 +432,13 @@ def _configuration(args: argparse.Namespace, sm: StewartModel, kin: Kinematics) 
         if args.deg:
             servos = np.radians(servos)
         fk = kin.forward(servos)
-        if not fk.found:
+        reason = fk.reason
+        if fk.found and kin.settings.check_limits:
+            # The same servo and passive-joint limits as inverse kinematics applies.
+            reason = kin.limit_violation(fk.q)[1]
+        if reason:
             raise UnreachablePoseError(f"servo angles {np.round(servos, 6).tolist()} rad: "
-                                       f"{fk.reason}")
+                                       f"{reason}")
         return configuration_with_ball(sm, fk.q)
     if args.pose is not None:
         pose = _floats(args.pose, 6, "--pose")
@@ -484,15 +505,10 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.flush()
         step = None
         if configurations:
-            frame = iter(range(0))
+            frames = itertools.cycle(configurations)
 
             def step() -> None:
-                nonlocal frame
-                k = next(frame, None)
-                if k is None:
-                    frame = iter(range(len(configurations)))
-                    k = next(frame)
-                viz.display(configurations[k])
+                viz.display(next(frames))
 
         try:
             _hold(hold, step)
@@ -500,7 +516,11 @@ def run(args: argparse.Namespace) -> int:
             print()
     finally:
         proc = getattr(viz.viewer.window, "server_proc", None)
-        if proc is not None:
+        if proc is not None and proc.poll() is None:
             proc.terminate()
-            proc.wait(timeout=5)
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
     return 0

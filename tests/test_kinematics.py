@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -156,7 +158,7 @@ def test_servo_limit_is_reported(stewart, home):
     strict = Kinematics(stewart, SolverSettings())
     pose = home + np.array([0, 0, 0.0, 0.0, 0.0, 0.0])
     tight = stewart.params.with_changes(
-        servo=stewart.params.servo.__class__(-0.05, 0.05, 10.0, stewart.params.servo.body_size))
+        servo=replace(stewart.params.servo, angle_min=-0.05, angle_max=0.05))
     from stewart_model.model import build_model
     kin_tight = Kinematics(build_model(tight))
     tilted = pose + np.array([0, 0, 0, 0.2, 0, 0])
