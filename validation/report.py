@@ -56,6 +56,11 @@ def _cell(value: Any, fmt: str) -> str:
     return html.escape(str(value))
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, bool)
+
+
 def _json_default(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
@@ -91,7 +96,7 @@ def write_report(folder: str | Path, title: str, sections: list[Section],
         f"<title>{html.escape(title)}</title>",
         "<style>body{font-family:sans-serif;max-width:1400px;margin:2em auto;padding:0 1em}"
         "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
-        "padding:3px 8px;text-align:right}th{background:#eee}td:first-child{text-align:left}"
+        "padding:3px 8px;text-align:right}th{background:#eee}td.text{text-align:left}"
         "img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}caption{text-align:left;"
         "font-style:italic}p{line-height:1.4}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
@@ -111,8 +116,10 @@ def write_report(folder: str | Path, title: str, sections: list[Section],
             parts.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in table.header)
                          + "</tr>")
             for row in table.rows:
-                parts.append("<tr>" + "".join(f"<td>{_cell(c, table.fmt)}</td>" for c in row)
-                             + "</tr>")
+                parts.append("<tr>" + "".join(
+                    f"<td>{_cell(c, table.fmt)}</td>" if _is_number(c)
+                    else f"<td class='text'>{_cell(c, table.fmt)}</td>" for c in row)
+                    + "</tr>")
             parts.append("</table>")
         for label, target in section.links:
             parts.append(f"<p><a href='{html.escape(target)}'>{html.escape(label)}</a></p>")

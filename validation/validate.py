@@ -121,6 +121,46 @@ def _ik_section(result: ik_validation.IKValidationResult, plots: list[Path]) -> 
     )
 
 
+def _workspace_section(ws: dict, plots: list[Path]) -> Section:
+    deg = math.degrees
+    rows = [
+        ["operating box |alpha|, |beta| <= 0.2 rad reachable (grid, edges, corners)",
+         ws["operating_box_reachable"], f"{ws['operating_box_points']} poses"],
+        ["worst condition number in the box", ws["operating_box_worst_condition_number"],
+         f"home {ws['home_condition_number']:.3g}"],
+        ["largest |servo angle| in the box [deg]", ws["operating_box_max_abs_servo_angle_deg"],
+         f"limits {deg(ws['servo_limits_rad'][0]):.0f} / {deg(ws['servo_limits_rad'][1]):.0f}"],
+        ["largest full-circle tilt [deg]", ws["max_full_circle_tilt_deg"],
+         f"bound by the {ws['max_full_circle_tilt_binding']}"],
+        ["largest full-circle tilt, well conditioned [deg]",
+         ws["max_full_circle_tilt_well_conditioned_deg"],
+         f"condition number <= {ws['condition_limit']:g}, no singularity crossed"],
+        ["z range at x = y = 0 [mm]",
+         f"{ws['z_range_m'][0] * 1e3:.1f} .. {ws['z_range_m'][1] * 1e3:.1f}",
+         " / ".join(ws["z_range_binding"])],
+        ["largest full-circle translation at home height [mm]",
+         ws["max_full_circle_translation_m"] * 1e3,
+         f"bound by the {ws['max_full_circle_translation_binding']}"],
+        ["collision pairs checked", ws["collision_pairs_checked"],
+         f"{len(ws['excluded_collision_pairs'])} excluded (listed in summary.json)"],
+    ]
+    by_criterion = [[k, deg(v) if v is not None else float("nan")]
+                    for k, v in ws["full_circle_tilt_by_criterion_rad"].items()]
+    return Section(
+        "Workspace",
+        paragraphs=["Every verdict comes from the Pinocchio model: IK on the loop closures "
+                    "(working mode checked against home per leg), then the servo, "
+                    "universal-joint and spherical-joint limits of the parameter file, then "
+                    "coal collisions between the bodies of different legs, the plate and the "
+                    "base plate. Rays from home give the full-circle figures; 'by criterion' "
+                    "says where each limit alone would end the tilt."],
+        tables=[Table(["figure", "value", "note"], rows, fmt=".4g"),
+                Table(["criterion alone", "full-circle tilt [deg]"], by_criterion, fmt=".3g",
+                      caption="Where each limit alone ends the full-circle tilt")],
+        images=[p.name for p in plots],
+    )
+
+
 def _bench_section(figures: dict) -> Section:
     rows = [[case, f["median_us"], f.get("p99_us", float("nan")),
              f.get("max_us", float("nan")), f.get("median_iterations", float("nan"))]
@@ -188,7 +228,7 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
               position=1) as bar:
         ws_result = workspace.run_workspace_study(params, ws_settings, progress=bar)
     ws_plots = workspace.write_plots(ws_result, folder)
-    sections.append(workspace.report_section(ws_result, ws_plots))
+    sections.append(_workspace_section(ws_result.summary(), ws_plots))
     summary["workspace"] = ws_result.summary()
     timings["workspace_s"] = time.perf_counter() - t0
     stages.update()
