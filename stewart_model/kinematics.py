@@ -448,6 +448,25 @@ class Kinematics:
         rot = pin.Quaternion(*np.roll(q[idx.plate_q][3:], 1)).toRotationMatrix()
         return np.vstack([rot @ twist_local[:3], rot @ twist_local[3:]])
 
+    def servo_torques(self, q: np.ndarray, wrench_on_plate: np.ndarray) -> np.ndarray:
+        """Servo torques that balance a wrench applied to the plate (massless legs).
+
+        By virtual work, ``tau = J^T w`` with ``J`` from :meth:`platform_jacobian`.
+
+        Args:
+            q: an assembled configuration (nq,).
+            wrench_on_plate: ``[f; m]`` (6,): force [N] and moment [N m] about the plate
+                frame's origin, both in the base frame, that the servos must hold.
+
+        Returns:
+            Torques [N m] (6,) the servos must exert (positive along their axes) so that
+            the plate stays in equilibrium under the wrench.
+        """
+        w = np.asarray(wrench_on_plate, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise InputError(f"wrench_on_plate must be 6 finite numbers; got shape {w.shape}")
+        return -self.platform_jacobian(q).T @ w
+
 
 def condition_number(jacobian: np.ndarray, length_scale: float) -> float:
     """Condition number of a platform Jacobian with translations divided by a length [m].

@@ -183,3 +183,32 @@ def test_leg_reach_is_zero_inside_and_grows_outside(params, home):
     heights = [leg_reach(params, home + np.array([0, 0, dz, 0, 0, 0])).max()
                for dz in (0.05, 0.06, 0.07)]
     assert 0 < heights[0] < heights[1] < heights[2]
+
+
+def test_servo_torques_balance_the_plate_weight_as_pinocchio_statics_says(params, home):
+    """Independent truth: Pinocchio's generalized gravity of the open tree, with the loop
+    constraint forces eliminated through the passive rows, gives the servo torques."""
+    from dataclasses import replace as dc_replace
+
+    from stewart_model.model import build_model
+
+    light = dc_replace(params.crank, mass=1e-12)
+    sm = build_model(params.with_changes(crank=light, rod=dc_replace(params.rod, mass=1e-12),
+                                         cross=dc_replace(params.cross, mass=1e-12)))
+    kin = Kinematics(sm)
+    pose = home + np.array([0.004, -0.002, 0.003, 0.1, -0.15, 0.05])
+    q = kin.inverse(pose).q
+    model, data = sm.model, sm.model.createData()
+    gravity = pin.computeGeneralizedGravity(model, data, q)
+    jac = kin.constraint_jacobian(q)
+    idx = sm.index
+    # Static balance g = S^T tau + J^T lambda: passive and plate rows carry no actuator.
+    passive = idx.fk_unknowns_v
+    lam = np.linalg.solve(jac[:, passive].T, gravity[passive])
+    tau_pinocchio = gravity[idx.servo_v] - jac[:, idx.servo_v].T @ lam
+    # The plate's weight as a wrench about the plate origin, in the base frame.
+    rot = geo.rotation_matrix(*pose[3:])
+    com = rot @ np.array([0, 0, params.plate_surface_height - params.plate_thickness / 2])
+    weight = np.array([0, 0, model.gravity.linear[2] * params.plate_mass])
+    tau = kin.servo_torques(q, np.concatenate([weight, np.cross(com, weight)]))
+    assert np.allclose(tau, tau_pinocchio, atol=1e-8 * np.max(np.abs(tau_pinocchio)) + 1e-12)
