@@ -207,30 +207,51 @@ class Kinematics:
         return r, math.sqrt(float(r @ r))
 
     # ------------------------------------------------------------------ the solver
-    def _solve(self, q0: np.ndarray, unknowns_v: np.ndarray
-               ) -> tuple[np.ndarray, float, int, str]:
+    def _solve(self, q0: np.ndarray, unknowns_v: np.ndarray,
+               reference: np.ndarray | None = None) -> tuple[np.ndarray, float, int, str]:
         """Damped Newton on the loop residuals over ``unknowns_v``.
 
         Newton steps reuse an LU factorisation while the residual contracts by 10x or more
         per step (chord steps); otherwise the Jacobian is refactorised at the current point,
         and a step that still fails is retried with Levenberg-Marquardt damping.
 
+        Args:
+            q0: the starting configuration, with the fixed coordinates at their targets.
+            unknowns_v: the v-indices solved for.
+            reference: the assembled configuration the solve starts from (before the
+                targets were written into ``q0``): its assembly mode is the one the result
+                must have, and its Jacobian serves the first Newton step. If it does not
+                close its loops (residual above 1e-6 m), ``q0`` is the reference.
+
         Returns:
-            ``(q, largest residual, iterations, reason)``, reason "" when converged.
+            ``(q, residual norm, iterations, reason)``, reason "" when converged.
         """
         s = self.settings
         model = self.model
         dv_full = self._ws.dv
         q = q0.copy()
-        r, err = self._evaluate(q)
         signs0 = None
         lu = piv = None
+        self._near_singular = False
+        if reference is not None and self._evaluate(reference)[1] <= 1e-6:
+            jac = self._jacobian_rows()[:, unknowns_v]
+            lu, piv, info = lapack.dgetrf(jac)
+            signs0 = self._mode_signs(jac, lu, piv, unknowns_v)
+            pivots = np.abs(np.diag(lu))
+            self._near_singular = bool(pivots.min() < 1e-6 * pivots.max())
+            if info != 0:
+                lu = None
+        else:
+            reference = q0
+        r, err = self._evaluate(q, with_jacobians=lu is None)
+        at_q = lu is None  # whether the Pinocchio data (with joint Jacobians) is at q
+        new_factors = lu is not None  # factors not used for a step yet
         iterations = 0
-        at_q = True  # whether the Pinocchio data (with joint Jacobians) is at q
         while err > s.tolerance and iterations < s.max_iterations:
             iterations += 1
-            fresh = lu is None
-            if fresh:
+            fresh = lu is None or new_factors
+            new_factors = False
+            if lu is None:
                 if not at_q:
                     self._evaluate(q)
                 jac = self._jacobian_rows()[:, unknowns_v]
@@ -276,8 +297,8 @@ class Kinematics:
             at_q = False
         if err > s.tolerance:
             return q, err, iterations, f"no convergence in {iterations} iterations"
-        moved = np.max(np.abs(pin.difference(model, q0, q)[unknowns_v])) if signs0 is not None \
-            else 0.0
+        moved = (np.max(np.abs(pin.difference(model, reference, q)[unknowns_v]))
+                 if signs0 is not None else 0.0)
         is_ik = unknowns_v[0] == self.stewart.index.servo_v[0]
         if signs0 is not None and (is_ik or moved > s.mode_check_distance
                                    or self._near_singular):
@@ -328,11 +349,44 @@ class Kinematics:
         """
         t0 = time.perf_counter()
         q_servo = geo.check_servo_angles(servo_angles)[0]
-        q = self._start(q_init)
-        q[self.stewart.index.servo_q] = q_servo
-        q, err, it, reason = self._solve(q, self.stewart.index.fk_unknowns_v)
+        idx = self.stewart.index
+        reference = self._start(q_init)
+        q = reference.copy()
+        q[idx.servo_q] = q_servo
+        q, err, it, reason = self._solve(q, idx.fk_unknowns_v, reference)
+        if reason and q_init is None:
+            q, err, it_path, reason = self._forward_continuation(q_servo)
+            it += it_path
         return FKResult(found=not reason, pose=self.stewart.plate_pose(q), q=q, residual=err,
                         iterations=it, reason=reason, solve_time=time.perf_counter() - t0)
+
+    def _forward_continuation(self, q_servo: np.ndarray) -> tuple[np.ndarray, float, int, str]:
+        """Cold FK by path following: servo angles from home to the target in adaptive steps.
+
+        Each step is a warm-started solve checked against the assembled configuration it
+        starts from, so the path stays in the home assembly mode; a failed step is halved.
+        """
+        idx = self.stewart.index
+        q = self.stewart.q_home.copy()
+        start = q[idx.servo_q].copy()
+        span = float(np.max(np.abs(q_servo - start)))
+        t, h, iterations = 0.0, min(1.0, 0.05 / max(span, 1e-12)), 0
+        err, reason = float("inf"), "no continuation step"
+        while t < 1.0:
+            t_next = min(1.0, t + h)
+            trial = q.copy()
+            trial[idx.servo_q] = start + (q_servo - start) * t_next
+            q_new, err, it, reason = self._solve(trial, idx.fk_unknowns_v, q)
+            iterations += it
+            if reason:
+                h /= 2.0
+                if h * span < 1e-4:
+                    return q_new, err, iterations, (
+                        f"no assembly in the home mode along the path from home ({reason} at "
+                        f"{100 * t_next:.0f}% of the way)")
+                continue
+            q, t, h = q_new, t_next, min(1.0, 1.5 * h)
+        return q, err, iterations, ""
 
     def inverse(self, pose: np.ndarray | list, q_init: np.ndarray | None = None) -> IKResult:
         """Six servo angles for a plate pose.
@@ -344,9 +398,10 @@ class Kinematics:
         """
         t0 = time.perf_counter()
         pose_arr = geo.check_poses(pose)[0]
-        q = self._start(q_init)
+        reference = self._start(q_init)
+        q = reference.copy()
         self.stewart.set_plate_pose(q, pose_arr)
-        q, err, it, reason = self._solve(q, self.stewart.index.ik_unknowns_v)
+        q, err, it, reason = self._solve(q, self.stewart.index.ik_unknowns_v, reference)
         leg = None
         closed = not reason
         if reason:

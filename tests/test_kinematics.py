@@ -18,7 +18,10 @@ shift = st.floats(-0.008, 0.008)
 def test_ik_then_fk_returns_the_pose(kin, home, dx, dy, dz, a, b, g):
     pose = home + np.array([dx, dy, dz, a, b, g])
     ik = kin.inverse(pose)
-    assert ik.found, ik.reason
+    # The kinematic round trip; at the box's corners with 8 mm of translation a universal
+    # joint may exceed its 45-degree limit (then found is False but the loops close).
+    assert ik.loops_closed, ik.reason
+    assert ik.found or "universal joint" in ik.reason or "spherical joint" in ik.reason
     assert ik.residual <= 1e-10
     fk = kin.forward(ik.servo_angles)
     assert fk.found, fk.reason
@@ -212,3 +215,32 @@ def test_servo_torques_balance_the_plate_weight_as_pinocchio_statics_says(params
     weight = np.array([0, 0, model.gravity.linear[2] * params.plate_mass])
     tau = kin.servo_torques(q, np.concatenate([weight, np.cross(com, weight)]))
     assert np.allclose(tau, tau_pinocchio, atol=1e-8 * np.max(np.abs(tau_pinocchio)) + 1e-12)
+
+
+def test_cold_fk_at_the_box_corners_never_answers_from_another_mode(stewart, params, home):
+    """At the extreme corners (tilt 0.16-0.2 rad on both axes, yaw, 6-8 mm on every axis),
+    cold FK either returns the generating pose or refuses; it refuses only where that pose
+    lies beyond a singularity from home (the FK Jacobian's determinant has the other sign)."""
+    kin = Kinematics(stewart, SolverSettings(check_limits=False))
+    idx = stewart.index
+
+    def fk_sign(q):
+        return np.sign(np.linalg.det(kin.constraint_jacobian(q)[:, idx.fk_unknowns_v]))
+
+    home_sign = fk_sign(stewart.q_home)
+    rng = np.random.default_rng(11)
+    outcomes = {"found": 0, "refused": 0}
+    for _ in range(60):
+        offset = rng.choice([-1, 1], 6) * np.r_[0.008, 0.008, 0.008, 0.2, 0.2, 0.1]
+        pose = home + offset * rng.uniform(0.8, 1.0, 6)
+        ik = kin.inverse(pose)
+        if not ik.loops_closed:
+            continue
+        fk = kin.forward(ik.servo_angles)
+        if fk.found:
+            assert np.max(np.abs(fk.pose - pose)) < 1e-7  # ill-conditioned corners: 1e-7
+            outcomes["found"] += 1
+        else:
+            assert fk_sign(ik.q) != home_sign, fk.reason
+            outcomes["refused"] += 1
+    assert outcomes["found"] > 40
