@@ -149,7 +149,8 @@ class Kinematics:
         self._ik_block_rows = (3 * legs[:, None, None] + np.arange(3)[None, :, None])
         self._ik_block_cols = np.stack([legs, 6 + 2 * legs, 7 + 2 * legs], 1)[:, None, :]
         self._arange = np.arange(18)
-        self._near_singular = False  # LAPACK pivots, 0-based in scipy
+        self._near_singular = False
+        self._rod_joints = [self.model.getJointId(f"ujoint_{i}_b") for i in range(1, 7)]
         self._pairs = list(zip(stewart.constraint_models, cds, strict=True))
         p = stewart.params
         self._servo_limits = (p.servo.angle_min, p.servo.angle_max)
@@ -431,15 +432,16 @@ class Kinematics:
 
     # ------------------------------------------------------------------ limits
     def _rod_directions(self, q: np.ndarray) -> np.ndarray:
-        ws = self._ws
-        pin.forwardKinematics(self.model, ws.data, q)
-        pin.updateFramePlacements(self.model, ws.data)
-        ids = self.stewart.frame_ids
+        """Unit rod directions (arm tip to plate joint) in the base frame, (6, 3).
+
+        The rod runs along the z axis of its joint frame (the universal joint's second
+        axis, see the URDF), so this is the third column of each rod joint's rotation.
+        """
+        data = self._ws.data
+        pin.forwardKinematics(self.model, data, q)
         out = np.empty((6, 3))
-        for k in range(6):
-            tip = ws.data.oMf[ids[f"rod_{k + 1}_tip"]].translation
-            root = ws.data.oMf[ids[f"rod_{k + 1}"]].translation
-            out[k] = (tip - root) / np.linalg.norm(tip - root)
+        for k, jid in enumerate(self._rod_joints):
+            out[k] = data.oMi[jid].rotation[:, 2]
         return out
 
     def joint_usage(self, q: np.ndarray) -> dict[str, np.ndarray]:

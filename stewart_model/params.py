@@ -111,6 +111,53 @@ class ServoParams:
 
 
 @dataclass(frozen=True)
+class ServoDynamicsParams:
+    """The servo model: command -> crank angle (see :mod:`stewart_model.servo`).
+
+    A command is delayed, quantised and rate-limited into a reference; the crank follows
+    the reference through the servo's internal position loop, modelled as a PD torque on
+    the crank with the motor's reflected inertia (armature), a deadband on the error and
+    a torque limit. Its nominal response is a second-order lag.
+
+    Attributes:
+        transport_delay: from a command's arrival to the servo acting on it [s].
+        quantisation: command resolution [rad] (1 us of PWM is about 0.0016 rad).
+        deadband: position error the servo's loop ignores [rad].
+        natural_frequency: nominal natural frequency of the position loop [rad/s].
+        damping_ratio: nominal damping ratio of the position loop [-].
+        armature: motor and gearbox inertia reflected to the crank [kg m^2].
+        torque_limit: stall torque [N m].
+    """
+
+    transport_delay: float
+    quantisation: float
+    deadband: float
+    natural_frequency: float
+    damping_ratio: float
+    armature: float
+    torque_limit: float
+
+    def validated(self) -> ServoDynamicsParams:
+        return ServoDynamicsParams(
+            transport_delay=_check_range("servo_model.transport_delay", self.transport_delay,
+                                         0.0, 0.1, open_low=False, unit="s"),
+            quantisation=_check_range("servo_model.quantisation", self.quantisation, 0.0,
+                                      0.1, open_low=False, unit="rad"),
+            deadband=_check_range("servo_model.deadband", self.deadband, 0.0, 0.1,
+                                  open_low=False, unit="rad"),
+            natural_frequency=_check_range("servo_model.natural_frequency",
+                                           self.natural_frequency, 1.0, 2000.0,
+                                           unit="rad/s"),
+            damping_ratio=_check_range("servo_model.damping_ratio", self.damping_ratio, 0.0,
+                                       5.0, unit=""),
+            armature=_check_range("servo_model.armature", self.armature, 0.0, 1.0,
+                                  unit="kg m^2"),
+            torque_limit=_check_range("servo_model.torque_limit", self.torque_limit, 0.0,
+                                      100.0, unit="N m"),
+        )
+
+
+@dataclass(frozen=True)
 class PlatformParams:
     """A validated rotary 6-6 Stewart platform with its plate and ball.
 
@@ -151,6 +198,7 @@ class PlatformParams:
             home angle [rad].
         spherical_joint_max_angle: largest cone angle between the rod and the plate
             normal's home direction at the rod-to-plate joint [rad].
+        servo_model: the servo's dynamic model (delay, quantisation, deadband, lag).
     """
 
     name: str
@@ -177,6 +225,7 @@ class PlatformParams:
     base_axis_height: float
     universal_joint_max_angle: float
     spherical_joint_max_angle: float
+    servo_model: ServoDynamicsParams
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self) -> None:
@@ -265,6 +314,7 @@ def _validate(p: PlatformParams) -> None:
     object.__setattr__(p, "spherical_joint_max_angle", _check_range(
         "limits.spherical_joint_max_angle", p.spherical_joint_max_angle, 0.0, math.pi / 2,
         unit="rad"))
+    object.__setattr__(p, "servo_model", p.servo_model.validated())
     _check_assembly(p)
 
 
@@ -326,7 +376,7 @@ def _link(table: dict[str, Any], name: str) -> LinkParams:
 def params_from_dict(table: dict[str, Any], source: str = "<memory>") -> PlatformParams:
     """Build :class:`PlatformParams` from a parsed parameter file (degrees under ``_deg``)."""
     for section in ("meta", "layout", "geometry", "servo", "plate", "ball", "links", "base",
-                    "limits"):
+                    "limits", "servo_model"):
         if section not in table or not isinstance(table[section], dict):
             raise ParameterError(section, None, "a [" + section + "] table in the file")
     for link in ("crank", "rod", "cross"):
@@ -369,6 +419,10 @@ def params_from_dict(table: dict[str, Any], source: str = "<memory>") -> Platfor
                                        "limits.universal_joint_max_angle_deg"),
         spherical_joint_max_angle=_deg(_get(table, "limits", "spherical_joint_max_angle_deg"),
                                        "limits.spherical_joint_max_angle_deg"),
+        servo_model=ServoDynamicsParams(**{
+            key: _get(table, "servo_model", key)
+            for key in ("transport_delay", "quantisation", "deadband", "natural_frequency",
+                        "damping_ratio", "armature", "torque_limit")}),
         source=source,
     )
 
@@ -435,6 +489,8 @@ def params_to_dict(p: PlatformParams) -> dict[str, Any]:
             "universal_joint_max_angle_deg": deg(p.universal_joint_max_angle),
             "spherical_joint_max_angle_deg": deg(p.spherical_joint_max_angle),
         },
+        "servo_model": {f.name: getattr(p.servo_model, f.name)
+                        for f in fields(ServoDynamicsParams)},
     }
 
 

@@ -1,0 +1,391 @@
+"""MJCF export of the platform for MuJoCo, readable by Pinocchio's MJCF parser as well.
+
+:func:`generate_mjcf` writes the mechanism of :func:`stewart_model.urdf.generate_urdf` as a
+MuJoCo XML model, from the same parameters and the same frames
+(:func:`~stewart_model.urdf.servo_frames`, :func:`~stewart_model.urdf.universal_joint_frames`,
+:mod:`stewart_model.geometry`), masses, inertias and colours (``urdf.COLORS``). SI units;
+``<compiler angle="radian">``, so every angle in the file is in radians.
+
+Structure (names are the URDF's wherever the concept exists)::
+
+    worldbody
+      body base_link              fixed (no joint): base plate and six servo boxes as geoms
+        body crank_i              hinge servo_i (axis -y of the servo frame, range = servo
+                                  limits), position actuator servo_i
+          body cross_i            hinge ujoint_i_a (x)
+            body rod_i            hinge ujoint_i_b (y); site rod_i_tip at the rod's far end
+        body plate                slide plate_x, plate_y, plate_z + ball plate_rot;
+                                  sites plate_anchor_i (rod-to-plate joint centres) and
+                                  plate_surface
+        body ball                 slide ball_x, ball_y, ball_z + ball ball_rot
+    equality: connect leg_i_closure, site1 = rod_i_tip, site2 = plate_anchor_i  (i = 1..6)
+    actuator: position servo_i on joint servo_i  (i = 1..6)
+    contact: exclude base_link/crank_i, crank_i/rod_i, rod_i/plate (links that touch at a
+             joint; MuJoCo filters no parent-child pair whose parent is welded to the world)
+
+The default configuration (MuJoCo's ``qpos0``, Pinocchio's ``referenceConfigurations
+["qpos0"]``) is the home assembly: arms horizontal, every universal joint at 0, the plate
+level at :func:`stewart_model.geometry.home_pose`, the ball resting on the plate centre.
+
+Why the plate and the ball are not ``<freejoint>`` bodies (the Pinocchio workarounds):
+
+* Pinocchio 4.1's MJCF parser reads only the *first* top-level body of ``<worldbody>``
+  (``get_child("body")``): every other top-level body is silently dropped. Everything must
+  therefore hang below one top-level body, ``base_link``.
+* MuJoCo accepts a free joint only in a top-level body ("free joint can only be used on top
+  level"). A free plate inside ``base_link`` is thus not valid MuJoCo.
+* So the plate and the ball each carry three slide joints (along the base axes) and one ball
+  joint, in that order, in one body: six degrees of freedom, like a free joint, valid for
+  both. The slides have ``ref`` = the home position and the body is placed at home, so the
+  joint values are absolute coordinates in the base frame (which is the world frame): the
+  plate's ``qpos`` is ``[x, y, z, qw, qx, qy, qz]`` exactly as a free joint's would be.
+  Pinocchio merges the four joints of one body into a ``JointModelComposite`` named
+  ``Composite_<first joint>`` (``Composite_plate_x``, ``Composite_ball_x``), whose
+  configuration ``[x, y, z, qx, qy, qz, qw]`` has the layout of our free-flyers
+  (:func:`pinocchio_joint_names` maps the names). Only the velocity differs: the composite's
+  linear velocity is in the base frame, a free-flyer's in the body frame.
+* The loop closures use the ``site1``/``site2`` form of ``<connect>``: Pinocchio places both
+  anchors exactly at the sites. Its ``body1``/``body2``/``anchor`` form computes the second
+  anchor from the configuration it parses the file at, which is only right when that
+  configuration is assembled.
+* ``autolimits="true"`` is explicit (Pinocchio otherwise dereferences a missing ``limited``
+  attribute), and ``inertiafromgeom="false"`` with an ``<inertial>`` in every body keeps
+  both readers from deriving masses from the geoms (the fixed base is massless, as in the
+  URDF). No ``<default>`` classes are used: every attribute is written where it applies.
+
+Pinocchio reads geoms with the default ``contype``/``conaffinity`` as both visual and
+collision geometry. Actuator gains (:data:`SERVO_KP`, :data:`SERVO_KV`), the loops'
+``solref``/``solimp`` (:data:`LOOP_SOLREF`) and the simulation options are for MuJoCo
+users (checked with MuJoCo 4.0: the plate holds still under gravity with the loops closed
+to ~1e-5 m); Pinocchio ignores ``<actuator>``, ``<contact>``, ``<option>`` and the
+constraints' softness. With no servo armature in the parameters the cranks are very light,
+which caps ``kp`` (about 50 N m/rad at this time step) before the explicit actuator spring
+goes unstable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import geometry as geo
+from .params import PlatformParams
+from .urdf import COLORS, SERVO_EFFORT, servo_frames, universal_joint_frames
+
+if TYPE_CHECKING:  # pinocchio is imported only by whoever builds a model
+    from .model import StewartModel
+
+#: Suggested file name of the MJCF of the default platform.
+MJCF_FILENAME = "stewart_platform.xml"
+#: Proportional gain of the servo position actuators [N m / rad].
+SERVO_KP = 20.0
+#: Velocity gain (damping) of the servo position actuators [N m s / rad].
+SERVO_KV = 0.2
+#: Simulation time step written into ``<option>`` [s].
+TIMESTEP = 0.0005
+#: MuJoCo ``solref`` (time constant [s], damping ratio) and ``solimp`` of the six loop
+#: closures. MuJoCo's equality constraints are soft; with its defaults (0.02 s, 0.9-0.95)
+#: the plate's weight sags the loops by millimetres and the mechanism's weakest modes (the
+#: universal joints swinging with a plate yaw or sideways shift) buckle under gravity. A
+#: 1 ms time constant (at least twice :data:`TIMESTEP`, MuJoCo's floor) keeps the loops
+#: closed to ~1e-5 m with the plate held still by the servos.
+LOOP_SOLREF = (0.001, 1.0)
+LOOP_SOLIMP = (0.99, 0.999, 0.001)
+#: Suffixes of the four joints that give the plate and the ball their six degrees of
+#: freedom: three slides along the base x, y, z axes and one ball joint.
+FREE_BODY_JOINT_SUFFIXES = ("x", "y", "z", "rot")
+#: Name of the top-level body that holds the whole model.
+ROOT_BODY = "base_link"
+
+
+def _num(value: float) -> str:
+    """Shortest text that reads back as the same double (``-0.0`` written as ``0``)."""
+    v = float(value)
+    return "0" if v == 0.0 else repr(v)
+
+
+def _fmt(values: np.ndarray | tuple | list) -> str:
+    return " ".join(_num(v) for v in values)
+
+
+def quaternion_wxyz(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``[w, x, y, z]`` (MuJoCo's order, ``w >= 0``) of a rotation matrix.
+
+    Args:
+        rotation: a rotation matrix, shape (3, 3).
+
+    Returns:
+        The quaternion, shape (4,).
+    """
+    r = np.asarray(rotation, dtype=float)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    # Shepperd's method: divide by the largest of the four candidate components.
+    candidates = [trace, r[0, 0], r[1, 1], r[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = np.array([s / 4, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s,
+                      (r[1, 0] - r[0, 1]) / s])
+    elif k == 1:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = np.array([(r[2, 1] - r[1, 2]) / s, s / 4, (r[0, 1] + r[1, 0]) / s,
+                      (r[0, 2] + r[2, 0]) / s])
+    elif k == 2:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = np.array([(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, s / 4,
+                      (r[1, 2] + r[2, 1]) / s])
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s,
+                      (r[1, 2] + r[2, 1]) / s, s / 4])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def free_body_joint_names(body: str) -> tuple[str, str, str, str]:
+    """The MJCF joints of a six-degree-of-freedom body: ``(x, y, z slides, ball joint)``."""
+    return tuple(f"{body}_{s}" for s in FREE_BODY_JOINT_SUFFIXES)  # type: ignore[return-value]
+
+
+def pinocchio_joint_names() -> dict[str, str]:
+    """Joint names of our URDF model mapped to those of Pinocchio's model of the MJCF.
+
+    The hinges keep their names; the free-flyers ``plate_free`` and ``ball_free`` become
+    the composite joints ``Composite_plate_x`` and ``Composite_ball_x`` (same configuration
+    layout ``[x, y, z, qx, qy, qz, qw]``, see the module docstring).
+    """
+    names = {f"servo_{i}": f"servo_{i}" for i in range(1, 7)}
+    names.update({f"ujoint_{i}_{s}": f"ujoint_{i}_{s}" for i in range(1, 7) for s in "ab"})
+    names["plate_free"] = "Composite_" + free_body_joint_names("plate")[0]
+    names["ball_free"] = "Composite_" + free_body_joint_names("ball")[0]
+    return names
+
+
+def mujoco_qpos(stewart: StewartModel, q: np.ndarray) -> np.ndarray:
+    """MuJoCo ``qpos`` of the MJCF model for a configuration of our Pinocchio model.
+
+    MuJoCo orders ``qpos`` by the bodies of the file: per leg ``servo_i, ujoint_i_a,
+    ujoint_i_b``, then the plate ``[x, y, z, qw, qx, qy, qz]`` and the ball (same layout).
+    Pinocchio's model of the MJCF uses the same order with quaternions ``[qx, qy, qz, qw]``.
+
+    Args:
+        stewart: our model (:func:`stewart_model.model.build_model`).
+        q: its configuration, shape (nq,) = (32,).
+
+    Returns:
+        ``qpos``, shape (32,).
+    """
+    idx = stewart.index
+    parts = []
+    for i in range(6):
+        parts.append(q[[idx.servo_q[i], idx.ujoint_q[2 * i], idx.ujoint_q[2 * i + 1]]])
+    for free_q in (idx.plate_q, idx.ball_q):
+        x, y, z, qx, qy, qz, qw = q[free_q]
+        parts.append(np.array([x, y, z, qw, qx, qy, qz]))
+    return np.concatenate(parts)
+
+
+def ball_home_position(p: PlatformParams) -> np.ndarray:
+    """Centre of the ball resting on the centre of the level plate at home [m], (3,)."""
+    home = geo.home_pose(p)
+    return home[:3] + np.array([0.0, 0.0, p.plate_surface_height + p.ball_radius])
+
+
+# ---------------------------------------------------------------------------- elements
+def _body(parent: ET.Element, name: str, pos: np.ndarray,
+          rotation: np.ndarray | None = None) -> ET.Element:
+    attrs = {"name": name, "pos": _fmt(pos)}
+    if rotation is not None:
+        attrs["quat"] = _fmt(quaternion_wxyz(rotation))
+    return ET.SubElement(parent, "body", attrs)
+
+
+def _inertial(body: ET.Element, mass: float, inertia: tuple[float, float, float],
+              com: np.ndarray) -> None:
+    ET.SubElement(body, "inertial", {"pos": _fmt(com), "mass": _num(mass),
+                                     "diaginertia": _fmt(inertia)})
+
+
+def _geom(body: ET.Element, name: str, color: str, kind: str, size: list[float],
+          pos: np.ndarray | None = None, rotation: np.ndarray | None = None) -> None:
+    attrs = {"name": name, "type": kind, "size": _fmt(size)}
+    if pos is not None:
+        attrs["pos"] = _fmt(pos)
+    if rotation is not None:
+        attrs["quat"] = _fmt(quaternion_wxyz(rotation))
+    attrs["rgba"] = _fmt(COLORS[color])
+    ET.SubElement(body, "geom", attrs)
+
+
+def _hinge(body: ET.Element, name: str, axis: tuple[float, float, float],
+           limits: tuple[float, float], **extra: str) -> None:
+    ET.SubElement(body, "joint", {"name": name, "type": "hinge", "axis": _fmt(axis),
+                                  "range": _fmt(limits), **extra})
+
+
+def _six_dof(body: ET.Element, name: str, home_position: np.ndarray) -> None:
+    """Three slides (``ref`` = home, so the values are absolute) and a ball joint."""
+    x, y, z, rot = free_body_joint_names(name)
+    for joint, axis, ref in ((x, (1, 0, 0), home_position[0]), (y, (0, 1, 0), home_position[1]),
+                             (z, (0, 0, 1), home_position[2])):
+        ET.SubElement(body, "joint", {"name": joint, "type": "slide", "axis": _fmt(axis),
+                                      "ref": _num(ref)})
+    ET.SubElement(body, "joint", {"name": rot, "type": "ball"})
+
+
+def generate_mjcf(params: PlatformParams) -> str:
+    """The MJCF text of a platform (see the module docstring). Deterministic.
+
+    Args:
+        params: the platform parameters.
+
+    Returns:
+        The XML document as a string, ending with a newline.
+    """
+    p = params
+    root = ET.Element("mujoco", {"model": f"stewart_{p.name}"})
+    root.append(ET.Comment(
+        " Generated by stewart_model.mjcf from the parameter file; do not edit by hand. SI "
+        "units, radians. One top-level body (Pinocchio reads only the first); plate and ball "
+        "have 3 slides + 1 ball joint instead of a free joint (MuJoCo allows free joints "
+        "only at the top level); the six loops are <connect> between sites. "))
+    ET.SubElement(root, "compiler", {"angle": "radian", "autolimits": "true",
+                                     "inertiafromgeom": "false"})
+    ET.SubElement(root, "option", {"timestep": _num(TIMESTEP), "gravity": "0 0 -9.81",
+                                   "integrator": "implicitfast"})
+
+    base_points = geo.base_points(p)
+    plate_points = geo.plate_points(p)
+    r_servo = servo_frames(p)
+    r_ujoint = universal_joint_frames(p)
+    home = geo.home_pose(p)
+    s = p.servo
+    body_size = np.array(s.body_size)
+    lim = p.universal_joint_max_angle
+    # Geom frames: MuJoCo cylinders run along their local z; the crank runs along its x.
+    z_to_x = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+
+    world = ET.SubElement(root, "worldbody")
+    ET.SubElement(world, "light", {"name": "top", "pos": "0 0 1", "dir": "0 0 -1",
+                                   "directional": "true"})
+    base = _body(world, ROOT_BODY, np.zeros(3))
+    _inertial(base, 0.0, (0.0, 0.0, 0.0), np.zeros(3))
+    _geom(base, "base_plate", "base", "cylinder",
+          [p.base_radius + body_size[0] / 2, p.base_thickness / 2],
+          pos=np.array([0.0, 0.0, -p.base_axis_height - p.base_thickness / 2]))
+    # Servo body and bracket, from the base plate up to the top of the servo case (as URDF).
+    block = np.array([body_size[0], body_size[1], p.base_axis_height + body_size[2] / 2])
+    block_centre = np.array([0.0, 0.0, (body_size[2] / 2 - p.base_axis_height) / 2])
+    for i in range(6):
+        _geom(base, f"servo_{i + 1}_body", "servo", "box", list(block / 2),
+              pos=base_points[i] + r_servo[i] @ block_centre, rotation=r_servo[i])
+
+    for i in range(6):
+        n = i + 1
+        crank = _body(base, f"crank_{n}", base_points[i], r_servo[i])
+        # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
+        _hinge(crank, f"servo_{n}", (0.0, -1.0, 0.0), (s.angle_min, s.angle_max),
+               actuatorfrcrange=_fmt((-SERVO_EFFORT, SERVO_EFFORT)))
+        _inertial(crank, p.crank.mass, p.crank.inertia, np.array([p.arm_length / 2, 0, 0]))
+        _geom(crank, f"crank_{n}", "crank", "cylinder", [p.crank.radius, p.arm_length / 2],
+              pos=np.array([p.arm_length / 2, 0.0, 0.0]), rotation=z_to_x)
+
+        cross = _body(crank, f"cross_{n}", np.array([p.arm_length, 0.0, 0.0]),
+                      r_servo[i].T @ r_ujoint[i])
+        _hinge(cross, f"ujoint_{n}_a", (1.0, 0.0, 0.0), (-lim, lim))
+        _inertial(cross, p.cross.mass, p.cross.inertia, np.zeros(3))
+        _geom(cross, f"cross_{n}", "cross", "sphere", [p.cross.radius])
+
+        rod = _body(cross, f"rod_{n}", np.zeros(3))
+        _hinge(rod, f"ujoint_{n}_b", (0.0, 1.0, 0.0), (-lim, lim))
+        _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0.0, 0.0, p.rod_length / 2]))
+        _geom(rod, f"rod_{n}", "rod", "cylinder", [p.rod.radius, p.rod_length / 2],
+              pos=np.array([0.0, 0.0, p.rod_length / 2]))
+        ET.SubElement(rod, "site", {"name": f"rod_{n}_tip",
+                                    "pos": _fmt([0.0, 0.0, p.rod_length])})
+
+    plate = _body(base, "plate", home[:3])
+    _six_dof(plate, "plate", home[:3])
+    plate_com = np.array([0.0, 0.0, p.plate_surface_height - p.plate_thickness / 2])
+    _inertial(plate, p.plate_mass, p.plate_inertia, plate_com)
+    _geom(plate, "plate", "plate", "box",
+          [p.plate_size[0] / 2, p.plate_size[1] / 2, p.plate_thickness / 2], pos=plate_com)
+    for i in range(6):
+        ET.SubElement(plate, "site", {"name": f"plate_anchor_{i + 1}",
+                                      "pos": _fmt(plate_points[i])})
+    ET.SubElement(plate, "site", {"name": "plate_surface",
+                                  "pos": _fmt([0.0, 0.0, p.plate_surface_height])})
+
+    ball_centre = ball_home_position(p)
+    ball = _body(base, "ball", ball_centre)
+    _six_dof(ball, "ball", ball_centre)
+    inertia_ball = 0.4 * p.ball_mass * p.ball_radius**2
+    _inertial(ball, p.ball_mass, (inertia_ball,) * 3, np.zeros(3))
+    _geom(ball, "ball", "ball", "sphere", [p.ball_radius])
+
+    contact = ET.SubElement(root, "contact")
+    # MuJoCo does not filter parent-child contacts when the parent is welded to the world,
+    # so the cranks must be excluded from the base's servo boxes explicitly.
+    for i in range(6):
+        ET.SubElement(contact, "exclude", {"name": f"base_crank_{i + 1}", "body1": ROOT_BODY,
+                                           "body2": f"crank_{i + 1}"})
+    for i in range(6):
+        ET.SubElement(contact, "exclude", {"name": f"crank_{i + 1}_rod_{i + 1}",
+                                           "body1": f"crank_{i + 1}", "body2": f"rod_{i + 1}"})
+    for i in range(6):
+        ET.SubElement(contact, "exclude", {"name": f"rod_{i + 1}_plate",
+                                           "body1": f"rod_{i + 1}", "body2": "plate"})
+
+    equality = ET.SubElement(root, "equality")
+    for i in range(6):
+        ET.SubElement(equality, "connect", {"name": f"leg_{i + 1}_closure",
+                                            "site1": f"rod_{i + 1}_tip",
+                                            "site2": f"plate_anchor_{i + 1}",
+                                            "solref": _fmt(LOOP_SOLREF),
+                                            "solimp": _fmt(LOOP_SOLIMP)})
+
+    actuator = ET.SubElement(root, "actuator")
+    for i in range(6):
+        ET.SubElement(actuator, "position", {
+            "name": f"servo_{i + 1}", "joint": f"servo_{i + 1}", "kp": _num(SERVO_KP),
+            "kv": _num(SERVO_KV), "ctrlrange": _fmt((s.angle_min, s.angle_max)),
+            "forcerange": _fmt((-SERVO_EFFORT, SERVO_EFFORT))})
+
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_mjcf(params: PlatformParams, path: str | Path) -> Path:
+    """Write the MJCF of a platform to the file ``path`` (folders created); return it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(generate_mjcf(params), encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------- CLI
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``stewart mjcf``: ``--out FILE``.
+
+    ``--params FILE`` is the CLI's shared option (added by :mod:`stewart_model.cli` for
+    commands with ``params_option=True``); :func:`run` reads ``args.params`` when present.
+    """
+    parser.add_argument("--out", default=None, metavar="FILE",
+                        help="MJCF file to write (default: print the MJCF to stdout)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``stewart mjcf``: write the MJCF (or print it); returns the exit code 0."""
+    from .params import load_params
+
+    params = load_params(getattr(args, "params", None))
+    if args.out is None:
+        print(generate_mjcf(params), end="")
+        return 0
+    print(write_mjcf(params, args.out))
+    return 0
