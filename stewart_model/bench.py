@@ -134,3 +134,75 @@ def format_table(figures: dict) -> str:
     lines.append(f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']} "
                  "(shared machine: timings are noisy)")
     return "\n".join(lines)
+
+
+def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
+                             physics_dt: float = 0.001) -> dict:
+    """Real-time factor of the full model over ``seconds`` of simulated time.
+
+    Two cases on a 1 Hz, 0.1 rad tilt circle with the ball rolling: ``plant`` steps the
+    simulator with precomputed servo commands (the plant alone, as a controller or the
+    HIL emulator uses it); ``with_ik`` also runs the Pinocchio IK every tick
+    (``Simulator.command_pose``).
+
+    Returns:
+        ``{case: {real_time_factor, tick_median_us, tick_p99_us, ticks}, "settings": ...}``.
+    """
+    from .simulator import SimulationSettings, Simulator
+
+    sm = build_model(params)
+    settings = SimulationSettings(physics_dt=physics_dt)
+    ticks = round(seconds / settings.control_dt)
+    home = geo.home_pose(params)
+    t = np.arange(1, ticks + 1) * settings.control_dt
+    poses = np.tile(home, (ticks, 1))
+    poses[:, 3] = 0.1 * np.sin(2 * np.pi * t)
+    poses[:, 4] = 0.1 * np.cos(2 * np.pi * t) - 0.1
+    kin = Kinematics(sm)
+    commands, q_prev = [], None
+    for pose in poses:
+        r = kin.inverse(pose, q_init=q_prev)
+        q_prev = r.q
+        commands.append(r.servo_angles)
+    figures: dict = {}
+    for case in ("plant", "with_ik"):
+        sim = Simulator(sm, settings)
+        sim.reset(home, ball=(0.0, 0.0))
+        times = []
+        t_start = time.perf_counter()
+        for k in range(ticks):
+            t0 = time.perf_counter()
+            if case == "plant":
+                sim.step(commands[k])
+            else:
+                sim.command_pose(poses[k])
+            times.append(time.perf_counter() - t0)
+        wall = time.perf_counter() - t_start
+        us = np.array(times) * 1e6
+        figures[case] = {"real_time_factor": seconds / wall,
+                         "tick_median_us": float(np.median(us)),
+                         "tick_p99_us": float(np.percentile(us, 99)), "ticks": ticks,
+                         "events": len(sim.events)}
+    figures["settings"] = {"seconds": seconds, "physics_dt_s": physics_dt,
+                           "control_dt_s": settings.control_dt,
+                           "integrator": settings.integrator}
+    figures["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(),
+                          "python": platform.python_version()}
+    return figures
+
+
+def format_simulation_table(figures: dict) -> str:
+    """A human-readable table of :func:`run_simulation_benchmark`'s figures."""
+    s = figures["settings"]
+    lines = [f"{s['seconds']:g} s simulated, physics step {s['physics_dt_s'] * 1e3:g} ms "
+             f"({s['integrator']}), control period {s['control_dt_s'] * 1e3:g} ms",
+             f"{'case':10s} {'real-time factor':>17s} {'tick median [us]':>17s} "
+             f"{'tick p99 [us]':>14s}"]
+    for case in ("plant", "with_ik"):
+        f = figures[case]
+        lines.append(f"{case:10s} {f['real_time_factor']:17.2f} {f['tick_median_us']:17.0f} "
+                     f"{f['tick_p99_us']:14.0f}")
+    m = figures["machine"]
+    lines.append(f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']} "
+                 "(shared machine: timings are noisy)")
+    return "\n".join(lines)

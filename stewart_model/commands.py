@@ -283,6 +283,49 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_bench_sim(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="simulated time (default 10 s)")
+    parser.add_argument("--physics-dt", type=float, default=0.001,
+                        help="integration step [s] (default 0.001)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+
+def _run_bench_sim(args: argparse.Namespace) -> int:
+    from .bench import format_simulation_table, run_simulation_benchmark
+
+    if not 0.05 <= args.seconds <= 600:
+        raise InputError(f"--seconds = {args.seconds}: allowed [0.05, 600]")
+    figures = run_simulation_benchmark(load_params(args.params), args.seconds,
+                                       args.physics_dt)
+    print(json.dumps(figures, indent=2) if args.json else format_simulation_table(figures))
+    return 0
+
+
+def _configure_sim(parser: argparse.ArgumentParser) -> None:
+    from .sim_command import configure_parser
+
+    configure_parser(parser)
+
+
+def _run_sim(args: argparse.Namespace) -> int:
+    from .sim_command import run
+
+    return run(args)
+
+
+def _configure_mjcf(parser: argparse.ArgumentParser) -> None:
+    from .mjcf import configure_parser
+
+    configure_parser(parser)
+
+
+def _run_mjcf(args: argparse.Namespace) -> int:
+    from .mjcf import run
+
+    return run(args)
+
+
 # ---------------------------------------------------------------------------- view
 def _configure_view(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group()
@@ -321,3 +364,9 @@ def register(registry: Registry) -> None:
                          _configure_bench, _run_bench))
     registry.add(Command(("view",), "show the platform in meshcat, or write an HTML file",
                          _configure_view, _run_view))
+    registry.add(Command(("bench", "sim"), "real-time factor of the full model",
+                         _configure_bench_sim, _run_bench_sim))
+    registry.add(Command(("sim",), "run the full model on a plate motion: CSV, plots, 3-D "
+                         "replay", _configure_sim, _run_sim))
+    registry.add(Command(("mjcf",), "export the mechanism as MJCF (MuJoCo) with the loop "
+                         "closures as equality constraints", _configure_mjcf, _run_mjcf))
