@@ -1,0 +1,30 @@
+"""Subcommands owned by :mod:`control`: ``stewart plot LOG``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from stewart_model.cli import Command, Registry
+
+
+def _configure_plot(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG", help="a control-loop log (.npz)")
+    parser.add_argument("--out", metavar="FILE.png", default=None,
+                        help="figure to write (default: LOG with .png)")
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from .loop import load_log
+    from .plotting import plot_log
+
+    log = load_log(args.log)
+    out = Path(args.out) if args.out else Path(args.log).with_suffix(".png")
+    print(plot_log(log, out, title=Path(args.log).name))
+    return 0
+
+
+def register(registry: Registry) -> None:
+    """Register this package's subcommands."""
+    registry.add(Command(("plot",), "turn a control-loop log into figures", _configure_plot,
+                         _run_plot, params_option=False))

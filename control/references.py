@@ -1,0 +1,116 @@
+"""Ball position references with preview: setpoints, fifth-order moves, the square.
+
+Every reference maps time to a ball position ``[x_ref, y_ref]`` [m] in the plate frame and
+gives a preview of ``N + 1`` samples (this tick and the next N), which the MPC uses and the
+PID reads only at row 0 (section V-A4).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stewart_model.exceptions import InputError
+
+
+def quintic(s: np.ndarray) -> np.ndarray:
+    """The fifth-order smooth step ``10 s^3 - 15 s^4 + 6 s^5`` on [0, 1], clipped outside.
+
+    Zero velocity and acceleration at both ends.
+    """
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+class Reference(ABC):
+    """A ball position reference."""
+
+    @abstractmethod
+    def position(self, t: np.ndarray) -> np.ndarray:
+        """Reference positions at times ``t`` (K,), shape (K, 2) [m]."""
+
+    def preview(self, t: float, horizon: int, dt: float = 0.005) -> np.ndarray:
+        """Positions for this tick and the next ``horizon``: shape (horizon + 1, 2)."""
+        return self.position(t + dt * np.arange(horizon + 1))
+
+
+def _point(value: tuple[float, float] | np.ndarray, name: str) -> np.ndarray:
+    p = np.asarray(value, dtype=float)
+    if p.shape != (2,) or not np.all(np.isfinite(p)) or np.any(np.abs(p) > 0.2):
+        raise InputError(f"{name} = {value!r}: allowed two finite positions within +-0.2 m")
+    return p
+
+
+@dataclass(frozen=True)
+class Setpoint(Reference):
+    """A constant position (after ``start`` [s]; the centre before)."""
+
+    target: tuple[float, float] = (0.0, 0.0)
+    start: float = 0.0
+
+    def __post_init__(self) -> None:
+        _point(self.target, "setpoint")
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.zeros((t.size, 2))
+        out[t >= self.start] = self.target
+        return out
+
+
+@dataclass(frozen=True)
+class QuinticMove(Reference):
+    """From ``start_point`` to ``end_point`` in ``duration`` seconds from ``start``."""
+
+    start_point: tuple[float, float] = (0.0, 0.0)
+    end_point: tuple[float, float] = (0.05, 0.0)
+    start: float = 0.0
+    duration: float = 1.0
+
+    def __post_init__(self) -> None:
+        _point(self.start_point, "start_point")
+        _point(self.end_point, "end_point")
+        if not 0.01 <= self.duration <= 100:
+            raise InputError(f"duration = {self.duration!r} s: allowed [0.01, 100]")
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        s = quintic((np.atleast_1d(np.asarray(t, float)) - self.start) / self.duration)
+        a, b = np.array(self.start_point), np.array(self.end_point)
+        return a + np.outer(s, b - a)
+
+
+@dataclass(frozen=True)
+class Square(Reference):
+    """The square of the thesis's Fig. 11, counter-clockwise and repeated.
+
+    Corners ``(+-h, +-h)`` with ``h = side / 2``; each side is a fifth-order move of
+    ``side_time`` seconds, starting from ``(h, -h)``, which is also the reference before
+    ``start``.
+    """
+
+    side: float = 0.1
+    side_time: float = 1.0
+    start: float = 0.0
+    corners: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.side <= 0.18:
+            raise InputError(f"square side = {self.side!r} m: allowed (0, 0.18] (the film)")
+        if not 0.05 <= self.side_time <= 100:
+            raise InputError(f"side_time = {self.side_time!r} s: allowed [0.05, 100]")
+        h = self.side / 2
+        object.__setattr__(self, "corners", np.array([[h, -h], [h, h], [-h, h], [-h, -h]]))
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float)) - self.start
+        out = np.tile(self.corners[0], (t.size, 1))
+        running = t >= 0
+        tau = t[running] / self.side_time
+        side = np.floor(tau).astype(int) % 4
+        s = quintic(tau - np.floor(tau))[:, None]
+        a = self.corners[side]
+        b = self.corners[(side + 1) % 4]
+        out[running] = a + s * (b - a)
+        return out

@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+
+from control.direct_observer import DirectObserver
+from control.loop import ControlLoop, load_log
+from control.pid import PID, PIDSettings
+from control.references import QuinticMove, Setpoint, Square, quintic
+from stewart_model.exceptions import InputError
+from validation.sil import FullModelPlant, ReducedModelPlant, SensorSettings
+
+# Gentle gains: with the ball centre 35 mm above the plate's rotation point, a plate move
+# shifts the ball (transport), and eq. 18's difference quotient turns that shift into a
+# velocity: the loop is unstable at 200 Hz once kd (5/7)(h + 2/5 r) / Ts > 1, kd > 0.23 s.
+GENTLE = PIDSettings(kp=0.4, ki=0.0, kd=0.15)
+
+
+def test_quintic_and_references():
+    s = np.linspace(0, 1, 101)
+    y = quintic(s)
+    assert y[0] == 0 and y[-1] == 1 and np.all(np.diff(y) >= 0)
+    dy = np.gradient(y, s)
+    assert abs(dy[0]) < 1e-3 and abs(dy[-1]) < 1e-3
+    sq = Square(side=0.1, side_time=1.0)
+    assert np.allclose(sq.position(np.array([0.0, 1.0, 2.0, 3.0, 4.0])),
+                       [[0.05, -0.05], [0.05, 0.05], [-0.05, 0.05], [-0.05, -0.05],
+                        [0.05, -0.05]])
+    preview = QuinticMove((0, 0), (0.05, 0), 0.0, 1.0).preview(0.5, 20)
+    assert preview.shape == (21, 2) and np.all(np.diff(preview[:, 0]) > 0)
+    with pytest.raises(InputError):
+        Setpoint((0.5, 0.0))
+
+
+def test_pid_signs_push_the_ball_back(stewart):
+    from control.interfaces import Estimate
+
+    pid = PID()
+    out = pid.compute(Estimate(x=np.array([0.02, 0.0, -0.01, 0.0])), np.zeros((1, 2)),
+                      np.zeros(2))
+    # x > 0 needs beta < 0 (x'' = +5/7 g beta); y < 0 needs alpha < 0 (y'' = -5/7 g alpha).
+    assert out.plate_angles[0] < 0 and out.plate_angles[1] < 0
+    assert np.all(np.abs(out.plate_angles) <= 0.2)
+
+
+def test_pid_integrator_does_not_wind_up():
+    from control.interfaces import Estimate
+
+    pid = PID(PIDSettings(kp=1.0, ki=1.0, kd=0.0))
+    big = Estimate(x=np.array([0.5, 0.0, 0.0, 0.0]))
+    for _ in range(1000):
+        out = pid.compute(big, np.zeros((1, 2)), np.zeros(2))
+    assert out.plate_angles[0] == pytest.approx(-0.2)
+    assert abs(pid._sum[0]) * 1.0 <= 0.2 + 1e-12
+
+
+def test_closed_loop_on_the_reduced_plant_reaches_a_setpoint(params, stewart, tmp_path):
+    plant = ReducedModelPlant(stewart)
+    loop = ControlLoop(params, plant, DirectObserver(), PID(GENTLE), Setpoint((0.02, -0.01)))
+    log = loop.run(8.0, ball=(-0.03, 0.02))
+    data = log.arrays()
+    assert np.allclose(data["measurement"][-1], [0.02, -0.01], atol=3e-3)
+    assert np.all(data["ik_ok"] == 1)
+    path = log.save(tmp_path / "run.npz", {"controller": "pid"})
+    again = load_log(path)
+    assert np.array_equal(again["measurement"], data["measurement"])
+
+
+def test_closed_loop_on_the_full_model_with_noise(params, stewart):
+    plant = FullModelPlant(stewart, sensor=SensorSettings(noise=2e-4, seed=3))
+    loop = ControlLoop(params, plant, DirectObserver(), PID(GENTLE), Setpoint((0.0, 0.0)))
+    data = loop.run(8.0, ball=(0.03, -0.02)).arrays()
+    assert np.linalg.norm(data["measurement"][-100:].mean(axis=0)) < 5e-3
+    assert plant.simulator.events == []
+
+
+def test_plot_command_turns_a_log_into_a_figure(params, stewart, tmp_path, capsys):
+    from stewart_model.cli import main
+
+    loop = ControlLoop(params, ReducedModelPlant(stewart), DirectObserver(), PID(GENTLE),
+                       Setpoint((0.0, 0.0)))
+    path = loop.run(0.5, ball=(0.01, 0.0)).save(tmp_path / "log.npz")
+    assert main(["plot", str(path)]) == 0
+    assert (tmp_path / "log.png").stat().st_size > 20_000
+    assert main(["plot", str(tmp_path / "missing.npz")]) == 2

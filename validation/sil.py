@@ -1,0 +1,166 @@
+"""Software-in-the-loop plants: the full Pinocchio model, and a fast reduced-model plant.
+
+Both implement :class:`control.interfaces.Plant`: they take six servo angles per 5 ms tick
+and return a touch-film measurement, with optional measurement noise and outliers (bad
+readings, section VI-A). The full plant is :class:`stewart_model.simulator.Simulator`
+(servo model, loops, rolling ball, base tilt); the fast plant integrates the exact reduced
+ball model on the plate pose that forward kinematics gives for the commanded servo angles
+(the servos follow instantly), for quick studies.
+
+Noise levels (section V): the thesis writes sigma_v = [2.5, 2.5] * 10e-4. Read literally,
+10e-4 = 1e-3, so sigma_v = 2.5e-3 m per axis; its square, 6.3e-6 m^2, is close to the Kalman
+filter's R = 5e-6 m^2 (2.2 mm rms), which supports the literal reading (10e-4 meaning 1e-4
+would give 0.25 mm and a variance 80 times smaller than R). :data:`THESIS_MEASUREMENT_NOISE`
+is that value; SIL runs switch it on explicitly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from control.interfaces import Measurement, Plant
+from stewart_model import geometry as geo
+from stewart_model.ball_models import BallParams, PlateMotion, exact_rhs
+from stewart_model.exceptions import InputError
+from stewart_model.kinematics import Kinematics
+from stewart_model.model import StewartModel
+from stewart_model.simulator import SimulationSettings, Simulator
+
+#: The thesis's measurement noise, sigma_v per axis [m] (see the module docstring).
+THESIS_MEASUREMENT_NOISE = 2.5e-3
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """The touch film as the controllers see it.
+
+    Attributes:
+        noise: measurement noise standard deviation per axis [m] (the thesis's level:
+            :data:`THESIS_MEASUREMENT_NOISE`).
+        outlier_probability: probability that a reading is a bad one (VI-A).
+        outlier_size: how far a bad reading is off [m] (uniform in +- this, per axis).
+        seed: random seed.
+    """
+
+    noise: float = 0.0
+    outlier_probability: float = 0.0
+    outlier_size: float = 0.03
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.noise <= 0.01:
+            raise InputError(f"noise = {self.noise!r} m: allowed [0, 0.01]")
+        if not 0.0 <= self.outlier_probability <= 0.5:
+            raise InputError(f"outlier_probability = {self.outlier_probability!r}: allowed "
+                             "[0, 0.5]")
+
+
+class _Sensor:
+    def __init__(self, settings: SensorSettings) -> None:
+        self.settings = settings
+        self.rng = np.random.default_rng(settings.seed)
+
+    def read(self, t: float, ball: np.ndarray, valid: bool) -> Measurement:
+        s = self.settings
+        reading = np.array(ball, dtype=float)
+        if s.noise:
+            reading = reading + self.rng.normal(0.0, s.noise, 2)
+        if s.outlier_probability and self.rng.random() < s.outlier_probability:
+            reading = reading + self.rng.uniform(-s.outlier_size, s.outlier_size, 2)
+        return Measurement(t=t, ball=reading, valid=valid)
+
+
+class FullModelPlant(Plant):
+    """The full Pinocchio model as a plant (see :mod:`stewart_model.simulator`)."""
+
+    def __init__(self, stewart: StewartModel, simulation: SimulationSettings | None = None,
+                 sensor: SensorSettings | None = None) -> None:
+        self.simulator = Simulator(stewart, simulation or SimulationSettings())
+        self.control_dt = self.simulator.settings.control_dt
+        self.sensor = _Sensor(sensor or SensorSettings())
+        self.home = geo.home_pose(stewart.params)
+
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        obs = self.simulator.reset(self.home, ball=ball)
+        return self.sensor.read(obs.t, obs.ball, obs.contact)
+
+    def apply(self, servo_angles: np.ndarray) -> Measurement:
+        obs = self.simulator.step(servo_angles)
+        return self.sensor.read(obs.t, obs.ball, obs.contact)
+
+
+@dataclass
+class _History:
+    poses: list[np.ndarray] = field(default_factory=list)
+
+
+class ReducedModelPlant(Plant):
+    """The exact reduced ball model on the plate that the servo angles put in place.
+
+    The plate pose comes from the Pinocchio FK of the commanded servo angles; within a
+    tick the plate moves from the last pose to the new one along a fifth-order profile
+    (the servos move and stop within the tick: zero rate and acceleration at the ticks),
+    which gives the ball its exact transport and angular-acceleration terms without the
+    spikes of finite differences. The ball is integrated with RK4 (``substeps`` per tick).
+    Much faster than the full model, but with no servo lag, compliance or lift-off.
+    """
+
+    def __init__(self, stewart: StewartModel, sensor: SensorSettings | None = None,
+                 control_dt: float = 0.005, substeps: int = 5,
+                 base_tilt: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.stewart = stewart
+        self.kinematics = Kinematics(stewart)
+        self.ball_params = BallParams.from_platform(stewart.params)
+        self.control_dt = control_dt
+        self.substeps = substeps
+        self.sensor = _Sensor(sensor or SensorSettings())
+        self.home = geo.home_pose(stewart.params)
+        self.base_tilt = np.array(base_tilt, dtype=float)
+
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        self.t = 0.0
+        self.state = np.array([ball[0], 0.0, ball[1], 0.0, 0.0])
+        self.q = self.stewart.q_home.copy()
+        self.poses = [self.home.copy(), self.home.copy()]
+        return self.sensor.read(self.t, self.state[[0, 2]], True)
+
+    def _tilted(self, pose: np.ndarray) -> np.ndarray:
+        # A base tilted by (tx, ty) about x and y acts, to first order, like plate angles.
+        out = pose.copy()
+        out[3:5] += self.base_tilt
+        return out
+
+    def apply(self, servo_angles: np.ndarray) -> Measurement:
+        fk = self.kinematics.forward(servo_angles, q_init=self.q)
+        if not fk.found:
+            raise InputError(f"servo angles {np.round(servo_angles, 4).tolist()} do not "
+                             f"assemble: {fk.reason}")
+        self.q = fk.q
+        p1, p2 = self.poses[-1], self._tilted(fk.pose)
+        dt = self.control_dt
+        delta = p2 - p1
+        h = dt / self.substeps
+        x = self.state
+
+        def motion(s: float) -> PlateMotion:
+            # 10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives.
+            pos = s**3 * (10 - 15 * s + 6 * s * s)
+            vel = 30 * s * s * (1 - s) ** 2
+            acc = 60 * s * (1 - s) * (1 - 2 * s)
+            return PlateMotion(p1 + delta * pos, delta * vel / dt, delta * acc / dt**2)
+
+        for k in range(self.substeps):
+            s0 = k / self.substeps
+            k1 = exact_rhs(x, motion(s0), self.ball_params)
+            k2 = exact_rhs(x + 0.5 * h * k1, motion(s0 + 0.5 / self.substeps),
+                           self.ball_params)
+            k3 = exact_rhs(x + 0.5 * h * k2, motion(s0 + 0.5 / self.substeps),
+                           self.ball_params)
+            k4 = exact_rhs(x + h * k3, motion(s0 + 1.0 / self.substeps), self.ball_params)
+            x = x + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        self.state = x
+        self.poses = [p1, p2]
+        self.t += dt
+        return self.sensor.read(self.t, x[[0, 2]], True)
