@@ -45,8 +45,10 @@ class SimulationSettings:
             "static offset to the angles of the plate", section V-B).
         dynamics: settings of the constrained dynamics (base tilt, gravity, Baumgarte).
         contact_refresh: physics steps between updates of the contact's response matrix
-            (a function of q only: three extra constrained solves). 1 is exact; the
-            default, once per control period, is 2-3 times faster.
+            (three extra constrained solves). 1 (the default) is exact; 0 means once per
+            control period, faster but not accurate: the ball's part of the response is
+            expressed in the ball's own rotating frame and goes stale as it rolls (0.3 mm
+            of drift over 0.1 s against the exact reduced model).
         project_every: physics steps between projections of the configuration onto the
             loop closures (a warm FK solve: the ball and servos stay, the passive joints
             and the plate move by the drift); 0: once per control period; -1: never
@@ -60,7 +62,7 @@ class SimulationSettings:
     servo_offsets: tuple[float, ...] = (0.0,) * 6
     plate_angle_offset: tuple[float, float] = (0.0, 0.0)
     dynamics: DynamicsSettings = field(default_factory=DynamicsSettings)
-    contact_refresh: int = 0
+    contact_refresh: int = 1
     project_every: int = 0
 
     def __post_init__(self) -> None:

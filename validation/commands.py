@@ -1,4 +1,4 @@
-"""Subcommands owned by :mod:`validation`: ``stewart validate``."""
+"""Subcommands owned by :mod:`validation`: ``stewart validate``, ``stewart study mismatch``."""
 
 from __future__ import annotations
 
@@ -31,7 +31,47 @@ def _run_validate(args: argparse.Namespace) -> int:
     return 0 if all(verdicts.values()) else 1
 
 
+def _configure_mismatch(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="reports/mismatch", metavar="DIR",
+                        help="report folder (default: reports/mismatch)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a coarse grid and short runs (about 15 s)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="processes running the full model (default: 2, with --quick 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_mismatch(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from stewart_model.exceptions import InputError
+
+    from .mismatch import MismatchSettings, run_mismatch_study
+    from .mismatch_plots import write_plots
+    from .mismatch_report import write_study_report
+
+    workers = args.workers if args.workers is not None else (1 if args.quick else 2)
+    if not 1 <= workers <= 64:
+        raise InputError(f"--workers {workers}: allowed 1..64")
+    params = load_params(args.params)
+    settings = MismatchSettings.quick() if args.quick else MismatchSettings()
+    out = Path(args.out)
+    with tqdm(desc="mismatch study", unit="run", disable=args.no_progress) as bar:
+        result = run_mismatch_study(params, settings, progress=bar, workers=workers)
+    summary = write_study_report(result, write_plots(result, out), out)
+    print(f"report: {out / 'index.html'}")
+    print(json.dumps({"envelope": {k: summary["envelope"][k] for k in (
+        "predictor", "horizon_s", "tolerance_m", "cells_passing", "cells_covered",
+        "safe_peak_rate_rad_s")}, "ablation_ranking": summary["ablation_ranking"][
+        str(settings.horizons[0])]}, indent=2))
+    return 0
+
+
 def register(registry: Registry) -> None:
     """Register this package's subcommands."""
     registry.add(Command(("validate",), "run every validation on a platform and write a "
                          "report (HTML + summary.json)", _configure_validate, _run_validate))
+    registry.add(Command(("study", "mismatch"), "model-mismatch study: the reduced ball "
+                         "models (eq. 16, eq. 14 printed and corrected, exact) against the "
+                         "full model; report (HTML + summary.json)", _configure_mismatch,
+                         _run_mismatch))

@@ -1,7 +1,8 @@
 """``stewart validate``: every validation the project has, on one platform, as one report.
 
 Today: the platform's geometry and conditioning, the analytic IK (eq. 6) against the
-Pinocchio closed-loop IK, the workspace study, kinematics timings and a 3-D view. The report
+Pinocchio closed-loop IK, the workspace study, kinematics timings, a short model-mismatch
+study (the reduced ball models against the full model) and a 3-D view. The report
 folder holds ``index.html`` (plots and tables), ``summary.json`` (the key figures, for
 comparing runs by machine) and the plots as PNG.
 """
@@ -23,8 +24,10 @@ from stewart_model.kinematics import Kinematics, condition_number
 from stewart_model.model import build_model
 from stewart_model.params import PlatformParams
 
-from . import ik_validation, workspace
+from . import ik_validation, mismatch, workspace
 from .figures import draw_platform
+from .mismatch_plots import write_plots as write_mismatch_plots
+from .mismatch_report import report_sections as mismatch_sections
 from .report import Section, Table, write_report
 
 
@@ -195,7 +198,7 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
     summary: dict = {"platform": params.name, "params_file": params.source,
                      "quick": s.quick}
 
-    stages = tqdm(total=4 + int(s.view), desc="stewart validate", unit="stage",
+    stages = tqdm(total=5 + int(s.view), desc="stewart validate", unit="stage",
                   disable=not s.progress, position=0)
 
     def stage(name: str) -> None:
@@ -244,6 +247,18 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
     timings["bench_s"] = time.perf_counter() - t0
     stages.update()
 
+    stage("model mismatch")
+    t0 = time.perf_counter()
+    with tqdm(desc="mismatch study", unit="run", leave=False, disable=not s.progress,
+              position=1) as bar:
+        mm_result = mismatch.run_mismatch_study(params, mismatch.MismatchSettings.quick(),
+                                                progress=bar, stewart=sm)
+    sections.extend(mismatch_sections(mm_result, write_mismatch_plots(mm_result, folder),
+                                      brief=True))
+    summary["mismatch"] = mm_result.summary()
+    timings["mismatch_s"] = time.perf_counter() - t0
+    stages.update()
+
     if s.view:
         stage("3-D view")
         from stewart_model.view import write_html
@@ -261,6 +276,7 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
         "corrected_ik_agrees_to_1e-9": summary["ik_validation"]["corrected_on_reachable_poses"][
             "agrees_to_1e-9"],
         "operating_box_reachable": bool(summary["workspace"].get("operating_box_reachable")),
+        "exact_ball_model_agrees_with_full_model": mm_result.exact_agrees(),
     }
     summary["verdicts"] = verdicts
     printed_max = ik_result.stat(Variant.AS_PRINTED).max_error_box
@@ -271,6 +287,15 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
          ["eq. 6 as printed: max error in the operating box [rad]", printed_max],
          ["operating box |alpha|, |beta| <= 0.2 rad reachable at home height",
           verdicts["operating_box_reachable"]],
+         [f"exact reduced ball model, driven by the full model's plate motion, within "
+          f"{mm_result.floor_tolerance * 1e3:g} mm of the full model over "
+          f"{mm_result.settings.horizons[0]:g} s (worst run: "
+          f"{mm_result.floor() * 1e3:.3g} mm)",
+          verdicts["exact_ball_model_agrees_with_full_model"]],
+         [f"linear model (eq. 16) within {mm_result.settings.tolerance * 1e3:g} mm over "
+          f"{mm_result.settings.horizons[0]:g} s: wobble cells passing (quick grid)",
+          f"{summary['mismatch']['envelope']['cells_passing']} of "
+          f"{summary['mismatch']['envelope']['cells_covered']}"],
          ["run time [s]", timings["total_s"]]], fmt=".3g")]))
     write_report(folder, f"Validation report: platform '{params.name}'", sections, summary)
     return summary

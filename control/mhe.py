@@ -1,0 +1,345 @@
+"""Moving horizon estimator (thesis eq. 22) on the augmented ball model, with ProxSuite.
+
+Model, input timing, weights and outlier test are the Kalman filter's
+(:mod:`control.kalman`): ``xi = [x_b, x_b', y_b, y_b', d_beta, d_alpha]``, input the plate
+angles held over each tick, output the ball position.
+
+At tick k the window holds the last ``n_w = min(k + 1, L)`` measurements, ticks
+``s = k - n_w + 1 .. k``. The QP (condensed: the dynamics are substituted, so there are no
+equality constraints) has the decision variables ``z = [xi_s, w_s, ..., w_{s+L-2}]``
+(``6 L`` values, 60 for L = 10); the states follow as ``xi_{s+j} = Phi_j z + c_j`` with the
+known-input response ``c_j``. It minimises
+
+``|xi_s - xi_bar_s|^2_{P_s^-1} + sum_j r_j |y_j - C xi_j|^2_{R^-1} + sum_j |w_j|^2_{Q^-1}``
+
+subject to the state bounds on every state of the window (section IV-A's
+``|x_b| <= 0.09``, ``|x_b'| <= 5``, ``|y_b| <= 0.11``, ``|y_b'| <= 5`` [m, m/s] and
+``|d| <= 0.2`` rad). ``r_j`` is 1, or 0 for an outlier or an invalid reading (VI-A: zero
+weight replicates a prediction-only step).
+
+Arrival cost: ``xi_bar_s = A xi_hat_{s-1} + B u_{s-1}`` from the MHE's own estimate of
+tick ``s - 1``, and ``P_s`` the predicted covariance ``P_{s|s-1}`` of a Kalman filter run
+alongside (it skips the same measurements). Unconstrained, this MHE is the Kalman filter
+exactly (the prior is then the exact summary of the older data).
+
+Start-up from the first measurement: the horizon grows until L measurements are there (the
+first window's arrival cost is the filter's prior). The QP keeps its size: the slots past the
+data carry zero measurement weight and no bounds, so their noises are zero at the optimum
+and change nothing. The constraint matrix is therefore constant; each tick updates H, g and
+the bounds of the one ProxSuite dense QP built at construction, and warm-starts it from the
+previous primal solution shifted by one tick.
+
+Variables are scaled (``z = D zeta``, D from the steady-state filter's spreads and
+``sqrt(Q)``), so that ``eps_abs`` is in units of standard deviations.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import proxsuite
+
+from stewart_model.exceptions import InputError
+
+from .interfaces import Estimate, Measurement, Observer
+from .kalman import (
+    KalmanFilter,
+    KalmanSettings,
+    OutlierGate,
+    check_angles,
+    check_measurement,
+    steady_state_covariance,
+)
+
+#: Section IV-A's ball state bounds [m, m/s, m, m/s].
+THESIS_STATE_BOUNDS = (0.09, 5.0, 0.11, 5.0)
+
+
+@dataclass(frozen=True)
+class MHESettings:
+    """Moving horizon estimator settings.
+
+    Attributes:
+        horizon: L, measurements in the window (1 <= L <= 100; the thesis: 10).
+        kalman: model, weights (R, Q, Q_d), prior and outlier rejection, shared with the
+            Kalman filter that propagates the arrival covariance.
+        state_bounds: symmetric bounds on ``[x_b, x_b', y_b, y_b']`` [m, m/s, m, m/s] (> 0).
+        disturbance_bounds: symmetric bounds on ``[d_beta, d_alpha]`` [rad] (> 0).
+        eps_abs: ProxSuite's absolute tolerance, in the scaled variables (standard
+            deviations) (> 0).
+        max_iter: ProxSuite's iteration limit (>= 1).
+        warm_start: start each solve from the previous primal solution shifted by one tick
+            (duals from zero, see :meth:`MovingHorizonEstimator._warm_start`). It saves
+            no iterations here: unconstrained, ProxSuite needs 2 either way.
+    """
+
+    horizon: int = 10
+    kalman: KalmanSettings = field(default_factory=KalmanSettings)
+    state_bounds: tuple[float, ...] = THESIS_STATE_BOUNDS
+    disturbance_bounds: tuple[float, ...] = (0.2, 0.2)
+    eps_abs: float = 1e-9
+    max_iter: int = 1000
+    warm_start: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
+            raise InputError(f"MHESettings.horizon = {self.horizon!r}: allowed an integer "
+                             "in [1, 100]")
+        if not isinstance(self.kalman, KalmanSettings):
+            raise InputError(f"MHESettings.kalman = {self.kalman!r}: allowed a KalmanSettings")
+        for name, length in (("state_bounds", 4), ("disturbance_bounds", 2)):
+            arr = np.asarray(getattr(self, name), dtype=float).ravel()
+            if arr.shape != (length,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
+                raise InputError(f"MHESettings.{name} = {getattr(self, name)!r}: allowed "
+                                 f"{length} values > 0 (inf for none)")
+            object.__setattr__(self, name, tuple(float(v) for v in arr))
+        if not (math.isfinite(self.eps_abs) and self.eps_abs > 0):
+            raise InputError(f"MHESettings.eps_abs = {self.eps_abs!r}: allowed a finite "
+                             "value > 0")
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            raise InputError(f"MHESettings.max_iter = {self.max_iter!r}: allowed an "
+                             "integer >= 1")
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """What ProxSuite reported for the last tick.
+
+    Attributes:
+        status: ProxSuite's status name ("PROXQP_SOLVED", ...).
+        iterations: solver iterations.
+        setup_time, solve_time: ProxSuite's own timings [s].
+        window: measurements in the window (n_w).
+        active_bounds: number of state bounds active at the solution.
+        fallback: the QP did not solve; the estimate is the Kalman filter's, clipped to the
+            bounds.
+    """
+
+    status: str
+    iterations: int
+    setup_time: float
+    solve_time: float
+    window: int
+    active_bounds: int
+    fallback: bool
+
+
+class MovingHorizonEstimator(Observer):
+    """Eq. 22 as a condensed, warm-started ProxSuite dense QP (module docstring).
+
+    :attr:`Estimate.solve_time` is the wall time of the whole call (the filter alongside,
+    building and solving the QP); :attr:`Estimate.iterations` ProxSuite's iterations; its
+    own timings and status are in :attr:`last_info`. The disturbance bound (0.2 rad) is the
+    thesis's plate-angle bound, as the offset must stay within what the angles can undo.
+
+    Attributes (read only): :attr:`xi` (6,), the last estimate; :attr:`trajectory`
+    (n_w, 6), the window's estimated states; :attr:`last_info` (:class:`SolverInfo`);
+    :attr:`kalman`, the filter that propagates the arrival covariance.
+    """
+
+    def __init__(self, settings: MHESettings | None = None) -> None:
+        self.settings = s = settings or MHESettings()
+        self.kalman = KalmanFilter(s.kalman)
+        self.model = self.kalman.model
+        self.gate = OutlierGate(s.kalman.outliers)
+        n, L = 6, s.horizon
+        self._n, self._L, self._nz = n, L, n * L
+        A, C = self.model.A, self.model.C
+        Q, R = s.kalman.Q, s.kalman.R
+        self._R_inv = np.linalg.inv(R)
+        # Scaling: xi_s by the steady-state predicted spreads, w by sqrt(Q).
+        P_ss, _ = steady_state_covariance(self.model, Q, R)
+        self._scale = np.concatenate([np.sqrt(np.diag(P_ss)), np.tile(np.sqrt(np.diag(Q)),
+                                                                      L - 1)])
+        # Phi_j: state of slot j as a function of z (unscaled), stacked (L, 6, nz).
+        phi = np.zeros((L, n, self._nz))
+        phi[0, :, :n] = np.eye(n)
+        for j in range(L - 1):
+            phi[j + 1] = A @ phi[j]
+            phi[j + 1, :, n * (j + 1):n * (j + 2)] += np.eye(n)
+        self._phi = phi * self._scale                 # scaled: xi_j = phi_j zeta + c_j
+        self._phi_flat = self._phi.reshape(L * n, self._nz)
+        self._psi = (C @ self._phi).reshape(2 * L, self._nz)      # outputs, (2 L, nz)
+        self._psi_w = (self._R_inv @ (C @ self._phi)).reshape(2 * L, self._nz)
+        h_w = np.zeros(self._nz)
+        h_w[n:] = np.tile(1.0 / np.diag(Q), L - 1)
+        self._H_noise = np.diag(h_w * self._scale**2)
+        self._bounds = np.array(s.state_bounds + s.disturbance_bounds)
+        self._qp = proxsuite.proxqp.dense.QP(self._nz, 0, n * L)
+        self._qp.settings.eps_abs = s.eps_abs
+        self._qp.settings.eps_rel = 0.0
+        self._qp.settings.max_iter = s.max_iter
+        self._qp.settings.verbose = False
+        self._qp.settings.compute_timings = True
+        self._qp_ready = False
+        self._started = False
+        self._xi = np.zeros(n)
+        self._traj = np.zeros((0, n))
+        self.last_info: SolverInfo | None = None
+
+    # -- read-only state -----------------------------------------------------------------
+
+    @property
+    def xi(self) -> np.ndarray:
+        return self._xi.copy()
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        return self._traj.copy()
+
+    @property
+    def arrival(self) -> tuple[np.ndarray, np.ndarray]:
+        """The window's arrival cost: prior mean ``xi_bar_s`` (6,) and covariance (6, 6)."""
+        xi_bar, P = self._prior[0]
+        return xi_bar.copy(), P.copy()
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Measurement weights of the window's slots, (n_w,): 1, or 0 for a skipped one."""
+        return np.array(self._r, dtype=float)
+
+    # -- Observer ------------------------------------------------------------------------
+
+    def reset(self, measurement: Measurement) -> Estimate:
+        """Start from the filter's prior and the first measurement (a window of one)."""
+        t0 = time.perf_counter()
+        y = check_measurement(measurement)
+        kf = self.kalman
+        kf.reset(Measurement(measurement.t, y, valid=False))   # the prior, no correction
+        self.gate.reset()
+        L = self._L
+        self._y: deque[np.ndarray] = deque(maxlen=L)
+        self._r: deque[float] = deque(maxlen=L)
+        self._u: deque[np.ndarray] = deque(maxlen=L - 1)
+        self._prior: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=L)
+        self._prior.append((kf.xi, kf.P))
+        self._prev = None
+        self._tick = 0
+        self._started = True
+        outlier = self._measure(measurement, y, kf.xi)
+        return self._solve(outlier, t0)
+
+    def update(self, measurement: Measurement, plate_angles: np.ndarray,
+               plate_rates: np.ndarray | None = None) -> Estimate:
+        """One tick: the angles held since the last tick and the new measurement.
+
+        ``plate_angles``: ``[beta, alpha]`` (2,) [rad]; ``plate_rates`` is not used.
+        """
+        t0 = time.perf_counter()
+        if not self._started:
+            raise InputError("MovingHorizonEstimator.update before reset: call "
+                             "reset(measurement) first")
+        u = check_angles(plate_angles)
+        y = check_measurement(measurement)
+        self.kalman.predict(u)
+        xi_bar = self.model.A @ self._xi + self.model.B @ u
+        self._u.append(u)
+        self._prior.append((xi_bar, self.kalman.P))
+        self._tick += 1
+        return self._solve(self._measure(measurement, y, xi_bar), t0)
+
+    # -- internals -----------------------------------------------------------------------
+
+    def _measure(self, measurement: Measurement, y: np.ndarray, xi_bar: np.ndarray) -> bool:
+        """Gate the measurement on the MHE's own prediction; weight 0 if skipped."""
+        kf, outlier = self.kalman, False
+        if measurement.valid:
+            e = y - self.model.C @ xi_bar
+            S = self.model.C @ kf.P @ self.model.C.T + self.settings.kalman.R
+            outlier = self.gate.is_outlier(e, S)
+            if not outlier:
+                kf.correct(kf.innovation(y)[0], S)   # covariance as the filter's
+                self.gate.accept(e)
+        self._y.append(y if measurement.valid else np.zeros(2))
+        self._r.append(1.0 if measurement.valid and not outlier else 0.0)
+        return outlier
+
+    def _solve(self, outlier: bool, t0: float) -> Estimate:
+        n, L, nz = self._n, self._L, self._nz
+        n_w = len(self._y)
+        start = self._tick - n_w + 1                 # tick of the window's first slot
+        xi_bar, P = self._prior[0]
+        # Known-input response c_j of the window's slots.
+        A, B = self.model.A, self.model.B
+        c = np.zeros((L, n))
+        for j, u in enumerate(list(self._u)[-(n_w - 1):] if n_w > 1 else []):
+            c[j + 1] = A @ c[j] + B @ u
+        r = np.zeros(L)
+        r[:n_w] = self._r
+        y = np.zeros((L, 2))
+        y[:n_w] = np.asarray(self._y)
+        resid = y - c @ self.model.C.T                                   # (L, 2)
+        # Cost: prior + weighted measurements + process noise (scaled variables).
+        d0 = self._scale[:n]
+        P_inv = np.linalg.inv(P)
+        H = self._H_noise.copy()
+        H[:n, :n] += P_inv * np.outer(d0, d0)
+        r2 = np.repeat(r, 2)
+        H += (self._psi.T * r2) @ self._psi_w
+        g = np.zeros(nz)
+        g[:n] = -d0 * (P_inv @ xi_bar)
+        g -= (resid.ravel() * r2) @ self._psi_w
+        H = 0.5 * (H + H.T)
+        lo = np.full((L, n), -np.inf)
+        hi = np.full((L, n), np.inf)
+        lo[:n_w] = -self._bounds - c[:n_w]
+        hi[:n_w] = self._bounds - c[:n_w]
+        qp = self._qp
+        if not self._qp_ready:
+            qp.init(H, g, None, None, self._phi_flat, lo.ravel(), hi.ravel())
+            self._qp_ready = True
+        else:
+            qp.update(H=H, g=g, l=lo.ravel(), u=hi.ravel())
+        x0, z0 = self._warm_start(start, xi_bar)
+        if x0 is None:
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+            qp.solve()
+        else:
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+            qp.solve(x0, None, z0)
+        info = qp.results.info
+        status = info.status.name
+        solved = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        zeta = np.array(qp.results.x)
+        traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
+        if solved and np.all(np.isfinite(traj)):
+            self._traj = traj
+            self._xi = traj[-1].copy()
+            self._prev = (start, zeta)
+            active = int(np.sum(np.abs(traj) >= self._bounds * (1.0 - 1e-6)))
+        else:
+            self._xi = np.clip(self.kalman.xi, -self._bounds, self._bounds)
+            self._traj = np.vstack([self._traj, self._xi])[-n_w:]
+            self._prev = None
+            active = 0
+        self.last_info = SolverInfo(status, int(info.iter), info.setup_time * 1e-6,
+                                    info.solve_time * 1e-6, n_w, active, not solved)
+        return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
+                        solve_time=time.perf_counter() - t0, iterations=int(info.iter))
+
+    def _warm_start(self, start: int, xi_bar: np.ndarray
+                    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The previous primal solution, shifted by one tick when the window slid.
+
+        The duals start at zero: ProxSuite 0.8 warm-started with the shifted duals too
+        stopped at points it declared solved that were not optimal (objective 4e-2 above
+        the optimum, the estimate off by 2 mm/s) when bounds were active.
+        """
+        if not self.settings.warm_start or self._prev is None:
+            return None, None
+        old_start, zeta = self._prev
+        dual = np.zeros(self._n * self._L)
+        if start == old_start:                       # growing horizon: same slots
+            return zeta, dual
+        if start != old_start + 1:
+            return None, None
+        n, L = self._n, self._L
+        z = np.zeros_like(zeta)
+        # new xi_s = old xi_{s+1} (scaled), the noises shift left, the last one is zero
+        z[:n] = (self._traj[1] if L > 1 else xi_bar) / self._scale[:n]
+        z[n:n * (L - 1)] = zeta[2 * n:]
+        return z, dual
