@@ -1,0 +1,545 @@
+"""Linear MPC (thesis eq. 20) and offset-free MPC (section IV-C) on the rate-input model.
+
+Model: eq. 21 with the project's signs (``stewart_model.ball_models.eq21("project")``),
+state ``x = [x_b, x_b', y_b, y_b', beta, alpha]``, input ``u = [beta', alpha']``,
+discretised here with a zero-order hold on the rates (``scipy.signal.cont2discrete``,
+``Ts = 5 ms``), together with section IV-C's disturbance ``d = [d_beta, d_alpha]`` (an
+offset of the plate angles, ``disturbance_matrices("project")``)::
+
+    x_{k+1} = A x_k + B u_k + E d          (E: the ZOH of B_d, exact for constant d)
+
+Optimal control problem, solved every tick (eq. 20 with a reference)::
+
+    min  sum_{i=0}^{N-1} |x_i - xr_i|_Q^2 + |u_i - ur_i|_R^2 + |x_N - xr_N|_P^2
+    s.t. x_{i+1} = A x_i + B u_i + E d,   |x_i| <= x_max (i = 1..N),   |u_i| <= u_max
+
+with ``P`` the discrete Riccati solution for ``(A, B, Q, R)`` (so that without active
+constraints the MPC is the LQR), ``x_max = [0.09, 5, 0.11, 5, 0.2, 0.2]`` and
+``u_max = [5, 5]`` (section IV-A).
+
+The weights (section V: ``Q = [5, 2, 0, 5, 2, 0]``, ``R = [0.2, 0.2]``). Read literally in
+eq. 21's state order, the printed Q would weight ``x_b`` 5, ``x_b'`` 2, ``y_b`` **0**,
+``y_b'`` 5, ``beta`` 2 and ``alpha`` 0: no weight on the y position at all (the y position
+is then not even detectable in the cost and the Riccati equation has no stabilising
+solution), while the thesis tracks both coordinates and calls the axes symmetric and
+decoupled (V-A1). The six numbers are the per-axis triple (position 5, velocity 2, angle 0)
+printed twice, for ``(x_b, x_b', beta)`` and ``(y_b, y_b', alpha)``. In eq. 21's order that
+is ``Q = diag(5, 2, 5, 2, 0, 0)`` (:func:`q_per_axis`), the default here.
+
+Condensed formulation: the decision variable is ``U = [u_0, ..., u_{N-1}]`` (2N); the
+states are ``X = Sx x_0 + Su U + Sd d`` (:func:`prediction_matrices`). The input bounds are
+box constraints; the state bounds are the rows of ``Su`` with their bounds, every row
+divided by its norm (the norms span about 1e-7, the position rows of the first steps, to
+1e-2, and unnormalised rows make ProxSuite report false infeasibility). The Hessian is
+fixed; each tick updates the linear term and the bounds of the ProxSuite dense QP
+(:class:`control.qp.ProxSuiteDense`), warm started from the previous solution with the
+proximal parameter reset, stopped at ``eps_abs = 1e-5`` with the duality-gap test on
+(without it a warm start can stop at once with stale multipliers) and at most 30 outer x 30
+inner iterations (ProxSuite does not always detect an infeasible problem).
+
+Limitation (the thesis's design): with hard state bounds and a 0.1 s horizon the MPC is
+not recursively feasible near the plate edge. The horizon sees a position bound too late
+to brake within the angle bound, so e.g. a ball at the centre moving at 0.4 m/s towards
+an edge, or at 15 mm from the y edge moving at 0.22 m/s towards it, makes the QP
+infeasible a few ticks later; the controller then runs on its fallback (below) and the
+ball crosses the bound by millimetres. Soft position bounds would be the remedy.
+
+Reference: ``reference`` is the ball position preview ``[x_ref, y_ref]`` for this tick
+and the next N (N+1 rows; fewer rows are extended with the last one; ``preview=False``
+uses row 0 for the whole horizon). Each row becomes a steady-state target ``(x_s, u_s)``
+(:func:`steady_state_maps`); the velocity references are zero (a set-point preview), or the
+central finite differences of the preview with ``reference_velocity="finite_difference"``
+(smooth trajectories).
+
+Offset-free MPC (:class:`OffsetFreeMPC`): the estimate's ``d`` enters the prediction
+(``Sd d``) and the target. The target solves the steady-state equations of the augmented
+model (23) with the output at the reference::
+
+    [I - A   -B] [x_s]   [E d]
+    [  C      0] [u_s] = [ r ]
+
+whose unique solution here is ``x_s = [x_ref, 0, y_ref, 0, -d_beta, -d_alpha]``,
+``u_s = 0``: the plate angles that cancel the offset, the ball at rest on the reference.
+The plain :class:`MPC` ignores ``d`` (it plans with ``d = 0``), so a constant offset leaves
+a steady-state error.
+
+Delay handling (section VI-A, ``delay_compensation=True``): the command computed at tick k
+is applied from tick k+1 on (the thesis sends it when the next measurement arrives, a
+constant one-tick delay). The rate sent at the previous tick is then already committed for
+``[k, k+1)``, so the controller predicts the state one tick ahead with it,
+``x_{k+1|k} = A [x_b; theta_k] + B u_sent + E d``, plans from there over the reference
+rows 1..N (+ the last repeated) and returns the first input of that plan: the input that
+belongs to the predicted next state.
+
+Angles: the controller integrates its rate into the plate angle command,
+``theta_new = plate_angles + Ts * rate`` (``plate_angles``: the previous command, which the
+plate follows as a ramp over the tick; with delay compensation the plate reaches it at the
+next tick, so the current angle is ``plate_angles - Ts * u_sent``).
+
+Safety: a command never leaves the controller unchecked. If the QP fails (not solved,
+non-finite numbers, a solution outside the bounds) or the inputs are not finite, the
+controller applies the next input of its previous plan (the shifted plan; zeros once it
+runs out or when there is none) and says so in ``ControlOutput.status``
+("fallback: ..."). Rates are clipped to the input bounds and angles to the angle bounds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+from scipy.signal import cont2discrete
+
+from stewart_model.ball_models import SIGNS, G, disturbance_matrices, eq21
+from stewart_model.exceptions import InputError
+
+from .interfaces import Controller, ControlOutput, Estimate
+from .qp import INITIAL_GUESSES, QPProblem, QPResult, QPSolver, make_solver
+
+#: Section V's Q as printed (six numbers; see the module docstring for how they are read).
+THESIS_Q_PRINTED = (5.0, 2.0, 0.0, 5.0, 2.0, 0.0)
+#: Section V's R for ``[beta', alpha']``.
+THESIS_R = (0.2, 0.2)
+#: Section IV-A's symmetric state bounds ``[x_b, x_b', y_b, y_b', beta, alpha]``.
+STATE_BOUND = (0.09, 5.0, 0.11, 5.0, 0.2, 0.2)
+#: Section IV-A's symmetric input bounds ``[beta', alpha']`` [rad/s].
+INPUT_BOUND = (5.0, 5.0)
+NX, NU, ND = 6, 2, 2
+POSITIONS = (0, 2)
+ANGLES = (4, 5)
+
+
+def q_per_axis(printed: tuple[float, ...] = THESIS_Q_PRINTED) -> tuple[float, ...]:
+    """Map per-axis weights ``[x_b, x_b', beta, y_b, y_b', alpha]`` to eq. 21's state order.
+
+    ``q_per_axis((5, 2, 0, 5, 2, 0)) == (5, 2, 5, 2, 0, 0)``.
+    """
+    if len(printed) != 6:
+        raise InputError(f"per-axis weights need 6 numbers; got {len(printed)}")
+    px, vx, ax, py, vy, ay = (float(v) for v in printed)
+    return (px, vx, py, vy, ax, ay)
+
+
+def _tuple(name: str, value: object, size: int) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)  # type: ignore[union-attr]
+    except TypeError as exc:
+        raise InputError(f"MPCSettings.{name} must be a sequence of {size} numbers") from exc
+    if len(out) != size:
+        raise InputError(f"MPCSettings.{name} needs {size} numbers; got {len(out)}")
+    return out
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """MPC settings; the defaults are the thesis's (N = 20, Ts = 5 ms, section IV-A/V).
+
+    Attributes:
+        horizon: N, the prediction horizon [ticks].
+        dt: Ts, the sampling time [s].
+        q: diagonal of Q in eq. 21's state order ``[x_b, x_b', y_b, y_b', beta, alpha]``
+            (default ``q_per_axis(THESIS_Q_PRINTED) = (5, 2, 5, 2, 0, 0)``).
+        r: diagonal of R for ``[beta', alpha']``.
+        state_bound: symmetric bounds ``|x_i| <= state_bound`` (inf: unbounded).
+        input_bound: symmetric bounds ``|u_i| <= input_bound`` [rad/s].
+        terminal: terminal weight: "dare" (the discrete Riccati solution) or "stage" (Q).
+        preview: use the whole reference preview (False: row 0 over the horizon).
+        reference_velocity: "zero" (set-point preview) or "finite_difference".
+        delay_compensation: the thesis's VI-A delay handling (see the module docstring).
+        state_constraints: impose ``state_bound`` (input bounds are always imposed).
+        normalise_rows: divide the condensed state-constraint rows by their norms (keep
+            True; False exists to show why).
+        solver: QP backend, "proxsuite" or "osqp" (if installed).
+        eps_abs: QP accuracy.
+        max_iter: QP iteration limit per tick (ProxSuite's outer iterations; feasible
+            ticks of the closed loops in ``scripts/mpc_timing.py`` need at most 15).
+        max_iter_in: ProxSuite's inner iterations per outer one. The two limits bound
+            the time of a tick when the problem is infeasible, which ProxSuite does not
+            always detect (it can otherwise iterate for seconds).
+        initial_guess: ProxSuite's start, see :class:`control.qp.ProxSuiteDense`.
+        signs: model sign convention (keep "project", see docs/eq14_discrepancies.md).
+        gravity: g [m/s^2].
+    """
+
+    horizon: int = 20
+    dt: float = 0.005
+    q: tuple[float, ...] = q_per_axis(THESIS_Q_PRINTED)
+    r: tuple[float, ...] = THESIS_R
+    state_bound: tuple[float, ...] = STATE_BOUND
+    input_bound: tuple[float, ...] = INPUT_BOUND
+    terminal: str = "dare"
+    preview: bool = True
+    reference_velocity: str = "zero"
+    delay_compensation: bool = False
+    state_constraints: bool = True
+    normalise_rows: bool = True
+    solver: str = "proxsuite"
+    eps_abs: float = 1e-5
+    max_iter: int = 30
+    max_iter_in: int = 30
+    initial_guess: str = "warm_reset_mu"
+    signs: str = "project"
+    gravity: float = G
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool)
+                and self.horizon >= 1):
+            raise InputError(f"MPCSettings.horizon = {self.horizon!r}: must be an int >= 1")
+        for name in ("dt", "eps_abs", "gravity"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"MPCSettings.{name} = {value!r}: must be finite and > 0")
+        for name in ("max_iter", "max_iter_in"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise InputError(f"MPCSettings.{name} = {value!r}: must be an int >= 1")
+        for name, size in (("q", NX), ("r", NU), ("state_bound", NX), ("input_bound", NU)):
+            object.__setattr__(self, name, _tuple(name, getattr(self, name), size))
+        if not all(math.isfinite(v) and v >= 0 for v in self.q):
+            raise InputError(f"MPCSettings.q = {self.q}: must be finite and >= 0")
+        if not all(math.isfinite(v) and v > 0 for v in self.r):
+            raise InputError(f"MPCSettings.r = {self.r}: must be finite and > 0")
+        if not all(v > 0 and not math.isnan(v) for v in self.state_bound):
+            raise InputError(f"MPCSettings.state_bound = {self.state_bound}: must be > 0 "
+                             "(inf allowed)")
+        if not all(math.isfinite(v) and v > 0 for v in self.input_bound):
+            raise InputError(f"MPCSettings.input_bound = {self.input_bound}: must be finite "
+                             "and > 0")
+        choices = {"terminal": ("dare", "stage"),
+                   "reference_velocity": ("zero", "finite_difference"),
+                   "solver": ("proxsuite", "osqp"), "initial_guess": INITIAL_GUESSES,
+                   "signs": SIGNS}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise InputError(f"MPCSettings.{name} must be one of {allowed}; "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("preview", "delay_compensation", "state_constraints", "normalise_rows"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"MPCSettings.{name} must be a bool")
+
+    def replace(self, **changes: object) -> MPCSettings:
+        """A copy with some fields changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = set(changes) - set(values)
+        if unknown:
+            raise InputError(f"MPCSettings has no field(s) {sorted(unknown)}")
+        values.update(changes)
+        return MPCSettings(**values)
+
+
+class DiscreteModel(NamedTuple):
+    """``x+ = A x + B u + E d``, ``y = C x`` (ZOH, sampling time ``dt``)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    E: np.ndarray
+    C: np.ndarray
+    dt: float
+
+
+def discretise(dt: float = 0.005, signs: str = "project", g: float = G) -> DiscreteModel:
+    """Eq. 21 and section IV-C's disturbance, ZOH-discretised together.
+
+    Exact for piecewise-constant rates and a constant angle offset.
+    """
+    ss = eq21(signs, g)
+    bd, _ = disturbance_matrices(signs, "eq21", g)
+    a, b_all, c, _, _ = cont2discrete((ss.A, np.hstack([ss.B, bd]), ss.C,
+                                       np.zeros((2, NU + ND))), dt, method="zoh")
+    return DiscreteModel(np.asarray(a), np.asarray(b_all[:, :NU]),
+                         np.asarray(b_all[:, NU:]), np.asarray(c), dt)
+
+
+def prediction_matrices(a: np.ndarray, b: np.ndarray, e: np.ndarray, horizon: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Condensed predictions of ``x_1..x_N``: ``X = Sx x_0 + Su U + Sd d``.
+
+    Shapes: Sx (N n, n), Su (N n, N m) (block lower triangular), Sd (N n, n_d).
+    """
+    n, m = b.shape
+    sx = np.zeros((horizon * n, n))
+    su = np.zeros((horizon * n, horizon * m))
+    sd = np.zeros((horizon * n, e.shape[1]))
+    power = np.eye(n)
+    powers = []           # A^0 .. A^{N-1}
+    for i in range(horizon):
+        powers.append(power)
+        power = a @ power
+        sx[i * n:(i + 1) * n] = power
+    acc = np.zeros((n, e.shape[1]))
+    for i in range(horizon):
+        acc = a @ acc + e
+        sd[i * n:(i + 1) * n] = acc
+        for j in range(i + 1):
+            su[i * n:(i + 1) * n, j * m:(j + 1) * m] = powers[i - j] @ b
+    return sx, su, sd
+
+
+def steady_state_maps(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
+    """The target ``[x_s; u_s] = Mr r + Md d`` of the augmented model's steady state.
+
+    Solves ``[[I - A, -B], [C, 0]] [x_s; u_s] = [E d; r]`` (see the module docstring);
+    returns ``Mr`` (n + m, p) and ``Md`` (n + m, n_d). Raises
+    :class:`~stewart_model.exceptions.InputError` if the target is not unique.
+    """
+    n, m = model.B.shape
+    p = model.C.shape[0]
+    lhs = np.block([[np.eye(n) - model.A, -model.B], [model.C, np.zeros((p, m))]])
+    if np.linalg.matrix_rank(lhs) < n + m:
+        raise InputError("the steady-state target is not unique for this model")
+    rhs = np.block([[np.zeros((n, p)), model.E], [np.eye(p), np.zeros((p, model.E.shape[1]))]])
+    sol = np.linalg.solve(lhs, rhs)
+    return sol[:, :p], sol[:, p:]
+
+
+def lqr_gain(model: DiscreteModel, q: np.ndarray, r: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, P)``: the discrete LQR gain ``u = -K x`` and the Riccati solution P."""
+    p = solve_discrete_are(model.A, model.B, q, r)
+    k = np.linalg.solve(r + model.B.T @ p @ model.B, model.B.T @ p @ model.A)
+    return k, p
+
+
+def _vector(name: str, value: object, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise InputError(f"{name} must have shape ({size},); got {arr.shape}")
+    return arr
+
+
+class MPC(Controller):
+    """Linear MPC on eq. 21 (condensed, ProxSuite dense), see the module docstring.
+
+    Args:
+        settings: :class:`MPCSettings` (the thesis's defaults).
+
+    Attributes (read-only after construction): ``model`` (:class:`DiscreteModel`), ``Q``,
+    ``R``, ``P`` (terminal weight), ``K`` (the LQR gain for ``(Q, R)``), ``Sx``, ``Su``,
+    ``Sd`` (:func:`prediction_matrices`), ``solver`` (the QP backend).
+    """
+
+    #: Whether the estimate's disturbance enters the prediction and the target.
+    uses_disturbance = False
+
+    def __init__(self, settings: MPCSettings | None = None) -> None:
+        s = settings if settings is not None else MPCSettings()
+        if not isinstance(s, MPCSettings):
+            raise InputError(f"settings must be MPCSettings; got {type(s).__name__}")
+        self.settings = s
+        self.N = s.horizon
+        self.model = discretise(s.dt, s.signs, s.gravity)
+        self.Q = np.diag(s.q)
+        self.R = np.diag(s.r)
+        try:
+            self.K, p_dare = lqr_gain(self.model, self.Q, self.R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise InputError(f"no stabilising Riccati solution for q = {s.q} "
+                             f"(an undetectable state?): {exc}") from exc
+        self.P = p_dare if s.terminal == "dare" else self.Q.copy()
+        self.Sx, self.Su, self.Sd = prediction_matrices(self.model.A, self.model.B,
+                                                        self.model.E, self.N)
+        self._mr, self._md = steady_state_maps(self.model)
+        n_steps = self.N
+        qbar = np.zeros((n_steps * NX, n_steps * NX))
+        for i in range(n_steps):
+            w = self.P if i == n_steps - 1 else self.Q
+            qbar[i * NX:(i + 1) * NX, i * NX:(i + 1) * NX] = w
+        rbar = np.kron(np.eye(n_steps), self.R)
+        h = 2.0 * (self.Su.T @ qbar @ self.Su + rbar)
+        self._H = 0.5 * (h + h.T)
+        self._F = 2.0 * self.Su.T @ qbar           # g = F (free - Xref) - 2 Rbar Uref
+        self._Gx = self._F @ self.Sx
+        self._Gd = self._F @ self.Sd
+        self._R2 = 2.0 * rbar
+        # State constraints on x_1..x_N: rows of Su with finite bounds, normalised.
+        xmax = np.tile(np.asarray(s.state_bound), n_steps)
+        rows = np.flatnonzero(np.isfinite(xmax)) if s.state_constraints else np.zeros(0, int)
+        self._rows = rows
+        self._xmax_rows = xmax[rows]
+        c = self.Su[rows]
+        scale = np.linalg.norm(c, axis=1) if s.normalise_rows else np.ones(len(rows))
+        scale[scale == 0.0] = 1.0
+        self._row_scale = scale
+        self._C = c / scale[:, None]
+        self._umax = np.asarray(s.input_bound)
+        self._lb = -np.tile(self._umax, n_steps)
+        self._ub = np.tile(self._umax, n_steps)
+        self._amax = np.asarray(s.state_bound)[list(ANGLES)]
+        self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
+                                            max_iter_in=s.max_iter_in,
+                                            initial_guess=s.initial_guess)
+        self.reset()
+
+    # ---------------------------------------------------------------------------------
+    # Building blocks (public for tests and for the obstacle MPC)
+
+    def targets(self, reference: np.ndarray, d: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Steady-state targets per node: ``(xr (N+1, 6), ur (N+1, 2))``.
+
+        For the rows of ``reference`` (N+1, 2) and the disturbance ``d`` (2,).
+        """
+        both = reference @ self._mr.T + self._md @ d
+        xr, ur = both[:, :NX].copy(), both[:, NX:].copy()
+        if self.settings.reference_velocity == "finite_difference" and len(reference) > 1:
+            vel = np.gradient(reference, self.settings.dt, axis=0)
+            xr[:, 1], xr[:, 3] = vel[:, 0], vel[:, 1]
+        return xr, ur
+
+    def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """States ``x_0..x_N`` (N+1, 6) for the plan ``u`` (N, 2)."""
+        xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
+        return np.vstack([x0, xs.reshape(self.N, NX)])
+
+    def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
+                      ) -> QPProblem:
+        """The condensed QP for the initial state ``x0``, disturbance ``d`` and targets."""
+        free = self.Sx @ x0 + self.Sd @ d
+        g = self._Gx @ x0 + self._Gd @ d - self._F @ xr[1:].ravel() - self._R2 @ ur[:-1].ravel()
+        if len(self._rows):
+            f = free[self._rows]
+            lo = (-self._xmax_rows - f) / self._row_scale
+            hi = (self._xmax_rows - f) / self._row_scale
+            return QPProblem(self._H, g, C=self._C, l=lo, u=hi, lb=self._lb, ub=self._ub)
+        return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+
+    def inputs_of(self, z: np.ndarray) -> np.ndarray:
+        """The plan ``u_0..u_{N-1}`` (N, 2) in a QP solution ``z``."""
+        return z[:NU * self.N].reshape(self.N, NU)
+
+    # ---------------------------------------------------------------------------------
+    # Controller
+
+    def reset(self) -> None:
+        self.solver.reset()
+        self._plan_u: np.ndarray | None = None     # last accepted (or shifted) plan (N, 2)
+        self._u_sent = np.zeros(NU)
+        self._theta_last = np.zeros(NU)
+        self._fallbacks = 0
+        self.last_result: QPResult | None = None
+
+    @property
+    def plan_inputs(self) -> np.ndarray | None:
+        """The current plan's rates ``u_0..u_{N-1}`` (N, 2), None before the first tick.
+
+        After a fallback, the shifted plan.
+        """
+        return None if self._plan_u is None else self._plan_u.copy()
+
+    def _disturbance(self, estimate: Estimate) -> np.ndarray:
+        if not self.uses_disturbance:
+            return np.zeros(ND)
+        return _vector("estimate.d", estimate.d, ND)
+
+    def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
+        ref = np.asarray(reference, dtype=float)
+        if ref.shape == (2,):
+            ref = ref[None, :]
+        if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
+            raise InputError(f"reference must have shape (N+1, 2) (or (2,)); got {ref.shape}")
+        if not self.settings.preview:
+            ref = ref[:1]
+        need = self.N + 2
+        if len(ref) < need:
+            ref = np.vstack([ref, np.repeat(ref[-1:], need - len(ref), axis=0)])
+        start = 1 if self.settings.delay_compensation else 0
+        return ref[start:start + self.N + 1]
+
+    def _check(self, result: QPResult) -> tuple[np.ndarray | None, str]:
+        """The plan of an acceptable solution, or None and the reason."""
+        if result.status != "solved":
+            return None, f"QP {result.status}"
+        if not result.ok:
+            return None, "QP returned a non-finite solution"
+        u = self.inputs_of(result.x)
+        tol = 1e-3 * self._umax + 10 * self.settings.eps_abs
+        if np.any(np.abs(u) > self._umax + tol):
+            return None, "QP solution outside the input bounds"
+        return np.clip(u, -self._umax, self._umax), ""
+
+    def _safe_command(self, rate: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray,
+                                                                          np.ndarray, bool]:
+        """Bounded rate and angle command; True if anything had to be clamped."""
+        rate = np.where(np.isfinite(rate), rate, 0.0)
+        clipped = np.clip(rate, -self._umax, self._umax)
+        new = np.clip(theta + self.settings.dt * clipped, -self._amax, self._amax)
+        rate_out = np.clip((new - theta) / self.settings.dt, -self._umax, self._umax)
+        clamped = bool(np.any(np.abs(rate_out - rate) > 1e-3 * self._umax))
+        return rate_out, new, clamped
+
+    def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
+               ) -> tuple[np.ndarray | None, str, QPResult]:
+        """One tick's QP(s): the plan (N, 2) or None with the reason."""
+        xr, ur = self.targets(ref, d)
+        result = self.solver.solve(self.build_problem(x0, d, xr, ur))
+        u, why = self._check(result)
+        return u, why, result
+
+    def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
+                ) -> ControlOutput:
+        t0 = time.perf_counter()
+        ref = self._reference_rows(reference)
+        theta = _vector("plate_angles", plate_angles, NU)
+        xb = _vector("estimate.x", estimate.x, 4)
+        d = self._disturbance(estimate)
+        notes = []
+        if not np.all(np.isfinite(theta)):
+            theta = self._theta_last.copy()
+            notes.append("non-finite plate_angles replaced by the last command")
+        dt = self.settings.dt
+        if self.settings.delay_compensation:
+            now = np.concatenate([xb, theta - dt * self._u_sent])
+            x0 = self.model.A @ now + self.model.B @ self._u_sent + self.model.E @ d
+        else:
+            x0 = np.concatenate([xb, theta])
+        u, result = None, None
+        if not np.all(np.isfinite(x0)):
+            why = "non-finite state estimate"
+        elif not np.all(np.isfinite(d)):
+            why = "non-finite disturbance estimate"
+        elif not np.all(np.isfinite(ref)):
+            why = "non-finite reference"
+        else:
+            u, why, result = self._solve(x0, d, ref)
+        self.last_result = result
+        if u is not None:
+            self._plan_u = u
+            self._fallbacks = 0
+            status = "ok"
+        else:
+            self._fallbacks += 1
+            if self._plan_u is None:
+                self._plan_u = np.zeros((self.N, NU))
+                how = "no previous plan, holding the angles"
+            else:
+                self._plan_u = np.vstack([self._plan_u[1:], np.zeros((1, NU))])
+                how = f"shifted previous plan ({self._fallbacks} tick(s))"
+            status = f"fallback: {why}; {how}"
+        rate, new_theta, clamped = self._safe_command(self._plan_u[0], theta)
+        if clamped:
+            notes.append("command clamped to the bounds")
+        if notes:
+            status += " (" + "; ".join(notes) + ")"
+        plan = self.predict(x0, self._plan_u, d) if np.all(np.isfinite(x0)) else None
+        self._u_sent = rate
+        self._theta_last = new_theta
+        return ControlOutput(
+            plate_angles=new_theta, plate_rates=rate, status=status,
+            iterations=result.iterations if result is not None else 0,
+            solve_time=result.solve_time if result is not None else time.perf_counter() - t0,
+            plan=plan)
+
+
+class OffsetFreeMPC(MPC):
+    """Offset-free MPC (section IV-C): the estimate's ``d`` shifts prediction and target.
+
+    ``compute`` uses ``estimate.d`` (from a disturbance observer, e.g. a Kalman filter on
+    the augmented model (23)); the target is ``x_s = [x_ref, 0, y_ref, 0, -d_beta,
+    -d_alpha]``, ``u_s = 0`` (:func:`steady_state_maps`).
+    """
+
+    uses_disturbance = True

@@ -1,0 +1,188 @@
+"""Obstacle-avoiding MPC (thesis section V-A3): a circular keep-out zone as a soft constraint.
+
+The keep-out zone is the disc ``|p - c| < r`` (``r = 0.05 m``, centre ``c`` configurable) for
+the ball position ``p = [x_b, y_b]``. The thesis imposes ``x_b^2 + y_b^2 + s >= r^2`` with a
+slack ``s >= 0`` (a soft, nonlinear constraint; Acados). Here it is handled by sequential
+linearisation, one QP per tick (a real-time iteration): at every predicted position
+``p_i`` (``i = 1..N``) the constraint ``h(p) = |p - c|^2 >= r^2`` is linearised around the
+position ``pbar_i`` predicted by the previous plan shifted by one tick (from the current
+state), and divided by ``2 |pbar_i - c|``::
+
+    n_i^T (p_i - c) + s_i >= (r^2 + |pbar_i - c|^2) / (2 |pbar_i - c|),
+    n_i = (pbar_i - c) / |pbar_i - c|,   s_i >= 0,
+
+so that ``s_i`` is in metres and the row has unit norm. Because ``h`` is convex, its
+linearisation lies below it: a plan that satisfies the linearised constraint with
+``s_i = 0`` satisfies the true one (the linearisation is conservative, and exact at
+``pbar_i`` on the circle). The slacks enter the cost with a linear and a quadratic
+penalty, ``slack_linear * s_i + slack_quadratic * s_i^2``: the linear term, larger than the
+constraint's multiplier, makes the relaxation exact when the hard problem is feasible;
+the quadratic one keeps the QP strictly convex. The state and input bounds stay hard, as
+in :mod:`control.mpc`.
+
+Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
+every tick (they are rebuilt and passed to ProxSuite's ``update``).
+
+Limitations: with the start, the centre and the set point on one line the linearisation is
+symmetric and the ball stops in front of the obstacle (a saddle of the nonconvex problem;
+any asymmetry, noise included, breaks it). The thesis's remark applies too: the horizon
+(0.1 s) is short, so the ball approaches cautiously.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from stewart_model.exceptions import InputError
+
+from .mpc import MPC, NU, NX, POSITIONS, MPCSettings
+from .qp import QPProblem, QPResult
+
+
+@dataclass(frozen=True)
+class ObstacleSettings:
+    """The keep-out circle and its slack penalty.
+
+    Attributes:
+        centre: circle centre ``[x, y]`` in the plate frame [m].
+        radius: keep-out radius [m] (thesis: 0.05).
+        slack_linear: linear slack penalty [1/m] (cost units per metre of violation).
+        slack_quadratic: quadratic slack penalty [1/m^2].
+        iterations: linearise-and-solve passes per tick (1: one QP per tick).
+    """
+
+    centre: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.05
+    slack_linear: float = 1e4
+    slack_quadratic: float = 1e6
+    iterations: int = 1
+
+    def __post_init__(self) -> None:
+        try:
+            centre = tuple(float(v) for v in self.centre)
+        except TypeError as exc:
+            raise InputError("ObstacleSettings.centre must be two numbers") from exc
+        if len(centre) != 2 or not all(math.isfinite(v) for v in centre):
+            raise InputError(f"ObstacleSettings.centre = {self.centre!r}: two finite numbers")
+        object.__setattr__(self, "centre", centre)
+        for name in ("radius", "slack_linear", "slack_quadratic"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"ObstacleSettings.{name} = {value!r}: must be finite, > 0")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise InputError(f"ObstacleSettings.iterations = {self.iterations!r}: "
+                             "must be an int >= 1")
+
+
+class ObstacleMPC(MPC):
+    """MPC with a soft circular keep-out zone (see the module docstring).
+
+    Args:
+        settings: :class:`control.mpc.MPCSettings`.
+        obstacle: :class:`ObstacleSettings`.
+        use_disturbance: plan with the estimate's ``d`` as the offset-free MPC does (the
+            thesis's HIL obstacle runs add a previously estimated offset).
+
+    Attributes:
+        last_slack: the largest slack of the last accepted plan [m] (0: the plan keeps out).
+    """
+
+    def __init__(self, settings: MPCSettings | None = None,
+                 obstacle: ObstacleSettings | None = None, use_disturbance: bool = False
+                 ) -> None:
+        self.obstacle = obstacle if obstacle is not None else ObstacleSettings()
+        if not isinstance(self.obstacle, ObstacleSettings):
+            raise InputError("obstacle must be ObstacleSettings")
+        self.uses_disturbance = bool(use_disturbance)
+        super().__init__(settings)
+        n_u = NU * self.N
+        h = np.zeros((n_u + self.N, n_u + self.N))
+        h[:n_u, :n_u] = self._H
+        h[n_u:, n_u:] = 2.0 * self.obstacle.slack_quadratic * np.eye(self.N)
+        self._H_ext = h
+        self._g_slack = np.full(self.N, self.obstacle.slack_linear)
+        self._lb_ext = np.concatenate([self._lb, np.zeros(self.N)])
+        self._ub_ext = np.concatenate([self._ub, np.full(self.N, np.inf)])
+        self._C_state_ext = np.hstack([self._C, np.zeros((len(self._C), self.N))])
+        # Position rows of Su for x_1..x_N: (N, 2, 2N).
+        pos = np.array([[i * NX + j for j in POSITIONS] for i in range(self.N)])
+        self._su_pos = self.Su[pos.ravel()].reshape(self.N, 2, n_u)
+        self._sx_pos = self.Sx[pos.ravel()].reshape(self.N, 2, NX)
+        self._sd_pos = self.Sd[pos.ravel()].reshape(self.N, 2, -1)
+        self._centre = np.asarray(self.obstacle.centre)
+
+    def reset(self) -> None:
+        super().reset()
+        self.last_slack = 0.0
+
+    def _guess(self) -> np.ndarray:
+        """The previous plan shifted by one tick (zeros when there is none)."""
+        if self._plan_u is None:
+            return np.zeros((self.N, NU))
+        return np.vstack([self._plan_u[1:], np.zeros((1, NU))])
+
+    def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """Linearised keep-out rows ``(Crow (N, 2N + N), lower (N,))``.
+
+        Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2).
+        """
+        n_u = NU * self.N
+        free = (self._sx_pos @ x0) + (self._sd_pos @ d)          # (N, 2)
+        pbar = free + self._su_pos @ u_guess.ravel()              # (N, 2)
+        rel = pbar - self._centre
+        dist = np.linalg.norm(rel, axis=1)
+        normal = np.zeros_like(rel)
+        ok = dist > 1e-9
+        normal[ok] = rel[ok] / dist[ok, None]
+        if not np.all(ok):   # a predicted position at the centre: push away from the ball
+            away = x0[list(POSITIONS)] - self._centre
+            norm = np.linalg.norm(away)
+            normal[~ok] = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
+            dist = np.where(ok, dist, 0.0)
+        r = self.obstacle.radius
+        safe = np.maximum(dist, 1e-9)
+        rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
+        rows = np.zeros((self.N, n_u + self.N))
+        rows[:, :n_u] = np.einsum("ij,ijk->ik", normal, self._su_pos)
+        rows[:, n_u:] = np.eye(self.N)
+        lower = rhs - np.einsum("ij,ij->i", normal, free - self._centre)
+        return rows, lower
+
+    def build_obstacle_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
+                               ur: np.ndarray, u_guess: np.ndarray) -> QPProblem:
+        base = self.build_problem(x0, d, xr, ur)
+        rows, lower = self.obstacle_rows(x0, d, u_guess)
+        g = np.concatenate([base.g, self._g_slack])
+        upper = np.full(self.N, np.inf)
+        if base.C is not None:
+            c = np.vstack([self._C_state_ext, rows])
+            lo = np.concatenate([base.l, lower])
+            hi = np.concatenate([base.u, upper])
+        else:
+            c, lo, hi = rows, lower, upper
+        return QPProblem(self._H_ext, g, C=c, l=lo, u=hi, lb=self._lb_ext, ub=self._ub_ext)
+
+    def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
+               ) -> tuple[np.ndarray | None, str, QPResult]:
+        xr, ur = self.targets(ref, d)
+        guess = self._guess()
+        u, why, result = None, "", None
+        iterations, elapsed, cpu = 0, 0.0, 0.0
+        for _ in range(self.obstacle.iterations):
+            result = self.solver.solve(self.build_obstacle_problem(x0, d, xr, ur, guess))
+            iterations += result.iterations
+            elapsed += result.solve_time
+            cpu += result.cpu_time
+            u, why = self._check(result)
+            if u is None:
+                break
+            guess = u
+        if u is not None:
+            self.last_slack = float(np.max(result.x[NU * self.N:], initial=0.0))
+        result = QPResult(result.x, result.status, iterations, elapsed, result.objective,
+                          result.y, result.z, result.backend, cpu)
+        return u, why, result

@@ -1,0 +1,266 @@
+"""The QP interface against independent truth.
+
+Truth: the KKT system of an equality-constrained QP solved with numpy, and a brute-force
+enumeration of active sets for small inequality- and box-constrained QPs (a convex QP's
+minimiser is the feasible KKT point with the lowest objective).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from control import qp as cq
+from control.qp import ProxSuiteDense, QPProblem, QPResult, make_solver
+from stewart_model.exceptions import InputError
+
+
+def random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    m = rng.normal(size=(n, n))
+    return m @ m.T + 0.5 * np.eye(n)
+
+
+def brute_force(p: QPProblem) -> np.ndarray:
+    """Enumerate active sets of ``l <= Cx <= u`` and ``lb <= x <= ub`` (small problems)."""
+    rows, bounds = [], []
+    if p.C is not None:
+        for i in range(p.n_in):
+            rows.append(p.C[i])
+            bounds.append((p.l[i], p.u[i]))
+    lb, ub = p.box()
+    for i in range(p.n):
+        e = np.zeros(p.n)
+        e[i] = 1.0
+        rows.append(e)
+        bounds.append((lb[i], ub[i]))
+    best, best_val = None, np.inf
+    # each constraint: inactive, at its lower bound or at its upper bound
+    for choice in itertools.product((0, 1, 2), repeat=len(rows)):
+        act = [(rows[i], bounds[i][c - 1]) for i, c in enumerate(choice) if c]
+        if any(not np.isfinite(v) for _, v in act) or len(act) > p.n:
+            continue
+        k = len(act)
+        kkt = np.zeros((p.n + k, p.n + k))
+        kkt[:p.n, :p.n] = p.H
+        rhs = np.concatenate([-p.g, [v for _, v in act]])
+        for j, (row, _) in enumerate(act):
+            kkt[:p.n, p.n + j] = row
+            kkt[p.n + j, :p.n] = row
+        try:
+            sol = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:
+            continue
+        x = sol[:p.n]
+        if p.violation(x) > 1e-9:
+            continue
+        val = p.objective(x)
+        if val < best_val:
+            best, best_val = x, val
+    return best
+
+
+def random_problem(rng: np.random.Generator, n: int = 3, m: int = 2) -> QPProblem:
+    h = random_spd(rng, n)
+    g = rng.normal(size=n) * 3
+    c = rng.normal(size=(m, n))
+    lo = -rng.uniform(0.2, 1.0, m)
+    hi = rng.uniform(0.2, 1.0, m)
+    lo[0] = -np.inf
+    lb = -rng.uniform(0.1, 0.8, n)
+    ub = rng.uniform(0.1, 0.8, n)
+    ub[-1] = np.inf
+    return QPProblem(h, g, C=c, l=lo, u=hi, lb=lb, ub=ub)
+
+
+# ---------------------------------------------------------------------------------------
+# QPProblem
+
+
+def test_problem_validation():
+    h = np.eye(2)
+    with pytest.raises(InputError, match="square"):
+        QPProblem(np.ones((2, 3)), np.zeros(2))
+    with pytest.raises(InputError, match=r"g must have shape \(2,\)"):
+        QPProblem(h, np.zeros(3))
+    with pytest.raises(InputError, match="go together"):
+        QPProblem(h, np.zeros(2), C=np.ones((1, 2)), l=np.zeros(1))
+    with pytest.raises(InputError, match="C must have shape"):
+        QPProblem(h, np.zeros(2), C=np.ones((1, 3)), l=np.zeros(1), u=np.zeros(1))
+    with pytest.raises(InputError, match="lb"):
+        QPProblem(h, np.zeros(2), lb=np.zeros(3))
+    p = QPProblem(h, np.zeros(2), A=np.ones((1, 2)), b=np.ones(1), ub=np.ones(2))
+    assert (p.n, p.n_eq, p.n_in, p.has_box) == (2, 1, 0, True)
+    lb, ub = p.box()
+    assert np.all(np.isneginf(lb)) and np.all(ub == 1.0)
+
+
+def test_problem_data_errors():
+    h = np.eye(2)
+    assert QPProblem(h, np.zeros(2)).data_error() is None
+    assert "g" in QPProblem(h, np.array([np.nan, 0.0])).data_error()
+    assert "H" in QPProblem(np.array([[np.inf, 0], [0, 1]]), np.zeros(2)).data_error()
+    p = QPProblem(h, np.zeros(2), C=np.eye(2), l=np.array([1.0, 0]), u=np.array([0.0, 1]))
+    assert "l > u" in p.data_error()
+    assert "lb > ub" in QPProblem(h, np.zeros(2), lb=np.ones(2), ub=np.zeros(2)).data_error()
+
+
+# ---------------------------------------------------------------------------------------
+# ProxSuite against the truth
+
+
+def test_equality_constrained_matches_kkt():
+    rng = np.random.default_rng(1)
+    n, m = 6, 2
+    h, g = random_spd(rng, n), rng.normal(size=n)
+    a, b = rng.normal(size=(m, n)), rng.normal(size=m)
+    kkt = np.block([[h, a.T], [a, np.zeros((m, m))]])
+    want = np.linalg.solve(kkt, np.concatenate([-g, b]))[:n]
+    res = ProxSuiteDense(eps_abs=1e-10).solve(QPProblem(h, g, A=a, b=b))
+    assert res.ok and res.status == "solved" and res.backend == "proxsuite"
+    np.testing.assert_allclose(res.x, want, atol=1e-8)
+    assert res.objective == pytest.approx(0.5 * want @ h @ want + g @ want, abs=1e-8)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_inequality_and_box_match_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    p = random_problem(rng)
+    want = brute_force(p)
+    res = ProxSuiteDense(eps_abs=1e-9).solve(p)
+    assert res.ok
+    np.testing.assert_allclose(res.x, want, atol=1e-6)
+    assert p.violation(res.x) < 1e-7
+
+
+@pytest.mark.parametrize("guess", cq.INITIAL_GUESSES)
+def test_updates_match_fresh_solves(guess):
+    """A sequence of changing problems through one warm-started solver.
+
+    Without the duality-gap test, ProxSuite's warm start stops at step 3 of this sequence
+    3e-5 away from the optimum (eps_abs = 1e-9): see ``test_warm_start_needs_gap_check``.
+    """
+    rng = np.random.default_rng(7)
+    solver = ProxSuiteDense(eps_abs=1e-9, initial_guess=guess)
+    base = random_problem(rng)
+    for k in range(6):
+        g = base.g + rng.normal(size=base.n)
+        c = base.C if k % 2 else base.C + 0.1 * rng.normal(size=base.C.shape)
+        p = QPProblem(base.H, g, C=c, l=base.l, u=base.u, lb=base.lb, ub=base.ub)
+        res = solver.solve(p)
+        fresh = ProxSuiteDense(eps_abs=1e-9).solve(p)
+        assert res.ok and fresh.ok
+        np.testing.assert_allclose(res.x, brute_force(p), atol=1e-6)
+        np.testing.assert_allclose(res.x, fresh.x, atol=1e-6)
+
+
+def test_warm_start_needs_gap_check():
+    """The ProxSuite pitfall that ``check_duality_gap=True`` (the default) removes."""
+    rng = np.random.default_rng(7)
+    base = random_problem(rng)
+    problems = []
+    for k in range(4):
+        g = base.g + rng.normal(size=base.n)
+        c = base.C if k % 2 else base.C + 0.1 * rng.normal(size=base.C.shape)
+        problems.append(QPProblem(base.H, g, C=c, l=base.l, u=base.u, lb=base.lb, ub=base.ub))
+    errors = {}
+    for check in (False, True):
+        solver = ProxSuiteDense(eps_abs=1e-9, check_duality_gap=check)
+        for p in problems:
+            res = solver.solve(p)
+        assert res.ok and p.violation(res.x) < 1e-8
+        errors[check] = np.max(np.abs(res.x - brute_force(p)))
+    assert errors[True] < 1e-7
+    assert errors[False] > 1e-6      # stopped early with stale multipliers
+
+
+def test_dimension_change_reinitialises():
+    rng = np.random.default_rng(3)
+    solver = ProxSuiteDense(eps_abs=1e-9)
+    for n, m in ((3, 2), (4, 1), (3, 2)):
+        p = random_problem(rng, n, m)
+        res = solver.solve(p)
+        assert res.ok
+        np.testing.assert_allclose(res.x, brute_force(p), atol=1e-6)
+
+
+def test_failures_are_results_not_exceptions():
+    solver = ProxSuiteDense()
+    h = np.eye(2)
+    res = solver.solve(QPProblem(h, np.array([np.nan, 1.0])))
+    assert not res.ok and res.status.startswith("invalid") and np.all(np.isnan(res.x))
+    # x1 >= 1 and x1 + 0 x2 <= 0: empty, but not visibly so from the bounds alone
+    c = np.array([[1.0, 0.0], [1.0, 0.0]])
+    p = QPProblem(h, np.zeros(2), C=c, l=np.array([1.0, -np.inf]), u=np.array([np.inf, 0.0]))
+    res = solver.solve(p)
+    assert not res.ok and res.status != "solved"
+    # the solver recovers on the next, feasible problem
+    ok = solver.solve(QPProblem(h, np.array([-1.0, 2.0])))
+    assert ok.ok
+    np.testing.assert_allclose(ok.x, [1.0, -2.0], atol=1e-4)
+
+
+def test_result_ok_needs_finite_x():
+    assert not QPResult(np.array([np.nan]), "solved").ok
+    assert not QPResult(np.array([1.0]), "max_iter").ok
+    assert QPResult(np.array([1.0]), "solved").ok
+
+
+def test_solver_settings_validated():
+    with pytest.raises(InputError, match="eps_abs"):
+        ProxSuiteDense(eps_abs=0.0)
+    with pytest.raises(InputError, match="max_iter"):
+        ProxSuiteDense(max_iter=0)
+    with pytest.raises(InputError, match="initial_guess"):
+        ProxSuiteDense(initial_guess="hot")
+    with pytest.raises(InputError, match="solver must be"):
+        make_solver("gurobi")
+
+
+# ---------------------------------------------------------------------------------------
+# OSQP, if installed
+
+
+def mpc_reference_problem() -> QPProblem:
+    """A condensed MPC problem with active input and state bounds."""
+    from control.mpc import MPC, MPCSettings
+
+    mpc = MPC(MPCSettings(input_bound=(1.0, 1.0)))
+    x0 = np.array([0.0, 0.3, 0.0, -0.3, -0.1, 0.1])
+    xr, ur = mpc.targets(np.zeros((mpc.N + 1, 2)), np.zeros(2))
+    return mpc.build_problem(x0, np.zeros(2), xr, ur)
+
+
+def test_reference_mpc_problem_has_active_bounds():
+    p = mpc_reference_problem()
+    res = ProxSuiteDense(eps_abs=1e-9).solve(p)
+    assert res.ok
+    assert np.sum(np.isclose(np.abs(res.x), 1.0, atol=1e-7)) >= 2   # rate bounds active
+
+
+@pytest.mark.skipif(not cq.HAVE_OSQP, reason="osqp is not installed")
+def test_osqp_matches_proxsuite():  # pragma: no cover - needs osqp
+    for p in (mpc_reference_problem(), random_problem(np.random.default_rng(5))):
+        a = ProxSuiteDense(eps_abs=1e-9).solve(p)
+        b = make_solver("osqp").solve(p)
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.x, b.x, atol=1e-4)
+
+
+@pytest.mark.skipif(not cq.HAVE_OSQP, reason="osqp is not installed")
+def test_mpc_with_osqp_backend_matches():  # pragma: no cover - needs osqp
+    from control.interfaces import Estimate
+    from control.mpc import MPC, MPCSettings
+
+    x = np.array([0.0, 0.3, 0.0, -0.3])
+    outs = [MPC(MPCSettings(input_bound=(1.0, 1.0), solver=name)).compute(
+        Estimate(x), np.zeros(2), np.array([-0.1, 0.1])) for name in ("proxsuite", "osqp")]
+    assert all(o.status == "ok" for o in outs)
+    np.testing.assert_allclose(outs[0].plate_rates, outs[1].plate_rates, atol=1e-4)
+
+
+@pytest.mark.skipif(cq.HAVE_OSQP, reason="osqp is installed")
+def test_osqp_absent_is_a_clear_error():
+    with pytest.raises(InputError, match="OSQP is not installed"):
+        make_solver("osqp")
