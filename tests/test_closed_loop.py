@@ -1,0 +1,58 @@
+"""Closed loops on the full Pinocchio model: each controller stabilises it, the offset-free
+MPC removes a constant offset (a tilted base), the obstacle MPC goes around the keep-out
+circle. Measurement noise at 0.25 mm; the Kalman filter with the thesis's weights."""
+
+import numpy as np
+import pytest
+
+from control.kalman import KalmanFilter
+from control.loop import ControlLoop
+from control.mpc import MPC, OffsetFreeMPC
+from control.obstacle import ObstacleMPC, ObstacleSettings
+from control.pid import PID, PIDSettings
+from control.references import Setpoint
+from stewart_model.dynamics import DynamicsSettings
+from stewart_model.simulator import SimulationSettings
+from validation.sil import FullModelPlant, ReducedModelPlant, SensorSettings
+
+NOISE = SensorSettings(noise=2.5e-4, seed=1)
+
+
+def _run(params, stewart, controller, tilt=0.0, seconds=8.0, ball=(0.03, -0.02)):
+    plant = FullModelPlant(stewart, SimulationSettings(
+        dynamics=DynamicsSettings(base_tilt=(tilt, 0.0))), NOISE)
+    loop = ControlLoop(params, plant, KalmanFilter(), controller, Setpoint((0.0, 0.0)))
+    data = loop.run(seconds, ball=ball).arrays()
+    assert not plant.simulator.events, plant.simulator.events
+    return data, np.mean(data["measurement"][-200:], axis=0)
+
+
+@pytest.mark.parametrize("controller", [
+    PID(PIDSettings(kp=1.0, ki=0.0, kd=0.5, use_estimated_velocity=True)), MPC()],
+    ids=["pid", "mpc"])
+def test_each_controller_stabilises_the_full_model(params, stewart, controller):
+    data, final = _run(params, stewart, controller)
+    assert np.linalg.norm(final) < 2e-3
+    assert np.all(data["ik_ok"] == 1)
+
+
+def test_offset_free_mpc_removes_the_offset_of_a_tilted_base(params, stewart):
+    tilt = 0.02                      # rad about the base x axis: acts like alpha
+    _, plain = _run(params, stewart, MPC(), tilt=tilt)
+    data, offset_free = _run(params, stewart, OffsetFreeMPC(), tilt=tilt)
+    assert abs(plain[1]) > 0.02                  # plain MPC: tens of mm off
+    assert np.linalg.norm(offset_free) < 1e-3    # offset-free: below a millimetre
+    # The disturbance estimate recovers the tilt (d_alpha ~ base tilt about x).
+    assert np.mean(data["disturbance"][-200:, 1]) == pytest.approx(tilt, abs=3e-3)
+
+
+def test_obstacle_mpc_goes_around_the_keep_out_circle(params, stewart):
+    obstacle = ObstacleSettings(centre=(0.0, 0.0), radius=0.05)
+    loop = ControlLoop(params, ReducedModelPlant(stewart, NOISE), KalmanFilter(),
+                       ObstacleMPC(obstacle=obstacle), Setpoint((-0.07, 0.01)))
+    data = loop.run(6.0, ball=(0.07, 0.0)).arrays()
+    distance = np.linalg.norm(data["estimate"][:, [0, 2]], axis=1)
+    # Soft constraint, and a plant (transport, angular acceleration) the MPC does not model:
+    # a few millimetres of slack.
+    assert np.min(distance) > 0.05 - 8e-3
+    assert np.allclose(data["measurement"][-50:].mean(axis=0), [-0.07, 0.01], atol=3e-3)
