@@ -56,3 +56,18 @@ def test_obstacle_mpc_goes_around_the_keep_out_circle(params, stewart):
     # a few millimetres of slack.
     assert np.min(distance) > 0.05 - 8e-3
     assert np.allclose(data["measurement"][-50:].mean(axis=0), [-0.07, 0.01], atol=3e-3)
+
+
+def test_bench_control_reports_every_part(capsys, tmp_path):
+    import json
+
+    from stewart_model.cli import main
+
+    assert main(["bench", "control", "--ticks", "100", "--json", "--plot",
+                 str(tmp_path / "b.png")]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    for case in ("kf_mpc", "mhe_offset_free_mpc", "kf_obstacle_mpc"):
+        for part in ("observer", "controller", "ik", "tick"):
+            f = figures[case][part]
+            assert 0 < f["median_us"] <= f["p99_us"] <= f["max_us"]
+    assert (tmp_path / "b.png").stat().st_size > 10_000

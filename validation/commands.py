@@ -67,6 +67,34 @@ def _run_mismatch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ticks", type=int, default=10_000,
+                        help="closed-loop ticks per case (default 10000)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object: per case and part, median, p99, max [us]")
+    parser.add_argument("--plot", metavar="FILE.png", default="reports/bench_control.png",
+                        help="distributions of the tick times (default reports/)")
+
+
+def _run_bench_control(args: argparse.Namespace) -> int:
+    from stewart_model.exceptions import InputError
+
+    from .bench_control import format_table, plot_distributions, run_control_benchmark
+
+    if not 100 <= args.ticks <= 1_000_000:
+        raise InputError(f"--ticks = {args.ticks}: allowed [100, 1000000]")
+    figures = run_control_benchmark(load_params(args.params), args.ticks,
+                                    progress=not args.json)
+    path = plot_distributions(figures, args.plot)
+    figures.pop("_logs")
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print(format_table(figures))
+        print(f"plot: {path}")
+    return 0
+
+
 def register(registry: Registry) -> None:
     """Register this package's subcommands."""
     registry.add(Command(("validate",), "run every validation on a platform and write a "
@@ -75,3 +103,6 @@ def register(registry: Registry) -> None:
                          "models (eq. 16, eq. 14 printed and corrected, exact) against the "
                          "full model; report (HTML + summary.json)", _configure_mismatch,
                          _run_mismatch))
+    registry.add(Command(("bench", "control"), "per-part tick times of the estimators and "
+                         "controllers (median, p99, max), ProxSuite and OSQP",
+                         _configure_bench_control, _run_bench_control))
