@@ -65,7 +65,7 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
 
     assert main(["bench", "control", "--ticks", "100", "--json", "--plot",
                  str(tmp_path / "b.png")]) == 0
-    figures = json.loads(capsys.readouterr().out)
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for case in ("kf_mpc", "mhe_offset_free_mpc", "kf_obstacle_mpc"):
         for part in ("observer", "controller", "ik", "tick"):
             f = figures[case][part]

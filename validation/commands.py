@@ -83,8 +83,24 @@ def _run_bench_control(args: argparse.Namespace) -> int:
 
     if not 100 <= args.ticks <= 1_000_000:
         raise InputError(f"--ticks = {args.ticks}: allowed [100, 1000000]")
-    figures = run_control_benchmark(load_params(args.params), args.ticks,
-                                    progress=not args.json)
+    params = load_params(args.params)
+    if args.json:
+        # OSQP's C library prints notes on stdout (fd 1) whatever its verbosity: keep the
+        # JSON alone on stdout by sending fd 1 to stderr while the benchmark runs.
+        import os
+        import sys
+
+        sys.stdout.flush()
+        saved = os.dup(1)
+        os.dup2(2, 1)
+        try:
+            figures = run_control_benchmark(params, args.ticks, progress=False)
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+    else:
+        figures = run_control_benchmark(params, args.ticks, progress=True)
     path = plot_distributions(figures, args.plot)
     figures.pop("_logs")
     if args.json:
