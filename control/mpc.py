@@ -2,7 +2,7 @@
 
 Model: eq. 21 with the project's signs (``stewart_model.ball_models.eq21("project")``),
 state ``x = [x_b, x_b', y_b, y_b', beta, alpha]``, input ``u = [beta', alpha']``,
-discretised here with a zero-order hold on the rates (``scipy.signal.cont2discrete``,
+discretised with a zero-order hold on the rates (:func:`control.models.rate_input_model`,
 ``Ts = 5 ms``), together with section IV-C's disturbance ``d = [d_beta, d_alpha]`` (an
 offset of the plate angles, ``disturbance_matrices("project")``)::
 
@@ -92,12 +92,12 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
-from scipy.signal import cont2discrete
 
-from stewart_model.ball_models import SIGNS, G, disturbance_matrices, eq21
+from stewart_model.ball_models import SIGNS, G
 from stewart_model.exceptions import InputError
 
 from .interfaces import Controller, ControlOutput, Estimate
+from .models import rate_input_model
 from .qp import INITIAL_GUESSES, QPProblem, QPResult, QPSolver, make_solver
 
 #: Section V's Q as printed (six numbers; see the module docstring for how they are read).
@@ -244,14 +244,11 @@ class DiscreteModel(NamedTuple):
 def discretise(dt: float = 0.005, signs: str = "project", g: float = G) -> DiscreteModel:
     """Eq. 21 and section IV-C's disturbance, ZOH-discretised together.
 
-    Exact for piecewise-constant rates and a constant angle offset.
+    Exact for piecewise-constant rates and a constant angle offset. The model is
+    :func:`control.models.rate_input_model`'s, in the MPC's naming (``E`` for ``Bd``).
     """
-    ss = eq21(signs, g)
-    bd, _ = disturbance_matrices(signs, "eq21", g)
-    a, b_all, c, _, _ = cont2discrete((ss.A, np.hstack([ss.B, bd]), ss.C,
-                                       np.zeros((2, NU + ND))), dt, method="zoh")
-    return DiscreteModel(np.asarray(a), np.asarray(b_all[:, :NU]),
-                         np.asarray(b_all[:, NU:]), np.asarray(c), dt)
+    model = rate_input_model(dt, signs, g)
+    return DiscreteModel(model.A, model.B, model.Bd, model.C, dt)
 
 
 def prediction_matrices(a: np.ndarray, b: np.ndarray, e: np.ndarray, horizon: int
