@@ -44,7 +44,21 @@ def trajectory_poses(params: PlatformParams, count: int, rate: float = 200.0) ->
     return poses
 
 
-def _stats(times_s: list[float], iterations: list[int] | None = None) -> dict:
+def machine_info() -> dict:
+    """The machine a benchmark ran on (reported with every figure)."""
+    return {"platform": platform.platform(), "processor": platform.machine(),
+            "cpus": os.cpu_count(), "python": platform.python_version()}
+
+
+def machine_line(machine: dict) -> str:
+    """One line naming the machine, for the benchmark tables."""
+    return (f"machine: {machine['platform']}, {machine['cpus']} CPUs, Python "
+            f"{machine['python']} (shared machine: timings are noisy)")
+
+
+def timing_stats(times_s: list[float] | np.ndarray, iterations: list[int] | None = None
+                 ) -> dict:
+    """Median, p99 and max [us] and the sample count of times in seconds (+ iterations)."""
     us = np.asarray(times_s) * 1e6
     out = {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
            "max_us": float(np.max(us)), "samples": int(us.size)}
@@ -67,10 +81,12 @@ def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dic
     figures: dict = {}
 
     ik_cold = [kin.inverse(pose) for pose in box]
-    figures["ik_cold"] = _stats([r.solve_time for r in ik_cold], [r.iterations for r in ik_cold])
+    figures["ik_cold"] = timing_stats([r.solve_time for r in ik_cold],
+                                      [r.iterations for r in ik_cold])
     servo_box = [r.servo_angles for r in ik_cold if r.found]
     fk_cold = [kin.forward(q) for q in servo_box]
-    figures["fk_cold"] = _stats([r.solve_time for r in fk_cold], [r.iterations for r in fk_cold])
+    figures["fk_cold"] = timing_stats([r.solve_time for r in fk_cold],
+                                      [r.iterations for r in fk_cold])
 
     q_prev = None
     ik_warm = []
@@ -78,22 +94,23 @@ def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dic
         r = kin.inverse(pose, q_init=q_prev)
         q_prev = r.q
         ik_warm.append(r)
-    figures["ik_warm"] = _stats([r.solve_time for r in ik_warm][1:],
-                                [r.iterations for r in ik_warm][1:])
+    figures["ik_warm"] = timing_stats([r.solve_time for r in ik_warm][1:],
+                                      [r.iterations for r in ik_warm][1:])
     q_prev = ik_warm[0].q
     fk_warm = []
     for r_ik in ik_warm[1:]:
         r = kin.forward(r_ik.servo_angles, q_init=q_prev)
         q_prev = r.q
         fk_warm.append(r)
-    figures["fk_warm"] = _stats([r.solve_time for r in fk_warm], [r.iterations for r in fk_warm])
+    figures["fk_warm"] = timing_stats([r.solve_time for r in fk_warm],
+                                      [r.iterations for r in fk_warm])
 
     single = []
     for pose in box[: min(samples, 2000)]:
         t0 = time.perf_counter()
         analytic_ik(params, pose)
         single.append(time.perf_counter() - t0)
-    figures["analytic_ik_single"] = _stats(single)
+    figures["analytic_ik_single"] = timing_stats(single)
     t0 = time.perf_counter()
     analytic_ik(params, box)
     figures["analytic_ik_batch_per_pose"] = {
@@ -104,14 +121,13 @@ def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dic
         t0 = time.perf_counter()
         kin.platform_jacobian(r.q)
         jac_times.append(time.perf_counter() - t0)
-    figures["platform_jacobian"] = _stats(jac_times)
+    figures["platform_jacobian"] = timing_stats(jac_times)
     figures["accuracy"] = {
         "fk_warm_max_pose_error": float(max(np.max(np.abs(f.pose - p))
                                             for f, p in zip(fk_warm, path[1:], strict=True))),
         "all_found": bool(all(r.found for r in ik_warm + fk_warm + fk_cold)),
     }
-    figures["machine"] = {"platform": platform.platform(), "processor": platform.machine(),
-                          "cpus": os.cpu_count(), "python": platform.python_version()}
+    figures["machine"] = machine_info()
     return figures
 
 
@@ -130,9 +146,7 @@ def format_table(figures: dict) -> str:
     acc = figures["accuracy"]
     lines.append(f"warm FK max pose error {acc['fk_warm_max_pose_error']:.2e}; "
                  f"all solves found: {acc['all_found']}")
-    m = figures["machine"]
-    lines.append(f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']} "
-                 "(shared machine: timings are noisy)")
+    lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)
 
 
@@ -186,8 +200,7 @@ def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
     figures["settings"] = {"seconds": seconds, "physics_dt_s": physics_dt,
                            "control_dt_s": settings.control_dt,
                            "integrator": settings.integrator}
-    figures["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(),
-                          "python": platform.python_version()}
+    figures["machine"] = machine_info()
     return figures
 
 
@@ -202,7 +215,5 @@ def format_simulation_table(figures: dict) -> str:
         f = figures[case]
         lines.append(f"{case:10s} {f['real_time_factor']:17.2f} {f['tick_median_us']:17.0f} "
                      f"{f['tick_p99_us']:14.0f}")
-    m = figures["machine"]
-    lines.append(f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']} "
-                 "(shared machine: timings are noisy)")
+    lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)

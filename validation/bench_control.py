@@ -16,8 +16,6 @@ noisy; nothing asserts them.
 
 from __future__ import annotations
 
-import os
-import platform
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +27,7 @@ from control.mhe import MovingHorizonEstimator
 from control.mpc import MPC, MPCSettings, OffsetFreeMPC
 from control.obstacle import ObstacleMPC, ObstacleSettings
 from control.references import Reference, Setpoint, Square
+from stewart_model.bench import machine_info, machine_line, timing_stats
 from stewart_model.model import build_model
 from stewart_model.params import PlatformParams
 
@@ -83,15 +82,11 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         logs[name] = log
         entry = {}
         for part in PARTS:
-            us = log[part] * 1e6
-            entry[part.removesuffix("_time")] = {
-                "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
-                "max_us": float(np.max(us))}
+            entry[part.removesuffix("_time")] = timing_stats(log[part])
         entry["controller_failures"] = int(np.sum(log["controller_ok"] < 0.5))
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
         figures[name] = entry
-    figures["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(),
-                          "python": platform.python_version()}
+    figures["machine"] = machine_info()
     figures["_logs"] = logs
     return figures
 
@@ -109,9 +104,7 @@ def format_table(figures: dict) -> str:
                          f"{f['max_us']:9.0f}")
         lines.append(f"{'':22s} controller fallbacks: {entry['controller_failures']}, "
                      f"IK refusals: {entry['ik_failures']}")
-    m = figures["machine"]
-    lines.append(f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']} "
-                 "(shared machine: timings are noisy)")
+    lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)
 
 
