@@ -129,6 +129,14 @@ class _Body:
         return (self.rotation @ _cross(self.omega_local, self.velocity_local)
                 + _cross(self.omega, _cross(self.omega, s_world)))
 
+    def point_map(self, s_world: np.ndarray) -> np.ndarray:
+        """The material point's map ``[R, -[s]x R]``, (3, 6).
+
+        It takes the local twist ``[v_l, w_l]`` to the world velocity of the point at offset
+        ``s_world`` (and ``a6`` to the part of its acceleration linear in ``a6``).
+        """
+        return np.hstack([self.rotation, -_skew(s_world) @ self.rotation])
+
     def point_velocity(self, s_world: np.ndarray) -> np.ndarray:
         return self.velocity + _cross(self.omega, s_world)
 
@@ -251,15 +259,13 @@ class PlatformDynamics:
         s_plate = ball.origin + s_ball - plate.origin
         # Material-point maps (3, 6): velocity (and acceleration, linear part) of the point
         # at offset s from a free-flyer with local twist [v_l, w_l]: [R, -[s]x R].
-        map_ball = np.hstack([ball.rotation, -_skew(s_ball) @ ball.rotation])
-        map_plate = np.hstack([plate.rotation, -_skew(s_plate) @ plate.rotation])
+        map_ball = ball.point_map(s_ball)
+        map_plate = plate.point_map(s_plate)
         iv_ball, iv_plate = self._ball_qv[1], self._plate_qv[1]
         self._steps_since_refresh += 1
         if self._response is None or self._steps_since_refresh >= self.contact_refresh:
             # Generalized force of a unit world force pair at the contact (ball +, plate -).
-            jac = np.zeros((3, model.nv))
-            jac[:, iv_ball] = map_ball
-            jac[:, iv_plate] = -map_plate
+            jac = self._contact_jacobian(map_ball, map_plate)
             response = np.empty((model.nv, 3))
             for k in range(3):
                 response[:, k] = pin.constraintDynamics(
@@ -283,14 +289,11 @@ class PlatformDynamics:
         force_plate = plate.rotation.T @ force
         return a, ContactForce(normal=float(force_plate[2]), tangential=force_plate[:2].copy())
 
-    def _point_jacobian(self, iv: np.ndarray, body: _Body, s_world: np.ndarray) -> np.ndarray:
-        """Generalized force (3, nv) of a unit world force at ``s_world`` from a free body."""
+    def _contact_jacobian(self, map_ball: np.ndarray, map_plate: np.ndarray) -> np.ndarray:
+        """Relative velocity of the material contact points (ball minus plate), (3, nv)."""
         jac = np.zeros((3, self.model.nv))
-        # Free-flyer v is local: point velocity = R (v_l + w_l x s_l), s_l = R^T s.
-        rot = body.rotation
-        s_local = rot.T @ s_world
-        jac[:, iv[:3]] = rot
-        jac[:, iv[3:]] = -rot @ _skew(s_local)
+        jac[:, self._ball_qv[1]] = map_ball
+        jac[:, self._plate_qv[1]] = -map_plate
         return jac
 
     def constraint_jacobian(self, q: np.ndarray, contact: bool) -> np.ndarray:
@@ -304,8 +307,8 @@ class PlatformDynamics:
             return loops
         plate, ball = self._bodies(q, np.zeros(self.model.nv))
         point = ball.origin - self._radius * plate.rotation[:, 2]
-        jac = (self._point_jacobian(self._ball_qv[1], ball, point - ball.origin)
-               - self._point_jacobian(self._plate_qv[1], plate, point - plate.origin))
+        jac = self._contact_jacobian(ball.point_map(point - ball.origin),
+                                     plate.point_map(point - plate.origin))
         return np.vstack([loops, jac])
 
     def impact(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
