@@ -21,7 +21,8 @@ from .exceptions import StewartError
 #: Modules that register commands when the package metadata is missing (a source tree on
 #: ``PYTHONPATH`` without ``pip install``). Same content as the entry points.
 _FALLBACK_PROVIDERS = ("stewart_model.commands:register", "control.commands:register",
-                       "validation.commands:register")
+                       "validation.commands:register", "hil.commands:register",
+                       "stewart_model.calibration_commands:register")
 
 
 @dataclass(frozen=True)
