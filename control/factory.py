@@ -1,0 +1,88 @@
+"""Observers, controllers and references by name: one place for the CLI's choices.
+
+``stewart study thesis`` and ``stewart hil`` build the same estimators and controllers from
+the same names, so a controller that passed SIL is the one that drives the hardware.
+
+Observers: ``kf`` (Kalman filter on the disturbance-augmented model, the thesis's weights),
+``ss-kf`` (its steady-state gain), ``mhe`` (moving horizon estimator, L = 10), ``direct``
+(the measurement itself, finite-difference velocity).
+
+Controllers: ``pid`` (eq. 17-18 with gains that stabilise this platform: the thesis's
+15.2 / 1 / 4.2 do not, see :mod:`control.pid`), ``pid-thesis`` (the printed gains),
+``mpc``, ``offset-free-mpc``, ``obstacle-mpc`` (keep-out circle of radius 0.05 m at the
+centre).
+
+References: ``center``, ``setpoint`` (a point), ``square`` (Fig. 11), ``move`` (a quintic
+move from the start to the point).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from stewart_model.exceptions import InputError
+
+from .direct_observer import DirectObserver
+from .interfaces import Controller, Observer
+from .kalman import KalmanFilter, SteadyStateKalmanFilter
+from .mhe import MovingHorizonEstimator
+from .mpc import MPC, MPCSettings, OffsetFreeMPC
+from .obstacle import ObstacleMPC, ObstacleSettings
+from .pid import PID, PIDSettings
+from .references import QuinticMove, Reference, Setpoint, Square
+
+#: PID gains that stabilise the default platform's full model (kp [rad/m], ki, kd
+#: [rad/(m/s)]), with the observer's velocity (the printed gains give growing oscillation).
+STABLE_PID = PIDSettings(kp=1.0, ki=0.0, kd=0.5, use_estimated_velocity=True)
+
+OBSERVERS: dict[str, Callable[[], Observer]] = {
+    "kf": KalmanFilter,
+    "ss-kf": SteadyStateKalmanFilter,
+    "mhe": MovingHorizonEstimator,
+    "direct": DirectObserver,
+}
+
+
+def _controllers(delay_compensation: bool) -> dict[str, Callable[[], Controller]]:
+    mpc = MPCSettings(delay_compensation=delay_compensation)
+    return {
+        "pid": lambda: PID(STABLE_PID),
+        "pid-thesis": lambda: PID(PIDSettings()),
+        "mpc": lambda: MPC(mpc),
+        "offset-free-mpc": lambda: OffsetFreeMPC(mpc),
+        "obstacle-mpc": lambda: ObstacleMPC(mpc, ObstacleSettings()),
+    }
+
+
+CONTROLLERS = tuple(_controllers(False))
+REFERENCES = ("center", "setpoint", "square", "move")
+
+
+def make_observer(name: str) -> Observer:
+    """A fresh observer by name (see :data:`OBSERVERS`)."""
+    if name not in OBSERVERS:
+        raise InputError(f"observer {name!r}: allowed {sorted(OBSERVERS)}")
+    return OBSERVERS[name]()
+
+
+def make_controller(name: str, delay_compensation: bool = False) -> Controller:
+    """A fresh controller by name (see :data:`CONTROLLERS`)."""
+    table = _controllers(delay_compensation)
+    if name not in table:
+        raise InputError(f"controller {name!r}: allowed {list(table)}")
+    return table[name]()
+
+
+def make_reference(name: str, point: tuple[float, float] = (0.03, 0.03),
+                   start: tuple[float, float] = (0.0, 0.0), side: float = 0.1,
+                   side_time: float = 1.0, move_time: float = 1.0) -> Reference:
+    """A reference by name (see :data:`REFERENCES`); positions in metres, times in s."""
+    if name == "center":
+        return Setpoint((0.0, 0.0))
+    if name == "setpoint":
+        return Setpoint(point)
+    if name == "square":
+        return Square(side=side, side_time=side_time)
+    if name == "move":
+        return QuinticMove(start_point=start, end_point=point, duration=move_time)
+    raise InputError(f"reference {name!r}: allowed {list(REFERENCES)}")

@@ -1,0 +1,35 @@
+import numpy as np
+import pytest
+
+from control.factory import (
+    CONTROLLERS,
+    OBSERVERS,
+    make_controller,
+    make_observer,
+    make_reference,
+)
+from control.interfaces import Controller, Observer
+from stewart_model.exceptions import InputError
+
+
+def test_every_name_builds_a_fresh_object():
+    for name in OBSERVERS:
+        assert isinstance(make_observer(name), Observer)
+        assert make_observer(name) is not make_observer(name)
+    for name in CONTROLLERS:
+        assert isinstance(make_controller(name), Controller)
+
+
+def test_references_by_name():
+    assert np.allclose(make_reference("center").preview(1.0, 3, 0.005), 0.0)
+    assert np.allclose(make_reference("setpoint", point=(0.01, -0.02)).preview(0, 0, 0.005),
+                       [[0.01, -0.02]])
+    move = make_reference("move", point=(0.04, 0.0), move_time=1.0)
+    assert np.allclose(move.preview(2.0, 0, 0.005), [[0.04, 0.0]])
+    assert np.allclose(make_reference("square").preview(0.0, 0, 0.005), [[0.05, -0.05]])
+
+
+@pytest.mark.parametrize("maker", [make_observer, make_controller, make_reference])
+def test_unknown_names_are_refused_with_the_choices(maker):
+    with pytest.raises(InputError, match="allowed"):
+        maker("nope")
