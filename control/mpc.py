@@ -111,6 +111,8 @@ INPUT_BOUND = (5.0, 5.0)
 NX, NU, ND = 6, 2, 2
 POSITIONS = (0, 2)
 ANGLES = (4, 5)
+#: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
+BALL_STATES = np.array([0, 1, 2, 3])
 
 
 def q_per_axis(printed: tuple[float, ...] = THESIS_Q_PRINTED) -> tuple[float, ...]:
@@ -151,6 +153,15 @@ class MPCSettings:
         reference_velocity: "zero" (set-point preview) or "finite_difference".
         delay_compensation: the thesis's VI-A delay handling (see the module docstring).
         state_constraints: impose ``state_bound`` (input bounds are always imposed).
+        soft_state_bounds: soften the ball-state bounds (positions, velocities) with slack
+            variables, as section IV-A does: one slack per ball state, shared over the
+            horizon (the largest violation), with an exact L1 penalty ``slack_linear`` and
+            a quadratic ``slack_quadratic`` on top. The angle bounds stay hard (a rate
+            within its bound can always keep an angle within its own). False: hard bounds
+            (the QP is then infeasible whenever no plan keeps the ball inside, e.g. a
+            fast ball near an edge, or a square under a 0.1 rad offset).
+        slack_linear: [cost per unit of violation] (m or m/s).
+        slack_quadratic: [cost per unit squared].
         normalise_rows: divide the condensed state-constraint rows by their norms (keep
             True; False exists to show why).
         solver: QP backend, "proxsuite" or "osqp" (if installed).
@@ -176,6 +187,9 @@ class MPCSettings:
     reference_velocity: str = "zero"
     delay_compensation: bool = False
     state_constraints: bool = True
+    soft_state_bounds: bool = True
+    slack_linear: float = 1e3
+    slack_quadratic: float = 1e3
     normalise_rows: bool = True
     solver: str = "proxsuite"
     eps_abs: float = 1e-5
@@ -189,7 +203,7 @@ class MPCSettings:
         if not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool)
                 and self.horizon >= 1):
             raise InputError(f"MPCSettings.horizon = {self.horizon!r}: must be an int >= 1")
-        for name in ("dt", "eps_abs", "gravity"):
+        for name in ("dt", "eps_abs", "gravity", "slack_linear", "slack_quadratic"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InputError(f"MPCSettings.{name} = {value!r}: must be finite and > 0")
@@ -217,7 +231,8 @@ class MPCSettings:
             if getattr(self, name) not in allowed:
                 raise InputError(f"MPCSettings.{name} must be one of {allowed}; "
                                  f"got {getattr(self, name)!r}")
-        for name in ("preview", "delay_compensation", "state_constraints", "normalise_rows"):
+        for name in ("preview", "delay_compensation", "state_constraints",
+                     "soft_state_bounds", "normalise_rows"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"MPCSettings.{name} must be a bool")
 
@@ -361,10 +376,40 @@ class MPC(Controller):
         scale = np.linalg.norm(c, axis=1) if s.normalise_rows else np.ones(len(rows))
         scale[scale == 0.0] = 1.0
         self._row_scale = scale
-        self._C = c / scale[:, None]
+        c = c / scale[:, None]
         self._umax = np.asarray(s.input_bound)
-        self._lb = -np.tile(self._umax, n_steps)
-        self._ub = np.tile(self._umax, n_steps)
+        n_u = NU * n_steps
+        # Soft ball-state rows: -xmax - s_j <= x_ij <= xmax + s_j, as two one-sided rows
+        # each, with the slack s_j (j = the state) in the same normalised units.
+        component = rows % NX
+        soft = (np.isin(component, BALL_STATES) if s.soft_state_bounds
+                else np.zeros(len(rows), bool))
+        self._soft = soft
+        self.n_slack = len(BALL_STATES) if np.any(soft) else 0
+        n_z = n_u + self.n_slack
+        self.n_z = n_z
+        if self.n_slack:
+            slack_cols = np.zeros((len(rows), self.n_slack))
+            slack_cols[np.flatnonzero(soft), np.searchsorted(BALL_STATES,
+                                                             component[soft])] = (
+                1.0 / scale[soft])
+            hard = ~soft
+            self._C = np.vstack([
+                np.hstack([c[hard], np.zeros((int(hard.sum()), self.n_slack))]),
+                np.hstack([c[soft], -slack_cols[soft]]),      # upper: C U - s <= hi
+                np.hstack([c[soft], slack_cols[soft]]),       # lower: C U + s >= lo
+            ])
+            h_full = np.zeros((n_z, n_z))
+            h_full[:n_u, :n_u] = self._H
+            h_full[n_u:, n_u:] = 2.0 * s.slack_quadratic * np.eye(self.n_slack)
+            self._H = h_full
+            self._g_slack = np.full(self.n_slack, s.slack_linear)
+        else:
+            self._C = c
+            self._g_slack = np.zeros(0)
+        self._lb = np.concatenate([-np.tile(self._umax, n_steps), np.zeros(self.n_slack)])
+        self._ub = np.concatenate([np.tile(self._umax, n_steps),
+                                   np.full(self.n_slack, np.inf)])
         self._amax = np.asarray(s.state_bound)[list(ANGLES)]
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
                                             max_iter_in=s.max_iter_in,
@@ -397,12 +442,28 @@ class MPC(Controller):
         """The condensed QP for the initial state ``x0``, disturbance ``d`` and targets."""
         free = self.Sx @ x0 + self.Sd @ d
         g = self._Gx @ x0 + self._Gd @ d - self._F @ xr[1:].ravel() - self._R2 @ ur[:-1].ravel()
+        g = np.concatenate([g, self._g_slack])
         if len(self._rows):
             f = free[self._rows]
             lo = (-self._xmax_rows - f) / self._row_scale
             hi = (self._xmax_rows - f) / self._row_scale
+            if self.n_slack:
+                soft, hard = self._soft, ~self._soft
+                n_soft = int(soft.sum())
+                inf = np.full(n_soft, np.inf)
+                lo = np.concatenate([lo[hard], -inf, lo[soft]])
+                hi = np.concatenate([hi[hard], hi[soft], inf])
             return QPProblem(self._H, g, C=self._C, l=lo, u=hi, lb=self._lb, ub=self._ub)
         return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+
+    def state_slack(self, z: np.ndarray) -> np.ndarray:
+        """The ball-state slacks ``[s_x, s_x', s_y, s_y']`` in a QP solution ``z`` (4,).
+
+        (Zeros when the bounds are hard.) A positive slack: the plan leaves the bounds.
+        """
+        if not self.n_slack:
+            return np.zeros(len(BALL_STATES))
+        return z[NU * self.N:self.n_z].copy()
 
     def inputs_of(self, z: np.ndarray) -> np.ndarray:
         """The plan ``u_0..u_{N-1}`` (N, 2) in a QP solution ``z``."""

@@ -99,11 +99,12 @@ class ObstacleMPC(MPC):
         self.uses_disturbance = bool(use_disturbance)
         super().__init__(settings)
         n_u = NU * self.N
-        h = np.zeros((n_u + self.N, n_u + self.N))
-        h[:n_u, :n_u] = self._H
-        h[n_u:, n_u:] = 2.0 * self.obstacle.slack_quadratic * np.eye(self.N)
+        n_z = self.n_z                      # the base MPC's variables: U and state slacks
+        h = np.zeros((n_z + self.N, n_z + self.N))
+        h[:n_z, :n_z] = self._H
+        h[n_z:, n_z:] = 2.0 * self.obstacle.slack_quadratic * np.eye(self.N)
         self._H_ext = h
-        self._g_slack = np.full(self.N, self.obstacle.slack_linear)
+        self._g_obstacle = np.full(self.N, self.obstacle.slack_linear)
         self._lb_ext = np.concatenate([self._lb, np.zeros(self.N)])
         self._ub_ext = np.concatenate([self._ub, np.full(self.N, np.inf)])
         self._C_state_ext = np.hstack([self._C, np.zeros((len(self._C), self.N))])
@@ -126,7 +127,9 @@ class ObstacleMPC(MPC):
 
     def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
-        """Linearised keep-out rows ``(Crow (N, 2N + N), lower (N,))``.
+        """Linearised keep-out rows ``(Crow (N, n_z + N), lower (N,))``.
+
+        ``n_z``: the base MPC's variables (``2N`` rates and its state slacks).
 
         Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2).
         """
@@ -146,9 +149,9 @@ class ObstacleMPC(MPC):
         r = self.obstacle.radius
         safe = np.maximum(dist, 1e-9)
         rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
-        rows = np.zeros((self.N, n_u + self.N))
+        rows = np.zeros((self.N, self.n_z + self.N))
         rows[:, :n_u] = np.einsum("ij,ijk->ik", normal, self._su_pos)
-        rows[:, n_u:] = np.eye(self.N)
+        rows[:, self.n_z:] = np.eye(self.N)
         lower = rhs - np.einsum("ij,ij->i", normal, free - self._centre)
         return rows, lower
 
@@ -156,7 +159,7 @@ class ObstacleMPC(MPC):
                                ur: np.ndarray, u_guess: np.ndarray) -> QPProblem:
         base = self.build_problem(x0, d, xr, ur)
         rows, lower = self.obstacle_rows(x0, d, u_guess)
-        g = np.concatenate([base.g, self._g_slack])
+        g = np.concatenate([base.g, self._g_obstacle])
         upper = np.full(self.N, np.inf)
         if base.C is not None:
             c = np.vstack([self._C_state_ext, rows])
@@ -182,7 +185,7 @@ class ObstacleMPC(MPC):
                 break
             guess = u
         if u is not None:
-            self.last_slack = float(np.max(result.x[NU * self.N:], initial=0.0))
+            self.last_slack = float(np.max(result.x[self.n_z:], initial=0.0))
         result = QPResult(result.x, result.status, iterations, elapsed, result.objective,
                           result.y, result.z, result.backend, cpu)
         return u, why, result

@@ -180,7 +180,7 @@ def test_unconstrained_first_input_is_lqr(ref):
     q, r = np.diag([5, 2, 5, 2, 0, 0.0]), np.diag([0.2, 0.2])
     p = solve_discrete_are(A_TRUE, B_TRUE, q, r)
     k = np.linalg.solve(r + B_TRUE.T @ p @ B_TRUE, B_TRUE.T @ p @ A_TRUE)
-    mpc = MPC(MPCSettings(eps_abs=1e-10, initial_guess="none"))
+    mpc = MPC(MPCSettings(eps_abs=1e-10, initial_guess="none", soft_state_bounds=False))
     rng = np.random.default_rng(2)
     xs = np.array([ref[0], 0, ref[1], 0, 0, 0])
     for _ in range(5):
@@ -206,9 +206,11 @@ def test_signs_stabilise_the_project_plant():
 
 @pytest.mark.parametrize("settings, x0", [
     # thesis state bounds; rate bound 1 rad/s: the rate and the x_b bound saturate
-    (MPCSettings(input_bound=(1.0, 1.0)), [0.0, 0.3, 0.0, -0.3, -0.1, 0.1]),
+    (MPCSettings(input_bound=(1.0, 1.0), soft_state_bounds=False),
+     [0.0, 0.3, 0.0, -0.3, -0.1, 0.1]),
     # angle bound 0.12 as well: the rates and the angles saturate
-    (MPCSettings(input_bound=(1.0, 1.0), state_bound=(0.09, 5, 0.11, 5, 0.12, 0.12)),
+    (MPCSettings(input_bound=(1.0, 1.0), state_bound=(0.09, 5, 0.11, 5, 0.12, 0.12),
+                 soft_state_bounds=False),
      [0.02, 0.25, -0.02, -0.25, 0.05, -0.05]),
 ])
 def test_bounds_hold_in_closed_loop(settings, x0):
@@ -318,7 +320,7 @@ def assert_safe(out: ControlOutput, settings: MPCSettings = DEFAULTS):
 
 
 def test_infeasible_problem_falls_back():
-    mpc = MPC()
+    mpc = MPC(MPCSettings(soft_state_bounds=False))
     # at the x_b bound at 4.9 m/s: no input keeps x_1 inside
     out = mpc.compute(Estimate(np.array([0.089, 4.9, 0.0, 0.0])), np.zeros(2), np.zeros(2))
     assert out.status.startswith("fallback: QP")
@@ -443,10 +445,11 @@ def test_obstacle_rows_are_the_linearised_circle():
         # row . [U; 0] - lower == (h(pbar) + grad h(pbar) (p - pbar) - r^2) / (2 |pbar - c|)
         lin = (np.sum((pbar - c) ** 2, axis=1) + 2 * np.sum((pbar - c) * (p - pbar), axis=1)
                - obstacle.radius ** 2) / (2 * np.linalg.norm(pbar - c, axis=1))
-        z = np.concatenate([u.ravel(), np.zeros(mpc.N)])
+        z = np.concatenate([u.ravel(), np.zeros(mpc.n_slack + mpc.N)])
         np.testing.assert_allclose(rows @ z - lower, lin, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(rows[:, :2 * mpc.N], axis=1) > 0, True)
-    np.testing.assert_allclose(rows[:, 2 * mpc.N:], np.eye(mpc.N))
+    np.testing.assert_allclose(rows[:, 2 * mpc.N:mpc.n_z], 0.0)   # the state slacks
+    np.testing.assert_allclose(rows[:, mpc.n_z:], np.eye(mpc.N))
 
 
 def test_obstacle_settings_validation():
@@ -468,3 +471,22 @@ def test_obstacle_mpc_with_offset():
     assert all(o.status == "ok" for o in outs)
     assert np.min(np.hypot(xs[:, 0], xs[:, 2])) > 0.05 - 2e-4
     np.testing.assert_allclose(xs[-1, [0, 2]], [0.07, -0.01], atol=2e-3)
+
+
+def test_soft_state_bounds_keep_the_qp_feasible_and_cost_nothing_when_unneeded():
+    # Infeasible with hard bounds (at the x_b bound at 4.9 m/s): the soft MPC still plans,
+    # brakes as hard as it can, and reports the violation in its slack.
+    x = np.array([0.089, 4.9, 0.0, 0.0])
+    soft = MPC()
+    out = soft.compute(Estimate(x), np.zeros(2), np.zeros(2))
+    assert out.status == "ok"
+    np.testing.assert_allclose(out.plate_rates[0], -soft.settings.input_bound[0], rtol=1e-3)
+    assert soft.state_slack(soft.last_result.x)[0] > 0.01
+    # Feasible with hard bounds: the same plan, and zero slack.
+    hard = MPC(MPCSettings(soft_state_bounds=False))
+    for state in ([0.03, 0.0, -0.02, 0.0], [0.06, 0.1, -0.05, 0.1]):
+        a = soft.compute(Estimate(np.array(state)), np.zeros(2), np.zeros(2))
+        b = hard.compute(Estimate(np.array(state)), np.zeros(2), np.zeros(2))
+        assert a.status == b.status == "ok"
+        np.testing.assert_allclose(a.plate_rates, b.plate_rates, atol=2e-3)
+        np.testing.assert_allclose(soft.state_slack(soft.last_result.x), 0.0, atol=1e-4)

@@ -67,6 +67,55 @@ def _run_mismatch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_thesis(parser: argparse.ArgumentParser) -> None:
+    from .thesis_study import EXPERIMENTS, PLANTS
+
+    parser.add_argument("--out", default="reports/thesis", metavar="DIR",
+                        help="report folder (default: reports/thesis)")
+    parser.add_argument("--quick", action="store_true",
+                        help="short runs, one noise seed (about 30 s)")
+    parser.add_argument("--experiments", default=",".join(EXPERIMENTS), metavar="LIST",
+                        help=f"comma-separated subset of {','.join(EXPERIMENTS)}")
+    parser.add_argument("--plants", default=",".join(PLANTS), metavar="LIST",
+                        help="comma-separated subset of reduced,full (default both)")
+    parser.add_argument("--seeds", type=int, default=None, metavar="N",
+                        help="Monte-Carlo noise seeds of the noisy experiment (default 8, "
+                             "with --quick 1)")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="local processes (joblib; default 2)")
+    parser.add_argument("--cluster", default=None, metavar="ADDRESS",
+                        help="run on a cluster instead: 'dask' (a local Dask cluster), "
+                             "'tcp://HOST:PORT' (a Dask scheduler), 'ray' or "
+                             "'ray://HOST:PORT'")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_thesis(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from .thesis_report import format_tables, write_thesis_report
+    from .thesis_study import StudySettings, experiment_specs, run_specs
+
+    seeds = args.seeds if args.seeds is not None else (1 if args.quick else 8)
+    settings = StudySettings(
+        experiments=tuple(e.strip() for e in args.experiments.split(",") if e.strip()),
+        plants=tuple(p.strip() for p in args.plants.split(",") if p.strip()),
+        seeds=seeds, quick=args.quick)
+    params = load_params(args.params)
+    specs = experiment_specs(settings)
+    t0 = time.perf_counter()
+    with tqdm(total=len(specs), desc="thesis study", unit="run",
+              disable=args.no_progress) as bar:
+        results = run_specs(params, specs, workers=args.workers, cluster=args.cluster,
+                            progress=bar.update)
+    summary = write_thesis_report(results, args.out, time.perf_counter() - t0)
+    print(format_tables(summary["tables"]))
+    print(f"report: {Path(args.out) / 'index.html'}")
+    return 0
+
+
 def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=10_000,
                         help="closed-loop ticks per case (default 10000)")
@@ -119,6 +168,10 @@ def register(registry: Registry) -> None:
                          "models (eq. 16, eq. 14 printed and corrected, exact) against the "
                          "full model; report (HTML + summary.json)", _configure_mismatch,
                          _run_mismatch))
+    registry.add(Command(("study", "thesis"), "the thesis's section V experiments (PID, MPC, "
+                         "offset-free MPC, obstacle, square) on the reduced and the full "
+                         "model, beside the thesis's figures", _configure_thesis,
+                         _run_thesis))
     registry.add(Command(("bench", "control"), "per-part tick times of the estimators and "
                          "controllers (median, p99, max), ProxSuite and OSQP",
                          _configure_bench_control, _run_bench_control))

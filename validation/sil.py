@@ -90,6 +90,12 @@ class FullModelPlant(Plant):
         obs = self.simulator.step(servo_angles)
         return self.sensor.read(obs.t, obs.ball, obs.contact)
 
+    def true_state(self) -> np.ndarray:
+        """The ball's true ``[x_b, x_b', y_b, y_b']`` in the plate frame, (4,)."""
+        obs = self.simulator.observe()
+        return np.array([obs.ball[0], obs.ball_velocity[0], obs.ball[1],
+                         obs.ball_velocity[1]])
+
 
 @dataclass
 class _History:
@@ -135,6 +141,9 @@ class ReducedModelPlant(Plant):
     def apply(self, servo_angles: np.ndarray) -> Measurement:
         fk = self.kinematics.forward(servo_angles, q_init=self.q)
         if not fk.found:
+            # A large jump of the command: the cold solve follows a path from home.
+            fk = self.kinematics.forward(servo_angles)
+        if not fk.found:
             raise InputError(f"servo angles {np.round(servo_angles, 4).tolist()} do not "
                              f"assemble: {fk.reason}")
         self.q = fk.q
@@ -164,3 +173,17 @@ class ReducedModelPlant(Plant):
         self.poses = [p1, p2]
         self.t += dt
         return self.sensor.read(self.t, x[[0, 2]], True)
+
+    def true_state(self) -> np.ndarray:
+        """The ball's true ``[x_b, x_b', y_b, y_b']`` in the plate frame, (4,)."""
+        return self.state[:4].copy()
+
+    def kick(self, acceleration: np.ndarray) -> None:
+        """Add the effect of a ball acceleration ``[a_x, a_y]`` [m/s^2] held for one tick.
+
+        (Process noise: ``x += a Ts^2 / 2``, ``x' += a Ts`` per axis.)
+        """
+        a = np.asarray(acceleration, float)
+        dt = self.control_dt
+        self.state[[0, 2]] += 0.5 * a * dt * dt
+        self.state[[1, 3]] += a * dt

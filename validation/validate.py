@@ -29,6 +29,8 @@ from .figures import draw_platform
 from .mismatch_plots import write_plots as write_mismatch_plots
 from .mismatch_report import report_sections as mismatch_sections
 from .report import Section, Table, write_report
+from .thesis_report import offset_removed, thesis_sections, write_thesis_report
+from .thesis_study import StudySettings, experiment_specs, run_specs
 
 
 @dataclass(frozen=True)
@@ -198,7 +200,7 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
     summary: dict = {"platform": params.name, "params_file": params.source,
                      "quick": s.quick}
 
-    stages = tqdm(total=5 + int(s.view), desc="stewart validate", unit="stage",
+    stages = tqdm(total=6 + int(s.view), desc="stewart validate", unit="stage",
                   disable=not s.progress, position=0)
 
     def stage(name: str) -> None:
@@ -259,6 +261,20 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
     timings["mismatch_s"] = time.perf_counter() - t0
     stages.update()
 
+    stage("thesis experiments")
+    t0 = time.perf_counter()
+    study = StudySettings(quick=True, seeds=1) if s.quick else StudySettings(seeds=2)
+    specs = experiment_specs(study)
+    with tqdm(total=len(specs), desc="thesis experiments", unit="run", leave=False,
+              disable=not s.progress, position=1) as bar:
+        thesis_results = run_specs(params, specs, workers=2, progress=bar.update)
+    thesis = write_thesis_report(thesis_results, folder / "thesis",
+                                 time.perf_counter() - t0)
+    sections.extend(thesis_sections(thesis, "thesis"))
+    summary["thesis_experiments"] = thesis["tables"]
+    timings["thesis_s"] = time.perf_counter() - t0
+    stages.update()
+
     if s.view:
         stage("3-D view")
         from stewart_model.view import write_html
@@ -277,6 +293,7 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
             "agrees_to_1e-9"],
         "operating_box_reachable": bool(summary["workspace"].get("operating_box_reachable")),
         "exact_ball_model_agrees_with_full_model": mm_result.exact_agrees(),
+        "offset_free_mpc_removes_the_offset": offset_removed(thesis["tables"]),
     }
     summary["verdicts"] = verdicts
     printed_max = ik_result.stat(Variant.AS_PRINTED).max_error_box
@@ -296,6 +313,9 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
           f"{mm_result.settings.horizons[0]:g} s: wobble cells passing (quick grid)",
           f"{summary['mismatch']['envelope']['cells_passing']} of "
           f"{summary['mismatch']['envelope']['cells_covered']}"],
+         ["offset-free MPC holds the ball within 3 mm rms of the centre under a 0.1 rad "
+          "offset with the thesis's noise, on both plants",
+          verdicts["offset_free_mpc_removes_the_offset"]],
          ["run time [s]", timings["total_s"]]], fmt=".3g")]))
     write_report(folder, f"Validation report: platform '{params.name}'", sections, summary)
     return summary
