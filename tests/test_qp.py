@@ -222,11 +222,11 @@ def test_solver_settings_validated():
 # OSQP, if installed
 
 
-def mpc_reference_problem() -> QPProblem:
-    """A condensed MPC problem with active input and state bounds."""
+def mpc_reference_problem(soft: bool = False) -> QPProblem:
+    """A condensed MPC problem with active input and state bounds (hard, or softened)."""
     from control.mpc import MPC, MPCSettings
 
-    mpc = MPC(MPCSettings(input_bound=(1.0, 1.0)))
+    mpc = MPC(MPCSettings(input_bound=(1.0, 1.0), soft_state_bounds=soft))
     x0 = np.array([0.0, 0.3, 0.0, -0.3, -0.1, 0.1])
     xr, ur = mpc.targets(np.zeros((mpc.N + 1, 2)), np.zeros(2))
     return mpc.build_problem(x0, np.zeros(2), xr, ur)
@@ -237,6 +237,18 @@ def test_reference_mpc_problem_has_active_bounds():
     res = ProxSuiteDense(eps_abs=1e-9).solve(p)
     assert res.ok
     assert np.sum(np.isclose(np.abs(res.x), 1.0, atol=1e-7)) >= 2   # rate bounds active
+
+
+def test_soft_mpc_problem_solves_to_the_hard_one_when_it_is_feasible():
+    # The softened problem's slack has a weight of 1e3 (quadratic) next to Hessian
+    # entries of order 1: ProxSuite reaches 1e-7 in about 14 iterations (1e-9 is beyond
+    # what double precision gives it on this scaling).
+    hard, soft = mpc_reference_problem(), mpc_reference_problem(soft=True)
+    a = ProxSuiteDense(eps_abs=1e-9).solve(hard)
+    b = ProxSuiteDense(eps_abs=1e-7).solve(soft)
+    assert a.ok and b.ok and b.iterations < 50
+    np.testing.assert_allclose(b.x[:hard.n], a.x, atol=1e-5)
+    np.testing.assert_allclose(b.x[hard.n:], 0.0, atol=1e-6)     # no slack needed
 
 
 @pytest.mark.skipif(not cq.HAVE_OSQP, reason="osqp is not installed")

@@ -35,7 +35,8 @@ def _servo(params, beta, alpha):
                                         ((0.05, -0.03), (-0.02, 0.0))])
 def test_disturbed_plant_tilts_the_plate_by_d(stewart, params, d, command):
     """From rest at the centre: x'' = 5/7 g sin(beta + d_beta), y'' = -5/7 g sin(alpha + d_a)."""
-    plant = DisturbedPlant(ReducedModelPlant(stewart), stewart, AngleDisturbance(constant=d))
+    plant = DisturbedPlant(ReducedModelPlant(stewart, rate_limit=False), stewart,
+                           AngleDisturbance(constant=d))
     plant.reset((0.0, 0.0))
     servo = _servo(params, *command)
     ticks = 20
@@ -46,6 +47,20 @@ def test_disturbed_plant_tilts_the_plate_by_d(stewart, params, d, command):
     expected_v = 5 / 7 * G * np.array([math.sin(net[0]), -math.sin(net[1])]) * t
     np.testing.assert_allclose(plant.true_state()[[1, 3]], expected_v, rtol=0.03, atol=1e-4)
     assert plant.unreachable == 0
+
+
+def test_reduced_plant_keeps_the_servo_speed_limit(stewart, params):
+    plant = ReducedModelPlant(stewart)
+    plant.reset((0.0, 0.0))
+    target = _servo(params, 0.15, -0.1)
+    step = params.servo.max_speed * plant.control_dt
+    previous = plant.servo.copy()
+    for _ in range(40):
+        plant.apply(target)
+        assert np.all(np.abs(plant.servo - previous) <= step + 1e-12)
+        previous = plant.servo.copy()
+    np.testing.assert_allclose(plant.servo, target, atol=1e-12)   # arrives in the end
+    np.testing.assert_allclose(plant.poses[-1][3:5], [-0.1, 0.15], atol=1e-6)
 
 
 def test_pulse_and_validation():

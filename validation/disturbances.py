@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control.interfaces import Estimate, Measurement, Observer, Plant
+from stewart_model import geometry as geo
 from stewart_model.analytic_ik import analytic_ik
 from stewart_model.ball_models import G
 from stewart_model.exceptions import InputError
@@ -120,10 +121,23 @@ class DisturbedPlant(Plant):
         self._q = stewart.q_home.copy()
 
     def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        """Start at rest; with a static offset the plate starts at home + d.
+
+        (As a miscalibrated plate would, instead of being thrown there in the first tick.)
+        """
         self.t = 0.0
         self.unreachable = 0
         self.applied: list[np.ndarray] = []
         self._rng = np.random.default_rng(self.disturbance.seed)
+        d = np.array(self.disturbance.constant)
+        if np.any(d) and hasattr(self.plant, "true_state"):
+            pose = geo.home_pose(self.params)
+            pose[3] += d[1]
+            pose[4] += d[0]
+            ik = self.kinematics.inverse(pose)
+            if ik.found:
+                self._q = ik.q
+            return self.plant.reset(ball, plate_pose=pose)
         return self.plant.reset(ball)
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:

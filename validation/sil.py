@@ -82,8 +82,14 @@ class FullModelPlant(Plant):
         self.sensor = _Sensor(sensor or SensorSettings())
         self.home = geo.home_pose(stewart.params)
 
-    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
-        obs = self.simulator.reset(self.home, ball=ball)
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0),
+              plate_pose: np.ndarray | None = None) -> Measurement:
+        """Start at rest, the plate at home or at ``plate_pose`` (6,).
+
+        (A plate already off by a static disturbance starts there.)
+        """
+        pose = self.home if plate_pose is None else plate_pose
+        obs = self.simulator.reset(pose, ball=ball)
         return self.sensor.read(obs.t, obs.ball, obs.contact)
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:
@@ -111,11 +117,18 @@ class ReducedModelPlant(Plant):
     which gives the ball its exact transport and angular-acceleration terms without the
     spikes of finite differences. The ball is integrated with RK4 (``substeps`` per tick).
     Much faster than the full model, but with no servo lag, compliance or lift-off.
+
+    The servos' speed limit (``params.servo.max_speed``) is kept: each tick a crank moves at
+    most ``max_speed * control_dt`` towards its command (``rate_limit=False``: at once).
+    Without it a 0.2 rad step of the plate within one 5 ms tick would whip the ball by the
+    exact model's transport terms, which no servo can do (the full model's servo model
+    has the same limit).
     """
 
     def __init__(self, stewart: StewartModel, sensor: SensorSettings | None = None,
                  control_dt: float = 0.005, substeps: int = 5,
-                 base_tilt: tuple[float, float] = (0.0, 0.0)) -> None:
+                 base_tilt: tuple[float, float] = (0.0, 0.0), rate_limit: bool = True
+                 ) -> None:
         self.stewart = stewart
         self.kinematics = Kinematics(stewart)
         self.ball_params = BallParams.from_platform(stewart.params)
@@ -124,12 +137,28 @@ class ReducedModelPlant(Plant):
         self.sensor = _Sensor(sensor or SensorSettings())
         self.home = geo.home_pose(stewart.params)
         self.base_tilt = np.array(base_tilt, dtype=float)
+        self.max_step = stewart.params.servo.max_speed * control_dt if rate_limit else np.inf
 
-    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0),
+              plate_pose: np.ndarray | None = None) -> Measurement:
+        """Start at rest, the plate at home or at ``plate_pose`` (6,).
+
+        (A plate already off by a static disturbance starts there.)
+        """
         self.t = 0.0
         self.state = np.array([ball[0], 0.0, ball[1], 0.0, 0.0])
-        self.q = self.stewart.q_home.copy()
-        self.poses = [self.home.copy(), self.home.copy()]
+        if plate_pose is None:
+            self.q = self.stewart.q_home.copy()
+            pose = self.home.copy()
+        else:
+            ik = self.kinematics.inverse(np.asarray(plate_pose, float))
+            if not ik.found:
+                raise InputError(f"start pose {np.round(plate_pose, 4).tolist()} is not "
+                                 f"reachable: {ik.reason}")
+            self.q = ik.q
+            pose = np.asarray(plate_pose, float).copy()
+        self.servo = self.q[self.stewart.index.servo_q].copy()
+        self.poses = [self._tilted(pose), self._tilted(pose)]
         return self.sensor.read(self.t, self.state[[0, 2]], True)
 
     def _tilted(self, pose: np.ndarray) -> np.ndarray:
@@ -139,6 +168,9 @@ class ReducedModelPlant(Plant):
         return out
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:
+        target = geo.check_servo_angles(servo_angles)[0]
+        servo_angles = self.servo + np.clip(target - self.servo, -self.max_step, self.max_step)
+        self.servo = servo_angles
         fk = self.kinematics.forward(servo_angles, q_init=self.q)
         if not fk.found:
             # A large jump of the command: the cold solve follows a path from home.

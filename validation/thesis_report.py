@@ -200,6 +200,8 @@ def analyse_offset_free_square(runs: list[RunResult]) -> list[dict]:
     lap = 4 * SQUARE_SIDE_TIME
     for r in runs:
         t, e = _lap_errors(r)
+        keep = t >= r.spec.reference_start            # laps from the square's start
+        t, e = t[keep] - r.spec.reference_start, e[keep]
         laps = int(np.floor(t[-1] / lap + 1e-9))
         per_lap = [1e3 * _mean(list(e[(t >= k * lap) & (t < (k + 1) * lap)]))
                    for k in range(max(laps, 1))]
@@ -253,7 +255,13 @@ NOTES = {
     "obstacle": (
         "From (70, 20) mm to (-70, -20) mm across a keep-out circle of radius 50 mm at the "
         "centre, soft constraint (slack), one linearised QP per tick. Without the circle the "
-        "MPC goes straight through the centre."),
+        "MPC goes straight through the centre. The slack penalties are (1e3, 1e5), ten "
+        "times below the library's defaults: with those the MPC, which sees the circle only "
+        "0.1 s ahead, brakes so hard on meeting it (the plate swung from -0.04 to +0.2 rad "
+        "in 40 ms) that on the full model the ball lifts off at 0.51 s and leaves the plate; "
+        "the reduced model, without lift-off, does not show it. The full model's final "
+        "error is the plain MPC's static offset (servo compliance under the ball's load, "
+        "which the offset-free MPC removes)."),
     "square": (
         f"Square of side {1e3 * SQUARE_SIDE:.0f} mm, {SQUARE_SIDE_TIME:g} s per side, "
         "fifth-order moves (the thesis gives no size); errors after the first lap. The MPC "
@@ -276,7 +284,10 @@ NOTES = {
         "Kalman filter's state (the printed gains are not usable on this plant, see "
         "experiment 1)."),
     "offset_free_square": (
-        "The square under the static offset, no noise. The offset-free MPC's last-lap "
+        "The square under the static offset, no noise; the ball starts at the centre and "
+        "the square 2 s later (started at the first corner, 40 mm from the film's edge "
+        "with d pushing it there, the ball leaves the full model's plate before the filter "
+        "has found d). Laps count from the square's start. The offset-free MPC's last-lap "
         "error should match experiment 4's MPC (the thesis: equal in magnitude)."),
 }
 

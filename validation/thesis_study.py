@@ -81,6 +81,14 @@ AGGRESSIVE_POSITION_WEIGHT = 50.0
 OFFSET_PID = PIDSettings(kp=2.0, ki=0.03, kd=0.6, use_estimated_velocity=True)
 #: The square of Figs. 11 and 13 (the thesis gives no size): side [m], time per side [s].
 SQUARE_SIDE, SQUARE_SIDE_TIME = 0.1, 1.0
+#: The keep-out circle of V-A3, with slack penalties ten times below the library's
+#: defaults: with (1e4, 1e6) the MPC brakes so hard on meeting the circle (plate swung
+#: from -0.04 to +0.2 rad in 40 ms) that on the full model the ball lifts off and leaves
+#: the plate; with (1e3, 1e5) it intrudes about 8 mm and stays on (report, experiment 3).
+OBSTACLE = ObstacleSettings(centre=(0.0, 0.0), radius=0.05, slack_linear=1e3,
+                            slack_quadratic=1e5)
+#: Offset-free square: the ball waits at the first corner this long [s] (see the specs).
+SQUARE_WARM_UP = 2.0
 #: Fig. 10's start and setpoint (read off the figure, approximately) [m].
 OBSTACLE_START, OBSTACLE_GOAL = (0.07, 0.02), (-0.07, -0.02)
 
@@ -103,8 +111,7 @@ def controller(name: str) -> Controller:
         "offset-free-mpc": lambda: OffsetFreeMPC(no_preview),
         "offset-free-mpc-preview": lambda: OffsetFreeMPC(preview),
         "mpc-unconstrained-obstacle": lambda: MPC(no_preview),
-        "obstacle-mpc": lambda: ObstacleMPC(no_preview, ObstacleSettings(
-            centre=(0.0, 0.0), radius=0.05)),
+        "obstacle-mpc": lambda: ObstacleMPC(no_preview, OBSTACLE),
     }
     if name not in table:
         raise InputError(f"study controller {name!r}: allowed {sorted(table)}")
@@ -126,6 +133,7 @@ class RunSpec:
         disturbance: the plate-angle disturbance and process noise.
         noise: touch-film noise [m] (standard deviation per axis).
         seed: noise seed (sensor and process noise).
+        reference_start: when the square starts moving [s] (before: its first corner).
     """
 
     experiment: str
@@ -140,6 +148,7 @@ class RunSpec:
     disturbance: AngleDisturbance = field(default_factory=AngleDisturbance)
     noise: float = 0.0
     seed: int = 0
+    reference_start: float = 0.0
 
 
 @dataclass
@@ -213,7 +222,8 @@ class _Recorder(Plant):
 
 def _reference(spec: RunSpec) -> Reference:
     if spec.reference == "square":
-        return Square(side=SQUARE_SIDE, side_time=SQUARE_SIDE_TIME)
+        return Square(side=SQUARE_SIDE, side_time=SQUARE_SIDE_TIME,
+                      start=spec.reference_start)
     return Setpoint(spec.goal)
 
 
@@ -331,12 +341,15 @@ def experiment_specs(settings: StudySettings) -> list[RunSpec]:
                                        (0.0, 0.0), (0.0, 0.0), 5.0 if s.quick else 8.0,
                                        dist, THESIS_MEASUREMENT_NOISE, seed))
         if "offset_free_square" in s.experiments:
+            # The ball starts at the centre and the square 2 s later: started at the first
+            # corner, 40 mm from the film's edge, with d pushing it there at 0.7 m/s^2, the
+            # ball leaves the full model's plate before the filter has found d.
             dist = AngleDisturbance(constant=THESIS_OFFSET)
             laps = 1.5 if s.quick else max(s.laps, 4)
             for c in ("offset-free-mpc-preview", "pid"):
                 out.append(RunSpec("offset_free_square", c, plant, c, "kf", "square",
-                                   (SQUARE_SIDE / 2, -SQUARE_SIDE / 2), (0.0, 0.0),
-                                   laps * lap, dist))
+                                   (0.0, 0.0), (0.0, 0.0), SQUARE_WARM_UP + laps * lap, dist,
+                                   reference_start=SQUARE_WARM_UP))
     return out
 
 
