@@ -42,9 +42,15 @@ def test_disturbed_plant_tilts_the_plate_by_d(stewart, params, d, command):
     ticks = 20
     for _ in range(ticks):
         plant.apply(servo)
-    t = ticks * 0.005 - 0.005 / 2          # the first tick moves the plate into place
+    # The plate starts at home + d; the first tick moves it (half way on average) to
+    # command + d.
+    dt = 0.005
+
+    def accel(angles):
+        return 5 / 7 * G * np.array([math.sin(angles[0]), -math.sin(angles[1])])
+
     net = np.array(command) + np.array(d)
-    expected_v = 5 / 7 * G * np.array([math.sin(net[0]), -math.sin(net[1])]) * t
+    expected_v = accel(net) * (ticks * dt - dt / 2) + accel(np.array(d)) * dt / 2
     np.testing.assert_allclose(plant.true_state()[[1, 3]], expected_v, rtol=0.03, atol=1e-4)
     assert plant.unreachable == 0
 
