@@ -27,6 +27,11 @@ What the printed version gets wrong (shown side by side by ``validation.ik_valid
    while the arm points along ``-u~``: the physical angle (project convention, see
    :mod:`stewart_model.geometry`) is ``q = pi - q_thesis`` for even servos, ``q_thesis``
    for odd ones. This is a convention, not an error; both variants below convert.
+The lengths are per leg (``arm_lengths_array``, ``rod_lengths_array``), so a calibrated
+parameter file is used exactly. The angles returned are physical crank angles; a calibrated
+platform's servo zero offsets are removed at the hardware edge
+(:func:`stewart_model.geometry.commanded_servo_angles`: command = physical - offset).
+
 4. (Cosmetic) ``||d||^2`` for the scalar rod length ``d``, and the text's
    ``m_i = b_i + Rz(r_t) Ry(-q) [r_m, 0, 0]^T`` is 90 degrees from eq. 34 (noted in
    :mod:`stewart_model.geometry`).
@@ -121,7 +126,8 @@ def analytic_ik(params: PlatformParams, poses: np.ndarray | list,
         length_term = length_sq**2
     else:
         length_term = length_sq
-    c = (params.rod_length**2 - length_term - params.arm_length**2) / (2 * params.arm_length)
+    arm, rod = params.arm_lengths_array, params.rod_lengths_array   # per leg, (6,)
+    c = (rod**2 - length_term - arm**2) / (2 * arm)
     ratio = c / np.hypot(a, b)
     leg_found = np.abs(ratio) <= 1.0
     with np.errstate(invalid="ignore"):

@@ -15,6 +15,16 @@ eq. 34's direction for the odd servos, mirrored for the even ones (the thesis's 
 operating range"). The arm tip is ``m_i(q) = b_i + r_m (cos q u_i + sin q z)`` and the
 servo axis is ``u_i x z`` (right-hand rule: a positive rotation lifts the tip).
 
+Per-leg geometry: every function reads the per-leg arrays of :class:`PlatformParams`
+(``arm_lengths_array``, ``rod_lengths_array``, ``base_radii_array``,
+``plate_joint_radii_array``), which equal the uniform values unless a calibration set them.
+
+Servo zero offsets: every angle in this module, in :mod:`stewart_model.kinematics` and in
+:mod:`stewart_model.analytic_ik` is the physical crank angle. A calibrated platform's
+servos reach ``physical = commanded + servo_zero_offsets``; the mapping happens at the
+hardware edge with :func:`commanded_servo_angles` (physical -> what to send) and
+:func:`physical_servo_angles` (what was sent -> physical).
+
 Note on the thesis: its text defines ``m_i = b_i + Rz(r_t) Ry(-q) [r_m, 0, 0]``, which
 points the arm along ``[cos r_t, sin r_t]``, 90 degrees from eq. 34's
 ``[-sin r_t, cos r_t]``. Eq. 34 is the one consistent with eq. 36 and with the physical
@@ -135,17 +145,35 @@ def check_servo_angles(servo_angles: np.ndarray | list, name: str = "servo angle
     return arr
 
 
+def physical_servo_angles(p: PlatformParams, commanded: np.ndarray) -> np.ndarray:
+    """Crank angles the servos reach for commanded angles: ``commanded + offsets``.
+
+    Args:
+        commanded: commanded angles [rad], shape (..., 6).
+
+    Returns:
+        Physical crank angles [rad], shape (..., 6).
+    """
+    return np.asarray(commanded, float) + p.servo_zero_offsets_array
+
+
+def commanded_servo_angles(p: PlatformParams, physical: np.ndarray) -> np.ndarray:
+    """Angles to command for physical crank angles: ``physical - offsets``, shape (..., 6)."""
+    return np.asarray(physical, float) - p.servo_zero_offsets_array
+
+
 def base_points(p: PlatformParams) -> np.ndarray:
     """Servo rotation centres ``b_i`` in the base frame [m], shape (6, 3)."""
     r = p.servo_position_angles_array
-    return np.stack([p.base_radius * np.cos(r), p.base_radius * np.sin(r), np.zeros(6)], 1)
+    radii = p.base_radii_array
+    return np.stack([radii * np.cos(r), radii * np.sin(r), np.zeros(6)], 1)
 
 
 def plate_points(p: PlatformParams) -> np.ndarray:
     """Rod-to-plate joint centres ``p_i`` in the plate frame [m], shape (6, 3)."""
     r = p.plate_joint_angles_array
-    return np.stack([p.plate_joint_radius * np.cos(r), p.plate_joint_radius * np.sin(r),
-                     np.zeros(6)], 1)
+    radii = p.plate_joint_radii_array
+    return np.stack([radii * np.cos(r), radii * np.sin(r), np.zeros(6)], 1)
 
 
 def arm_directions(p: PlatformParams) -> np.ndarray:
@@ -171,7 +199,7 @@ def arm_tips(p: PlatformParams, servo_angles: np.ndarray) -> np.ndarray:
     q = np.asarray(servo_angles, float)[..., None]
     u = arm_directions(p)
     z = np.array([0.0, 0.0, 1.0])
-    return base_points(p) + p.arm_length * (np.cos(q) * u + np.sin(q) * z)
+    return base_points(p) + p.arm_lengths_array[:, None] * (np.cos(q) * u + np.sin(q) * z)
 
 
 def plate_points_in_base(p: PlatformParams, poses: np.ndarray) -> np.ndarray:
@@ -198,7 +226,7 @@ def home_leg_heights(p: PlatformParams) -> np.ndarray:
     tip_xy = arm_tips(p, np.zeros(6))[:, :2]
     horizontal_sq = np.sum((plate_points(p)[:, :2] - tip_xy) ** 2, axis=1)
     with np.errstate(invalid="ignore"):
-        return np.sqrt(p.rod_length**2 - horizontal_sq)
+        return np.sqrt(p.rod_lengths_array**2 - horizontal_sq)
 
 
 def home_pose(p: PlatformParams) -> np.ndarray:
@@ -227,6 +255,10 @@ def geometry_summary(p: PlatformParams) -> dict:
         "plate_joint_radius": p.plate_joint_radius,
         "arm_length": p.arm_length,
         "rod_length": p.rod_length,
+        "arm_lengths": p.arm_lengths_array.tolist(),
+        "rod_lengths": p.rod_lengths_array.tolist(),
+        "servo_zero_offsets": list(p.servo_zero_offsets),
+        "base_tilt": list(p.base_tilt),
         "home_pose": home_pose(p).tolist(),
         "servo_angle_limits": [p.servo.angle_min, p.servo.angle_max],
         "servo_max_speed": p.servo.max_speed,

@@ -555,7 +555,7 @@ def leg_reach(params, pose: np.ndarray) -> np.ndarray:
     axes = geo.servo_axes(params)
     along = np.sum(w * axes, axis=1)
     rho = np.linalg.norm(w - along[:, None] * axes, axis=1)
-    nearest = np.hypot(along, rho - params.arm_length)
-    farthest = np.hypot(along, rho + params.arm_length)
-    d = params.rod_length
+    nearest = np.hypot(along, rho - params.arm_lengths_array)
+    farthest = np.hypot(along, rho + params.arm_lengths_array)
+    d = params.rod_lengths_array
     return np.maximum.reduce([nearest - d, d - farthest, np.zeros(6)])

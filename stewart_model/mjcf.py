@@ -285,17 +285,19 @@ def generate_mjcf(params: PlatformParams) -> str:
         _geom(base, f"servo_{i + 1}_body", "servo", "box", list(block / 2),
               pos=base_points[i] + r_servo[i] @ block_centre, rotation=r_servo[i])
 
+    arms, rods = p.arm_lengths_array, p.rod_lengths_array   # per leg (calibrated files)
     for i in range(6):
         n = i + 1
+        arm, rod_length = float(arms[i]), float(rods[i])
         crank = _body(base, f"crank_{n}", base_points[i], r_servo[i])
         # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
         _hinge(crank, f"servo_{n}", (0.0, -1.0, 0.0), (s.angle_min, s.angle_max),
                actuatorfrcrange=_fmt((-SERVO_EFFORT, SERVO_EFFORT)))
-        _inertial(crank, p.crank.mass, p.crank.inertia, np.array([p.arm_length / 2, 0, 0]))
-        _geom(crank, f"crank_{n}", "crank", "cylinder", [p.crank.radius, p.arm_length / 2],
-              pos=np.array([p.arm_length / 2, 0.0, 0.0]), rotation=z_to_x)
+        _inertial(crank, p.crank.mass, p.crank.inertia, np.array([arm / 2, 0, 0]))
+        _geom(crank, f"crank_{n}", "crank", "cylinder", [p.crank.radius, arm / 2],
+              pos=np.array([arm / 2, 0.0, 0.0]), rotation=z_to_x)
 
-        cross = _body(crank, f"cross_{n}", np.array([p.arm_length, 0.0, 0.0]),
+        cross = _body(crank, f"cross_{n}", np.array([arm, 0.0, 0.0]),
                       r_servo[i].T @ r_ujoint[i])
         _hinge(cross, f"ujoint_{n}_a", (1.0, 0.0, 0.0), (-lim, lim))
         _inertial(cross, p.cross.mass, p.cross.inertia, np.zeros(3))
@@ -303,11 +305,11 @@ def generate_mjcf(params: PlatformParams) -> str:
 
         rod = _body(cross, f"rod_{n}", np.zeros(3))
         _hinge(rod, f"ujoint_{n}_b", (0.0, 1.0, 0.0), (-lim, lim))
-        _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0.0, 0.0, p.rod_length / 2]))
-        _geom(rod, f"rod_{n}", "rod", "cylinder", [p.rod.radius, p.rod_length / 2],
-              pos=np.array([0.0, 0.0, p.rod_length / 2]))
+        _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0.0, 0.0, rod_length / 2]))
+        _geom(rod, f"rod_{n}", "rod", "cylinder", [p.rod.radius, rod_length / 2],
+              pos=np.array([0.0, 0.0, rod_length / 2]))
         ET.SubElement(rod, "site", {"name": f"rod_{n}_tip",
-                                    "pos": _fmt([0.0, 0.0, p.rod_length])})
+                                    "pos": _fmt([0.0, 0.0, rod_length])})
 
     plate = _body(base, "plate", home[:3])
     _six_dof(plate, "plate", home[:3])

@@ -27,6 +27,9 @@ DEFAULT_PARAMS_PATH = Path(str(resources.files("stewart_model") / "platforms" / 
 
 N_LEGS = 6
 
+#: The touch film's affine map when it is not calibrated: reading = position.
+IDENTITY_FILM_MAP = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+
 
 def _check_range(
     name: str, value: float, low: float, high: float, *, open_low: bool = True, unit: str = ""
@@ -199,6 +202,22 @@ class PlatformParams:
         spherical_joint_max_angle: largest cone angle between the rod and the plate
             normal's home direction at the rod-to-plate joint [rad].
         servo_model: the servo's dynamic model (delay, quantisation, deadband, lag).
+        arm_lengths: per-servo crank lengths [m], shape (6,), or ``None`` for the uniform
+            ``arm_length`` (the optional ``[calibration]`` section of the file).
+        rod_lengths: per-leg rod lengths [m], shape (6,), or ``None`` for ``rod_length``.
+        base_radii: per-servo radius of the servo rotation centre [m], shape (6,), or
+            ``None`` for ``base_radius``.
+        plate_joint_radii: per-joint radius of the rod-to-plate joint [m], shape (6,), or
+            ``None`` for ``plate_joint_radius``.
+        servo_zero_offsets: per-servo zero offset [rad], shape (6,): the true crank angle
+            is the commanded angle plus the offset (see
+            :func:`stewart_model.geometry.physical_servo_angles`). Zeros by default.
+        base_tilt: the base's orientation in the world, ``(tilt_x, tilt_y)`` [rad], the
+            base rotated by ``Ry(tilt_y) Rx(tilt_x)`` (as ``DynamicsSettings.base_tilt``).
+            Found by calibration; the simulators take their own tilt setting.
+        touch_film_map: the touch film's affine map, rows ``[a11, a12, b1]`` and
+            ``[a21, a22, b2]``, shape (2, 3): a ball at ``(x, y)`` in the plate frame reads
+            ``A [x, y] + b`` [m]. The identity by default.
     """
 
     name: str
@@ -226,6 +245,14 @@ class PlatformParams:
     universal_joint_max_angle: float
     spherical_joint_max_angle: float
     servo_model: ServoDynamicsParams
+    arm_lengths: tuple[float, ...] | None = None
+    rod_lengths: tuple[float, ...] | None = None
+    base_radii: tuple[float, ...] | None = None
+    plate_joint_radii: tuple[float, ...] | None = None
+    servo_zero_offsets: tuple[float, ...] = (0.0,) * N_LEGS
+    base_tilt: tuple[float, float] = (0.0, 0.0)
+    touch_film_map: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        IDENTITY_FILM_MAP)
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self) -> None:
@@ -247,9 +274,88 @@ class PlatformParams:
         """r_ti as an array [rad], shape (6,)."""
         return np.array(self.servo_mount_angles)
 
+    @property
+    def arm_lengths_array(self) -> np.ndarray:
+        """Per-servo crank lengths r_m [m], shape (6,) (``arm_length`` when uniform)."""
+        return _per_leg(self.arm_lengths, self.arm_length)
+
+    @property
+    def rod_lengths_array(self) -> np.ndarray:
+        """Per-leg rod lengths d [m], shape (6,) (``rod_length`` when uniform)."""
+        return _per_leg(self.rod_lengths, self.rod_length)
+
+    @property
+    def base_radii_array(self) -> np.ndarray:
+        """Per-servo radii of the rotation centres [m], shape (6,)."""
+        return _per_leg(self.base_radii, self.base_radius)
+
+    @property
+    def plate_joint_radii_array(self) -> np.ndarray:
+        """Per-joint radii of the rod-to-plate joints [m], shape (6,)."""
+        return _per_leg(self.plate_joint_radii, self.plate_joint_radius)
+
+    @property
+    def servo_zero_offsets_array(self) -> np.ndarray:
+        """Servo zero offsets [rad], shape (6,): physical = commanded + offset."""
+        return np.array(self.servo_zero_offsets)
+
+    @property
+    def touch_film_map_array(self) -> np.ndarray:
+        """The touch film's affine map ``[A | b]``, shape (2, 3)."""
+        return np.array(self.touch_film_map)
+
+    @property
+    def is_calibrated(self) -> bool:
+        """Whether any calibration value differs from the uniform, uncalibrated default."""
+        return (any(getattr(self, k) is not None for k in PER_LEG_OVERRIDES)
+                or any(self.servo_zero_offsets) or any(self.base_tilt)
+                or self.touch_film_map != IDENTITY_FILM_MAP)
+
     def with_changes(self, **changes: Any) -> PlatformParams:
         """Return a validated copy with some fields replaced."""
         return replace(self, **changes)
+
+
+#: Per-leg override fields and the uniform field each one replaces.
+PER_LEG_OVERRIDES = {"arm_lengths": "arm_length", "rod_lengths": "rod_length",
+                     "base_radii": "base_radius", "plate_joint_radii": "plate_joint_radius"}
+
+#: Allowed ranges [m] of the lengths (uniform or per leg).
+_LENGTH_RANGES = {"base_radius": (0.01, 1.0), "plate_joint_radius": (0.01, 1.0),
+                  "arm_length": (0.005, 0.5), "rod_length": (0.01, 1.0)}
+
+
+def _per_leg(values: tuple[float, ...] | None, uniform: float) -> np.ndarray:
+    return np.full(N_LEGS, uniform) if values is None else np.array(values)
+
+
+def _validate_calibration(p: PlatformParams) -> None:
+    for key, uniform in PER_LEG_OVERRIDES.items():
+        value = getattr(p, key)
+        if value is not None:
+            low, high = _LENGTH_RANGES[uniform]
+            object.__setattr__(p, key, _check_vector(f"calibration.{key}", value, N_LEGS,
+                                                     low, high, unit="m"))
+    object.__setattr__(p, "servo_zero_offsets", _check_vector(
+        "calibration.servo_zero_offsets", p.servo_zero_offsets, N_LEGS, -0.5, 0.5,
+        open_low=False, unit="rad"))
+    object.__setattr__(p, "base_tilt", _check_vector(
+        "calibration.base_tilt", p.base_tilt, 2, -0.5, 0.5, unit="rad"))
+    film = p.touch_film_map
+    if (isinstance(film, (str, bytes)) or not hasattr(film, "__len__") or len(film) != 2):
+        raise ParameterError("calibration.touch_film_map", film,
+                             "two rows [a11, a12, b1], [a21, a22, b2]")
+    rows = []
+    for r, row in enumerate(film):
+        linear = _check_vector(f"calibration.touch_film_map[{r}]", row, 3, -2.0, 2.0)
+        offset = _check_range(f"calibration.touch_film_map[{r}][2]", linear[2], -0.5, 0.5,
+                              unit="m")
+        rows.append((linear[0], linear[1], offset))
+    det = rows[0][0] * rows[1][1] - rows[0][1] * rows[1][0]
+    if abs(det) < 0.1:
+        raise ParameterError("calibration.touch_film_map", film,
+                             "a linear part with |det| >= 0.1 (an invertible map)")
+    object.__setattr__(p, "touch_film_map", tuple(rows))
 
 
 def _validate(p: PlatformParams) -> None:
@@ -315,6 +421,7 @@ def _validate(p: PlatformParams) -> None:
         "limits.spherical_joint_max_angle", p.spherical_joint_max_angle, 0.0, math.pi / 2,
         unit="rad"))
     object.__setattr__(p, "servo_model", p.servo_model.validated())
+    _validate_calibration(p)
     _check_assembly(p)
 
 
@@ -325,21 +432,25 @@ def _check_assembly(p: PlatformParams) -> None:
 
     heights = home_leg_heights(p)
     min_height = p.servo.body_size[2] / 2 + p.plate_thickness
+    rods = p.rod_lengths_array
     for i, h in enumerate(heights):
         if not np.isfinite(h) or h <= min_height:
-            horizontal = math.sqrt(max(p.rod_length**2 - (h if np.isfinite(h) else 0.0) ** 2, 0))
+            horizontal = math.sqrt(max(rods[i]**2 - (h if np.isfinite(h) else 0.0) ** 2, 0))
+            per_leg = p.rod_lengths is not None
             raise ParameterError(
-                "geometry.rod_length", p.rod_length,
+                f"calibration.rod_lengths[{i}]" if per_leg else "geometry.rod_length",
+                float(rods[i]) if per_leg else p.rod_length,
                 f"a rod longer than the horizontal distance from arm tip {i + 1} to plate "
                 f"joint {i + 1} with the plate at least {min_height:g} m above the servo axes",
                 detail=(f"leg {i + 1}: home height {h:.4g} m" if np.isfinite(h)
                         else f"leg {i + 1} cannot reach its plate joint with the arm "
                         f"horizontal (horizontal distance > {horizontal:.4g} m)"),
             )
-    if np.ptp(heights) > 0.25 * p.arm_length:
+    arm = float(np.mean(p.arm_lengths_array))
+    if np.ptp(heights) > 0.25 * arm:
         raise ParameterError(
             "layout", "per-leg home heights " + ", ".join(f"{h:.4f}" for h in heights),
-            f"legs whose level-plate heights agree within r_m/4 = {p.arm_length / 4:.4f} m",
+            f"legs whose level-plate heights agree within r_m/4 = {arm / 4:.4f} m",
             detail="the plate cannot be level with all arms near horizontal")
 
 
@@ -423,8 +534,39 @@ def params_from_dict(table: dict[str, Any], source: str = "<memory>") -> Platfor
             key: _get(table, "servo_model", key)
             for key in ("transport_delay", "quantisation", "deadband", "natural_frequency",
                         "damping_ratio", "armature", "torque_limit")}),
+        **_calibration_from_dict(table.get("calibration", {})),
         source=source,
     )
+
+
+#: Keys of the optional ``[calibration]`` section.
+CALIBRATION_KEYS = (*PER_LEG_OVERRIDES, "servo_zero_offsets_deg", "base_tilt_deg",
+                    "touch_film_map")
+
+
+def _calibration_from_dict(section: Any) -> dict[str, Any]:
+    """Keyword arguments of :class:`PlatformParams` from the ``[calibration]`` section."""
+    if not isinstance(section, dict):
+        raise ParameterError("calibration", section, "a [calibration] table")
+    unknown = sorted(set(section) - set(CALIBRATION_KEYS))
+    if unknown:
+        raise ParameterError(f"calibration.{unknown[0]}", section[unknown[0]],
+                             "one of the keys " + ", ".join(CALIBRATION_KEYS))
+    out: dict[str, Any] = {}
+    for key in PER_LEG_OVERRIDES:
+        if key in section:
+            value = section[key]
+            out[key] = tuple(value) if isinstance(value, list) else value
+    if "servo_zero_offsets_deg" in section:
+        out["servo_zero_offsets"] = _deg(section["servo_zero_offsets_deg"],
+                                         "calibration.servo_zero_offsets_deg")
+    if "base_tilt_deg" in section:
+        out["base_tilt"] = _deg(section["base_tilt_deg"], "calibration.base_tilt_deg")
+    if "touch_film_map" in section:
+        film = section["touch_film_map"]
+        out["touch_film_map"] = (tuple(tuple(row) if isinstance(row, list) else row
+                                       for row in film) if isinstance(film, list) else film)
+    return out
 
 
 def load_params(path: str | Path | None = None) -> PlatformParams:
@@ -491,7 +633,19 @@ def params_to_dict(p: PlatformParams) -> dict[str, Any]:
         },
         "servo_model": {f.name: getattr(p.servo_model, f.name)
                         for f in fields(ServoDynamicsParams)},
+        **({"calibration": _calibration_to_dict(p, deg)} if p.is_calibrated else {}),
     }
+
+
+def _calibration_to_dict(p: PlatformParams, deg: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key in PER_LEG_OVERRIDES:
+        if getattr(p, key) is not None:
+            out[key] = list(getattr(p, key))
+    out["servo_zero_offsets_deg"] = deg(p.servo_zero_offsets)
+    out["base_tilt_deg"] = deg(p.base_tilt)
+    out["touch_film_map"] = [list(row) for row in p.touch_film_map]
+    return out
 
 
 def _toml_value(value: Any) -> str:

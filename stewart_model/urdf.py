@@ -163,6 +163,8 @@ def generate_urdf(p: PlatformParams) -> str:
     r_ujoint = universal_joint_frames(p)
     s = p.servo
     body = np.array(s.body_size)
+    arm_lengths = p.arm_lengths_array
+    rod_lengths = p.rod_lengths_array
 
     base = ET.SubElement(robot, "link", {"name": "base_link"})
     base_radius = p.base_radius + body[0] / 2
@@ -181,10 +183,11 @@ def generate_urdf(p: PlatformParams) -> str:
                base_points[i], r_servo[i])
 
         crank = ET.SubElement(robot, "link", {"name": f"crank_{n}"})
-        _inertial(crank, p.crank.mass, p.crank.inertia, np.array([p.arm_length / 2, 0, 0]))
-        _shape(crank, "crank", np.array([p.arm_length / 2, 0, 0]),
+        arm = float(arm_lengths[i])
+        _inertial(crank, p.crank.mass, p.crank.inertia, np.array([arm / 2, 0, 0]))
+        _shape(crank, "crank", np.array([arm / 2, 0, 0]),
                _frame([np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])]),
-               "cylinder", radius=_num(p.crank.radius), length=_num(p.arm_length))
+               "cylinder", radius=_num(p.crank.radius), length=_num(arm))
         # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
         _joint(robot, f"servo_{n}", "revolute", "base_link", f"crank_{n}", base_points[i],
                r_servo[i], axis=(0.0, -1.0, 0.0),
@@ -195,19 +198,20 @@ def generate_urdf(p: PlatformParams) -> str:
         _shape(cross, "cross", np.zeros(3), None, "sphere", radius=_num(p.cross.radius))
         lim = p.universal_joint_max_angle
         _joint(robot, f"ujoint_{n}_a", "revolute", f"crank_{n}", f"cross_{n}",
-               np.array([p.arm_length, 0, 0]), r_servo[i].T @ r_ujoint[i],
+               np.array([arm, 0, 0]), r_servo[i].T @ r_ujoint[i],
                axis=(1.0, 0.0, 0.0), limits=(-lim, lim, 0.0, 100.0))
 
         rod = ET.SubElement(robot, "link", {"name": f"rod_{n}"})
-        _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0, 0, p.rod_length / 2]))
-        _shape(rod, "rod", np.array([0, 0, p.rod_length / 2]), None, "cylinder",
-               radius=_num(p.rod.radius), length=_num(p.rod_length))
+        length = float(rod_lengths[i])
+        _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0, 0, length / 2]))
+        _shape(rod, "rod", np.array([0, 0, length / 2]), None, "cylinder",
+               radius=_num(p.rod.radius), length=_num(length))
         _joint(robot, f"ujoint_{n}_b", "revolute", f"cross_{n}", f"rod_{n}", np.zeros(3),
                None, axis=(0.0, 1.0, 0.0), limits=(-lim, lim, 0.0, 100.0))
 
         ET.SubElement(robot, "link", {"name": f"rod_{n}_tip"})
         _joint(robot, f"rod_{n}_tip_fixed", "fixed", f"rod_{n}", f"rod_{n}_tip",
-               np.array([0, 0, p.rod_length]))
+               np.array([0, 0, length]))
 
     plate = ET.SubElement(robot, "link", {"name": "plate"})
     plate_com = np.array([0, 0, p.plate_surface_height - p.plate_thickness / 2])

@@ -82,3 +82,50 @@ def test_bad_servo_angles_raise_input_error():
         geo.check_servo_angles([0, np.inf, 0, 0, 0, 0])
     with pytest.raises(InputError, match="6 entries"):
         geo.check_servo_angles([0, 0, 0])
+
+
+def _per_leg(params):
+    return params.with_changes(
+        name="per_leg", arm_lengths=(0.041, 0.039, 0.0405, 0.04, 0.0395, 0.0402),
+        rod_lengths=(0.0905, 0.0898, 0.09, 0.0903, 0.0896, 0.0901),
+        base_radii=(0.0805, 0.0797, 0.08, 0.0802, 0.0799, 0.0801),
+        plate_joint_radii=(0.0703, 0.0698, 0.07, 0.0701, 0.0697, 0.0702),
+        servo_zero_offsets=(0.02, -0.03, 0.01, 0.0, 0.04, -0.01))
+
+
+def test_per_leg_lengths_are_used_everywhere(params):
+    p = _per_leg(params)
+    assert np.allclose(np.linalg.norm(geo.base_points(p), axis=1), p.base_radii)
+    assert np.allclose(np.linalg.norm(geo.plate_points(p), axis=1), p.plate_joint_radii)
+    q = np.linspace(-0.5, 0.5, 6)
+    arm = geo.arm_tips(p, q) - geo.base_points(p)
+    assert np.allclose(np.linalg.norm(arm, axis=1), p.arm_lengths)
+    # Each leg's own level-plate height closes its own rod.
+    for leg, height in enumerate(geo.home_leg_heights(p)):
+        pose = np.array([0, 0, height, 0, 0, 0.0])
+        rod = (geo.plate_points_in_base(p, pose[None])[0, leg]
+               - geo.arm_tips(p, np.zeros(6))[leg])
+        assert np.linalg.norm(rod) == pytest.approx(p.rod_lengths[leg], abs=1e-12)
+
+
+def test_servo_zero_offsets_map_commands_to_crank_angles(params):
+    p = _per_leg(params)
+    commanded = np.array([0.1, -0.2, 0.3, 0.0, -0.1, 0.2])
+    physical = geo.physical_servo_angles(p, commanded)
+    assert np.allclose(physical - commanded, p.servo_zero_offsets)
+    assert np.allclose(geo.commanded_servo_angles(p, physical), commanded)
+
+
+def test_analytic_ik_and_the_closed_loop_model_agree_on_per_leg_geometry(params):
+    from stewart_model.analytic_ik import analytic_ik
+    from stewart_model.kinematics import Kinematics
+    from stewart_model.model import build_model
+
+    p = _per_leg(params)
+    kin = Kinematics(build_model(p))
+    pose = geo.home_pose(p) + np.array([0.004, -0.003, 0.002, 0.05, -0.04, 0.03])
+    q = analytic_ik(p, pose).servo_angles[0]
+    fk = kin.forward(q)          # Pinocchio, on the URDF generated with per-leg values
+    assert fk.found and np.allclose(fk.pose, pose, atol=1e-9)
+    rods = geo.plate_points_in_base(p, pose[None])[0] - geo.arm_tips(p, q)
+    assert np.allclose(np.linalg.norm(rods, axis=1), p.rod_lengths, atol=1e-12)

@@ -85,3 +85,51 @@ def test_any_length_either_loads_or_raises_parameter_error(scale, key):
         assert exc.field.startswith(("geometry.", "layout"))
     else:
         assert math.isfinite(getattr(p, key))
+
+
+def _calibrated(params):
+    return params.with_changes(
+        name="cal", arm_lengths=(0.0401, 0.0399, 0.04, 0.0402, 0.0398, 0.04),
+        rod_lengths=(0.0905, 0.09, 0.0895, 0.09, 0.0901, 0.09),
+        base_radii=(0.0801,) * 6, plate_joint_radii=(0.0699,) * 6,
+        servo_zero_offsets=tuple(math.radians(v) for v in (1.5, -2, 0.5, 0, -1, 3)),
+        base_tilt=(0.01, -0.005), touch_film_map=((1.01, 0.002, 0.001), (-0.003, 0.99, -0.002)))
+
+
+def test_default_has_no_calibration_section(params):
+    assert not params.is_calibrated
+    assert "[calibration]" not in dump_params(params)
+    assert np.array_equal(params.arm_lengths_array, np.full(6, params.arm_length))
+    assert params.servo_zero_offsets == (0.0,) * 6 and params.base_tilt == (0.0, 0.0)
+
+
+def test_calibration_section_round_trips(tmp_path, params):
+    cal = _calibrated(params)
+    text = dump_params(cal)
+    assert "[calibration]" in text and "servo_zero_offsets_deg = [1.5, -2.0, 0.5" in text
+    path = tmp_path / "cal.toml"
+    path.write_text(text)
+    again = load_params(path)
+    assert again.is_calibrated
+    assert dump_params(again) == text
+    for name in ("arm_lengths", "rod_lengths", "base_radii", "plate_joint_radii",
+                 "servo_zero_offsets", "base_tilt"):
+        assert np.allclose(getattr(again, name), getattr(cal, name), rtol=0, atol=1e-12)
+    assert again.touch_film_map == cal.touch_film_map
+
+
+@pytest.mark.parametrize(("key", "value", "field"), [
+    ("arm_lengths", [0.04] * 5, "calibration.arm_lengths"),
+    ("rod_lengths", [0.09] * 5 + [0.03], "calibration.rod_lengths[5]"),   # cannot assemble
+    ("servo_zero_offsets_deg", [0, 0, 0, 0, 0, 40], "calibration.servo_zero_offsets[5]"),
+    ("base_tilt_deg", [0.0, 45.0], "calibration.base_tilt[1]"),
+    ("touch_film_map", [[1, 0, 0], [1, 0, 0]], "calibration.touch_film_map"),
+    ("touch_film_map", [[1, 0, 0.9], [0, 1, 0]], "calibration.touch_film_map[0][2]"),
+    ("wobble", 1.0, "calibration.wobble"),
+])
+def test_invalid_calibration_field_is_named(key, value, field):
+    table = _table()
+    table["calibration"] = {key: value}
+    with pytest.raises(ParameterError) as info:
+        params_from_dict(table)
+    assert info.value.field == field
