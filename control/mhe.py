@@ -176,7 +176,6 @@ class MovingHorizonEstimator(Observer):
         self._qp.settings.verbose = False
         self._qp.settings.compute_timings = True
         self._qp_ready = False
-        self._hessian: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._started = False
         self._xi = np.zeros(n)
         self._traj = np.zeros((0, n))
@@ -276,35 +275,23 @@ class MovingHorizonEstimator(Observer):
         resid = y - c @ self.model.C.T                                   # (L, 2)
         # Cost: prior + weighted measurements + process noise (scaled variables).
         d0 = self._scale[:n]
+        P_inv = np.linalg.inv(P)
+        H = self._H_noise.copy()
+        H[:n, :n] += P_inv * np.outer(d0, d0)
         r2 = np.repeat(r, 2)
-        # The Hessian depends only on the arrival covariance and the weights: once the
-        # filter's covariance has converged (to 1e-7 of its largest entry) with a window of
-        # accepted measurements it is constant, and ProxSuite keeps its factorisation.
-        cached = self._hessian
-        same = (cached is not None and np.array_equal(cached[1], r2)
-                and np.max(np.abs(cached[0] - P)) <= 1e-7 * np.max(np.abs(P)))
-        if same:
-            P_inv, H = cached[2], None
-        else:
-            P_inv = np.linalg.inv(P)
-            H = self._H_noise.copy()
-            H[:n, :n] += P_inv * np.outer(d0, d0)
-            H += (self._psi.T * r2) @ self._psi_w
-            H = 0.5 * (H + H.T)
-            self._hessian = (P.copy(), r2, P_inv, H)
+        H += (self._psi.T * r2) @ self._psi_w
         g = np.zeros(nz)
         g[:n] = -d0 * (P_inv @ xi_bar)
         g -= (resid.ravel() * r2) @ self._psi_w
+        H = 0.5 * (H + H.T)
         lo = np.full((L, n), -np.inf)
         hi = np.full((L, n), np.inf)
         lo[:n_w] = -self._bounds - c[:n_w]
         hi[:n_w] = self._bounds - c[:n_w]
         qp = self._qp
         if not self._qp_ready:
-            qp.init(self._hessian[3], g, None, None, self._phi_flat, lo.ravel(), hi.ravel())
+            qp.init(H, g, None, None, self._phi_flat, lo.ravel(), hi.ravel())
             self._qp_ready = True
-        elif H is None:
-            qp.update(g=g, l=lo.ravel(), u=hi.ravel())
         else:
             qp.update(H=H, g=g, l=lo.ravel(), u=hi.ravel())
         x0, z0 = self._warm_start(start, xi_bar)
