@@ -18,10 +18,12 @@ from validation.sil import FullModelPlant, ReducedModelPlant, SensorSettings
 NOISE = SensorSettings(noise=2.5e-4, seed=1)
 
 
-def _run(params, stewart, controller, tilt=0.0, seconds=8.0, ball=(0.03, -0.02)):
+def _run(params, stewart, controller, tilt=0.0, seconds=8.0, ball=(0.03, -0.02),
+         observer=None):
     plant = FullModelPlant(stewart, SimulationSettings(
         dynamics=DynamicsSettings(base_tilt=(tilt, 0.0))), NOISE)
-    loop = ControlLoop(params, plant, KalmanFilter(), controller, Setpoint((0.0, 0.0)))
+    loop = ControlLoop(params, plant, observer or KalmanFilter(), controller,
+                       Setpoint((0.0, 0.0)))
     data = loop.run(seconds, ball=ball).arrays()
     assert not plant.simulator.events, plant.simulator.events
     return data, np.mean(data["measurement"][-200:], axis=0)
@@ -43,6 +45,16 @@ def test_offset_free_mpc_removes_the_offset_of_a_tilted_base(params, stewart):
     assert abs(plain[1]) > 0.02                  # plain MPC: tens of mm off
     assert np.linalg.norm(offset_free) < 1e-3    # offset-free: below a millimetre
     # The disturbance estimate recovers the tilt (d_alpha ~ base tilt about x).
+    assert np.mean(data["disturbance"][-200:, 1]) == pytest.approx(tilt, abs=3e-3)
+
+
+def test_mhe_with_offset_free_mpc_removes_the_offset_on_the_full_model(params, stewart):
+    from control.mhe import MovingHorizonEstimator
+
+    tilt = 0.02
+    data, final = _run(params, stewart, OffsetFreeMPC(), tilt=tilt,
+                       observer=MovingHorizonEstimator())
+    assert np.linalg.norm(final) < 1e-3
     assert np.mean(data["disturbance"][-200:, 1]) == pytest.approx(tilt, abs=3e-3)
 
 
