@@ -164,7 +164,7 @@ class MPCSettings:
         slack_quadratic: [cost per unit squared].
         normalise_rows: divide the condensed state-constraint rows by their norms (keep
             True; False exists to show why).
-        solver: QP backend, "proxsuite" or "osqp" (if installed).
+        solver: QP backend, "proxsuite", "osqp" or "daqp" (if installed).
         eps_abs: QP accuracy.
         max_iter: QP iteration limit per tick (ProxSuite's outer iterations; feasible
             ticks of the closed loops in ``scripts/mpc_timing.py`` need at most 15).
@@ -225,7 +225,7 @@ class MPCSettings:
                              "and > 0")
         choices = {"terminal": ("dare", "stage"),
                    "reference_velocity": ("zero", "finite_difference"),
-                   "solver": ("proxsuite", "osqp"), "initial_guess": INITIAL_GUESSES,
+                   "solver": ("proxsuite", "osqp", "daqp"), "initial_guess": INITIAL_GUESSES,
                    "signs": SIGNS}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -15,6 +15,8 @@ with any of the three constraint blocks optional and infinite bounds allowed (``
 - :class:`OSQPSolver`: OSQP, available when ``import osqp`` works (:data:`HAVE_OSQP`;
   nothing else here needs it). A plain re-setup per call, polished: a second opinion,
   not a real-time backend.
+- :class:`DAQPSolver`: DAQP, a dense dual active-set solver (``import daqp``,
+  :data:`HAVE_DAQP`), warm started from the previous call's active set.
 
 Failures never raise: a problem with non-finite data, a solver exception or a solver that
 stops without a solution all give a :class:`QPResult` whose ``ok`` is False and whose
@@ -59,6 +61,14 @@ except ImportError:  # pragma: no cover - depends on the environment
     _osqp = None
     _sparse = None
     HAVE_OSQP = False
+
+try:  # optional third backend
+    import daqp as _daqp
+
+    HAVE_DAQP = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _daqp = None
+    HAVE_DAQP = False
 
 #: Initial-guess strategies of :class:`ProxSuiteDense`.
 INITIAL_GUESSES = ("warm_reset_mu", "warm", "equality", "none")
@@ -440,12 +450,89 @@ class OSQPSolver(QPSolver):
                         backend=self.name)
 
 
+class DAQPSolver(QPSolver):
+    """DAQP (only when ``import daqp`` works): dense dual active set, warm started.
+
+    The box ``lb <= x <= ub`` is DAQP's simple bounds, ``l <= C x <= u`` its general rows
+    and ``A x = b`` equality rows. Each call starts from the previous call's active set
+    (DAQP's ``dual_start``: the previous multipliers) when the dimensions are unchanged. DAQP needs a positive
+    definite Hessian (it regularises a semidefinite one itself, ``eps_prox``).
+
+    Args:
+        primal_tol: DAQP's primal feasibility tolerance.
+        iter_limit: active-set iteration limit.
+    """
+
+    name = "daqp"
+
+    def __init__(self, primal_tol: float = 1e-6, iter_limit: int = 1000) -> None:
+        if not HAVE_DAQP:
+            raise InputError("DAQP is not installed (`import daqp` failed)")
+        if not (math.isfinite(primal_tol) and primal_tol > 0):
+            raise InputError(f"primal_tol = {primal_tol!r}: must be finite and > 0")
+        self.primal_tol = primal_tol
+        self.iter_limit = int(iter_limit)
+        self.reset()
+
+    def reset(self) -> None:
+        self._lam: np.ndarray | None = None
+
+    def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs daqp
+        t0 = time.perf_counter()
+        bad = problem.data_error()
+        if bad is not None:
+            return _failed(problem.n, f"invalid: {bad}", self.name, t0)
+        n = problem.n
+        big = 1e30                                  # DAQP's "no bound"
+        parts_a, lo, hi, kinds = [], [], [], []
+        lb, ub = problem.box() if problem.has_box else (np.full(n, -big), np.full(n, big))
+        if problem.C is not None:
+            parts_a.append(problem.C)
+            lo.append(problem.l)
+            hi.append(problem.u)
+            kinds.append(np.zeros(len(problem.l), dtype=np.int32))
+        if problem.A is not None:
+            parts_a.append(problem.A)
+            lo.append(problem.b)
+            hi.append(problem.b)
+            kinds.append(np.full(len(problem.b), 5, dtype=np.int32))   # equality
+        a = np.ascontiguousarray(np.vstack(parts_a)) if parts_a else np.zeros((0, n))
+        upper = np.clip(np.concatenate([ub, *hi]), -big, big)
+        lower = np.clip(np.concatenate([lb, *lo]), -big, big)
+        sense = np.concatenate([np.zeros(n, dtype=np.int32), *kinds]).astype(np.int32)
+        warm = {}
+        if self._lam is not None and len(self._lam) == len(sense):
+            warm["dual_start"] = self._lam       # the active set by the multipliers' signs
+        try:
+            x, _, exitflag, info = _daqp.solve(
+                np.ascontiguousarray(problem.H), np.ascontiguousarray(problem.g), a,
+                upper, lower, sense, primal_tol=self.primal_tol,
+                iter_limit=self.iter_limit, **warm)
+        except Exception as exc:
+            self.reset()
+            return _failed(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+        x = np.array(x, dtype=float)
+        if exitflag >= 1:
+            status = "solved"
+            self._lam = np.array(info.get("lam", np.zeros(len(sense))), dtype=float)
+        else:
+            status = {-1: "primal_infeasible", -2: "cycling", -3: "unbounded",
+                      -4: "max_iter", -5: "nonconvex", -6: "overdetermined"}.get(
+                          int(exitflag), f"exitflag {exitflag}")
+            self.reset()
+        objective = problem.objective(x) if np.all(np.isfinite(x)) else math.nan
+        return QPResult(x, status, int(info.get("iterations", 0)),
+                        time.perf_counter() - t0, objective, backend=self.name)
+
+
 def make_solver(name: str = "proxsuite", **kwargs: object) -> QPSolver:
-    """A backend by name: "proxsuite" (default) or "osqp" (if installed)."""
+    """A backend by name: "proxsuite" (default), "osqp" or "daqp" (if installed)."""
     if name == "proxsuite":
         return ProxSuiteDense(**kwargs)
+    skip = ("initial_guess", "max_iter", "max_iter_in", "check_duality_gap")
     if name == "osqp":
         # ProxSuite's iteration limits mean nothing to ADMM: OSQP keeps its own.
-        skip = ("initial_guess", "max_iter", "max_iter_in", "check_duality_gap")
         return OSQPSolver(**{k: v for k, v in kwargs.items() if k not in skip})
-    raise InputError(f"solver must be 'proxsuite' or 'osqp'; got {name!r}")
+    if name == "daqp":
+        return DAQPSolver()
+    raise InputError(f"solver must be 'proxsuite', 'osqp' or 'daqp'; got {name!r}")

@@ -276,3 +276,32 @@ def test_mpc_with_osqp_backend_matches():  # pragma: no cover - needs osqp
 def test_osqp_absent_is_a_clear_error():
     with pytest.raises(InputError, match="OSQP is not installed"):
         make_solver("osqp")
+
+
+@pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
+def test_daqp_matches_proxsuite():  # pragma: no cover - needs daqp
+    from control.qp import DAQPSolver
+
+    problems = (mpc_reference_problem(), mpc_reference_problem(soft=True),
+                random_problem(np.random.default_rng(5)))
+    solver = DAQPSolver()
+    for p in problems:
+        a = ProxSuiteDense(eps_abs=1e-9 if p.n < 44 else 1e-7).solve(p)
+        b = solver.solve(p)
+        assert a.ok and b.ok and b.backend == "daqp"
+        np.testing.assert_allclose(b.x, a.x, atol=1e-5)
+    # warm start from the previous active set: the same problem again takes no more work
+    again = solver.solve(problems[-1])
+    assert again.ok and again.iterations <= b.iterations
+
+
+@pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
+def test_mpc_with_daqp_backend_matches():  # pragma: no cover - needs daqp
+    from control.interfaces import Estimate
+    from control.mpc import MPC, MPCSettings
+
+    x = np.array([0.0, 0.3, 0.0, -0.3])
+    outs = [MPC(MPCSettings(input_bound=(1.0, 1.0), solver=name)).compute(
+        Estimate(x), np.zeros(2), np.array([-0.1, 0.1])) for name in ("proxsuite", "daqp")]
+    assert all(o.status == "ok" for o in outs)
+    np.testing.assert_allclose(outs[0].plate_rates, outs[1].plate_rates, atol=1e-4)

@@ -7,7 +7,8 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``mhe_offset_free_mpc``: MHE + offset-free MPC (the thesis's heaviest combination);
 * ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC, setpoints across the
   keep-out circle;
-* ``kf_mpc_osqp``: the first case with OSQP solving the same QPs (if installed).
+* ``kf_mpc_osqp``, ``kf_mpc_daqp``: the first case with OSQP or DAQP solving the same
+  QPs (if installed).
 
 Per case and part (observer, controller, IK, whole tick): median, p99 and max in
 microseconds, and a histogram like the thesis's Fig. 14. Timings on a shared machine are
@@ -57,13 +58,14 @@ def _cases() -> dict:
         "kf_obstacle_mpc": (KalmanFilter, lambda: ObstacleMPC(
             obstacle=ObstacleSettings(centre=(0.0, 0.0), radius=0.05)), _Hopping()),
     }
-    try:
-        import osqp  # noqa: F401
+    from control.qp import HAVE_DAQP, HAVE_OSQP
 
+    if HAVE_OSQP:
         cases["kf_mpc_osqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="osqp")),
                                 square)
-    except ImportError:
-        pass
+    if HAVE_DAQP:
+        cases["kf_mpc_daqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="daqp")),
+                                square)
     return cases
 
 
