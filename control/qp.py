@@ -455,8 +455,9 @@ class DAQPSolver(QPSolver):
 
     The box ``lb <= x <= ub`` is DAQP's simple bounds, ``l <= C x <= u`` its general rows
     and ``A x = b`` equality rows. Each call starts from the previous call's active set
-    (DAQP's ``dual_start``: the previous multipliers) when the dimensions are unchanged. DAQP needs a positive
-    definite Hessian (it regularises a semidefinite one itself, ``eps_prox``).
+    (DAQP's ``dual_start``: the previous multipliers) when the dimensions are unchanged.
+    DAQP needs a positive definite Hessian (it regularises a semidefinite one itself,
+    ``eps_prox``).
 
     Args:
         primal_tol: DAQP's primal feasibility tolerance.
