@@ -169,3 +169,20 @@ def test_study_command_writes_tables_and_figures(tmp_path, capsys):
     assert (out / "obstacle.png").stat().st_size > 10_000
     assert "keep-out" in (out / "index.html").read_text()
     assert main(["study", "thesis", "--experiments", "bogus", "--out", str(out)]) == 2
+
+
+def test_unknown_cluster_is_refused(params):
+    specs = experiment_specs(StudySettings(experiments=("stabilisation",),
+                                           plants=("reduced",), quick=True))[:1]
+    with pytest.raises(InputError, match="cluster"):
+        run_specs(params, specs, cluster="slurm://nowhere")
+
+
+def test_runs_on_a_local_dask_cluster(params):
+    pytest.importorskip("dask.distributed")
+    specs = experiment_specs(StudySettings(experiments=("stabilisation",),
+                                           plants=("reduced",), quick=True))[:2]
+    serial = run_specs(params, specs)
+    on_dask = run_specs(params, specs, workers=2, cluster="dask")
+    for a, b in zip(serial, on_dask, strict=True):
+        np.testing.assert_array_equal(a.true_state, b.true_state)
