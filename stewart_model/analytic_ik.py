@@ -39,6 +39,7 @@ platform's servo zero offsets are removed at the hardware edge
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -147,3 +148,55 @@ def analytic_ik(params: PlatformParams, poses: np.ndarray | list,
         in_limits = (servo >= low) & (servo <= high)
     found = np.all(leg_found & in_limits, axis=1)
     return AnalyticIKResult(servo_angles=servo, leg_found=leg_found, found=found, ratio=ratio)
+
+
+class CorrectedIK:
+    """The corrected eq. 6 for one pose at a time, constants precomputed (the 200 Hz loop).
+
+    Same result as ``analytic_ik(params, pose, Variant.CORRECTED)`` (a test checks it to
+    1e-12 rad), without the batch machinery: about a third of its time per pose.
+
+    Args:
+        params: the platform.
+    """
+
+    def __init__(self, params: PlatformParams) -> None:
+        self.params = params
+        self._base = geo.base_points(params)                       # (6, 3)
+        self._plate = geo.plate_points(params)                     # (6, 3)
+        rt = params.servo_mount_angles_array
+        self._sin_rt, self._cos_rt = np.sin(rt), np.cos(rt)
+        arm, rod = params.arm_lengths_array, params.rod_lengths_array
+        self._c0 = (rod**2 - arm**2) / (2 * arm)
+        self._inv_2arm = 1.0 / (2 * arm)
+        self._odd = geo.MIRROR_SIGNS > 0
+        self._low, self._high = params.servo.angle_min, params.servo.angle_max
+
+    def servo_angles(self, pose: np.ndarray) -> np.ndarray | None:
+        """Physical crank angles (6,) [rad] for a pose (6,), or None if unreachable.
+
+        Unreachable: a leg without a solution (``|c/R| > 1``) or an angle beyond the servo
+        limits. (:func:`analytic_ik` gives the reason.) ``pose`` must be finite.
+        """
+        x, y, z, alpha, beta, gamma = (float(v) for v in pose)
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        cb, sb = math.cos(beta), math.sin(beta)
+        cg, sg = math.cos(gamma), math.sin(gamma)
+        rot = np.array([[cg * cb, cg * sb * sa - sg * ca, cg * sb * ca + sg * sa],
+                        [sg * cb, sg * sb * sa + cg * ca, sg * sb * ca - cg * sa],
+                        [-sb, cb * sa, cb * ca]])
+        legs = self._plate @ rot.T + (x, y, z) - self._base          # (6, 3)
+        a = -legs[:, 2]
+        b = legs[:, 0] * self._sin_rt - legs[:, 1] * self._cos_rt
+        c = self._c0 - np.einsum("ij,ij->i", legs, legs) * self._inv_2arm
+        ratio = c / np.hypot(a, b)
+        if np.any(np.abs(ratio) > 1.0):
+            return None
+        asin = np.arcsin(ratio)
+        phi = np.arctan2(b, a)
+        # corrected branches: odd servos eq. 6b, even 6a, then the even angle is pi - q
+        q = np.where(self._odd, np.pi - asin - phi, np.pi - (asin - phi))
+        q = (q + np.pi) % (2 * np.pi) - np.pi
+        if np.any(q < self._low) or np.any(q > self._high):
+            return None
+        return q

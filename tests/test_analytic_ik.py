@@ -3,7 +3,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from stewart_model import geometry as geo
-from stewart_model.analytic_ik import Variant, analytic_ik
+from stewart_model.analytic_ik import CorrectedIK, Variant, analytic_ik
 
 tilt = st.floats(-0.2, 0.2)
 shift = st.floats(-0.008, 0.008)
@@ -54,3 +54,16 @@ def test_unreachable_is_said_clearly(params, home):
     reasons = result.reasons(params)
     assert reasons[0] == "" and "cannot close" in reasons[1] and "> 1" in reasons[1]
     assert np.all(np.isnan(result.servo_angles[1][~result.leg_found[1]]))
+
+
+@given(dx=st.floats(-0.03, 0.03), dy=st.floats(-0.03, 0.03), dz=st.floats(-0.03, 0.03),
+       a=st.floats(-0.5, 0.5), b=st.floats(-0.5, 0.5), g=st.floats(-0.4, 0.4))
+def test_single_pose_solver_equals_the_batch_formula(params, dx, dy, dz, a, b, g):
+    """CorrectedIK (the loop's fast path) = analytic_ik, reachable or not."""
+    pose = geo.home_pose(params) + np.array([dx, dy, dz, a, b, g])
+    batch = analytic_ik(params, pose)
+    fast = CorrectedIK(params).servo_angles(pose)
+    if batch.found[0]:
+        np.testing.assert_allclose(fast, batch.servo_angles[0], atol=1e-12)
+    else:
+        assert fast is None
