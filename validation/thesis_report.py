@@ -183,7 +183,7 @@ def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
             d_found.append(_settle(t[:len(d_err)], d_err, 0.1 * np.linalg.norm(d_true)))
             e = _error(r)
             settle.append(_settle(t[:len(e)], e, 2e-3))
-            final.append(1e3 * float(np.sqrt(np.nanmean(e[-200:] ** 2))))
+            final.append(1e3 * float(np.sqrt(_mean(list(e[-200:] ** 2)))))
             failures += bool(r.failure)
         rows.append({"plant": plant, "controller": label, "runs": len(group),
                      "d found s": _mean(d_found) if label != "pid" else np.nan,
