@@ -156,14 +156,17 @@ class QPProblem:
         ub = np.full(self.n, np.inf) if self.ub is None else self.ub
         return lb, ub
 
-    def data_error(self) -> str | None:
+    def data_error(self, checked: QPProblem | None = None) -> str | None:
         """What is wrong with the numbers (NaN, inf where finite is needed, l > u), or None.
 
         Backends call this before solving and report it instead of handing bad data to
-        the solver.
+        the solver. ``checked``: a problem already found sound; its matrices that are the
+        very same objects here (the MPC's fixed Hessian and rows) are not scanned again.
         """
         for k in ("H", "g", "A", "b", "C"):
             v = getattr(self, k)
+            if checked is not None and v is getattr(checked, k):
+                continue
             if v is not None and not np.all(np.isfinite(v)):
                 return f"non-finite data in {k}"
         pairs = [("l", "u", self.l, self.u)]
@@ -353,7 +356,7 @@ class ProxSuiteDense(QPSolver):
 
     def solve(self, problem: QPProblem) -> QPResult:
         t0, c0 = time.perf_counter(), time.thread_time()
-        bad = problem.data_error()
+        bad = problem.data_error(self._last)
         if bad is not None:
             return _failed(problem.n, f"invalid: {bad}", self.name, t0)
         dims = (problem.n, problem.n_eq, problem.n_in, problem.has_box)

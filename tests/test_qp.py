@@ -305,3 +305,16 @@ def test_mpc_with_daqp_backend_matches():  # pragma: no cover - needs daqp
         Estimate(x), np.zeros(2), np.array([-0.1, 0.1])) for name in ("proxsuite", "daqp")]
     assert all(o.status == "ok" for o in outs)
     np.testing.assert_allclose(outs[0].plate_rates, outs[1].plate_rates, atol=1e-4)
+
+
+def test_data_error_skips_only_the_matrices_already_checked():
+    p = mpc_reference_problem()
+    assert p.data_error() is None
+    g = p.g.copy()
+    g[0] = np.nan
+    bad = QPProblem(p.H, g, C=p.C, l=p.l, u=p.u, lb=p.lb, ub=p.ub)
+    assert bad.data_error(checked=p) == "non-finite data in g"    # a new g is scanned
+    h = p.H.copy()
+    h[0, 0] = np.inf
+    bad_h = QPProblem(h, p.g, C=p.C, l=p.l, u=p.u, lb=p.lb, ub=p.ub)
+    assert bad_h.data_error(checked=p) == "non-finite data in H"  # a new H object too
