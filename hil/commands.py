@@ -1,9 +1,296 @@
-"""Subcommands owned by :mod:`hil`."""
+"""Subcommands owned by :mod:`hil`: ``stewart hil``, ``stewart emulate``, ``stewart bench hil``.
+
+Two terminals::
+
+    stewart emulate --pty                 # prints "PTY /dev/pts/N"
+    stewart hil --port /dev/pts/N --controller offset-free-mpc --reference square
+
+Degrees only in flags whose names end in ``-deg``.
+"""
 
 from __future__ import annotations
 
-from stewart_model.cli import Registry
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from stewart_model.cli import Command, Registry
+from stewart_model.exceptions import InputError
+
+#: ``--faults all``: every fault at once, the mix the end-to-end test uses.
+ALL_FAULTS = ("corrupt=0.02,drop=0.02,garbage=0.02,jitter=0.0005,outlier=0.01,"
+              "blackout=2.0:0.1,lift=4.0:0.15")
+
+
+def _params(args: argparse.Namespace):
+    from stewart_model.params import load_params
+
+    return load_params(args.params)
+
+
+def parse_faults(specs: list[str] | None):
+    """``NAME=VALUE`` items (comma-separated or repeated) -> :class:`FaultSettings`.
+
+    Names: corrupt, drop, garbage, outlier (probabilities), outlier_size [m], jitter [s],
+    blackout=START:DURATION and lift=START:DURATION [s] (repeatable); ``all`` is
+    :data:`ALL_FAULTS`.
+    """
+    from .emulator import FaultSettings
+
+    values: dict = {"blackouts": [], "lifts": []}
+    items = [i for spec in specs or [] for i in spec.split(",") if i.strip()]
+    expanded = []
+    for item in items:
+        expanded.extend(ALL_FAULTS.split(",") if item.strip() == "all" else [item])
+    for item in expanded:
+        name, sep, value = item.strip().partition("=")
+        if name not in ("corrupt", "drop", "garbage", "outlier", "outlier_size", "jitter",
+                        "blackout", "lift"):
+            raise InputError(f"fault {name!r}: allowed corrupt, drop, garbage, jitter, "
+                             "outlier, outlier_size, blackout, lift (or 'all')")
+        try:
+            if not sep:
+                raise ValueError
+            if name in ("blackout", "lift"):
+                start, length = (float(v) for v in value.split(":"))
+                values[name + "s"].append((start, length))
+            else:
+                values[name] = float(value)
+        except ValueError:
+            raise InputError(f"fault {item!r}: expected NAME=VALUE (blackout/lift: "
+                             "NAME=START:DURATION in s)") from None
+    values["blackouts"] = tuple(values["blackouts"])
+    values["lifts"] = tuple(values["lifts"])
+    return FaultSettings(**values)
+
+
+# -- stewart hil ----------------------------------------------------------------------------
+def _configure_hil(parser: argparse.ArgumentParser) -> None:
+    from control.factory import CONTROLLERS, OBSERVERS, REFERENCES
+
+    parser.add_argument("--port", required=True,
+                        help="serial device or pyserial URL: /dev/ttyUSB0, /dev/pts/N, "
+                             "socket://HOST:PORT")
+    parser.add_argument("--baud", type=int, default=230400,
+                        help="line rate [baud] (default 230400; checked against the 200 Hz "
+                             "line budget)")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
+    parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
+    parser.add_argument("--reference", choices=REFERENCES, default="center")
+    parser.add_argument("--point", type=float, nargs=2, default=(0.03, 0.03),
+                        metavar=("X", "Y"), help="setpoint / move target [m]")
+    parser.add_argument("--side", type=float, default=0.1, help="square side [m]")
+    parser.add_argument("--side-time", type=float, default=1.0, help="time per side [s]")
+    parser.add_argument("--duration", type=float, default=30.0, help="run length [s]")
+    parser.add_argument("--delay-compensation", action="store_true",
+                        help="thesis VI-A: plan for the next state, send on the next "
+                             "measurement's arrival")
+    parser.add_argument("--servo-map", default=None, metavar="FILE",
+                        help="firmware servo mapping (TOML); default hil/firmware_default.toml")
+    parser.add_argument("--log", default=None, metavar="FILE.tlog",
+                        help="log file (default hil_logs/run-<UTC time>.tlog); "
+                             "an .npz is written next to it on a clean exit")
+    parser.add_argument("--no-log", action="store_true", help="write no log")
+    parser.add_argument("--watchdog-ms", type=float, default=20.0,
+                        help="no valid measurement for this long -> hold, then level [ms]")
+    parser.add_argument("--deadline-ms", type=float, default=4.0,
+                        help="a tick later than this counts as a miss [ms]")
+    parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                        help="SCHED_FIFO priority of the loop thread, 1-99 (needs root or "
+                             "CAP_SYS_NICE; default 0: off)")
+    parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _run_hil(args: argparse.Namespace) -> int:
+    import datetime as dt
+
+    from .failsafe import FailSafeSettings
+    from .plant import HilSettings
+    from .runner import RunSettings, run_hil
+    from .servo_map import load_servo_map
+
+    params = _params(args)
+    log = None
+    if not args.no_log:
+        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
+        log = Path(args.log) if args.log else Path("hil_logs") / f"run-{stamp}.tlog"
+    settings = RunSettings(
+        port=args.port, baud=args.baud, controller=args.controller, observer=args.observer,
+        reference=args.reference, point=tuple(args.point), side=args.side,
+        side_time=args.side_time, duration=args.duration,
+        delay_compensation=args.delay_compensation, log=log,
+        deadline=args.deadline_ms * 1e-3, realtime=args.realtime,
+        hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3)))
+    result = run_hil(params, settings, load_servo_map(args.servo_map),
+                     status=None if args.quiet else sys.stderr)
+    if args.json:
+        print(json.dumps({**result.summary, "logs": [str(p) for p in result.log_paths]}))
+    else:
+        lat = result.summary["latency"]
+        print(f"{result.reason}: {result.summary['loop_ticks']} ticks, latency median "
+              f"{lat.get('median_us', math.nan):.0f} us, p99 {lat.get('p99_us', math.nan):.0f}"
+              f" us, max {lat.get('max_us', math.nan):.0f} us, misses {lat['misses']}, "
+              f"timeouts {lat['timeouts']}; watchdog trips "
+              f"{result.summary['watchdog']['trips']}")
+        for p in result.log_paths:
+            print(f"log: {p}")
+    return 0 if result.ok else 1
+
+
+# -- stewart emulate ------------------------------------------------------------------------
+def _configure_emulate(parser: argparse.ArgumentParser) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true",
+                       help="open a pseudo-terminal and print its path (the default)")
+    where.add_argument("--port", default=None,
+                       help="serve on an existing serial device or pyserial URL instead")
+    parser.add_argument("--model", choices=("reduced", "full"), default="reduced",
+                        help="ball model: exact reduced (fast, default) or full Pinocchio")
+    parser.add_argument("--ball", type=float, nargs=2, default=(0.03, -0.02),
+                        metavar=("X", "Y"), help="the ball's start position [m]")
+    parser.add_argument("--noise", type=float, default=0.0,
+                        help="measurement noise per axis [m] (thesis: 2.5e-3)")
+    parser.add_argument("--base-tilt-deg", type=float, nargs=2, default=(0.0, 0.0),
+                        metavar=("TX", "TY"), help="base tilt about x and y [deg]")
+    parser.add_argument("--servo-offsets-deg", type=float, nargs=6, default=None,
+                        metavar="DEG", help="the servos' true zero offsets [deg]")
+    parser.add_argument("--faults", action="append", default=None, metavar="SPEC",
+                        help="faults to inject: NAME=VALUE[,...] with corrupt, drop, garbage, "
+                             "outlier (probabilities), outlier_size [m], jitter [s], "
+                             "blackout=START:DURATION, lift=START:DURATION [s]; or 'all' "
+                             f"({ALL_FAULTS})")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=float, default=None,
+                        help="stop after this long [s] (default: until SIGINT/SIGTERM)")
+    parser.add_argument("--servo-map", default=None, metavar="FILE",
+                        help="the firmware's servo mapping (TOML)")
+    parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                        help="SCHED_FIFO priority of the emulator (needs root or "
+                             "CAP_SYS_NICE; default 0: off)")
+    parser.add_argument("--report", default=None, metavar="FILE.json",
+                        help="write the final report here (default: print it as JSON)")
+
+
+def _run_emulate(args: argparse.Namespace) -> int:
+    import os
+
+    from .emulator import EmulatorSettings, PlatformEmulator, open_pty
+    from .servo_map import load_servo_map
+    from .transport import Link, open_port
+
+    params = _params(args)
+    offsets = tuple(math.radians(v) for v in (args.servo_offsets_deg or (0.0,) * 6))
+    settings = EmulatorSettings(
+        model=args.model, noise=args.noise,
+        base_tilt=tuple(math.radians(v) for v in args.base_tilt_deg),
+        servo_offsets=offsets, ball=tuple(args.ball), seed=args.seed,
+        faults=parse_faults(args.faults))
+    emulator = PlatformEmulator(params, load_servo_map(args.servo_map), settings)
+    if args.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
+        except (OSError, AttributeError) as exc:
+            print(f"stewart emulate: no real-time priority ({exc})", file=sys.stderr)
+    slave = None
+    if args.port:
+        port = open_port(args.port)
+        print(f"PORT {args.port}", flush=True)
+    else:
+        port, path, slave = open_pty()
+        print(f"PTY {path}", flush=True)
+    stop = threading.Event()
+    handlers = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        report = emulator.serve(Link(port), args.duration, stop.is_set)
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+        port.close()
+        if slave is not None:
+            os.close(slave)
+    text = json.dumps(report)
+    if args.report:
+        Path(args.report).write_text(text + "\n")
+    else:
+        print(f"REPORT {text}", flush=True)
+    return 0
+
+
+# -- stewart bench hil ----------------------------------------------------------------------
+def _configure_bench(parser: argparse.ArgumentParser) -> None:
+    from control.factory import CONTROLLERS
+
+    parser.add_argument("--duration", type=float, default=60.0, help="run length [s]")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
+    parser.add_argument("--reference", default="square")
+    parser.add_argument("--delay-compensation", action="store_true")
+    parser.add_argument("--model", choices=("reduced", "full"), default="reduced",
+                        help="the emulator's ball model")
+    parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                        help="SCHED_FIFO priority of the loop thread (0: off)")
+    parser.add_argument("--out", default="reports/bench_hil", metavar="DIR",
+                        help="folder for latency.png and summary.json")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from .bench import bench_hil
+
+    summary = bench_hil(_params(args), args.params, duration=args.duration,
+                        controller=args.controller, reference=args.reference,
+                        delay_compensation=args.delay_compensation, model=args.model,
+                        out=Path(args.out), realtime=args.realtime)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        lat, emu = summary["latency"], summary["emulator_answer_time_us"]
+        print(f"{summary['ticks']} ticks over {summary['duration_s']:g} s at 200 Hz "
+              f"({summary['controller']}): measurement received -> setpoint written "
+              f"median {lat['median_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
+              f"{lat['max_us']:.0f} us; misses (> {summary['deadline_ms']:g} ms) "
+              f"{lat['misses']}, timeouts {lat['timeouts']}, stale {summary['stale']}; "
+              f"emulator round trip median {emu.get('median', math.nan):.0f} us, p99 "
+              f"{emu.get('p99', math.nan):.0f} us, unanswered "
+              f"{summary['emulator_unanswered']}")
+        print(f"load average before/after: {summary['machine']['load_before'][0]:.2f} / "
+              f"{summary['machine']['load_after'][0]:.2f} on {summary['machine']['cpus']} "
+              f"CPUs; figure: {summary['figure']}")
+    return 0
+
+
+# -- stewart replay ---------------------------------------------------------------------------
+def _configure_replay(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG", help="a control-loop log (.tlog or .npz)")
+    parser.add_argument("--html", default=None, metavar="FILE.html",
+                        help="file to write (default: LOG with .html)")
+    parser.add_argument("--fps", type=int, default=25, help="frames per second of the replay")
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    from control.loop import load_log
+    from stewart_model.model import build_model
+
+    from .replay import write_replay
+
+    log = load_log(args.log)
+    out = Path(args.html) if args.html else Path(args.log).with_suffix(".html")
+    print(f"html: {write_replay(build_model(_params(args)), log, out, args.fps)}")
+    return 0
 
 
 def register(registry: Registry) -> None:
     """Register this package's subcommands."""
+    registry.add(Command(("hil",), "run a controller on the platform over the serial link "
+                         "(200 Hz, fail-safe)", _configure_hil, _run_hil))
+    registry.add(Command(("emulate",), "play the platform on a pty or port (protocol, ball "
+                         "physics, faults)", _configure_emulate, _run_emulate))
+    registry.add(Command(("replay",), "meshcat replay of a control-loop log (one HTML file)",
+                         _configure_replay, _run_replay))
+    registry.add(Command(("bench", "hil"), "latency of stewart hil against the emulator over "
+                         "a pty (median, p99, max, misses)", _configure_bench, _run_bench))

@@ -1,0 +1,407 @@
+"""A platform emulator that speaks the firmware's protocol (``stewart emulate``).
+
+It plays the platform on the other end of a serial link: it answers configurations with
+acknowledgements, streams a :class:`~hil.protocol.BallMeasurement` every period from a
+simulated ball (the exact reduced ball model on the plate the servos put in place, or the
+full Pinocchio model), and moves the plate by the :class:`~hil.protocol.ServoSetpoints` it
+receives (firmware angles, mapped back through the servo map and the servos' true zero
+offsets). The reduced model's servos follow at most ``max_speed``; the full model has the
+complete servo model.
+
+Faults on demand (:class:`FaultSettings`): corrupted frames (a flipped byte), dropped
+frames, garbage bytes between frames, send jitter, measurement outliers, blackouts (no
+frames for a while) and the ball lifting (no contact). The emulator also judges every
+setpoint that reaches it (:class:`SafetyMonitor`): outside the firmware's or the cranks'
+limits, faster than the servos, or not assembling (forward kinematics) counts as unsafe;
+and it times the PC: from its measurement written to the setpoint that answers it.
+"""
+
+from __future__ import annotations
+
+import os
+import pty
+import time
+import tty
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from stewart_model.exceptions import InputError
+from stewart_model.kinematics import Kinematics
+from stewart_model.model import build_model
+from stewart_model.params import PlatformParams
+
+from .emulator_physics import FullBall, ReducedBall
+from .errors import LinkLost
+from .protocol import (
+    ANGLE_SCALE,
+    PROTOCOL_VERSION,
+    Acknowledgement,
+    BallMeasurement,
+    Configuration,
+    ServoSetpoints,
+    Status,
+    encode_message,
+    spec_for,
+)
+from .servo_map import ServoMap
+from .transport import Link
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    """Faults the emulator injects.
+
+    Attributes:
+        corrupt: probability per frame of one flipped byte inside it.
+        drop: probability per frame that it is not sent.
+        garbage: probability per period of a burst of 1-20 random bytes between frames.
+        jitter: largest extra delay of a frame [s] (uniform in [0, jitter]).
+        outlier: probability per measurement of a bad reading (off by up to
+            ``outlier_size`` per axis) [-]; outlier_size [m].
+        blackouts: ``(start, duration)`` pairs [s] from the start of streaming: no frames.
+        lifts: ``(start, duration)`` pairs [s]: the ball lifts off the film (no contact).
+    """
+
+    corrupt: float = 0.0
+    drop: float = 0.0
+    garbage: float = 0.0
+    jitter: float = 0.0
+    outlier: float = 0.0
+    outlier_size: float = 0.03
+    blackouts: tuple[tuple[float, float], ...] = ()
+    lifts: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("corrupt", "drop", "garbage", "outlier"):
+            if not 0.0 <= getattr(self, name) <= 0.5:
+                raise InputError(f"fault {name} = {getattr(self, name)!r}: allowed [0, 0.5]")
+        if not 0.0 <= self.jitter <= 0.004:
+            raise InputError(f"fault jitter = {self.jitter!r} s: allowed [0, 0.004] s")
+        for name in ("blackouts", "lifts"):
+            for start, length in getattr(self, name):
+                if start < 0 or not 0 < length <= 10:
+                    raise InputError(f"fault {name} ({start!r}, {length!r}): start >= 0 s, "
+                                     "duration in (0, 10] s")
+
+    @property
+    def any(self) -> bool:
+        return bool(self.corrupt or self.drop or self.garbage or self.jitter or self.outlier
+                    or self.blackouts or self.lifts)
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """Settings of :class:`PlatformEmulator`.
+
+    Attributes:
+        model: ``"reduced"`` (exact reduced ball model, fast) or ``"full"`` (Pinocchio).
+        rate_hz: measurement rate [Hz] (the configuration's rate is checked against it).
+        noise: measurement noise per axis [m].
+        base_tilt: base tilt ``(tilt_x, tilt_y)`` [rad] (a constant disturbance).
+        servo_offsets: the servos' true zero offsets [rad], (6,): a crank sits at
+            ``command + offset``.
+        ball: the ball's start position on the plate [m], (2,).
+        seed: random seed of noise and faults.
+        substeps: RK4 steps per period (reduced model).
+        faults: what to inject.
+    """
+
+    model: str = "reduced"
+    rate_hz: float = 200.0
+    noise: float = 0.0
+    base_tilt: tuple[float, float] = (0.0, 0.0)
+    servo_offsets: tuple[float, ...] = (0.0,) * 6
+    ball: tuple[float, float] = (0.03, -0.02)
+    seed: int = 0
+    substeps: int = 4
+    faults: FaultSettings = field(default_factory=FaultSettings)
+
+    def __post_init__(self) -> None:
+        if self.model not in ("reduced", "full"):
+            raise InputError(f"emulator model = {self.model!r}: allowed 'reduced', 'full'")
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise InputError(f"rate_hz = {self.rate_hz!r}: allowed [10, 1000] Hz")
+        if not 0.0 <= self.noise <= 0.01:
+            raise InputError(f"noise = {self.noise!r} m: allowed [0, 0.01] m")
+        if len(self.base_tilt) != 2 or not all(abs(t) < 0.1 for t in self.base_tilt):
+            raise InputError(f"base_tilt = {self.base_tilt!r} rad: allowed |tilt| < 0.1 rad")
+        if len(self.servo_offsets) != 6 or not all(abs(o) < 0.1 for o in self.servo_offsets):
+            raise InputError(f"servo_offsets = {self.servo_offsets!r}: allowed 6 angles in "
+                             "(-0.1, 0.1) rad")
+
+
+class SafetyMonitor:
+    """Judges every setpoint that reaches the platform (the tests' independent truth).
+
+    Attributes:
+        checked: setpoints judged; unsafe: counts per reason; worst_speed: the fastest
+            crank step seen, as a fraction of ``max_speed`` (over the nominal period).
+    """
+
+    def __init__(self, params: PlatformParams, servo_map: ServoMap, kinematics: Kinematics,
+                 dt: float) -> None:
+        self.params, self.servo_map, self.kin, self.dt = params, servo_map, kinematics, dt
+        c = servo_map.channels
+        self.fw_min = np.array([x.fw_min for x in c]) - ANGLE_SCALE
+        self.fw_max = np.array([x.fw_max for x in c]) + ANGLE_SCALE
+        self.checked = 0
+        self.unsafe = {"firmware_limit": 0, "crank_limit": 0, "too_fast": 0, "unreachable": 0}
+        self.worst_speed = 0.0
+        self._last: np.ndarray | None = None
+        self._q = None
+
+    def check(self, firmware: np.ndarray, crank: np.ndarray) -> bool:
+        """Judge one setpoint; True if safe."""
+        self.checked += 1
+        ok = True
+        if np.any(firmware < self.fw_min) or np.any(firmware > self.fw_max):
+            self.unsafe["firmware_limit"] += 1
+            ok = False
+        s = self.params.servo
+        if np.any(crank < s.angle_min - 2 * ANGLE_SCALE) or np.any(
+                crank > s.angle_max + 2 * ANGLE_SCALE):
+            self.unsafe["crank_limit"] += 1
+            ok = False
+        if self._last is not None:
+            speed = float(np.max(np.abs(crank - self._last))) / (s.max_speed * self.dt)
+            self.worst_speed = max(self.worst_speed, speed)
+            if speed > 1.0 + 4 * ANGLE_SCALE / (s.max_speed * self.dt):
+                self.unsafe["too_fast"] += 1
+                ok = False
+        fk = self.kin.forward(crank, q_init=self._q)
+        if not fk.found:
+            self.unsafe["unreachable"] += 1
+            ok = False
+        else:
+            self._q = fk.q
+        self._last = crank.copy()
+        return ok
+
+    def restart(self, crank: np.ndarray) -> None:
+        """Servos just enabled at crank angles ``crank`` [rad], (6,): the speed reference."""
+        self._last = np.array(crank, float)
+
+    @property
+    def total_unsafe(self) -> int:
+        return sum(self.unsafe.values())
+
+
+class PlatformEmulator:
+    """The platform's firmware and physics, stepped by :meth:`serve` (see the module).
+
+    Args:
+        params: the platform.
+        servo_map: the firmware's mapping (as the PC's calibration file describes it).
+        settings: emulator settings.
+    """
+
+    def __init__(self, params: PlatformParams, servo_map: ServoMap,
+                 settings: EmulatorSettings | None = None) -> None:
+        self.params, self.servo_map = params, servo_map
+        self.settings = s = settings or EmulatorSettings()
+        self.dt = 1.0 / s.rate_hz
+        self.rng = np.random.default_rng(s.seed)
+        stewart = build_model(params)
+        self.kin = Kinematics(stewart)
+        self.offsets = np.array(s.servo_offsets, float)
+        self.physics = (ReducedBall(params, self.kin, s, self.dt) if s.model == "reduced"
+                        else FullBall(params, stewart, s, self.dt))
+        self.monitor = SafetyMonitor(params, servo_map, Kinematics(stewart), self.dt)
+        self.enabled = False
+        self.streaming = False
+        self.command: np.ndarray | None = None  # the command crank angles (before offsets)
+        self._held: np.ndarray | None = None  # the last setpoint received while disabled
+        self.seq_out = 0
+        self.rx_errors = 0
+        self.boot = time.perf_counter()
+        self.stream_t0: float | None = None
+        self.counts = {"measurements": 0, "dropped": 0, "corrupted": 0, "garbage": 0,
+                       "outliers": 0, "blackout": 0, "lifted": 0, "setpoints": 0,
+                       "setpoints_ignored": 0, "configurations": 0, "answered": 0,
+                       "unanswered": 0, "overruns": 0}
+        self.rtt: list[float] = []
+        self._sent_seq: int | None = None
+        self._sent_time = 0.0
+        self._answered = True
+        self._sent_enabled = False
+
+    # -- the firmware's side of the protocol ------------------------------------------------
+    def _now_us(self) -> int:
+        return int((time.perf_counter() - self.boot) * 1e6) & 0xFFFFFFFF
+
+    def _send(self, message) -> tuple[bytes, int]:
+        """The message's frame with the next sequence number, and that number."""
+        seq = self.seq_out
+        self.seq_out = (seq + 1) & 0xFF
+        return encode_message(replace(message, seq=seq)), seq
+
+    def handle(self, link: Link, arrival: float, msg) -> None:
+        """React to one message from the PC."""
+        if isinstance(msg, Configuration):
+            self.counts["configurations"] += 1
+            status = Status.OK
+            if msg.version != PROTOCOL_VERSION:
+                status = Status.BAD_VERSION
+            elif abs(msg.measurement_rate_hz - self.settings.rate_hz) > 0.5:
+                status = Status.BAD_VALUE
+            else:
+                if msg.servos_enabled and not self.enabled:
+                    # On enable the servos go to the last setpoint received while off (the
+                    # PC sends the level pose first), else they stay where they are.
+                    if self._held is not None:
+                        self.command = self._held
+                    self.monitor.restart(self.physics.crank if self._held is None
+                                         else self._held + self.offsets)
+                self.enabled, self.streaming = msg.servos_enabled, msg.streaming
+                if self.streaming and self.stream_t0 is None:
+                    self.stream_t0 = time.perf_counter()
+            ack = Acknowledgement(acked_type=spec_for(Configuration).type_id,
+                                  acked_seq=msg.seq, status=status,
+                                  servos_enabled=self.enabled, streaming=self.streaming,
+                                  rx_errors=min(self.rx_errors, 0xFFFF),
+                                  timestamp_us=self._now_us())
+            link.write_raw(self._send(ack)[0])
+        elif isinstance(msg, ServoSetpoints):
+            self.counts["setpoints"] += 1
+            firmware = np.array(msg.angles)
+            crank = self.servo_map.to_physical(firmware)  # the command, before the horn
+            if not self.enabled:
+                self.counts["setpoints_ignored"] += 1
+                self._held = crank
+                return
+            self.monitor.check(firmware, crank + self.offsets)
+            self.command = crank
+            if msg.reply_to == self._sent_seq and not self._answered:
+                self._answered = True
+                self.counts["answered"] += 1
+                self.rtt.append(arrival - self._sent_time)
+
+    def _in(self, windows: tuple[tuple[float, float], ...], t: float) -> bool:
+        return any(a <= t < a + d for a, d in windows)
+
+    def sample(self) -> BallMeasurement:
+        """Step the physics one period with the latest command; the film's reading."""
+        target = None
+        if self.enabled and self.command is not None:
+            target = self.command if self.settings.model == "full" else (
+                self.command + self.offsets)
+        self.physics.step(target)
+        f, s = self.settings.faults, self.settings
+        t_stream = time.perf_counter() - (self.stream_t0 or time.perf_counter())
+        pos = self.physics.position
+        contact = self.physics.on_plate and bool(
+            np.all(np.abs(pos) <= np.array(self.params.touch_film_half_size)))
+        if contact and self._in(f.lifts, t_stream):
+            contact = False
+            self.counts["lifted"] += 1
+        if contact:
+            if s.noise:
+                pos = pos + self.rng.normal(0.0, s.noise, 2)
+            if f.outlier and self.rng.random() < f.outlier:
+                pos = pos + self.rng.uniform(-f.outlier_size, f.outlier_size, 2)
+                self.counts["outliers"] += 1
+            pos = np.clip(pos, -0.3, 0.3)
+        else:
+            pos = np.zeros(2)
+        return BallMeasurement(timestamp_us=self._now_us(), x=float(pos[0]), y=float(pos[1]),
+                               contact=contact, pressure=900 if contact else 0,
+                               servos_enabled=self.enabled)
+
+    # -- the serving loop -------------------------------------------------------------------
+    def _wait_until(self, link: Link, t: float) -> None:
+        while True:
+            left = t - time.perf_counter()
+            if left > 0:
+                link.poll(left)
+            while link.pending:
+                arrival, msg = link.pending.popleft()
+                self.handle(link, arrival, msg)
+            if left <= 0:
+                return
+
+    def serve(self, link: Link, duration: float | None = None, stop=None) -> dict:
+        """Play the platform on ``link`` until ``duration`` [s], ``stop()`` or a lost link.
+
+        Returns:
+            :meth:`report`.
+        """
+        f = self.settings.faults
+        next_t = time.perf_counter() + self.dt
+        end = None if duration is None else time.perf_counter() + duration
+        try:
+            while (end is None or next_t < end) and not (stop is not None and stop()):
+                self._wait_until(link, next_t)
+                m = self.sample()
+                next_t += self.dt
+                if time.perf_counter() > next_t:  # fell a whole period behind
+                    self.counts["overruns"] += 1
+                    next_t = time.perf_counter() + self.dt
+                if not self.streaming:
+                    continue
+                t_stream = time.perf_counter() - (self.stream_t0 or 0.0)
+                if self._in(f.blackouts, t_stream):
+                    self.counts["blackout"] += 1
+                    continue
+                if f.garbage and self.rng.random() < f.garbage:
+                    junk = self.rng.integers(0, 256, int(self.rng.integers(1, 21)), np.uint8)
+                    link.write_raw(junk.tobytes())
+                    self.counts["garbage"] += 1
+                frame, seq = self._send(m)
+                if f.drop and self.rng.random() < f.drop:
+                    self.counts["dropped"] += 1
+                    continue
+                if f.corrupt and self.rng.random() < f.corrupt:
+                    b = bytearray(frame)
+                    i = int(self.rng.integers(1, len(b) - 1))
+                    b[i] ^= 1 << int(self.rng.integers(0, 8))
+                    frame = bytes(b)
+                    self.counts["corrupted"] += 1
+                if f.jitter:
+                    self._wait_until(link, time.perf_counter() + self.rng.uniform(0, f.jitter))
+                if not self._answered and self.enabled and self._sent_enabled:
+                    self.counts["unanswered"] += 1
+                sent = time.perf_counter()  # before the write: a late clock read after it
+                link.write_raw(frame)       # would make the PC look faster than it is
+                self._sent_time, self._sent_seq = sent, seq
+                self._answered = False
+                self._sent_enabled = self.enabled
+                self.counts["measurements"] += 1
+        except LinkLost:
+            pass
+        return self.report()
+
+    def report(self) -> dict:
+        """What happened: counts, the safety monitor, the PC's answer times."""
+        rtt = np.array(self.rtt) * 1e6
+        stats = ({"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99)),
+                  "max": float(rtt.max()), "n": int(rtt.size)} if rtt.size else {"n": 0})
+        return {"counts": dict(self.counts), "unsafe": dict(self.monitor.unsafe),
+                "unsafe_total": self.monitor.total_unsafe, "checked": self.monitor.checked,
+                "worst_speed_fraction": self.monitor.worst_speed,
+                "answer_time_us": stats, "ball": self.physics.position.tolist(),
+                "on_plate": bool(self.physics.on_plate), "enabled": self.enabled}
+
+
+class FdPort:
+    """The minimum of a pyserial port that :class:`~hil.transport.Link` needs, on an fd."""
+
+    def __init__(self, fd: int, name: str) -> None:
+        self.fd, self.name = fd, name
+
+    def close(self) -> None:
+        try:
+            os.close(self.fd)
+        except OSError:
+            pass
+
+
+def open_pty() -> tuple[FdPort, str, int]:
+    """A raw pseudo-terminal: (the master as a port, the slave's path, the slave fd).
+
+    Keep the slave fd open while serving: the PC side may then close and reopen the path.
+    """
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    return FdPort(master, f"pty master {os.ttyname(slave)}"), os.ttyname(slave), slave

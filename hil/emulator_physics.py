@@ -1,0 +1,107 @@
+"""The emulator's physics: the ball on the plate that the servos put in place.
+
+:class:`ReducedBall` integrates the exact reduced ball model (RK4) on the plate pose that
+the closed-loop forward kinematics gives for the cranks; the cranks follow their command
+at most at the servos' ``max_speed``, and within a period the plate moves along a
+fifth-order profile (the same scheme as the SIL's reduced plant). :class:`FullBall` is the
+full Pinocchio model with its servo model. Both expose ``step(crank_target)``,
+``position`` (2,), ``on_plate`` and ``crank`` (6,).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from stewart_model import geometry as geo
+from stewart_model.analytic_ik import analytic_ik
+from stewart_model.ball_models import BallParams, PlateMotion, exact_rhs
+from stewart_model.kinematics import Kinematics
+from stewart_model.params import PlatformParams
+
+if TYPE_CHECKING:
+    from .emulator import EmulatorSettings
+
+
+class ReducedBall:
+    """The exact reduced ball model on the plate the (rate-limited) cranks put in place."""
+
+    def __init__(self, params: PlatformParams, kin: Kinematics, s: EmulatorSettings,
+                 dt: float) -> None:
+        self.kin, self.dt, self.substeps = kin, dt, s.substeps
+        self.ball = BallParams.from_platform(params)
+        self.max_step = params.servo.max_speed * dt
+        self.tilt = np.array(s.base_tilt)
+        self.plate_half = 0.5 * np.array(params.plate_size)
+        home = geo.home_pose(params)
+        self.crank = analytic_ik(params, home).servo_angles[0].copy()
+        fk = kin.forward(self.crank)
+        self.q, self.pose = fk.q, fk.pose + np.r_[0, 0, 0, self.tilt, 0]
+        self.state = np.array([s.ball[0], 0.0, s.ball[1], 0.0, 0.0])
+        self.on_plate = True
+
+    def step(self, target_crank: np.ndarray | None) -> None:
+        p1 = self.pose
+        if target_crank is not None:
+            step = np.clip(target_crank - self.crank, -self.max_step, self.max_step)
+            if np.any(step != 0):
+                fk = self.kin.forward(self.crank + step, q_init=self.q)
+                if fk.found:
+                    self.crank, self.q = self.crank + step, fk.q
+                    self.pose = fk.pose + np.r_[0, 0, 0, self.tilt, 0]
+        if not self.on_plate:
+            return
+        p2, dt = self.pose, self.dt
+        delta, h, x = p2 - p1, dt / self.substeps, self.state
+
+        def motion(u: float) -> PlateMotion:
+            pos = u**3 * (10 - 15 * u + 6 * u * u)
+            vel = 30 * u * u * (1 - u) ** 2
+            acc = 60 * u * (1 - u) * (1 - 2 * u)
+            return PlateMotion(p1 + delta * pos, delta * vel / dt, delta * acc / dt**2)
+
+        for k in range(self.substeps):
+            u0, half = k / self.substeps, 0.5 / self.substeps
+            k1 = exact_rhs(x, motion(u0), self.ball)
+            mid = motion(u0 + half)
+            k2 = exact_rhs(x + 0.5 * h * k1, mid, self.ball)
+            k3 = exact_rhs(x + 0.5 * h * k2, mid, self.ball)
+            k4 = exact_rhs(x + h * k3, motion(u0 + 2 * half), self.ball)
+            x = x + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        self.state = x
+        if abs(x[0]) > self.plate_half[0] or abs(x[2]) > self.plate_half[1]:
+            self.on_plate = False
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.state[[0, 2]].copy()
+
+
+class FullBall:
+    """The full Pinocchio model (servo model, loops, rolling ball, base tilt)."""
+
+    def __init__(self, params: PlatformParams, stewart, s: EmulatorSettings, dt: float) -> None:
+        from stewart_model.dynamics import DynamicsSettings
+        from stewart_model.simulator import SimulationSettings, Simulator
+
+        self.sim = Simulator(stewart, SimulationSettings(
+            control_dt=dt, servo_offsets=tuple(s.servo_offsets),
+            dynamics=DynamicsSettings(base_tilt=tuple(s.base_tilt))))
+        self.obs = self.sim.reset(geo.home_pose(params), ball=s.ball)
+
+    def step(self, target_crank: np.ndarray | None) -> None:
+        # The simulator adds the true offsets itself: give it the command.
+        self.obs = self.sim.step(target_crank)
+
+    @property
+    def on_plate(self) -> bool:
+        return bool(self.obs.contact)
+
+    @property
+    def crank(self) -> np.ndarray:
+        return self.obs.servo_angles.copy()
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.obs.ball.copy()

@@ -1,0 +1,365 @@
+"""The real platform as a :class:`~control.interfaces.Plant`: the serial link with fail-safe.
+
+``stewart hil`` runs :class:`control.loop.ControlLoop` on a :class:`HilPlant`, with the
+estimators and controllers of the SIL studies. One tick is started by each measurement
+that arrives (a blocking read with a timeout, :meth:`hil.transport.Link.receive`):
+
+- :meth:`HilPlant.apply` sends the servo command for the measurement that started the tick
+  (through :class:`~hil.failsafe.CommandGuard` and the servo map), then blocks until the
+  next measurement and returns it. With ``send_on_arrival`` (the thesis's VI-A delay
+  handling, together with the MPC's ``delay_compensation``) the command is held instead and
+  written the moment the next measurement arrives: a constant one-period delay, which the
+  controller plans for.
+- If the PC falls behind and several measurements are waiting, the newest one starts the
+  tick and the older ones are counted as ``stale``.
+- No valid measurement for ``watchdog_timeout``: the call returns an invalid measurement
+  (the observers predict), the :class:`~hil.failsafe.Watchdog` takes the servos from the
+  controller (hold, then level) and gives them back after a run of good measurements; the
+  loop then restarts its observer and controller (``take_restart``).
+
+Lifecycle (:meth:`HilPlant.start`, called by ``reset``): nothing moves until the
+configuration is acknowledged (matching protocol version), the first ``rearm_ticks``
+measurements are sane and the enable is acknowledged. :meth:`HilPlant.close` (every exit
+path) slews to the level pose, disables the servos and closes the port.
+
+Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
+:class:`~control.loop.TickLog`), which :class:`~hil.logwriter.ChunkedLogWriter` copies to
+disk from another process: no I/O but the port's in the tick.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from control.interfaces import Measurement, Plant
+from control.loop import TickLog
+from stewart_model.exceptions import InputError
+from stewart_model.params import PlatformParams
+
+from .errors import HandshakeFailed, LinkLost
+from .failsafe import CommandGuard, FailSafeSettings, State, Watchdog
+from .protocol import (
+    PROTOCOL_VERSION,
+    Acknowledgement,
+    BallMeasurement,
+    Configuration,
+    ServoSetpoints,
+    Status,
+    spec_for,
+)
+from .servo_map import ServoMap, zero_offsets
+from .transport import Link
+
+#: Per-measurement channels of the link log (widths).
+LINK_CHANNELS = {
+    "arrival": 1, "written": 1, "latency": 1, "fw_time": 1, "seq": 1, "timeout": 1,
+    "state": 1, "guard_flags": 1, "command": 6, "firmware": 6, "ball": 2, "contact": 1,
+    "pressure": 1, "missing": 1, "stale": 1, "rx_errors": 1, "pc_time": 1, "send_time": 1,
+}
+
+
+@dataclass(frozen=True)
+class HilSettings:
+    """Settings of :class:`HilPlant`.
+
+    Attributes:
+        control_dt: the measurement period [s] (the firmware's rate, 200 Hz).
+        send_on_arrival: thesis VI-A delay handling (see the module docstring).
+        configuration: what is sent to the firmware (``servos_enabled`` is set by the
+            lifecycle).
+        ack_timeout: wait per configuration attempt [s]; ack_attempts: attempts.
+        start_timeout: wait for the first sane measurements [s].
+        exit_ramp_time: longest slew to level on exit [s].
+        failsafe: watchdog and guard settings.
+    """
+
+    control_dt: float = 0.005
+    send_on_arrival: bool = False
+    configuration: Configuration = field(default_factory=Configuration)
+    ack_timeout: float = 0.3
+    ack_attempts: int = 3
+    start_timeout: float = 3.0
+    exit_ramp_time: float = 1.0
+    failsafe: FailSafeSettings = field(default_factory=FailSafeSettings)
+
+    def __post_init__(self) -> None:
+        if not 0.001 <= self.control_dt <= 0.1:
+            raise InputError(f"control_dt = {self.control_dt!r} s: allowed [0.001, 0.1] s")
+        if not 1 <= self.ack_attempts <= 20:
+            raise InputError(f"ack_attempts = {self.ack_attempts!r}: allowed 1 .. 20")
+
+
+class HilPlant(Plant):
+    """The platform over a :class:`~hil.transport.Link` (see the module docstring).
+
+    Args:
+        link: the open link.
+        params: the platform (limits, geometry, film size, servo zero offsets).
+        servo_map: the firmware's servo mapping.
+        settings: plant settings.
+        ticks: capacity of the telemetry log [rows] (one per measurement or timeout).
+        shared_log: put the telemetry log in shared memory (for a writer process).
+    """
+
+    def __init__(self, link: Link, params: PlatformParams, servo_map: ServoMap,
+                 settings: HilSettings | None = None, ticks: int = 200 * 60,
+                 shared_log: bool = False) -> None:
+        self.link = link
+        self.params = params
+        self.servo_map = servo_map
+        self.settings = s = settings or HilSettings()
+        self.control_dt = s.control_dt
+        self.offsets = zero_offsets(params)
+        self.guard = CommandGuard(params, servo_map, s.failsafe, s.control_dt)
+        self.watchdog = Watchdog(s.failsafe)
+        self.log = TickLog(ticks, LINK_CHANNELS, shared=shared_log)
+        self.half = np.array(params.touch_film_half_size) + s.failsafe.film_margin
+        self.enabled = False
+        self.started = False
+        self.closed = False
+        self.last_status: Acknowledgement | None = None
+        self.stale = 0
+        self.t0 = time.perf_counter()
+        self._row: dict | None = None
+        self._requested: np.ndarray | None = None
+        self._last_meas: BallMeasurement | None = None
+        self._last_ball = np.zeros(2)
+        self._fw_base: int | None = None
+        self._fw_last = 0
+        self._fw_wraps = 0
+        self._deadline = 0.0
+        self._entered = 0.0
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def _configure(self, enabled: bool, streaming: bool = True) -> Acknowledgement:
+        cfg = replace(self.settings.configuration, servos_enabled=enabled,
+                      streaming=streaming)
+        type_id = spec_for(Configuration).type_id
+        for _ in range(self.settings.ack_attempts):
+            seq = self.link.encoder.next_seq
+            self.link.send(cfg)
+            deadline = time.perf_counter() + self.settings.ack_timeout
+            while (left := deadline - time.perf_counter()) > 0:
+                got = self.link.receive(left)
+                if got is None:
+                    break
+                msg = got[1]
+                if (isinstance(msg, Acknowledgement) and msg.acked_type == type_id
+                        and msg.acked_seq == seq):
+                    if msg.version != PROTOCOL_VERSION:
+                        raise HandshakeFailed(f"firmware speaks protocol version "
+                                              f"{msg.version}, the PC {PROTOCOL_VERSION}",
+                                              "ack")
+                    if msg.status != Status.OK:
+                        raise HandshakeFailed(f"firmware refused the configuration: "
+                                              f"{msg.status.name}", "ack")
+                    if msg.servos_enabled != enabled:
+                        raise HandshakeFailed(f"firmware acknowledged but reports "
+                                              f"servos_enabled={msg.servos_enabled}", "ack")
+                    return msg
+        raise HandshakeFailed(f"no acknowledgement of the configuration after "
+                              f"{self.settings.ack_attempts} attempts of "
+                              f"{self.settings.ack_timeout:g} s", "ack")
+
+    def _sane(self, m: BallMeasurement) -> bool:
+        return bool(m.contact and abs(m.x) <= self.half[0] and abs(m.y) <= self.half[1])
+
+    def start(self) -> Measurement:
+        """Configure, wait for sane measurements, enable; returns the first measurement."""
+        self.link.drain()
+        self._configure(enabled=False)
+        need = self.settings.failsafe.rearm_ticks
+        good, deadline = 0, time.perf_counter() + self.settings.start_timeout
+        last = None
+        while good < need:
+            left = deadline - time.perf_counter()
+            got = self.link.receive(max(left, 0.0))
+            if got is None:
+                raise HandshakeFailed(f"{good} of {need} sane measurements within "
+                                      f"{self.settings.start_timeout:g} s (ball on the "
+                                      "film, contact, inside it?)", "measurements")
+            if isinstance(got[1], BallMeasurement):
+                last = got[1]
+                good = good + 1 if self._sane(last) else 0
+        # The servos start from the level pose: send it before enabling them.
+        self.guard.reset()
+        self._write(self.guard.level, reply_to=last.seq)
+        self.enabled = True  # from here on, close() disables them (even if the ack is lost)
+        self._configure(enabled=True)
+        self.link.drain()
+        got = self.link.receive(self.settings.start_timeout)
+        while got is not None and not isinstance(got[1], BallMeasurement):
+            got = self.link.receive(self.settings.start_timeout)
+        if got is None:
+            raise HandshakeFailed("no measurement after enabling the servos", "enable")
+        self.watchdog.state = State.ARMED
+        self.watchdog.last_good = got[0]
+        self.watchdog.good_run = need
+        self.started = True
+        self.t0 = got[0]
+        return self._accept(got[0], got[1])
+
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        """Start the link (``ball`` is ignored: the real ball is where it is)."""
+        if self.started:
+            raise InputError("HilPlant.reset: the link is already started (one run per plant)")
+        return self.start()
+
+    # -- the tick ---------------------------------------------------------------------------
+    def _write(self, crank: np.ndarray, reply_to: int) -> np.ndarray:
+        firmware = self.servo_map.to_firmware(crank, self.offsets)
+        self.link.send(ServoSetpoints(angles=tuple(firmware), reply_to=reply_to))
+        return firmware
+
+    def _send_for_tick(self) -> None:
+        """The one write of a tick: the guarded command (or the safe one) for its row."""
+        row = self._row
+        if row is None:
+            return
+        state = self.watchdog.state
+        if state == State.ARMED and self._requested is not None:
+            cmd, flags = self.guard(self._requested)
+        elif state == State.LEVEL:
+            cmd, flags = self.guard.toward_level()
+        else:  # HOLD: repeat the last command
+            cmd, flags = self.guard.last.copy(), 0
+        firmware = self._write(cmd, reply_to=int(row["seq"]) if row["seq"] >= 0 else 0)
+        written = time.perf_counter()
+        row.update(written=written - self.t0, latency=written - row["_arrival"],
+                   pc_time=self._entered - row["_arrival"], send_time=written - self._entered,
+                   command=cmd, firmware=firmware, guard_flags=flags, state=int(state))
+        self._commit()
+
+    def _commit(self) -> None:
+        row = self._row
+        if row is None:
+            return
+        row.pop("_arrival")
+        self.log.record(**row)
+        self._row = None
+
+    def _new_row(self, arrival: float, timeout: bool, m: BallMeasurement | None) -> None:
+        c = self.link.decoder.counters
+        self._commit()  # a row never answered (should not happen) is kept without latency
+        self._row = {
+            "_arrival": arrival, "arrival": arrival - self.t0, "timeout": float(timeout),
+            "seq": -1 if m is None else m.seq, "fw_time": self._fw_seconds(m),
+            "ball": self._last_ball if m is None else (m.x, m.y),
+            "contact": 0.0 if m is None else float(m.contact),
+            "pressure": 0.0 if m is None else m.pressure, "missing": c.missing,
+            "stale": self.stale, "rx_errors": c.crc_errors + c.bad_length + c.bad_value
+            + c.unknown_type + self.link.decoder.slip.counters.dropped_bad_escape,
+            "state": int(self.watchdog.state)}
+
+    def _fw_seconds(self, m: BallMeasurement | None) -> float:
+        if m is None:
+            return np.nan
+        if self._fw_base is None:
+            self._fw_base = m.timestamp_us
+        elif m.timestamp_us < self._fw_last:
+            self._fw_wraps += 1
+        self._fw_last = m.timestamp_us
+        return (m.timestamp_us + (self._fw_wraps << 32) - self._fw_base) * 1e-6
+
+    def _accept(self, arrival: float, m: BallMeasurement) -> Measurement:
+        good = self._sane(m)
+        self.watchdog.measurement(arrival, good, m.contact)
+        self._new_row(arrival, False, m)
+        self._last_meas = m
+        if good:
+            self._last_ball = np.array([m.x, m.y])
+        self._deadline = arrival + self.settings.failsafe.watchdog_timeout
+        return Measurement(t=float(self._row["fw_time"]),  # type: ignore[index]
+                           ball=np.array([m.x, m.y]), valid=good)
+
+    def _timeout(self, now: float) -> Measurement:
+        self.watchdog.check(now)
+        self._new_row(now, True, None)
+        self._deadline = now + self.control_dt
+        return Measurement(t=now - self.t0, ball=self._last_ball.copy(), valid=False)
+
+    def apply(self, servo_angles: np.ndarray) -> Measurement:
+        """Send the command for the last measurement; return the next one (see module)."""
+        if self.closed:
+            raise LinkLost("HilPlant.apply after close")
+        self._entered = time.perf_counter()
+        self._requested = np.array(servo_angles, dtype=float)
+        deferred = self.settings.send_on_arrival
+        if not deferred:
+            self._send_for_tick()
+        link = self.link
+        while True:
+            left = self._deadline - time.perf_counter()
+            got = link.receive(max(left, 0.0))
+            if got is None:
+                m = self._timeout(time.perf_counter())
+                break
+            arrival, msg = got
+            if isinstance(msg, Acknowledgement):
+                self.last_status = msg
+                if msg.status == Status.FAULT and self.watchdog.state == State.ARMED:
+                    self.watchdog.trip(State.LEVEL)
+                continue
+            if not isinstance(msg, BallMeasurement):
+                continue
+            # Backlog: the newest waiting measurement starts the tick.
+            waiting = [x for x in link.pending if isinstance(x[1], BallMeasurement)]
+            if waiting:
+                self.stale += len(waiting)
+                arrival, msg = waiting[-1]
+                kept = [x for x in link.pending if not isinstance(x[1], BallMeasurement)]
+                link.pending.clear()
+                link.pending.extend(kept)
+            m = self._accept(arrival, msg)
+            break
+        if deferred:
+            self._send_for_tick()
+        return m
+
+    def take_restart(self) -> bool:
+        """True once after the watchdog gave the servos back to the controller."""
+        return self.watchdog.take_rearmed()
+
+    # -- exit -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Slew to level, disable the servos, close the port. Safe to call on any path."""
+        if self.closed:
+            return
+        self.closed = True
+        self._commit()
+        try:
+            if self.enabled:
+                steps = int(self.settings.exit_ramp_time / self.control_dt)
+                settle = 4  # level reached: hold it a few periods, the servos catch up
+                for _ in range(max(steps, 1) + settle):
+                    cmd, _ = self.guard.toward_level()
+                    self._write(cmd, reply_to=0)
+                    time.sleep(self.control_dt)
+                    if np.max(np.abs(cmd - self.guard.level)) < 1e-9:
+                        settle -= 1
+                        if settle < 0:
+                            break
+                # Disable (and stop streaming); wait briefly for the acknowledgement.
+                self.link.send(replace(self.settings.configuration, servos_enabled=False,
+                                       streaming=False))
+                self.enabled = False
+                deadline = time.perf_counter() + 0.1
+                while (left := deadline - time.perf_counter()) > 0:
+                    got = self.link.receive(left)
+                    if got is None or isinstance(got[1], Acknowledgement):
+                        break
+        except LinkLost:
+            pass
+        finally:
+            self.link.close()
+
+    def summary(self) -> dict:
+        """Counters of the link, guard and watchdog (for the log's meta and the report)."""
+        return {"decoder": self.link.decoder.summary(), "guard": dict(self.guard.count),
+                "watchdog": {"trips": self.watchdog.trips, "rearms": self.watchdog.rearms,
+                             "state": self.watchdog.state.name},
+                "stale": self.stale, "bytes_in": self.link.bytes_in,
+                "bytes_out": self.link.bytes_out, "rows": self.log.n}

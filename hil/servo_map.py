@@ -1,0 +1,152 @@
+"""The per-servo mapping between physical crank angles and the firmware's servo angles.
+
+DESIGN.md: servo angles inside the project are physical crank angles (0 with the arm
+horizontal, positive lifting the tip; :mod:`stewart_model.geometry`); the firmware has its
+own sign, zero and scale per servo. The mapping, per servo ``i``::
+
+    firmware_i = zero_i + sign_i * scale_i * (q_i - offset_i)
+
+where ``offset_i`` is the platform parameters' ``servo_zero_offsets`` (the crank sits at
+``command + offset``, from a calibration; zeros when absent). The file format is TOML
+(``hil/firmware_default.toml`` is the bundled default): one ``[[servo]]`` table per servo
+with ``sign`` (+1 or -1), ``zero_deg``, ``scale`` and the firmware limits ``min_deg`` /
+``max_deg`` in the firmware's own angles.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from stewart_model.exceptions import InputError
+from stewart_model.params import PlatformParams
+
+DEFAULT_MAP_PATH = Path(__file__).with_name("firmware_default.toml")
+
+
+@dataclass(frozen=True)
+class ServoChannel:
+    """One servo's mapping.
+
+    Attributes:
+        sign: +1 or -1, the firmware angle's direction relative to the crank angle.
+        zero: firmware angle of the crank at 0 [rad] (firmware units).
+        scale: firmware angle per crank angle [-], in (0.5, 2).
+        fw_min: lowest firmware command [rad]; fw_max: highest [rad].
+    """
+
+    sign: int
+    zero: float
+    scale: float
+    fw_min: float
+    fw_max: float
+
+    def __post_init__(self) -> None:
+        if self.sign not in (1, -1):
+            raise InputError(f"servo sign = {self.sign!r}: allowed +1 or -1")
+        if not 0.5 < self.scale < 2.0:
+            raise InputError(f"servo scale = {self.scale!r}: allowed (0.5, 2)")
+        if not abs(self.zero) < math.pi / 2:
+            raise InputError(f"servo zero = {math.degrees(self.zero):.4g} deg: allowed "
+                             "(-90, 90) deg")
+        if not -math.pi < self.fw_min < self.fw_max < math.pi:
+            raise InputError(f"servo firmware limits [{math.degrees(self.fw_min):.4g}, "
+                             f"{math.degrees(self.fw_max):.4g}] deg: need -180 < min < max "
+                             "< 180 deg")
+
+
+@dataclass(frozen=True)
+class ServoMap:
+    """The six channels, servos 1-6 in Table II order.
+
+    Attributes:
+        channels: six :class:`ServoChannel`.
+        name: a label (from the file's ``[meta] name``).
+    """
+
+    channels: tuple[ServoChannel, ...]
+    name: str = "unnamed"
+
+    def __post_init__(self) -> None:
+        if len(self.channels) != 6:
+            raise InputError(f"a servo map needs 6 servos; got {len(self.channels)}")
+
+    @cached_property
+    def _arrays_cached(self) -> tuple[np.ndarray, ...]:
+        c = self.channels
+        return (np.array([x.sign for x in c], float), np.array([x.zero for x in c]),
+                np.array([x.scale for x in c]), np.array([x.fw_min for x in c]),
+                np.array([x.fw_max for x in c]))
+
+    def _arrays(self) -> tuple[np.ndarray, ...]:
+        """sign, zero, scale, fw_min, fw_max, (6,) each (cached: read-only views)."""
+        return self._arrays_cached
+
+    def to_firmware(self, crank: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+        """Firmware angles [rad], (6,), for physical crank angles ``crank`` [rad], (6,)."""
+        sign, zero, scale, _, _ = self._arrays()
+        off = np.zeros(6) if offsets is None else offsets
+        return zero + sign * scale * (np.asarray(crank, float) - off)
+
+    def to_physical(self, firmware: np.ndarray, offsets: np.ndarray | None = None
+                    ) -> np.ndarray:
+        """Crank angles [rad], (6,), that firmware angles ``firmware`` (6,) produce."""
+        sign, zero, scale, _, _ = self._arrays()
+        off = np.zeros(6) if offsets is None else offsets
+        return (np.asarray(firmware, float) - zero) / (sign * scale) + off
+
+    def crank_limits(self, params: PlatformParams, offsets: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Per-servo crank limits [rad], (6,) each: the platform's and the firmware's."""
+        _, _, _, fw_min, fw_max = self._arrays()
+        a = self.to_physical(fw_min, offsets)
+        b = self.to_physical(fw_max, offsets)
+        low = np.maximum(np.minimum(a, b), params.servo.angle_min)
+        high = np.minimum(np.maximum(a, b), params.servo.angle_max)
+        if np.any(low >= high):
+            raise InputError(f"servo map {self.name!r}: firmware limits and crank limits do "
+                             f"not overlap (low {np.degrees(low).round(2).tolist()} deg, "
+                             f"high {np.degrees(high).round(2).tolist()} deg)")
+        return low, high
+
+
+def zero_offsets(params: PlatformParams) -> np.ndarray:
+    """The parameters' ``servo_zero_offsets`` [rad], (6,) (zeros when not calibrated)."""
+    value = getattr(params, "servo_zero_offsets", None)
+    if value is None:
+        return np.zeros(6)
+    out = np.asarray(value, float)
+    if out.shape != (6,) or not np.all(np.isfinite(out)):
+        raise InputError(f"servo_zero_offsets = {value!r}: need 6 finite angles [rad]")
+    return out
+
+
+def load_servo_map(path: str | Path | None = None) -> ServoMap:
+    """Read a servo map TOML file (default: the bundled ``firmware_default.toml``)."""
+    path = Path(path) if path is not None else DEFAULT_MAP_PATH
+    try:
+        table = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"cannot read servo map {path}: {exc}") from None
+    rows = table.get("servo")
+    if not isinstance(rows, list) or len(rows) != 6:
+        raise InputError(f"servo map {path}: needs six [[servo]] tables; got "
+                         f"{len(rows) if isinstance(rows, list) else 0}")
+    channels = []
+    for i, row in enumerate(rows, start=1):
+        try:
+            channels.append(ServoChannel(
+                sign=int(row.get("sign", 1)), zero=math.radians(float(row.get("zero_deg", 0))),
+                scale=float(row.get("scale", 1.0)),
+                fw_min=math.radians(float(row["min_deg"])),
+                fw_max=math.radians(float(row["max_deg"]))))
+        except KeyError as exc:
+            raise InputError(f"servo map {path}: servo {i} lacks {exc.args[0]!r}") from None
+        except InputError as exc:
+            raise InputError(f"servo map {path}: servo {i}: {exc}") from None
+    return ServoMap(tuple(channels), name=str(table.get("meta", {}).get("name", path.stem)))

@@ -1,0 +1,271 @@
+"""End to end: ``stewart hil``'s loop against the emulator over a pseudo-terminal.
+
+Most runs put the emulator in a thread of this process (fast to start); one pair of tests
+runs the real commands as subprocesses (``stewart emulate --pty`` and ``stewart hil``).
+The emulator's :class:`~hil.emulator.SafetyMonitor` is the independent judge of what
+reached the wire: limits, servo speed and assembly by its own forward kinematics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from control.loop import load_log
+from hil.commands import parse_faults
+from hil.emulator import EmulatorSettings, PlatformEmulator, open_pty
+from hil.errors import HandshakeFailed
+from hil.failsafe import State
+from hil.runner import RunSettings, run_hil
+from hil.servo_map import load_servo_map
+from hil.transport import Link
+
+
+class EmulatorThread:
+    """An emulator serving a fresh pty from a thread."""
+
+    def __init__(self, params, settings: EmulatorSettings | None = None) -> None:
+        self.emulator = PlatformEmulator(params, load_servo_map(), settings)
+        self.port, self.path, self._slave = open_pty()
+        self.stop = threading.Event()
+        self.report: dict = {}
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+
+    def _serve(self) -> None:
+        self.report = self.emulator.serve(Link(self.port), stop=self.stop.is_set)
+
+    def __enter__(self) -> EmulatorThread:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(5.0)
+        self.port.close()
+        os.close(self._slave)
+
+
+def run(params, tmp_path, emulator: EmulatorSettings | None = None, **kw):
+    with EmulatorThread(params, emulator) as emu:
+        settings = RunSettings(port=emu.path, log=tmp_path / "run.tlog", **kw)
+        result = run_hil(params, settings)
+    return result, emu.report
+
+
+def test_balances_the_ball_to_the_centre(params, tmp_path):
+    result, report = run(params, tmp_path, EmulatorSettings(ball=(0.04, -0.03)),
+                         controller="offset-free-mpc", duration=5.0)
+    assert result.ok and result.reason == "end of run"
+    final = np.linalg.norm(np.array(report["ball"]))
+    assert final < 3e-3, f"ball {final * 1e3:.1f} mm from the centre"
+    assert report["unsafe_total"] == 0 and report["checked"] > 900
+    # The exit path levelled the plate and disabled the servos.
+    assert report["enabled"] is False
+    # Every tick was logged and the NPZ is what the .tlog holds.
+    tlog, npz = (load_log(p) for p in result.log_paths)
+    assert tlog["complete"] == 1 and len(tlog["t"]) == len(result.loop["t"]) == 1000
+    assert np.array_equal(npz["measurement"], tlog["measurement"])
+
+
+def test_delay_compensation_balances_and_writes_on_arrival(params, tmp_path):
+    result, report = run(params, tmp_path, EmulatorSettings(ball=(-0.03, 0.03)),
+                         controller="offset-free-mpc", delay_compensation=True, duration=4.0)
+    assert result.ok and report["unsafe_total"] == 0
+    assert np.linalg.norm(np.array(report["ball"])) < 3e-3
+    # The answer to measurement k is written when k + 1 arrives: before any computation.
+    assert result.summary["latency"]["median_us"] < 500
+
+
+def _rms_after(d: dict, t0: float) -> float:
+    late = d["t"] >= t0
+    err = np.linalg.norm(d["measurement"][late] - d["reference"][late], axis=1)
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def test_tracks_the_square_as_in_sil(params, stewart, tmp_path):
+    from control.factory import make_controller, make_observer, make_reference
+    from control.loop import ControlLoop
+    from validation.sil import ReducedModelPlant
+
+    square = {"reference": "square", "side": 0.08, "side_time": 1.5}
+    result, report = run(params, tmp_path, EmulatorSettings(ball=(0.0, 0.0)),
+                         controller="pid", duration=7.0, **square)
+    d = result.loop
+    rms = _rms_after(d, 1.5)  # after the first side: the ball has caught up
+    # The same controller on the SIL plant (the same exact reduced model, no link).
+    sil = ControlLoop(params, ReducedModelPlant(stewart), make_observer("kf"),
+                      make_controller("pid"),
+                      make_reference("square", side=0.08, side_time=1.5)).run(7.0).arrays()
+    assert rms < 0.02, f"rms tracking error {rms * 1e3:.1f} mm"
+    assert abs(rms - _rms_after(sil, 1.5)) < 3e-3
+    late = d["t"] >= 1.5  # it really went round: every quadrant's corner was visited
+    assert np.all(d["measurement"][late].max(axis=0) > 0.025)
+    assert np.all(d["measurement"][late].min(axis=0) < -0.025)
+    assert report["unsafe_total"] == 0
+
+
+def test_every_fault_no_unsafe_command_and_the_loop_recovers(params, tmp_path):
+    faults = parse_faults(["all"])
+    assert faults.blackouts and faults.lifts and faults.corrupt and faults.garbage
+    result, report = run(params, tmp_path, EmulatorSettings(ball=(0.03, 0.02), faults=faults,
+                                                            noise=5e-4, seed=4),
+                         controller="offset-free-mpc", duration=8.0)
+    c = report["counts"]
+    for name in ("corrupted", "dropped", "garbage", "outliers", "blackout", "lifted"):
+        assert c[name] > 0, name
+    assert report["unsafe_total"] == 0, report["unsafe"]
+    s = result.summary
+    # The blackout and the lift took the servos away from the controller, and gave them back.
+    assert s["watchdog"]["trips"] >= 2 and s["watchdog"]["rearms"] >= 2
+    states = result.link["state"]
+    assert np.any(states == State.HOLD) and np.any(states == State.LEVEL)
+    assert s["decoder"]["crc_errors"] > 0
+    # Back in control and balancing at the end.
+    assert states[-1] == State.ARMED
+    assert np.linalg.norm(np.array(report["ball"])) < 8e-3
+    assert any("re-armed" in str(x) for x in load_log(result.log_paths[0])["statuses"])
+
+
+def test_an_exception_in_the_loop_still_levels_and_disables(params, tmp_path, monkeypatch):
+    import hil.runner
+    from control.factory import make_controller
+
+    class Exploding:
+        def __init__(self) -> None:
+            self.inner, self.k = make_controller("pid"), 0
+
+        def reset(self) -> None:
+            self.inner.reset()
+
+        def compute(self, *args):
+            self.k += 1
+            if self.k == 300:
+                raise RuntimeError("controller bug")
+            return self.inner.compute(*args)
+
+    monkeypatch.setattr(hil.runner, "make_controller", lambda *a, **k: Exploding())
+    with EmulatorThread(params) as emu:
+        with pytest.raises(RuntimeError, match="controller bug"):
+            run_hil(params, RunSettings(port=emu.path, duration=5.0,
+                                        log=tmp_path / "boom.tlog"))
+    assert emu.report["enabled"] is False and emu.report["unsafe_total"] == 0
+    log = load_log(tmp_path / "boom.tlog")
+    assert log["complete"] == 1 and len(log["t"]) == 299
+    assert "controller bug" in str(log["meta"])
+
+
+def test_no_acknowledgement_nothing_is_enabled(params, tmp_path):
+    """A port where nobody answers: the start-up fails and no setpoint is sent."""
+    port, path, slave = open_pty()
+    try:
+        with pytest.raises(HandshakeFailed) as info:
+            run_hil(params, RunSettings(port=path, duration=1.0, log=None))
+        assert info.value.stage == "ack"
+        got = os.read(port.fd, 4096)
+        from hil.protocol import MessageDecoder, ServoSetpoints
+
+        messages = MessageDecoder().feed(got)
+        assert messages and not any(isinstance(m, ServoSetpoints) for m in messages)
+    finally:
+        port.close()
+        os.close(slave)
+
+
+# -- the real commands, as subprocesses ------------------------------------------------------
+def _stewart(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "stewart_model.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _emulate(tmp_path, *extra: str) -> tuple[subprocess.Popen, str]:
+    emu = _stewart("emulate", "--pty", "--report", str(tmp_path / "emu.json"), *extra)
+    line = emu.stdout.readline()
+    assert line.startswith("PTY "), line + emu.stderr.read()
+    return emu, line.split()[1]
+
+
+def _finish(emu: subprocess.Popen, tmp_path) -> dict:
+    emu.send_signal(signal.SIGTERM)
+    emu.wait(10)
+    return json.loads((tmp_path / "emu.json").read_text())
+
+
+def test_stewart_emulate_and_stewart_hil_processes(tmp_path):
+    emu, path = _emulate(tmp_path, "--ball", "0.03", "-0.03", "--faults", "drop=0.01")
+    try:
+        hil = _stewart("hil", "--port", path, "--controller", "offset-free-mpc",
+                       "--duration", "4", "--log", str(tmp_path / "cli.tlog"), "--json")
+        out, err = hil.communicate(timeout=60)
+    finally:
+        report = _finish(emu, tmp_path)
+    assert hil.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["reason"] == "end of run" and summary["loop_ticks"] == 800
+    assert report["unsafe_total"] == 0 and report["enabled"] is False
+    assert np.linalg.norm(report["ball"]) < 5e-3
+    assert "Hz" in err  # the live status line
+    plot = subprocess.run([sys.executable, "-m", "stewart_model.cli", "plot",
+                           str(tmp_path / "cli.tlog")], capture_output=True, text=True)
+    assert plot.returncode == 0 and (tmp_path / "cli.png").exists()
+
+
+def _wait_for_rows(path, rows: int = 200, timeout: float = 60.0) -> None:
+    """Until the run's log holds ``rows`` ticks (the loop is running): no fixed sleeps."""
+    from control.loop import read_chunked_log
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if len(read_chunked_log(path).get("t", ())) >= rows:
+                return
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not reach {rows} ticks in {timeout} s")
+
+
+def test_sigterm_sigint_and_a_vanishing_port_end_safely(tmp_path):
+    # SIGTERM, then SIGINT (Ctrl-C), to stewart hil mid-run: level, disable, log closed.
+    emu, path = _emulate(tmp_path)
+    try:
+        hil = _stewart("hil", "--port", path, "--controller", "pid", "--duration", "30",
+                       "--log", str(tmp_path / "term.tlog"), "--quiet")
+        _wait_for_rows(tmp_path / "term.tlog")
+        hil.send_signal(signal.SIGTERM)
+        out, err = hil.communicate(timeout=20)
+        assert hil.returncode == 0 and "stopped by SIGTERM" in out, err
+        log = load_log(tmp_path / "term.tlog")
+        assert log["complete"] == 1 and 200 <= len(log["t"]) < 6000
+        # Ctrl-C in a terminal: SIGINT to the whole process group (the log writer too).
+        hil = _stewart("hil", "--port", path, "--controller", "pid", "--duration", "30",
+                       "--log", str(tmp_path / "int.tlog"), start_new_session=True)
+        _wait_for_rows(tmp_path / "int.tlog")
+        os.killpg(hil.pid, signal.SIGINT)
+        out, err = hil.communicate(timeout=20)
+        assert hil.returncode == 0 and "stopped by SIGINT" in out, err
+        log = load_log(tmp_path / "int.tlog")
+        assert log["complete"] == 1 and "SIGINT" in str(log["meta"])
+    finally:
+        report = _finish(emu, tmp_path)
+    assert report["enabled"] is False and report["unsafe_total"] == 0, report["unsafe"]
+    assert report["counts"]["configurations"] == 6  # off, on, off: twice
+    # The emulator dies mid-run: the loop ends with "link lost", exit code 1, log kept.
+    emu, path = _emulate(tmp_path)
+    hil = _stewart("hil", "--port", path, "--controller", "pid", "--duration", "30",
+                   "--log", str(tmp_path / "lost.tlog"), "--quiet")
+    _wait_for_rows(tmp_path / "lost.tlog")
+    emu.kill()
+    emu.wait()
+    out, err = hil.communicate(timeout=20)
+    assert hil.returncode == 1, err
+    assert "link lost" in out
+    log = load_log(tmp_path / "lost.tlog")
+    assert log["complete"] == 1 and len(log["t"]) > 100
