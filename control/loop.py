@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
+from stewart_model.analytic_ik import CorrectedIK, analytic_ik
 from stewart_model.exceptions import InputError
 from stewart_model.params import PlatformParams
 
@@ -331,12 +331,17 @@ class ControlLoop:
         self.reference = reference
         self.settings = settings or LoopSettings()
         self.home = geo.home_pose(params)
+        self._ik = CorrectedIK(params)
 
     def servo_angles(self, plate_angles: np.ndarray) -> tuple[np.ndarray | None, str]:
         """Servo angles for plate angles ``[beta, alpha]`` at the home height, or None."""
         pose = self.home.copy()
         pose[3], pose[4] = plate_angles[1], plate_angles[0]
-        result = analytic_ik(self.params, pose)
+        if np.all(np.isfinite(pose)):
+            angles = self._ik.servo_angles(pose)     # the fast single-pose path
+            if angles is not None:
+                return angles, ""
+        result = analytic_ik(self.params, pose)     # unreachable (or bad): say why
         if not result.found[0]:
             return None, result.reasons(self.params)[0]
         return result.servo_angles[0], ""
