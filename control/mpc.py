@@ -49,7 +49,11 @@ and the next N (N+1 rows; fewer rows are extended with the last one; ``preview=F
 uses row 0 for the whole horizon). Each row becomes a steady-state target ``(x_s, u_s)``
 (:func:`steady_state_maps`); the velocity references are zero (a set-point preview), or the
 central finite differences of the preview with ``reference_velocity="finite_difference"``
-(smooth trajectories).
+(smooth trajectories), or with ``reference_velocity="feedforward"`` the whole trajectory
+that the model needs to follow the preview: velocities, the plate angles whose
+acceleration the preview asks for (``beta = x''/(5/7 g)``, ``alpha = -y''/(5/7 g)``) and
+their rates as the input reference. Without it the rate penalty ``R`` pulls the plan
+towards zero rates, i.e. towards lagging a moving reference.
 
 Offset-free MPC (:class:`OffsetFreeMPC`): the estimate's ``d`` enters the prediction
 (``Sd d``) and the target. The target solves the steady-state equations of the augmented
@@ -93,7 +97,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from stewart_model.ball_models import SIGNS, G
+from stewart_model.ball_models import SIGNS, G, eq21
 from stewart_model.exceptions import InputError
 
 from .interfaces import Controller, ControlOutput, Estimate
@@ -150,7 +154,9 @@ class MPCSettings:
         input_bound: symmetric bounds ``|u_i| <= input_bound`` [rad/s].
         terminal: terminal weight: "dare" (the discrete Riccati solution) or "stage" (Q).
         preview: use the whole reference preview (False: row 0 over the horizon).
-        reference_velocity: "zero" (set-point preview) or "finite_difference".
+        reference_velocity: "zero" (set-point preview), "finite_difference" (velocity
+            references from the preview) or "feedforward" (velocities, plate angles and
+            rates consistent with the preview, see the module docstring).
         delay_compensation: the thesis's VI-A delay handling (see the module docstring).
         state_constraints: impose ``state_bound`` (input bounds are always imposed).
         soft_state_bounds: soften the ball-state bounds (positions, velocities) with slack
@@ -224,7 +230,7 @@ class MPCSettings:
             raise InputError(f"MPCSettings.input_bound = {self.input_bound}: must be finite "
                              "and > 0")
         choices = {"terminal": ("dare", "stage"),
-                   "reference_velocity": ("zero", "finite_difference"),
+                   "reference_velocity": ("zero", "finite_difference", "feedforward"),
                    "solver": ("proxsuite", "osqp", "daqp"), "initial_guess": INITIAL_GUESSES,
                    "signs": SIGNS}
         for name, allowed in choices.items():
@@ -344,6 +350,9 @@ class MPC(Controller):
         self.settings = s
         self.N = s.horizon
         self.model = discretise(s.dt, s.signs, s.gravity)
+        a_cont = eq21(s.signs, s.gravity).A
+        #: x_b'' per beta and y_b'' per alpha [m/s^2/rad] (+5/7 g, -5/7 g, project signs)
+        self._accel_gain = np.array([a_cont[1, 4], a_cont[3, 5]])
         self.Q = np.diag(s.q)
         self.R = np.diag(s.r)
         try:
@@ -419,17 +428,32 @@ class MPC(Controller):
     # ---------------------------------------------------------------------------------
     # Building blocks (public for tests and for the obstacle MPC)
 
-    def targets(self, reference: np.ndarray, d: np.ndarray
+    def targets(self, reference: np.ndarray, d: np.ndarray, past: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state targets per node: ``(xr (N+1, 6), ur (N+1, 2))``.
 
-        For the rows of ``reference`` (N+1, 2) and the disturbance ``d`` (2,).
+        For the rows of ``reference`` (N+1, 2) and the disturbance ``d`` (2,). ``past``:
+        the reference of the ticks before (k, 2), oldest first, so that the feed-forward's
+        differences at node 0 are central ones.
         """
         both = reference @ self._mr.T + self._md @ d
         xr, ur = both[:, :NX].copy(), both[:, NX:].copy()
-        if self.settings.reference_velocity == "finite_difference" and len(reference) > 1:
-            vel = np.gradient(reference, self.settings.dt, axis=0)
+        mode = self.settings.reference_velocity
+        if mode != "zero" and len(reference) > 1:
+            dt = self.settings.dt
+            vel = np.gradient(reference, dt, axis=0)
             xr[:, 1], xr[:, 3] = vel[:, 0], vel[:, 1]
+            if mode == "feedforward" and len(reference) > 3:
+                # The ticks before make node 0's differences central (the first input is
+                # the one applied); the far end takes second-order one-sided ones.
+                k = 0 if past is None else len(past)
+                full = reference if not k else np.vstack([past, reference])
+                vel = np.gradient(full, dt, axis=0, edge_order=2)
+                angles = np.gradient(vel, dt, axis=0, edge_order=2) / self._accel_gain
+                rates = np.gradient(angles, dt, axis=0, edge_order=2)
+                xr[:, 1], xr[:, 3] = vel[k:, 0], vel[k:, 1]
+                xr[:, 4:6] += angles[k:]                                  # (N+1, 2)
+                ur += rates[k:]
         return xr, ur
 
     def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -479,6 +503,7 @@ class MPC(Controller):
         self._theta_last = np.zeros(NU)
         self._fallbacks = 0
         self.last_result: QPResult | None = None
+        self._ref_past: np.ndarray | None = None     # reference rows of the last ticks
 
     @property
     def plan_inputs(self) -> np.ndarray | None:
@@ -532,7 +557,7 @@ class MPC(Controller):
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
-        xr, ur = self.targets(ref, d)
+        xr, ur = self.targets(ref, d, self._ref_past)
         result = self.solver.solve(self.build_problem(x0, d, xr, ur))
         u, why = self._check(result)
         return u, why, result
@@ -563,6 +588,8 @@ class MPC(Controller):
             why = "non-finite reference"
         else:
             u, why, result = self._solve(x0, d, ref)
+            self._ref_past = (ref[:1].copy() if self._ref_past is None
+                              else np.vstack([self._ref_past, ref[:1]])[-3:])
         self.last_result = result
         if u is not None:
             self._plan_u = u

@@ -171,7 +171,7 @@ class ObstacleMPC(MPC):
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
-        xr, ur = self.targets(ref, d)
+        xr, ur = self.targets(ref, d, self._ref_past)
         guess = self._guess()
         u, why, result = None, "", None
         iterations, elapsed, cpu = 0, 0.0, 0.0

@@ -490,3 +490,26 @@ def test_soft_state_bounds_keep_the_qp_feasible_and_cost_nothing_when_unneeded()
         assert a.status == b.status == "ok"
         np.testing.assert_allclose(a.plate_rates, b.plate_rates, atol=2e-3)
         np.testing.assert_allclose(soft.state_slack(soft.last_result.x), 0.0, atol=1e-4)
+
+
+def test_feedforward_preview_tracks_the_square_on_its_own_model():
+    """Thesis V-A4: with the preview's velocities, angles and rates as references, the MPC
+    follows the square on eq. 21 to a fraction of a millimetre (the thesis: max 0.11 mm,
+    mean 0.06 mm); with velocity references only it lags by centimetres."""
+    from control.references import Square
+
+    ref = Square(side=0.1, side_time=1.0)
+    errors = {}
+    for mode in ("finite_difference", "feedforward"):
+        mpc = MPC(MPCSettings(reference_velocity=mode))
+        x = np.array([0.05, 0.0, -0.05, 0.0, 0.0, 0.0])
+        e = []
+        for k in range(1600):
+            out = mpc.compute(Estimate(x[:4]), ref.preview(k * TS, mpc.N, TS), x[4:])
+            assert out.status == "ok"
+            x = A_TRUE @ x + B_TRUE @ out.plate_rates
+            e.append(np.linalg.norm(x[[0, 2]] - ref.preview((k + 1) * TS, 0, TS)[0]))
+        errors[mode] = np.array(e[800:])          # after the first lap
+    assert errors["feedforward"].max() < 0.3e-3
+    assert errors["feedforward"].mean() < 0.2e-3
+    assert errors["finite_difference"].mean() > 10e-3

@@ -265,14 +265,14 @@ NOTES = {
     "square": (
         f"Square of side {1e3 * SQUARE_SIDE:.0f} mm, {SQUARE_SIDE_TIME:g} s per side, "
         "fifth-order moves (the thesis gives no size); errors after the first lap. The MPC "
-        "uses the 21-sample preview with finite-difference velocity references; the PD "
-        "acts on the current error with the reference's rate. Our errors are two orders "
-        "above the thesis's 0.11 / 0.06 mm because of the same weights: the velocity weight "
-        "sets a 0.63 s time constant (experiment 1) against a reference that turns a corner "
-        "every second, and the 0.1 s preview cannot make up for it (measured on the reduced "
-        "plant: mean error 20 mm with Q as printed, 2.4 mm with Q x 100, 1.6 mm with "
-        "Q x 10^4, where the 0.1 s horizon is the limit). The ranking, MPC with preview "
-        "ahead of PD, holds."),
+        "uses the 21-sample preview with the dynamic feed-forward: the velocities, plate "
+        "angles and rates that the preview asks for (control/mpc.py, reference_velocity="
+        "'feedforward'); the PD acts on the current error with the reference's rate. On "
+        "its own linear model (eq. 21) this MPC tracks the square at 0.18 / 0.11 mm max / "
+        "mean (a test), the thesis's 0.11 / 0.06 mm; with velocity references only it "
+        "lags by 31 / 20 mm, because the rate penalty R then pulls the plan towards zero "
+        "rates. What remains here is model mismatch: the reduced model's transport terms "
+        "and, on the full model, the servo lag, compliance and the plate's height."),
     "offset_free": (
         "Static offset d = (0.1, -0.1) rad, touch-film noise 2.5 mm and process noise "
         "0.01 rad per tick (the thesis's levels, see validation/disturbances.py for how "

@@ -99,7 +99,7 @@ def controller(name: str) -> Controller:
     aggressive = (AGGRESSIVE_POSITION_WEIGHT, q_std[1], AGGRESSIVE_POSITION_WEIGHT,
                   q_std[3], 0.0, 0.0)
     no_preview = MPCSettings(preview=False)
-    preview = MPCSettings(preview=True, reference_velocity="finite_difference")
+    preview = MPCSettings(preview=True, reference_velocity="feedforward")
     table: dict[str, Callable[[], Controller]] = {
         "pd": lambda: PID(STABLE_PID),
         "pd-thesis": lambda: PID(PIDSettings(kp=15.2, ki=0.0, kd=4.2,
