@@ -154,9 +154,10 @@ class MPCSettings:
         input_bound: symmetric bounds ``|u_i| <= input_bound`` [rad/s].
         terminal: terminal weight: "dare" (the discrete Riccati solution) or "stage" (Q).
         preview: use the whole reference preview (False: row 0 over the horizon).
-        reference_velocity: "zero" (set-point preview), "finite_difference" (velocity
-            references from the preview) or "feedforward" (velocities, plate angles and
-            rates consistent with the preview, see the module docstring).
+        reference_velocity: "feedforward" (the default: velocities, plate angles and rates
+            consistent with the preview, see the module docstring; for a constant
+            set-point all zero), "finite_difference" (velocity references only) or "zero"
+            (a set-point preview).
         delay_compensation: the thesis's VI-A delay handling (see the module docstring).
         state_constraints: impose ``state_bound`` (input bounds are always imposed).
         soft_state_bounds: soften the ball-state bounds (positions, velocities) with slack
@@ -190,7 +191,7 @@ class MPCSettings:
     input_bound: tuple[float, ...] = INPUT_BOUND
     terminal: str = "dare"
     preview: bool = True
-    reference_velocity: str = "zero"
+    reference_velocity: str = "feedforward"
     delay_compensation: bool = False
     state_constraints: bool = True
     soft_state_bounds: bool = True
