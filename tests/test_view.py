@@ -227,3 +227,25 @@ def test_sweep_html_plays_in_headless_chromium(sm, kin, tmp_path):
         assert counts["red"] > 1000 and counts["orange"] > 300, counts
     changed = np.sum(np.abs(early - late).sum(axis=-1) > 0.1)
     assert changed > 5000  # the plate moved between the two instants
+
+
+@pytest.mark.browser
+def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path):
+    """`stewart replay`'s HTML (hil.replay) shows the platform and plays the logged motion."""
+    from hil.replay import write_replay
+    from stewart_model.analytic_ik import analytic_ik
+
+    ticks = 400                                         # 2 s of a log at 200 Hz
+    poses = np.repeat(geo.home_pose(params)[None], ticks, axis=0)
+    poses[:, 3] = 0.15 * np.sin(np.linspace(0, 2 * np.pi, ticks))
+    servo = analytic_ik(params, poses).servo_angles
+    ball = np.column_stack([np.linspace(-0.06, 0.06, ticks), np.zeros(ticks)])
+    html = write_replay(sm, {"servo_angles": servo, "measurement": ball},
+                        tmp_path / "replay.html", fps=25)
+    early = _screenshot(html, tmp_path / "early.png", tmp_path / "p1", budget_ms=300)
+    late = _screenshot(html, tmp_path / "late.png", tmp_path / "p2", budget_ms=1300)
+    for rgb in (early, late):
+        counts = _colour_counts(rgb)
+        assert counts["green"] > 0.04 * rgb.shape[0] * rgb.shape[1], counts
+        assert counts["red"] > 500 and counts["orange"] > 300, counts
+    assert np.sum(np.abs(early - late).sum(axis=-1) > 0.1) > 5000   # the plate moved
