@@ -165,6 +165,18 @@ class MovingHorizonEstimator(Observer):
         self._phi_flat = self._phi.reshape(L * n, self._nz)
         self._psi = (C @ self._phi).reshape(2 * L, self._nz)      # outputs, (2 L, nz)
         self._psi_w = (self._R_inv @ (C @ self._phi)).reshape(2 * L, self._nz)
+        self._psi_psi_w = self._psi.T @ self._psi_w
+        # gamma[j - 1, :, 2 i:2 i + 2] = A^(j - 1 - i) B: slot j's response to input i < j.
+        gamma = np.zeros((max(L - 1, 1), n, 2 * max(L - 1, 1)))
+        power = np.eye(n)
+        powers = []
+        for _ in range(L - 1):
+            powers.append(power @ self.model.B)
+            power = A @ power
+        for j in range(1, L):
+            for i in range(j):
+                gamma[j - 1, :, 2 * i:2 * i + 2] = powers[j - 1 - i]
+        self._gamma = gamma
         h_w = np.zeros(self._nz)
         h_w[n:] = np.tile(1.0 / np.diag(Q), L - 1)
         self._H_noise = np.diag(h_w * self._scale**2)
@@ -263,11 +275,12 @@ class MovingHorizonEstimator(Observer):
         n_w = len(self._y)
         start = self._tick - n_w + 1                 # tick of the window's first slot
         xi_bar, P = self._prior[0]
-        # Known-input response c_j of the window's slots.
-        A, B = self.model.A, self.model.B
+        # Known-input response c_j of the window's slots: c_{j+1} = A c_j + B u_j, c_0 = 0,
+        # as one product with the stacked impulse responses (slot j, input i < j).
         c = np.zeros((L, n))
-        for j, u in enumerate(list(self._u)[-(n_w - 1):] if n_w > 1 else []):
-            c[j + 1] = A @ c[j] + B @ u
+        if n_w > 1:
+            inputs = np.asarray(list(self._u)[-(n_w - 1):]).ravel()       # (2 (n_w - 1),)
+            c[1:n_w] = (self._gamma[:n_w - 1, :, :inputs.size] @ inputs)
         r = np.zeros(L)
         r[:n_w] = self._r
         y = np.zeros((L, 2))
@@ -279,7 +292,8 @@ class MovingHorizonEstimator(Observer):
         H = self._H_noise.copy()
         H[:n, :n] += P_inv * np.outer(d0, d0)
         r2 = np.repeat(r, 2)
-        H += (self._psi.T * r2) @ self._psi_w
+        # (every slot weighted 1, the usual case: the product is cached, bit for bit)
+        H += self._psi_psi_w if r2.all() else (self._psi.T * r2) @ self._psi_w
         g = np.zeros(nz)
         g[:n] = -d0 * (P_inv @ xi_bar)
         g -= (resid.ravel() * r2) @ self._psi_w
