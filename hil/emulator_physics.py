@@ -16,7 +16,7 @@ import numpy as np
 
 from stewart_model import geometry as geo
 from stewart_model.analytic_ik import analytic_ik
-from stewart_model.ball_models import BallParams, PlateMotion, exact_rhs
+from stewart_model.ball_models import BallParams, exact_step_quintic
 from stewart_model.kinematics import Kinematics
 from stewart_model.params import PlatformParams
 
@@ -52,23 +52,7 @@ class ReducedBall:
                     self.pose = fk.pose + np.r_[0, 0, 0, self.tilt, 0]
         if not self.on_plate:
             return
-        p2, dt = self.pose, self.dt
-        delta, h, x = p2 - p1, dt / self.substeps, self.state
-
-        def motion(u: float) -> PlateMotion:
-            pos = u**3 * (10 - 15 * u + 6 * u * u)
-            vel = 30 * u * u * (1 - u) ** 2
-            acc = 60 * u * (1 - u) * (1 - 2 * u)
-            return PlateMotion(p1 + delta * pos, delta * vel / dt, delta * acc / dt**2)
-
-        for k in range(self.substeps):
-            u0, half = k / self.substeps, 0.5 / self.substeps
-            k1 = exact_rhs(x, motion(u0), self.ball)
-            mid = motion(u0 + half)
-            k2 = exact_rhs(x + 0.5 * h * k1, mid, self.ball)
-            k3 = exact_rhs(x + 0.5 * h * k2, mid, self.ball)
-            k4 = exact_rhs(x + h * k3, motion(u0 + 2 * half), self.ball)
-            x = x + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        x = exact_step_quintic(self.state, p1, self.pose, self.dt, self.ball, self.substeps)
         self.state = x
         if abs(x[0]) > self.plate_half[0] or abs(x[2]) > self.plate_half[1]:
             self.on_plate = False

@@ -332,6 +332,40 @@ def exact_rhs(state: np.ndarray, plate_motion: PlateMotion | PlateKinematics,
     return np.array([xd, out[0], yd, out[1], out[2]])
 
 
+def exact_step_quintic(state: np.ndarray, pose_start: np.ndarray, pose_end: np.ndarray,
+                       dt: float, params: BallParams, substeps: int = 5) -> np.ndarray:
+    """Integrate :func:`exact_rhs` over one tick while the plate moves between two poses.
+
+    The plate goes from ``pose_start`` to ``pose_end`` (6,) along ``10 s^3 - 15 s^4 +
+    6 s^5`` (zero rate and acceleration at both ends, as servos that move and stop within
+    the tick), which gives the ball its exact transport and angular-acceleration terms
+    without the spikes of finite differences; RK4 with ``substeps`` steps.
+
+    Returns:
+        The state after ``dt`` (5,), layout :data:`STATE_LAYOUT`.
+    """
+    p1 = np.asarray(pose_start, dtype=float)
+    delta = np.asarray(pose_end, dtype=float) - p1
+    h = dt / substeps
+    x = np.asarray(state, dtype=float)
+
+    def motion(s: float) -> PlateMotion:
+        pos = s**3 * (10 - 15 * s + 6 * s * s)
+        vel = 30 * s * s * (1 - s) ** 2
+        acc = 60 * s * (1 - s) * (1 - 2 * s)
+        return PlateMotion(p1 + delta * pos, delta * vel / dt, delta * acc / dt**2)
+
+    for k in range(substeps):
+        s0, half = k / substeps, 0.5 / substeps
+        mid = motion(s0 + half)
+        k1 = exact_rhs(x, motion(s0), params)
+        k2 = exact_rhs(x + 0.5 * h * k1, mid, params)
+        k3 = exact_rhs(x + 0.5 * h * k2, mid, params)
+        k4 = exact_rhs(x + h * k3, motion(s0 + 2 * half), params)
+        x = x + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+    return x
+
+
 @dataclass(frozen=True)
 class ContactForces:
     """Contact force on the ball, plate frame components.

@@ -22,7 +22,7 @@ import numpy as np
 
 from control.interfaces import Measurement, Plant
 from stewart_model import geometry as geo
-from stewart_model.ball_models import BallParams, PlateMotion, exact_rhs
+from stewart_model.ball_models import BallParams, exact_step_quintic
 from stewart_model.exceptions import InputError
 from stewart_model.kinematics import Kinematics
 from stewart_model.model import StewartModel
@@ -181,26 +181,7 @@ class ReducedModelPlant(Plant):
         self.q = fk.q
         p1, p2 = self.poses[-1], self._tilted(fk.pose)
         dt = self.control_dt
-        delta = p2 - p1
-        h = dt / self.substeps
-        x = self.state
-
-        def motion(s: float) -> PlateMotion:
-            # 10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives.
-            pos = s**3 * (10 - 15 * s + 6 * s * s)
-            vel = 30 * s * s * (1 - s) ** 2
-            acc = 60 * s * (1 - s) * (1 - 2 * s)
-            return PlateMotion(p1 + delta * pos, delta * vel / dt, delta * acc / dt**2)
-
-        for k in range(self.substeps):
-            s0 = k / self.substeps
-            k1 = exact_rhs(x, motion(s0), self.ball_params)
-            k2 = exact_rhs(x + 0.5 * h * k1, motion(s0 + 0.5 / self.substeps),
-                           self.ball_params)
-            k3 = exact_rhs(x + 0.5 * h * k2, motion(s0 + 0.5 / self.substeps),
-                           self.ball_params)
-            k4 = exact_rhs(x + h * k3, motion(s0 + 1.0 / self.substeps), self.ball_params)
-            x = x + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        x = exact_step_quintic(self.state, p1, p2, dt, self.ball_params, self.substeps)
         self.state = x
         self.poses = [p1, p2]
         self.t += dt
