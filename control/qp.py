@@ -156,6 +156,21 @@ class QPProblem:
         ub = np.full(self.n, np.inf) if self.ub is None else self.ub
         return lb, ub
 
+    def general_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The equality and inequality rows as one ``lo <= M x <= hi``.
+
+        Returns ``M`` (n_eq + n_in, n) (``A`` rows first, then ``C``), ``lo``, ``hi`` and
+        ``equality`` (bool per row), for backends that take a single constraint block.
+        """
+        parts = [(self.A, self.b, self.b, True), (self.C, self.l, self.u, False)]
+        parts = [p for p in parts if p[0] is not None]
+        if not parts:
+            empty = np.zeros(0)
+            return np.zeros((0, self.n)), empty, empty, np.zeros(0, bool)
+        return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]),
+                np.concatenate([np.full(len(p[1]), p[3]) for p in parts]))
+
     def data_error(self, checked: QPProblem | None = None) -> str | None:
         """What is wrong with the numbers (NaN, inf where finite is needed, l > u), or None.
 
@@ -419,26 +434,16 @@ class OSQPSolver(QPSolver):
         if bad is not None:
             return _failed(problem.n, f"invalid: {bad}", self.name, t0)
         n = problem.n
-        rows, lo, hi = [], [], []
-        if problem.A is not None:
-            rows.append(problem.A)
-            lo.append(problem.b)
-            hi.append(problem.b)
-        if problem.C is not None:
-            rows.append(problem.C)
-            lo.append(problem.l)
-            hi.append(problem.u)
+        a, lo, hi, _ = problem.general_rows()
         if problem.has_box:
             lb, ub = problem.box()
-            rows.append(np.eye(n))
-            lo.append(lb)
-            hi.append(ub)
-        a = np.vstack(rows) if rows else np.zeros((0, n))
+            a = np.vstack([a, np.eye(n)])
+            lo, hi = np.concatenate([lo, lb]), np.concatenate([hi, ub])
         try:
             solver = _osqp.OSQP()
             solver.setup(P=_sparse.csc_matrix(np.triu(problem.H)), q=problem.g,
-                         A=_sparse.csc_matrix(a), l=np.concatenate(lo) if lo else None,
-                         u=np.concatenate(hi) if hi else None, **self.settings)
+                         A=_sparse.csc_matrix(a), l=lo if len(lo) else None,
+                         u=hi if len(hi) else None, **self.settings)
             try:
                 res = solver.solve(raise_error=False)
             except TypeError:      # OSQP < 1
@@ -488,22 +493,13 @@ class DAQPSolver(QPSolver):
             return _failed(problem.n, f"invalid: {bad}", self.name, t0)
         n = problem.n
         big = 1e30                                  # DAQP's "no bound"
-        parts_a, lo, hi, kinds = [], [], [], []
         lb, ub = problem.box() if problem.has_box else (np.full(n, -big), np.full(n, big))
-        if problem.C is not None:
-            parts_a.append(problem.C)
-            lo.append(problem.l)
-            hi.append(problem.u)
-            kinds.append(np.zeros(len(problem.l), dtype=np.int32))
-        if problem.A is not None:
-            parts_a.append(problem.A)
-            lo.append(problem.b)
-            hi.append(problem.b)
-            kinds.append(np.full(len(problem.b), 5, dtype=np.int32))   # equality
-        a = np.ascontiguousarray(np.vstack(parts_a)) if parts_a else np.zeros((0, n))
-        upper = np.clip(np.concatenate([ub, *hi]), -big, big)
-        lower = np.clip(np.concatenate([lb, *lo]), -big, big)
-        sense = np.concatenate([np.zeros(n, dtype=np.int32), *kinds]).astype(np.int32)
+        rows, lo, hi, equality = problem.general_rows()
+        a = np.ascontiguousarray(rows)
+        upper = np.clip(np.concatenate([ub, hi]), -big, big)
+        lower = np.clip(np.concatenate([lb, lo]), -big, big)
+        sense = np.concatenate([np.zeros(n, dtype=np.int32),
+                                np.where(equality, 5, 0).astype(np.int32)])   # 5: equality
         warm = {}
         if self._lam is not None and len(self._lam) == len(sense):
             warm["dual_start"] = self._lam       # the active set by the multipliers' signs

@@ -318,3 +318,19 @@ def test_data_error_skips_only_the_matrices_already_checked():
     h[0, 0] = np.inf
     bad_h = QPProblem(h, p.g, C=p.C, l=p.l, u=p.u, lb=p.lb, ub=p.ub)
     assert bad_h.data_error(checked=p) == "non-finite data in H"  # a new H object too
+
+
+def test_general_rows_stack_equalities_then_inequalities():
+    r = random_problem(np.random.default_rng(5))
+    p = QPProblem(r.H, r.g, A=np.ones((1, r.n)), b=np.array([0.5]), C=r.C, l=r.l, u=r.u)
+    m, lo, hi, eq = p.general_rows()
+    assert m.shape == (p.n_eq + p.n_in, p.n)
+    np.testing.assert_array_equal(m[:p.n_eq], p.A)
+    np.testing.assert_array_equal(lo[:p.n_eq], p.b)
+    np.testing.assert_array_equal(hi[:p.n_eq], p.b)
+    np.testing.assert_array_equal(m[p.n_eq:], p.C)
+    np.testing.assert_array_equal(lo[p.n_eq:], p.l)
+    np.testing.assert_array_equal(hi[p.n_eq:], p.u)
+    assert eq.tolist() == [True] * p.n_eq + [False] * p.n_in
+    m, lo, hi, eq = QPProblem(np.eye(2), np.zeros(2)).general_rows()
+    assert m.shape == (0, 2) and lo.size == hi.size == eq.size == 0
