@@ -219,12 +219,18 @@ def test_html_renders_in_headless_chromium(sm, tmp_path):
 @pytest.mark.browser
 def test_sweep_html_plays_in_headless_chromium(sm, kin, tmp_path):
     html = write_html(sm, tmp_path / "sweep.html", sweep=True, kin=kin)
-    early = _screenshot(html, tmp_path / "early.png", tmp_path / "p1", budget_ms=700)
-    late = _screenshot(html, tmp_path / "late.png", tmp_path / "p2", budget_ms=2000)
+    _assert_plays(html, tmp_path, (700, 2000), min_red=1000)
+
+
+def _assert_plays(html, tmp_path, instants_ms: tuple[int, int], min_red: int) -> None:
+    """Two screenshots of an animation: the platform drawn in both, and moved between."""
+    early = _screenshot(html, tmp_path / "early.png", tmp_path / "p1",
+                        budget_ms=instants_ms[0])
+    late = _screenshot(html, tmp_path / "late.png", tmp_path / "p2", budget_ms=instants_ms[1])
     for rgb in (early, late):
         counts = _colour_counts(rgb)
         assert counts["green"] > 0.04 * rgb.shape[0] * rgb.shape[1], counts
-        assert counts["red"] > 1000 and counts["orange"] > 300, counts
+        assert counts["red"] > min_red and counts["orange"] > 300, counts
     changed = np.sum(np.abs(early - late).sum(axis=-1) > 0.1)
     assert changed > 5000  # the plate moved between the two instants
 
@@ -242,10 +248,4 @@ def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path)
     ball = np.column_stack([np.linspace(-0.06, 0.06, ticks), np.zeros(ticks)])
     html = write_replay(sm, {"servo_angles": servo, "measurement": ball},
                         tmp_path / "replay.html", fps=25)
-    early = _screenshot(html, tmp_path / "early.png", tmp_path / "p1", budget_ms=300)
-    late = _screenshot(html, tmp_path / "late.png", tmp_path / "p2", budget_ms=1300)
-    for rgb in (early, late):
-        counts = _colour_counts(rgb)
-        assert counts["green"] > 0.04 * rgb.shape[0] * rgb.shape[1], counts
-        assert counts["red"] > 500 and counts["orange"] > 300, counts
-    assert np.sum(np.abs(early - late).sum(axis=-1) > 0.1) > 5000   # the plate moved
+    _assert_plays(html, tmp_path, (300, 1300), min_red=500)
