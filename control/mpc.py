@@ -440,21 +440,21 @@ class MPC(Controller):
         both = reference @ self._mr.T + self._md @ d
         xr, ur = both[:, :NX].copy(), both[:, NX:].copy()
         mode = self.settings.reference_velocity
-        if mode != "zero" and len(reference) > 1:
-            dt = self.settings.dt
+        dt = self.settings.dt
+        if mode == "feedforward" and len(reference) > 3:
+            # The ticks before make node 0's differences central (the first input is the
+            # one applied); the far end takes second-order one-sided ones.
+            k = 0 if past is None else len(past)
+            full = reference if not k else np.vstack([past, reference])
+            vel = np.gradient(full, dt, axis=0, edge_order=2)
+            angles = np.gradient(vel, dt, axis=0, edge_order=2) / self._accel_gain
+            rates = np.gradient(angles, dt, axis=0, edge_order=2)
+            xr[:, 1], xr[:, 3] = vel[k:, 0], vel[k:, 1]
+            xr[:, 4:6] += angles[k:]                                      # (N+1, 2)
+            ur += rates[k:]
+        elif mode != "zero" and len(reference) > 1:
             vel = np.gradient(reference, dt, axis=0)
             xr[:, 1], xr[:, 3] = vel[:, 0], vel[:, 1]
-            if mode == "feedforward" and len(reference) > 3:
-                # The ticks before make node 0's differences central (the first input is
-                # the one applied); the far end takes second-order one-sided ones.
-                k = 0 if past is None else len(past)
-                full = reference if not k else np.vstack([past, reference])
-                vel = np.gradient(full, dt, axis=0, edge_order=2)
-                angles = np.gradient(vel, dt, axis=0, edge_order=2) / self._accel_gain
-                rates = np.gradient(angles, dt, axis=0, edge_order=2)
-                xr[:, 1], xr[:, 3] = vel[k:, 0], vel[k:, 1]
-                xr[:, 4:6] += angles[k:]                                  # (N+1, 2)
-                ur += rates[k:]
         return xr, ur
 
     def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
