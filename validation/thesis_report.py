@@ -14,7 +14,7 @@ import numpy as np
 
 from stewart_model.bench import machine_info, machine_line
 
-from .metrics import normalised_mse, step_metrics
+from .metrics import step_metrics
 from .report import Section, Table, write_report
 from .thesis_study import (
     AGGRESSIVE_POSITION_WEIGHT,
@@ -43,20 +43,13 @@ LABELS = {"pd": "PD", "pd-thesis": "PD (thesis gains 15.2/4.2)", "mpc": "MPC",
           "obstacle-mpc": "MPC with keep-out circle"}
 
 
-def _mean(values: list[float]) -> float:
-    """The mean of the finite values (NaN if none), without numpy's empty-slice warning."""
+def _finite(reduce, values) -> float:
+    """``reduce`` (np.mean, np.max, np.std) of the finite values, NaN if there are none.
+
+    (Without numpy's empty-slice warning.)
+    """
     finite = [v for v in values if np.isfinite(v)]
-    return float(np.mean(finite)) if finite else float("nan")
-
-
-def _max(values: list[float]) -> float:
-    finite = [v for v in values if np.isfinite(v)]
-    return float(np.max(finite)) if finite else float("nan")
-
-
-def _std(values: list[float]) -> float:
-    finite = [v for v in values if np.isfinite(v)]
-    return float(np.std(finite)) if finite else float("nan")
+    return float(reduce(finite)) if finite else float("nan")
 
 
 def _settle(t: np.ndarray, err: np.ndarray, tol: float) -> float:
@@ -107,11 +100,13 @@ def analyse_stabilisation(runs: list[RunResult]) -> list[dict]:
             rows.append({"plant": plant, "controller": r.spec.label, "PO %": m.overshoot,
                          "RT s": m.rise_time, "ST s": m.settling_time, "NMSE": m.mse,
                          "note": _failed(r)})
-        norm = normalised_mse({k: v for k, v in mses.items() if k != "pd-thesis"} or mses)
+        # Table I's NMSE: divided by the worst of PD, MPC and aMPC (the printed-gain PD is
+        # shown on that scale but does not set it).
+        reference = {k: v for k, v in mses.items() if k != "pd-thesis"} or mses
+        worst = max(reference.values(), default=0.0)
         for row in rows:
             if row["plant"] == plant and row["controller"] in mses:
-                row["NMSE"] = norm.get(row["controller"], mses[row["controller"]] / max(
-                    v for k, v in mses.items() if k != "pd-thesis"))
+                row["NMSE"] = mses[row["controller"]] / worst if worst > 0 else 0.0
     return rows
 
 
@@ -183,13 +178,13 @@ def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
             d_found.append(_settle(t[:len(d_err)], d_err, 0.1 * np.linalg.norm(d_true)))
             e = _error(r)
             settle.append(_settle(t[:len(e)], e, 2e-3))
-            final.append(1e3 * float(np.sqrt(_mean(list(e[-200:] ** 2)))))
+            final.append(1e3 * float(np.sqrt(_finite(np.mean, list(e[-200:] ** 2)))))
             failures += bool(r.failure)
         rows.append({"plant": plant, "controller": label, "runs": len(group),
-                     "d found s": _mean(d_found) if label != "pid" else np.nan,
-                     "d found s (std)": _std(d_found) if label != "pid" else np.nan,
-                     "|e| < 2 mm from s": _mean(settle),
-                     "final rms |e| mm": _mean(final),
+                     "d found s": _finite(np.mean, d_found) if label != "pid" else np.nan,
+                     "d found s (std)": _finite(np.std, d_found) if label != "pid" else np.nan,
+                     "|e| < 2 mm from s": _finite(np.mean, settle),
+                     "final rms |e| mm": _finite(np.mean, final),
                      "failed runs": failures,
                      "note": "; ".join(sorted({_failed(r) for r in group if r.failure}))[:120]})
     return rows
@@ -203,13 +198,13 @@ def analyse_offset_free_square(runs: list[RunResult]) -> list[dict]:
         keep = t >= r.spec.reference_start            # laps from the square's start
         t, e = t[keep] - r.spec.reference_start, e[keep]
         laps = int(np.floor(t[-1] / lap + 1e-9))
-        per_lap = [1e3 * _mean(list(e[(t >= k * lap) & (t < (k + 1) * lap)]))
+        per_lap = [1e3 * _finite(np.mean, list(e[(t >= k * lap) & (t < (k + 1) * lap)]))
                    for k in range(max(laps, 1))]
         last = t >= t[-1] - lap
         rows.append({"plant": r.spec.plant, "controller": r.spec.label,
                      "mean |e| per lap mm": ", ".join(f"{v:.2f}" for v in per_lap),
-                     "last lap max |e| mm": 1e3 * _max(list(e[last])),
-                     "last lap mean |e| mm": 1e3 * _mean(list(e[last])),
+                     "last lap max |e| mm": 1e3 * _finite(np.max, list(e[last])),
+                     "last lap mean |e| mm": 1e3 * _finite(np.mean, list(e[last])),
                      "note": _failed(r)})
     return rows
 
