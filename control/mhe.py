@@ -57,6 +57,8 @@ from .kalman import (
 
 #: Section IV-A's ball state bounds [m, m/s, m, m/s].
 THESIS_STATE_BOUNDS = (0.09, 5.0, 0.11, 5.0)
+#: :attr:`SolverInfo.status` of a window solved without ProxSuite (no bound active).
+UNCONSTRAINED = "unconstrained"
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,11 @@ class MHESettings:
         warm_start: start each solve from the previous primal solution shifted by one tick
             (duals from zero, see :meth:`MovingHorizonEstimator._warm_start`). It saves
             no iterations here: unconstrained, ProxSuite needs 2 either way.
+        unconstrained_first: solve ``H z = -g`` first (one LAPACK call); when the window's
+            states it gives keep every bound, it is the QP's solution (the KKT conditions
+            hold with zero multipliers) and ProxSuite is not called (status
+            ``"unconstrained"``). Exact, not an approximation: ProxSuite solves every
+            window with an active bound. False: ProxSuite every tick.
     """
 
     horizon: int = 10
@@ -84,6 +91,7 @@ class MHESettings:
     eps_abs: float = 1e-9
     max_iter: int = 1000
     warm_start: bool = True
+    unconstrained_first: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
@@ -103,6 +111,10 @@ class MHESettings:
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise InputError(f"MHESettings.max_iter = {self.max_iter!r}: allowed an "
                              "integer >= 1")
+        for name in ("warm_start", "unconstrained_first"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"MHESettings.{name} = {getattr(self, name)!r}: allowed "
+                                 "True or False")
 
 
 @dataclass(frozen=True)
@@ -110,7 +122,8 @@ class SolverInfo:
     """What ProxSuite reported for the last tick.
 
     Attributes:
-        status: ProxSuite's status name ("PROXQP_SOLVED", ...).
+        status: ProxSuite's status name ("PROXQP_SOLVED", ...), or ``"unconstrained"``
+            when the unconstrained minimiser kept every bound (ProxSuite not called).
         iterations: solver iterations.
         setup_time, solve_time: ProxSuite's own timings [s].
         window: measurements in the window (n_w).
@@ -180,6 +193,15 @@ class MovingHorizonEstimator(Observer):
         h_w = np.zeros(self._nz)
         h_w[n:] = np.tile(1.0 / np.diag(Q), L - 1)
         self._H_noise = np.diag(h_w * self._scale**2)
+        self._d0d0 = np.outer(self._scale[:n], self._scale[:n])
+        # The Hessian without the arrival cost, inverted once for the usual window (None
+        # when the window alone does not determine the states, e.g. L = 1).
+        base = self._H_noise + self._psi_psi_w
+        base = 0.5 * (base + base.T)
+        self._B_inv = np.linalg.inv(base) if np.linalg.cond(base) < 1e10 else None
+        if self._B_inv is not None:
+            self._B_inv_cols = self._B_inv[:, :n].copy()
+            self._B_inv_00 = self._B_inv[:n, :n].copy()
         self._bounds = np.array(s.state_bounds + s.disturbance_bounds)
         self._qp = proxsuite.proxqp.dense.QP(self._nz, 0, n * L)
         self._qp.settings.eps_abs = s.eps_abs
@@ -289,37 +311,51 @@ class MovingHorizonEstimator(Observer):
         # Cost: prior + weighted measurements + process noise (scaled variables).
         d0 = self._scale[:n]
         P_inv = np.linalg.inv(P)
-        H = self._H_noise.copy()
-        H[:n, :n] += P_inv * np.outer(d0, d0)
         r2 = np.repeat(r, 2)
-        # (every slot weighted 1, the usual case: the product is cached, bit for bit)
-        H += self._psi_psi_w if r2.all() else (self._psi.T * r2) @ self._psi_w
+        every = bool(r2.all())          # every slot weighted 1: the usual case
         g = np.zeros(nz)
         g[:n] = -d0 * (P_inv @ xi_bar)
         g -= (resid.ravel() * r2) @ self._psi_w
-        H = 0.5 * (H + H.T)
-        lo = np.full((L, n), -np.inf)
-        hi = np.full((L, n), np.inf)
-        lo[:n_w] = -self._bounds - c[:n_w]
-        hi[:n_w] = self._bounds - c[:n_w]
-        qp = self._qp
-        if not self._qp_ready:
-            qp.init(H, g, None, None, self._phi_flat, lo.ravel(), hi.ravel())
-            self._qp_ready = True
+        H, zeta = None, None
+        if self.settings.unconstrained_first:
+            if every and self._B_inv is not None:
+                zeta = self._unconstrained_usual(P, g)
+            else:
+                H = self._hessian(P_inv, r2, every)
+                zeta = self._unconstrained(H, g)
+            if zeta is not None:
+                traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
+                if not np.all(np.abs(traj) <= self._bounds):      # (False for NaN too)
+                    zeta = None
+        if zeta is not None:          # the QP's solution: no bound is active
+            status, iterations, setup_time, solve_time, solved = UNCONSTRAINED, 0, 0.0, \
+                0.0, True
         else:
-            qp.update(H=H, g=g, l=lo.ravel(), u=hi.ravel())
-        x0, z0 = self._warm_start(start, xi_bar)
-        if x0 is None:
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-            qp.solve()
-        else:
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
-            qp.solve(x0, None, z0)
-        info = qp.results.info
-        status = info.status.name
-        solved = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
-        zeta = np.array(qp.results.x)
-        traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
+            if H is None:
+                H = self._hessian(P_inv, r2, every)
+            lo = np.full((L, n), -np.inf)
+            hi = np.full((L, n), np.inf)
+            lo[:n_w] = -self._bounds - c[:n_w]
+            hi[:n_w] = self._bounds - c[:n_w]
+            qp = self._qp
+            if not self._qp_ready:
+                qp.init(H, g, None, None, self._phi_flat, lo.ravel(), hi.ravel())
+                self._qp_ready = True
+            else:
+                qp.update(H=H, g=g, l=lo.ravel(), u=hi.ravel())
+            x0, z0 = self._warm_start(start, xi_bar)
+            if x0 is None:
+                qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+                qp.solve()
+            else:
+                qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+                qp.solve(x0, None, z0)
+            info = qp.results.info
+            status, iterations = info.status.name, int(info.iter)
+            setup_time, solve_time = info.setup_time * 1e-6, info.solve_time * 1e-6
+            solved = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+            zeta = np.array(qp.results.x)
+            traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
         if solved and np.all(np.isfinite(traj)):
             self._traj = traj
             self._xi = traj[-1].copy()
@@ -330,10 +366,47 @@ class MovingHorizonEstimator(Observer):
             self._traj = np.vstack([self._traj, self._xi])[-n_w:]
             self._prev = None
             active = 0
-        self.last_info = SolverInfo(status, int(info.iter), info.setup_time * 1e-6,
-                                    info.solve_time * 1e-6, n_w, active, not solved)
+        self.last_info = SolverInfo(status, iterations, setup_time, solve_time, n_w, active,
+                                    not solved)
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
-                        solve_time=time.perf_counter() - t0, iterations=int(info.iter))
+                        solve_time=time.perf_counter() - t0, iterations=iterations)
+
+    def _hessian(self, P_inv: np.ndarray, r2: np.ndarray, every: bool) -> np.ndarray:
+        """The window's Hessian (nz, nz).
+
+        For the arrival information ``P_inv`` (6, 6) and the measurement weights ``r2``
+        (2 L,) (``every``: all of them 1).
+        """
+        n = self._n
+        H = self._H_noise.copy()
+        H[:n, :n] += P_inv * self._d0d0
+        # (every slot weighted 1: the product is cached, bit for bit)
+        H += self._psi_psi_w if every else (self._psi.T * r2) @ self._psi_w
+        return 0.5 * (H + H.T)
+
+    def _unconstrained_usual(self, P: np.ndarray, g: np.ndarray) -> np.ndarray | None:
+        """``-H^-1 g`` for the usual window (every slot weighted 1) without forming H.
+
+        ``H = B + E D0 P^-1 D0 E^T`` with the constant part ``B`` (noises and
+        measurements), ``E`` the first slot's columns and ``D0`` its scaling, so by the
+        Woodbury identity ``H^-1 = B^-1 - B^-1 E (D0^-1 P D0^-1 + E^T B^-1 E)^-1 E^T B^-1``:
+        one product with the precomputed ``B^-1`` and a 6 x 6 solve (B is well
+        conditioned in the scaled variables: cond ~ 1.6e3 with the thesis's weights).
+        """
+        w = self._B_inv @ g
+        try:
+            v = np.linalg.solve(P / self._d0d0 + self._B_inv_00, w[:self._n])
+        except np.linalg.LinAlgError:
+            return None
+        return self._B_inv_cols @ v - w
+
+    @staticmethod
+    def _unconstrained(H: np.ndarray, g: np.ndarray) -> np.ndarray | None:
+        """The minimiser of ``1/2 z'Hz + g'z`` (H positive definite), None if singular."""
+        try:
+            return np.linalg.solve(H, -g)
+        except np.linalg.LinAlgError:
+            return None
 
     def _warm_start(self, start: int, xi_bar: np.ndarray
                     ) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -179,6 +179,13 @@ class MPCSettings:
             the time of a tick when the problem is infeasible, which ProxSuite does not
             always detect (it can otherwise iterate for seconds).
         initial_guess: ProxSuite's start, see :class:`control.qp.ProxSuiteDense`.
+        unconstrained_first: before calling the QP backend, try the minimiser of the
+            cost without constraints (slacks at zero, one product with precomputed
+            matrices); when it keeps every bound it *is* the QP's solution (the KKT
+            conditions hold with zero multipliers; a slack's own bound ``s >= 0`` takes
+            the multiplier ``slack_linear >= 0``), so the backend is skipped
+            (``QPResult.backend == "unconstrained"``). Exact, not an approximation; the
+            backend solves every tick with an active bound. False: the backend every tick.
         signs: model sign convention (keep "project", see docs/eq14_discrepancies.md).
         gravity: g [m/s^2].
     """
@@ -203,6 +210,7 @@ class MPCSettings:
     max_iter: int = 30
     max_iter_in: int = 30
     initial_guess: str = "warm_reset_mu"
+    unconstrained_first: bool = True
     signs: str = "project"
     gravity: float = G
 
@@ -239,7 +247,7 @@ class MPCSettings:
                 raise InputError(f"MPCSettings.{name} must be one of {allowed}; "
                                  f"got {getattr(self, name)!r}")
         for name in ("preview", "delay_compensation", "state_constraints",
-                     "soft_state_bounds", "normalise_rows"):
+                     "soft_state_bounds", "normalise_rows", "unconstrained_first"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"MPCSettings.{name} must be a bool")
 
@@ -323,6 +331,17 @@ def lqr_gain(model: DiscreteModel, q: np.ndarray, r: np.ndarray
     return k, p
 
 
+def _non_finite(x0: np.ndarray, d: np.ndarray, ref: np.ndarray) -> str:
+    """Which of the tick's inputs is not finite ("" if none is: a sum overflowed)."""
+    if not np.all(np.isfinite(x0)):
+        return "non-finite state estimate"
+    if not np.all(np.isfinite(d)):
+        return "non-finite disturbance estimate"
+    if not np.all(np.isfinite(ref)):
+        return "non-finite reference"
+    return ""
+
+
 def _vector(name: str, value: object, size: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
@@ -373,6 +392,8 @@ class MPC(Controller):
         rbar = np.kron(np.eye(n_steps), self.R)
         h = 2.0 * (self.Su.T @ qbar @ self.Su + rbar)
         self._H = 0.5 * (h + h.T)
+        # The unconstrained minimiser U = -H^-1 g (H is positive definite: R > 0).
+        self._H_inv = np.linalg.inv(self._H)
         self._F = 2.0 * self.Su.T @ qbar           # g = F (free - Xref) - 2 Rbar Uref
         self._Gx = self._F @ self.Sx
         self._Gd = self._F @ self.Sd
@@ -381,6 +402,7 @@ class MPC(Controller):
         xmax = np.tile(np.asarray(s.state_bound), n_steps)
         rows = np.flatnonzero(np.isfinite(xmax)) if s.state_constraints else np.zeros(0, int)
         self._rows = rows
+        self._rows_all = len(rows) == len(xmax)         # every state bounded: no gather
         self._xmax_rows = xmax[rows]
         c = self.Su[rows]
         scale = np.linalg.norm(c, axis=1) if s.normalise_rows else np.ones(len(rows))
@@ -421,6 +443,9 @@ class MPC(Controller):
         self._ub = np.concatenate([np.tile(self._umax, n_steps),
                                    np.full(self.n_slack, np.inf)])
         self._amax = np.asarray(s.state_bound)[list(ANGLES)]
+        self._umax_all = np.tile(self._umax, n_steps)
+        self._diff_ops: dict[int, np.ndarray] = {}
+        self._affine: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
                                             max_iter_in=s.max_iter_in,
                                             initial_guess=s.initial_guess)
@@ -446,9 +471,10 @@ class MPC(Controller):
             # one applied); the far end takes second-order one-sided ones.
             k = 0 if past is None else len(past)
             full = reference if not k else np.vstack([past, reference])
-            vel = np.gradient(full, dt, axis=0, edge_order=2)
-            angles = np.gradient(vel, dt, axis=0, edge_order=2) / self._accel_gain
-            rates = np.gradient(angles, dt, axis=0, edge_order=2)
+            diff = self._gradient_operator(len(full))
+            vel = diff @ full
+            angles = (diff @ vel) / self._accel_gain
+            rates = diff @ angles
             xr[:, 1], xr[:, 3] = vel[k:, 0], vel[k:, 1]
             xr[:, 4:6] += angles[k:]                                      # (N+1, 2)
             ur += rates[k:]
@@ -457,17 +483,24 @@ class MPC(Controller):
             xr[:, 1], xr[:, 3] = vel[:, 0], vel[:, 1]
         return xr, ur
 
+    def _gradient_operator(self, rows: int) -> np.ndarray:
+        """``np.gradient(·, dt, axis=0, edge_order=2)`` on ``rows`` rows as a matrix (cached)."""
+        op = self._diff_ops.get(rows)
+        if op is None:
+            op = np.gradient(np.eye(rows), self.settings.dt, axis=0, edge_order=2)
+            self._diff_ops[rows] = op
+        return op
+
     def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         """States ``x_0..x_N`` (N+1, 6) for the plan ``u`` (N, 2)."""
         xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
-        return np.vstack([x0, xs.reshape(self.N, NX)])
+        return np.concatenate([x0, xs]).reshape(self.N + 1, NX)
 
     def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
                       ) -> QPProblem:
         """The condensed QP for the initial state ``x0``, disturbance ``d`` and targets."""
         free = self.Sx @ x0 + self.Sd @ d
-        g = self._Gx @ x0 + self._Gd @ d - self._F @ xr[1:].ravel() - self._R2 @ ur[:-1].ravel()
-        g = np.concatenate([g, self._g_slack])
+        g = np.concatenate([self._gradient(x0, d, xr, ur), self._g_slack])
         if len(self._rows):
             f = free[self._rows]
             lo = (-self._xmax_rows - f) / self._row_scale
@@ -480,6 +513,74 @@ class MPC(Controller):
                 hi = np.concatenate([hi[hard], hi[soft], inf])
             return QPProblem(self._H, g, C=self._C, l=lo, u=hi, lb=self._lb, ub=self._ub)
         return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+
+    def _gradient(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
+                  ) -> np.ndarray:
+        """The QP's linear term in the rates ``U`` (2N,)."""
+        return (self._Gx @ x0 + self._Gd @ d - self._F @ xr[1:].ravel()
+                - self._R2 @ ur[:-1].ravel())
+
+    def unconstrained_plan(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
+                           ur: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The minimiser of the QP's cost without its constraints (slacks at zero).
+
+        Returns the rates ``U`` (2N,), the predicted states ``x_1..x_N`` stacked (6N,) and
+        the objective ``1/2 U'HU + g'U`` (the QP's, at zero slacks).
+        """
+        g = self._gradient(x0, d, xr, ur)
+        u = -(self._H_inv @ g)
+        return u, self.Sx @ x0 + self.Sd @ d + self.Su @ u, 0.5 * float(g @ u)
+
+    def affine_plan(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+                    past: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`unconstrained_plan` as one affine law of the tick's data.
+
+        Without active constraints the MPC is linear in ``(x0, d, past, reference)``
+        (``past``: the reference rows of the last ticks that :meth:`targets` takes), so
+        the rates ``U`` (2N,) and the states ``x_1..x_N`` (6N,) are two matrix products;
+        the matrices are found once per ``len(past)`` by feeding the unit vectors through
+        :meth:`targets` and :meth:`unconstrained_plan` (exact: every step is linear).
+        """
+        k = 0 if past is None else len(past)
+        maps = self._affine.get(k)
+        if maps is None:
+            maps = self._affine[k] = self._affine_maps(k, reference.shape)
+        parts = [x0, d, reference.ravel()] if not k else [x0, d, past.ravel(),
+                                                          reference.ravel()]
+        v = np.concatenate(parts)
+        return maps[0] @ v, maps[1] @ v
+
+    def _affine_maps(self, k: int, ref_shape: tuple[int, ...]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        n_ref = int(np.prod(ref_shape))
+        size = NX + ND + 2 * k + n_ref
+        m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((NX * self.N, size))
+        for i in range(size):
+            v = np.zeros(size)
+            v[i] = 1.0
+            x0, d = v[:NX], v[NX:NX + ND]
+            past = v[NX + ND:NX + ND + 2 * k].reshape(k, 2) if k else None
+            xr, ur = self.targets(v[NX + ND + 2 * k:].reshape(ref_shape), d, past)
+            m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
+        return m_u, m_x
+
+    def within_bounds(self, u: np.ndarray, x: np.ndarray) -> bool:
+        """Whether rates ``u`` (2N,) and states ``x`` (6N,) keep every bound, slacks at 0."""
+        if not (np.abs(u) <= self._umax_all).all():
+            return False
+        return bool((np.abs(x if self._rows_all else x[self._rows]) <= self._xmax_rows).all())
+
+    def _unconstrained_result(self, u: np.ndarray, n: int, t0: float, c0: float
+                              ) -> QPResult:
+        """The QP result of an unconstrained minimiser that kept every bound (n values).
+
+        Its objective ``1/2 U'HU + g'U`` is ``-1/2 U'HU`` (``g = -HU`` at the minimiser).
+        """
+        z = np.zeros(n)
+        z[:u.size] = u
+        objective = -0.5 * float(u @ (self._H[:u.size, :u.size] @ u))
+        return QPResult(z, "solved", 0, time.perf_counter() - t0, objective,
+                        backend="unconstrained", cpu_time=time.thread_time() - c0)
 
     def state_slack(self, z: np.ndarray) -> np.ndarray:
         """The ball-state slacks ``[s_x, s_x', s_y, s_y']`` in a QP solution ``z`` (4,).
@@ -527,10 +628,10 @@ class MPC(Controller):
             raise InputError(f"reference must have shape (N+1, 2) (or (2,)); got {ref.shape}")
         if not self.settings.preview:
             ref = ref[:1]
-        need = self.N + 2
-        if len(ref) < need:
-            ref = np.vstack([ref, np.repeat(ref[-1:], need - len(ref), axis=0)])
         start = 1 if self.settings.delay_compensation else 0
+        need = self.N + 1 + start
+        if len(ref) < need:
+            ref = np.concatenate([ref, np.repeat(ref[-1:], need - len(ref), axis=0)])
         return ref[start:start + self.N + 1]
 
     def _check(self, result: QPResult) -> tuple[np.ndarray | None, str]:
@@ -548,16 +649,25 @@ class MPC(Controller):
     def _safe_command(self, rate: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray,
                                                                           np.ndarray, bool]:
         """Bounded rate and angle command; True if anything had to be clamped."""
-        rate = np.where(np.isfinite(rate), rate, 0.0)
-        clipped = np.clip(rate, -self._umax, self._umax)
-        new = np.clip(theta + self.settings.dt * clipped, -self._amax, self._amax)
-        rate_out = np.clip((new - theta) / self.settings.dt, -self._umax, self._umax)
-        clamped = bool(np.any(np.abs(rate_out - rate) > 1e-3 * self._umax))
+        # (minimum/maximum rather than np.clip: the same numbers, a third of the time)
+        if not math.isfinite(rate[0] + rate[1]):
+            rate = np.where(np.isfinite(rate), rate, 0.0)
+        umax, amax, dt = self._umax, self._amax, self.settings.dt
+        clipped = np.minimum(np.maximum(rate, -umax), umax)
+        new = np.minimum(np.maximum(theta + dt * clipped, -amax), amax)
+        rate_out = np.minimum(np.maximum((new - theta) / dt, -umax), umax)
+        clamped = bool((np.abs(rate_out - rate) > 1e-3 * umax).any())
         return rate_out, new, clamped
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        if self.settings.unconstrained_first:
+            u, x = self.affine_plan(x0, d, ref, self._ref_past)
+            if self.within_bounds(u, x):
+                return (u.reshape(self.N, NU), "",
+                        self._unconstrained_result(u, self.n_z, t0, c0))
         xr, ur = self.targets(ref, d, self._ref_past)
         result = self.solver.solve(self.build_problem(x0, d, xr, ur))
         u, why = self._check(result)
@@ -571,7 +681,7 @@ class MPC(Controller):
         xb = _vector("estimate.x", estimate.x, 4)
         d = self._disturbance(estimate)
         notes = []
-        if not np.all(np.isfinite(theta)):
+        if not math.isfinite(theta[0] + theta[1]):
             theta = self._theta_last.copy()
             notes.append("non-finite plate_angles replaced by the last command")
         dt = self.settings.dt
@@ -581,16 +691,12 @@ class MPC(Controller):
         else:
             x0 = np.concatenate([xb, theta])
         u, result = None, None
-        if not np.all(np.isfinite(x0)):
-            why = "non-finite state estimate"
-        elif not np.all(np.isfinite(d)):
-            why = "non-finite disturbance estimate"
-        elif not np.all(np.isfinite(ref)):
-            why = "non-finite reference"
-        else:
+        finite = math.isfinite(x0.sum()) or bool(np.isfinite(x0).all())
+        why = "" if finite and math.isfinite(d.sum() + ref.sum()) else _non_finite(x0, d, ref)
+        if not why:
             u, why, result = self._solve(x0, d, ref)
             self._ref_past = (ref[:1].copy() if self._ref_past is None
-                              else np.vstack([self._ref_past, ref[:1]])[-3:])
+                              else np.concatenate([self._ref_past, ref[:1]])[-3:])
         self.last_result = result
         if u is not None:
             self._plan_u = u
@@ -610,7 +716,7 @@ class MPC(Controller):
             notes.append("command clamped to the bounds")
         if notes:
             status += " (" + "; ".join(notes) + ")"
-        plan = self.predict(x0, self._plan_u, d) if np.all(np.isfinite(x0)) else None
+        plan = self.predict(x0, self._plan_u, d) if finite else None
         self._u_sent = rate
         self._theta_last = new_theta
         return ControlOutput(

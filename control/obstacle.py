@@ -21,7 +21,9 @@ the quadratic one keeps the QP strictly convex. The state and input bounds stay 
 in :mod:`control.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick (they are rebuilt and passed to ProxSuite's ``update``).
+every tick (they are rebuilt and passed to ProxSuite's ``update``). As in
+:class:`~control.mpc.MPC`, the unconstrained plan is tried first and kept when it satisfies
+every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
 Limitations: with the start, the centre and the set point on one line the linearisation is
 symmetric and the ball stops in front of the obstacle (a saddle of the nonconvex problem;
@@ -32,6 +34,7 @@ any asymmetry, noise included, breaks it). The thesis's remark applies too: the 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,8 +174,21 @@ class ObstacleMPC(MPC):
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
-        xr, ur = self.targets(ref, d, self._ref_past)
+        t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
+        if self.settings.unconstrained_first:
+            # The unconstrained plan, if it keeps the state bounds and the rows linearised
+            # around the guess with zero slacks, solves this tick's QP; it also keeps out
+            # of the true circle (the linearisation is conservative) and is a fixed point
+            # of further linearise-and-solve passes (the row at the plan itself holds).
+            u, x = self.affine_plan(x0, d, ref, self._ref_past)
+            if self.within_bounds(u, x):
+                rows, lower = self.obstacle_rows(x0, d, guess)
+                if (rows[:, :u.size] @ u >= lower).all():
+                    self.last_slack = 0.0
+                    return (u.reshape(self.N, NU), "", self._unconstrained_result(
+                        u, self.n_z + self.N, t0, c0))
+        xr, ur = self.targets(ref, d, self._ref_past)
         u, why, result = None, "", None
         iterations, elapsed, cpu = 0, 0.0, 0.0
         for _ in range(self.obstacle.iterations):

@@ -294,11 +294,14 @@ def test_a_real_jump_is_accepted_after_max_consecutive_rejections():
 # Moving horizon estimator
 
 
-def test_mhe_equals_kf_when_no_bound_is_active():
+@pytest.mark.parametrize("unconstrained_first", [False, True])
+def test_mhe_equals_kf_when_no_bound_is_active(unconstrained_first):
+    """Both ways: ProxSuite on every window, and the unconstrained solve that skips it."""
     _xs, ys, us = simulate(500, seed=21, d=(0.05, -0.04))
     for kalman in (NO_OUTLIERS, KalmanSettings()):
         kf_est = run(KalmanFilter(kalman), ys, us)
-        mhe = MovingHorizonEstimator(MHESettings(kalman=kalman))
+        mhe = MovingHorizonEstimator(MHESettings(kalman=kalman,
+                                                 unconstrained_first=unconstrained_first))
         mhe_est, active = [], []
         for k in range(len(ys)):
             m = Measurement(k * TS, ys[k])
@@ -309,8 +312,13 @@ def test_mhe_equals_kf_when_no_bound_is_active():
         np.testing.assert_allclose(b, a, atol=1e-9)                # from the first tick on
         assert [e.outlier for e in kf_est] == [e.outlier for e in mhe_est]
         assert all(e.iterations >= 0 and e.solve_time > 0 for e in mhe_est)
-        assert np.median([e.iterations for e in mhe_est]) >= 1
-        assert mhe.last_info.status == "PROXQP_SOLVED" and mhe.last_info.window == 10
+        assert mhe.last_info.window == 10
+        if unconstrained_first:
+            assert all(e.iterations == 0 for e in mhe_est)
+            assert mhe.last_info.status == "unconstrained"
+        else:
+            assert np.median([e.iterations for e in mhe_est]) >= 1
+            assert mhe.last_info.status == "PROXQP_SOLVED"
 
 
 def test_mhe_startup_from_the_first_measurement():
@@ -341,6 +349,10 @@ def test_mhe_respects_the_state_bounds():
     assert np.abs(est[:, 4:]).max() <= 0.2 + 1e-9
     assert np.abs(mhe.trajectory[:, 0]).max() <= 0.09 + 1e-9
     assert mhe.last_info.active_bounds > 0
+    # the unconstrained-first path hands these windows to ProxSuite: the same estimates
+    slow = stacked(run(MovingHorizonEstimator(MHESettings(unconstrained_first=False)), ys,
+                       us))
+    np.testing.assert_allclose(est, slow, atol=1e-7)
     kf = stacked(run(KalmanFilter(), ys, us))
     assert kf[-1, 0] > 0.095                          # the filter follows the film
     # a ball accelerating like a 0.35 rad offset on a level plate: d is bounded at 0.2 rad

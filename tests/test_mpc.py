@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.linalg import solve_discrete_are
 
 from control.interfaces import Controller, ControlOutput, Estimate
@@ -24,7 +26,7 @@ from control.mpc import (
     steady_state_maps,
 )
 from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.qp import QPResult
+from control.qp import ProxSuiteDense, QPResult
 from stewart_model.exceptions import InputError
 
 G = 9.81
@@ -369,7 +371,7 @@ class BrokenSolver:
     (0.0, "max_iter", "QP max_iter"),
 ])
 def test_bad_solver_output_never_leaves(x, status, why):
-    mpc = MPC()
+    mpc = MPC(MPCSettings(unconstrained_first=False))     # every tick to the backend
     mpc.solver = BrokenSolver(x, status)
     for _ in range(25):       # beyond the plan's length: zeros, still bounded
         out = mpc.compute(Estimate(np.array([0.03, 0.1, 0.0, 0.0])), np.zeros(2),
@@ -513,3 +515,83 @@ def test_feedforward_preview_tracks_the_square_on_its_own_model():
     assert errors["feedforward"].max() < 0.3e-3
     assert errors["feedforward"].mean() < 0.2e-3
     assert errors["finite_difference"].mean() > 10e-3
+
+
+# ---------------------------------------------------------------------------------------
+# The unconstrained-first path (an exact shortcut, not an approximation)
+
+_STATES = st.tuples(st.floats(-0.09, 0.09), st.floats(-0.6, 0.6), st.floats(-0.11, 0.11),
+                    st.floats(-0.6, 0.6), st.floats(-0.2, 0.2), st.floats(-0.2, 0.2))
+
+
+@settings(max_examples=60, deadline=None)
+@given(state=_STATES, goal=st.tuples(st.floats(-0.08, 0.08), st.floats(-0.08, 0.08)),
+       d=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)))
+def test_unconstrained_plan_is_the_qp_solution_whenever_it_keeps_the_bounds(state, goal, d):
+    """Truth: ProxSuite on the very same QP at a tight tolerance. Where the unconstrained
+    minimiser keeps every bound it is that QP's solution (same plan, same objective); where
+    it does not, it violates the QP's constraints (so the shortcut is not taken)."""
+    mpc = OffsetFreeMPC()
+    x0, d = np.array(state), np.array(d)
+    xr, ur = mpc.targets(np.tile(goal, (mpc.N + 1, 1)), d)
+    u, x, objective = mpc.unconstrained_plan(x0, d, xr, ur)
+    qp = mpc.build_problem(x0, d, xr, ur)
+    z = np.concatenate([u, np.zeros(mpc.n_slack)])
+    np.testing.assert_allclose(mpc.predict(x0, u.reshape(-1, 2), d)[1:].ravel(), x,
+                               atol=1e-12)
+    if mpc.within_bounds(u, x):
+        assert qp.violation(z) <= 1e-12
+        exact = ProxSuiteDense(eps_abs=1e-8).solve(qp)
+        assert exact.ok
+        np.testing.assert_allclose(exact.x, z, atol=1e-6)
+        assert exact.objective >= objective - 1e-9 * (1 + abs(objective))
+        np.testing.assert_allclose(qp.objective(z), objective, rtol=1e-9, atol=1e-12)
+    else:
+        assert qp.violation(z) > 0
+
+
+def test_unconstrained_first_changes_no_closed_loop():
+    """The same closed loop with and without the shortcut (a square at the edge of the
+    input bounds and a fast start that activates the state bounds), and both branches are
+    taken."""
+    from control.references import Square
+
+    square = Square(side=0.1, side_time=0.5)
+
+    def preview(k):
+        return square.preview(k * TS, 20, TS)
+
+    runs = {}
+    for fast in (True, False):
+        mpc = MPC(MPCSettings(unconstrained_first=fast, eps_abs=1e-8, max_iter=100,
+                              max_iter_in=100))
+        backends = []
+        xs = [np.array([0.085, 0.6, -0.1, -0.5, 0.0, 0.0])]
+        for k in range(500):
+            x = xs[-1]
+            out = mpc.compute(Estimate(x[:4].copy()), preview(k), x[4:].copy())
+            backends.append(mpc.last_result.backend)
+            xs.append(A_TRUE @ x + B_TRUE @ out.plate_rates)
+        runs[fast] = np.array(xs), backends
+    (fast_x, fast_b), (slow_x, slow_b) = runs[True], runs[False]
+    assert set(slow_b) == {"proxsuite"}
+    assert "unconstrained" in fast_b and "proxsuite" in fast_b
+    assert fast_b[0] == "proxsuite"               # the start leaves the bounds unplanned
+    np.testing.assert_allclose(fast_x, slow_x, atol=1e-5)
+
+
+def test_obstacle_mpc_solves_the_qp_only_near_the_circle():
+    obstacle = ObstacleSettings(centre=(0.0, 0.0), radius=0.05)
+    fast = ObstacleMPC(MPCSettings(), obstacle)
+    slow = ObstacleMPC(MPCSettings(unconstrained_first=False), obstacle)
+    x0 = [-0.07, 0, 0.015, 0, 0, 0]
+    xs, _ = simulate(fast, x0, constant((0.07, -0.01)), 400)
+    backends = []
+    for k in range(400):     # replay the states: which ticks needed the QP
+        fast.compute(Estimate(xs[k, :4].copy()), np.array([0.07, -0.01]), xs[k, 4:].copy())
+        backends.append(fast.last_result.backend)
+    dist = np.hypot(xs[:400, 0], xs[:400, 2])
+    assert "unconstrained" in backends and "proxsuite" in backends
+    xs_slow, _ = simulate(slow, x0, constant((0.07, -0.01)), 400)
+    np.testing.assert_allclose(xs, xs_slow, atol=2e-4)
+    assert np.min(dist) > 0.05 - 2e-4
