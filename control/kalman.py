@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
+from scipy.linalg.lapack import dposv as _dposv
 
 from stewart_model.ball_models import SIGNS, G
 from stewart_model.exceptions import InputError
@@ -144,14 +145,14 @@ class OutlierGate:
         s = self.settings
         if not s.enabled:
             return False
-        sigma = np.sqrt(np.diag(S))
+        sigma = np.sqrt(S.diagonal())
         centre = np.zeros(self.n_outputs)
         if self._count >= s.min_samples:
             window = self._buffer[:self._count]
             centre = window.sum(axis=0) / self._count
             spread = np.sqrt(np.square(window - centre).sum(axis=0) / (self._count - 1))
             sigma = np.maximum(sigma, spread)
-        outlier = bool(np.any(np.abs(innovation - centre) > s.factor * sigma))
+        outlier = bool((np.abs(innovation - centre) > s.factor * sigma).any())
         outlier = outlier and self._run < s.max_consecutive
         self._run = self._run + 1 if outlier else 0
         return outlier
@@ -227,6 +228,19 @@ class KalmanSettings:
         return np.diag(np.square(self.initial_std))
 
 
+def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` for a small symmetric positive definite ``a`` (n, n), ``b`` (n,) or (n, k).
+
+    LAPACK's Cholesky solver called directly: for the 2 x 2 and 6 x 6 systems of a tick,
+    ``np.linalg.solve`` spends 4 us of its 5 in Python around the same LAPACK call. Raises
+    :class:`numpy.linalg.LinAlgError` if ``a`` is not positive definite.
+    """
+    _, x, info = _dposv(a, b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (dposv info {info})")
+    return x
+
+
 def check_measurement(measurement: Measurement) -> np.ndarray:
     """The measurement's ball position as a (2,) array; raises InputError when malformed."""
     y = np.asarray(measurement.ball, dtype=float)
@@ -261,6 +275,7 @@ class KalmanFilter(Observer):
         check_detectable(self.model)
         self._A, self._B, self._C = self.model.A, self.model.B, self.model.C
         self._Q, self._R = self.settings.Q, self.settings.R
+        self._I = np.eye(6)
         self.gate = OutlierGate(self.settings.outliers)
         self._xi = np.zeros(6)
         self._P = self.settings.P0
@@ -292,8 +307,8 @@ class KalmanFilter(Observer):
 
     def correct(self, e: np.ndarray, S: np.ndarray) -> None:
         """Step 2 with the innovation ``e`` and its covariance ``S`` (Joseph form)."""
-        gain = np.linalg.solve(S, self._C @ self._P).T
-        ikc = np.eye(6) - gain @ self._C
+        gain = spd_solve(S, self._C @ self._P).T
+        ikc = self._I - gain @ self._C
         self._xi = self._xi + gain @ e
         self._P = ikc @ self._P @ ikc.T + gain @ self._R @ gain.T
         self._gain = gain

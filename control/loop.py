@@ -8,10 +8,13 @@ them into servo angles, and the plant applies them. A pose the IK cannot reach i
 sent: the loop keeps the last servo command and logs it.
 
 Every tick is recorded in a :class:`TickLog` (preallocated arrays, no I/O in the tick),
-saved as NPZ; ``stewart plot LOG`` turns it into figures. For runs that command hardware,
-a :class:`TickLog` can live in shared memory (``shared=True``), from where a writer in
-another process (``hil.logwriter``) appends it in chunks to a ``.tlog`` file: readable
-after a crash or a kill, and by :func:`load_log` like an NPZ.
+with the wall time of each part (``observer_time``, ``controller_time``, ``ik_time``,
+``tick_time``) and the thread's CPU time of the whole tick (``tick_cpu_time``: what the
+tick computed, without the time the thread was preempted), saved as NPZ; ``stewart plot
+LOG`` turns it into figures. For runs that command hardware, a :class:`TickLog` can live
+in shared memory (``shared=True``), from where a writer in another process
+(``hil.logwriter``) appends it in chunks to a ``.tlog`` file: readable after a crash or a
+kill, and by :func:`load_log` like an NPZ.
 
 Optional plant hooks (duck typed, for plants that can refuse commands, e.g. the serial
 link's fail-safe): a plant with a ``take_restart()`` method that returns True after a
@@ -45,7 +48,7 @@ CHANNELS = {
     "t": 1, "measurement": 2, "valid": 1, "estimate": 4, "disturbance": 2, "outlier": 1,
     "reference": 2, "plate_angles": 2, "plate_rates": 2, "servo_angles": 6, "ik_ok": 1,
     "controller_ok": 1, "iterations": 1, "observer_time": 1, "controller_time": 1,
-    "ik_time": 1, "tick_time": 1,
+    "ik_time": 1, "tick_time": 1, "tick_cpu_time": 1,
 }
 
 
@@ -375,7 +378,7 @@ class ControlLoop:
             if stop is not None and stop():
                 log.statuses.append((k, "stopped"))
                 break
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             t = k * s.control_dt
             if k > 0 and restart is not None and restart():
                 estimate = self.observer.reset(measurement)
@@ -390,7 +393,7 @@ class ControlLoop:
             out = self.controller.compute(estimate, preview, angles)
             t2 = time.perf_counter()
             candidate, why = self.servo_angles(out.plate_angles)
-            t3 = time.perf_counter()
+            t3, c3 = time.perf_counter(), time.thread_time()
             if candidate is not None:
                 servo = candidate
                 angles, rates = out.plate_angles, out.plate_rates
@@ -404,6 +407,6 @@ class ControlLoop:
                        servo_angles=servo, ik_ok=candidate is not None,
                        controller_ok=out.status == "ok", iterations=out.iterations,
                        observer_time=t1 - t0, controller_time=t2 - t1, ik_time=t3 - t2,
-                       tick_time=t3 - t0)
+                       tick_time=t3 - t0, tick_cpu_time=c3 - c0)
             measurement = self.plant.apply(servo)
         return log

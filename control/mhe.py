@@ -52,6 +52,7 @@ from .kalman import (
     OutlierGate,
     check_angles,
     check_measurement,
+    spd_solve,
     steady_state_covariance,
 )
 
@@ -301,7 +302,8 @@ class MovingHorizonEstimator(Observer):
         # as one product with the stacked impulse responses (slot j, input i < j).
         c = np.zeros((L, n))
         if n_w > 1:
-            inputs = np.asarray(list(self._u)[-(n_w - 1):]).ravel()       # (2 (n_w - 1),)
+            held = self._u if len(self._u) == n_w - 1 else list(self._u)[-(n_w - 1):]
+            inputs = np.concatenate(held)                                 # (2 (n_w - 1),)
             c[1:n_w] = (self._gamma[:n_w - 1, :, :inputs.size] @ inputs)
         r = np.zeros(L)
         r[:n_w] = self._r
@@ -310,29 +312,28 @@ class MovingHorizonEstimator(Observer):
         resid = y - c @ self.model.C.T                                   # (L, 2)
         # Cost: prior + weighted measurements + process noise (scaled variables).
         d0 = self._scale[:n]
-        P_inv = np.linalg.inv(P)
         r2 = np.repeat(r, 2)
         every = bool(r2.all())          # every slot weighted 1: the usual case
         g = np.zeros(nz)
-        g[:n] = -d0 * (P_inv @ xi_bar)
+        g[:n] = -d0 * spd_solve(P, xi_bar)
         g -= (resid.ravel() * r2) @ self._psi_w
         H, zeta = None, None
         if self.settings.unconstrained_first:
             if every and self._B_inv is not None:
                 zeta = self._unconstrained_usual(P, g)
             else:
-                H = self._hessian(P_inv, r2, every)
+                H = self._hessian(P, r2, every)
                 zeta = self._unconstrained(H, g)
             if zeta is not None:
                 traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
-                if not np.all(np.abs(traj) <= self._bounds):      # (False for NaN too)
+                if not (np.abs(traj) <= self._bounds).all():      # (False for NaN too)
                     zeta = None
         if zeta is not None:          # the QP's solution: no bound is active
             status, iterations, setup_time, solve_time, solved = UNCONSTRAINED, 0, 0.0, \
                 0.0, True
         else:
             if H is None:
-                H = self._hessian(P_inv, r2, every)
+                H = self._hessian(P, r2, every)
             lo = np.full((L, n), -np.inf)
             hi = np.full((L, n), np.inf)
             lo[:n_w] = -self._bounds - c[:n_w]
@@ -356,11 +357,12 @@ class MovingHorizonEstimator(Observer):
             solved = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
             zeta = np.array(qp.results.x)
             traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
-        if solved and np.all(np.isfinite(traj)):
+        if solved and (status == UNCONSTRAINED or np.isfinite(traj).all()):
             self._traj = traj
             self._xi = traj[-1].copy()
             self._prev = (start, zeta)
-            active = int(np.sum(np.abs(traj) >= self._bounds * (1.0 - 1e-6)))
+            active = (0 if status == UNCONSTRAINED else   # (inside every bound, checked)
+                      int(np.sum(np.abs(traj) >= self._bounds * (1.0 - 1e-6))))
         else:
             self._xi = np.clip(self.kalman.xi, -self._bounds, self._bounds)
             self._traj = np.vstack([self._traj, self._xi])[-n_w:]
@@ -371,15 +373,15 @@ class MovingHorizonEstimator(Observer):
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
                         solve_time=time.perf_counter() - t0, iterations=iterations)
 
-    def _hessian(self, P_inv: np.ndarray, r2: np.ndarray, every: bool) -> np.ndarray:
+    def _hessian(self, P: np.ndarray, r2: np.ndarray, every: bool) -> np.ndarray:
         """The window's Hessian (nz, nz).
 
-        For the arrival information ``P_inv`` (6, 6) and the measurement weights ``r2``
-        (2 L,) (``every``: all of them 1).
+        For the arrival covariance ``P`` (6, 6) and the measurement weights ``r2`` (2 L,)
+        (``every``: all of them 1).
         """
         n = self._n
         H = self._H_noise.copy()
-        H[:n, :n] += P_inv * self._d0d0
+        H[:n, :n] += np.linalg.inv(P) * self._d0d0
         # (every slot weighted 1: the product is cached, bit for bit)
         H += self._psi_psi_w if every else (self._psi.T * r2) @ self._psi_w
         return 0.5 * (H + H.T)
@@ -395,7 +397,7 @@ class MovingHorizonEstimator(Observer):
         """
         w = self._B_inv @ g
         try:
-            v = np.linalg.solve(P / self._d0d0 + self._B_inv_00, w[:self._n])
+            v = spd_solve(P / self._d0d0 + self._B_inv_00, w[:self._n])
         except np.linalg.LinAlgError:
             return None
         return self._B_inv_cols @ v - w

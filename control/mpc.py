@@ -449,6 +449,9 @@ class MPC(Controller):
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
                                             max_iter_in=s.max_iter_in,
                                             initial_guess=s.initial_guess)
+        if s.unconstrained_first:   # the affine laws of every reference history, built now
+            for k in range(4):        # so that no tick pays for them (2 ms each here)
+                self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
         self.reset()
 
     # ---------------------------------------------------------------------------------

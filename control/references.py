@@ -20,8 +20,8 @@ def quintic(s: np.ndarray) -> np.ndarray:
 
     Zero velocity and acceleration at both ends.
     """
-    s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    s = np.minimum(np.maximum(s, 0.0), 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
 class Reference(ABC):
@@ -104,13 +104,10 @@ class Square(Reference):
         object.__setattr__(self, "corners", np.array([[h, -h], [h, h], [-h, h], [-h, -h]]))
 
     def position(self, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, float)) - self.start
-        out = np.tile(self.corners[0], (t.size, 1))
-        running = t >= 0
-        tau = t[running] / self.side_time
-        side = np.floor(tau).astype(int) % 4
-        s = quintic(tau - np.floor(tau))[:, None]
+        # (before the start: tau = 0, the first corner)
+        tau = np.maximum(np.atleast_1d(np.asarray(t, float)) - self.start, 0.0) / self.side_time
+        whole = np.floor(tau)
+        side = whole.astype(int) % 4
+        s = quintic(tau - whole)[:, None]
         a = self.corners[side]
-        b = self.corners[(side + 1) % 4]
-        out[running] = a + s * (b - a)
-        return out
+        return a + s * (self.corners[(side + 1) % 4] - a)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import gc
-import os
 import signal
 import sys
 import threading
@@ -27,6 +26,7 @@ import numpy as np
 
 from control.factory import make_controller, make_observer, make_reference
 from control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
+from control.realtime import RealtimePriority
 from stewart_model.exceptions import InputError
 from stewart_model.params import PlatformParams
 
@@ -131,33 +131,6 @@ def latency_stats(link: dict, deadline: float) -> dict:
             "ticks": int(lat.size)}
 
 
-class _Realtime:
-    """SCHED_FIFO for the calling thread while inside (Linux; a no-op when not allowed)."""
-
-    def __init__(self, priority: int, stream: TextIO | None) -> None:
-        self.priority, self.stream, self.saved = priority, stream, None
-        self.active = False
-
-    def __enter__(self) -> _Realtime:
-        if self.priority and hasattr(os, "sched_setscheduler"):
-            try:
-                self.saved = (os.sched_getscheduler(0), os.sched_getparam(0))
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
-                self.active = True
-            except OSError as exc:
-                if self.stream is not None:
-                    print(f"stewart hil: no real-time priority ({exc}); running at normal "
-                          "priority", file=self.stream)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.active and self.saved is not None:
-            try:
-                os.sched_setscheduler(0, self.saved[0], self.saved[1])
-            except OSError:
-                pass
-
-
 class _Signals:
     """SIGINT and SIGTERM set the stop flag (a second SIGINT: KeyboardInterrupt).
 
@@ -251,7 +224,8 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
     sys.setswitchinterval(SWITCH_INTERVAL)
     gc.collect()
     gc.freeze()  # the objects built so far are never scanned again: shorter GC pauses
-    with _Signals(stop) as signals, _Realtime(s.realtime, status or sys.stderr) as rt:
+    with _Signals(stop) as signals, RealtimePriority(s.realtime, status or sys.stderr,
+                                                                  "stewart hil") as rt:
         try:
             loop.run(s.duration, log=loop_log, stop=stop.is_set)
             if stop.is_set():

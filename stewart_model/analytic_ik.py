@@ -190,13 +190,13 @@ class CorrectedIK:
         b = legs[:, 0] * self._sin_rt - legs[:, 1] * self._cos_rt
         c = self._c0 - np.einsum("ij,ij->i", legs, legs) * self._inv_2arm
         ratio = c / np.hypot(a, b)
-        if np.any(np.abs(ratio) > 1.0):
+        if (np.abs(ratio) > 1.0).any():          # (array methods: a tick's few us count)
             return None
         asin = np.arcsin(ratio)
         phi = np.arctan2(b, a)
         # corrected branches: odd servos eq. 6b, even 6a, then the even angle is pi - q
         q = np.where(self._odd, np.pi - asin - phi, np.pi - (asin - phi))
         q = (q + np.pi) % (2 * np.pi) - np.pi
-        if np.any(q < self._low) or np.any(q > self._high):
+        if (q < self._low).any() or (q > self._high).any():
             return None
         return q

@@ -6,35 +6,88 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``kf_mpc``: Kalman filter + MPC;
 * ``mhe_offset_free_mpc``: MHE + offset-free MPC (the thesis's heaviest combination);
 * ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC, setpoints across the
-  keep-out circle;
+  keep-out circle; ``kf_obstacle_mpc_daqp``: the same with DAQP solving its QPs;
 * ``kf_mpc_osqp``, ``kf_mpc_daqp``: the first case with OSQP or DAQP solving the same
   QPs (if installed).
 
-Per case and part (observer, controller, IK, whole tick): median, p99 and max in
-microseconds, and a histogram like the thesis's Fig. 14. Timings on a shared machine are
-noisy; nothing asserts them.
+Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
+measurements arrive, and the plant is simulated in the rest of the period; so the tick
+runs after a sleep, with the caches as cold as on the hardware. Unpaced (``paced=False``),
+ticks run back to back (faster, for solver comparisons). With ``realtime`` the loop thread
+runs at SCHED_FIFO (only paced: see :mod:`control.realtime`). The garbage collector is
+frozen for each run (:func:`control.realtime.frozen_gc`), as ``stewart hil`` does.
+
+Per case and part (observer, controller, IK, whole tick, and the tick's CPU time):
+median, p99 and max in microseconds, the ticks whose controller had to solve a QP (the
+others kept every bound with the unconstrained plan), and a histogram like the thesis's
+Fig. 14. :data:`GOALS` are issue 4's real-time goals; :func:`goal_verdicts` checks them.
+Timings on a shared machine are noisy; nothing asserts them.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from control.interfaces import Measurement, Plant
 from control.kalman import KalmanFilter
 from control.loop import ControlLoop
 from control.mhe import MovingHorizonEstimator
 from control.mpc import MPC, MPCSettings, OffsetFreeMPC
 from control.obstacle import ObstacleMPC, ObstacleSettings
+from control.realtime import RealtimePriority, frozen_gc
 from control.references import Reference, Setpoint, Square
 from stewart_model.bench import machine_info, machine_line, timing_stats
+from stewart_model.exceptions import InputError
 from stewart_model.model import build_model
 from stewart_model.params import PlatformParams
 
 from .sil import THESIS_MEASUREMENT_NOISE, ReducedModelPlant, SensorSettings
 
-PARTS = ("observer_time", "controller_time", "ik_time", "tick_time")
+PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time")
+
+#: Issue 4's goals: case -> (part, statistic, limit [us]).
+GOALS = {
+    "mhe_offset_free_mpc": (("tick", "p99_us", 500.0), ("tick", "max_us", 2000.0)),
+    "kf_obstacle_mpc": (("tick", "max_us", 4000.0),),
+    "kf_obstacle_mpc_daqp": (("tick", "max_us", 4000.0),),
+}
+
+
+class PacedPlant(Plant):
+    """A plant whose measurements arrive on the ``period`` grid [s].
+
+    The wrapped plant's simulation and a sleep fill the rest of each period.
+    """
+
+    def __init__(self, plant: Plant, period: float) -> None:
+        self.plant, self.period = plant, float(period)
+        self.control_dt = plant.control_dt
+        self.late = 0                   # periods in which the simulation itself overran
+        self._next = 0.0
+
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        measurement = self.plant.reset(ball)
+        self._next = time.perf_counter() + self.period
+        self._wait()
+        return measurement
+
+    def apply(self, servo_angles: np.ndarray) -> Measurement:
+        measurement = self.plant.apply(servo_angles)
+        self._wait()
+        return measurement
+
+    def _wait(self) -> None:
+        left = self._next - time.perf_counter()
+        if left > 0:
+            time.sleep(left)
+        else:
+            self.late += 1
+            self._next = time.perf_counter()   # start again from now: no burst of ticks
+        self._next += self.period
 
 
 class _Hopping(Reference):
@@ -60,6 +113,10 @@ def _cases() -> dict:
     }
     from control.qp import HAVE_DAQP, HAVE_OSQP
 
+    if HAVE_DAQP:
+        cases["kf_obstacle_mpc_daqp"] = (KalmanFilter, lambda: ObstacleMPC(
+            MPCSettings(solver="daqp"), ObstacleSettings(centre=(0.0, 0.0), radius=0.05)),
+            _Hopping())
     if HAVE_OSQP:
         cases["kf_mpc_osqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="osqp")),
                                 square)
@@ -70,42 +127,83 @@ def _cases() -> dict:
 
 
 def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
-                          progress: bool = True) -> dict:
-    """Run every case for ``ticks`` ticks; returns the figures (microseconds)."""
+                          progress: bool = True, paced: bool = True, realtime: int = 0,
+                          cases: list[str] | None = None) -> dict:
+    """Run every case (or those named) for ``ticks`` ticks; returns the figures [us].
+
+    ``paced``: ticks on the 5 ms grid (module docstring); ``realtime``: SCHED_FIFO
+    priority of the loop thread while paced (0: normal scheduling).
+    """
+    table = _cases()
+    names = list(table) if cases is None else cases
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise InputError(f"bench control cases {unknown}: allowed {list(table)}")
+    if realtime and not paced:
+        raise InputError("bench control: --realtime needs paced ticks (an unpaced loop "
+                         "never sleeps and the kernel throttles it, see control.realtime)")
     stewart = build_model(params)
-    figures: dict = {"ticks": ticks}
+    figures: dict = {"ticks": ticks, "paced": paced, "realtime": 0}
     logs = {}
-    for name, (observer_cls, make_controller, reference) in tqdm(
-            _cases().items(), desc="bench control", disable=not progress):
+    for name in tqdm(names, desc="bench control", disable=not progress):
+        observer_cls, make_controller, reference = table[name]
         plant = ReducedModelPlant(stewart, SensorSettings(noise=THESIS_MEASUREMENT_NOISE,
                                                           seed=0))
+        if paced:
+            plant = PacedPlant(plant, plant.control_dt)
         loop = ControlLoop(params, plant, observer_cls(), make_controller(), reference)
-        log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
+        with RealtimePriority(realtime if paced else 0) as rt, frozen_gc():
+            log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
+        figures["realtime"] = realtime if rt.active else 0
         logs[name] = log
         entry = {}
         for part in PARTS:
             entry[part.removesuffix("_time")] = timing_stats(log[part])
         entry["controller_failures"] = int(np.sum(log["controller_ok"] < 0.5))
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
+        entry["qp_ticks"] = int(np.sum(log["iterations"] > 0))
+        entry["over_period"] = int(np.sum(log["tick_time"] > loop.settings.control_dt))
         figures[name] = entry
+    figures["goals"] = goal_verdicts(figures)
     figures["machine"] = machine_info()
     figures["_logs"] = logs
     return figures
 
 
+def goal_verdicts(figures: dict) -> list[dict]:
+    """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran."""
+    verdicts = []
+    for name, goals in GOALS.items():
+        if name not in figures:
+            continue
+        for part, stat, limit in goals:
+            value = figures[name][part][stat]
+            verdicts.append({"case": name, "part": part, "statistic": stat.removesuffix("_us"),
+                             "limit_us": limit, "value_us": value, "met": value < limit})
+    return verdicts
+
+
 def format_table(figures: dict) -> str:
     lines = [f"{figures['ticks']} closed-loop ticks per case (reduced-model plant, not "
              "timed); microseconds"]
+    how = "paced on the 5 ms grid" if figures.get("paced") else "back to back"
+    if figures.get("realtime"):
+        how += f", SCHED_FIFO {figures['realtime']}"
+    lines[0] += f"; ticks {how}"
     lines.append(f"{'case':22s} {'part':11s} {'median':>8s} {'p99':>8s} {'max':>9s}")
     for name, entry in figures.items():
         if not isinstance(entry, dict) or "tick" not in entry:
             continue
-        for part in ("observer", "controller", "ik", "tick"):
+        for part in ("observer", "controller", "ik", "tick", "tick_cpu"):
             f = entry[part]
             lines.append(f"{name:22s} {part:11s} {f['median_us']:8.0f} {f['p99_us']:8.0f} "
                          f"{f['max_us']:9.0f}")
-        lines.append(f"{'':22s} controller fallbacks: {entry['controller_failures']}, "
-                     f"IK refusals: {entry['ik_failures']}")
+        lines.append(f"{'':22s} QP solved in {entry['qp_ticks']} ticks (the others: the "
+                     f"unconstrained plan), controller fallbacks: "
+                     f"{entry['controller_failures']}, IK refusals: {entry['ik_failures']}")
+    for v in figures.get("goals", []):
+        lines.append(f"goal {v['case']} {v['part']} {v['statistic']} < {v['limit_us']:.0f} us: "
+                     f"{v['value_us']:.0f} us, {'met' if v['met'] else 'NOT met'}")
     lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)
 

@@ -123,6 +123,14 @@ def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
                         help="print one JSON object: per case and part, median, p99, max [us]")
     parser.add_argument("--plot", metavar="FILE.png", default="reports/bench_control.png",
                         help="distributions of the tick times (default reports/)")
+    parser.add_argument("--unpaced", action="store_true",
+                        help="run the ticks back to back instead of on the 5 ms grid "
+                        "(faster; for solver comparisons, not for the real-time goals)")
+    parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                        help="SCHED_FIFO priority 1-99 of the loop thread (paced only; "
+                        "needs root or CAP_SYS_NICE; default 0: normal scheduling)")
+    parser.add_argument("--cases", nargs="+", metavar="CASE",
+                        help="run only these cases (default: all; see the table)")
 
 
 def _run_bench_control(args: argparse.Namespace) -> int:
@@ -132,7 +140,10 @@ def _run_bench_control(args: argparse.Namespace) -> int:
 
     if not 100 <= args.ticks <= 1_000_000:
         raise InputError(f"--ticks = {args.ticks}: allowed [100, 1000000]")
+    if not 0 <= args.realtime <= 99:
+        raise InputError(f"--realtime = {args.realtime}: allowed 0 (off) or 1-99")
     params = load_params(args.params)
+    options = {"paced": not args.unpaced, "realtime": args.realtime, "cases": args.cases}
     if args.json:
         # OSQP's C library prints notes on stdout (fd 1) whatever its verbosity: keep the
         # JSON alone on stdout by sending fd 1 to stderr while the benchmark runs.
@@ -143,13 +154,13 @@ def _run_bench_control(args: argparse.Namespace) -> int:
         saved = os.dup(1)
         os.dup2(2, 1)
         try:
-            figures = run_control_benchmark(params, args.ticks, progress=False)
+            figures = run_control_benchmark(params, args.ticks, progress=False, **options)
         finally:
             sys.stdout.flush()
             os.dup2(saved, 1)
             os.close(saved)
     else:
-        figures = run_control_benchmark(params, args.ticks, progress=True)
+        figures = run_control_benchmark(params, args.ticks, progress=True, **options)
     path = plot_distributions(figures, args.plot)
     figures.pop("_logs")
     if args.json:
