@@ -444,6 +444,7 @@ class MPC(Controller):
                                    np.full(self.n_slack, np.inf)])
         self._amax = np.asarray(s.state_bound)[list(ANGLES)]
         self._umax_all = np.tile(self._umax, n_steps)
+        self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
         self._diff_ops: dict[int, np.ndarray] = {}
         self._affine: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
@@ -566,6 +567,16 @@ class MPC(Controller):
             xr, ur = self.targets(v[NX + ND + 2 * k:].reshape(ref_shape), d, past)
             m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
         return m_u, m_x
+
+    def needed_rows(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Which state rows (bool per row of the QP's ``C``) some input can violate.
+
+        For the rows' bounds ``lo``, ``hi`` of this tick: a row whose rate part ``c``
+        reaches at most ``|c| . u_max`` over the input box (and whose slack, if it has
+        one, is >= 0) cannot leave ``[lo, hi]`` when ``|c| . u_max`` lies inside; it is
+        redundant.
+        """
+        return (lo > -self._row_reach) | (hi < self._row_reach)
 
     def within_bounds(self, u: np.ndarray, x: np.ndarray) -> bool:
         """Whether rates ``u`` (2N,) and states ``x`` (6N,) keep every bound, slacks at 0."""

@@ -83,3 +83,84 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
             f = figures[case][part]
             assert 0 < f["median_us"] <= f["p99_us"] <= f["max_us"]
     assert (tmp_path / "b.png").stat().st_size > 10_000
+    assert figures["paced"] is True
+    assert {v["case"] for v in figures["goals"]} >= {"mhe_offset_free_mpc", "kf_obstacle_mpc"}
+    for case in ("kf_mpc", "mhe_offset_free_mpc"):
+        assert 0 <= figures[case]["qp_ticks"] <= 100
+        f = figures[case]["tick_cpu"]
+        assert 0 < f["median_us"] <= f["max_us"]
+
+
+def test_bench_control_refuses_a_real_time_loop_that_never_sleeps(capsys):
+    from stewart_model.cli import main
+
+    for extra in (["--unpaced"], ["--busy-wait"]):
+        assert main(["bench", "control", "--ticks", "100", "--realtime", "10", *extra]) == 2
+        assert "throttled" in capsys.readouterr().err
+    assert main(["bench", "control", "--ticks", "100", "--cases", "nope"]) == 2
+    assert "allowed" in capsys.readouterr().err
+
+
+class _Clock:
+    """A plant that records when each measurement is asked for (and can overrun)."""
+
+    control_dt = 0.005
+
+    def __init__(self, work: float = 0.0):
+        import time
+
+        self.time, self.work, self.calls = time, work, []
+
+    def reset(self, ball=(0.0, 0.0)):
+        from control.interfaces import Measurement
+
+        return Measurement(0.0, np.zeros(2))
+
+    def apply(self, servo_angles):
+        from control.interfaces import Measurement
+
+        self.calls.append(self.time.perf_counter())
+        if self.work:
+            self.time.sleep(self.work)
+        return Measurement(0.0, np.zeros(2))
+
+
+@pytest.mark.parametrize("busy_wait", [False, True])
+def test_paced_plant_hands_out_measurements_on_the_period_grid(busy_wait):
+    import time
+
+    from validation.bench_control import PacedPlant
+
+    inner = _Clock()
+    paced = PacedPlant(inner, 0.005, busy_wait)
+    t0 = time.perf_counter()
+    paced.reset()
+    returned = []
+    for _ in range(20):
+        paced.apply(np.zeros(6))
+        returned.append(time.perf_counter())
+    # measurement k is never handed out before k + 1 periods (it cannot come early)
+    assert all(r - t0 >= (k + 2) * 0.005 - 1e-4 for k, r in enumerate(returned))
+    # a simulation that overruns the period: counted as late, no burst of catch-up ticks
+    slow = PacedPlant(_Clock(work=0.008), 0.005, busy_wait)
+    slow.reset()
+    stamps = []
+    for _ in range(5):
+        slow.apply(np.zeros(6))
+        stamps.append(time.perf_counter())
+    assert slow.late >= 4
+    assert np.all(np.diff(stamps) >= 0.008 - 1e-4)
+
+
+def test_goal_verdicts_compare_each_goal_with_its_figure():
+    from validation.bench_control import GOALS, goal_verdicts
+
+    def case(p99, mx):
+        return {"tick": {"median_us": 1.0, "p99_us": p99, "max_us": mx}}
+
+    figures = {"mhe_offset_free_mpc": case(400.0, 2500.0), "kf_obstacle_mpc": case(1.0, 3999.0)}
+    verdicts = {(v["case"], v["statistic"]): v["met"] for v in goal_verdicts(figures)}
+    assert verdicts == {("mhe_offset_free_mpc", "p99"): True,
+                        ("mhe_offset_free_mpc", "max"): False,
+                        ("kf_obstacle_mpc", "max"): True}
+    assert GOALS["mhe_offset_free_mpc"][0] == ("tick", "p99_us", 500.0)

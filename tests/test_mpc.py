@@ -26,7 +26,7 @@ from control.mpc import (
     steady_state_maps,
 )
 from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.qp import ProxSuiteDense, QPResult
+from control.qp import HAVE_DAQP, DAQPSolver, ProxSuiteDense, QPResult
 from stewart_model.exceptions import InputError
 
 G = 9.81
@@ -595,3 +595,37 @@ def test_obstacle_mpc_solves_the_qp_only_near_the_circle():
     xs_slow, _ = simulate(slow, x0, constant((0.07, -0.01)), 400)
     np.testing.assert_allclose(xs, xs_slow, atol=2e-4)
     assert np.min(dist) > 0.05 - 2e-4
+
+
+@settings(max_examples=25, deadline=None)
+@given(state=_STATES, seed=st.integers(0, 2**16))
+def test_screened_rows_are_redundant_and_change_no_solution(state, seed):
+    """The obstacle MPC's row screening drops only rows that no input in the box can
+    violate (checked at the box's corners and at random inputs), so the QP's solution is
+    the same with and without them (truth: the unscreened QP)."""
+    obstacle = ObstacleSettings(centre=(0.0, 0.0), radius=0.05)
+    full = ObstacleMPC(MPCSettings(), ObstacleSettings(screen_rows=False))
+    screened = ObstacleMPC(MPCSettings(), obstacle)
+    x0, d = np.array(state), np.zeros(2)
+    xr, ur = full.targets(np.tile([0.07, -0.01], (full.N + 1, 1)), d)
+    guess = np.zeros((full.N, 2))
+    a = full.build_obstacle_problem(x0, d, xr, ur, guess)
+    b = screened.build_obstacle_problem(x0, d, xr, ur, guess)
+    assert b.n_in <= a.n_in
+    base = full.build_problem(x0, d, xr, ur)
+    dropped = ~full.needed_rows(base.l, base.u)
+    assert b.n_in == a.n_in - int(dropped.sum())
+    rng = np.random.default_rng(seed)
+    umax = np.tile(full.settings.input_bound, full.N)
+    inputs = np.vstack([rng.uniform(-1, 1, (50, umax.size)), rng.choice([-1.0, 1.0],
+                                                                       (50, umax.size))])
+    rows = base.C[dropped][:, :umax.size]
+    for u in inputs * umax:
+        v = rows @ u
+        assert np.all(v >= base.l[dropped] - 1e-12) and np.all(v <= base.u[dropped] + 1e-12)
+    # an active-set solver (exact at its solution) where installed, else ProxSuite
+    solver = DAQPSolver if HAVE_DAQP else lambda: ProxSuiteDense(eps_abs=1e-8, max_iter=2000)
+    ra, rb = solver().solve(a), solver().solve(b)
+    assert ra.ok and rb.ok
+    np.testing.assert_allclose(rb.x[:umax.size], ra.x[:umax.size], atol=1e-6)
+    assert abs(ra.objective - rb.objective) <= 1e-8 * (1 + abs(ra.objective))

@@ -26,6 +26,7 @@ Timings on a shared machine are noisy; nothing asserts them.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -60,11 +61,13 @@ GOALS = {
 class PacedPlant(Plant):
     """A plant whose measurements arrive on the ``period`` grid [s].
 
-    The wrapped plant's simulation and a sleep fill the rest of each period.
+    The wrapped plant's simulation and a sleep fill the rest of each period (with
+    ``busy_wait``, a spin on the clock instead: the thread keeps its core, as a loop that
+    polls its serial port would).
     """
 
-    def __init__(self, plant: Plant, period: float) -> None:
-        self.plant, self.period = plant, float(period)
+    def __init__(self, plant: Plant, period: float, busy_wait: bool = False) -> None:
+        self.plant, self.period, self.busy_wait = plant, float(period), bool(busy_wait)
         self.control_dt = plant.control_dt
         self.late = 0                   # periods in which the simulation itself overran
         self._next = 0.0
@@ -83,7 +86,11 @@ class PacedPlant(Plant):
     def _wait(self) -> None:
         left = self._next - time.perf_counter()
         if left > 0:
-            time.sleep(left)
+            if self.busy_wait:
+                while time.perf_counter() < self._next:
+                    pass
+            else:
+                time.sleep(left)
         else:
             self.late += 1
             self._next = time.perf_counter()   # start again from now: no burst of ticks
@@ -128,33 +135,38 @@ def _cases() -> dict:
 
 def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
                           progress: bool = True, paced: bool = True, realtime: int = 0,
-                          cases: list[str] | None = None) -> dict:
+                          cases: list[str] | None = None, busy_wait: bool = False) -> dict:
     """Run every case (or those named) for ``ticks`` ticks; returns the figures [us].
 
-    ``paced``: ticks on the 5 ms grid (module docstring); ``realtime``: SCHED_FIFO
-    priority of the loop thread while paced (0: normal scheduling).
+    ``paced``: ticks on the 5 ms grid (module docstring), waiting by sleeping or, with
+    ``busy_wait``, spinning; ``realtime``: SCHED_FIFO priority of the loop thread while
+    paced (0: normal scheduling).
     """
     table = _cases()
     names = list(table) if cases is None else cases
     unknown = [n for n in names if n not in table]
     if unknown:
         raise InputError(f"bench control cases {unknown}: allowed {list(table)}")
-    if realtime and not paced:
-        raise InputError("bench control: --realtime needs paced ticks (an unpaced loop "
-                         "never sleeps and the kernel throttles it, see control.realtime)")
+    if realtime and (not paced or busy_wait):
+        raise InputError("bench control: --realtime needs paced ticks that sleep (a loop "
+                         "that never sleeps, unpaced or busy waiting, is throttled by the "
+                         "kernel for 50 ms each second, see control.realtime)")
     stewart = build_model(params)
-    figures: dict = {"ticks": ticks, "paced": paced, "realtime": 0}
+    figures: dict = {"ticks": ticks, "paced": paced, "busy_wait": paced and busy_wait,
+                     "realtime": 0}
     logs = {}
     for name in tqdm(names, desc="bench control", disable=not progress):
         observer_cls, make_controller, reference = table[name]
         plant = ReducedModelPlant(stewart, SensorSettings(noise=THESIS_MEASUREMENT_NOISE,
                                                           seed=0))
         if paced:
-            plant = PacedPlant(plant, plant.control_dt)
+            plant = PacedPlant(plant, plant.control_dt, busy_wait)
         loop = ControlLoop(params, plant, observer_cls(), make_controller(), reference)
+        steal = host_steal_seconds()
         with RealtimePriority(realtime if paced else 0) as rt, frozen_gc():
+            figures["realtime"] = realtime if rt.active else 0
             log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
-        figures["realtime"] = realtime if rt.active else 0
+        after = host_steal_seconds()
         logs[name] = log
         entry = {}
         for part in PARTS:
@@ -163,11 +175,28 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
         entry["qp_ticks"] = int(np.sum(log["iterations"] > 0))
         entry["over_period"] = int(np.sum(log["tick_time"] > loop.settings.control_dt))
+        entry["host_steal_ms"] = (None if steal is None or after is None
+                                  else 1e3 * (after - steal))
         figures[name] = entry
     figures["goals"] = goal_verdicts(figures)
     figures["machine"] = machine_info()
     figures["_logs"] = logs
     return figures
+
+
+def host_steal_seconds() -> float | None:
+    """CPU time the hypervisor gave to others while this VM wanted it (all CPUs) [s].
+
+    The ``steal`` column of ``/proc/stat`` (in 1/100 s); None where there is none. A guest
+    counts stolen time inside a running thread as the thread's CPU time, so ``tick_cpu``
+    does not exclude it: this counter tells how much of a case the host took.
+    """
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def goal_verdicts(figures: dict) -> list[dict]:
@@ -187,6 +216,8 @@ def format_table(figures: dict) -> str:
     lines = [f"{figures['ticks']} closed-loop ticks per case (reduced-model plant, not "
              "timed); microseconds"]
     how = "paced on the 5 ms grid" if figures.get("paced") else "back to back"
+    if figures.get("busy_wait"):
+        how += " (busy wait)"
     if figures.get("realtime"):
         how += f", SCHED_FIFO {figures['realtime']}"
     lines[0] += f"; ticks {how}"
@@ -201,6 +232,9 @@ def format_table(figures: dict) -> str:
         lines.append(f"{'':22s} QP solved in {entry['qp_ticks']} ticks (the others: the "
                      f"unconstrained plan), controller fallbacks: "
                      f"{entry['controller_failures']}, IK refusals: {entry['ik_failures']}")
+        if entry.get("host_steal_ms") is not None:
+            lines.append(f"{'':22s} CPU time the host took from this VM during the case: "
+                         f"{entry['host_steal_ms']:.0f} ms")
     for v in figures.get("goals", []):
         lines.append(f"goal {v['case']} {v['part']} {v['statistic']} < {v['limit_us']:.0f} us: "
                      f"{v['value_us']:.0f} us, {'met' if v['met'] else 'NOT met'}")

@@ -129,6 +129,9 @@ def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                         help="SCHED_FIFO priority 1-99 of the loop thread (paced only; "
                         "needs root or CAP_SYS_NICE; default 0: normal scheduling)")
+    parser.add_argument("--busy-wait", action="store_true",
+                        help="paced: spin until the next tick instead of sleeping (the "
+                        "thread keeps its core and its caches)")
     parser.add_argument("--cases", nargs="+", metavar="CASE",
                         help="run only these cases (default: all; see the table)")
 
@@ -143,7 +146,8 @@ def _run_bench_control(args: argparse.Namespace) -> int:
     if not 0 <= args.realtime <= 99:
         raise InputError(f"--realtime = {args.realtime}: allowed 0 (off) or 1-99")
     params = load_params(args.params)
-    options = {"paced": not args.unpaced, "realtime": args.realtime, "cases": args.cases}
+    options = {"paced": not args.unpaced, "realtime": args.realtime, "cases": args.cases,
+               "busy_wait": args.busy_wait}
     if args.json:
         # OSQP's C library prints notes on stdout (fd 1) whatever its verbosity: keep the
         # JSON alone on stdout by sending fd 1 to stderr while the benchmark runs.
