@@ -254,7 +254,7 @@ def check_measurement(measurement: Measurement) -> np.ndarray:
 def check_angles(plate_angles: np.ndarray) -> np.ndarray:
     """``[beta, alpha]`` as a (2,) finite array [rad]; raises InputError otherwise."""
     u = np.asarray(plate_angles, dtype=float)
-    if u.shape != (2,) or not np.all(np.isfinite(u)):
+    if u.shape != (2,) or not math.isfinite(u[0] + u[1]):
         raise InputError(f"plate_angles = {plate_angles!r}: allowed 2 finite values "
                          "[beta, alpha] [rad]")
     return u
@@ -300,6 +300,10 @@ class KalmanFilter(Observer):
         """Step 1: ``xi = A xi + B u``, ``P = A P A^T + Q`` (u = angles held, (2,) [rad])."""
         self._xi = self._A @ self._xi + self._B @ plate_angles
         self._P = self._A @ self._P @ self._A.T + self._Q
+
+    def output_error(self, y: np.ndarray) -> np.ndarray:
+        """``e = y - C xi`` (2,) [m] (the innovation after :meth:`predict`)."""
+        return y - self._C @ self._xi
 
     def innovation(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(e, S)``: ``e = y - C xi`` (2,) [m] and ``S = C P C^T + R`` (2, 2) [m^2]."""

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import proxsuite
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from stewart_model.exceptions import InputError
 
@@ -180,6 +181,7 @@ class MovingHorizonEstimator(Observer):
         self._psi = (C @ self._phi).reshape(2 * L, self._nz)      # outputs, (2 L, nz)
         self._psi_w = (self._R_inv @ (C @ self._phi)).reshape(2 * L, self._nz)
         self._psi_psi_w = self._psi.T @ self._psi_w
+        self._psi_slots = self._psi.reshape(L, 2, self._nz)       # slot j's output rows
         # gamma[j - 1, :, 2 i:2 i + 2] = A^(j - 1 - i) B: slot j's response to input i < j.
         gamma = np.zeros((max(L - 1, 1), n, 2 * max(L - 1, 1)))
         power = np.eye(n)
@@ -287,7 +289,7 @@ class MovingHorizonEstimator(Observer):
             S = self.model.C @ kf.P @ self.model.C.T + self.settings.kalman.R
             outlier = self.gate.is_outlier(e, S)
             if not outlier:
-                kf.correct(kf.innovation(y)[0], S)   # covariance as the filter's
+                kf.correct(kf.output_error(y), S)    # covariance as the filter's
                 self.gate.accept(e)
         self._y.append(y if measurement.valid else np.zeros(2))
         self._r.append(1.0 if measurement.valid and not outlier else 0.0)
@@ -319,8 +321,8 @@ class MovingHorizonEstimator(Observer):
         g -= (resid.ravel() * r2) @ self._psi_w
         H, zeta = None, None
         if self.settings.unconstrained_first:
-            if every and self._B_inv is not None:
-                zeta = self._unconstrained_usual(P, g)
+            if self._B_inv is not None:
+                zeta = self._unconstrained_woodbury(P, g, r)
             else:
                 H = self._hessian(P, r2, every)
                 zeta = self._unconstrained(H, g)
@@ -386,21 +388,44 @@ class MovingHorizonEstimator(Observer):
         H += self._psi_psi_w if every else (self._psi.T * r2) @ self._psi_w
         return 0.5 * (H + H.T)
 
-    def _unconstrained_usual(self, P: np.ndarray, g: np.ndarray) -> np.ndarray | None:
-        """``-H^-1 g`` for the usual window (every slot weighted 1) without forming H.
+    def _unconstrained_woodbury(self, P: np.ndarray, g: np.ndarray, r: np.ndarray
+                                ) -> np.ndarray | None:
+        """``-H^-1 g`` without forming H, from the precomputed ``B^-1`` (None if singular).
 
-        ``H = B + E D0 P^-1 D0 E^T`` with the constant part ``B`` (noises and
-        measurements), ``E`` the first slot's columns and ``D0`` its scaling, so by the
-        Woodbury identity ``H^-1 = B^-1 - B^-1 E (D0^-1 P D0^-1 + E^T B^-1 E)^-1 E^T B^-1``:
-        one product with the precomputed ``B^-1`` and a 6 x 6 solve (B is well
-        conditioned in the scaled variables: cond ~ 1.6e3 with the thesis's weights).
+        ``B`` is the Hessian of the usual window (every slot weighted 1) without the arrival
+        cost (noises and measurements; well conditioned in the scaled variables: cond ~
+        1.6e3 with the thesis's weights). This window's Hessian is ``B`` plus the arrival
+        information on the first slot's columns ``E`` (scaling ``D0``) minus the
+        measurements of the slots weighted 0 (``r`` (L,); outliers, missing readings, the
+        slots past the data at start-up), rows ``Psi_j`` (2, nz) each::
+
+            H = B + U C U^T,  U = [E, Psi_0^T ...],  C = diag(D0 P^-1 D0, -R^-1, ...)
+
+        so by the Woodbury identity ``H^-1 = B^-1 - B^-1 U (C^-1 + U^T B^-1 U)^-1 U^T B^-1``:
+        products with ``B^-1`` and one (6 + 2 m) square solve for m slots weighted 0.
         """
+        n = self._n
         w = self._B_inv @ g
-        try:
-            v = spd_solve(P / self._d0d0 + self._B_inv_00, w[:self._n])
-        except np.linalg.LinAlgError:
+        zero = np.flatnonzero(r == 0.0)
+        if not zero.size:
+            try:
+                v = spd_solve(P / self._d0d0 + self._B_inv_00, w[:n])
+            except np.linalg.LinAlgError:
+                return None
+            return self._B_inv_cols @ v - w
+        rows = self._psi_slots[zero].reshape(2 * zero.size, self._nz)    # (2m, nz)
+        b_rows = self._B_inv @ rows.T                                      # (nz, 2m)
+        m2 = rows.shape[0]
+        cap = np.empty((n + m2, n + m2))
+        cap[:n, :n] = P / self._d0d0 + self._B_inv_00
+        cap[:n, n:] = b_rows[:n]
+        cap[n:, :n] = b_rows[:n].T
+        cap[n:, n:] = rows @ b_rows - np.kron(np.eye(zero.size), self.settings.kalman.R)
+        rhs = np.concatenate([w[:n], rows @ w])
+        _, _, v, info = _dgesv(cap, rhs)
+        if info != 0:
             return None
-        return self._B_inv_cols @ v - w
+        return self._B_inv_cols @ v[:n] + b_rows @ v[n:] - w
 
     @staticmethod
     def _unconstrained(H: np.ndarray, g: np.ndarray) -> np.ndarray | None:

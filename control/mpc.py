@@ -394,6 +394,7 @@ class MPC(Controller):
         self._H = 0.5 * (h + h.T)
         # The unconstrained minimiser U = -H^-1 g (H is positive definite: R > 0).
         self._H_inv = np.linalg.inv(self._H)
+        self._H_uu = self._H.copy()
         self._F = 2.0 * self.Su.T @ qbar           # g = F (free - Xref) - 2 Rbar Uref
         self._Gx = self._F @ self.Sx
         self._Gd = self._F @ self.Sd
@@ -444,6 +445,7 @@ class MPC(Controller):
                                    np.full(self.n_slack, np.inf)])
         self._amax = np.asarray(s.state_bound)[list(ANGLES)]
         self._umax_all = np.tile(self._umax, n_steps)
+        self._umax_list, self._amax_list = self._umax.tolist(), self._amax.tolist()
         self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
         self._diff_ops: dict[int, np.ndarray] = {}
         self._affine: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -592,7 +594,7 @@ class MPC(Controller):
         """
         z = np.zeros(n)
         z[:u.size] = u
-        objective = -0.5 * float(u @ (self._H[:u.size, :u.size] @ u))
+        objective = -0.5 * float(u @ (self._H_uu @ u))
         return QPResult(z, "solved", 0, time.perf_counter() - t0, objective,
                         backend="unconstrained", cpu_time=time.thread_time() - c0)
 
@@ -663,14 +665,19 @@ class MPC(Controller):
     def _safe_command(self, rate: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray,
                                                                           np.ndarray, bool]:
         """Bounded rate and angle command; True if anything had to be clamped."""
-        # (minimum/maximum rather than np.clip: the same numbers, a third of the time)
-        if not math.isfinite(rate[0] + rate[1]):
-            rate = np.where(np.isfinite(rate), rate, 0.0)
-        umax, amax, dt = self._umax, self._amax, self.settings.dt
-        clipped = np.minimum(np.maximum(rate, -umax), umax)
-        new = np.minimum(np.maximum(theta + dt * clipped, -amax), amax)
-        rate_out = np.minimum(np.maximum((new - theta) / dt, -umax), umax)
-        clamped = bool((np.abs(rate_out - rate) > 1e-3 * umax).any())
+        # (per axis in Python floats: two numbers, where numpy's calls cost more than the
+        # arithmetic)
+        dt = self.settings.dt
+        rate_out, new, clamped = np.empty(NU), np.empty(NU), False
+        for i, (r, th, umax, amax) in enumerate(zip(rate.tolist(), theta.tolist(),
+                                                    self._umax_list, self._amax_list,
+                                                    strict=True)):
+            if not math.isfinite(r):
+                r = 0.0
+            nxt = min(max(th + dt * min(max(r, -umax), umax), -amax), amax)
+            out = min(max((nxt - th) / dt, -umax), umax)
+            clamped = clamped or abs(out - r) > 1e-3 * umax
+            rate_out[i], new[i] = out, nxt
         return rate_out, new, clamped
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
@@ -680,6 +687,7 @@ class MPC(Controller):
         if self.settings.unconstrained_first:
             u, x = self.affine_plan(x0, d, ref, self._ref_past)
             if self.within_bounds(u, x):
+                self._fast_states = x
                 return (u.reshape(self.N, NU), "",
                         self._unconstrained_result(u, self.n_z, t0, c0))
         xr, ur = self.targets(ref, d, self._ref_past)
@@ -730,7 +738,10 @@ class MPC(Controller):
             notes.append("command clamped to the bounds")
         if notes:
             status += " (" + "; ".join(notes) + ")"
-        plan = self.predict(x0, self._plan_u, d) if finite else None
+        if result is not None and result.backend == "unconstrained":
+            plan = np.concatenate([x0, self._fast_states]).reshape(self.N + 1, NX)
+        else:
+            plan = self.predict(x0, self._plan_u, d) if finite else None
         self._u_sent = rate
         self._theta_last = new_theta
         return ControlOutput(

@@ -196,6 +196,7 @@ class ObstacleMPC(MPC):
                 rows, lower = self.obstacle_rows(x0, d, guess)
                 if (rows[:, :u.size] @ u >= lower).all():
                     self.last_slack = 0.0
+                    self._fast_states = x
                     return (u.reshape(self.N, NU), "", self._unconstrained_result(
                         u, self.n_z + self.N, t0, c0))
         xr, ur = self.targets(ref, d, self._ref_past)

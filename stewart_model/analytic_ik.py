@@ -170,6 +170,7 @@ class CorrectedIK:
         self._c0 = (rod**2 - arm**2) / (2 * arm)
         self._inv_2arm = 1.0 / (2 * arm)
         self._odd = geo.MIRROR_SIGNS > 0
+        self._phi_sign = np.where(self._odd, 1.0, -1.0)   # odd: pi - asin - phi, even: + phi
         self._low, self._high = params.servo.angle_min, params.servo.angle_max
 
     def servo_angles(self, pose: np.ndarray) -> np.ndarray | None:
@@ -178,7 +179,7 @@ class CorrectedIK:
         Unreachable: a leg without a solution (``|c/R| > 1``) or an angle beyond the servo
         limits. (:func:`analytic_ik` gives the reason.) ``pose`` must be finite.
         """
-        x, y, z, alpha, beta, gamma = (float(v) for v in pose)
+        x, y, z, alpha, beta, gamma = np.asarray(pose, dtype=float).tolist()
         ca, sa = math.cos(alpha), math.sin(alpha)
         cb, sb = math.cos(beta), math.sin(beta)
         cg, sg = math.cos(gamma), math.sin(gamma)
@@ -188,14 +189,14 @@ class CorrectedIK:
         legs = self._plate @ rot.T + (x, y, z) - self._base          # (6, 3)
         a = -legs[:, 2]
         b = legs[:, 0] * self._sin_rt - legs[:, 1] * self._cos_rt
-        c = self._c0 - np.einsum("ij,ij->i", legs, legs) * self._inv_2arm
+        c = self._c0 - (legs * legs).sum(axis=1) * self._inv_2arm
         ratio = c / np.hypot(a, b)
         if (np.abs(ratio) > 1.0).any():          # (array methods: a tick's few us count)
             return None
         asin = np.arcsin(ratio)
         phi = np.arctan2(b, a)
         # corrected branches: odd servos eq. 6b, even 6a, then the even angle is pi - q
-        q = np.where(self._odd, np.pi - asin - phi, np.pi - (asin - phi))
+        q = np.pi - asin - self._phi_sign * phi
         q = (q + np.pi) % (2 * np.pi) - np.pi
         if (q < self._low).any() or (q > self._high).any():
             return None

@@ -13,6 +13,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
 from control.estimators import (
@@ -432,3 +434,21 @@ def test_mhe_solves_eq22_exactly_with_active_bounds():
             assert np.all(np.abs(mhe.trajectory - ref) < 1e-4 * spread)
             checked += mhe.last_info.active_bounds > 0
     assert checked >= 40
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), zeros=st.lists(st.integers(0, 9), max_size=9, unique=True),
+       spread=st.floats(1e-3, 1e3))
+def test_mhe_woodbury_solve_is_the_direct_solve(seed, zeros, spread):
+    """The MHE's unconstrained step without forming H (Woodbury on a precomputed inverse,
+    any slots weighted 0) against numpy's solve of the assembled Hessian."""
+    mhe = MovingHorizonEstimator()
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(6, 6))
+    P = spread * mhe.kalman.settings.P0 * 1e-3 + a @ a.T * 1e-6 * spread
+    r = np.ones(10)
+    r[zeros] = 0.0
+    g = rng.normal(size=60)
+    direct = np.linalg.solve(mhe._hessian(P, np.repeat(r, 2), bool(r.all())), -g)
+    fast = mhe._unconstrained_woodbury(P, g, r)
+    np.testing.assert_allclose(fast, direct, rtol=1e-8, atol=1e-10 * np.abs(direct).max())
