@@ -43,8 +43,13 @@ OBSERVERS: dict[str, Callable[[], Observer]] = {
 }
 
 
-def _controllers(delay_compensation: bool) -> dict[str, Callable[[], Controller]]:
-    mpc = MPCSettings(delay_compensation=delay_compensation)
+#: QP backends for the MPC controllers ("daqp" and "osqp" only where installed).
+QP_SOLVERS = ("proxsuite", "daqp", "osqp")
+
+
+def _controllers(delay_compensation: bool, solver: str = "proxsuite"
+                 ) -> dict[str, Callable[[], Controller]]:
+    mpc = MPCSettings(delay_compensation=delay_compensation, solver=solver)
     return {
         "pid": lambda: PID(STABLE_PID),
         "pid-thesis": lambda: PID(PIDSettings()),
@@ -65,9 +70,16 @@ def make_observer(name: str) -> Observer:
     return OBSERVERS[name]()
 
 
-def make_controller(name: str, delay_compensation: bool = False) -> Controller:
-    """A fresh controller by name (see :data:`CONTROLLERS`)."""
-    table = _controllers(delay_compensation)
+def make_controller(name: str, delay_compensation: bool = False,
+                    solver: str = "proxsuite") -> Controller:
+    """A fresh controller by name (see :data:`CONTROLLERS`).
+
+    ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`; ProxSuite by default). DAQP
+    solves the obstacle MPC's QPs 5-7 times faster here (``stewart bench control``).
+    """
+    if solver not in QP_SOLVERS:
+        raise InputError(f"QP solver {solver!r}: allowed {list(QP_SOLVERS)}")
+    table = _controllers(delay_compensation, solver)
     if name not in table:
         raise InputError(f"controller {name!r}: allowed {list(table)}")
     return table[name]()

@@ -341,7 +341,7 @@ class ControlLoop:
         """Servo angles for plate angles ``[beta, alpha]`` at the home height, or None."""
         pose = self.home.copy()
         pose[3], pose[4] = plate_angles[1], plate_angles[0]
-        if math.isfinite(pose.sum()) and np.isfinite(pose).all():
+        if math.isfinite(pose.sum()):               # (an overflow: analytic_ik says why)
             angles = self._ik.servo_angles(pose)     # the fast single-pose path
             if angles is not None:
                 return angles, ""

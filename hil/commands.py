@@ -70,7 +70,7 @@ def parse_faults(specs: list[str] | None):
 
 # -- stewart hil ----------------------------------------------------------------------------
 def _configure_hil(parser: argparse.ArgumentParser) -> None:
-    from control.factory import CONTROLLERS, OBSERVERS, REFERENCES
+    from control.factory import CONTROLLERS, OBSERVERS, QP_SOLVERS, REFERENCES
 
     parser.add_argument("--port", required=True,
                         help="serial device or pyserial URL: /dev/ttyUSB0, /dev/pts/N, "
@@ -102,6 +102,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                         help="SCHED_FIFO priority of the loop thread, 1-99 (needs root or "
                              "CAP_SYS_NICE; default 0: off)")
+    parser.add_argument("--qp-solver", choices=QP_SOLVERS, default="proxsuite",
+                        help="the MPCs' QP backend (default proxsuite; daqp solves the "
+                             "obstacle MPC's QPs several times faster)")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -124,7 +127,7 @@ def _run_hil(args: argparse.Namespace) -> int:
         reference=args.reference, point=tuple(args.point), side=args.side,
         side_time=args.side_time, duration=args.duration,
         delay_compensation=args.delay_compensation, log=log,
-        deadline=args.deadline_ms * 1e-3, realtime=args.realtime,
+        deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
         hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3)))
     result = run_hil(params, settings, load_servo_map(args.servo_map),
                      status=None if args.quiet else sys.stderr)

@@ -63,6 +63,7 @@ class RunSettings:
         realtime: SCHED_FIFO priority of the loop thread (1-99; 0: normal scheduling). Needs
             root or CAP_SYS_NICE; without it the run goes on at normal priority, with a
             warning.
+        qp_solver: the MPCs' QP backend (``control.factory.QP_SOLVERS``).
         hil: plant settings (fail-safe, lifecycle).
     """
 
@@ -79,6 +80,7 @@ class RunSettings:
     log: Path | None = None
     deadline: float = 0.004
     realtime: int = 0
+    qp_solver: str = "proxsuite"
     hil: HilSettings = field(default_factory=HilSettings)
 
     def __post_init__(self) -> None:
@@ -164,7 +166,8 @@ def _meta(params: PlatformParams, s: RunSettings, servo_map: ServoMap) -> dict:
     return {"kind": "hil", "platform": params.name, "controller": s.controller,
             "observer": s.observer, "reference": s.reference, "port": s.port,
             "baud": s.baud, "duration": s.duration,
-            "delay_compensation": s.delay_compensation, "servo_map": servo_map.name,
+            "delay_compensation": s.delay_compensation, "qp_solver": s.qp_solver,
+            "servo_map": servo_map.name,
             "failsafe": asdict(s.hil.failsafe),
             "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
 
@@ -189,7 +192,7 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
     check_line_budget(s.baud)
     servo_map = servo_map or load_servo_map()
     observer = make_observer(s.observer)
-    controller = make_controller(s.controller, s.delay_compensation)
+    controller = make_controller(s.controller, s.delay_compensation, s.qp_solver)
     reference = make_reference(s.reference, point=s.point, side=s.side, side_time=s.side_time)
     hil = s.hil
     if s.delay_compensation and not hil.send_on_arrival:

@@ -33,3 +33,14 @@ def test_references_by_name():
 def test_unknown_names_are_refused_with_the_choices(maker):
     with pytest.raises(InputError, match="allowed"):
         maker("nope")
+
+
+def test_the_mpcs_take_the_named_qp_solver():
+    from control.qp import HAVE_DAQP
+
+    assert make_controller("obstacle-mpc").solver.name == "proxsuite"
+    if HAVE_DAQP:
+        for name in ("mpc", "offset-free-mpc", "obstacle-mpc"):
+            assert make_controller(name, solver="daqp").solver.name == "daqp"
+    with pytest.raises(InputError, match="allowed"):
+        make_controller("mpc", solver="gurobi")
