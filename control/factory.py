@@ -27,7 +27,7 @@ from .interfaces import Controller, Observer
 from .kalman import KalmanFilter, SteadyStateKalmanFilter
 from .mhe import MovingHorizonEstimator
 from .mpc import MPC, MPCSettings, OffsetFreeMPC
-from .obstacle import ObstacleMPC, ObstacleSettings
+from .obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
 from .pid import PID, PIDSettings
 from .references import QuinticMove, Reference, Setpoint, Square
 
@@ -47,15 +47,16 @@ OBSERVERS: dict[str, Callable[[], Observer]] = {
 QP_SOLVERS = ("proxsuite", "daqp", "osqp")
 
 
-def _controllers(delay_compensation: bool, solver: str = "proxsuite"
+def _controllers(delay_compensation: bool, solver: str | None = None
                  ) -> dict[str, Callable[[], Controller]]:
-    mpc = MPCSettings(delay_compensation=delay_compensation, solver=solver)
+    mpc = MPCSettings(delay_compensation=delay_compensation, solver=solver or "proxsuite")
+    obstacle = mpc.replace(solver=solver or OBSTACLE_SOLVER)
     return {
         "pid": lambda: PID(STABLE_PID),
         "pid-thesis": lambda: PID(PIDSettings()),
         "mpc": lambda: MPC(mpc),
         "offset-free-mpc": lambda: OffsetFreeMPC(mpc),
-        "obstacle-mpc": lambda: ObstacleMPC(mpc, ObstacleSettings()),
+        "obstacle-mpc": lambda: ObstacleMPC(obstacle, ObstacleSettings()),
     }
 
 
@@ -71,13 +72,14 @@ def make_observer(name: str) -> Observer:
 
 
 def make_controller(name: str, delay_compensation: bool = False,
-                    solver: str = "proxsuite") -> Controller:
+                    solver: str | None = None) -> Controller:
     """A fresh controller by name (see :data:`CONTROLLERS`).
 
-    ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`; ProxSuite by default). DAQP
-    solves the obstacle MPC's QPs 5-7 times faster here (``stewart bench control``).
+    ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`); None: ProxSuite for ``mpc`` and
+    ``offset-free-mpc``, :data:`control.obstacle.OBSTACLE_SOLVER` (DAQP) for
+    ``obstacle-mpc``.
     """
-    if solver not in QP_SOLVERS:
+    if solver is not None and solver not in QP_SOLVERS:
         raise InputError(f"QP solver {solver!r}: allowed {list(QP_SOLVERS)}")
     table = _controllers(delay_compensation, solver)
     if name not in table:

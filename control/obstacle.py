@@ -42,7 +42,14 @@ import numpy as np
 from stewart_model.exceptions import InputError
 
 from .mpc import MPC, NU, NX, POSITIONS, MPCSettings
-from .qp import QPProblem, QPResult
+from .qp import HAVE_DAQP, QPProblem, QPResult
+
+#: The obstacle MPC's QP backend by default: DAQP (a project dependency; ProxSuite if it is
+#: missing). On these QPs (64 variables, up to 220 rows, slack penalties 1e4 / 1e6)
+#: ProxSuite 0.8 takes 0.5-1.8 ms at the median and reports a soft-constrained (always
+#: feasible) QP primal infeasible 8-24 times in 10,000 ticks; DAQP solves them in about
+#: 0.25 ms with none (``stewart bench control``).
+OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
 
 
 @dataclass(frozen=True)
@@ -90,7 +97,8 @@ class ObstacleMPC(MPC):
     """MPC with a soft circular keep-out zone (see the module docstring).
 
     Args:
-        settings: :class:`control.mpc.MPCSettings`.
+        settings: :class:`control.mpc.MPCSettings` (default: the thesis's, solved by
+            :data:`OBSTACLE_SOLVER`).
         obstacle: :class:`ObstacleSettings`.
         use_disturbance: plan with the estimate's ``d`` as the offset-free MPC does (the
             thesis's HIL obstacle runs add a previously estimated offset).
@@ -106,7 +114,8 @@ class ObstacleMPC(MPC):
         if not isinstance(self.obstacle, ObstacleSettings):
             raise InputError("obstacle must be ObstacleSettings")
         self.uses_disturbance = bool(use_disturbance)
-        super().__init__(settings)
+        super().__init__(settings if settings is not None
+                         else MPCSettings(solver=OBSTACLE_SOLVER))
         n_u = NU * self.N
         n_z = self.n_z                      # the base MPC's variables: U and state slacks
         h = np.zeros((n_z + self.N, n_z + self.N))

@@ -102,9 +102,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                         help="SCHED_FIFO priority of the loop thread, 1-99 (needs root or "
                              "CAP_SYS_NICE; default 0: off)")
-    parser.add_argument("--qp-solver", choices=QP_SOLVERS, default="proxsuite",
-                        help="the MPCs' QP backend (default proxsuite; daqp solves the "
-                             "obstacle MPC's QPs several times faster)")
+    parser.add_argument("--qp-solver", choices=QP_SOLVERS, default=None,
+                        help="the MPCs' QP backend (default: proxsuite for mpc and "
+                             "offset-free-mpc, daqp for obstacle-mpc)")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 

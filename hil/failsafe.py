@@ -32,7 +32,7 @@ from stewart_model.kinematics import Kinematics
 from stewart_model.model import build_model
 from stewart_model.params import PlatformParams
 
-from .servo_map import ServoMap, zero_offsets
+from .servo_map import ServoMap
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ class CommandGuard:
                  settings: FailSafeSettings | None = None, dt: float = 0.005) -> None:
         self.params = params
         self.settings = settings or FailSafeSettings()
-        self.offsets = zero_offsets(params)
+        self.offsets = params.servo_zero_offsets_array
         self.low, self.high = servo_map.crank_limits(params, self.offsets)
         self.max_step = self.settings.slew_fraction * params.servo.max_speed * dt
         ik = analytic_ik(params, geo.home_pose(params))

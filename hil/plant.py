@@ -50,7 +50,7 @@ from .protocol import (
     Status,
     spec_for,
 )
-from .servo_map import ServoMap, zero_offsets
+from .servo_map import ServoMap
 from .transport import Link
 
 #: Per-measurement channels of the link log (widths).
@@ -112,7 +112,7 @@ class HilPlant(Plant):
         self.servo_map = servo_map
         self.settings = s = settings or HilSettings()
         self.control_dt = s.control_dt
-        self.offsets = zero_offsets(params)
+        self.offsets = params.servo_zero_offsets_array
         self.guard = CommandGuard(params, servo_map, s.failsafe, s.control_dt)
         self.watchdog = Watchdog(s.failsafe)
         self.log = TickLog(ticks, LINK_CHANNELS, shared=shared_log)

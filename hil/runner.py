@@ -63,7 +63,8 @@ class RunSettings:
         realtime: SCHED_FIFO priority of the loop thread (1-99; 0: normal scheduling). Needs
             root or CAP_SYS_NICE; without it the run goes on at normal priority, with a
             warning.
-        qp_solver: the MPCs' QP backend (``control.factory.QP_SOLVERS``).
+        qp_solver: the MPCs' QP backend (``control.factory.QP_SOLVERS``); None: each
+            controller's own (ProxSuite; DAQP for the obstacle MPC).
         hil: plant settings (fail-safe, lifecycle).
     """
 
@@ -80,7 +81,7 @@ class RunSettings:
     log: Path | None = None
     deadline: float = 0.004
     realtime: int = 0
-    qp_solver: str = "proxsuite"
+    qp_solver: str | None = None
     hil: HilSettings = field(default_factory=HilSettings)
 
     def __post_init__(self) -> None:

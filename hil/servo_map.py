@@ -115,17 +115,6 @@ class ServoMap:
         return low, high
 
 
-def zero_offsets(params: PlatformParams) -> np.ndarray:
-    """The parameters' ``servo_zero_offsets`` [rad], (6,) (zeros when not calibrated)."""
-    value = getattr(params, "servo_zero_offsets", None)
-    if value is None:
-        return np.zeros(6)
-    out = np.asarray(value, float)
-    if out.shape != (6,) or not np.all(np.isfinite(out)):
-        raise InputError(f"servo_zero_offsets = {value!r}: need 6 finite angles [rad]")
-    return out
-
-
 def load_servo_map(path: str | Path | None = None) -> ServoMap:
     """Read a servo map TOML file (default: the bundled ``firmware_default.toml``)."""
     path = Path(path) if path is not None else DEFAULT_MAP_PATH

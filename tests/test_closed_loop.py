@@ -89,6 +89,7 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
         assert 0 <= figures[case]["qp_ticks"] <= 100
         f = figures[case]["tick_cpu"]
         assert 0 < f["median_us"] <= f["max_us"]
+    assert figures["kf_mpc_qp_every_tick"]["qp_ticks"] == 100      # the solver comparison
 
 
 def test_bench_control_refuses_a_real_time_loop_that_never_sleeps(capsys):

@@ -10,7 +10,6 @@ import subprocess
 import sys
 import threading
 import time
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -30,7 +29,7 @@ from hil.failsafe import (
 )
 from hil.logwriter import ChunkedLogWriter
 from hil.protocol import BallMeasurement, ServoSetpoints
-from hil.servo_map import ServoChannel, ServoMap, load_servo_map, zero_offsets
+from hil.servo_map import ServoChannel, ServoMap, load_servo_map
 from hil.transport import Link, open_port
 from stewart_model.exceptions import InputError
 
@@ -63,9 +62,7 @@ def test_default_map_file_and_bad_files(tmp_path, params):
     bad.write_text(("[[servo]]\nsign = 2\nmin_deg = -70\nmax_deg = 70\n") * 6)
     with pytest.raises(InputError, match=r"servo 1.*sign = 2"):
         load_servo_map(bad)
-    assert np.array_equal(zero_offsets(params), np.zeros(6))  # absent: zeros
-    assert np.array_equal(zero_offsets(SimpleNamespace(servo_zero_offsets=(0.01,) * 6)),
-                          np.full(6, 0.01))
+    assert np.array_equal(params.servo_zero_offsets_array, np.zeros(6))  # uncalibrated
 
 
 # -- command guard --------------------------------------------------------------------------

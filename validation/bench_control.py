@@ -5,10 +5,12 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 
 * ``kf_mpc``: Kalman filter + MPC;
 * ``mhe_offset_free_mpc``: MHE + offset-free MPC (the thesis's heaviest combination);
-* ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC, setpoints across the
-  keep-out circle; ``kf_obstacle_mpc_daqp``: the same with DAQP solving its QPs;
-* ``kf_mpc_osqp``, ``kf_mpc_daqp``: the first case with OSQP or DAQP solving the same
-  QPs (if installed).
+* ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC (DAQP, its default
+  backend), setpoints across the keep-out circle; ``kf_obstacle_mpc_proxsuite``: the same
+  with ProxSuite solving its QPs;
+* ``kf_mpc_qp_every_tick``: the first case with the QP solved every tick (ProxSuite, no
+  unconstrained shortcut), and ``kf_mpc_osqp``, ``kf_mpc_daqp``: the same with OSQP or
+  DAQP solving the same QPs (if installed): the solver comparison.
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -54,7 +56,7 @@ PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_t
 GOALS = {
     "mhe_offset_free_mpc": (("tick", "p99_us", 500.0), ("tick", "max_us", 2000.0)),
     "kf_obstacle_mpc": (("tick", "max_us", 4000.0),),
-    "kf_obstacle_mpc_daqp": (("tick", "max_us", 4000.0),),
+    "kf_obstacle_mpc_proxsuite": (("tick", "max_us", 4000.0),),
 }
 
 
@@ -117,18 +119,21 @@ def _cases() -> dict:
         "mhe_offset_free_mpc": (MovingHorizonEstimator, lambda: OffsetFreeMPC(), square),
         "kf_obstacle_mpc": (KalmanFilter, lambda: ObstacleMPC(
             obstacle=ObstacleSettings(centre=(0.0, 0.0), radius=0.05)), _Hopping()),
+        "kf_obstacle_mpc_proxsuite": (KalmanFilter, lambda: ObstacleMPC(
+            MPCSettings(solver="proxsuite"), ObstacleSettings(centre=(0.0, 0.0),
+                                                              radius=0.05)), _Hopping()),
     }
     from control.qp import HAVE_DAQP, HAVE_OSQP
 
-    if HAVE_DAQP:
-        cases["kf_obstacle_mpc_daqp"] = (KalmanFilter, lambda: ObstacleMPC(
-            MPCSettings(solver="daqp"), ObstacleSettings(centre=(0.0, 0.0), radius=0.05)),
-            _Hopping())
+    # The solver comparison: the QP every tick (no unconstrained shortcut), so that each
+    # backend solves the same 10,000 QPs.
+    every = MPCSettings(unconstrained_first=False)
+    cases["kf_mpc_qp_every_tick"] = (KalmanFilter, lambda: MPC(every), square)
     if HAVE_OSQP:
-        cases["kf_mpc_osqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="osqp")),
+        cases["kf_mpc_osqp"] = (KalmanFilter, lambda: MPC(every.replace(solver="osqp")),
                                 square)
     if HAVE_DAQP:
-        cases["kf_mpc_daqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="daqp")),
+        cases["kf_mpc_daqp"] = (KalmanFilter, lambda: MPC(every.replace(solver="daqp")),
                                 square)
     return cases
 
@@ -252,8 +257,8 @@ def plot_distributions(figures: dict, path: str | Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
     for name, log in figures["_logs"].items():
         for ax, part in zip(axes, ("controller_time", "tick_time"), strict=True):
-            us = log[part] * 1e6
-            ax.hist(us, bins=np.logspace(1, 4, 80), histtype="step", density=True,
+            us = np.clip(log[part] * 1e6, 10.0, 1e5)      # (the edge bins take the rest)
+            ax.hist(us, bins=np.logspace(1, 5, 100), histtype="step", density=True,
                     label=name)
     for ax, title in zip(axes, ("controller (QP update + solve)", "whole tick"),
                          strict=True):

@@ -54,7 +54,7 @@ from control.interfaces import Controller, Measurement, Observer, Plant
 from control.kalman import KalmanFilter, KalmanSettings, OutlierSettings
 from control.loop import ControlLoop
 from control.mpc import MPC, MPCSettings, OffsetFreeMPC
-from control.obstacle import ObstacleMPC, ObstacleSettings
+from control.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
 from control.pid import PID, PIDSettings
 from control.references import Reference, Setpoint, Square
 from stewart_model.exceptions import InputError, StewartError
@@ -111,7 +111,8 @@ def controller(name: str) -> Controller:
         "offset-free-mpc": lambda: OffsetFreeMPC(no_preview),
         "offset-free-mpc-preview": lambda: OffsetFreeMPC(preview),
         "mpc-unconstrained-obstacle": lambda: MPC(no_preview),
-        "obstacle-mpc": lambda: ObstacleMPC(no_preview, OBSTACLE),
+        "obstacle-mpc": lambda: ObstacleMPC(no_preview.replace(solver=OBSTACLE_SOLVER),
+                                            OBSTACLE),
     }
     if name not in table:
         raise InputError(f"study controller {name!r}: allowed {sorted(table)}")
