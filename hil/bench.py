@@ -90,7 +90,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
               controller: str = "offset-free-mpc", reference: str = "square",
               delay_compensation: bool = False, model: str = "reduced",
               out: Path = Path("reports/bench_hil"), deadline: float = 0.004,
-              realtime: int = 0) -> dict:
+              realtime: int = 0, busy_wait: bool = False) -> dict:
     """Run the benchmark (see the module docstring); returns the summary (also written)."""
     if not 1.0 <= duration <= 3600.0:
         raise InputError(f"duration = {duration!r} s: allowed [1, 3600] s")
@@ -101,7 +101,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
         result = run_hil(params, RunSettings(
             port=path, controller=controller, reference=reference, duration=duration,
             delay_compensation=delay_compensation, log=out / "bench.tlog", deadline=deadline,
-            realtime=realtime),
+            realtime=realtime, busy_wait=busy_wait),
             progress=True)
     finally:
         emu = stop_emulator(proc, report_path)
@@ -115,6 +115,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
         "ticks": int(ok.sum()), "deadline_ms": deadline * 1e3,
         "latency": result.summary["latency"], "stale": result.summary["stale"],
         "reason": result.reason, "realtime": result.summary["realtime"],
+        "busy_wait": busy_wait,
         "arrival_period_ms": {"median": float(np.median(period)),
                               "p99": float(np.percentile(period, 99)),
                               "max": float(period.max())} if period.size else {},
@@ -132,6 +133,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
                                     f"stewart hil vs emulator over a pty, {duration:g} s, "
                                     f"{controller}"
                                     + (", delay compensation" if delay_compensation else "")
-                                    + (f", SCHED_FIFO {realtime}" if realtime else "")))
+                                    + (f", SCHED_FIFO {realtime}" if realtime else "")
+                                    + (", busy wait" if busy_wait else "")))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

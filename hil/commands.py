@@ -102,6 +102,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                         help="SCHED_FIFO priority of the loop thread, 1-99 (needs root or "
                              "CAP_SYS_NICE; default 0: off)")
+    parser.add_argument("--busy-wait", action="store_true",
+                        help="poll the port instead of sleeping between measurements: the "
+                             "loop keeps its core and its caches (not with --realtime)")
     parser.add_argument("--qp-solver", choices=QP_SOLVERS, default=None,
                         help="the MPCs' QP backend (default: proxsuite for mpc and "
                              "offset-free-mpc, daqp for obstacle-mpc)")
@@ -128,6 +131,7 @@ def _run_hil(args: argparse.Namespace) -> int:
         side_time=args.side_time, duration=args.duration,
         delay_compensation=args.delay_compensation, log=log,
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
+        busy_wait=args.busy_wait,
         hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3)))
     result = run_hil(params, settings, load_servo_map(args.servo_map),
                      status=None if args.quiet else sys.stderr)
@@ -237,6 +241,9 @@ def _configure_bench(parser: argparse.ArgumentParser) -> None:
                         help="the emulator's ball model")
     parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                         help="SCHED_FIFO priority of the loop thread (0: off)")
+    parser.add_argument("--busy-wait", action="store_true",
+                        help="the loop polls the port instead of sleeping between "
+                             "measurements (not with --realtime)")
     parser.add_argument("--out", default="reports/bench_hil", metavar="DIR",
                         help="folder for latency.png and summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -248,7 +255,8 @@ def _run_bench(args: argparse.Namespace) -> int:
     summary = bench_hil(_params(args), args.params, duration=args.duration,
                         controller=args.controller, reference=args.reference,
                         delay_compensation=args.delay_compensation, model=args.model,
-                        out=Path(args.out), realtime=args.realtime)
+                        out=Path(args.out), realtime=args.realtime,
+                        busy_wait=args.busy_wait)
     if args.json:
         print(json.dumps(summary))
     else:

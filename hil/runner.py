@@ -63,6 +63,8 @@ class RunSettings:
         realtime: SCHED_FIFO priority of the loop thread (1-99; 0: normal scheduling). Needs
             root or CAP_SYS_NICE; without it the run goes on at normal priority, with a
             warning.
+        busy_wait: poll the port without sleeping between measurements (see
+            :class:`hil.transport.Link`); not together with ``realtime``.
         qp_solver: the MPCs' QP backend (``control.factory.QP_SOLVERS``); None: each
             controller's own (ProxSuite; DAQP for the obstacle MPC).
         hil: plant settings (fail-safe, lifecycle).
@@ -82,6 +84,7 @@ class RunSettings:
     deadline: float = 0.004
     realtime: int = 0
     qp_solver: str | None = None
+    busy_wait: bool = False
     hil: HilSettings = field(default_factory=HilSettings)
 
     def __post_init__(self) -> None:
@@ -91,6 +94,10 @@ class RunSettings:
             raise InputError(f"deadline = {self.deadline!r} s: allowed [0.0005, 0.05] s")
         if not 0 <= self.realtime <= 99:
             raise InputError(f"realtime = {self.realtime!r}: allowed 0 (off) or 1 .. 99")
+        if self.busy_wait and self.realtime:
+            raise InputError(f"busy_wait with realtime = {self.realtime}: a SCHED_FIFO thread "
+                             "that never sleeps is throttled by the kernel for 50 ms every "
+                             "second; choose one")
 
 
 @dataclass
@@ -168,6 +175,7 @@ def _meta(params: PlatformParams, s: RunSettings, servo_map: ServoMap) -> dict:
             "observer": s.observer, "reference": s.reference, "port": s.port,
             "baud": s.baud, "duration": s.duration,
             "delay_compensation": s.delay_compensation, "qp_solver": s.qp_solver,
+            "busy_wait": s.busy_wait,
             "servo_map": servo_map.name,
             "failsafe": asdict(s.hil.failsafe),
             "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
@@ -200,7 +208,7 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
         hil = replace(hil, send_on_arrival=True)
     ticks = round(s.duration / hil.control_dt)
     stop = stop or threading.Event()
-    link = Link(open_port(s.port, s.baud))
+    link = Link(open_port(s.port, s.baud), busy_wait=s.busy_wait)
     try:
         # The log writer, the status line and the progress bar run in another process:
         # nothing else in this one competes with the loop for the GIL.

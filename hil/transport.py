@@ -58,6 +58,10 @@ class Link:
 
     Args:
         port: an open pyserial port (see :func:`open_port`).
+        busy_wait: :meth:`receive` polls the port without blocking until its deadline
+            instead of sleeping in ``select``: the thread keeps its core and its caches
+            (a tick after a sleep runs about twice as slow on a VM), at the price of a
+            core. Not with SCHED_FIFO (a thread that never sleeps is throttled).
 
     Attributes:
         decoder: the :class:`~hil.protocol.MessageDecoder` (its counters).
@@ -67,8 +71,9 @@ class Link:
             message [s].
     """
 
-    def __init__(self, port: serial.SerialBase) -> None:
+    def __init__(self, port: serial.SerialBase, busy_wait: bool = False) -> None:
         self.port = port
+        self.busy_wait = bool(busy_wait)
         self.decoder = MessageDecoder()
         self.encoder = MessageEncoder()
         self.pending: deque[tuple[float, Message]] = deque()
@@ -159,7 +164,7 @@ class Link:
         deadline = time.perf_counter() + timeout
         while True:
             remaining = deadline - time.perf_counter()
-            self.poll(remaining)
+            self.poll(0.0 if self.busy_wait else remaining)
             if self.pending:
                 return self.pending.popleft()
             if remaining <= 0:

@@ -29,6 +29,7 @@ from hil.failsafe import (
 )
 from hil.logwriter import ChunkedLogWriter
 from hil.protocol import BallMeasurement, ServoSetpoints
+from hil.runner import RunSettings
 from hil.servo_map import ServoChannel, ServoMap, load_servo_map
 from hil.transport import Link, open_port
 from stewart_model.exceptions import InputError
@@ -152,6 +153,28 @@ def test_link_over_a_pty_and_a_vanishing_peer():
     with pytest.raises(LinkLost):
         link.receive(0.5)
     link.close()
+
+
+def test_busy_wait_link_spins_but_keeps_time_and_delivers():
+    master, path, slave = open_pty()
+    link = Link(open_port(path), busy_wait=True)
+    peer = Link(master)
+    try:
+        c0, t0 = time.thread_time(), time.perf_counter()
+        assert link.receive(0.03) is None               # nothing: back at the deadline ...
+        waited, spun = time.perf_counter() - t0, time.thread_time() - c0
+        assert 0.029 < waited < 0.06
+        assert spun > 0.5 * waited                     # ... having spun, not slept
+        threading.Timer(0.01, lambda: peer.send(BallMeasurement(
+            timestamp_us=7, x=0.02, y=0.0, contact=True))).start()
+        got = link.receive(1.0)
+        assert got is not None and got[1].x == pytest.approx(0.02)
+    finally:
+        master.close()
+        os.close(slave)
+    link.close()
+    with pytest.raises(InputError, match="throttled"):
+        RunSettings(port="x", busy_wait=True, realtime=10)
 
 
 def test_socket_url_sets_tcp_nodelay():
