@@ -31,6 +31,13 @@ previous primal solution shifted by one tick.
 
 Variables are scaled (``z = D zeta``, D from the steady-state filter's spreads and
 ``sqrt(Q)``), so that ``eps_abs`` is in units of standard deviations.
+
+Unconstrained first (``MHESettings.unconstrained_first``, the default): the unconstrained
+minimiser comes from a precomputed inverse of the window's constant Hessian part by the
+Woodbury identity (the arrival information is a rank-6 update, each slot weighted 0 a
+rank-2 downdate); when the window's states it gives keep every bound it is the QP's
+solution and ProxSuite is not called (status ``"unconstrained"``). ProxSuite solves the
+windows with an active bound.
 """
 
 from __future__ import annotations

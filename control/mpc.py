@@ -37,6 +37,14 @@ proximal parameter reset, stopped at ``eps_abs = 1e-5`` with the duality-gap tes
 (without it a warm start can stop at once with stale multipliers) and at most 30 outer x 30
 inner iterations (ProxSuite does not always detect an infeasible problem).
 
+Unconstrained first (``MPCSettings.unconstrained_first``, the default): without active
+constraints the minimiser ``U = -H^-1 g`` is linear in the tick's data (``x0``, ``d``, the
+reference history and preview), so :meth:`MPC.affine_plan` gives the plan and its states as
+two matrix products with matrices built at construction. When that plan keeps every bound
+with the slacks at zero it is the QP's solution (KKT with zero multipliers), and the
+backend is not called (``QPResult.backend == "unconstrained"``); every other tick solves
+the QP as above. On the square of Fig. 11 no tick needs the QP.
+
 Limitation (the thesis's design): with hard state bounds and a 0.1 s horizon the MPC is
 not recursively feasible near the plate edge. The horizon sees a position bound too late
 to brake within the angle bound, so e.g. a ball at the centre moving at 0.4 m/s towards

@@ -260,7 +260,7 @@ def plot_distributions(figures: dict, path: str | Path) -> Path:
             us = np.clip(log[part] * 1e6, 10.0, 1e5)      # (the edge bins take the rest)
             ax.hist(us, bins=np.logspace(1, 5, 100), histtype="step", density=True,
                     label=name)
-    for ax, title in zip(axes, ("controller (QP update + solve)", "whole tick"),
+    for ax, title in zip(axes, ("controller (unconstrained plan or QP)", "whole tick"),
                          strict=True):
         ax.set_xscale("log")
         ax.set_xlabel("time [us]")
