@@ -8,6 +8,8 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC (DAQP, its default
   backend), setpoints across the keep-out circle; ``kf_obstacle_mpc_proxsuite``: the same
   with ProxSuite solving its QPs;
+* ``kf_mpc_jumps``, ``kf_mpc_jumps_daqp``: Kalman filter + MPC (ProxSuite, DAQP) with
+  the obstacle cases' setpoints, 14 cm apart: the QP-heavy transients after each jump;
 * ``kf_mpc_qp_every_tick``: the first case with the QP solved every tick (ProxSuite, no
   unconstrained shortcut), and ``kf_mpc_osqp``, ``kf_mpc_daqp``: the same with OSQP or
   DAQP solving the same QPs (if installed): the solver comparison.
@@ -125,6 +127,12 @@ def _cases() -> dict:
     }
     from control.qp import HAVE_DAQP, HAVE_OSQP
 
+    # QP-heavy transients: setpoints 14 cm apart, every 2 s (rate bounds active for tens
+    # of ticks after each jump), ProxSuite (the MPC's default) and DAQP.
+    cases["kf_mpc_jumps"] = (KalmanFilter, lambda: MPC(), _Hopping())
+    if HAVE_DAQP:
+        cases["kf_mpc_jumps_daqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="daqp")),
+                                      _Hopping())
     # The solver comparison: the QP every tick (no unconstrained shortcut), so that each
     # backend solves the same 10,000 QPs.
     every = MPCSettings(unconstrained_first=False)
