@@ -99,6 +99,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
@@ -594,6 +595,21 @@ class MPC(Controller):
             return False
         return bool((np.abs(x if self._rows_all else x[self._rows]) <= self._xmax_rows).all())
 
+    def _unconstrained_tick(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray, n: int,
+                            t0: float, c0: float,
+                            keeps: Callable[[np.ndarray], bool] | None = None
+                            ) -> tuple[np.ndarray, str, QPResult] | None:
+        """The tick's plan without the backend, or None when it would leave a bound.
+
+        The affine law's plan, kept when it satisfies every bound and ``keeps(U)`` (a
+        subclass's further rows, slacks at zero); ``n``: the QP's variables.
+        """
+        u, x = self.affine_plan(x0, d, ref, self._ref_past)
+        if not self.within_bounds(u, x) or (keeps is not None and not keeps(u)):
+            return None
+        self._fast_states = x
+        return u.reshape(self.N, NU), "", self._unconstrained_result(u, n, t0, c0)
+
     def _unconstrained_result(self, u: np.ndarray, n: int, t0: float, c0: float
                               ) -> QPResult:
         """The QP result of an unconstrained minimiser that kept every bound (n values).
@@ -693,11 +709,9 @@ class MPC(Controller):
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
         t0, c0 = time.perf_counter(), time.thread_time()
         if self.settings.unconstrained_first:
-            u, x = self.affine_plan(x0, d, ref, self._ref_past)
-            if self.within_bounds(u, x):
-                self._fast_states = x
-                return (u.reshape(self.N, NU), "",
-                        self._unconstrained_result(u, self.n_z, t0, c0))
+            fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, c0)
+            if fast is not None:
+                return fast
         xr, ur = self.targets(ref, d, self._ref_past)
         result = self.solver.solve(self.build_problem(x0, d, xr, ur))
         u, why = self._check(result)

@@ -174,9 +174,12 @@ class ObstacleMPC(MPC):
         return rows, lower
 
     def build_obstacle_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
-                               ur: np.ndarray, u_guess: np.ndarray) -> QPProblem:
+                               ur: np.ndarray, u_guess: np.ndarray,
+                               rows: tuple[np.ndarray, np.ndarray] | None = None
+                               ) -> QPProblem:
+        """The tick's QP; ``rows``: :meth:`obstacle_rows` for ``u_guess`` if already made."""
         base = self.build_problem(x0, d, xr, ur)
-        rows, lower = self.obstacle_rows(x0, d, u_guess)
+        rows, lower = rows if rows is not None else self.obstacle_rows(x0, d, u_guess)
         g = np.concatenate([base.g, self._g_obstacle])
         upper = np.full(self.N, np.inf)
         if base.C is not None:
@@ -195,24 +198,25 @@ class ObstacleMPC(MPC):
                ) -> tuple[np.ndarray | None, str, QPResult]:
         t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
+        rows = self.obstacle_rows(x0, d, guess)   # for the check below or the first QP
         if self.settings.unconstrained_first:
             # The unconstrained plan, if it keeps the state bounds and the rows linearised
             # around the guess with zero slacks, solves this tick's QP; it also keeps out
             # of the true circle (the linearisation is conservative) and is a fixed point
             # of further linearise-and-solve passes (the row at the plan itself holds).
-            u, x = self.affine_plan(x0, d, ref, self._ref_past)
-            if self.within_bounds(u, x):
-                rows, lower = self.obstacle_rows(x0, d, guess)
-                if (rows[:, :u.size] @ u >= lower).all():
-                    self.last_slack = 0.0
-                    self._fast_states = x
-                    return (u.reshape(self.N, NU), "", self._unconstrained_result(
-                        u, self.n_z + self.N, t0, c0))
+            fast = self._unconstrained_tick(
+                x0, d, ref, self.n_z + self.N, t0, c0,
+                keeps=lambda u: bool((rows[0][:, :u.size] @ u >= rows[1]).all()))
+            if fast is not None:
+                self.last_slack = 0.0
+                return fast
         xr, ur = self.targets(ref, d, self._ref_past)
         u, why, result = None, "", None
         iterations, elapsed, cpu = 0, 0.0, 0.0
         for _ in range(self.obstacle.iterations):
-            result = self.solver.solve(self.build_obstacle_problem(x0, d, xr, ur, guess))
+            result = self.solver.solve(self.build_obstacle_problem(x0, d, xr, ur, guess,
+                                                                   rows))
+            rows = None                           # later passes linearise around the plan
             iterations += result.iterations
             elapsed += result.solve_time
             cpu += result.cpu_time
