@@ -22,6 +22,20 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TextIO
 
+from stewart_model.exceptions import InputError
+
+
+def check_sleeps(priority: int, sleeps: bool, what: str) -> None:
+    """Refuse SCHED_FIFO ``priority`` (> 0) for a loop that never sleeps (``sleeps``).
+
+    Such a thread is throttled by the kernel for 50 ms every second (``what``: the loop,
+    named in the error).
+    """
+    if priority and not sleeps:
+        raise InputError(f"{what} with real-time priority {priority}: a SCHED_FIFO thread "
+                         "that never sleeps is throttled by the kernel for 50 ms every "
+                         "second; choose one")
+
 
 class RealtimePriority:
     """SCHED_FIFO ``priority`` (1-99) for the calling thread while inside; 0: unchanged.

@@ -14,7 +14,6 @@ refreshed twice a second.
 from __future__ import annotations
 
 import datetime as _dt
-import gc
 import signal
 import sys
 import threading
@@ -26,7 +25,7 @@ import numpy as np
 
 from control.factory import make_controller, make_observer, make_reference
 from control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
-from control.realtime import RealtimePriority
+from control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from stewart_model.exceptions import InputError
 from stewart_model.params import PlatformParams
 
@@ -94,10 +93,7 @@ class RunSettings:
             raise InputError(f"deadline = {self.deadline!r} s: allowed [0.0005, 0.05] s")
         if not 0 <= self.realtime <= 99:
             raise InputError(f"realtime = {self.realtime!r}: allowed 0 (off) or 1 .. 99")
-        if self.busy_wait and self.realtime:
-            raise InputError(f"busy_wait with realtime = {self.realtime}: a SCHED_FIFO thread "
-                             "that never sleeps is throttled by the kernel for 50 ms every "
-                             "second; choose one")
+        check_sleeps(self.realtime, not self.busy_wait, "a busy-waiting loop")
 
 
 @dataclass
@@ -234,10 +230,9 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
     # thread (a status thread without a writer process, a caller's) could otherwise keep
     # it for up to 5 ms (the default).
     sys.setswitchinterval(SWITCH_INTERVAL)
-    gc.collect()
-    gc.freeze()  # the objects built so far are never scanned again: shorter GC pauses
-    with _Signals(stop) as signals, RealtimePriority(s.realtime, status or sys.stderr,
-                                                                  "stewart hil") as rt:
+    # (frozen GC: the objects built so far are never scanned again, shorter GC pauses)
+    with _Signals(stop) as signals, frozen_gc(), RealtimePriority(
+            s.realtime, status or sys.stderr, "stewart hil") as rt:
         try:
             loop.run(s.duration, log=loop_log, stop=stop.is_set)
             if stop.is_set():
@@ -252,7 +247,6 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
             signals.exiting = True
             plant.close()
             sys.setswitchinterval(switch)
-            gc.unfreeze()
             if line is not None:
                 line.stop()
             summary = {"reason": reason, **plant.summary(),

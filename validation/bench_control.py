@@ -43,7 +43,7 @@ from control.loop import ControlLoop
 from control.mhe import MovingHorizonEstimator
 from control.mpc import MPC, MPCSettings, OffsetFreeMPC
 from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.realtime import RealtimePriority, frozen_gc
+from control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from control.references import Reference, Setpoint, Square
 from stewart_model.bench import machine_info, machine_line, timing_stats
 from stewart_model.exceptions import InputError
@@ -160,10 +160,8 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
     unknown = [n for n in names if n not in table]
     if unknown:
         raise InputError(f"bench control cases {unknown}: allowed {list(table)}")
-    if realtime and (not paced or busy_wait):
-        raise InputError("bench control: --realtime needs paced ticks that sleep (a loop "
-                         "that never sleeps, unpaced or busy waiting, is throttled by the "
-                         "kernel for 50 ms each second, see control.realtime)")
+    check_sleeps(realtime, paced and not busy_wait,
+                 "bench control, " + ("busy waiting" if paced else "unpaced"))
     stewart = build_model(params)
     figures: dict = {"ticks": ticks, "paced": paced, "busy_wait": paced and busy_wait,
                      "realtime": 0}
