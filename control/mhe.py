@@ -322,7 +322,6 @@ class MovingHorizonEstimator(Observer):
         # Cost: prior + weighted measurements + process noise (scaled variables).
         d0 = self._scale[:n]
         r2 = np.repeat(r, 2)
-        every = bool(r2.all())          # every slot weighted 1: the usual case
         g = np.zeros(nz)
         g[:n] = -d0 * spd_solve(P, xi_bar)
         g -= (resid.ravel() * r2) @ self._psi_w
@@ -331,7 +330,7 @@ class MovingHorizonEstimator(Observer):
             if self._B_inv is not None:
                 zeta = self._unconstrained_woodbury(P, g, r)
             else:
-                H = self._hessian(P, r2, every)
+                H = self._hessian(P, r2)
                 zeta = self._unconstrained(H, g)
             if zeta is not None:
                 traj = (self._phi_flat[:n * n_w] @ zeta).reshape(n_w, n) + c[:n_w]
@@ -342,7 +341,7 @@ class MovingHorizonEstimator(Observer):
                 0.0, True
         else:
             if H is None:
-                H = self._hessian(P, r2, every)
+                H = self._hessian(P, r2)
             lo = np.full((L, n), -np.inf)
             hi = np.full((L, n), np.inf)
             lo[:n_w] = -self._bounds - c[:n_w]
@@ -382,17 +381,16 @@ class MovingHorizonEstimator(Observer):
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
                         solve_time=time.perf_counter() - t0, iterations=iterations)
 
-    def _hessian(self, P: np.ndarray, r2: np.ndarray, every: bool) -> np.ndarray:
+    def _hessian(self, P: np.ndarray, r2: np.ndarray) -> np.ndarray:
         """The window's Hessian (nz, nz).
 
-        For the arrival covariance ``P`` (6, 6) and the measurement weights ``r2`` (2 L,)
-        (``every``: all of them 1).
+        For the arrival covariance ``P`` (6, 6) and the measurement weights ``r2`` (2 L,).
         """
         n = self._n
         H = self._H_noise.copy()
         H[:n, :n] += np.linalg.inv(P) * self._d0d0
-        # (every slot weighted 1: the product is cached, bit for bit)
-        H += self._psi_psi_w if every else (self._psi.T * r2) @ self._psi_w
+        # (every slot weighted 1, the usual case: the product is cached, bit for bit)
+        H += self._psi_psi_w if r2.all() else (self._psi.T * r2) @ self._psi_w
         return 0.5 * (H + H.T)
 
     def _unconstrained_woodbury(self, P: np.ndarray, g: np.ndarray, r: np.ndarray

@@ -449,6 +449,6 @@ def test_mhe_woodbury_solve_is_the_direct_solve(seed, zeros, spread):
     r = np.ones(10)
     r[zeros] = 0.0
     g = rng.normal(size=60)
-    direct = np.linalg.solve(mhe._hessian(P, np.repeat(r, 2), bool(r.all())), -g)
+    direct = np.linalg.solve(mhe._hessian(P, np.repeat(r, 2)), -g)
     fast = mhe._unconstrained_woodbury(P, g, r)
     np.testing.assert_allclose(fast, direct, rtol=1e-8, atol=1e-10 * np.abs(direct).max())
