@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
@@ -11,9 +13,15 @@ from stewart_model.kinematics import Kinematics
 from stewart_model.model import build_model
 from stewart_model.params import load_params
 
-settings.register_profile("default", max_examples=60, deadline=None,
-                          suppress_health_check=[HealthCheck.function_scoped_fixture])
-settings.load_profile("default")
+# Profiles (choose with HYPOTHESIS_PROFILE): "default" explores new random inputs on every
+# run; "ci" draws the same inputs on every run (CI must not go red on an input that no
+# commit introduced); "thorough" draws ten times as many, to hunt for failures before a
+# release (`HYPOTHESIS_PROFILE=thorough python -m pytest -q`, about 20 minutes).
+_COMMON = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+settings.register_profile("default", max_examples=60, **_COMMON)
+settings.register_profile("ci", max_examples=60, derandomize=True, **_COMMON)
+settings.register_profile("thorough", max_examples=600, **_COMMON)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(scope="session")

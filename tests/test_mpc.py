@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_discrete_are
 
@@ -527,10 +527,15 @@ _STATES = st.tuples(st.floats(-0.09, 0.09), st.floats(-0.6, 0.6), st.floats(-0.1
 @settings(max_examples=60, deadline=None)
 @given(state=_STATES, goal=st.tuples(st.floats(-0.08, 0.08), st.floats(-0.08, 0.08)),
        d=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)))
+# Found by CI: the ball exactly on its position bound. ProxSuite 0.8 reports this feasible
+# QP primal infeasible (the shortcut's plan keeps every row to 1e-12); DAQP solves it.
+@example(state=(0.08999999999999998, 0.0, 0.0, 0.0, 0.0, 0.0), goal=(0.0, 0.0), d=(0.0, 0.0))
 def test_unconstrained_plan_is_the_qp_solution_whenever_it_keeps_the_bounds(state, goal, d):
-    """Truth: ProxSuite on the very same QP at a tight tolerance. Where the unconstrained
-    minimiser keeps every bound it is that QP's solution (same plan, same objective); where
-    it does not, it violates the QP's constraints (so the shortcut is not taken)."""
+    """Truth: an active-set solver (DAQP, exact on its active set) on the very same QP, and
+    ProxSuite at a tight tolerance wherever it reports the QP solved. Where the
+    unconstrained minimiser keeps every bound it is that QP's solution (same plan, same
+    objective); where it does not, it violates the QP's constraints (so the shortcut is not
+    taken)."""
     mpc = OffsetFreeMPC()
     x0, d = np.array(state), np.array(d)
     xr, ur = mpc.targets(np.tile(goal, (mpc.N + 1, 1)), d)
@@ -541,11 +546,16 @@ def test_unconstrained_plan_is_the_qp_solution_whenever_it_keeps_the_bounds(stat
                                atol=1e-12)
     if mpc.within_bounds(u, x):
         assert qp.violation(z) <= 1e-12
-        exact = ProxSuiteDense(eps_abs=1e-8).solve(qp)
-        assert exact.ok
-        np.testing.assert_allclose(exact.x, z, atol=1e-6)
-        assert exact.objective >= objective - 1e-9 * (1 + abs(objective))
         np.testing.assert_allclose(qp.objective(z), objective, rtol=1e-9, atol=1e-12)
+        truths = [ProxSuiteDense(eps_abs=1e-8).solve(qp)]
+        if HAVE_DAQP:
+            truths.append(DAQPSolver().solve(qp))
+            assert truths[-1].ok, truths[-1].status
+        solved = [t for t in truths if t.ok]
+        assert solved, [t.status for t in truths]
+        for exact in solved:
+            np.testing.assert_allclose(exact.x, z, atol=1e-6)
+            assert exact.objective >= objective - 1e-9 * (1 + abs(objective))
     else:
         assert qp.violation(z) > 0
 
