@@ -126,6 +126,7 @@ class OutlierGate:
         self.n_outputs = n_outputs
         self._run = 0                                            # rejections in a row
         self._buffer = np.zeros((settings.window, n_outputs))   # ring buffer [m]
+        self._ones = np.ones(settings.window)
         self._count = 0
         self._next = 0
 
@@ -145,14 +146,23 @@ class OutlierGate:
         s = self.settings
         if not s.enabled:
             return False
-        sigma = np.sqrt(S.diagonal())
-        centre = np.zeros(self.n_outputs)
-        if self._count >= s.min_samples:
-            window = self._buffer[:self._count]
-            centre = window.sum(axis=0) / self._count
-            spread = np.sqrt(np.square(window - centre).sum(axis=0) / (self._count - 1))
-            sigma = np.maximum(sigma, spread)
-        outlier = bool((np.abs(innovation - centre) > s.factor * sigma).any())
+        # (in Python floats, per axis: p = 2 numbers, where numpy's calls cost more than
+        # the arithmetic; the window's sums as two products)
+        sigma = [math.sqrt(v) for v in S.diagonal().tolist()]
+        centre = [0.0] * self.n_outputs
+        count = self._count
+        if count >= s.min_samples:
+            window = self._buffer[:count]
+            ones = self._ones[:count]
+            sums = (ones @ window).tolist()
+            squares = (ones @ (window * window)).tolist()
+            for i in range(self.n_outputs):
+                centre[i] = sums[i] / count
+                variance = max(squares[i] - sums[i] * centre[i], 0.0) / (count - 1)
+                sigma[i] = max(sigma[i], math.sqrt(variance))
+        factor = s.factor
+        outlier = any(not abs(e - c) <= factor * sd     # (an outlier if NaN, as before)
+                      for e, c, sd in zip(innovation.tolist(), centre, sigma, strict=True))
         outlier = outlier and self._run < s.max_consecutive
         self._run = self._run + 1 if outlier else 0
         return outlier
@@ -246,7 +256,7 @@ def check_measurement(measurement: Measurement) -> np.ndarray:
     y = np.asarray(measurement.ball, dtype=float)
     if y.shape != (2,):
         raise InputError(f"Measurement.ball has shape {y.shape}; allowed (2,) [m]")
-    if measurement.valid and not np.all(np.isfinite(y)):
+    if measurement.valid and not (math.isfinite(y[0]) and math.isfinite(y[1])):
         raise InputError(f"Measurement.ball = {y.tolist()} is not finite but valid=True")
     return y
 
@@ -293,6 +303,18 @@ class KalmanFilter(Observer):
     @property
     def gain(self) -> np.ndarray:
         return self._gain.copy()
+
+    @property
+    def shared_P(self) -> np.ndarray:
+        """:attr:`P` without the copy, for the MHE's arrival cost: read it, never write.
+
+        (Every step assigns a new array, so a reference taken now keeps this tick's value.)
+        """
+        return self._P
+
+    def innovation_covariance(self) -> np.ndarray:
+        """``S = C P C^T + R`` (2, 2) [m^2] for the current ``P``."""
+        return self._C @ self._P @ self._C.T + self._R
 
     # -- the two steps of IV-B1 -----------------------------------------------------------
 

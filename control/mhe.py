@@ -68,6 +68,8 @@ from .kalman import (
 THESIS_STATE_BOUNDS = (0.09, 5.0, 0.11, 5.0)
 #: :attr:`SolverInfo.status` of a window solved without ProxSuite (no bound active).
 UNCONSTRAINED = "unconstrained"
+#: At most this many zero-weight patterns keep their fused maps (about 70 kB each).
+_FUSED_CACHE = 64
 
 
 @dataclass(frozen=True)
@@ -212,7 +214,21 @@ class MovingHorizonEstimator(Observer):
         if self._B_inv is not None:
             self._B_inv_cols = self._B_inv[:, :n].copy()
             self._B_inv_00 = self._B_inv[:n, :n].copy()
+        # The window's rows (u_{j-1}, y_j) for the fused path, twice over (2 L, 4), so that
+        # the last L rows are always one contiguous slice: ``_ring[_ring_at:_ring_at + L]``.
+        self._ring = np.zeros((2 * L, 4))
+        self._ring_at = 0
+        self._mask_all = (1 << L) - 1
         self._bounds = np.array(s.state_bounds + s.disturbance_bounds)
+        # The fused full-window step per pattern of slots weighted 0 (a bit mask, bit i for
+        # the slot i ticks old; None: that window's Hessian part is singular). The usual
+        # window and those with one slot weighted 0 (an outlier sliding through) are built
+        # here, others on first use (at most _FUSED_CACHE).
+        self._fused: dict[int, dict[str, np.ndarray] | None] = {}
+        self._zero_mask = 0
+        if L > 1:
+            for mask in (0, *(1 << i for i in range(L))):
+                self._fused[mask] = self._fused_maps(mask)
         self._qp = proxsuite.proxqp.dense.QP(self._nz, 0, n * L)
         self._qp.settings.eps_abs = s.eps_abs
         self._qp.settings.eps_rel = 0.0
@@ -262,9 +278,13 @@ class MovingHorizonEstimator(Observer):
         self._prior: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=L)
         self._prior.append((kf.xi, kf.P))
         self._prev = None
+        self._ring[:] = 0.0
+        self._ring_at = 0
+        self._zero_mask = 0
         self._tick = 0
         self._started = True
         outlier = self._measure(measurement, y, kf.xi)
+        self._push_row(np.zeros(2), y)
         return self._solve(outlier, t0)
 
     def update(self, measurement: Measurement, plate_angles: np.ndarray,
@@ -282,9 +302,25 @@ class MovingHorizonEstimator(Observer):
         self.kalman.predict(u)
         xi_bar = self.model.A @ self._xi + self.model.B @ u
         self._u.append(u)
-        self._prior.append((xi_bar, self.kalman.P))
+        self._prior.append((xi_bar, self.kalman.shared_P))
         self._tick += 1
-        return self._solve(self._measure(measurement, y, xi_bar), t0)
+        outlier = self._measure(measurement, y, xi_bar)
+        self._push_row(u, y)
+        return self._solve(outlier, t0)
+
+    def _push_row(self, u: np.ndarray, y: np.ndarray) -> None:
+        """Append the row ``(u_{k-1}, y_k)`` (4,) to both copies of the ring.
+
+        A slot weighted 0 stores ``y = 0`` (its reading may be NaN; its columns in the
+        fused maps are zero) and sets bit 0 of the zero-weight mask.
+        """
+        i, ring = self._ring_at, self._ring
+        weighted = self._r[-1] != 0.0
+        ring[i, :2] = u
+        ring[i, 2:] = y if weighted else 0.0
+        ring[i + self._L] = ring[i]
+        self._ring_at = i + 1 if i + 1 < self._L else 0
+        self._zero_mask = ((self._zero_mask << 1) | (not weighted)) & self._mask_all
 
     # -- internals -----------------------------------------------------------------------
 
@@ -293,7 +329,7 @@ class MovingHorizonEstimator(Observer):
         kf, outlier = self.kalman, False
         if measurement.valid:
             e = y - self.model.C @ xi_bar
-            S = self.model.C @ kf.P @ self.model.C.T + self.settings.kalman.R
+            S = kf.innovation_covariance()
             outlier = self.gate.is_outlier(e, S)
             if not outlier:
                 kf.correct(kf.output_error(y), S)    # covariance as the filter's
@@ -307,6 +343,18 @@ class MovingHorizonEstimator(Observer):
         n_w = len(self._y)
         start = self._tick - n_w + 1                 # tick of the window's first slot
         xi_bar, P = self._prior[0]
+        maps = self._fused_for(self._zero_mask) if n_w == L and L > 1 else None
+        if maps is not None and self.settings.unconstrained_first:
+            fused = self._fused_tick(maps, xi_bar, P)
+            if fused is not None:
+                traj, data = fused
+                self._traj = traj
+                self._xi = traj[-1].copy()
+                self._prev = (start, None, (maps, P), data)
+                self.last_info = SolverInfo(UNCONSTRAINED, 0, 0.0, 0.0, n_w, 0, False)
+                return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(),
+                                outlier=outlier, solve_time=time.perf_counter() - t0,
+                                iterations=0)
         # Known-input response c_j of the window's slots: c_{j+1} = A c_j + B u_j, c_0 = 0,
         # as one product with the stacked impulse responses (slot j, input i < j).
         c = np.zeros((L, n))
@@ -368,7 +416,7 @@ class MovingHorizonEstimator(Observer):
         if solved and (status == UNCONSTRAINED or np.isfinite(traj).all()):
             self._traj = traj
             self._xi = traj[-1].copy()
-            self._prev = (start, zeta)
+            self._prev = (start, zeta, None, None)
             active = (0 if status == UNCONSTRAINED else   # (inside every bound, checked)
                       int(np.sum(np.abs(traj) >= self._bounds * (1.0 - 1e-6))))
         else:
@@ -380,6 +428,86 @@ class MovingHorizonEstimator(Observer):
                                     not solved)
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
                         solve_time=time.perf_counter() - t0, iterations=iterations)
+
+    def _fused_for(self, mask: int) -> dict[str, np.ndarray] | None:
+        """The fused maps of the zero-weight pattern ``mask`` (built on first use)."""
+        try:
+            return self._fused[mask]
+        except KeyError:
+            pass
+        if len(self._fused) >= _FUSED_CACHE:
+            for key in list(self._fused)[self._L + 1:]:     # keep the prebuilt ones
+                del self._fused[key]
+        maps = self._fused[mask] = self._fused_maps(mask)
+        return maps
+
+    def _fused_maps(self, mask: int) -> dict[str, np.ndarray] | None:
+        """The full window's unconstrained step as matrices of the tick's data.
+
+        For the window whose slots in ``mask`` (bit i: the slot i ticks old) are weighted
+        0 and the others 1, the Woodbury step of :meth:`_unconstrained_woodbury` and the
+        window's states are linear in ``data = [g0, rows]`` (6 + 4 L,): ``g0 = -D0 P^-1
+        xi_bar`` (the arrival cost's gradient) and the window's rows ``(u_{j-1}, y_j)``
+        (the known-input response and the measurement residuals; ``u_{-1}`` is not used,
+        a slot weighted 0 has ``y = 0`` there and its columns are zero). Only the arrival
+        covariance ``P`` changes from tick to tick, through the (6, 6) capacitance
+        ``P / (d0 d0^T) + B_r^-1_00`` (``B_r``: the Hessian without the arrival cost for
+        these weights). So, with ``v = cap^-1 (W6 data)``::
+
+            traj = Tv v + Ts data,   zeta = Zv v + Zs data
+
+        ``W6`` (6, 6 + 4L), ``Tv`` (6L, 6), ``Ts`` (6L, 6 + 4L); exact (linear algebra on
+        the same matrices), tested against the assembled QP. None when ``B_r`` is singular
+        (the general path then decides).
+        """
+        n, L, nz = self._n, self._L, self._nz
+        n_rows = 4 * L
+        r2 = np.repeat([0.0 if mask >> (L - 1 - j) & 1 else 1.0 for j in range(L)], 2)
+        base = self._H_noise + (self._psi.T * r2) @ self._psi_w
+        base = 0.5 * (base + base.T)
+        if np.linalg.cond(base) >= 1e10:
+            return None
+        b_inv = np.linalg.inv(base)
+        # The known-input response c (6L,) and the measurements as maps of the rows.
+        gc = np.zeros((n * L, n_rows))
+        for j in range(1, L):
+            for i in range(j):                    # input u_i sits in row i + 1, columns 0:2
+                gc[n * j:n * (j + 1), 4 * (i + 1):4 * (i + 1) + 2] = \
+                    self._gamma[j - 1, :, 2 * i:2 * i + 2]
+        pick_y = np.zeros((2 * L, n_rows))
+        for j in range(L):
+            pick_y[2 * j:2 * j + 2, 4 * j + 2:4 * j + 4] = np.eye(2)
+        c_out = np.kron(np.eye(L), self.model.C) @ gc          # C c_j, (2L, 4L)
+        # g = E g0 - Psi_w^T diag(r2) (y - C c): the data's gradient map (nz, 6 + 4L).
+        g_map = np.zeros((nz, n + n_rows))
+        g_map[:n, :n] = np.eye(n)
+        g_map[:, n:] = -(self._psi_w.T * r2) @ (pick_y - c_out)
+        w_map = b_inv @ g_map                                  # w = B_r^-1 g
+        zv, zs = np.ascontiguousarray(b_inv[:, :n]), -w_map    # zeta = B_r^-1 E v - w
+        ts = self._phi_flat @ zs
+        ts[:, n:] += gc
+        return {"W6": np.ascontiguousarray(w_map[:n]), "Tv": self._phi_flat @ zv,
+                "Ts": ts, "Zv": zv, "Zs": zs, "B00": b_inv[:n, :n].copy(),
+                "neg_d0": -self._scale[:n], "inv_d0d0": 1.0 / self._d0d0,
+                "bounds": np.tile(self._bounds, L)}
+
+    def _fused_tick(self, f: dict[str, np.ndarray], xi_bar: np.ndarray, P: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The full window's states (L, 6) and data, or None when a bound is not kept.
+
+        (Or when a (6, 6) system is singular.) ``f``: :meth:`_fused_maps`.
+        """
+        L, at = self._L, self._ring_at
+        try:
+            g0 = spd_solve(P, xi_bar) * f["neg_d0"]
+            data = np.concatenate((g0, self._ring[at:at + L].ravel()))
+            v = spd_solve(P * f["inv_d0d0"] + f["B00"], f["W6"] @ data)
+        except np.linalg.LinAlgError:
+            return None
+        traj = f["Tv"] @ v + f["Ts"] @ data
+        if not (np.abs(traj) <= f["bounds"]).all():         # (False for NaN too)
+            return None
+        return traj.reshape(L, self._n), data
 
     def _hessian(self, P: np.ndarray, r2: np.ndarray) -> np.ndarray:
         """The window's Hessian (nz, nz).
@@ -450,7 +578,11 @@ class MovingHorizonEstimator(Observer):
         """
         if not self.settings.warm_start or self._prev is None:
             return None, None
-        old_start, zeta = self._prev
+        old_start, zeta, P, data = self._prev
+        if zeta is None:            # a fused tick: the minimiser from its data
+            f, P = P
+            v = spd_solve(P * f["inv_d0d0"] + f["B00"], f["W6"] @ data)
+            zeta = f["Zv"] @ v + f["Zs"] @ data
         dual = np.zeros(self._n * self._L)
         if start == old_start:                       # growing horizon: same slots
             return zeta, dual

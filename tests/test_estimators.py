@@ -452,3 +452,115 @@ def test_mhe_woodbury_solve_is_the_direct_solve(seed, zeros, spread):
     direct = np.linalg.solve(mhe._hessian(P, np.repeat(r, 2)), -g)
     fast = mhe._unconstrained_woodbury(P, g, r)
     np.testing.assert_allclose(fast, direct, rtol=1e-8, atol=1e-10 * np.abs(direct).max())
+
+
+def eq22_unconstrained(mhe: MovingHorizonEstimator, ys, us, k: int) -> np.ndarray:
+    """Eq. 22 for the window ending at tick k without bounds, uncondensed, by least
+    squares (numpy): (n_w, 6). The truth for the MHE's fused full-window step."""
+    s = mhe.settings
+    xi_bar, P = mhe.arrival
+    r = mhe.weights
+    n_w, start = len(r), k - len(r) + 1
+    q_half = np.diag(1 / np.sqrt(np.diag(s.kalman.Q)))
+    r_half = np.diag(1 / np.sqrt(s.kalman.measurement_var))
+    p_half = np.linalg.cholesky(np.linalg.inv(P)).T
+
+    def block(j, m):
+        row = np.zeros((m.shape[0], 6 * n_w))
+        row[:, 6 * j:6 * j + 6] = m
+        return row
+
+    rows, rhs = [block(0, p_half)], [p_half @ xi_bar]
+    for j in range(n_w):
+        if r[j]:
+            rows.append(block(j, r_half @ MODEL.C))
+            rhs.append(r_half @ ys[start + j])
+    for j in range(n_w - 1):
+        rows.append(block(j + 1, q_half) - block(j, q_half @ MODEL.A))
+        rhs.append(q_half @ MODEL.B @ us[start + j])
+    return np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0].reshape(
+        n_w, 6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16),
+       invalid=st.lists(st.integers(12, 59), max_size=12, unique=True),
+       outlier=st.sampled_from([None, 20, 35]))
+def test_mhe_fused_window_step_is_eq22(seed, invalid, outlier):
+    """The fused full-window step (any slots weighted 0: invalid readings given as NaN,
+    outliers) against eq. 22 solved by least squares, tick by tick; and the general path
+    (Woodbury on the assembled gradient) gives the same estimates."""
+    _xs, ys, us = simulate(60, seed=seed, d=(0.03, -0.02))
+    if outlier is not None:
+        ys[outlier] += [0.04, 0.0]
+    valid = np.ones(60, bool)
+    valid[invalid] = False
+    ys_in = ys.copy()
+    ys_in[~valid] = np.nan                    # what a film without contact may report
+    mhe = MovingHorizonEstimator()
+    general = MovingHorizonEstimator()
+    general._fused_for = lambda mask: None    # the Woodbury path on the assembled gradient
+    spread = np.sqrt(np.diag(steady_state_covariance(MODEL, KalmanSettings().Q,
+                                                     KalmanSettings().R)[0]))
+    masked = 0
+    for k in range(60):
+        m = Measurement(k * TS, ys_in[k], bool(valid[k]))
+        a = mhe.reset(m) if k == 0 else mhe.update(m, us[k - 1], None)
+        masked += k >= 9 and not mhe.weights.all()
+        b = general.reset(m) if k == 0 else general.update(m, us[k - 1], None)
+        np.testing.assert_allclose(np.concatenate([a.x, a.d]), np.concatenate([b.x, b.d]),
+                                   rtol=1e-9, atol=1e-9 * spread.max())
+        if k >= 9:
+            assert mhe.last_info.status == "unconstrained" and mhe.last_info.window == 10
+            ref = eq22_unconstrained(mhe, ys, us, k)
+            assert np.all(np.abs(mhe.trajectory - ref) < 1e-6 * spread), k
+    # the fused step took windows with slots weighted 0 (rejected outliers, invalid ones)
+    assert masked >= (1 if invalid or outlier is not None else 0)
+
+
+def test_mhe_fused_maps_are_cached_and_bounded():
+    """The usual window and the one-zero patterns are built at construction; others on
+    first use, at most _FUSED_CACHE of them."""
+    from control import mhe as mhe_module
+
+    mhe = MovingHorizonEstimator()
+    assert set(mhe._fused) == {0, *(1 << i for i in range(10))}
+    for mask in range(3, 3 + 2 * mhe_module._FUSED_CACHE):
+        mhe._fused_for(mask)
+    assert len(mhe._fused) <= mhe_module._FUSED_CACHE + 1
+    assert {0, *(1 << i for i in range(10))} <= set(mhe._fused)
+    assert mhe._fused_for((1 << 10) - 1) is None        # no measurement: B_r singular
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), scale=st.floats(1e-5, 1e-1), bias=st.floats(-3, 3))
+def test_outlier_gate_is_the_two_pass_window_test(seed, scale, bias):
+    """The gate's one-pass float sums against section VI-A's test written out with numpy
+    (mean and sample spread of the accepted innovations, floor sqrt(S_ii)), over streams
+    with outliers, a bias and spreads from 10 um to 10 cm."""
+    from control.kalman import OutlierGate
+
+    s = OutlierSettings()
+    gate = OutlierGate(s)
+    rng = np.random.default_rng(seed)
+    window: list[np.ndarray] = []
+    run_length = 0
+    S = np.diag([scale**2, (0.7 * scale) ** 2])
+    for _ in range(200):
+        e = scale * (bias + rng.standard_normal(2) * (5.0 if rng.random() < 0.1 else 1.0))
+        sigma = np.sqrt(np.diag(S))
+        centre = np.zeros(2)
+        if len(window) >= s.min_samples:
+            w = np.array(window)
+            centre = w.mean(axis=0)
+            sigma = np.maximum(sigma, w.std(axis=0, ddof=1))
+        margin = np.abs(np.abs(e - centre) - s.factor * sigma) / (s.factor * sigma)
+        expected = bool(np.any(np.abs(e - centre) > s.factor * sigma))
+        expected = expected and run_length < s.max_consecutive
+        got = gate.is_outlier(e, S)
+        if margin.min() > 1e-9:                 # (not a tie up to rounding)
+            assert got == expected
+        run_length = run_length + 1 if got else 0
+        if not got:
+            gate.accept(e)
+            window = (window + [e])[-s.window:]
