@@ -388,9 +388,11 @@ def test_mhe_gives_a_rejected_outlier_zero_weight():
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
-def eq22_by_bounded_least_squares(mhe: MovingHorizonEstimator, ys, us, k: int) -> np.ndarray:
+def eq22_least_squares(mhe: MovingHorizonEstimator, ys, us, k: int,
+                       bounded: bool = True) -> np.ndarray:
     """Eq. 22 for the window ending at tick k, uncondensed (every state a variable, the
-    noises ``w_j = xi_{j+1} - A xi_j - B u_j``), solved by scipy's BVLS: (n_w, 6)."""
+    noises ``w_j = xi_{j+1} - A xi_j - B u_j``), solved by scipy's BVLS with the state
+    bounds (or numpy's least squares without them): (n_w, 6)."""
     s = mhe.settings
     xi_bar, P = mhe.arrival
     r = mhe.weights
@@ -412,9 +414,11 @@ def eq22_by_bounded_least_squares(mhe: MovingHorizonEstimator, ys, us, k: int) -
     for j in range(n_w - 1):
         rows.append(block(j + 1, q_half) - block(j, q_half @ MODEL.A))
         rhs.append(q_half @ MODEL.B @ us[start + j])
+    a, b = np.vstack(rows), np.concatenate(rhs)
+    if not bounded:
+        return np.linalg.lstsq(a, b, rcond=None)[0].reshape(n_w, 6)
     bound = np.tile(np.array(s.state_bounds + s.disturbance_bounds), n_w)
-    res = lsq_linear(np.vstack(rows), np.concatenate(rhs), bounds=(-bound, bound),
-                     method="bvls", tol=1e-14)
+    res = lsq_linear(a, b, bounds=(-bound, bound), method="bvls", tol=1e-14)
     return res.x.reshape(n_w, 6)
 
 
@@ -430,7 +434,7 @@ def test_mhe_solves_eq22_exactly_with_active_bounds():
     for k in range(1, 600):
         mhe.update(Measurement(k * TS, ys[k]), us[k - 1], None)
         if k % 3 == 0 or k < 12:
-            ref = eq22_by_bounded_least_squares(mhe, ys, us, k)
+            ref = eq22_least_squares(mhe, ys, us, k)
             assert np.all(np.abs(mhe.trajectory - ref) < 1e-4 * spread)
             checked += mhe.last_info.active_bounds > 0
     assert checked >= 40
@@ -452,34 +456,6 @@ def test_mhe_woodbury_solve_is_the_direct_solve(seed, zeros, spread):
     direct = np.linalg.solve(mhe._hessian(P, np.repeat(r, 2)), -g)
     fast = mhe._unconstrained_woodbury(P, g, r)
     np.testing.assert_allclose(fast, direct, rtol=1e-8, atol=1e-10 * np.abs(direct).max())
-
-
-def eq22_unconstrained(mhe: MovingHorizonEstimator, ys, us, k: int) -> np.ndarray:
-    """Eq. 22 for the window ending at tick k without bounds, uncondensed, by least
-    squares (numpy): (n_w, 6). The truth for the MHE's fused full-window step."""
-    s = mhe.settings
-    xi_bar, P = mhe.arrival
-    r = mhe.weights
-    n_w, start = len(r), k - len(r) + 1
-    q_half = np.diag(1 / np.sqrt(np.diag(s.kalman.Q)))
-    r_half = np.diag(1 / np.sqrt(s.kalman.measurement_var))
-    p_half = np.linalg.cholesky(np.linalg.inv(P)).T
-
-    def block(j, m):
-        row = np.zeros((m.shape[0], 6 * n_w))
-        row[:, 6 * j:6 * j + 6] = m
-        return row
-
-    rows, rhs = [block(0, p_half)], [p_half @ xi_bar]
-    for j in range(n_w):
-        if r[j]:
-            rows.append(block(j, r_half @ MODEL.C))
-            rhs.append(r_half @ ys[start + j])
-    for j in range(n_w - 1):
-        rows.append(block(j + 1, q_half) - block(j, q_half @ MODEL.A))
-        rhs.append(q_half @ MODEL.B @ us[start + j])
-    return np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0].reshape(
-        n_w, 6)
 
 
 @settings(max_examples=30, deadline=None)
@@ -512,7 +488,7 @@ def test_mhe_fused_window_step_is_eq22(seed, invalid, outlier):
                                    rtol=1e-9, atol=1e-9 * spread.max())
         if k >= 9:
             assert mhe.last_info.status == "unconstrained" and mhe.last_info.window == 10
-            ref = eq22_unconstrained(mhe, ys, us, k)
+            ref = eq22_least_squares(mhe, ys, us, k, bounded=False)
             assert np.all(np.abs(mhe.trajectory - ref) < 1e-6 * spread), k
     # the fused step took windows with slots weighted 0 (rejected outliers, invalid ones)
     assert masked >= (1 if invalid or outlier is not None else 0)
@@ -563,4 +539,4 @@ def test_outlier_gate_is_the_two_pass_window_test(seed, scale, bias):
         run_length = run_length + 1 if got else 0
         if not got:
             gate.accept(e)
-            window = (window + [e])[-s.window:]
+            window = [*window, e][-s.window:]
