@@ -94,6 +94,7 @@ class Square(Reference):
     side_time: float = 1.0
     start: float = 0.0
     corners: np.ndarray = field(init=False, repr=False, compare=False)
+    _tables: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.side <= 0.18:
@@ -102,6 +103,38 @@ class Square(Reference):
             raise InputError(f"side_time = {self.side_time!r} s: allowed [0.05, 100]")
         h = self.side / 2
         object.__setattr__(self, "corners", np.array([[h, -h], [h, h], [-h, h], [-h, -h]]))
+        object.__setattr__(self, "_tables", {})
+
+    def preview(self, t: float, horizon: int, dt: float = 0.005) -> np.ndarray:
+        """As :meth:`Reference.preview`; on the tick grid, read from one period's table.
+
+        A control loop asks at ``t = k dt``: when ``start`` and the period
+        ``4 side_time`` are whole ticks too, the samples repeat every period, so they are
+        looked up in a table of one period (built on first use per ``dt``) instead of
+        evaluating the quintics (15 us a tick). The table's times are ``start + i dt``
+        rather than ``t + j dt``: the positions agree to rounding (1e-16 m).
+        """
+        table = self._tables.get(dt)
+        if table is None:
+            table = self._tables[dt] = self._table(dt)
+        k = (t - self.start) / dt
+        i = round(k) if k >= 0.0 else -1
+        if table is False or i < 0 or abs(k - i) > 1e-9 or horizon + 1 > len(table):
+            return super().preview(t, horizon, dt)
+        i %= len(table)
+        if i + horizon + 1 <= len(table):
+            return table[i:i + horizon + 1].copy()
+        return np.concatenate([table[i:], table[:i + horizon + 1 - len(table)]])
+
+    def _table(self, dt: float) -> np.ndarray | bool:
+        """One period's positions on the grid ``start + i dt`` (P, 2).
+
+        False when the period is no whole number of ticks.
+        """
+        period = 4.0 * self.side_time / dt
+        if not (dt > 0 and abs(period - round(period)) < 1e-9 and 2 <= period <= 1e6):
+            return False
+        return self.position(self.start + dt * np.arange(round(period)))
 
     def position(self, t: np.ndarray) -> np.ndarray:
         # (before the start: tau = 0, the first corner)

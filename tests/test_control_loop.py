@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from control.direct_observer import DirectObserver
 from control.loop import ControlLoop, load_log
@@ -28,6 +30,24 @@ def test_quintic_and_references():
     assert preview.shape == (21, 2) and np.all(np.diff(preview[:, 0]) > 0)
     with pytest.raises(InputError):
         Setpoint((0.5, 0.0))
+
+
+@given(side_time=st.sampled_from([0.05, 0.5, 1.0, 1.3, 2.5, 0.0503]),
+       start=st.sampled_from([0.0, 0.25, 1.0, 0.0031]),
+       dt=st.sampled_from([0.005, 0.01, 0.004, 0.0033]),
+       k=st.integers(0, 5000), horizon=st.integers(0, 40))
+def test_square_preview_table_is_the_quintics(side_time, start, dt, k, horizon):
+    """The square's preview from its one-period table (on the tick grid, whole-tick period
+    and start) equals the quintics evaluated at t + j dt, and off the grid or for other
+    periods the quintics are used: either way the same positions to rounding."""
+    sq = Square(side=0.1, side_time=side_time, start=start)
+    for t in (k * dt, k * dt + 0.3 * dt):
+        got = sq.preview(t, horizon, dt)
+        want = sq.position(t + dt * np.arange(horizon + 1))
+        assert got.shape == (horizon + 1, 2)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    whole = abs(4 * side_time / dt - round(4 * side_time / dt)) < 1e-9
+    assert (sq._tables[dt] is not False) == whole       # the table is used where it can be
 
 
 def test_pid_signs_push_the_ball_back(stewart):
