@@ -457,7 +457,11 @@ class MPC(Controller):
         self._umax_list, self._amax_list = self._umax.tolist(), self._amax.tolist()
         self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
         self._diff_ops: dict[int, np.ndarray] = {}
-        self._affine: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._affine: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._n_u = n_u
+        x_limit = np.full(NX * n_steps, np.inf)
+        x_limit[rows] = self._xmax_rows
+        self._ux_limit = np.concatenate([self._umax_all, x_limit])
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
                                             max_iter_in=s.max_iter_in,
                                             initial_guess=s.initial_guess)
@@ -556,17 +560,23 @@ class MPC(Controller):
         the matrices are found once per ``len(past)`` by feeding the unit vectors through
         :meth:`targets` and :meth:`unconstrained_plan` (exact: every step is linear).
         """
+        maps, v = self._affine_data(x0, d, reference, past)
+        return maps[0] @ v, maps[1] @ v
+
+    def _affine_data(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+                     past: np.ndarray | None) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """The affine law's maps ``(m_u, m_x, m_ux)`` for this history and its data."""
         k = 0 if past is None else len(past)
         maps = self._affine.get(k)
         if maps is None:
             maps = self._affine[k] = self._affine_maps(k, reference.shape)
         parts = [x0, d, reference.ravel()] if not k else [x0, d, past.ravel(),
                                                           reference.ravel()]
-        v = np.concatenate(parts)
-        return maps[0] @ v, maps[1] @ v
+        return maps, np.concatenate(parts)
 
     def _affine_maps(self, k: int, ref_shape: tuple[int, ...]
-                     ) -> tuple[np.ndarray, np.ndarray]:
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(m_u, m_x, m_ux)``: rates, states and both stacked (for one product)."""
         n_ref = int(np.prod(ref_shape))
         size = NX + ND + 2 * k + n_ref
         m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((NX * self.N, size))
@@ -577,7 +587,7 @@ class MPC(Controller):
             past = v[NX + ND:NX + ND + 2 * k].reshape(k, 2) if k else None
             xr, ur = self.targets(v[NX + ND + 2 * k:].reshape(ref_shape), d, past)
             m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
-        return m_u, m_x
+        return m_u, m_x, np.vstack([m_u, m_x])
 
     def needed_rows(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Which state rows (bool per row of the QP's ``C``) some input can violate.
@@ -604,8 +614,14 @@ class MPC(Controller):
         The affine law's plan, kept when it satisfies every bound and ``keeps(U)`` (a
         subclass's further rows, slacks at zero); ``n``: the QP's variables.
         """
-        u, x = self.affine_plan(x0, d, ref, self._ref_past)
-        if not self.within_bounds(u, x) or (keeps is not None and not keeps(u)):
+        # (rates and states in one product, checked against one limit vector: the same
+        # test as within_bounds, with inf for the states without a bound)
+        maps, v = self._affine_data(x0, d, ref, self._ref_past)
+        ux = maps[2] @ v
+        if not (np.abs(ux) <= self._ux_limit).all():        # (False for NaN too)
+            return None
+        u, x = ux[:self._n_u], ux[self._n_u:]
+        if keeps is not None and not keeps(u):
             return None
         self._fast_states = x
         return u.reshape(self.N, NU), "", self._unconstrained_result(u, n, t0, c0)
