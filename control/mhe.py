@@ -37,7 +37,10 @@ minimiser comes from a precomputed inverse of the window's constant Hessian part
 Woodbury identity (the arrival information is a rank-6 update, each slot weighted 0 a
 rank-2 downdate); when the window's states it gives keep every bound it is the QP's
 solution and ProxSuite is not called (status ``"unconstrained"``). ProxSuite solves the
-windows with an active bound.
+windows with an active bound. For a full window with at most two slots weighted 0 (nearly
+every tick) that step is fused further: the window's states are two products with
+matrices built at construction and one (6, 6) solve (:meth:`MovingHorizonEstimator.
+_fused_maps`), on the window's inputs and readings kept in a ring buffer.
 """
 
 from __future__ import annotations
@@ -68,8 +71,9 @@ from .kalman import (
 THESIS_STATE_BOUNDS = (0.09, 5.0, 0.11, 5.0)
 #: :attr:`SolverInfo.status` of a window solved without ProxSuite (no bound active).
 UNCONSTRAINED = "unconstrained"
-#: At most this many zero-weight patterns keep their fused maps (about 70 kB each).
-_FUSED_CACHE = 64
+#: The fused step's maps are built for the windows with at most this many slots weighted
+#: 0 (56 patterns for L = 10, 50 kB each).
+_FUSED_ZEROS = 2
 
 
 @dataclass(frozen=True)
@@ -221,14 +225,17 @@ class MovingHorizonEstimator(Observer):
         self._mask_all = (1 << L) - 1
         self._bounds = np.array(s.state_bounds + s.disturbance_bounds)
         # The fused full-window step per pattern of slots weighted 0 (a bit mask, bit i for
-        # the slot i ticks old; None: that window's Hessian part is singular). The usual
-        # window and those with one slot weighted 0 (an outlier sliding through) are built
-        # here, others on first use (at most _FUSED_CACHE).
+        # the slot i ticks old; None: that window's Hessian part is singular), built here
+        # for the patterns with at most _FUSED_ZEROS slots weighted 0 (outliers sliding
+        # through the window); the other windows take the general path. (Built on first
+        # use instead, a pair of outliers cost a build on each of its ten ticks: 1-2 ms.)
         self._fused: dict[int, dict[str, np.ndarray] | None] = {}
+        self._rows_maps: tuple[np.ndarray, np.ndarray] | None = None
         self._zero_mask = 0
         if L > 1:
-            for mask in (0, *(1 << i for i in range(L))):
-                self._fused[mask] = self._fused_maps(mask)
+            for mask in range(1 << L):
+                if mask.bit_count() <= _FUSED_ZEROS:
+                    self._fused[mask] = self._fused_maps(mask)
         self._qp = proxsuite.proxqp.dense.QP(self._nz, 0, n * L)
         self._qp.settings.eps_abs = s.eps_abs
         self._qp.settings.eps_rel = 0.0
@@ -343,7 +350,7 @@ class MovingHorizonEstimator(Observer):
         n_w = len(self._y)
         start = self._tick - n_w + 1                 # tick of the window's first slot
         xi_bar, P = self._prior[0]
-        maps = self._fused_for(self._zero_mask) if n_w == L and L > 1 else None
+        maps = self._fused.get(self._zero_mask) if n_w == L else None
         if maps is not None and self.settings.unconstrained_first:
             fused = self._fused_tick(maps, xi_bar, P)
             if fused is not None:
@@ -429,18 +436,6 @@ class MovingHorizonEstimator(Observer):
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
                         solve_time=time.perf_counter() - t0, iterations=iterations)
 
-    def _fused_for(self, mask: int) -> dict[str, np.ndarray] | None:
-        """The fused maps of the zero-weight pattern ``mask`` (built on first use)."""
-        try:
-            return self._fused[mask]
-        except KeyError:
-            pass
-        if len(self._fused) >= _FUSED_CACHE:
-            for key in list(self._fused)[self._L + 1:]:     # keep the prebuilt ones
-                del self._fused[key]
-        maps = self._fused[mask] = self._fused_maps(mask)
-        return maps
-
     def _fused_maps(self, mask: int) -> dict[str, np.ndarray] | None:
         """The full window's unconstrained step as matrices of the tick's data.
 
@@ -468,20 +463,23 @@ class MovingHorizonEstimator(Observer):
         if np.linalg.cond(base) >= 1e10:
             return None
         b_inv = np.linalg.inv(base)
-        # The known-input response c (6L,) and the measurements as maps of the rows.
-        gc = np.zeros((n * L, n_rows))
-        for j in range(1, L):
-            for i in range(j):                    # input u_i sits in row i + 1, columns 0:2
-                gc[n * j:n * (j + 1), 4 * (i + 1):4 * (i + 1) + 2] = \
-                    self._gamma[j - 1, :, 2 * i:2 * i + 2]
-        pick_y = np.zeros((2 * L, n_rows))
-        for j in range(L):
-            pick_y[2 * j:2 * j + 2, 4 * j + 2:4 * j + 4] = np.eye(2)
-        c_out = np.kron(np.eye(L), self.model.C) @ gc          # C c_j, (2L, 4L)
+        if self._rows_maps is None:
+            # The known-input response c (6L,) and the residuals y - C c (2L,) as maps of
+            # the rows (the same for every pattern).
+            gc = np.zeros((n * L, n_rows))
+            for j in range(1, L):
+                for i in range(j):                # input u_i sits in row i + 1, columns 0:2
+                    gc[n * j:n * (j + 1), 4 * (i + 1):4 * (i + 1) + 2] = \
+                        self._gamma[j - 1, :, 2 * i:2 * i + 2]
+            pick_y = np.zeros((2 * L, n_rows))
+            for j in range(L):
+                pick_y[2 * j:2 * j + 2, 4 * j + 2:4 * j + 4] = np.eye(2)
+            self._rows_maps = gc, pick_y - np.kron(np.eye(L), self.model.C) @ gc
+        gc, resid_map = self._rows_maps
         # g = E g0 - Psi_w^T diag(r2) (y - C c): the data's gradient map (nz, 6 + 4L).
         g_map = np.zeros((nz, n + n_rows))
         g_map[:n, :n] = np.eye(n)
-        g_map[:, n:] = -(self._psi_w.T * r2) @ (pick_y - c_out)
+        g_map[:, n:] = -(self._psi_w.T * r2) @ resid_map
         w_map = b_inv @ g_map                                  # w = B_r^-1 g
         zv, zs = np.ascontiguousarray(b_inv[:, :n]), -w_map    # zeta = B_r^-1 E v - w
         ts = self._phi_flat @ zs

@@ -475,7 +475,7 @@ def test_mhe_fused_window_step_is_eq22(seed, invalid, outlier):
     ys_in[~valid] = np.nan                    # what a film without contact may report
     mhe = MovingHorizonEstimator()
     general = MovingHorizonEstimator()
-    general._fused_for = lambda mask: None    # the Woodbury path on the assembled gradient
+    general._fused = {}                       # the Woodbury path on the assembled gradient
     spread = np.sqrt(np.diag(steady_state_covariance(MODEL, KalmanSettings().Q,
                                                      KalmanSettings().R)[0]))
     masked = 0
@@ -494,18 +494,23 @@ def test_mhe_fused_window_step_is_eq22(seed, invalid, outlier):
     assert masked >= (1 if invalid or outlier is not None else 0)
 
 
-def test_mhe_fused_maps_are_cached_and_bounded():
-    """The usual window and the one-zero patterns are built at construction; others on
-    first use, at most _FUSED_CACHE of them."""
+def test_mhe_fused_maps_cover_up_to_two_zero_weights():
+    """The fused maps exist for the windows with at most two slots weighted 0 (built at
+    construction, so that no tick pays for one); the other windows take the general
+    path, with the same estimates."""
     from control import mhe as mhe_module
 
     mhe = MovingHorizonEstimator()
-    assert set(mhe._fused) == {0, *(1 << i for i in range(10))}
-    for mask in range(3, 3 + 2 * mhe_module._FUSED_CACHE):
-        mhe._fused_for(mask)
-    assert len(mhe._fused) <= mhe_module._FUSED_CACHE + 1
-    assert {0, *(1 << i for i in range(10))} <= set(mhe._fused)
-    assert mhe._fused_for((1 << 10) - 1) is None        # no measurement: B_r singular
+    assert set(mhe._fused) == {m for m in range(1 << 10)
+                               if m.bit_count() <= mhe_module._FUSED_ZEROS}
+    assert all(maps is not None for maps in mhe._fused.values())
+    # three outliers within one window: the general path, the same as the filter
+    _xs, ys, us = simulate(120, seed=4)
+    ys[[60, 63, 66]] += [0.05, 0.0]
+    est = run(mhe, ys, us)
+    assert {60, 63, 66} <= {k for k, e in enumerate(est) if e.outlier}
+    np.testing.assert_allclose(stacked(est), stacked(run(KalmanFilter(), ys, us)),
+                               atol=1e-9)
 
 
 @settings(max_examples=40, deadline=None)
