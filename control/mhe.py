@@ -45,6 +45,7 @@ _fused_maps`), on the window's inputs and readings kept in a ring buffer.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections import deque
@@ -72,7 +73,7 @@ THESIS_STATE_BOUNDS = (0.09, 5.0, 0.11, 5.0)
 #: :attr:`SolverInfo.status` of a window solved without ProxSuite (no bound active).
 UNCONSTRAINED = "unconstrained"
 #: The fused step's maps are built for the windows with at most this many slots weighted
-#: 0 (56 patterns for L = 10, 50 kB each).
+#: 0 (56 patterns for L = 10, 50 kB each; one for L > 12, none for L > 30).
 _FUSED_ZEROS = 2
 
 
@@ -233,8 +234,11 @@ class MovingHorizonEstimator(Observer):
         self._rows_maps: tuple[np.ndarray, np.ndarray] | None = None
         self._zero_mask = 0
         if L > 1:
-            for mask in range(1 << L):
-                if mask.bit_count() <= _FUSED_ZEROS:
+            # (fewer patterns for long windows: their maps grow as L^2, their count as L^2)
+            most = _FUSED_ZEROS if L <= 12 else (1 if L <= 30 else 0)
+            for zeros in range(most + 1):
+                for slots in itertools.combinations(range(L), zeros):
+                    mask = sum(1 << i for i in slots)
                     self._fused[mask] = self._fused_maps(mask)
         self._qp = proxsuite.proxqp.dense.QP(self._nz, 0, n * L)
         self._qp.settings.eps_abs = s.eps_abs

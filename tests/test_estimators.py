@@ -335,9 +335,12 @@ def test_mhe_startup_from_the_first_measurement():
         windows.append(mhe.last_info.window)
         assert mhe.trajectory.shape == (min(k + 1, 10), 6)
     assert windows == [min(k + 1, 10) for k in range(30)]
-    # a window of one (L = 1) is the Kalman filter too
-    one = stacked(run(MovingHorizonEstimator(MHESettings(horizon=1)), ys, us))
-    np.testing.assert_allclose(one, stacked(run(KalmanFilter(), ys, us)), atol=1e-9)
+    # a window of one (L = 1), and short and long windows, are the Kalman filter too
+    kf = stacked(run(KalmanFilter(), ys, us))
+    for horizon in (1, 3, 30):
+        mhe = MovingHorizonEstimator(MHESettings(horizon=horizon))
+        np.testing.assert_allclose(stacked(run(mhe, ys, us)), kf, atol=1e-9)
+    assert len(mhe._fused) == 31                 # L = 30: one slot weighted 0 at most
 
 
 def test_mhe_respects_the_state_bounds():
