@@ -56,6 +56,7 @@ import proxsuite
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from stewart_model.exceptions import InputError
+from stewart_model.fastpath import FAST
 
 from .interfaces import Estimate, Measurement, Observer
 from .kalman import (
@@ -488,10 +489,14 @@ class MovingHorizonEstimator(Observer):
         zv, zs = np.ascontiguousarray(b_inv[:, :n]), -w_map    # zeta = B_r^-1 E v - w
         ts = self._phi_flat @ zs
         ts[:, n:] += gc
-        return {"W6": np.ascontiguousarray(w_map[:n]), "Tv": self._phi_flat @ zv,
+        maps = {"W6": np.ascontiguousarray(w_map[:n]), "Tv": self._phi_flat @ zv,
                 "Ts": ts, "Zv": zv, "Zs": zs, "B00": b_inv[:n, :n].copy(),
                 "neg_d0": -self._scale[:n], "inv_d0d0": 1.0 / self._d0d0,
                 "bounds": np.tile(self._bounds, L)}
+        if FAST is not None:              # (the C step reads the maps transposed)
+            for key in ("W6", "Tv", "Ts"):
+                maps[key + "t"] = np.ascontiguousarray(maps[key].T)
+        return maps
 
     def _fused_tick(self, f: dict[str, np.ndarray], xi_bar: np.ndarray, P: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -500,6 +505,16 @@ class MovingHorizonEstimator(Observer):
         (Or when a (6, 6) system is singular.) ``f``: :meth:`_fused_maps`.
         """
         L, at = self._L, self._ring_at
+        if FAST is not None:               # the same arithmetic in C (stewart_model/fastpath.py)
+            traj, data = np.empty(self._n * L), np.empty(self._n + 4 * L)
+            try:
+                ok = FAST.mhe_fused(P, xi_bar, self._ring[at:at + L], f["W6t"], f["Tvt"],
+                                    f["Tst"], f["B00"], f["neg_d0"], f["inv_d0d0"],
+                                    f["bounds"], traj, data)
+            except (TypeError, ValueError):  # (a non-contiguous P, say: numpy below)
+                pass
+            else:
+                return (traj.reshape(L, self._n), data) if ok == 1 else None
         try:
             g0 = spd_solve(P, xi_bar) * f["neg_d0"]
             data = np.concatenate((g0, self._ring[at:at + L].ravel()))

@@ -108,6 +108,7 @@ from scipy.linalg import solve_discrete_are
 
 from stewart_model.ball_models import SIGNS, G, eq21
 from stewart_model.exceptions import InputError
+from stewart_model.fastpath import FAST
 
 from .interfaces import Controller, ControlOutput, Estimate
 from .models import rate_input_model
@@ -457,7 +458,7 @@ class MPC(Controller):
         self._umax_list, self._amax_list = self._umax.tolist(), self._amax.tolist()
         self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
         self._diff_ops: dict[int, np.ndarray] = {}
-        self._affine: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._affine: dict[int, tuple[np.ndarray, ...]] = {}
         self._n_u = n_u
         x_limit = np.full(NX * n_steps, np.inf)
         x_limit[rows] = self._xmax_rows
@@ -565,7 +566,7 @@ class MPC(Controller):
 
     def _affine_data(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
                      past: np.ndarray | None) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        """The affine law's maps ``(m_u, m_x, m_ux)`` for this history and its data."""
+        """The affine law's maps (:meth:`_affine_maps`) for this history and its data."""
         k = 0 if past is None else len(past)
         maps = self._affine.get(k)
         if maps is None:
@@ -575,8 +576,11 @@ class MPC(Controller):
         return maps, np.concatenate(parts)
 
     def _affine_maps(self, k: int, ref_shape: tuple[int, ...]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(m_u, m_x, m_ux)``: rates, states and both stacked (for one product)."""
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(m_u, m_x, m_ux, m_ux^T)``: rates, states, both stacked, transposed.
+
+        (The stacked map gives both in one product; the C fast path reads it transposed.)
+        """
         n_ref = int(np.prod(ref_shape))
         size = NX + ND + 2 * k + n_ref
         m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((NX * self.N, size))
@@ -587,7 +591,8 @@ class MPC(Controller):
             past = v[NX + ND:NX + ND + 2 * k].reshape(k, 2) if k else None
             xr, ur = self.targets(v[NX + ND + 2 * k:].reshape(ref_shape), d, past)
             m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
-        return m_u, m_x, np.vstack([m_u, m_x])
+        m_ux = np.vstack([m_u, m_x])
+        return m_u, m_x, m_ux, np.ascontiguousarray(m_ux.T)
 
     def needed_rows(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Which state rows (bool per row of the QP's ``C``) some input can violate.
@@ -616,10 +621,24 @@ class MPC(Controller):
         """
         # (rates and states in one product, checked against one limit vector: the same
         # test as within_bounds, with inf for the states without a bound)
-        maps, v = self._affine_data(x0, d, ref, self._ref_past)
-        ux = maps[2] @ v
-        if not (np.abs(ux) <= self._ux_limit).all():        # (False for NaN too)
-            return None
+        past = self._ref_past
+        if FAST is not None:            # the same product and test in C (stewart_model/fastpath)
+            maps = self._affine.get(0 if past is None else len(past))
+            ux = np.empty(self._ux_limit.size)
+            try:
+                parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+            except (TypeError, ValueError):     # (no maps yet, a non-contiguous reference)
+                keep = None
+            if keep is False:
+                return None
+        else:
+            keep = None
+        if keep is None:
+            maps, v = self._affine_data(x0, d, ref, past)
+            ux = maps[2] @ v
+            if not (np.abs(ux) <= self._ux_limit).all():        # (False for NaN too)
+                return None
         u, x = ux[:self._n_u], ux[self._n_u:]
         if keeps is not None and not keeps(u):
             return None

@@ -46,6 +46,7 @@ from enum import StrEnum
 import numpy as np
 
 from . import geometry as geo
+from .fastpath import FAST
 from .params import PlatformParams
 
 
@@ -179,6 +180,16 @@ class CorrectedIK:
         Unreachable: a leg without a solution (``|c/R| > 1``) or an angle beyond the servo
         limits. (:func:`analytic_ik` gives the reason.) ``pose`` must be finite.
         """
+        if FAST is not None:              # the same arithmetic in C (fastpath.py)
+            out = np.empty(6)
+            try:
+                ok = FAST.servo_ik(pose, self._plate, self._base, self._sin_rt,
+                                   self._cos_rt, self._c0, self._inv_2arm, self._phi_sign,
+                                   self._low, self._high, out)
+            except (TypeError, ValueError):    # (a list or a non-contiguous pose: numpy)
+                pass
+            else:
+                return out if ok else None
         x, y, z, alpha, beta, gamma = np.asarray(pose, dtype=float).tolist()
         ca, sa = math.cos(alpha), math.sin(alpha)
         cb, sb = math.cos(beta), math.sin(beta)

@@ -1,0 +1,300 @@
+/* The 200 Hz tick's numeric fast paths in C (optional; stewart_model/fastpath.py).
+ *
+ * Each function is the same arithmetic as a few lines of numpy in control/mhe.py,
+ * control/mpc.py or stewart_model/analytic_ik.py, in one call instead of ten to twenty
+ * numpy calls: on this project's target (CPython, small matrices) each numpy call costs
+ * 1-3 us of interpreter and dispatch, more than its arithmetic. Results agree with the
+ * numpy code to rounding (a different summation order); tests/test_fastpath.py checks
+ * every function against it.
+ *
+ * Arguments are C-contiguous float64 buffers (numpy arrays), sizes checked on every call;
+ * outputs are written into buffers the caller owns. No numpy headers: only the buffer
+ * protocol.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAX_N 16      /* the largest SPD system (the MHE's is 6 x 6) */
+#define MAX_V 512     /* the largest stacked data vector of affine_check */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buf;
+
+static void release(Buf *bufs, int count) {
+    for (int i = 0; i < count; ++i) {
+        if (bufs[i].held) {
+            PyBuffer_Release(&bufs[i].view);
+            bufs[i].held = 0;
+        }
+    }
+}
+
+/* A C-contiguous float64 buffer of `n` doubles (n < 0: any length). */
+static int get(PyObject *obj, Buf *buf, Py_ssize_t n, int writable, const char *name) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &buf->view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: a C-contiguous float64 array%s is required",
+                     name, writable ? " (writable)" : "");
+        return -1;
+    }
+    buf->held = 1;
+    if (buf->view.itemsize != 8 || buf->view.format == NULL
+            || strcmp(buf->view.format, "d") != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: float64 required (format %s)", name,
+                     buf->view.format ? buf->view.format : "?");
+        return -1;
+    }
+    Py_ssize_t len = buf->view.len / 8;
+    if (n >= 0 && len != n) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd values, expected %zd", name, len, n);
+        return -1;
+    }
+    return 0;
+}
+
+static Py_ssize_t length(Buf *buf) { return buf->view.len / 8; }
+static double *data(Buf *buf) { return (double *)buf->view.buf; }
+
+/* Solve a x = b for a symmetric positive definite a (n x n, row-major; only its lower
+ * triangle is read) by Cholesky. Returns 0, or -1 if a is not positive definite. */
+static int spd_solve(const double *a, const double *b, double *x, int n) {
+    double l[MAX_N * MAX_N];
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            double s = a[i * n + j];
+            for (int k = 0; k < j; ++k) s -= l[i * n + k] * l[j * n + k];
+            if (i == j) {
+                if (!(s > 0.0)) return -1;          /* (NaN too) */
+                l[i * n + i] = sqrt(s);
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    double y[MAX_N];
+    for (int i = 0; i < n; ++i) {
+        double s = b[i];
+        for (int k = 0; k < i; ++k) s -= l[i * n + k] * y[k];
+        y[i] = s / l[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; --i) {
+        double s = y[i];
+        for (int k = i + 1; k < n; ++k) s -= l[k * n + i] * x[k];
+        x[i] = s / l[i * n + i];
+    }
+    return 0;
+}
+
+/* out (rows) = M @ v (cols) [+ out if accumulate], from mt = M^T (cols x rows,
+ * row-major): the inner loop runs over independent outputs, so the compiler vectorises
+ * it without reordering any sum (each output still adds its terms in column order). */
+static void matvec_t(const double *mt, const double *v, double *out, Py_ssize_t rows,
+                     Py_ssize_t cols, int accumulate) {
+    if (!accumulate) {
+        for (Py_ssize_t i = 0; i < rows; ++i) out[i] = 0.0;
+    }
+    for (Py_ssize_t j = 0; j < cols; ++j) {
+        const double *col = mt + j * rows;
+        const double vj = v[j];
+        for (Py_ssize_t i = 0; i < rows; ++i) out[i] += col[i] * vj;
+    }
+}
+
+/* all(|x| <= limit), False for NaN */
+static int within(const double *x, const double *limit, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        if (!(fabs(x[i]) <= limit[i])) return 0;
+    }
+    return 1;
+}
+
+PyDoc_STRVAR(mhe_fused_doc,
+"mhe_fused(P, xi_bar, rows, W6t, Tvt, Tst, B00, neg_d0, inv_d0d0, bounds, traj, data)"
+" -> int\n"
+"\n"
+"The MHE's fused full-window step (MovingHorizonEstimator._fused_tick; the maps given\n"
+"transposed, C-contiguous): writes the\n"
+"window's states into traj (6L,) and the step's data [g0, rows] into data (6 + 4L,).\n"
+"Returns 1 if every state keeps its bound, 0 if one does not (or is NaN), -1 if a\n"
+"(6, 6) system is not positive definite.");
+
+static PyObject *mhe_fused(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 12) {
+        PyErr_Format(PyExc_TypeError, "mhe_fused takes 12 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buf b[12] = {0};
+    static const char *names[12] = {"P", "xi_bar", "rows", "W6t", "Tvt", "Tst", "B00",
+                                    "neg_d0", "inv_d0d0", "bounds", "traj", "data"};
+    PyObject *result = NULL;
+    if (get(args[1], &b[1], -1, 0, names[1]) || get(args[2], &b[2], -1, 0, names[2])
+            || get(args[10], &b[10], -1, 1, names[10])) goto done;
+    Py_ssize_t n = length(&b[1]), m = n + length(&b[2]), t = length(&b[10]);
+    if (n < 1 || n > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "xi_bar: %zd values, allowed 1 to %d", n, MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], n * n, 0, names[0]) || get(args[3], &b[3], n * m, 0, names[3])
+            || get(args[4], &b[4], t * n, 0, names[4])
+            || get(args[5], &b[5], t * m, 0, names[5])
+            || get(args[6], &b[6], n * n, 0, names[6])
+            || get(args[7], &b[7], n, 0, names[7])
+            || get(args[8], &b[8], n * n, 0, names[8])
+            || get(args[9], &b[9], t, 0, names[9])
+            || get(args[11], &b[11], m, 1, names[11])) goto done;
+    const double *P = data(&b[0]), *neg_d0 = data(&b[7]), *inv_d0d0 = data(&b[8]);
+    double *d = data(&b[11]), *traj = data(&b[10]);
+    double x[MAX_N], w6[MAX_N], v[MAX_N], cap[MAX_N * MAX_N];
+    long status;
+    if (spd_solve(P, data(&b[1]), x, (int)n) != 0) {
+        status = -1;
+    } else {
+        for (Py_ssize_t i = 0; i < n; ++i) d[i] = x[i] * neg_d0[i];
+        memcpy(d + n, data(&b[2]), (size_t)(m - n) * sizeof(double));
+        matvec_t(data(&b[3]), d, w6, n, m, 0);
+        const double *b00 = data(&b[6]);
+        for (Py_ssize_t i = 0; i < n * n; ++i) cap[i] = P[i] * inv_d0d0[i] + b00[i];
+        if (spd_solve(cap, w6, v, (int)n) != 0) {
+            status = -1;
+        } else {
+            matvec_t(data(&b[4]), v, traj, t, n, 0);
+            matvec_t(data(&b[5]), d, traj, t, m, 1);
+            status = within(traj, data(&b[9]), t);
+        }
+    }
+    result = PyLong_FromLong(status);
+done:
+    release(b, 12);
+    return result;
+}
+
+PyDoc_STRVAR(affine_check_doc,
+"affine_check(Mt, limit, out, *parts) -> bool\n"
+"\n"
+"out = M @ concatenate(parts), and whether |out| <= limit everywhere (False for NaN).\n"
+"The MPC's unconstrained tick (MPC._unconstrained_tick): Mt = M^T (cols, rows),\n"
+"C-contiguous.");
+
+static PyObject *affine_check(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs < 4 || nargs > 12) {
+        PyErr_Format(PyExc_TypeError, "affine_check takes 4 to 12 arguments (%zd given)",
+                     nargs);
+        return NULL;
+    }
+    Buf b[12] = {0};
+    PyObject *result = NULL;
+    double v[MAX_V];
+    Py_ssize_t cols = 0;
+    for (Py_ssize_t p = 3; p < nargs; ++p) {
+        if (get(args[p], &b[p], -1, 0, "part")) goto done;
+        Py_ssize_t len = length(&b[p]);
+        if (cols + len > MAX_V) {
+            PyErr_Format(PyExc_ValueError, "parts: more than %d values", MAX_V);
+            goto done;
+        }
+        memcpy(v + cols, data(&b[p]), (size_t)len * sizeof(double));
+        cols += len;
+    }
+    if (get(args[2], &b[2], -1, 1, "out")) goto done;
+    Py_ssize_t rows = length(&b[2]);
+    if (get(args[0], &b[0], rows * cols, 0, "Mt") || get(args[1], &b[1], rows, 0, "limit"))
+        goto done;
+    matvec_t(data(&b[0]), v, data(&b[2]), rows, cols, 0);
+    result = PyBool_FromLong(within(data(&b[2]), data(&b[1]), rows));
+done:
+    release(b, 12);
+    return result;
+}
+
+/* numpy's float remainder (the sign of the divisor), as np.remainder */
+static double py_mod(double a, double b) {
+    double mod = fmod(a, b);
+    if (mod != 0.0) {
+        if ((b < 0) != (mod < 0)) mod += b;
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
+PyDoc_STRVAR(servo_ik_doc,
+"servo_ik(pose, plate, base, sin_rt, cos_rt, c0, inv_2arm, phi_sign, low, high, out)"
+" -> bool\n"
+"\n"
+"The corrected eq. 6 for one pose (CorrectedIK.servo_angles): writes the six crank\n"
+"angles into out (6,) and returns True, or False if a leg has no solution or an angle\n"
+"is beyond [low, high] (out is then undefined). plate, base: (6, 3) row-major.");
+
+static PyObject *servo_ik(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 11) {
+        PyErr_Format(PyExc_TypeError, "servo_ik takes 11 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    double low = PyFloat_AsDouble(args[8]), high = PyFloat_AsDouble(args[9]);
+    if ((low == -1.0 || high == -1.0) && PyErr_Occurred()) return NULL;
+    Buf b[11] = {0};
+    static const char *names[8] = {"pose", "plate", "base", "sin_rt", "cos_rt", "c0",
+                                   "inv_2arm", "phi_sign"};
+    static const Py_ssize_t sizes[8] = {6, 18, 18, 6, 6, 6, 6, 6};
+    PyObject *result = NULL;
+    for (int i = 0; i < 8; ++i) {
+        if (get(args[i], &b[i], sizes[i], 0, names[i])) goto done;
+    }
+    if (get(args[10], &b[10], 6, 1, "out")) goto done;
+    const double *pose = data(&b[0]), *plate = data(&b[1]), *base = data(&b[2]);
+    const double *sin_rt = data(&b[3]), *cos_rt = data(&b[4]), *c0 = data(&b[5]);
+    const double *inv_2arm = data(&b[6]), *phi_sign = data(&b[7]);
+    double *q = data(&b[10]);
+    double ca = cos(pose[3]), sa = sin(pose[3]), cb = cos(pose[4]), sb = sin(pose[4]);
+    double cg = cos(pose[5]), sg = sin(pose[5]);
+    double rot[9] = {cg * cb, cg * sb * sa - sg * ca, cg * sb * ca + sg * sa,
+                     sg * cb, sg * sb * sa + cg * ca, sg * sb * ca - cg * sa,
+                     -sb, cb * sa, cb * ca};
+    int ok = 1;
+    for (int leg = 0; leg < 6 && ok; ++leg) {
+        double l[3];
+        for (int r = 0; r < 3; ++r) {
+            l[r] = rot[3 * r] * plate[3 * leg] + rot[3 * r + 1] * plate[3 * leg + 1]
+                   + rot[3 * r + 2] * plate[3 * leg + 2] + pose[r] - base[3 * leg + r];
+        }
+        double a = -l[2];
+        double bb = l[0] * sin_rt[leg] - l[1] * cos_rt[leg];
+        double c = c0[leg] - (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]) * inv_2arm[leg];
+        double ratio = c / hypot(a, bb);
+        if (!(fabs(ratio) <= 1.0)) {
+            ok = 0;
+            break;
+        }
+        double angle = M_PI - asin(ratio) - phi_sign[leg] * atan2(bb, a);
+        angle = py_mod(angle + M_PI, 2 * M_PI) - M_PI;
+        if (!(angle >= low && angle <= high)) ok = 0;
+        q[leg] = angle;
+    }
+    result = PyBool_FromLong(ok);
+done:
+    release(b, 11);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"mhe_fused", (PyCFunction)(void (*)(void))mhe_fused, METH_FASTCALL, mhe_fused_doc},
+    {"affine_check", (PyCFunction)(void (*)(void))affine_check, METH_FASTCALL,
+     affine_check_doc},
+    {"servo_ik", (PyCFunction)(void (*)(void))servo_ik, METH_FASTCALL, servo_ik_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_fastpath",
+    "The control tick's numeric fast paths in C (see stewart_model/fastpath.py).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__fastpath(void) { return PyModule_Create(&module); }

@@ -1,0 +1,162 @@
+"""The C fast paths (stewart_model/_fastpath.c) against the numpy code they replace.
+
+Each C function is checked against the numpy lines it stands for (the module-level FAST
+switched off with monkeypatch), on random data, at the edges (a bound just kept or just
+broken, NaN, an unreachable pose), for its argument checks, and in a closed loop. Where
+the extension was not built these tests skip, unless STEWART_REQUIRE_FASTPATH=1 (CI).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+import control.mhe as mhe_module
+import control.mpc as mpc_module
+import stewart_model.analytic_ik as ik_module
+from control.interfaces import Measurement
+from control.kalman import KalmanSettings, OutlierSettings
+from control.mhe import MHESettings, MovingHorizonEstimator
+from control.mpc import OffsetFreeMPC
+from stewart_model import fastpath
+from stewart_model.analytic_ik import CorrectedIK
+
+FAST = fastpath.FAST
+if FAST is None and os.environ.get("STEWART_REQUIRE_FASTPATH") == "1":
+    raise RuntimeError(f"STEWART_REQUIRE_FASTPATH=1 but the C fast path is {fastpath.status()}")
+pytestmark = pytest.mark.skipif(FAST is None, reason=f"C fast path {fastpath.status()}")
+
+
+def _filled_mhe(seed: int, zeros: int) -> MovingHorizonEstimator:
+    """An MHE after 30 ticks of random readings, the last ``zeros`` slots weighted 0."""
+    rng = np.random.default_rng(seed)
+    no_gate = KalmanSettings(outliers=OutlierSettings(enabled=False))
+    mhe = MovingHorizonEstimator(MHESettings(kalman=no_gate))
+    mhe.reset(Measurement(0.0, rng.normal(0, 0.01, 2)))
+    for k in range(1, 30):
+        valid = k < 30 - zeros
+        mhe.update(Measurement(k * 0.005, rng.normal(0, 0.01, 2), valid),
+                   rng.normal(0, 0.01, 2))
+    return mhe
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), zeros=st.integers(0, 2), bound=st.floats(0.2, 3.0))
+def test_mhe_fused_is_the_numpy_step(seed, zeros, bound):
+    """Same states and data to rounding; the same verdict when bounds are scaled around
+    the solution (kept, broken; not a tie, which rounding may decide either way)."""
+    assume(abs(bound - 1.0) > 1e-6)
+    mhe = _filled_mhe(seed, zeros)
+    maps = dict(mhe._fused[mhe._zero_mask])
+    maps["bounds"] = np.full(60, np.inf)              # (random readings: no bounds first)
+    xi_bar, P = mhe._prior[0]
+    fast = mhe._fused_tick(maps, xi_bar, P)
+    mhe_module.FAST, saved = None, mhe_module.FAST
+    try:
+        traj_ref, data_ref = mhe._fused_tick(maps, xi_bar, P)
+        np.testing.assert_allclose(fast[0], traj_ref, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(fast[1], data_ref, rtol=1e-10, atol=1e-14)
+        # bounds through the solution: scaled by `bound` of its largest value
+        scaled = dict(maps, bounds=np.full(traj_ref.size, bound * np.abs(traj_ref).max()))
+        mhe_module.FAST = saved
+        c_kept = mhe._fused_tick(scaled, xi_bar, P) is not None
+        mhe_module.FAST = None
+        assert c_kept == (mhe._fused_tick(scaled, xi_bar, P) is not None) == (bound >= 1)
+    finally:
+        mhe_module.FAST = saved
+
+
+def test_mhe_fused_rejects_nan_and_indefinite():
+    mhe = _filled_mhe(1, 0)
+    maps = mhe._fused[0]
+    xi_bar, P = mhe._prior[0]
+    assert mhe._fused_tick(maps, xi_bar * np.nan, P) is None       # NaN states: no bound
+    traj, data = np.empty(60), np.empty(46)
+    args = [maps[k] for k in ("W6t", "Tvt", "Tst", "B00", "neg_d0", "inv_d0d0", "bounds")]
+    ring = mhe._ring[:10]
+    assert FAST.mhe_fused(-P, xi_bar, ring, *args, traj, data) == -1
+    with pytest.raises(ValueError, match="Tst"):
+        FAST.mhe_fused(P, xi_bar, ring, args[0], args[1], args[2][:-1], *args[3:], traj,
+                       data)
+    with pytest.raises(TypeError, match="float64"):
+        FAST.mhe_fused(P.astype(np.float32), xi_bar, ring, *args, traj, data)
+    with pytest.raises(TypeError, match="writable"):
+        ro = traj.copy()
+        ro.flags.writeable = False
+        FAST.mhe_fused(P, xi_bar, ring, *args, ro, data)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), rows=st.integers(1, 200), parts=st.integers(1, 9),
+       scale=st.floats(0.5, 2.0))
+def test_affine_check_is_the_numpy_product(seed, rows, parts, scale):
+    rng = np.random.default_rng(seed)
+    pieces = [rng.normal(size=int(rng.integers(1, 30))) for _ in range(parts)]
+    v = np.concatenate(pieces)
+    m = rng.normal(size=(rows, v.size))
+    want = m @ v
+    limit = scale * np.abs(want).max() * np.ones(rows)
+    out = np.empty(rows)
+    keep = FAST.affine_check(np.ascontiguousarray(m.T), limit, out, *pieces)
+    np.testing.assert_allclose(out, want, rtol=1e-11, atol=1e-12 * np.abs(want).max())
+    assert keep == bool((np.abs(want) <= limit).all())
+    pieces[0][0] = np.nan
+    assert FAST.affine_check(np.ascontiguousarray(m.T), limit, out, *pieces) is False
+    with pytest.raises(ValueError, match="Mt"):
+        FAST.affine_check(m.T[:, :-1].copy() if rows > 1 else np.zeros(0), limit, out,
+                          *pieces)
+
+
+@settings(max_examples=60, deadline=None)
+@given(dx=st.floats(-0.03, 0.03), dy=st.floats(-0.03, 0.03), dz=st.floats(-0.04, 0.04),
+       a=st.floats(-0.4, 0.4), b=st.floats(-0.4, 0.4), g=st.floats(-0.4, 0.4))
+def test_servo_ik_is_the_numpy_ik(params, home, dx, dy, dz, a, b, g):
+    """Reachable or not, the same verdict and the same angles (to 1e-12 rad)."""
+    pose = home + np.array([dx, dy, dz, a, b, g])
+    ik = CorrectedIK(params)
+    fast = ik.servo_angles(pose)
+    ik_module.FAST, saved = None, ik_module.FAST
+    try:
+        ref = ik.servo_angles(pose)
+    finally:
+        ik_module.FAST = saved
+    assert (fast is None) == (ref is None)
+    if ref is not None:
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12)
+
+
+def test_servo_ik_reaches_the_far_cases(params, home):
+    """An unreachable pose (no leg solution) and a list pose (numpy path) both work."""
+    ik = CorrectedIK(params)
+    assert ik.servo_angles(home + np.array([0, 0, 0.5, 0, 0, 0])) is None
+    np.testing.assert_allclose(ik.servo_angles(list(home)), ik.servo_angles(home),
+                               atol=1e-12)
+
+
+def _closed_loop(ticks: int) -> np.ndarray:
+    """MHE + offset-free MPC + IK on the exact reduced model, (ticks, 12)."""
+    from control.loop import ControlLoop
+    from control.references import Square
+    from stewart_model.model import build_model
+    from stewart_model.params import load_params
+    from validation.sil import ReducedModelPlant, SensorSettings
+
+    params = load_params()
+    plant = ReducedModelPlant(build_model(params), SensorSettings(seed=3))
+    loop = ControlLoop(params, plant, MovingHorizonEstimator(), OffsetFreeMPC(),
+                       Square(side=0.1, side_time=0.5))
+    log = loop.run(ticks * 0.005, ball=(0.04, -0.03)).arrays()
+    return np.column_stack([log["estimate"], log["disturbance"], log["servo_angles"]])
+
+
+def test_closed_loop_is_the_same_with_and_without_the_c_paths(monkeypatch):
+    fast = _closed_loop(300)
+    for module in (mhe_module, mpc_module, ik_module):
+        monkeypatch.setattr(module, "FAST", None)
+    slow = _closed_loop(300)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
+
