@@ -45,6 +45,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from stewart_model.ball_models import SIGNS, G
 from stewart_model.exceptions import InputError
+from stewart_model.fastpath import FAST
 
 from .interfaces import Estimate, Measurement, Observer
 from .models import TS_DEFAULT, DiscreteModel, angle_input_model, augmented, check_detectable
@@ -283,8 +284,11 @@ class KalmanFilter(Observer):
         self.settings = settings or KalmanSettings()
         self.model = self.settings.model()
         check_detectable(self.model)
-        self._A, self._B, self._C = self.model.A, self.model.B, self.model.C
-        self._Q, self._R = self.settings.Q, self.settings.R
+        # (C-contiguous copies: the C fast path reads them as row-major buffers)
+        self._A, self._B, self._C = (np.ascontiguousarray(m, dtype=float) for m in
+                                     (self.model.A, self.model.B, self.model.C))
+        self._Q, self._R = (np.ascontiguousarray(m, dtype=float) for m in
+                            (self.settings.Q, self.settings.R))
         self._I = np.eye(6)
         self.gate = OutlierGate(self.settings.outliers)
         self._xi = np.zeros(6)
@@ -320,6 +324,16 @@ class KalmanFilter(Observer):
 
     def predict(self, plate_angles: np.ndarray) -> None:
         """Step 1: ``xi = A xi + B u``, ``P = A P A^T + Q`` (u = angles held, (2,) [rad])."""
+        if FAST is not None:              # the same arithmetic in C (fastpath.py)
+            xi, P = np.empty(6), np.empty((6, 6))
+            try:
+                FAST.kf_predict(self._A, self._B, self._Q, self._xi, self._P, plate_angles,
+                                xi, P)
+            except (TypeError, ValueError):    # (a non-contiguous input: numpy below)
+                pass
+            else:
+                self._xi, self._P = xi, P
+                return
         self._xi = self._A @ self._xi + self._B @ plate_angles
         self._P = self._A @ self._P @ self._A.T + self._Q
 
@@ -333,6 +347,18 @@ class KalmanFilter(Observer):
 
     def correct(self, e: np.ndarray, S: np.ndarray) -> None:
         """Step 2 with the innovation ``e`` and its covariance ``S`` (Joseph form)."""
+        if FAST is not None:              # the same arithmetic in C (fastpath.py)
+            gain, xi, P = np.empty((6, 2)), np.empty(6), np.empty((6, 6))
+            try:
+                status = FAST.kf_correct(self._C, self._R, self._xi, self._P, e, S, gain,
+                                         xi, P)
+            except (TypeError, ValueError):    # (a non-contiguous input: numpy below)
+                status = None
+            if status == -1:
+                raise np.linalg.LinAlgError("innovation covariance S not positive definite")
+            if status == 0:
+                self._xi, self._P, self._gain = xi, P, gain
+                return
         gain = spd_solve(S, self._C @ self._P).T
         ikc = self._I - gain @ self._C
         self._xi = self._xi + gain @ e

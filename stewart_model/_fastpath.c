@@ -283,11 +283,153 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(kf_predict_doc,
+"kf_predict(A, B, Q, xi, P, u, xi_out, P_out)\n"
+"\n"
+"The Kalman filter's step 1 (KalmanFilter.predict): xi_out = A xi + B u,\n"
+"P_out = A P A^T + Q. A, Q, P (n, n), B (n, p), row-major.");
+
+static PyObject *kf_predict(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError, "kf_predict takes 8 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buf b[8] = {0};
+    PyObject *result = NULL;
+    if (get(args[3], &b[3], -1, 0, "xi") || get(args[5], &b[5], -1, 0, "u")) goto done;
+    Py_ssize_t n = length(&b[3]), p = length(&b[5]);
+    if (n < 1 || n > MAX_N || p < 1 || p > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "xi, u: %zd and %zd values, allowed 1 to %d", n, p,
+                     MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], n * n, 0, "A") || get(args[1], &b[1], n * p, 0, "B")
+            || get(args[2], &b[2], n * n, 0, "Q") || get(args[4], &b[4], n * n, 0, "P")
+            || get(args[6], &b[6], n, 1, "xi_out") || get(args[7], &b[7], n * n, 1, "P_out"))
+        goto done;
+    const double *A = data(&b[0]), *B = data(&b[1]), *Q = data(&b[2]), *xi = data(&b[3]);
+    const double *P = data(&b[4]), *u = data(&b[5]);
+    double *xo = data(&b[6]), *Po = data(&b[7]);
+    double ap[MAX_N * MAX_N];
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        double s = 0.0, t = 0.0;
+        for (Py_ssize_t k = 0; k < n; ++k) s += A[i * n + k] * xi[k];
+        for (Py_ssize_t k = 0; k < p; ++k) t += B[i * p + k] * u[k];
+        xo[i] = s + t;
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += A[i * n + k] * P[k * n + j];
+            ap[i * n + j] = c;
+        }
+    }
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += ap[i * n + k] * A[j * n + k];
+            Po[i * n + j] = c + Q[i * n + j];
+        }
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    release(b, 8);
+    return result;
+}
+
+PyDoc_STRVAR(kf_correct_doc,
+"kf_correct(C, R, xi, P, e, S, gain_out, xi_out, P_out) -> int\n"
+"\n"
+"The Kalman filter's step 2 in Joseph form (KalmanFilter.correct): K = P C^T S^-1,\n"
+"xi_out = xi + K e, P_out = (I - K C) P (I - K C)^T + K R K^T. C (p, n), R and S\n"
+"(p, p), gain_out (n, p). Returns 0, or -1 if S is not positive definite.");
+
+static PyObject *kf_correct(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 9) {
+        PyErr_Format(PyExc_TypeError, "kf_correct takes 9 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buf b[9] = {0};
+    PyObject *result = NULL;
+    if (get(args[2], &b[2], -1, 0, "xi") || get(args[4], &b[4], -1, 0, "e")) goto done;
+    Py_ssize_t n = length(&b[2]), p = length(&b[4]);
+    if (n < 1 || n > MAX_N || p < 1 || p > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "xi, e: %zd and %zd values, allowed 1 to %d", n, p,
+                     MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], p * n, 0, "C") || get(args[1], &b[1], p * p, 0, "R")
+            || get(args[3], &b[3], n * n, 0, "P") || get(args[5], &b[5], p * p, 0, "S")
+            || get(args[6], &b[6], n * p, 1, "gain_out")
+            || get(args[7], &b[7], n, 1, "xi_out") || get(args[8], &b[8], n * n, 1, "P_out"))
+        goto done;
+    const double *C = data(&b[0]), *R = data(&b[1]), *xi = data(&b[2]), *P = data(&b[3]);
+    const double *e = data(&b[4]), *S = data(&b[5]);
+    double *K = data(&b[6]), *xo = data(&b[7]), *Po = data(&b[8]);
+    double cp[MAX_N * MAX_N], col[MAX_N], sol[MAX_N], ikc[MAX_N * MAX_N];
+    double t[MAX_N * MAX_N], kr[MAX_N * MAX_N];
+    long status = 0;
+    for (Py_ssize_t i = 0; i < p; ++i) {            /* cp = C P (p, n) */
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += C[i * n + k] * P[k * n + j];
+            cp[i * n + j] = c;
+        }
+    }
+    for (Py_ssize_t j = 0; j < n; ++j) {            /* K^T = S^-1 C P, column by column */
+        for (Py_ssize_t i = 0; i < p; ++i) col[i] = cp[i * n + j];
+        if (spd_solve(S, col, sol, (int)p) != 0) {
+            status = -1;
+            break;
+        }
+        for (Py_ssize_t i = 0; i < p; ++i) K[j * p + i] = sol[i];
+    }
+    if (status == 0) {
+        for (Py_ssize_t i = 0; i < n; ++i) {
+            double s = 0.0;
+            for (Py_ssize_t k = 0; k < p; ++k) s += K[i * p + k] * e[k];
+            xo[i] = xi[i] + s;
+            for (Py_ssize_t j = 0; j < n; ++j) {      /* ikc = I - K C */
+                double c = 0.0;
+                for (Py_ssize_t k = 0; k < p; ++k) c += K[i * p + k] * C[k * n + j];
+                ikc[i * n + j] = (i == j ? 1.0 : 0.0) - c;
+            }
+            for (Py_ssize_t j = 0; j < p; ++j) {      /* kr = K R */
+                double c = 0.0;
+                for (Py_ssize_t k = 0; k < p; ++k) c += K[i * p + k] * R[k * p + j];
+                kr[i * p + j] = c;
+            }
+        }
+        for (Py_ssize_t i = 0; i < n; ++i) {          /* t = ikc P */
+            for (Py_ssize_t j = 0; j < n; ++j) {
+                double c = 0.0;
+                for (Py_ssize_t k = 0; k < n; ++k) c += ikc[i * n + k] * P[k * n + j];
+                t[i * n + j] = c;
+            }
+        }
+        for (Py_ssize_t i = 0; i < n; ++i) {          /* P_out = t ikc^T + kr K^T */
+            for (Py_ssize_t j = 0; j < n; ++j) {
+                double c = 0.0, d = 0.0;
+                for (Py_ssize_t k = 0; k < n; ++k) c += t[i * n + k] * ikc[j * n + k];
+                for (Py_ssize_t k = 0; k < p; ++k) d += kr[i * p + k] * K[j * p + k];
+                Po[i * n + j] = c + d;
+            }
+        }
+    }
+    result = PyLong_FromLong(status);
+done:
+    release(b, 9);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"mhe_fused", (PyCFunction)(void (*)(void))mhe_fused, METH_FASTCALL, mhe_fused_doc},
     {"affine_check", (PyCFunction)(void (*)(void))affine_check, METH_FASTCALL,
      affine_check_doc},
     {"servo_ik", (PyCFunction)(void (*)(void))servo_ik, METH_FASTCALL, servo_ik_doc},
+    {"kf_predict", (PyCFunction)(void (*)(void))kf_predict, METH_FASTCALL, kf_predict_doc},
+    {"kf_correct", (PyCFunction)(void (*)(void))kf_correct, METH_FASTCALL, kf_correct_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -15,11 +15,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+import control.kalman as kalman_module
 import control.mhe as mhe_module
 import control.mpc as mpc_module
 import stewart_model.analytic_ik as ik_module
 from control.interfaces import Measurement
-from control.kalman import KalmanSettings, OutlierSettings
+from control.kalman import KalmanFilter, KalmanSettings, OutlierSettings
 from control.mhe import MHESettings, MovingHorizonEstimator
 from control.mpc import OffsetFreeMPC
 from stewart_model import fastpath
@@ -155,8 +156,43 @@ def _closed_loop(ticks: int) -> np.ndarray:
 
 def test_closed_loop_is_the_same_with_and_without_the_c_paths(monkeypatch):
     fast = _closed_loop(300)
-    for module in (mhe_module, mpc_module, ik_module):
+    for module in (kalman_module, mhe_module, mpc_module, ik_module):
         monkeypatch.setattr(module, "FAST", None)
     slow = _closed_loop(300)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
 
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), spread=st.floats(1e-8, 1e2))
+def test_kalman_steps_are_the_numpy_steps(seed, spread):
+    """predict and correct (Joseph form) in C against numpy, for random states, inputs,
+    covariances over ten decades and innovations."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(6, 6))
+    P = spread * (a @ a.T + 0.1 * np.eye(6))
+    xi, u, y = rng.normal(size=6), rng.normal(size=2), rng.normal(size=2)
+    results = {}
+    for fast in (True, False):
+        kalman_module.FAST, saved = (FAST if fast else None), kalman_module.FAST
+        try:
+            kf = KalmanFilter()
+            kf._xi, kf._P = xi.copy(), P.copy()
+            kf.predict(u)
+            predicted = kf.xi, kf.P
+            kf.correct(kf.output_error(y), kf.innovation_covariance())
+            results[fast] = (*predicted, kf.xi, kf.P, kf.gain)
+        finally:
+            kalman_module.FAST = saved
+    for got, want in zip(results[True], results[False], strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+
+
+def test_kalman_correct_refuses_an_indefinite_S():
+    kf = KalmanFilter()
+    kf.predict(np.zeros(2))
+    with pytest.raises(np.linalg.LinAlgError, match="positive definite"):
+        kf.correct(np.zeros(2), -np.eye(2))
+    with pytest.raises(ValueError, match="gain_out"):
+        FAST.kf_correct(kf._C, kf._R, kf._xi, kf._P, np.zeros(2), np.eye(2), np.empty(6),
+                        np.empty(6), np.empty((6, 6)))
