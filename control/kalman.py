@@ -147,11 +147,21 @@ class OutlierGate:
         s = self.settings
         if not s.enabled:
             return False
+        count = self._count
+        if FAST is not None:              # the same test in C (fastpath.py)
+            window = self._buffer[:count] if count >= s.min_samples else self._buffer[:0]
+            try:
+                outlier = FAST.window_gate(window, innovation, S, s.factor)
+            except (TypeError, ValueError):    # (a non-contiguous input: Python below)
+                pass
+            else:
+                outlier = outlier and self._run < s.max_consecutive
+                self._run = self._run + 1 if outlier else 0
+                return outlier
         # (in Python floats, per axis: p = 2 numbers, where numpy's calls cost more than
         # the arithmetic; the window's sums as two products)
         sigma = [math.sqrt(v) for v in S.diagonal().tolist()]
         centre = [0.0] * self.n_outputs
-        count = self._count
         if count >= s.min_samples:
             window = self._buffer[:count]
             ones = self._ones[:count]

@@ -225,6 +225,7 @@ class MovingHorizonEstimator(Observer):
         self._ring = np.zeros((2 * L, 4))
         self._ring_at = 0
         self._mask_all = (1 << L) - 1
+        self._fused_info = SolverInfo(UNCONSTRAINED, 0, 0.0, 0.0, L, 0, False)
         self._bounds = np.array(s.state_bounds + s.disturbance_bounds)
         # The fused full-window step per pattern of slots weighted 0 (a bit mask, bit i for
         # the slot i ticks old; None: that window's Hessian part is singular), built here
@@ -363,7 +364,7 @@ class MovingHorizonEstimator(Observer):
                 self._traj = traj
                 self._xi = traj[-1].copy()
                 self._prev = (start, None, (maps, P), data)
-                self.last_info = SolverInfo(UNCONSTRAINED, 0, 0.0, 0.0, n_w, 0, False)
+                self.last_info = self._fused_info    # (frozen: the same every such tick)
                 return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(),
                                 outlier=outlier, solve_time=time.perf_counter() - t0,
                                 iterations=0)

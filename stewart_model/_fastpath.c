@@ -423,6 +423,60 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(window_gate_doc,
+"window_gate(window, e, S, factor) -> bool\n"
+"\n"
+"Section VI-A's outlier test (OutlierGate.is_outlier, without its run counter): with the\n"
+"mean c and sample spread s of the accepted innovations in window (count, p) (count\n"
+">= 2; count 0: c = 0 and no spread), whether |e_i - c_i| > factor max(sqrt(S_ii), s_i)\n"
+"on some axis (True for NaN).");
+
+static PyObject *window_gate(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "window_gate takes 4 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    double factor = PyFloat_AsDouble(args[3]);
+    if (factor == -1.0 && PyErr_Occurred()) return NULL;
+    Buf b[3] = {0};
+    PyObject *result = NULL;
+    if (get(args[1], &b[1], -1, 0, "e")) goto done;
+    Py_ssize_t p = length(&b[1]);
+    if (p < 1 || p > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "e: %zd values, allowed 1 to %d", p, MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], -1, 0, "window") || get(args[2], &b[2], p * p, 0, "S"))
+        goto done;
+    Py_ssize_t values = length(&b[0]), count = values / p;
+    if (values % p != 0 || count == 1) {
+        PyErr_Format(PyExc_ValueError, "window: %zd values, allowed 0 or a multiple of %zd"
+                     " for at least 2 rows", values, p);
+        goto done;
+    }
+    const double *w = data(&b[0]), *e = data(&b[1]), *S = data(&b[2]);
+    int outlier = 0;
+    for (Py_ssize_t i = 0; i < p && !outlier; ++i) {
+        double sigma = sqrt(S[i * p + i]), centre = 0.0;
+        if (count >= 2) {
+            double sum = 0.0, sq = 0.0;
+            for (Py_ssize_t k = 0; k < count; ++k) sum += w[k * p + i];
+            centre = sum / (double)count;
+            for (Py_ssize_t k = 0; k < count; ++k) {
+                double dev = w[k * p + i] - centre;
+                sq += dev * dev;
+            }
+            sigma = fmax(sigma, sqrt(sq / (double)(count - 1)));
+        }
+        if (!(fabs(e[i] - centre) <= factor * sigma)) outlier = 1;
+    }
+    result = PyBool_FromLong(outlier);
+done:
+    release(b, 3);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"mhe_fused", (PyCFunction)(void (*)(void))mhe_fused, METH_FASTCALL, mhe_fused_doc},
     {"affine_check", (PyCFunction)(void (*)(void))affine_check, METH_FASTCALL,
@@ -430,6 +484,8 @@ static PyMethodDef methods[] = {
     {"servo_ik", (PyCFunction)(void (*)(void))servo_ik, METH_FASTCALL, servo_ik_doc},
     {"kf_predict", (PyCFunction)(void (*)(void))kf_predict, METH_FASTCALL, kf_predict_doc},
     {"kf_correct", (PyCFunction)(void (*)(void))kf_correct, METH_FASTCALL, kf_correct_doc},
+    {"window_gate", (PyCFunction)(void (*)(void))window_gate, METH_FASTCALL,
+     window_gate_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -196,3 +196,34 @@ def test_kalman_correct_refuses_an_indefinite_S():
     with pytest.raises(ValueError, match="gain_out"):
         FAST.kf_correct(kf._C, kf._R, kf._xi, kf._P, np.zeros(2), np.eye(2), np.empty(6),
                         np.empty(6), np.empty((6, 6)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), count=st.sampled_from([0, 2, 5, 15]),
+       scale=st.floats(1e-5, 1e-1), factor=st.floats(0.5, 4.0))
+def test_window_gate_is_the_python_gate(seed, count, scale, factor):
+    """The C window test against the Python one, off a tie; NaN is an outlier."""
+    from control.kalman import OutlierGate
+
+    rng = np.random.default_rng(seed)
+    window = scale * rng.standard_normal((count, 2))
+    S = np.diag(scale**2 * rng.uniform(0.2, 2.0, 2))
+    e = scale * rng.normal(0, 3, 2)
+    got = FAST.window_gate(window, e, S, factor)
+    gate = OutlierGate(OutlierSettings(factor=factor, min_samples=2))
+    gate._buffer[:count] = window
+    gate._count = count
+    kalman_module.FAST, saved = None, kalman_module.FAST
+    try:
+        want = gate.is_outlier(e, S)
+    finally:
+        kalman_module.FAST = saved
+    centre = window.mean(axis=0) if count else np.zeros(2)
+    sigma = np.sqrt(np.diag(S))
+    if count:
+        sigma = np.maximum(sigma, window.std(axis=0, ddof=1))
+    if np.min(np.abs(np.abs(e - centre) - factor * sigma)) > 1e-9 * scale:
+        assert got == want
+    assert FAST.window_gate(window, np.array([np.nan, 0.0]), S, factor) is True
+    with pytest.raises(ValueError, match="window"):
+        FAST.window_gate(np.zeros((1, 2)), e, S, factor)   # one row: no spread
