@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from . import fastpath
 from . import geometry as geo
 from .analytic_ik import analytic_ik
 from .kinematics import Kinematics
@@ -47,13 +48,16 @@ def trajectory_poses(params: PlatformParams, count: int, rate: float = 200.0) ->
 def machine_info() -> dict:
     """The machine a benchmark ran on (reported with every figure)."""
     return {"platform": platform.platform(), "processor": platform.machine(),
-            "cpus": os.cpu_count(), "python": platform.python_version()}
+            "cpus": os.cpu_count(), "python": platform.python_version(),
+            "c_fast_paths": fastpath.status()}
 
 
 def machine_line(machine: dict) -> str:
     """One line naming the machine, for the benchmark tables."""
+    fast = machine.get("c_fast_paths")
     return (f"machine: {machine['platform']}, {machine['cpus']} CPUs, Python "
-            f"{machine['python']} (shared machine: timings are noisy)")
+            f"{machine['python']} (shared machine: timings are noisy)"
+            + (f"; C fast paths {fast}" if fast else ""))
 
 
 def timing_stats(times_s: list[float] | np.ndarray, iterations: list[int] | None = None
