@@ -90,7 +90,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
               controller: str = "offset-free-mpc", reference: str = "square",
               delay_compensation: bool = False, model: str = "reduced",
               out: Path = Path("reports/bench_hil"), deadline: float = 0.004,
-              realtime: int = 0, busy_wait: bool = False) -> dict:
+              realtime: int = 0, busy_wait: bool = False, observer: str = "kf") -> dict:
     """Run the benchmark (see the module docstring); returns the summary (also written)."""
     if not 1.0 <= duration <= 3600.0:
         raise InputError(f"duration = {duration!r} s: allowed [1, 3600] s")
@@ -99,7 +99,8 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
     proc, path, report_path = start_emulator(params_path, extra)
     try:
         result = run_hil(params, RunSettings(
-            port=path, controller=controller, reference=reference, duration=duration,
+            port=path, controller=controller, observer=observer, reference=reference,
+            duration=duration,
             delay_compensation=delay_compensation, log=out / "bench.tlog", deadline=deadline,
             realtime=realtime, busy_wait=busy_wait),
             progress=True)
@@ -110,7 +111,8 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
     us = lat[ok] * 1e6
     period = np.diff(result.link["arrival"][ok]) * 1e3
     summary = {
-        "duration_s": duration, "controller": controller, "reference": reference,
+        "duration_s": duration, "controller": controller, "observer": observer,
+        "reference": reference,
         "delay_compensation": delay_compensation, "emulator_model": model,
         "ticks": int(ok.sum()), "deadline_ms": deadline * 1e3,
         "latency": result.summary["latency"], "stale": result.summary["stale"],
@@ -131,7 +133,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
     }
     summary["figure"] = str(_figure(us, deadline * 1e6, out / "latency.png",
                                     f"stewart hil vs emulator over a pty, {duration:g} s, "
-                                    f"{controller}"
+                                    f"{controller}, {observer}"
                                     + (", delay compensation" if delay_compensation else "")
                                     + (f", SCHED_FIFO {realtime}" if realtime else "")
                                     + (", busy wait" if busy_wait else "")))

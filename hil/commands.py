@@ -231,10 +231,11 @@ def _run_emulate(args: argparse.Namespace) -> int:
 
 # -- stewart bench hil ----------------------------------------------------------------------
 def _configure_bench(parser: argparse.ArgumentParser) -> None:
-    from control.factory import CONTROLLERS
+    from control.factory import CONTROLLERS, OBSERVERS
 
     parser.add_argument("--duration", type=float, default=60.0, help="run length [s]")
     parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
+    parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
     parser.add_argument("--reference", default="square")
     parser.add_argument("--delay-compensation", action="store_true")
     parser.add_argument("--model", choices=("reduced", "full"), default="reduced",
@@ -256,13 +257,14 @@ def _run_bench(args: argparse.Namespace) -> int:
                         controller=args.controller, reference=args.reference,
                         delay_compensation=args.delay_compensation, model=args.model,
                         out=Path(args.out), realtime=args.realtime,
-                        busy_wait=args.busy_wait)
+                        busy_wait=args.busy_wait, observer=args.observer)
     if args.json:
         print(json.dumps(summary))
     else:
         lat, emu = summary["latency"], summary["emulator_answer_time_us"]
         print(f"{summary['ticks']} ticks over {summary['duration_s']:g} s at 200 Hz "
-              f"({summary['controller']}): measurement received -> setpoint written "
+              f"({summary['controller']}, {summary['observer']}): measurement received -> "
+              "setpoint written "
               f"median {lat['median_us']:.0f} us, p99 {lat['p99_us']:.0f} us, max "
               f"{lat['max_us']:.0f} us; misses (> {summary['deadline_ms']:g} ms) "
               f"{lat['misses']}, timeouts {lat['timeouts']}, stale {summary['stale']}; "

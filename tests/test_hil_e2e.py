@@ -269,3 +269,20 @@ def test_sigterm_sigint_and_a_vanishing_port_end_safely(tmp_path):
     assert "link lost" in out
     log = load_log(tmp_path / "lost.tlog")
     assert log["complete"] == 1 and len(log["t"]) > 100
+
+
+def test_bench_hil_runs_the_named_observer(tmp_path, capsys):
+    """`stewart bench hil --observer mhe` against the emulator process: the summary names
+    the observer, counts the ticks of the run and reports the loop's tick percentiles."""
+    from stewart_model.cli import main
+
+    rc = main(["bench", "hil", "--duration", "2", "--observer", "mhe", "--out",
+               str(tmp_path), "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["observer"] == "mhe" and summary["controller"] == "offset-free-mpc"
+    assert 300 <= summary["ticks"] <= 401
+    tick = summary["loop_tick_us"]
+    assert 0 < tick["median"] <= tick["p99"] <= tick["max"]
+    assert summary["unsafe_total"] == 0
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "latency.png").exists()
