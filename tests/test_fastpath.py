@@ -19,7 +19,7 @@ import control.kalman as kalman_module
 import control.mhe as mhe_module
 import control.mpc as mpc_module
 import stewart_model.analytic_ik as ik_module
-from control.interfaces import Measurement
+from control.interfaces import Estimate, Measurement
 from control.kalman import KalmanFilter, KalmanSettings, OutlierSettings
 from control.mhe import MHESettings, MovingHorizonEstimator
 from control.mpc import OffsetFreeMPC
@@ -227,3 +227,23 @@ def test_window_gate_is_the_python_gate(seed, count, scale, factor):
     assert FAST.window_gate(window, np.array([np.nan, 0.0]), S, factor) is True
     with pytest.raises(ValueError, match="window"):
         FAST.window_gate(np.zeros((1, 2)), e, S, factor)   # one row: no spread
+
+
+def test_affine_check_refuses_long_data_and_the_mpc_falls_back(monkeypatch):
+    """More than 512 data values (an MPC horizon above about 250): the C function refuses,
+    and the MPC's tick takes its numpy product instead, with the same plan."""
+    with pytest.raises(ValueError, match="512"):
+        FAST.affine_check(np.zeros((600, 1)), np.ones(1), np.empty(1), np.zeros(600))
+    mpc = OffsetFreeMPC()
+    est = Estimate(x=np.array([0.02, 0.0, -0.01, 0.0]), d=np.zeros(2))
+    ref = np.tile([0.01, 0.0], (21, 1))
+    fast = mpc.compute(est, ref, np.zeros(2)).plate_rates
+
+    def refuse(*args):
+        raise ValueError("parts: more than 512 values")
+
+    monkeypatch.setattr(mpc_module.FAST, "affine_check", refuse)
+    mpc.reset()
+    slow = mpc.compute(est, ref, np.zeros(2))
+    assert mpc.last_result.backend == "unconstrained"
+    np.testing.assert_allclose(slow.plate_rates, fast, atol=1e-9)
