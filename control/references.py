@@ -112,7 +112,8 @@ class Square(Reference):
         ``4 side_time`` are whole ticks too, the samples repeat every period, so they are
         looked up in a table of one period (built on first use per ``dt``) instead of
         evaluating the quintics (15 us a tick). The table's times are ``start + i dt``
-        rather than ``t + j dt``: the positions agree to rounding (1e-16 m).
+        rather than ``t + j dt``: the positions agree to the rounding of the time (1e-14 m
+        after a minute on the thesis's square).
         """
         table = self._tables.get(dt)
         if table is None:

@@ -45,7 +45,11 @@ def test_square_preview_table_is_the_quintics(side_time, start, dt, k, horizon):
         got = sq.preview(t, horizon, dt)
         want = sq.position(t + dt * np.arange(horizon + 1))
         assert got.shape == (horizon + 1, 2)
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+        # (both read the quintics at times rounded differently: t + j dt against start +
+        # i dt; the positions then differ by the time's rounding times the speed)
+        v_max = 1.875 * sq.side / side_time
+        atol = 8 * np.finfo(float).eps * (1.0 + t) * v_max + 1e-17
+        np.testing.assert_allclose(got, want, rtol=0, atol=atol)
     whole = abs(4 * side_time / dt - round(4 * side_time / dt)) < 1e-9
     assert (sq._tables[dt] is not False) == whole       # the table is used where it can be
 

@@ -95,6 +95,10 @@ def test_mhe_fused_rejects_nan_and_indefinite():
 @given(seed=st.integers(0, 2**16), rows=st.integers(1, 200), parts=st.integers(1, 9),
        scale=st.floats(0.5, 2.0))
 def test_affine_check_is_the_numpy_product(seed, rows, parts, scale):
+    """The product to rounding; the bound verdict the numpy one's off a tie (scale 1 puts
+    the largest value on its limit, which rounding may decide either way) and always its
+    own output's."""
+    assume(abs(scale - 1.0) > 1e-6)
     rng = np.random.default_rng(seed)
     pieces = [rng.normal(size=int(rng.integers(1, 30))) for _ in range(parts)]
     v = np.concatenate(pieces)
@@ -104,7 +108,7 @@ def test_affine_check_is_the_numpy_product(seed, rows, parts, scale):
     out = np.empty(rows)
     keep = FAST.affine_check(np.ascontiguousarray(m.T), limit, out, *pieces)
     np.testing.assert_allclose(out, want, rtol=1e-11, atol=1e-12 * np.abs(want).max())
-    assert keep == bool((np.abs(want) <= limit).all())
+    assert keep == bool((np.abs(want) <= limit).all()) == bool((np.abs(out) <= limit).all())
     pieces[0][0] = np.nan
     assert FAST.affine_check(np.ascontiguousarray(m.T), limit, out, *pieces) is False
     with pytest.raises(ValueError, match="Mt"):
