@@ -147,17 +147,20 @@ class OutlierGate:
         s = self.settings
         if not s.enabled:
             return False
-        count = self._count
+        outlier = self._window_test(innovation, S)
+        outlier = outlier and self._run < s.max_consecutive
+        self._run = self._run + 1 if outlier else 0
+        return outlier
+
+    def _window_test(self, innovation: np.ndarray, S: np.ndarray) -> bool:
+        """The window test of :meth:`is_outlier` without its count of rejections."""
+        s, count = self.settings, self._count
         if FAST is not None:              # the same test in C (fastpath.py)
             window = self._buffer[:count] if count >= s.min_samples else self._buffer[:0]
             try:
-                outlier = FAST.window_gate(window, innovation, S, s.factor)
+                return FAST.window_gate(window, innovation, S, s.factor)
             except (TypeError, ValueError):    # (a non-contiguous input: Python below)
                 pass
-            else:
-                outlier = outlier and self._run < s.max_consecutive
-                self._run = self._run + 1 if outlier else 0
-                return outlier
         # (in Python floats, per axis: p = 2 numbers, where numpy's calls cost more than
         # the arithmetic; the window's sums as two products)
         sigma = [math.sqrt(v) for v in S.diagonal().tolist()]
@@ -172,11 +175,8 @@ class OutlierGate:
                 variance = max(squares[i] - sums[i] * centre[i], 0.0) / (count - 1)
                 sigma[i] = max(sigma[i], math.sqrt(variance))
         factor = s.factor
-        outlier = any(not abs(e - c) <= factor * sd     # (an outlier if NaN, as before)
-                      for e, c, sd in zip(innovation.tolist(), centre, sigma, strict=True))
-        outlier = outlier and self._run < s.max_consecutive
-        self._run = self._run + 1 if outlier else 0
-        return outlier
+        return any(not abs(e - c) <= factor * sd     # (an outlier if NaN, as before)
+                   for e, c, sd in zip(innovation.tolist(), centre, sigma, strict=True))
 
     def accept(self, innovation: np.ndarray) -> None:
         """Add an accepted innovation (p,) to the window."""

@@ -214,9 +214,7 @@ class MovingHorizonEstimator(Observer):
         self._d0d0 = np.outer(self._scale[:n], self._scale[:n])
         # The Hessian without the arrival cost, inverted once for the usual window (None
         # when the window alone does not determine the states, e.g. L = 1).
-        base = self._H_noise + self._psi_psi_w
-        base = 0.5 * (base + base.T)
-        self._B_inv = np.linalg.inv(base) if np.linalg.cond(base) < 1e10 else None
+        self._B_inv = self._window_inverse(np.ones(2 * L))
         if self._B_inv is not None:
             self._B_inv_cols = self._B_inv[:, :n].copy()
             self._B_inv_00 = self._B_inv[:n, :n].copy()
@@ -227,6 +225,9 @@ class MovingHorizonEstimator(Observer):
         self._mask_all = (1 << L) - 1
         self._fused_info = SolverInfo(UNCONSTRAINED, 0, 0.0, 0.0, L, 0, False)
         self._bounds = np.array(s.state_bounds + s.disturbance_bounds)
+        # (the fused step's constants, the same for every weight pattern)
+        self._neg_d0, self._inv_d0d0 = -self._scale[:n], 1.0 / self._d0d0
+        self._bounds_window = np.tile(self._bounds, L)
         # The fused full-window step per pattern of slots weighted 0 (a bit mask, bit i for
         # the slot i ticks old; None: that window's Hessian part is singular), built here
         # for the patterns with at most _FUSED_ZEROS slots weighted 0 (outliers sliding
@@ -363,7 +364,7 @@ class MovingHorizonEstimator(Observer):
                 traj, data = fused
                 self._traj = traj
                 self._xi = traj[-1].copy()
-                self._prev = (start, None, (maps, P), data)
+                self._prev = (start, None, (maps, P, data))
                 self.last_info = self._fused_info    # (frozen: the same every such tick)
                 return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(),
                                 outlier=outlier, solve_time=time.perf_counter() - t0,
@@ -429,7 +430,7 @@ class MovingHorizonEstimator(Observer):
         if solved and (status == UNCONSTRAINED or np.isfinite(traj).all()):
             self._traj = traj
             self._xi = traj[-1].copy()
-            self._prev = (start, zeta, None, None)
+            self._prev = (start, zeta, None)
             active = (0 if status == UNCONSTRAINED else   # (inside every bound, checked)
                       int(np.sum(np.abs(traj) >= self._bounds * (1.0 - 1e-6))))
         else:
@@ -441,6 +442,17 @@ class MovingHorizonEstimator(Observer):
                                     not solved)
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
                         solve_time=time.perf_counter() - t0, iterations=iterations)
+
+    def _window_inverse(self, r2: np.ndarray) -> np.ndarray | None:
+        """``B_r^-1``: the inverse of the window's Hessian without the arrival cost.
+
+        For the measurement weights ``r2`` (2 L,); None when ``B_r`` is singular (cond >=
+        1e10: e.g. L = 1, or too few slots weighted 1 to determine the states).
+        """
+        base = self._H_noise + (self._psi_psi_w if r2.all()
+                                else (self._psi.T * r2) @ self._psi_w)
+        base = 0.5 * (base + base.T)
+        return np.linalg.inv(base) if np.linalg.cond(base) < 1e10 else None
 
     def _fused_maps(self, mask: int) -> dict[str, np.ndarray] | None:
         """The full window's unconstrained step as matrices of the tick's data.
@@ -464,11 +476,9 @@ class MovingHorizonEstimator(Observer):
         n, L, nz = self._n, self._L, self._nz
         n_rows = 4 * L
         r2 = np.repeat([0.0 if mask >> (L - 1 - j) & 1 else 1.0 for j in range(L)], 2)
-        base = self._H_noise + (self._psi.T * r2) @ self._psi_w
-        base = 0.5 * (base + base.T)
-        if np.linalg.cond(base) >= 1e10:
+        b_inv = self._window_inverse(r2)
+        if b_inv is None:
             return None
-        b_inv = np.linalg.inv(base)
         if self._rows_maps is None:
             # The known-input response c (6L,) and the residuals y - C c (2L,) as maps of
             # the rows (the same for every pattern).
@@ -491,9 +501,7 @@ class MovingHorizonEstimator(Observer):
         ts = self._phi_flat @ zs
         ts[:, n:] += gc
         maps = {"W6": np.ascontiguousarray(w_map[:n]), "Tv": self._phi_flat @ zv,
-                "Ts": ts, "Zv": zv, "Zs": zs, "B00": b_inv[:n, :n].copy(),
-                "neg_d0": -self._scale[:n], "inv_d0d0": 1.0 / self._d0d0,
-                "bounds": np.tile(self._bounds, L)}
+                "Ts": ts, "Zv": zv, "Zs": zs, "B00": b_inv[:n, :n].copy()}
         if FAST is not None:              # (the C step reads the maps transposed)
             for key in ("W6", "Tv", "Ts"):
                 maps[key + "t"] = np.ascontiguousarray(maps[key].T)
@@ -510,22 +518,27 @@ class MovingHorizonEstimator(Observer):
             traj, data = np.empty(self._n * L), np.empty(self._n + 4 * L)
             try:
                 ok = FAST.mhe_fused(P, xi_bar, self._ring[at:at + L], f["W6t"], f["Tvt"],
-                                    f["Tst"], f["B00"], f["neg_d0"], f["inv_d0d0"],
-                                    f["bounds"], traj, data)
+                                    f["Tst"], f["B00"], self._neg_d0, self._inv_d0d0,
+                                    self._bounds_window, traj, data)
             except (TypeError, ValueError):  # (a non-contiguous P, say: numpy below)
                 pass
             else:
                 return (traj.reshape(L, self._n), data) if ok == 1 else None
         try:
-            g0 = spd_solve(P, xi_bar) * f["neg_d0"]
+            g0 = spd_solve(P, xi_bar) * self._neg_d0
             data = np.concatenate((g0, self._ring[at:at + L].ravel()))
-            v = spd_solve(P * f["inv_d0d0"] + f["B00"], f["W6"] @ data)
+            v = self._fused_v(f, P, data)
         except np.linalg.LinAlgError:
             return None
         traj = f["Tv"] @ v + f["Ts"] @ data
-        if not (np.abs(traj) <= f["bounds"]).all():         # (False for NaN too)
+        if not (np.abs(traj) <= self._bounds_window).all():   # (False for NaN too)
             return None
         return traj.reshape(L, self._n), data
+
+    def _fused_v(self, f: dict[str, np.ndarray], P: np.ndarray, data: np.ndarray
+                 ) -> np.ndarray:
+        """The fused step's capacitance solve ``v = cap^-1 (W6 data)`` (6,)."""
+        return spd_solve(P * self._inv_d0d0 + f["B00"], f["W6"] @ data)
 
     def _hessian(self, P: np.ndarray, r2: np.ndarray) -> np.ndarray:
         """The window's Hessian (nz, nz).
@@ -596,11 +609,10 @@ class MovingHorizonEstimator(Observer):
         """
         if not self.settings.warm_start or self._prev is None:
             return None, None
-        old_start, zeta, P, data = self._prev
+        old_start, zeta, fused = self._prev
         if zeta is None:            # a fused tick: the minimiser from its data
-            f, P = P
-            v = spd_solve(P * f["inv_d0d0"] + f["B00"], f["W6"] @ data)
-            zeta = f["Zv"] @ v + f["Zs"] @ data
+            f, P, data = fused
+            zeta = f["Zv"] @ self._fused_v(f, P, data) + f["Zs"] @ data
         dual = np.zeros(self._n * self._L)
         if start == old_start:                       # growing horizon: same slots
             return zeta, dual

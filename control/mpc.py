@@ -610,6 +610,27 @@ class MPC(Controller):
             return False
         return bool((np.abs(x if self._rows_all else x[self._rows]) <= self._xmax_rows).all())
 
+    def _affine_within_bounds(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray,
+                              past: np.ndarray | None) -> np.ndarray | None:
+        """The affine law's rates and states stacked (2N + 6N,), or None off a bound.
+
+        Rates and states in one product, checked against one limit vector (the test of
+        :meth:`within_bounds`, with inf for the states without a bound).
+        """
+        maps = self._affine.get(0 if past is None else len(past))
+        if FAST is not None and maps is not None:   # the same in C (stewart_model/fastpath)
+            ux = np.empty(self._ux_limit.size)
+            parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+            try:
+                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+            except (TypeError, ValueError):      # (a non-contiguous reference: numpy below)
+                pass
+            else:
+                return ux if keep else None
+        maps, v = self._affine_data(x0, d, ref, past)
+        ux = maps[2] @ v
+        return ux if (np.abs(ux) <= self._ux_limit).all() else None   # (None for NaN too)
+
     def _unconstrained_tick(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray, n: int,
                             t0: float, c0: float,
                             keeps: Callable[[np.ndarray], bool] | None = None
@@ -619,26 +640,9 @@ class MPC(Controller):
         The affine law's plan, kept when it satisfies every bound and ``keeps(U)`` (a
         subclass's further rows, slacks at zero); ``n``: the QP's variables.
         """
-        # (rates and states in one product, checked against one limit vector: the same
-        # test as within_bounds, with inf for the states without a bound)
-        past = self._ref_past
-        if FAST is not None:            # the same product and test in C (stewart_model/fastpath)
-            maps = self._affine.get(0 if past is None else len(past))
-            ux = np.empty(self._ux_limit.size)
-            try:
-                parts = (x0, d, ref) if past is None else (x0, d, past, ref)
-                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
-            except (TypeError, ValueError):     # (no maps yet, a non-contiguous reference)
-                keep = None
-            if keep is False:
-                return None
-        else:
-            keep = None
-        if keep is None:
-            maps, v = self._affine_data(x0, d, ref, past)
-            ux = maps[2] @ v
-            if not (np.abs(ux) <= self._ux_limit).all():        # (False for NaN too)
-                return None
+        ux = self._affine_within_bounds(x0, d, ref, self._ref_past)
+        if ux is None:
+            return None
         u, x = ux[:self._n_u], ux[self._n_u:]
         if keeps is not None and not keeps(u):
             return None

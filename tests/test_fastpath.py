@@ -52,8 +52,8 @@ def test_mhe_fused_is_the_numpy_step(seed, zeros, bound):
     the solution (kept, broken; not a tie, which rounding may decide either way)."""
     assume(abs(bound - 1.0) > 1e-6)
     mhe = _filled_mhe(seed, zeros)
-    maps = dict(mhe._fused[mhe._zero_mask])
-    maps["bounds"] = np.full(60, np.inf)              # (random readings: no bounds first)
+    maps = mhe._fused[mhe._zero_mask]
+    mhe._bounds_window = np.full(60, np.inf)          # (random readings: no bounds first)
     xi_bar, P = mhe._prior[0]
     fast = mhe._fused_tick(maps, xi_bar, P)
     mhe_module.FAST, saved = None, mhe_module.FAST
@@ -62,11 +62,11 @@ def test_mhe_fused_is_the_numpy_step(seed, zeros, bound):
         np.testing.assert_allclose(fast[0], traj_ref, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(fast[1], data_ref, rtol=1e-10, atol=1e-14)
         # bounds through the solution: scaled by `bound` of its largest value
-        scaled = dict(maps, bounds=np.full(traj_ref.size, bound * np.abs(traj_ref).max()))
+        mhe._bounds_window = np.full(traj_ref.size, bound * np.abs(traj_ref).max())
         mhe_module.FAST = saved
-        c_kept = mhe._fused_tick(scaled, xi_bar, P) is not None
+        c_kept = mhe._fused_tick(maps, xi_bar, P) is not None
         mhe_module.FAST = None
-        assert c_kept == (mhe._fused_tick(scaled, xi_bar, P) is not None) == (bound >= 1)
+        assert c_kept == (mhe._fused_tick(maps, xi_bar, P) is not None) == (bound >= 1)
     finally:
         mhe_module.FAST = saved
 
@@ -77,7 +77,8 @@ def test_mhe_fused_rejects_nan_and_indefinite():
     xi_bar, P = mhe._prior[0]
     assert mhe._fused_tick(maps, xi_bar * np.nan, P) is None       # NaN states: no bound
     traj, data = np.empty(60), np.empty(46)
-    args = [maps[k] for k in ("W6t", "Tvt", "Tst", "B00", "neg_d0", "inv_d0d0", "bounds")]
+    args = [maps[k] for k in ("W6t", "Tvt", "Tst", "B00")] + [
+        mhe._neg_d0, mhe._inv_d0d0, mhe._bounds_window]
     ring = mhe._ring[:10]
     assert FAST.mhe_fused(-P, xi_bar, ring, *args, traj, data) == -1
     with pytest.raises(ValueError, match="Tst"):
