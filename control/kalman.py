@@ -50,6 +50,8 @@ from stewart_model.fastpath import FAST
 from .interfaces import Estimate, Measurement, Observer
 from .models import TS_DEFAULT, DiscreteModel, angle_input_model, augmented, check_detectable
 
+_NONE = np.zeros(0)       # (an absent optional buffer of the C tick)
+
 #: The thesis's touch-film noise level sigma_v [m] per axis (section V, see module docstring).
 SIGMA_V_THESIS = 2.5e-3
 #: The thesis's outlier threshold (VI-A) [standard deviations]; the default is 3 (see
@@ -125,19 +127,23 @@ class OutlierGate:
     def __init__(self, settings: OutlierSettings, n_outputs: int = 2) -> None:
         self.settings = settings
         self.n_outputs = n_outputs
-        self._run = 0                                            # rejections in a row
         self._buffer = np.zeros((settings.window, n_outputs))   # ring buffer [m]
         self._ones = np.ones(settings.window)
-        self._count = 0
-        self._next = 0
+        # [count, next, run]: accepted innovations in the window, the next slot to write,
+        # rejections in a row (an array, so that the C tick of the Kalman filter
+        # (KalmanFilter.gated_step) updates them in place)
+        self._counters = np.zeros(3, dtype=np.int64)
+        # (the settings for that C tick: enabled, factor, min_samples, max_consecutive)
+        self._c_settings = np.array([float(settings.enabled), settings.factor,
+                                     settings.min_samples, settings.max_consecutive])
 
     def reset(self) -> None:
-        self._count = self._next = self._run = 0
+        self._counters[:] = 0
 
     @property
     def window(self) -> np.ndarray:
         """The accepted innovations in the window, (count, p) [m] (in no particular order)."""
-        return self._buffer[:self._count].copy()
+        return self._buffer[:int(self._counters[0])].copy()
 
     def is_outlier(self, innovation: np.ndarray, S: np.ndarray) -> bool:
         """Whether ``innovation`` (p,) with predicted covariance ``S`` (p, p) is an outlier.
@@ -148,13 +154,13 @@ class OutlierGate:
         if not s.enabled:
             return False
         outlier = self._window_test(innovation, S)
-        outlier = outlier and self._run < s.max_consecutive
-        self._run = self._run + 1 if outlier else 0
+        outlier = outlier and int(self._counters[2]) < s.max_consecutive
+        self._counters[2] = self._counters[2] + 1 if outlier else 0
         return outlier
 
     def _window_test(self, innovation: np.ndarray, S: np.ndarray) -> bool:
         """The window test of :meth:`is_outlier` without its count of rejections."""
-        s, count = self.settings, self._count
+        s, count = self.settings, int(self._counters[0])
         if FAST is not None:              # the same test in C (fastpath.py)
             window = self._buffer[:count] if count >= s.min_samples else self._buffer[:0]
             try:
@@ -180,9 +186,10 @@ class OutlierGate:
 
     def accept(self, innovation: np.ndarray) -> None:
         """Add an accepted innovation (p,) to the window."""
-        self._buffer[self._next] = innovation
-        self._next = (self._next + 1) % self._buffer.shape[0]
-        self._count = min(self._count + 1, self._buffer.shape[0])
+        count, at, _ = self._counters.tolist()
+        self._buffer[at] = innovation
+        self._counters[:2] = (min(count + 1, len(self._buffer)),
+                              (at + 1) % len(self._buffer))
 
 
 @dataclass(frozen=True)
@@ -275,7 +282,7 @@ def check_measurement(measurement: Measurement) -> np.ndarray:
 def check_angles(plate_angles: np.ndarray) -> np.ndarray:
     """``[beta, alpha]`` as a (2,) finite array [rad]; raises InputError otherwise."""
     u = np.asarray(plate_angles, dtype=float)
-    if u.shape != (2,) or not math.isfinite(u[0] + u[1]):
+    if u.shape != (2,) or not (math.isfinite(u[0]) and math.isfinite(u[1])):
         raise InputError(f"plate_angles = {plate_angles!r}: allowed 2 finite values "
                          "[beta, alpha] [rad]")
     return u
@@ -305,6 +312,9 @@ class KalmanFilter(Observer):
         self._P = self.settings.P0
         self._gain = np.zeros((6, 2))
         self._started = False
+        # (the whole tick in C: only for this class's own predict and correct)
+        self._c_step = (FAST is not None and type(self).predict is KalmanFilter.predict
+                        and type(self).correct is KalmanFilter.correct)
 
     @property
     def xi(self) -> np.ndarray:
@@ -317,14 +327,6 @@ class KalmanFilter(Observer):
     @property
     def gain(self) -> np.ndarray:
         return self._gain.copy()
-
-    @property
-    def shared_P(self) -> np.ndarray:
-        """:attr:`P` without the copy, for the MHE's arrival cost: read it, never write.
-
-        (Every step assigns a new array, so a reference taken now keeps this tick's value.)
-        """
-        return self._P
 
     def innovation_covariance(self) -> np.ndarray:
         """``S = C P C^T + R`` (2, 2) [m^2] for the current ``P``."""
@@ -375,19 +377,75 @@ class KalmanFilter(Observer):
         self._P = ikc @ self._P @ ikc.T + gain @ self._R @ gain.T
         self._gain = gain
 
+    def gated_step(self, plate_angles: np.ndarray, measurement: Measurement,
+                   gate: OutlierGate, prediction: np.ndarray | None = None
+                   ) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray | None,
+                              np.ndarray]:
+        """One tick: :meth:`predict` with the angles, then gate the reading and correct.
+
+        ``gate`` tests the innovation on this filter's prediction or, with ``prediction``
+        (6,) (another estimator's state: the MHE's), on ``xi_bar = A prediction + B u``;
+        an accepted valid reading corrects this filter (with its own innovation) and
+        joins the gate's window. Returns ``(outlier, u, y, xi_bar, P_pred)``: the checked
+        angles (2,) [rad] and reading (2,) [m], ``xi_bar`` (6,) (None without
+        ``prediction``) and the predicted covariance (6, 6) (before the correction).
+        Raises InputError for malformed angles or a malformed reading, before anything
+        changes. (In C when the fast paths are built: the same arithmetic as the numpy
+        lines below, one call instead of about twenty.)
+        """
+        if self._c_step:
+            xi, P, gain = np.empty(6), np.empty((6, 6)), np.empty((6, 2))
+            pred = _NONE if prediction is None else prediction
+            xi_bar = _NONE if prediction is None else np.empty(6)
+            P_pred = np.empty((6, 6))
+            try:
+                status = FAST.kf_step(self._A, self._B, self._C, self._Q, self._R, self._xi,
+                                      self._P, plate_angles, measurement.ball,
+                                      measurement.valid, pred, gate._buffer,
+                                      gate._counters, gate._c_settings, xi, P, gain, xi_bar,
+                                      P_pred)
+            except (TypeError, ValueError):  # (a list, a float32 array: numpy below)
+                status = -2
+            if status != -2:                 # (-2: not finite; numpy below says why)
+                self._xi, self._P = xi, P
+                if status == -1:
+                    raise np.linalg.LinAlgError("innovation covariance S not positive "
+                                                "definite")
+                if status == 0:
+                    self._gain = gain
+                return (status == 1, plate_angles, measurement.ball,
+                        None if prediction is None else xi_bar, P_pred)
+        u = check_angles(plate_angles)
+        y = check_measurement(measurement)
+        self.predict(u)
+        P_pred = self._P                   # (correct assigns a new array)
+        xi_bar = None if prediction is None else self._A @ prediction + self._B @ u
+        outlier = self._gate_and_correct(y, measurement.valid, gate,
+                                         self._xi if xi_bar is None else xi_bar)
+        return outlier, u, y, xi_bar, P_pred
+
+    def _gate_and_correct(self, y: np.ndarray, valid: bool, gate: OutlierGate,
+                          at: np.ndarray) -> bool:
+        """Gate the reading ``y`` on the prediction ``at`` (6,); correct if accepted.
+
+        Returns whether it was rejected as an outlier (False for an invalid reading).
+        """
+        if not valid:
+            return False
+        e = y - self._C @ at
+        S = self.innovation_covariance()
+        if gate.is_outlier(e, S):
+            return True
+        self.correct(e if at is self._xi else self.output_error(y), S)
+        gate.accept(e)
+        return False
+
     # -- Observer ------------------------------------------------------------------------
 
     def _measure(self, measurement: Measurement) -> bool:
         """Gate and correct; returns whether the measurement was rejected as an outlier."""
         y = check_measurement(measurement)
-        if not measurement.valid:
-            return False
-        e, S = self.innovation(y)
-        if self.gate.is_outlier(e, S):
-            return True
-        self.correct(e, S)
-        self.gate.accept(e)
-        return False
+        return self._gate_and_correct(y, measurement.valid, self.gate, self._xi)
 
     def _estimate(self, outlier: bool, t0: float) -> Estimate:
         return Estimate(x=self._xi[:4].copy(), d=self._xi[4:].copy(), outlier=outlier,
@@ -412,8 +470,8 @@ class KalmanFilter(Observer):
         t0 = time.perf_counter()
         if not self._started:
             raise InputError("KalmanFilter.update before reset: call reset(measurement) first")
-        self.predict(check_angles(plate_angles))
-        return self._estimate(self._measure(measurement), t0)
+        outlier = self.gated_step(plate_angles, measurement, self.gate)[0]
+        return self._estimate(outlier, t0)
 
 
 def steady_state_covariance(model: DiscreteModel, Q: np.ndarray, R: np.ndarray

@@ -63,7 +63,6 @@ from .kalman import (
     KalmanFilter,
     KalmanSettings,
     OutlierGate,
-    check_angles,
     check_measurement,
     spd_solve,
     steady_state_covariance,
@@ -76,6 +75,9 @@ UNCONSTRAINED = "unconstrained"
 #: The fused step's maps are built for the windows with at most this many slots weighted
 #: 0 (56 patterns for L = 10, 50 kB each; one for L > 12, none for L > 30).
 _FUSED_ZEROS = 2
+#: The reading kept for a slot weighted 0 (its value does not enter the window's cost).
+_ZERO2 = np.zeros(2)
+_ZERO2.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -297,7 +299,8 @@ class MovingHorizonEstimator(Observer):
         self._zero_mask = 0
         self._tick = 0
         self._started = True
-        outlier = self._measure(measurement, y, kf.xi)
+        outlier = kf._gate_and_correct(y, measurement.valid, self.gate, kf.xi)
+        self._record(measurement.valid and not outlier, y)
         self._push_row(np.zeros(2), y)
         return self._solve(outlier, t0)
 
@@ -311,14 +314,15 @@ class MovingHorizonEstimator(Observer):
         if not self._started:
             raise InputError("MovingHorizonEstimator.update before reset: call "
                              "reset(measurement) first")
-        u = check_angles(plate_angles)
-        y = check_measurement(measurement)
-        self.kalman.predict(u)
-        xi_bar = self.model.A @ self._xi + self.model.B @ u
+        # (the filter's predict, this window's prediction xi_bar = A xi + B u, the gate on
+        # it and the filter's correction: one call, in C when the fast paths are built)
+        kf = self.kalman
+        outlier, u, y, xi_bar, P_pred = kf.gated_step(plate_angles, measurement, self.gate,
+                                                      self._xi)
         self._u.append(u)
-        self._prior.append((xi_bar, self.kalman.shared_P))
+        self._prior.append((xi_bar, P_pred))     # (the arrival cost: predicted, not corrected)
         self._tick += 1
-        outlier = self._measure(measurement, y, xi_bar)
+        self._record(measurement.valid and not outlier, y)
         self._push_row(u, y)
         return self._solve(outlier, t0)
 
@@ -338,19 +342,10 @@ class MovingHorizonEstimator(Observer):
 
     # -- internals -----------------------------------------------------------------------
 
-    def _measure(self, measurement: Measurement, y: np.ndarray, xi_bar: np.ndarray) -> bool:
-        """Gate the measurement on the MHE's own prediction; weight 0 if skipped."""
-        kf, outlier = self.kalman, False
-        if measurement.valid:
-            e = y - self.model.C @ xi_bar
-            S = kf.innovation_covariance()
-            outlier = self.gate.is_outlier(e, S)
-            if not outlier:
-                kf.correct(kf.output_error(y), S)    # covariance as the filter's
-                self.gate.accept(e)
-        self._y.append(y if measurement.valid else np.zeros(2))
-        self._r.append(1.0 if measurement.valid and not outlier else 0.0)
-        return outlier
+    def _record(self, weighted: bool, y: np.ndarray) -> None:
+        """The window's new slot: the reading ``y`` (2,) and its weight (0 if skipped)."""
+        self._y.append(y if weighted else _ZERO2)
+        self._r.append(1.0 if weighted else 0.0)
 
     def _solve(self, outlier: bool, t0: float) -> Estimate:
         n, L, nz = self._n, self._L, self._nz

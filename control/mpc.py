@@ -123,6 +123,8 @@ STATE_BOUND = (0.09, 5.0, 0.11, 5.0, 0.2, 0.2)
 #: Section IV-A's symmetric input bounds ``[beta', alpha']`` [rad/s].
 INPUT_BOUND = (5.0, 5.0)
 NX, NU, ND = 6, 2, 2
+_NONE = np.zeros(0)                    # (an empty history for the C tick)
+_CLAMPED = "ok (command clamped to the bounds)"
 POSITIONS = (0, 2)
 ANGLES = (4, 5)
 #: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
@@ -469,6 +471,19 @@ class MPC(Controller):
         if s.unconstrained_first:   # the affine laws of every reference history, built now
             for k in range(4):        # so that no tick pays for them (2 ms each here)
                 self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
+        # The whole unconstrained tick in one C call (compute, _c_compute): for this
+        # class's own _solve (the obstacle MPC adds rows of its own).
+        self._c_tick = (FAST is not None and s.unconstrained_first
+                        and type(self)._solve is MPC._solve)
+        self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
+                              for m in (self.model.A, self.model.B, self.model.E))
+        self._tick_consts = np.array([s.dt, float(s.delay_compensation), *self._umax_list,
+                                      *self._amax_list])
+        self._zero_d = np.zeros(ND)
+        self._zero_d.setflags(write=False)
+        # (a preview of N + 1 rows is the MPC's reference as it stands: _reference_rows)
+        self._ref_direct = s.preview and not s.delay_compensation
+        self._ref_shape = (self.N + 1, NU)
         self.reset()
 
     # ---------------------------------------------------------------------------------
@@ -647,19 +662,21 @@ class MPC(Controller):
         if keeps is not None and not keeps(u):
             return None
         self._fast_states = x
-        return u.reshape(self.N, NU), "", self._unconstrained_result(u, n, t0, c0)
+        return u.reshape(self.N, NU), "", self._unconstrained_result(
+            u, n, time.perf_counter() - t0, time.thread_time() - c0)
 
-    def _unconstrained_result(self, u: np.ndarray, n: int, t0: float, c0: float
+    def _unconstrained_result(self, u: np.ndarray, n: int, elapsed: float, cpu: float
                               ) -> QPResult:
         """The QP result of an unconstrained minimiser that kept every bound (n values).
 
-        Its objective ``1/2 U'HU + g'U`` is ``-1/2 U'HU`` (``g = -HU`` at the minimiser).
+        Its objective ``1/2 U'HU + g'U`` is ``-1/2 U'HU`` (``g = -HU`` at the minimiser);
+        ``elapsed``, ``cpu``: its wall and thread CPU time [s].
         """
         z = np.zeros(n)
         z[:u.size] = u
         objective = -0.5 * float(u @ (self._H_uu @ u))
-        return QPResult(z, "solved", 0, time.perf_counter() - t0, objective,
-                        backend="unconstrained", cpu_time=time.thread_time() - c0)
+        return QPResult(z, "solved", 0, elapsed, objective, backend="unconstrained",
+                        cpu_time=cpu)
 
     def state_slack(self, z: np.ndarray) -> np.ndarray:
         """The ball-state slacks ``[s_x, s_x', s_y, s_y']`` in a QP solution ``z`` (4,).
@@ -683,8 +700,24 @@ class MPC(Controller):
         self._u_sent = np.zeros(NU)
         self._theta_last = np.zeros(NU)
         self._fallbacks = 0
-        self.last_result: QPResult | None = None
+        self.last_result = None
         self._ref_past: np.ndarray | None = None     # reference rows of the last ticks
+
+    @property
+    def last_result(self) -> QPResult | None:
+        """The last tick's QP result, None before the first and after a non-finite input.
+
+        (When the unconstrained plan kept every bound: its result, built on first read.)
+        """
+        if self._last_fast is not None:           # (built when asked for: _c_compute)
+            u, elapsed, cpu = self._last_fast
+            self._last_fast = None
+            self._last_result = self._unconstrained_result(u, self.n_z, elapsed, cpu)
+        return self._last_result
+
+    @last_result.setter
+    def last_result(self, result: QPResult | None) -> None:
+        self._last_result, self._last_fast = result, None
 
     @property
     def plan_inputs(self) -> np.ndarray | None:
@@ -756,9 +789,51 @@ class MPC(Controller):
         u, why = self._check(result)
         return u, why, result
 
+    def _c_compute(self, estimate: Estimate, reference: np.ndarray,
+                   plate_angles: np.ndarray, t0: float) -> ControlOutput | None:
+        """:meth:`compute` in one C call when the affine plan keeps every bound.
+
+        The same arithmetic as the general path of :meth:`compute` (the initial state,
+        :meth:`_unconstrained_tick`, :meth:`_safe_command`; tests/test_fastpath.py). None
+        for any other tick (a bound reached, a non-finite input, an argument that is not a
+        float64 array): the general path then acts and says why.
+        """
+        c0 = time.thread_time()
+        if self._ref_direct and getattr(reference, "shape", None) == self._ref_shape:
+            ref = reference
+        else:
+            ref = self._reference_rows(reference)
+        past = self._ref_past
+        plan, u, cmd = np.empty((self.N + 1, NX)), np.empty(self._n_u), np.empty(5)
+        try:
+            status = FAST.mpc_tick(
+                self._affine[0 if past is None else len(past)][3], self._ux_limit,
+                *self._model_c, estimate.x,
+                estimate.d if self.uses_disturbance else self._zero_d, plate_angles,
+                self._u_sent, _NONE if past is None else past, ref, self._tick_consts,
+                plan, u, cmd)
+        except (TypeError, ValueError):
+            return None
+        if status != 1:
+            return None
+        self._ref_past = (ref[:1].copy() if past is None
+                          else np.concatenate([past, ref[:1]])[-3:])
+        self._plan_u = u.reshape(self.N, NU)
+        self._fallbacks = 0
+        self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
+        elapsed = time.perf_counter() - t0
+        self._last_result, self._last_fast = None, (u, elapsed, time.thread_time() - c0)
+        return ControlOutput(plate_angles=cmd[2:4], plate_rates=cmd[:2],
+                             status=_CLAMPED if cmd[4] else "ok", iterations=0,
+                             solve_time=elapsed, plan=plan)
+
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
         t0 = time.perf_counter()
+        if self._c_tick:
+            out = self._c_compute(estimate, reference, plate_angles, t0)
+            if out is not None:
+                return out
         ref = self._reference_rows(reference)
         theta = _vector("plate_angles", plate_angles, NU)
         xb = _vector("estimate.x", estimate.x, 4)

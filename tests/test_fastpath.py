@@ -25,6 +25,7 @@ from control.mhe import MHESettings, MovingHorizonEstimator
 from control.mpc import OffsetFreeMPC
 from stewart_model import fastpath
 from stewart_model.analytic_ik import CorrectedIK
+from stewart_model.exceptions import InputError
 
 FAST = fastpath.FAST
 if FAST is None and os.environ.get("STEWART_REQUIRE_FASTPATH") == "1":
@@ -217,7 +218,7 @@ def test_window_gate_is_the_python_gate(seed, count, scale, factor):
     got = FAST.window_gate(window, e, S, factor)
     gate = OutlierGate(OutlierSettings(factor=factor, min_samples=2))
     gate._buffer[:count] = window
-    gate._count = count
+    gate._counters[0] = count
     kalman_module.FAST, saved = None, kalman_module.FAST
     try:
         want = gate.is_outlier(e, S)
@@ -249,6 +250,132 @@ def test_affine_check_refuses_long_data_and_the_mpc_falls_back(monkeypatch):
 
     monkeypatch.setattr(mpc_module.FAST, "affine_check", refuse)
     mpc.reset()
+    mpc._c_tick = False                  # (the whole tick in C would not ask for it)
     slow = mpc.compute(est, ref, np.zeros(2))
     assert mpc.last_result.backend == "unconstrained"
     np.testing.assert_allclose(slow.plate_rates, fast, atol=1e-9)
+
+
+def _gated_sequence(seed: int, gate_on: bool, prediction: bool, limit: int, c_step: bool):
+    """120 ticks of KalmanFilter.gated_step on random readings: 5 % outliers (3 cm off),
+    5 % invalid; per tick the flag, the filter's state, the gate's window and counters."""
+    rng = np.random.default_rng(seed)
+    settings = KalmanSettings(outliers=OutlierSettings(enabled=gate_on,
+                                                       max_consecutive=limit))
+    kf = KalmanFilter(settings)
+    kf._c_step = c_step
+    gate = kf.gate
+    kf.reset(Measurement(0.0, np.zeros(2)))
+    other = np.zeros(6)                      # (another estimator's state, for prediction)
+    out = []
+    for k in range(1, 120):
+        y = rng.normal(0.0, 2e-3, 2) + (0.03 if rng.random() < 0.05 else 0.0)
+        valid = rng.random() > 0.05
+        u = rng.normal(0.0, 0.02, 2)
+        other = other + rng.normal(0.0, 1e-3, 6)
+        outlier, u_out, y_out, xi_bar, P_pred = kf.gated_step(
+            u, Measurement(k * 0.005, y, valid), gate, other if prediction else None)
+        assert (xi_bar is None) == (not prediction)
+        np.testing.assert_array_equal(u_out, u)
+        np.testing.assert_array_equal(y_out, y)
+        out.append((float(outlier), kf.xi, kf.P, kf.gain, P_pred, gate.window,
+                    gate._counters.copy(), np.zeros(6) if xi_bar is None else xi_bar))
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), gate_on=st.booleans(), prediction=st.booleans(),
+       limit=st.sampled_from([1, 3, 5]))
+def test_kalman_gated_step_in_c_is_the_numpy_tick(seed, gate_on, prediction, limit):
+    """The whole Kalman tick in C (predict, the gate on the filter's or another
+    prediction, the correction, the window and its counters) against the numpy path,
+    tick by tick over readings with outliers and gaps."""
+    fast = _gated_sequence(seed, gate_on, prediction, limit, c_step=True)
+    slow = _gated_sequence(seed, gate_on, prediction, limit, c_step=False)
+    for k, (a, b) in enumerate(zip(fast, slow, strict=True)):
+        assert a[0] == b[0], f"tick {k + 1}: outlier flag"
+        for got, want in zip(a[1:], b[1:], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-9,
+                                       atol=1e-12 * max(np.abs(want).max(), 1e-300))
+
+
+def test_kalman_gated_step_refuses_bad_input_and_changes_nothing():
+    """A NaN angle or a NaN valid reading: InputError (from the checks the C tick defers
+    to), and neither the filter nor its gate changed; a list reading takes numpy."""
+    kf = KalmanFilter()
+    kf.reset(Measurement(0.0, np.zeros(2)))
+    kf.update(Measurement(0.005, np.array([1e-3, 0.0])), np.zeros(2))
+    before = (kf.xi, kf.P, kf.gate.window, kf.gate._counters.copy())
+    for angles, ball in ((np.array([np.nan, 0.0]), np.zeros(2)),
+                         (np.zeros(2), np.array([0.0, np.inf]))):
+        with pytest.raises(InputError):
+            kf.update(Measurement(0.01, ball), angles)
+        for got, want in zip((kf.xi, kf.P, kf.gate.window, kf.gate._counters), before,
+                             strict=True):
+            np.testing.assert_array_equal(got, want)
+    twin = KalmanFilter()
+    twin._c_step = False
+    twin.reset(Measurement(0.0, np.zeros(2)))
+    twin.update(Measurement(0.005, np.array([1e-3, 0.0])), np.zeros(2))
+    a = kf.update(Measurement(0.01, [2e-3, 1e-3]), [0.01, 0.0])     # (lists: numpy path)
+    b = twin.update(Measurement(0.01, np.array([2e-3, 1e-3])), np.array([0.01, 0.0]))
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-15)
+    with pytest.raises(TypeError, match="19 arguments"):
+        FAST.kf_step()
+
+
+def _mpc_outputs(mpc_cls, settings, seed: int, c_tick: bool):
+    """40 ticks of compute on an estimate that walks about a random set-point, one tick
+    in five 10 cm off (beyond what the plan can keep: a QP tick)."""
+    rng = np.random.default_rng(seed)
+    mpc = mpc_cls(settings)
+    mpc._c_tick = c_tick and mpc._c_tick
+    theta, out = np.zeros(2), []
+    ref = np.tile(rng.uniform(-0.02, 0.02, 2), (21, 1))
+    x, d = np.zeros(4), rng.normal(0.0, 0.02, 2)
+    for k in range(40):
+        x = x + rng.normal(0.0, 3e-3, 4)
+        far = np.full(4, 0.1 if k % 5 == 2 else 0.0)
+        o = mpc.compute(Estimate(x=x + far, d=d), ref, theta)
+        r = mpc.last_result
+        out.append((o.plate_angles, o.plate_rates, o.plan, mpc.plan_inputs, r.x,
+                    np.array([r.objective, r.iterations]), o.status, r.backend))
+        theta = o.plate_angles
+    return out
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**16), offset_free=st.booleans(), delay=st.booleans())
+def test_mpc_tick_in_c_is_the_general_path(seed, offset_free, delay):
+    """The MPC's whole unconstrained tick in C (initial state with or without the delay
+    handling, the affine plan and its bound test, the bounded command, the plan, the
+    lazily built QP result) against the general path, on ticks that keep the bounds and
+    ticks that need the QP."""
+    cls = OffsetFreeMPC if offset_free else mpc_module.MPC
+    settings_ = mpc_module.MPCSettings(delay_compensation=delay)
+    fast = _mpc_outputs(cls, settings_, seed, True)
+    slow = _mpc_outputs(cls, settings_, seed, False)
+    backends = set()
+    for a, b in zip(fast, slow, strict=True):
+        assert a[6:] == b[6:]
+        backends.add(a[7])
+        for got, want in zip(a[:6], b[:6], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9)
+    assert backends == {"unconstrained", "proxsuite"}
+
+
+def test_mpc_tick_leaves_non_finite_input_to_the_general_path():
+    """A NaN plate angle: the general path replaces it by the last command and says so;
+    a NaN estimate: the fallback with its reason (neither is the C tick's to decide)."""
+    mpc = OffsetFreeMPC()
+    est = Estimate(x=np.array([0.01, 0.0, 0.0, 0.0]), d=np.zeros(2))
+    ref = np.zeros((21, 2))
+    ok = mpc.compute(est, ref, np.zeros(2))
+    assert ok.status == "ok" and mpc.last_result.backend == "unconstrained"
+    out = mpc.compute(est, ref, np.array([np.nan, 0.0]))
+    assert "non-finite plate_angles" in out.status
+    out = mpc.compute(Estimate(x=np.array([np.nan, 0.0, 0.0, 0.0]), d=np.zeros(2)), ref,
+                      out.plate_angles)
+    assert out.status.startswith("fallback: non-finite state estimate")
+    with pytest.raises(ValueError, match="horizon"):
+        FAST.mpc_tick(*([np.zeros(0)] * 13), np.zeros(1), np.zeros(5))
