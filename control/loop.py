@@ -339,9 +339,10 @@ class ControlLoop:
 
     def servo_angles(self, plate_angles: np.ndarray) -> tuple[np.ndarray | None, str]:
         """Servo angles for plate angles ``[beta, alpha]`` at the home height, or None."""
+        beta, alpha = float(plate_angles[0]), float(plate_angles[1])
         pose = self.home.copy()
-        pose[3], pose[4] = plate_angles[1], plate_angles[0]
-        if math.isfinite(pose.sum()):               # (an overflow: analytic_ik says why)
+        pose[3], pose[4] = alpha, beta
+        if math.isfinite(alpha) and math.isfinite(beta):   # (not finite: analytic_ik says)
             angles = self._ik.servo_angles(pose)     # the fast single-pose path
             if angles is not None:
                 return angles, ""
