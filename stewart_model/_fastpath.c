@@ -1,9 +1,11 @@
 /* The 200 Hz tick's numeric fast paths in C (optional; stewart_model/fastpath.py).
  *
- * Each function is the same arithmetic as a few lines of numpy in control/mhe.py,
- * control/mpc.py or stewart_model/analytic_ik.py, in one call instead of ten to twenty
- * numpy calls: on this project's target (CPython, small matrices) each numpy call costs
- * 1-3 us of interpreter and dispatch, more than its arithmetic. Results agree with the
+ * Each function is the same arithmetic as lines of numpy in control/kalman.py,
+ * control/mhe.py, control/mpc.py or stewart_model/analytic_ik.py (kf_step: a whole Kalman
+ * tick with its outlier gate; mpc_tick: the MPC's whole tick when no bound is active), in
+ * one call instead of ten to forty numpy calls: on this project's target (CPython, small
+ * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
+ * arithmetic, and about twice that in a tick after a sleep. Results agree with the
  * numpy code to rounding (a different summation order); tests/test_fastpath.py checks
  * every function against it.
  *

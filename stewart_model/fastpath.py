@@ -5,7 +5,8 @@ install goes on and every caller uses its numpy code (the same arithmetic, 1.5-2
 per tick). ``STEWART_PURE_PYTHON=1`` in the environment turns the extension off (the
 tests compare both paths; a user can rule the C code out when chasing a discrepancy).
 
-:data:`FAST` is the module (functions ``mhe_fused``, ``affine_check``, ``servo_ik``) or
+:data:`FAST` is the module (functions ``mhe_fused``, ``affine_check``, ``servo_ik``,
+``kf_predict``, ``kf_correct``, ``window_gate``, ``kf_step``, ``mpc_tick``) or
 None; :func:`status` says which, for reports and the benchmark's machine line.
 """
 
