@@ -90,6 +90,31 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
         f = figures[case]["tick_cpu"]
         assert 0 < f["median_us"] <= f["max_us"]
     assert figures["kf_mpc_qp_every_tick"]["qp_ticks"] == 100      # the solver comparison
+    floor = figures["floor"]["tick"]                  # the machine's own fixed-work tick
+    assert 0 < floor["median_us"] <= floor["p99_us"] <= floor["max_us"]
+    assert main(["bench", "control", "--ticks", "100", "--unpaced", "--cases", "kf_mpc",
+                 "--no-floor", "--plot", str(tmp_path / "c.png")]) == 0
+    assert "machine floor" not in capsys.readouterr().out
+
+
+def test_machine_floor_is_paced_like_the_cases():
+    """The fixed-work tick on the 5 ms grid: 40 ticks take at least 40 periods; back to
+    back they do not wait; both report wall and CPU time."""
+    import time
+
+    from validation.bench_control import FLOOR_PRODUCTS, machine_floor
+
+    t0 = time.perf_counter()
+    paced = machine_floor(40, paced=True)
+    assert time.perf_counter() - t0 >= 40 * 0.005 - 1e-3
+    t0 = time.perf_counter()
+    unpaced = machine_floor(40, paced=False)
+    assert time.perf_counter() - t0 < 40 * 0.005
+    for figures in (paced, unpaced):
+        assert figures["products"] == FLOOR_PRODUCTS
+        for part in ("tick", "tick_cpu"):
+            f = figures[part]
+            assert 0 < f["median_us"] <= f["p99_us"] <= f["max_us"]
 
 
 def test_bench_control_refuses_a_real_time_loop_that_never_sleeps(capsys):

@@ -26,6 +26,11 @@ median, p99 and max in microseconds, the ticks whose controller had to solve a Q
 others kept every bound with the unconstrained plan), and a histogram like the thesis's
 Fig. 14. :data:`GOALS` are issue 4's real-time goals; :func:`goal_verdicts` checks them.
 Timings on a shared machine are noisy; nothing asserts them.
+
+Before the cases, :func:`machine_floor` times a tick of fixed arithmetic (no estimator, no
+controller: the same instructions every tick), paced the same way: its worst ticks are
+what the machine itself does to a tick (host stalls, page faults, interrupts), the floor
+under every case's max.
 """
 
 from __future__ import annotations
@@ -101,6 +106,51 @@ class PacedPlant(Plant):
         self._next += self.period
 
 
+class _NullPlant(Plant):
+    """No plant: the pacing of :class:`PacedPlant` around :func:`machine_floor`'s work."""
+
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        return Measurement(0.0, np.zeros(2))
+
+    def apply(self, servo_angles: np.ndarray) -> Measurement:
+        return Measurement(0.0, np.zeros(2))
+
+
+#: The floor's work per tick: this many products of a (64, 64) orthogonal matrix with a
+#: vector (about 1 us each back to back here: the size of a tick's numpy calls).
+FLOOR_PRODUCTS = 60
+
+
+def machine_floor(ticks: int, paced: bool = True, busy_wait: bool = False,
+                  period: float = 0.005) -> dict:
+    """Median, p99 and max [us] of a fixed-work tick (wall and thread CPU time).
+
+    :data:`FLOOR_PRODUCTS` matrix-vector products per tick, paced on the ``period`` grid
+    [s] like the cases (``paced``, ``busy_wait``) with the garbage collector frozen; the
+    host's steal during the run as for a case. The same instructions run every tick, so
+    the spread is the machine's.
+    """
+    q, _ = np.linalg.qr(np.random.default_rng(0).standard_normal((64, 64)))
+    v = np.ones(64) / 8.0
+    wall, cpu = np.empty(ticks), np.empty(ticks)
+    pacer = PacedPlant(_NullPlant(), period, busy_wait) if paced else None
+    steal = host_steal_seconds()
+    with frozen_gc():
+        if pacer is not None:
+            pacer.reset()
+        for k in range(ticks):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(FLOOR_PRODUCTS):
+                v = q @ v
+            wall[k], cpu[k] = time.perf_counter() - t0, time.thread_time() - c0
+            if pacer is not None:
+                pacer.apply(v)
+    after = host_steal_seconds()
+    return {"tick": timing_stats(wall), "tick_cpu": timing_stats(cpu),
+            "products": FLOOR_PRODUCTS,
+            "host_steal_ms": None if steal is None or after is None else 1e3 * (after - steal)}
+
+
 class _Hopping(Reference):
     """Setpoints that alternate across the obstacle every 2 s."""
 
@@ -148,12 +198,13 @@ def _cases() -> dict:
 
 def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
                           progress: bool = True, paced: bool = True, realtime: int = 0,
-                          cases: list[str] | None = None, busy_wait: bool = False) -> dict:
+                          cases: list[str] | None = None, busy_wait: bool = False,
+                          floor: bool = True) -> dict:
     """Run every case (or those named) for ``ticks`` ticks; returns the figures [us].
 
     ``paced``: ticks on the 5 ms grid (module docstring), waiting by sleeping or, with
     ``busy_wait``, spinning; ``realtime``: SCHED_FIFO priority of the loop thread while
-    paced (0: normal scheduling).
+    paced (0: normal scheduling); ``floor``: first :func:`machine_floor` (``"floor"``).
     """
     table = _cases()
     names = list(table) if cases is None else cases
@@ -166,6 +217,9 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
     figures: dict = {"ticks": ticks, "paced": paced, "busy_wait": paced and busy_wait,
                      "realtime": 0}
     logs = {}
+    if floor:
+        with RealtimePriority(realtime if paced else 0):
+            figures["floor"] = machine_floor(ticks, paced, busy_wait)
     for name in tqdm(names, desc="bench control", disable=not progress):
         observer_cls, make_controller, reference = table[name]
         plant = ReducedModelPlant(stewart, SensorSettings(noise=THESIS_MEASUREMENT_NOISE,
@@ -246,6 +300,12 @@ def format_table(figures: dict) -> str:
         if entry.get("host_steal_ms") is not None:
             lines.append(f"{'':22s} CPU time the host took from this VM during the case: "
                          f"{entry['host_steal_ms']:.0f} ms")
+    floor = figures.get("floor")
+    if floor is not None:
+        f = floor["tick"]
+        lines.append(f"machine floor ({floor['products']} fixed matrix-vector products a "
+                     f"tick, paced the same way): median {f['median_us']:.0f}, p99 "
+                     f"{f['p99_us']:.0f}, max {f['max_us']:.0f} us")
     for v in figures.get("goals", []):
         lines.append(f"goal {v['case']} {v['part']} {v['statistic']} < {v['limit_us']:.0f} us: "
                      f"{v['value_us']:.0f} us, {'met' if v['met'] else 'NOT met'}")

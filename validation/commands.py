@@ -134,6 +134,9 @@ def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
                         "thread keeps its core and its caches)")
     parser.add_argument("--cases", nargs="+", metavar="CASE",
                         help="run only these cases (default: all; see the table)")
+    parser.add_argument("--no-floor", action="store_true",
+                        help="skip the machine floor (a tick of fixed arithmetic, paced "
+                        "the same way, timed before the cases)")
 
 
 def _run_bench_control(args: argparse.Namespace) -> int:
@@ -147,7 +150,7 @@ def _run_bench_control(args: argparse.Namespace) -> int:
         raise InputError(f"--realtime = {args.realtime}: allowed 0 (off) or 1-99")
     params = load_params(args.params)
     options = {"paced": not args.unpaced, "realtime": args.realtime, "cases": args.cases,
-               "busy_wait": args.busy_wait}
+               "busy_wait": args.busy_wait, "floor": not args.no_floor}
     if args.json:
         # OSQP's C library prints notes on stdout (fd 1) whatever its verbosity: keep the
         # JSON alone on stdout by sending fd 1 to stderr while the benchmark runs.
