@@ -92,6 +92,14 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
     assert figures["kf_mpc_qp_every_tick"]["qp_ticks"] == 100      # the solver comparison
     floor = figures["floor"]["tick"]                  # the machine's own fixed-work tick
     assert 0 < floor["median_us"] <= floor["p99_us"] <= floor["max_us"]
+    from validation.bench_control import format_table
+
+    table = format_table(figures)
+    assert "machine floor (60 fixed" in table and "ticks over 0.5 / 2 / 4 ms" in table
+    over = figures["mhe_offset_free_mpc"]["ticks_over_us"]
+    assert list(over) == ["500", "2000", "4000"]
+    assert 100 >= over["500"] >= over["2000"] >= over["4000"] >= 0
+    assert (over["2000"] > 0) == (figures["mhe_offset_free_mpc"]["tick"]["max_us"] > 2000)
     assert main(["bench", "control", "--ticks", "100", "--unpaced", "--cases", "kf_mpc",
                  "--no-floor", "--plot", str(tmp_path / "c.png")]) == 0
     assert "machine floor" not in capsys.readouterr().out

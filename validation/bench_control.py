@@ -67,6 +67,10 @@ GOALS = {
 }
 
 
+#: The whole-tick limits [us] whose exceedances each case counts (``ticks_over_us``).
+OVER_US = (500.0, 2000.0, 4000.0)
+
+
 class PacedPlant(Plant):
     """A plant whose measurements arrive on the ``period`` grid [s].
 
@@ -240,6 +244,8 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
         entry["qp_ticks"] = int(np.sum(log["iterations"] > 0))
         entry["over_period"] = int(np.sum(log["tick_time"] > loop.settings.control_dt))
+        entry["ticks_over_us"] = {str(int(limit)): int(np.sum(log["tick_time"] * 1e6 > limit))
+                                  for limit in OVER_US}
         entry["host_steal_ms"] = (None if steal is None or after is None
                                   else 1e3 * (after - steal))
         figures[name] = entry
@@ -288,7 +294,7 @@ def format_table(figures: dict) -> str:
     lines[0] += f"; ticks {how}"
     lines.append(f"{'case':22s} {'part':11s} {'median':>8s} {'p99':>8s} {'max':>9s}")
     for name, entry in figures.items():
-        if not isinstance(entry, dict) or "tick" not in entry:
+        if not isinstance(entry, dict) or "observer" not in entry:   # (not a case)
             continue
         for part in ("observer", "controller", "ik", "tick", "tick_cpu"):
             f = entry[part]
@@ -297,6 +303,9 @@ def format_table(figures: dict) -> str:
         lines.append(f"{'':22s} QP solved in {entry['qp_ticks']} ticks (the others: the "
                      f"unconstrained plan), controller fallbacks: "
                      f"{entry['controller_failures']}, IK refusals: {entry['ik_failures']}")
+        over = entry["ticks_over_us"]
+        lines.append(f"{'':22s} ticks over " + " / ".join(f"{float(k) / 1e3:g}" for k in over)
+                     + " ms: " + " / ".join(str(v) for v in over.values()))
         if entry.get("host_steal_ms") is not None:
             lines.append(f"{'':22s} CPU time the host took from this VM during the case: "
                          f"{entry['host_steal_ms']:.0f} ms")
