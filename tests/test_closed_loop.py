@@ -96,6 +96,7 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
 
     table = format_table(figures)
     assert "machine floor (60 fixed" in table and "ticks over 0.5 / 2 / 4 ms" in table
+    assert "met (machine floor:" in table
     over = figures["mhe_offset_free_mpc"]["ticks_over_us"]
     assert list(over) == ["500", "2000", "4000"]
     assert 100 >= over["500"] >= over["2000"] >= over["4000"] >= 0
@@ -198,3 +199,7 @@ def test_goal_verdicts_compare_each_goal_with_its_figure():
                         ("mhe_offset_free_mpc", "max"): False,
                         ("kf_obstacle_mpc", "max"): True}
     assert GOALS["mhe_offset_free_mpc"][0] == ("tick", "p99_us", 500.0)
+    figures["floor"] = case(300.0, 9000.0)          # the machine's own fixed-work tick
+    floors = {(v["case"], v["statistic"]): v["floor_us"] for v in goal_verdicts(figures)}
+    assert floors == {("mhe_offset_free_mpc", "p99"): 300.0,
+                      ("mhe_offset_free_mpc", "max"): 9000.0, ("kf_obstacle_mpc", "max"): 9000.0}

@@ -271,15 +271,23 @@ def host_steal_seconds() -> float | None:
 
 
 def goal_verdicts(figures: dict) -> list[dict]:
-    """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran."""
+    """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran.
+
+    With the machine floor in ``figures``, each verdict carries the floor's value of the
+    same statistic (``floor_us``): a max over its limit where the floor's max is too is
+    the machine's, not the case's.
+    """
     verdicts = []
     for name, goals in GOALS.items():
         if name not in figures:
             continue
         for part, stat, limit in goals:
             value = figures[name][part][stat]
-            verdicts.append({"case": name, "part": part, "statistic": stat.removesuffix("_us"),
-                             "limit_us": limit, "value_us": value, "met": value < limit})
+            verdict = {"case": name, "part": part, "statistic": stat.removesuffix("_us"),
+                       "limit_us": limit, "value_us": value, "met": value < limit}
+            if "floor" in figures:   # (what the machine did to a tick of fixed work)
+                verdict["floor_us"] = figures["floor"]["tick"][stat]
+            verdicts.append(verdict)
     return verdicts
 
 
@@ -316,8 +324,9 @@ def format_table(figures: dict) -> str:
                      f"tick, paced the same way): median {f['median_us']:.0f}, p99 "
                      f"{f['p99_us']:.0f}, max {f['max_us']:.0f} us")
     for v in figures.get("goals", []):
+        floor = (f" (machine floor: {v['floor_us']:.0f} us)" if "floor_us" in v else "")
         lines.append(f"goal {v['case']} {v['part']} {v['statistic']} < {v['limit_us']:.0f} us: "
-                     f"{v['value_us']:.0f} us, {'met' if v['met'] else 'NOT met'}")
+                     f"{v['value_us']:.0f} us, {'met' if v['met'] else 'NOT met'}{floor}")
     lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)
 
