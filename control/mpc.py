@@ -789,6 +789,12 @@ class MPC(Controller):
         u, why = self._check(result)
         return u, why, result
 
+    def _remember_reference(self, ref: np.ndarray) -> None:
+        """Keep this tick's reference row with the last ones (at most 3, oldest first)."""
+        past = self._ref_past
+        self._ref_past = (ref[:1].copy() if past is None
+                          else np.concatenate([past, ref[:1]])[-3:])
+
     def _c_compute(self, estimate: Estimate, reference: np.ndarray,
                    plate_angles: np.ndarray, t0: float) -> ControlOutput | None:
         """:meth:`compute` in one C call when the affine plan keeps every bound.
@@ -816,8 +822,7 @@ class MPC(Controller):
             return None
         if status != 1:
             return None
-        self._ref_past = (ref[:1].copy() if past is None
-                          else np.concatenate([past, ref[:1]])[-3:])
+        self._remember_reference(ref)
         self._plan_u = u.reshape(self.N, NU)
         self._fallbacks = 0
         self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
@@ -853,8 +858,7 @@ class MPC(Controller):
         why = "" if finite and math.isfinite(d.sum() + ref.sum()) else _non_finite(x0, d, ref)
         if not why:
             u, why, result = self._solve(x0, d, ref)
-            self._ref_past = (ref[:1].copy() if self._ref_past is None
-                              else np.concatenate([self._ref_past, ref[:1]])[-3:])
+            self._remember_reference(ref)
         self.last_result = result
         if u is not None:
             self._plan_u = u
