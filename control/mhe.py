@@ -300,8 +300,7 @@ class MovingHorizonEstimator(Observer):
         self._tick = 0
         self._started = True
         outlier = kf._gate_and_correct(y, measurement.valid, self.gate, kf.xi)
-        self._record(measurement.valid and not outlier, y)
-        self._push_row(np.zeros(2), y)
+        self._new_slot(np.zeros(2), y, measurement.valid and not outlier)
         return self._solve(outlier, t0)
 
     def update(self, measurement: Measurement, plate_angles: np.ndarray,
@@ -322,18 +321,21 @@ class MovingHorizonEstimator(Observer):
         self._u.append(u)
         self._prior.append((xi_bar, P_pred))     # (the arrival cost: predicted, not corrected)
         self._tick += 1
-        self._record(measurement.valid and not outlier, y)
-        self._push_row(u, y)
+        self._new_slot(u, y, measurement.valid and not outlier)
         return self._solve(outlier, t0)
 
-    def _push_row(self, u: np.ndarray, y: np.ndarray) -> None:
-        """Append the row ``(u_{k-1}, y_k)`` (4,) to both copies of the ring.
+    def _new_slot(self, u: np.ndarray, y: np.ndarray, weighted: bool) -> None:
+        """The window's new slot: input held ``u_{k-1}`` (2,), reading ``y_k`` (2,), weight.
 
-        A slot weighted 0 stores ``y = 0`` (its reading may be NaN; its columns in the
-        fused maps are zero) and sets bit 0 of the zero-weight mask.
+        ``weighted``: 1, or 0 if skipped. Into the general path's deques and, as the row
+        ``(u_{k-1}, y_k)`` (4,), both copies of the fused path's ring. A slot weighted 0
+        stores ``y = 0`` (its reading may be NaN; its value does not enter the window's
+        cost, its columns in the fused maps are zero) and sets bit 0 of the zero-weight
+        mask.
         """
+        self._y.append(y if weighted else _ZERO2)
+        self._r.append(1.0 if weighted else 0.0)
         i, ring = self._ring_at, self._ring
-        weighted = self._r[-1] != 0.0
         ring[i, :2] = u
         ring[i, 2:] = y if weighted else 0.0
         ring[i + self._L] = ring[i]
@@ -341,11 +343,6 @@ class MovingHorizonEstimator(Observer):
         self._zero_mask = ((self._zero_mask << 1) | (not weighted)) & self._mask_all
 
     # -- internals -----------------------------------------------------------------------
-
-    def _record(self, weighted: bool, y: np.ndarray) -> None:
-        """The window's new slot: the reading ``y`` (2,) and its weight (0 if skipped)."""
-        self._y.append(y if weighted else _ZERO2)
-        self._r.append(1.0 if weighted else 0.0)
 
     def _solve(self, outlier: bool, t0: float) -> Estimate:
         n, L, nz = self._n, self._L, self._nz

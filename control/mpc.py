@@ -124,7 +124,8 @@ STATE_BOUND = (0.09, 5.0, 0.11, 5.0, 0.2, 0.2)
 INPUT_BOUND = (5.0, 5.0)
 NX, NU, ND = 6, 2, 2
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
-_CLAMPED = "ok (command clamped to the bounds)"
+_CLAMP_NOTE = "command clamped to the bounds"
+_CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
 POSITIONS = (0, 2)
 ANGLES = (4, 5)
 #: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
@@ -481,7 +482,7 @@ class MPC(Controller):
                                       *self._amax_list])
         self._zero_d = np.zeros(ND)
         self._zero_d.setflags(write=False)
-        # (a preview of N + 1 rows is the MPC's reference as it stands: _reference_rows)
+        # (_reference_rows: a preview of N + 1 rows is the MPC's reference as it stands)
         self._ref_direct = s.preview and not s.delay_compensation
         self._ref_shape = (self.N + 1, NU)
         self.reset()
@@ -734,6 +735,8 @@ class MPC(Controller):
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
         ref = np.asarray(reference, dtype=float)
+        if self._ref_direct and ref.shape == self._ref_shape:
+            return ref                     # (a preview of N + 1 rows is the MPC's rows)
         if ref.shape == (2,):
             ref = ref[None, :]
         if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
@@ -805,10 +808,7 @@ class MPC(Controller):
         float64 array): the general path then acts and says why.
         """
         c0 = time.thread_time()
-        if self._ref_direct and getattr(reference, "shape", None) == self._ref_shape:
-            ref = reference
-        else:
-            ref = self._reference_rows(reference)
+        ref = self._reference_rows(reference)
         past = self._ref_past
         plan, u, cmd = np.empty((self.N + 1, NX)), np.empty(self._n_u), np.empty(5)
         try:
@@ -875,7 +875,7 @@ class MPC(Controller):
             status = f"fallback: {why}; {how}"
         rate, new_theta, clamped = self._safe_command(self._plan_u[0], theta)
         if clamped:
-            notes.append("command clamped to the bounds")
+            notes.append(_CLAMP_NOTE)
         if notes:
             status += " (" + "; ".join(notes) + ")"
         if result is not None and result.backend == "unconstrained":

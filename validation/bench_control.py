@@ -149,10 +149,8 @@ def machine_floor(ticks: int, paced: bool = True, busy_wait: bool = False,
             wall[k], cpu[k] = time.perf_counter() - t0, time.thread_time() - c0
             if pacer is not None:
                 pacer.apply(v)
-    after = host_steal_seconds()
     return {"tick": timing_stats(wall), "tick_cpu": timing_stats(cpu),
-            "products": FLOOR_PRODUCTS,
-            "host_steal_ms": None if steal is None or after is None else 1e3 * (after - steal)}
+            "products": FLOOR_PRODUCTS, "host_steal_ms": steal_ms(steal, host_steal_seconds())}
 
 
 class _Hopping(Reference):
@@ -246,8 +244,7 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry["over_period"] = int(np.sum(log["tick_time"] > loop.settings.control_dt))
         entry["ticks_over_us"] = {str(int(limit)): int(np.sum(log["tick_time"] * 1e6 > limit))
                                   for limit in OVER_US}
-        entry["host_steal_ms"] = (None if steal is None or after is None
-                                  else 1e3 * (after - steal))
+        entry["host_steal_ms"] = steal_ms(steal, after)
         figures[name] = entry
     figures["goals"] = goal_verdicts(figures)
     figures["machine"] = machine_info()
@@ -268,6 +265,11 @@ def host_steal_seconds() -> float | None:
         return int(fields[8]) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return None
+
+
+def steal_ms(before: float | None, after: float | None) -> float | None:
+    """The host's steal between two :func:`host_steal_seconds` readings [ms] (None: none)."""
+    return None if before is None or after is None else 1e3 * (after - before)
 
 
 def goal_verdicts(figures: dict) -> list[dict]:
