@@ -285,16 +285,34 @@ done:
     return result;
 }
 
+/* The model's step xo = A x + B u (n states, p inputs). */
+static void state_step(const double *A, const double *B, const double *x, const double *u,
+                       double *xo, Py_ssize_t n, Py_ssize_t p) {
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        double s = 0.0, t = 0.0;
+        for (Py_ssize_t k = 0; k < n; ++k) s += A[i * n + k] * x[k];
+        for (Py_ssize_t k = 0; k < p; ++k) t += B[i * p + k] * u[k];
+        xo[i] = s + t;
+    }
+}
+
+/* The output error e = y - C x (p outputs, n states). */
+static void output_error(const double *C, const double *y, const double *x, double *e,
+                         Py_ssize_t p, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < p; ++i) {
+        double s = 0.0;
+        for (Py_ssize_t k = 0; k < n; ++k) s += C[i * n + k] * x[k];
+        e[i] = y[i] - s;
+    }
+}
+
 /* The Kalman filter's step 1: xo = A xi + B u, Po = A P A^T + Q (n states, p inputs). */
 static void predict_core(const double *A, const double *B, const double *Q, const double *xi,
                          const double *P, const double *u, double *xo, double *Po,
                          Py_ssize_t n, Py_ssize_t p) {
     double ap[MAX_N * MAX_N];
+    state_step(A, B, xi, u, xo, n, p);
     for (Py_ssize_t i = 0; i < n; ++i) {
-        double s = 0.0, t = 0.0;
-        for (Py_ssize_t k = 0; k < n; ++k) s += A[i * n + k] * xi[k];
-        for (Py_ssize_t k = 0; k < p; ++k) t += B[i * p + k] * u[k];
-        xo[i] = s + t;
         for (Py_ssize_t j = 0; j < n; ++j) {
             double c = 0.0;
             for (Py_ssize_t k = 0; k < n; ++k) c += A[i * n + k] * P[k * n + j];
@@ -595,25 +613,16 @@ static PyObject *kf_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     if (length(&b[18])) memcpy(data(&b[18]), Po, (size_t)(n * n) * sizeof(double));
     const double *at = xo;
     if (np_) {
-        double *po = data(&b[17]);
-        const double *pred = data(&b[10]);
-        for (Py_ssize_t i = 0; i < n; ++i) {
-            double s = 0.0, t = 0.0;
-            for (Py_ssize_t k = 0; k < n; ++k) s += A[i * n + k] * pred[k];
-            for (Py_ssize_t k = 0; k < m; ++k) t += B[i * m + k] * u[k];
-            po[i] = s + t;
-        }
-        at = po;
+        state_step(A, B, data(&b[10]), u, data(&b[17]), n, m);
+        at = data(&b[17]);
     }
     if (!valid) {
         status = 2;
         goto finish;
     }
     double e[MAX_N], S[MAX_N * MAX_N], cp[MAX_N * MAX_N];
+    output_error(C, y, at, e, p, n);
     for (Py_ssize_t i = 0; i < p; ++i) {
-        double s = 0.0;
-        for (Py_ssize_t k = 0; k < n; ++k) s += C[i * n + k] * at[k];
-        e[i] = y[i] - s;
         for (Py_ssize_t j = 0; j < n; ++j) {
             double c = 0.0;
             for (Py_ssize_t k = 0; k < n; ++k) c += C[i * n + k] * Po[k * n + j];
@@ -641,10 +650,10 @@ static PyObject *kf_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     double ek[MAX_N], xp[MAX_N], Pp[MAX_N * MAX_N];
     memcpy(xp, xo, (size_t)n * sizeof(double));
     memcpy(Pp, Po, (size_t)(n * n) * sizeof(double));
-    for (Py_ssize_t i = 0; i < p; ++i) {
-        double s = 0.0;
-        for (Py_ssize_t k = 0; k < n; ++k) s += C[i * n + k] * xp[k];
-        ek[i] = y[i] - s;
+    if (np_) {
+        output_error(C, y, xp, ek, p, n);        /* (the filter's own innovation) */
+    } else {
+        memcpy(ek, e, (size_t)p * sizeof(double));   /* (gated on it already) */
     }
     double gain[MAX_N * MAX_N];
     if (correct_core(C, R, xp, Pp, ek, S, gain, xo, Po, n, p) != 0) {
@@ -720,16 +729,15 @@ static PyObject *mpc_tick(PyObject *self, PyObject *const *args, Py_ssize_t narg
     double dt = c[0], v[MAX_V], ux[MAX_UX];
     double *x0 = v;                              /* v = [x0, d, past, ref] */
     if (c[1] != 0.0) {
-        const double *A = data(&b[2]), *B = data(&b[3]), *E = data(&b[4]);
+        const double *E = data(&b[4]);
         double now[NX_];
         for (int i = 0; i < NX_ - NU_; ++i) now[i] = x[i];
         for (int i = 0; i < NU_; ++i) now[NX_ - NU_ + i] = theta[i] - dt * u_sent[i];
+        state_step(data(&b[2]), data(&b[3]), now, u_sent, x0, NX_, NU_);   /* + E d: */
         for (int i = 0; i < NX_; ++i) {
-            double s = 0.0, t = 0.0, w = 0.0;
-            for (int j = 0; j < NX_; ++j) s += A[i * NX_ + j] * now[j];
-            for (int j = 0; j < NU_; ++j) t += B[i * NU_ + j] * u_sent[j];
+            double w = 0.0;
             for (int j = 0; j < ND_; ++j) w += E[i * ND_ + j] * d[j];
-            x0[i] = s + t + w;
+            x0[i] += w;
         }
         if (!all_finite(x0, NX_)) {
             status = -1;
