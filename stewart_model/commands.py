@@ -108,11 +108,12 @@ def _configure_urdf(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="folder to write into (default: the checkout's urdf/)")
     parser.add_argument("--check", action="store_true",
-                        help="do not write: exit 1 if the file on disk differs")
+                        help="do not write: exit 1 if the file on disk differs "
+                             "(numbers compared to 1e-12)")
 
 
 def _run_urdf(args: argparse.Namespace) -> int:
-    from .urdf import URDF_DIR, URDF_FILENAME, generate_urdf, write_urdf
+    from .urdf import URDF_DIR, URDF_FILENAME, generate_urdf, urdf_texts_match, write_urdf
 
     params = load_params(args.params)
     folder = Path(args.out) if args.out else URDF_DIR
@@ -120,7 +121,7 @@ def _run_urdf(args: argparse.Namespace) -> int:
         name = URDF_FILENAME if params.name == "default" else f"stewart_{params.name}.urdf"
         path = folder / name
         current = path.read_text(encoding="utf-8") if path.exists() else ""
-        if current != generate_urdf(params):
+        if not urdf_texts_match(current, generate_urdf(params)):
             print(f"{path} is out of date: run `stewart urdf`", file=sys.stderr)
             return 1
         print(f"{path} is up to date")

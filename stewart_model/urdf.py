@@ -17,6 +17,7 @@ assembly (for the nominal geometry exactly; for a perturbed one to within the mi
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -272,6 +273,29 @@ def parse_loops(urdf_text: str) -> list[LoopClosure]:
             ends.append((end.get("link"), xyz))
         loops.append(LoopClosure(name, kind, ends[0][0], ends[0][1], ends[1][0], ends[1][1]))
     return loops
+
+
+#: A decimal number in the generated text (what ``_num`` and ``_fmt`` write).
+_NUMBER = re.compile(r"-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+#: Largest difference between two numbers of the same URDF text that still counts as the
+#: same file: the generator's numbers come out of trigonometry and linear algebra, whose
+#: last bit differs between numpy and libm builds (seen: numpy 2.4.6 wrote -2.094395102393196
+#: where an earlier build wrote -2.0943951023931957), which moves no point by more than 1e-15 m.
+SAME_URDF_ATOL = 1e-12
+
+
+def urdf_texts_match(a: str, b: str, atol: float = SAME_URDF_ATOL) -> bool:
+    """Whether two URDF texts are the same file up to the last bits of their numbers.
+
+    The texts must be equal outside their numbers, hold the same count of numbers, and
+    each pair of numbers must differ by at most ``atol`` (metres, radians, kilograms...).
+    """
+    text_a, text_b = _NUMBER.split(a), _NUMBER.split(b)
+    if text_a != text_b:
+        return False
+    nums_a = np.array([float(m) for m in _NUMBER.findall(a)])
+    nums_b = np.array([float(m) for m in _NUMBER.findall(b)])
+    return nums_a.shape == nums_b.shape and bool(np.all(np.abs(nums_a - nums_b) <= atol))
 
 
 def write_urdf(p: PlatformParams, folder: str | Path = URDF_DIR) -> Path:

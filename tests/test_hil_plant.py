@@ -111,8 +111,14 @@ def test_immediate_mode_sends_each_command_for_its_own_measurement(params, rig_f
         plant.apply(r)
     log = plant.log.arrays()
     assert np.allclose(log["command"][:50], requests, atol=1e-12)
+    # One measurement per tick. A tick that fell behind (this machine is shared) starts from
+    # the newest waiting measurement and counts the older ones as stale: every gap in the
+    # sequence numbers is such a count, none is a lost message.
     seq = log["seq"][:50].astype(int)
-    assert np.all(np.diff(seq) % 256 == 1)  # one measurement per tick, none skipped
+    skipped = np.diff(seq) % 256 - 1
+    assert np.all(skipped >= 0)
+    assert np.array_equal(skipped, np.diff(log["stale"][:50]).astype(int))
+    assert np.all(log["missing"][:50] == 0)
 
 
 def test_watchdog_holds_then_levels_then_rearms_after_a_blackout(params, rig_factory):

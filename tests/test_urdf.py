@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -6,14 +8,37 @@ import yourdfpy
 from stewart_model import geometry as geo
 from stewart_model.exceptions import UrdfError
 from stewart_model.model import build_model
-from stewart_model.urdf import URDF_DIR, URDF_FILENAME, generate_urdf, parse_loops
+from stewart_model.urdf import (
+    URDF_DIR,
+    URDF_FILENAME,
+    generate_urdf,
+    parse_loops,
+    urdf_texts_match,
+)
 
 COMMITTED = URDF_DIR / URDF_FILENAME
 
 
 def test_committed_urdf_is_what_the_generator_writes(params):
-    assert COMMITTED.read_text(encoding="utf-8") == generate_urdf(params), (
+    # Up to the last bits of the numbers, which differ between numpy builds.
+    assert urdf_texts_match(COMMITTED.read_text(encoding="utf-8"), generate_urdf(params)), (
         "urdf/stewart_platform.urdf is stale: run `stewart urdf`")
+
+
+def test_urdf_comparison_tolerates_the_last_bit_and_nothing_more(params):
+    text = generate_urdf(params)
+    # Seen between two numpy builds: the same angle, one ulp apart.
+    value = re.search(r"-?\d+\.\d{12,}", text).group()
+    last_bit = text.replace(value, repr(float(np.nextafter(float(value), np.inf))))
+    assert last_bit != text and urdf_texts_match(text, last_bit)
+    # A millimetre anywhere, a changed name, a number more or fewer: different files.
+    first_xyz = text.index('xyz="') + len('xyz="')
+    end = text.index(" ", first_xyz)
+    moved = text[:first_xyz] + repr(float(text[first_xyz:end]) + 1e-3) + text[end:]
+    assert not urdf_texts_match(text, moved)
+    assert not urdf_texts_match(text, text.replace("plate_anchor_3", "plate_anchor_7"))
+    assert not urdf_texts_match(text, text.replace('xyz="0 0 0"', 'xyz="0 0 0 0"', 1))
+    assert not urdf_texts_match(text, text + "<!-- 1 -->")
 
 
 def test_urdf_declares_six_spherical_closures(params):
