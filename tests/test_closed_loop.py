@@ -106,19 +106,29 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
     assert "machine floor" not in capsys.readouterr().out
 
 
-def test_machine_floor_is_paced_like_the_cases():
-    """The fixed-work tick on the 5 ms grid: 40 ticks take at least 40 periods; back to
-    back they do not wait; both report wall and CPU time."""
+def test_machine_floor_is_paced_like_the_cases(monkeypatch):
+    """The fixed-work tick on the 5 ms grid: 40 ticks take at least 40 periods (a lower
+    bound, whatever the machine's load); back to back they never wait for the pacer; both
+    report wall and CPU time."""
     import time
 
+    from validation import bench_control
     from validation.bench_control import FLOOR_PRODUCTS, machine_floor
 
+    waits = []
+    paced_apply = bench_control.PacedPlant.apply
+
+    def counted(self, *args, **kwargs):
+        waits.append(1)
+        return paced_apply(self, *args, **kwargs)
+
+    monkeypatch.setattr(bench_control.PacedPlant, "apply", counted)
     t0 = time.perf_counter()
     paced = machine_floor(40, paced=True)
     assert time.perf_counter() - t0 >= 40 * 0.005 - 1e-3
-    t0 = time.perf_counter()
+    assert len(waits) == 40
     unpaced = machine_floor(40, paced=False)
-    assert time.perf_counter() - t0 < 40 * 0.005
+    assert len(waits) == 40   # no wait back to back
     for figures in (paced, unpaced):
         assert figures["products"] == FLOOR_PRODUCTS
         for part in ("tick", "tick_cpu"):

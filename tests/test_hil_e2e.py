@@ -80,8 +80,10 @@ def test_delay_compensation_balances_and_writes_on_arrival(params, tmp_path):
                          controller="offset-free-mpc", delay_compensation=True, duration=4.0)
     assert result.ok and report["unsafe_total"] == 0
     assert np.linalg.norm(np.array(report["ball"])) < 3e-3
-    # The answer to measurement k is written when k + 1 arrives: before any computation.
-    assert result.summary["latency"]["median_us"] < 500
+    # The answer to measurement k is written when k + 1 arrives, before any computation:
+    # well inside the period (tests/test_hil_plant.py checks the order against a known
+    # computation time; this is not a speed test).
+    assert result.summary["latency"]["median_us"] < 2500
 
 
 def _rms_after(d: dict, t0: float) -> float:

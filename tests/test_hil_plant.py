@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -13,6 +14,9 @@ from hil.failsafe import CLAMPED, NONFINITE, SLEWED, UNREACHABLE, FailSafeSettin
 from hil.plant import HilPlant, HilSettings
 from hil.servo_map import load_servo_map
 from hil.transport import Link, open_port
+
+#: The controller's computation the tests stand in for by a sleep [s] (< the 5 ms period).
+COMPUTE = 0.003
 
 
 class Rig:
@@ -93,12 +97,14 @@ def test_delay_handling_sends_the_planned_input_on_arrival(params, rig_factory):
     requests = [level + 1e-3 * np.sin(0.1 * k + np.arange(6)) for k in range(100)]
     for r in requests:
         plant.apply(r)
+        time.sleep(COMPUTE)          # the controller's work after each measurement
     log = plant.log.arrays()
     # The command given after measurement j is written when measurement j + 1 arrives.
     assert np.all(np.isnan(log["command"][0]))
     assert np.allclose(log["command"][1:101], requests, atol=1e-12)
-    # ... at once: before any computation (only the guard and the write).
-    assert np.median(log["latency"][1:101]) < 0.5e-3
+    # ... at once: before the computation (only the guard and the write), so the time
+    # from arrival to write is shorter than the computation on nearly every tick.
+    assert np.mean(log["latency"][1:101] < COMPUTE) > 0.9
 
 
 def test_immediate_mode_sends_each_command_for_its_own_measurement(params, rig_factory):
@@ -108,9 +114,12 @@ def test_immediate_mode_sends_each_command_for_its_own_measurement(params, rig_f
     level = plant.guard.level
     requests = [level + 1e-3 * np.cos(0.1 * k + np.arange(6)) for k in range(50)]
     for r in requests:
+        time.sleep(COMPUTE)          # the controller's work between measurement and command
         plant.apply(r)
     log = plant.log.arrays()
     assert np.allclose(log["command"][:50], requests, atol=1e-12)
+    # Written after the computation: never sooner than it after the measurement's arrival.
+    assert np.all(log["latency"][:50] >= COMPUTE)
     # One measurement per tick. A tick that fell behind (this machine is shared) starts from
     # the newest waiting measurement and counts the older ones as stale: every gap in the
     # sequence numbers is such a count, none is a lost message.

@@ -143,7 +143,9 @@ def test_link_over_a_pty_and_a_vanishing_peer():
         t0 = time.perf_counter()
         assert link.receive(0.02) is None  # a blocking read that times out ...
         waited = time.perf_counter() - t0
-        assert 0.019 < waited < 0.05  # ... on time
+        # ... on time: never early; late only by what a shared machine's scheduler adds
+        # (not a speed test: a read that ignored its timeout would wait the full second)
+        assert 0.019 < waited < 0.5
         link.send(ServoSetpoints(angles=(0.1,) * 6, reply_to=3))
         back = peer.receive(1.0)
         assert back is not None and back[1].reply_to == 3
@@ -163,8 +165,10 @@ def test_busy_wait_link_spins_but_keeps_time_and_delivers():
         c0, t0 = time.thread_time(), time.perf_counter()
         assert link.receive(0.03) is None               # nothing: back at the deadline ...
         waited, spun = time.perf_counter() - t0, time.thread_time() - c0
-        assert 0.029 < waited < 0.06
-        assert spun > 0.5 * waited                     # ... having spun, not slept
+        assert 0.029 < waited < 0.5
+        # ... having spun, not slept (a sleeping wait uses next to no CPU time; spinning
+        # uses all of it but what other processes on a shared machine take)
+        assert spun > 0.25 * waited
         threading.Timer(0.01, lambda: peer.send(BallMeasurement(
             timestamp_us=7, x=0.02, y=0.0, contact=True))).start()
         got = link.receive(1.0)
