@@ -116,7 +116,6 @@ class ObstacleMPC(MPC):
         self.uses_disturbance = bool(use_disturbance)
         super().__init__(settings if settings is not None
                          else MPCSettings(solver=OBSTACLE_SOLVER))
-        n_u = NU * self.N
         n_z = self.n_z                      # the base MPC's variables: U and state slacks
         h = np.zeros((n_z + self.N, n_z + self.N))
         h[:n_z, :n_z] = self._H
@@ -126,11 +125,17 @@ class ObstacleMPC(MPC):
         self._lb_ext = np.concatenate([self._lb, np.zeros(self.N)])
         self._ub_ext = np.concatenate([self._ub, np.full(self.N, np.inf)])
         self._C_state_ext = np.hstack([self._C, np.zeros((len(self._C), self.N))])
-        # Position rows of Su for x_1..x_N: (N, 2, 2N).
-        pos = np.array([[i * NX + j for j in POSITIONS] for i in range(self.N)])
-        self._su_pos = self.Su[pos.ravel()].reshape(self.N, 2, n_u)
-        self._sx_pos = self.Sx[pos.ravel()].reshape(self.N, 2, NX)
-        self._sd_pos = self.Sd[pos.ravel()].reshape(self.N, 2, -1)
+        # Position rows of x_1..x_N in the prediction maps, x and y interleaved: (2N, .).
+        pos = np.array([[i * NX + j for j in POSITIONS] for i in range(self.N)]).ravel()
+        self._su_pos = self.Su[pos]
+        self._sx_pos = self.Sx[pos]
+        self._sd_pos = self.Sd[pos]
+        # The x and y rows apart (N, 2N), for the rows' rate part n_x Su_x + n_y Su_y.
+        self._su_x = np.ascontiguousarray(self._su_pos[0::2])
+        self._su_y = np.ascontiguousarray(self._su_pos[1::2])
+        # The keep-out rows with their fixed part (the slack's identity) filled in.
+        self._rows_template = np.zeros((self.N, n_z + self.N))
+        self._rows_template[:, n_z:] = np.eye(self.N)
         self._centre = np.asarray(self.obstacle.centre)
 
     def reset(self) -> None:
@@ -152,25 +157,27 @@ class ObstacleMPC(MPC):
         Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2).
         """
         n_u = NU * self.N
-        free = (self._sx_pos @ x0) + (self._sd_pos @ d)          # (N, 2)
-        pbar = free + self._su_pos @ u_guess.ravel()              # (N, 2)
+        # (a dozen numpy calls on small arrays: this runs every tick, QP or not)
+        free = (self._sx_pos @ x0 + self._sd_pos @ d).reshape(self.N, 2)     # (N, 2)
+        pbar = free + (self._su_pos @ u_guess.ravel()).reshape(self.N, 2)    # (N, 2)
         rel = pbar - self._centre
-        dist = np.linalg.norm(rel, axis=1)
-        normal = np.zeros_like(rel)
-        ok = dist > 1e-9
-        normal[ok] = rel[ok] / dist[ok, None]
-        if not np.all(ok):   # a predicted position at the centre: push away from the ball
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        r = self.obstacle.radius
+        if dist.min() > 1e-9:
+            normal = rel / dist[:, None]
+            rhs = (r * r + dist * dist) / (2.0 * dist)
+        else:   # a predicted position at the centre: push away from the ball
+            ok = dist > 1e-9
+            normal = np.zeros_like(rel)
+            normal[ok] = rel[ok] / dist[ok, None]
             away = x0[list(POSITIONS)] - self._centre
             norm = np.linalg.norm(away)
             normal[~ok] = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
-            dist = np.where(ok, dist, 0.0)
-        r = self.obstacle.radius
-        safe = np.maximum(dist, 1e-9)
-        rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
-        rows = np.zeros((self.N, self.n_z + self.N))
-        rows[:, :n_u] = np.einsum("ij,ijk->ik", normal, self._su_pos)
-        rows[:, self.n_z:] = np.eye(self.N)
-        lower = rhs - np.einsum("ij,ij->i", normal, free - self._centre)
+            safe = np.maximum(dist, 1e-9)
+            rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
+        rows = self._rows_template.copy()
+        rows[:, :n_u] = normal[:, :1] * self._su_x + normal[:, 1:] * self._su_y
+        lower = rhs - (normal * (free - self._centre)).sum(axis=1)
         return rows, lower
 
     def build_obstacle_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,

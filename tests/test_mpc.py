@@ -454,6 +454,26 @@ def test_obstacle_rows_are_the_linearised_circle():
     np.testing.assert_allclose(rows[:, mpc.n_z:], np.eye(mpc.N))
 
 
+def test_obstacle_rows_with_a_predicted_position_at_the_centre():
+    """The linearisation has no normal there: that row pushes away from the ball's side."""
+    x0 = np.array([0.08, 0.1, -0.03, 0.05, 0.01, 0.0])
+    guess = np.full((20, 2), 0.05)
+    p5 = MPC().predict(x0, guess, np.zeros(2))[5, [0, 2]]
+    mpc = ObstacleMPC(MPCSettings(), ObstacleSettings(centre=tuple(p5), radius=0.05))
+    rows, lower = mpc.obstacle_rows(x0, np.zeros(2), guess)
+    assert np.all(np.isfinite(rows)) and np.all(np.isfinite(lower))
+    away = (x0[[0, 2]] - p5) / np.linalg.norm(x0[[0, 2]] - p5)
+    # row 4 (position x_5) is n^T Su_5 with n the unit vector from the centre to the ball,
+    # and its bound makes n^T (p_5 - c) >= r
+    su5 = mpc.Su[[4 * 6 + 0, 4 * 6 + 2]]
+    np.testing.assert_allclose(rows[4, :40], away @ su5, atol=1e-12)
+    free5 = (mpc.Sx @ x0)[[24, 26]]
+    np.testing.assert_allclose(lower[4], 0.05 - away @ (free5 - p5), atol=1e-12)
+    # the other rows are the usual linearisation (unit normals)
+    others = np.delete(np.arange(20), 4)
+    assert np.all(np.linalg.norm(rows[others, :40], axis=1) > 0)
+
+
 def test_obstacle_settings_validation():
     with pytest.raises(InputError, match="radius"):
         ObstacleSettings(radius=0.0)
