@@ -144,9 +144,10 @@ class ObstacleMPC(MPC):
 
     def _guess(self) -> np.ndarray:
         """The previous plan shifted by one tick (zeros when there is none)."""
-        if self._plan_u is None:
-            return np.zeros((self.N, NU))
-        return np.vstack([self._plan_u[1:], np.zeros((1, NU))])
+        guess = np.zeros((self.N, NU))
+        if self._plan_u is not None:
+            guess[:-1] = self._plan_u[1:]
+        return guess
 
     def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:

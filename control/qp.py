@@ -485,12 +485,14 @@ class DAQPSolver(QPSolver):
 
     def reset(self) -> None:
         self._lam: np.ndarray | None = None
+        self._last: QPProblem | None = None   # the last problem found sound
 
     def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs daqp
         t0 = time.perf_counter()
-        bad = problem.data_error()
+        bad = problem.data_error(self._last)     # (the same Hessian object: not rescanned)
         if bad is not None:
             return _failed(problem.n, f"invalid: {bad}", self.name, t0)
+        self._last = problem
         n = problem.n
         big = 1e30                                  # DAQP's "no bound"
         lb, ub = problem.box() if problem.has_box else (np.full(n, -big), np.full(n, big))

@@ -296,6 +296,25 @@ def test_daqp_matches_proxsuite():  # pragma: no cover - needs daqp
 
 
 @pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
+def test_daqp_rejects_bad_data_after_a_sound_problem():  # pragma: no cover - needs daqp
+    """The sound problem's matrices are not scanned again; anything new is."""
+    from control.qp import DAQPSolver
+
+    solver = DAQPSolver()
+    h, c = np.eye(2), np.array([[1.0, 1.0]])
+    good = QPProblem(h, np.array([-1.0, 2.0]), C=c, l=np.array([-1.0]), u=np.array([1.0]))
+    assert solver.solve(good).ok
+    for bad in (QPProblem(h, np.array([np.nan, 2.0]), C=c, l=good.l, u=good.u),
+                QPProblem(np.array([[1.0, 0.0], [0.0, np.inf]]), good.g, C=c, l=good.l,
+                          u=good.u),
+                QPProblem(h, good.g, C=np.array([[np.nan, 1.0]]), l=good.l, u=good.u),
+                QPProblem(h, good.g, C=c, l=np.array([2.0]), u=np.array([1.0]))):
+        res = solver.solve(bad)
+        assert res.status.startswith("invalid") and not res.ok
+        assert solver.solve(good).ok
+
+
+@pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
 def test_mpc_with_daqp_backend_matches():  # pragma: no cover - needs daqp
     from control.interfaces import Estimate
     from control.mpc import MPC, MPCSettings
