@@ -473,9 +473,13 @@ class MPC(Controller):
             for k in range(4):        # so that no tick pays for them (2 ms each here)
                 self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
         # The whole unconstrained tick in one C call (compute, _c_compute): for this
-        # class's own _solve (the obstacle MPC adds rows of its own).
+        # class's own _solve, or a subclass that tests its own rows on the plan there
+        # (_fast_plan_keeps: the obstacle MPC).
+        cls = type(self)
         self._c_tick = (FAST is not None and s.unconstrained_first
-                        and type(self)._solve is MPC._solve)
+                        and (cls._solve is MPC._solve
+                             or cls._fast_plan_keeps is not MPC._fast_plan_keeps))
+        self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
         self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
                               for m in (self.model.A, self.model.B, self.model.E))
         self._tick_consts = np.array([s.dt, float(s.delay_compensation), *self._umax_list,
@@ -666,6 +670,20 @@ class MPC(Controller):
         return u.reshape(self.N, NU), "", self._unconstrained_result(
             u, n, time.perf_counter() - t0, time.thread_time() - c0)
 
+    @property
+    def n_qp(self) -> int:
+        """The QP's variables: the ``2N`` rates and the state slacks (a subclass: more)."""
+        return self.n_z
+
+    def _fast_plan_keeps(self, x0: np.ndarray, d: np.ndarray, u: np.ndarray) -> bool:
+        """A subclass's own rows on the C tick's unconstrained plan (True: it solves the QP).
+
+        ``x0`` (6,) the initial state, ``d`` (2,), ``u`` the rates (2N,). The base MPC
+        has no rows of its own; a subclass that overrides this gets the C tick for its
+        unconstrained ticks (and its ``_solve`` for the others).
+        """
+        return True
+
     def _unconstrained_result(self, u: np.ndarray, n: int, elapsed: float, cpu: float
                               ) -> QPResult:
         """The QP result of an unconstrained minimiser that kept every bound (n values).
@@ -713,7 +731,7 @@ class MPC(Controller):
         if self._last_fast is not None:           # (built when asked for: _c_compute)
             u, elapsed, cpu = self._last_fast
             self._last_fast = None
-            self._last_result = self._unconstrained_result(u, self.n_z, elapsed, cpu)
+            self._last_result = self._unconstrained_result(u, self.n_qp, elapsed, cpu)
         return self._last_result
 
     @last_result.setter
@@ -820,7 +838,8 @@ class MPC(Controller):
                 plan, u, cmd)
         except (TypeError, ValueError):
             return None
-        if status != 1:
+        d = estimate.d if self.uses_disturbance else self._zero_d
+        if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):
             return None
         self._remember_reference(ref)
         self._plan_u = u.reshape(self.N, NU)

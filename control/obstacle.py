@@ -202,19 +202,34 @@ class ObstacleMPC(MPC):
             c, lo, hi = rows, lower, upper
         return QPProblem(self._H_ext, g, C=c, l=lo, u=hi, lb=self._lb_ext, ub=self._ub_ext)
 
+    @property
+    def n_qp(self) -> int:
+        return self.n_z + self.N
+
+    @staticmethod
+    def _keeps_out(rows: tuple[np.ndarray, np.ndarray], u: np.ndarray) -> bool:
+        """Whether the rates ``u`` (2N,) keep every keep-out row with zero slacks."""
+        return bool((rows[0][:, :u.size] @ u >= rows[1]).all())
+
+    def _fast_plan_keeps(self, x0: np.ndarray, d: np.ndarray, u: np.ndarray) -> bool:
+        # The unconstrained plan, if it keeps the state bounds and the rows linearised
+        # around the guess with zero slacks, solves this tick's QP; it also keeps out of
+        # the true circle (the linearisation is conservative) and is a fixed point of
+        # further linearise-and-solve passes (the row at the plan itself holds).
+        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess()), u):
+            return False
+        self.last_slack = 0.0
+        return True
+
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
         rows = self.obstacle_rows(x0, d, guess)   # for the check below or the first QP
         if self.settings.unconstrained_first:
-            # The unconstrained plan, if it keeps the state bounds and the rows linearised
-            # around the guess with zero slacks, solves this tick's QP; it also keeps out
-            # of the true circle (the linearisation is conservative) and is a fixed point
-            # of further linearise-and-solve passes (the row at the plan itself holds).
-            fast = self._unconstrained_tick(
-                x0, d, ref, self.n_z + self.N, t0, c0,
-                keeps=lambda u: bool((rows[0][:, :u.size] @ u >= rows[1]).all()))
+            # (as in _fast_plan_keeps, for the ticks that the C tick leaves to this path)
+            fast = self._unconstrained_tick(x0, d, ref, self.n_qp, t0, c0,
+                                            keeps=lambda u: self._keeps_out(rows, u))
             if fast is not None:
                 self.last_slack = 0.0
                 return fast

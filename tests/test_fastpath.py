@@ -23,6 +23,7 @@ from control.interfaces import Estimate, Measurement
 from control.kalman import KalmanFilter, KalmanSettings, OutlierSettings
 from control.mhe import MHESettings, MovingHorizonEstimator
 from control.mpc import OffsetFreeMPC
+from control.obstacle import ObstacleMPC, ObstacleSettings
 from stewart_model import fastpath
 from stewart_model.analytic_ik import CorrectedIK
 from stewart_model.exceptions import InputError
@@ -339,7 +340,8 @@ def _mpc_outputs(mpc_cls, settings, seed: int, c_tick: bool):
         o = mpc.compute(Estimate(x=x + far, d=d), ref, theta)
         r = mpc.last_result
         out.append((o.plate_angles, o.plate_rates, o.plan, mpc.plan_inputs, r.x,
-                    np.array([r.objective, r.iterations]), o.status, r.backend))
+                    np.array([r.objective, r.iterations, getattr(mpc, "last_slack", 0.0)]),
+                    o.status, r.backend))
         theta = o.plate_angles
     return out
 
@@ -362,6 +364,55 @@ def test_mpc_tick_in_c_is_the_general_path(seed, offset_free, delay):
         for got, want in zip(a[:6], b[:6], strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9)
     assert backends == {"unconstrained", "proxsuite"}
+
+
+#: The verdicts of _NearObstacle's rows on the C tick's plans, in order.
+_VERDICTS: list[bool] = []
+
+
+class _NearObstacle(ObstacleMPC):
+    """A keep-out circle that the random walk of _mpc_outputs enters; it records the
+    verdicts of its rows on the C tick's plans (in _VERDICTS)."""
+
+    def __init__(self, settings):
+        super().__init__(settings, ObstacleSettings(centre=(0.03, 0.0), radius=0.03))
+
+    def _fast_plan_keeps(self, x0, d, u):
+        verdict = super()._fast_plan_keeps(x0, d, u)
+        _VERDICTS.append(verdict)
+        return verdict
+
+
+def _same_with_and_without_the_c_tick(cls, settings_, seed):
+    """The outputs of both paths compared tick by tick; the C run's backends."""
+    fast = _mpc_outputs(cls, settings_, seed, True)
+    slow = _mpc_outputs(cls, settings_, seed, False)
+    for a, b in zip(fast, slow, strict=True):
+        assert a[6:] == b[6:]
+        for got, want in zip(a[:6], b[:6], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9)
+    return [a[7] for a in fast]
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**16), delay=st.booleans())
+def test_obstacle_mpc_tick_in_c_is_the_general_path(seed, delay):
+    """The obstacle MPC's unconstrained ticks in C, its keep-out rows tested on the C
+    tick's plan, against its general path: the same commands, plans, results and slacks
+    (on ticks that keep out, ticks the rows send to the QP and ticks off a bound)."""
+    settings_ = mpc_module.MPCSettings(delay_compensation=delay, solver="daqp")
+    assert _NearObstacle(settings_)._c_tick
+    _same_with_and_without_the_c_tick(_NearObstacle, settings_, seed)
+
+
+def test_obstacle_rows_send_a_c_tick_plan_to_the_qp():
+    """A seed whose walk enters the circle: the rows reject plans that keep every bound
+    (the C tick's verdict), those ticks go to the QP, and both paths still agree."""
+    _VERDICTS.clear()
+    settings_ = mpc_module.MPCSettings(solver="daqp")
+    backends = _same_with_and_without_the_c_tick(_NearObstacle, settings_, 2)
+    assert True in _VERDICTS and False in _VERDICTS
+    assert backends.count("daqp") > 8          # more than the ticks sent off a bound
 
 
 def test_mpc_tick_leaves_non_finite_input_to_the_general_path():
