@@ -476,10 +476,9 @@ class MPC(Controller):
         # class's own _solve, or a subclass that tests its own rows on the plan there
         # (_fast_plan_keeps: the obstacle MPC).
         cls = type(self)
-        self._c_tick = (FAST is not None and s.unconstrained_first
-                        and (cls._solve is MPC._solve
-                             or cls._fast_plan_keeps is not MPC._fast_plan_keeps))
         self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
+        self._c_tick = (FAST is not None and s.unconstrained_first
+                        and (cls._solve is MPC._solve or self._c_rows))
         self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
                               for m in (self.model.A, self.model.B, self.model.E))
         self._tick_consts = np.array([s.dt, float(s.delay_compensation), *self._umax_list,
@@ -829,16 +828,15 @@ class MPC(Controller):
         ref = self._reference_rows(reference)
         past = self._ref_past
         plan, u, cmd = np.empty((self.N + 1, NX)), np.empty(self._n_u), np.empty(5)
+        d = estimate.d if self.uses_disturbance else self._zero_d
         try:
             status = FAST.mpc_tick(
                 self._affine[0 if past is None else len(past)][3], self._ux_limit,
-                *self._model_c, estimate.x,
-                estimate.d if self.uses_disturbance else self._zero_d, plate_angles,
+                *self._model_c, estimate.x, d, plate_angles,
                 self._u_sent, _NONE if past is None else past, ref, self._tick_consts,
                 plan, u, cmd)
         except (TypeError, ValueError):
             return None
-        d = estimate.d if self.uses_disturbance else self._zero_d
         if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):
             return None
         self._remember_reference(ref)

@@ -275,8 +275,9 @@ def parse_loops(urdf_text: str) -> list[LoopClosure]:
     return loops
 
 
-#: A decimal number in the generated text (what ``_num`` and ``_fmt`` write).
-_NUMBER = re.compile(r"-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+#: A decimal number in the generated text (what ``_num`` and ``_fmt`` write); the group
+#: makes ``split`` return the numbers between the texts around them.
+_NUMBER = re.compile(r"(-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
 #: Largest difference between two numbers of the same URDF text that still counts as the
 #: same file: the generator's numbers come out of trigonometry and linear algebra, whose
 #: last bit differs between numpy and libm builds (seen: numpy 2.4.6 wrote -2.094395102393196
@@ -290,12 +291,12 @@ def urdf_texts_match(a: str, b: str, atol: float = SAME_URDF_ATOL) -> bool:
     The texts must be equal outside their numbers, hold the same count of numbers, and
     each pair of numbers must differ by at most ``atol`` (metres, radians, kilograms...).
     """
-    text_a, text_b = _NUMBER.split(a), _NUMBER.split(b)
-    if text_a != text_b:
+    parts_a, parts_b = _NUMBER.split(a), _NUMBER.split(b)   # text, number, text, ...
+    if len(parts_a) != len(parts_b) or parts_a[0::2] != parts_b[0::2]:
         return False
-    nums_a = np.array([float(m) for m in _NUMBER.findall(a)])
-    nums_b = np.array([float(m) for m in _NUMBER.findall(b)])
-    return nums_a.shape == nums_b.shape and bool(np.all(np.abs(nums_a - nums_b) <= atol))
+    nums_a = np.array([float(m) for m in parts_a[1::2]])
+    nums_b = np.array([float(m) for m in parts_b[1::2]])
+    return bool(np.all(np.abs(nums_a - nums_b) <= atol))
 
 
 def write_urdf(p: PlatformParams, folder: str | Path = URDF_DIR) -> Path:
