@@ -272,7 +272,7 @@ class PlatformEmulator:
                 return
             self.monitor.check(firmware, crank + self.offsets)
             self.command = crank
-            if msg.reply_to == self._sent_seq and not self._answered:
+            if msg.reply and msg.reply_to == self._sent_seq and not self._answered:
                 self._answered = True
                 self.counts["answered"] += 1
                 self.rtt.append(arrival - self._sent_time)

@@ -186,7 +186,7 @@ class HilPlant(Plant):
                 good = good + 1 if self._sane(last) else 0
         # The servos start from the level pose: send it before enabling them.
         self.guard.reset()
-        self._write(self.guard.level, reply_to=last.seq)
+        self._write(self.guard.level)
         self.enabled = True  # from here on, close() disables them (even if the ack is lost)
         self._configure(enabled=True)
         self.link.drain()
@@ -209,9 +209,11 @@ class HilPlant(Plant):
         return self.start()
 
     # -- the tick ---------------------------------------------------------------------------
-    def _write(self, crank: np.ndarray, reply_to: int) -> np.ndarray:
+    def _write(self, crank: np.ndarray, reply_to: int | None = None) -> np.ndarray:
+        """Send one setpoint; ``reply_to``: the measurement it answers (None: none)."""
         firmware = self.servo_map.to_firmware(crank, self.offsets)
-        self.link.send(ServoSetpoints(angles=tuple(firmware), reply_to=reply_to))
+        self.link.send(ServoSetpoints(angles=tuple(firmware), reply=reply_to is not None,
+                                      reply_to=0 if reply_to is None else reply_to))
         return firmware
 
     def _send_for_tick(self) -> None:
@@ -226,7 +228,7 @@ class HilPlant(Plant):
             cmd, flags = self.guard.toward_level()
         else:  # HOLD: repeat the last command
             cmd, flags = self.guard.last.copy(), 0
-        firmware = self._write(cmd, reply_to=int(row["seq"]) if row["seq"] >= 0 else 0)
+        firmware = self._write(cmd, reply_to=int(row["seq"]) if row["seq"] >= 0 else None)
         written = time.perf_counter()
         row.update(written=written - self.t0, latency=written - row["_arrival"],
                    pc_time=self._entered - row["_arrival"], send_time=written - self._entered,
@@ -336,7 +338,7 @@ class HilPlant(Plant):
                 settle = 4  # level reached: hold it a few periods, the servos catch up
                 for _ in range(max(steps, 1) + settle):
                     cmd, _ = self.guard.toward_level()
-                    self._write(cmd, reply_to=0)
+                    self._write(cmd)
                     time.sleep(self.control_dt)
                     if np.max(np.abs(cmd - self.guard.level)) < 1e-9:
                         settle -= 1

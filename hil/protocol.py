@@ -41,7 +41,7 @@ from stewart_model.exceptions import InputError
 from .slip import SlipDecoder, encode, framed_size
 
 #: Version of the layout below; sent in :class:`Configuration` and :class:`Acknowledgement`.
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 # --- Scales: the one place where SI values become wire integers ------------------------------
 #: Ball position on the wire: signed counts of 10 µm [m per count]; int16 spans ±0.327 m.
@@ -135,23 +135,29 @@ class BallMeasurement:
 
 @dataclass(frozen=True, kw_only=True)
 class ServoSetpoints:
-    """Six servo angle commands, PC -> platform, one per tick (type 0x53 'S', 17 bytes).
+    """Six servo angle commands, PC -> platform, one per tick (type 0x53 'S', 18 bytes).
 
     Payload::
 
-        2  uint8     reply_to   seq of the measurement this command answers
-        3  int16[6]  angles     servo 1..6 angles in the firmware's convention [0.01° counts]
+        2  uint8     reply_to   seq of the measurement this command answers (if ``reply``)
+        3  uint8     flags      bit 0 reply, others 0
+        4  int16[6]  angles     servo 1..6 angles in the firmware's convention [0.01° counts]
 
     Attributes:
         angles: six angles [rad], servos 1-6 in Table II order, in the firmware's own sign
             and zero (the calibration maps our physical crank angles to these).
         reply_to: sequence number of the measurement that started the tick, 0 .. 255 (lets
-            the firmware or the emulator measure the PC's latency).
+            the firmware or the emulator measure the PC's latency); meaningful only when
+            ``reply`` is set, sent as 0 otherwise.
+        reply: this setpoint answers the measurement ``reply_to`` (a control tick); False for
+            setpoints that answer no measurement (the enable setpoint, hold repeats of the
+            PC's watchdog, the exit ramp), whose ``reply_to`` must be ignored.
         seq: sequence number, 0 .. 255.
     """
 
     angles: tuple[float, ...]
     reply_to: int = 0
+    reply: bool = False
     seq: int = 0
 
     def __post_init__(self) -> None:
@@ -163,7 +169,7 @@ class ServoSetpoints:
 
 @dataclass(frozen=True, kw_only=True)
 class Configuration:
-    """Firmware settings, PC -> platform, on demand (type 0x43 'C', 15 bytes).
+    """Firmware settings, PC -> platform, on demand (type 0x43 'C', 17 bytes).
 
     The firmware answers with an :class:`Acknowledgement`. Payload::
 
@@ -174,6 +180,8 @@ class Configuration:
         8  uint8   film_oversampling       ADC samples averaged per axis per measurement
         9  uint16  film_contact_threshold  raw pressure at or above which contact = 1
         11 uint16  film_settle_us          settling time after switching film axes [µs]
+        13 uint16  watchdog_ms             the firmware's own watchdog: no setpoint for this
+                                           long while enabled -> level, disable, FAULT [ms]
 
     Attributes:
         version: protocol version of the sender.
@@ -184,6 +192,9 @@ class Configuration:
         film_oversampling: touch-film ADC samples averaged per axis, 1 .. 255.
         film_contact_threshold: raw pressure for contact, 0 .. 65535 (firmware units).
         film_settle_us: touch-film settling time per axis switch [µs], 0 .. 65535.
+        watchdog_ms: the firmware's own watchdog [ms]: with the servos enabled and no
+            valid :class:`ServoSetpoints` for this long, the firmware slews to its safe pose,
+            disables the servos and reports FAULT (``hil/PROTOCOL.md``, section 9.7).
         seq: sequence number, 0 .. 255.
     """
 
@@ -195,6 +206,7 @@ class Configuration:
     film_oversampling: int = 4
     film_contact_threshold: int = 200
     film_settle_us: int = 200
+    watchdog_ms: int = 250
     seq: int = 0
 
 
@@ -341,7 +353,9 @@ LAYOUT: tuple[MessageSpec, ...] = (
         Field("flags", "B", _FLAGS_DOC, bits=("contact", "servos_enabled")),
     )),
     MessageSpec(0x53, ServoSetpoints, "pc->platform", True, (
-        Field("reply_to", "B", "seq of the measurement this command answers"),
+        Field("reply_to", "B",
+              "seq of the measurement this command answers (0 unless `reply`)"),
+        Field("flags", "B", _FLAGS_DOC, bits=("reply",)),
         Field("angles", "h", "servo angles 1..6, the firmware's sign and zero", "rad",
               ANGLE_SCALE, count=6, scale_doc="1 count = 0.01° (π/18000 rad)"),
     )),
@@ -354,6 +368,8 @@ LAYOUT: tuple[MessageSpec, ...] = (
         Field("film_contact_threshold", "H", "raw pressure at or above which contact = 1", "",
               scale_doc="firmware units"),
         Field("film_settle_us", "H", "settling time after switching film axes", "µs"),
+        Field("watchdog_ms", "H", "no setpoint this long while enabled: level, disable, FAULT",
+              "ms"),
     )),
     MessageSpec(0x41, Acknowledgement, "platform->pc", False, (
         Field("version", "B", "protocol version of the firmware"),

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from hil.emulator import EmulatorSettings, FaultSettings, PlatformEmulator
-from hil.protocol import Acknowledgement, Configuration, MessageDecoder, ServoSetpoints, Status
+from hil.protocol import (
+    PROTOCOL_VERSION,
+    Acknowledgement,
+    Configuration,
+    MessageDecoder,
+    ServoSetpoints,
+    Status,
+)
 from hil.servo_map import load_servo_map
 from stewart_model import geometry as geo
 from stewart_model.analytic_ik import analytic_ik
@@ -33,7 +40,7 @@ def _configure(emu, link, **kw):
 def test_configuration_is_acknowledged_and_a_bad_version_refused(params):
     emu = PlatformEmulator(params, load_servo_map())
     link = FakeLink()
-    ack = _configure(emu, link, version=2, servos_enabled=True, seq=5)
+    ack = _configure(emu, link, version=PROTOCOL_VERSION + 1, servos_enabled=True, seq=5)
     assert ack.status == Status.BAD_VERSION and ack.acked_seq == 5 and not emu.enabled
     ack = _configure(emu, link, measurement_rate_hz=100, servos_enabled=True)
     assert ack.status == Status.BAD_VALUE and not emu.enabled

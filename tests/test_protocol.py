@@ -52,12 +52,13 @@ measurements = st.builds(
         servos_enabled=e, seq=s),
     u32, i16, i16, st.booleans(), u16, st.booleans(), u8)
 setpoints = st.builds(
-    lambda a, r, s: ServoSetpoints(angles=tuple(v * ANGLE_SCALE for v in a), reply_to=r, seq=s),
-    st.lists(i16, min_size=6, max_size=6), u8, u8)
+    lambda a, r, f, s: ServoSetpoints(angles=tuple(v * ANGLE_SCALE for v in a), reply_to=r,
+                                      reply=f, seq=s),
+    st.lists(i16, min_size=6, max_size=6), u8, st.booleans(), u8)
 configurations = st.builds(
     Configuration, version=u8, servos_enabled=st.booleans(), streaming=st.booleans(),
     measurement_rate_hz=u16, servo_rate_hz=u16, film_oversampling=u8,
-    film_contact_threshold=u16, film_settle_us=u16, seq=u8)
+    film_contact_threshold=u16, film_settle_us=u16, watchdog_ms=u16, seq=u8)
 acknowledgements = st.builds(
     Acknowledgement, acked_type=u8, acked_seq=u8, status=st.sampled_from(Status), version=u8,
     servos_enabled=st.booleans(), streaming=st.booleans(), rx_errors=u16, timestamp_us=u32,
@@ -101,11 +102,11 @@ def test_message_sizes_and_type_bytes():
     sizes = {spec.name: (spec.type_id, spec.size) for spec in LAYOUT}
     assert sizes == {
         "BallMeasurement": (0x4D, 15),
-        "ServoSetpoints": (0x53, 17),
-        "Configuration": (0x43, 15),
+        "ServoSetpoints": (0x53, 18),
+        "Configuration": (0x43, 17),
         "Acknowledgement": (0x41, 15),
     }
-    assert MAX_MESSAGE_SIZE == 17
+    assert MAX_MESSAGE_SIZE == 18
     assert P.message_size(BallMeasurement) == 15
     for spec in LAYOUT:
         assert spec.packer.format.startswith("<BB")
@@ -124,10 +125,10 @@ def test_golden_bytes_of_a_measurement():
 
 def test_golden_bytes_of_setpoints_and_scales():
     s = ServoSetpoints(angles=(math.radians(30), -math.radians(30), 0, 0, math.radians(70),
-                               -math.radians(70)), reply_to=7, seq=8)
+                               -math.radians(70)), reply_to=7, reply=True, seq=8)
     body = encode_body(s)
-    assert body[:3] == b"\x53\x08\x07"
-    assert struct.unpack("<6h", body[3:15]) == (3000, -3000, 0, 0, 7000, -7000)
+    assert body[:4] == b"\x53\x08\x07\x01"
+    assert struct.unpack("<6h", body[4:16]) == (3000, -3000, 0, 0, 7000, -7000)
     assert POSITION_SCALE == 1e-5 and ANGLE_SCALE == pytest.approx(math.radians(0.01))
 
 
@@ -135,14 +136,14 @@ DOC_EXAMPLES = [
     (BallMeasurement(seq=7, timestamp_us=123456, x=0.01234, y=-0.05, pressure=900,
                      contact=True),
      "c0 4d 07 40 e2 01 00 d2 04 78 ec 84 03 01 be eb c0"),
-    (ServoSetpoints(seq=8, reply_to=7, angles=tuple(math.radians(a) for a in
-                                                    (30, -30, 0, 0, 70, -70))),
-     "c0 53 08 07 b8 0b 48 f4 00 00 00 00 58 1b a8 e4 00 4b c0"),
+    (ServoSetpoints(seq=8, reply_to=7, reply=True, angles=tuple(math.radians(a) for a in
+                                                                (30, -30, 0, 0, 70, -70))),
+     "c0 53 08 07 01 b8 0b 48 f4 00 00 00 00 58 1b a8 e4 d7 08 c0"),
     (Configuration(seq=0, servos_enabled=True),
-     "c0 43 00 01 03 c8 00 c8 00 04 c8 00 c8 00 d8 4f c0"),
+     "c0 43 00 02 03 c8 00 c8 00 04 c8 00 c8 00 fa 00 16 0a c0"),
     (Acknowledgement(seq=0, acked_type=0x43, acked_seq=0, servos_enabled=True, streaming=True,
                      timestamp_us=1000),
-     "c0 41 00 01 43 00 00 03 00 00 e8 03 00 00 ac d8 c0"),
+     "c0 41 00 02 43 00 00 03 00 00 e8 03 00 00 d4 22 c0"),
 ]
 
 
@@ -215,7 +216,7 @@ def test_message_encoder_stamps_and_wraps_sequence_numbers():
 
 
 def test_configuration_defaults_carry_the_version():
-    assert Configuration().version == PROTOCOL_VERSION == 1
+    assert Configuration().version == PROTOCOL_VERSION == 2
     assert Acknowledgement(acked_type=0x43, acked_seq=0).version == PROTOCOL_VERSION
 
 
@@ -368,34 +369,34 @@ def test_floats_both_ways_at_115200_exceed_the_tick():
 
 def test_the_integer_layout_fits():
     typical = check_line_budget(115200, escaping="typical")
-    assert (typical.from_platform_bytes, typical.to_platform_bytes) == (18, 20)
-    assert typical.line_time == pytest.approx(38 * 10 / 115200)  # 3.30 ms
-    assert typical.spare == pytest.approx(5e-3 - 38 * 10 / 115200)
-    # The worst case (every byte escaped: 32 + 36 bytes = 5.90 ms) does not fit at 115200 ...
+    assert (typical.from_platform_bytes, typical.to_platform_bytes) == (18, 21)
+    assert typical.line_time == pytest.approx(39 * 10 / 115200)  # 3.39 ms
+    assert typical.spare == pytest.approx(5e-3 - 39 * 10 / 115200)
+    # The worst case (every byte escaped: 32 + 38 bytes = 6.08 ms) does not fit at 115200 ...
     with pytest.raises(InputError) as err:
         check_line_budget(115200)
     text = str(err.value)
     for piece in ("115200 baud", "200 Hz", "5.000 ms per tick", "platform->PC 32 B = 2.778 ms",
-                  "PC->platform 36 B = 3.125 ms", "line 5.903 ms", "needs at least 136000 baud",
+                  "PC->platform 38 B = 3.299 ms", "line 6.076 ms", "needs at least 140000 baud",
                   "230400"):
         assert piece in text
-    # ... and fits from 230400 baud on, with 2 ms to spare.
+    # ... and fits from 230400 baud on, with almost 2 ms to spare.
     worst = check_line_budget(230400)
-    assert worst.line_time == pytest.approx(68 * 10 / 230400) and worst.spare > 2e-3
-    assert line_budget(115200).min_baud == pytest.approx(136000)
+    assert worst.line_time == pytest.approx(70 * 10 / 230400) and worst.spare > 1.9e-3
+    assert line_budget(115200).min_baud == pytest.approx(140000)
 
 
 def test_line_budget_reserve_rate_and_bad_input():
     # A 2 ms computation reserve: typical 115200 no longer fits.
     with pytest.raises(InputError, match=r"reserve 2\.000 ms"):
         check_line_budget(115200, escaping="typical", reserve=2e-3)
-    check_line_budget(460800, reserve=3.5e-3)
+    check_line_budget(460800, reserve=3.4e-3)
     with pytest.raises(InputError, match="reserve alone"):
         check_line_budget(1000000, reserve=6e-3)
     # 500 Hz at 230400 is too fast even without escapes.
     with pytest.raises(InputError, match="500 Hz"):
         check_line_budget(230400, rate_hz=500.0)
-    assert line_budget(115200, escaping="none").line_time == pytest.approx(36 * 10 / 115200)
+    assert line_budget(115200, escaping="none").line_time == pytest.approx(37 * 10 / 115200)
     for kwargs in ({"baud": 0}, {"baud": 9600.5}, {"baud": 9600, "rate_hz": 0.0},
                    {"baud": 9600, "reserve": -1.0}, {"baud": 9600, "to_platform": [-3]},
                    {"baud": 9600, "escaping": "random"}):
