@@ -27,6 +27,21 @@ from .exceptions import InputError
 from .params import PlatformParams
 
 
+def position_loop_gains(params: PlatformParams) -> tuple[float, float]:
+    """Gains of the servos' position loop: ``(kp [N m / rad], kd [N m s / rad])``.
+
+    ``kp = I wn^2`` and ``kd = 2 zeta wn I`` with ``I`` the armature plus the crank's own
+    inertia about its axis (a uniform bar of ``[links.crank].mass`` and ``arm_length``):
+    the loop's nominal natural frequency ``wn`` and damping ratio ``zeta`` are those of the
+    crank alone. Used by :class:`ServoBank` and by the MJCF export's position actuators.
+    """
+    sp = params.servo_model
+    crank_inertia = params.crank.mass * params.arm_length**2 / 3.0
+    inertia = sp.armature + crank_inertia
+    return (inertia * sp.natural_frequency**2,
+            2.0 * sp.damping_ratio * sp.natural_frequency * inertia)
+
+
 class ServoBank:
     """The six servos of the platform (state: pending commands and the references).
 
@@ -43,11 +58,8 @@ class ServoBank:
         self.deadband = sp.deadband
         self.max_speed = params.servo.max_speed
         self.torque_limit = sp.torque_limit
-        crank_inertia = params.crank.mass * params.arm_length**2 / 3.0
-        inertia = sp.armature + crank_inertia
         #: Proportional gain [N m / rad] and damping gain [N m s / rad].
-        self.kp = inertia * sp.natural_frequency**2
-        self.kd = 2.0 * sp.damping_ratio * sp.natural_frequency * inertia
+        self.kp, self.kd = position_loop_gains(params)
         self.reference = np.array(initial_angles, dtype=float)
         self.target = self.reference.copy()
         self._pending: deque[tuple[float, np.ndarray]] = deque()
