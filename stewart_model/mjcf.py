@@ -19,7 +19,7 @@ Structure (names are the URDF's wherever the concept exists)::
                                   plate_surface
         body ball                 slide ball_x, ball_y, ball_z + ball ball_rot
     equality: connect leg_i_closure, site1 = rod_i_tip, site2 = plate_anchor_i  (i = 1..6)
-    actuator: position servo_i on joint servo_i  (i = 1..6)
+    actuator: position servo_i on joint servo_i  (i = 1..6): the project's servo model
     contact: exclude base_link/crank_i, crank_i/rod_i, rod_i/plate (links that touch at a
              joint; MuJoCo filters no parent-child pair whose parent is welded to the world)
 
@@ -53,14 +53,30 @@ Why the plate and the ball are not ``<freejoint>`` bodies (the Pinocchio workaro
   both readers from deriving masses from the geoms (the fixed base is massless, as in the
   URDF). No ``<default>`` classes are used: every attribute is written where it applies.
 
+The servos (``[servo_model]`` of the parameter file, :mod:`stewart_model.servo`): each
+``servo_i`` is a MuJoCo position actuator whose ``ctrl`` is the commanded crank angle [rad]
+(``ctrlrange`` = the crank limits ``[servo].angle_min/max``, clamped), with the project's
+position loop: ``kp`` and ``kv`` = :func:`stewart_model.servo.position_loop_gains` (118 N m/rad
+and 1.18 N m s/rad by default), the motor's reflected inertia as the hinge's ``armature``,
+the stall torque as ``forcerange`` (and the hinge's ``actuatorfrcrange``), and the transport
+delay as the actuator's ``delay`` with a ``nsample`` history buffer (MuJoCo >= 3.5;
+``servo_delay=False`` / ``stewart mjcf --no-delay`` leaves it out for older MuJoCo, and the
+caller then delays ``ctrl`` itself). What MuJoCo's position actuator cannot express, and the
+caller must do to ``ctrl`` or go without (:func:`servo_model_gaps`): the command's
+quantisation, the servo's rate limit ``[servo].max_speed`` (move ``ctrl`` towards the
+command by at most ``max_speed * dt`` per step) and the deadband (errors below it give no
+torque; MuJoCo's servo always pushes). The file repeats this in a comment. With these
+gains the MuJoCo plate is as stiff as the project's model (0.022 rad per N m in tilt at
+home and 0.056 in yaw, the plate's weight on the linkage included, to 0.2 %; tests in
+``tests/test_mjcf.py`` drive the file in MuJoCo against :class:`~stewart_model.simulator.
+Simulator`).
+
 Pinocchio reads geoms with the default ``contype``/``conaffinity`` as both visual and
-collision geometry. Actuator gains (:data:`SERVO_KP`, :data:`SERVO_KV`), the loops'
-``solref``/``solimp`` (:data:`LOOP_SOLREF`) and the simulation options are for MuJoCo
-users (checked with MuJoCo 4.0: the plate holds still under gravity with the loops closed
-to ~1e-5 m); Pinocchio ignores ``<actuator>``, ``<contact>``, ``<option>`` and the
-constraints' softness. With no servo armature in the parameters the cranks are very light,
-which caps ``kp`` (about 50 N m/rad at this time step) before the explicit actuator spring
-goes unstable.
+collision geometry, and the servo hinges' ``armature`` and ``actuatorfrcrange`` as the
+model's ``armature`` and ``effortLimit``. The actuators, the loops' ``solref``/``solimp``
+(:data:`LOOP_SOLREF`) and the simulation options are for MuJoCo users (checked with MuJoCo
+4.2); Pinocchio ignores ``<actuator>``, ``<contact>``, ``<option>`` and the constraints'
+softness.
 """
 
 from __future__ import annotations
@@ -75,27 +91,26 @@ import numpy as np
 
 from . import geometry as geo
 from .params import PlatformParams
-from .urdf import COLORS, SERVO_EFFORT, servo_frames, universal_joint_frames
+from .servo import position_loop_gains
+from .urdf import COLORS, servo_frames, universal_joint_frames
 
 if TYPE_CHECKING:  # pinocchio is imported only by whoever builds a model
     from .model import StewartModel
 
 #: Suggested file name of the MJCF of the default platform.
 MJCF_FILENAME = "stewart_platform.xml"
-#: Proportional gain of the servo position actuators [N m / rad].
-SERVO_KP = 20.0
-#: Velocity gain (damping) of the servo position actuators [N m s / rad].
-SERVO_KV = 0.2
 #: Simulation time step written into ``<option>`` [s].
 TIMESTEP = 0.0005
 #: MuJoCo ``solref`` (time constant [s], damping ratio) and ``solimp`` of the six loop
 #: closures. MuJoCo's equality constraints are soft; with its defaults (0.02 s, 0.9-0.95)
 #: the plate's weight sags the loops by millimetres and the mechanism's weakest modes (the
 #: universal joints swinging with a plate yaw or sideways shift) buckle under gravity. A
-#: 1 ms time constant (at least twice :data:`TIMESTEP`, MuJoCo's floor) keeps the loops
-#: closed to ~1e-5 m with the plate held still by the servos.
+#: 1 ms time constant (twice :data:`TIMESTEP`, MuJoCo's floor) and MuJoCo's largest
+#: impedance (0.9999; larger values are clamped to it) keep the loops closed to ~1e-8 m
+#: under the plate's and the ball's weight. A softer impedance (0.99-0.999) would leave the
+#: loops' own give in the plate's compliance: 5 % more tilt per N m than the servos allow.
 LOOP_SOLREF = (0.001, 1.0)
-LOOP_SOLIMP = (0.99, 0.999, 0.001)
+LOOP_SOLIMP = (0.9999, 0.9999, 0.001)
 #: Suffixes of the four joints that give the plate and the ball their six degrees of
 #: freedom: three slides along the base x, y, z axes and one ball joint.
 FREE_BODY_JOINT_SUFFIXES = ("x", "y", "z", "rot")
@@ -238,11 +253,38 @@ def _six_dof(body: ET.Element, name: str, home_position: np.ndarray) -> None:
     ET.SubElement(body, "joint", {"name": rot, "type": "ball"})
 
 
-def generate_mjcf(params: PlatformParams) -> str:
+def servo_model_gaps(params: PlatformParams) -> list[str]:
+    """The parts of the servo model that a MuJoCo position actuator cannot express.
+
+    Each entry names the part, its value and what a caller driving the file does about it;
+    :func:`generate_mjcf` writes them into the file's comment on the actuators.
+    """
+    sm = params.servo_model
+    return [f"quantisation {sm.quantisation:g} rad (round the command to it)",
+            f"rate limit {params.servo.max_speed:g} rad/s (move ctrl towards the command by "
+            "at most the limit times the time step, every step)",
+            f"deadband {sm.deadband:g} rad (no equivalent: MuJoCo's servo pushes on every "
+            "error, the servo does not push on errors below it)"]
+
+
+def delay_samples(delay: float, timestep: float = TIMESTEP) -> int:
+    """History samples a MuJoCo actuator needs for a ``delay`` [s] at ``timestep`` [s].
+
+    MuJoCo reads a delayed ``ctrl`` from a ring buffer of one sample per time step; a
+    delay longer than ``nsample * timestep`` would read before the buffer's start (MuJoCo
+    extrapolates silently), so ``nsample = ceil(delay / timestep)``.
+    """
+    return max(1, math.ceil(delay / timestep - 1e-9))
+
+
+def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
     """The MJCF text of a platform (see the module docstring). Deterministic.
 
     Args:
         params: the platform parameters.
+        servo_delay: write the servos' transport delay as the actuators' ``delay`` and
+            ``nsample`` (needs MuJoCo >= 3.5, which added actuator delays); False leaves
+            it out, for older MuJoCo.
 
     Returns:
         The XML document as a string, ending with a newline.
@@ -264,7 +306,8 @@ def generate_mjcf(params: PlatformParams) -> str:
     r_servo = servo_frames(p)
     r_ujoint = universal_joint_frames(p)
     home = geo.home_pose(p)
-    s = p.servo
+    s, sm = p.servo, p.servo_model
+    torque_range = (-sm.torque_limit, sm.torque_limit)
     body_size = np.array(s.body_size)
     lim = p.universal_joint_max_angle
     # Geom frames: MuJoCo cylinders run along their local z; the crank runs along its x.
@@ -292,7 +335,7 @@ def generate_mjcf(params: PlatformParams) -> str:
         crank = _body(base, f"crank_{n}", base_points[i], r_servo[i])
         # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
         _hinge(crank, f"servo_{n}", (0.0, -1.0, 0.0), (s.angle_min, s.angle_max),
-               actuatorfrcrange=_fmt((-SERVO_EFFORT, SERVO_EFFORT)))
+               armature=_num(sm.armature), actuatorfrcrange=_fmt(torque_range))
         _inertial(crank, p.crank.mass, p.crank.inertia, np.array([arm / 2, 0, 0]))
         _geom(crank, f"crank_{n}", "crank", "cylinder", [p.crank.radius, arm / 2],
               pos=np.array([arm / 2, 0.0, 0.0]), rotation=z_to_x)
@@ -351,34 +394,55 @@ def generate_mjcf(params: PlatformParams) -> str:
                                             "solref": _fmt(LOOP_SOLREF),
                                             "solimp": _fmt(LOOP_SOLIMP)})
 
+    kp, kv = position_loop_gains(p)
+    delayed = servo_delay and sm.transport_delay > 0.0
+    root.append(ET.Comment(
+        f" Servos ([servo_model], stewart_model/servo.py): ctrl = commanded crank angle [rad]; "
+        f"position loop kp = {kp:.6g} N m/rad, kv = {kv:.6g} N m s/rad; armature "
+        f"{sm.armature:g} kg m^2 on each servo joint; torque limit {sm.torque_limit:g} N m; "
+        + (f"transport delay {sm.transport_delay:g} s (actuator delay/nsample, MuJoCo >= 3.5). "
+           if delayed else
+           f"transport delay {sm.transport_delay:g} s NOT in this file (delay ctrl yourself). ")
+        + "Not expressible in MJCF: " + "; ".join(servo_model_gaps(p)) + ". "))
     actuator = ET.SubElement(root, "actuator")
     for i in range(6):
-        ET.SubElement(actuator, "position", {
-            "name": f"servo_{i + 1}", "joint": f"servo_{i + 1}", "kp": _num(SERVO_KP),
-            "kv": _num(SERVO_KV), "ctrlrange": _fmt((s.angle_min, s.angle_max)),
-            "forcerange": _fmt((-SERVO_EFFORT, SERVO_EFFORT))})
+        attrs = {"name": f"servo_{i + 1}", "joint": f"servo_{i + 1}", "kp": _num(kp),
+                 "kv": _num(kv), "ctrllimited": "true",
+                 "ctrlrange": _fmt((s.angle_min, s.angle_max)), "forcelimited": "true",
+                 "forcerange": _fmt(torque_range)}
+        if delayed:
+            attrs["delay"] = _num(sm.transport_delay)
+            attrs["nsample"] = str(delay_samples(sm.transport_delay))
+        ET.SubElement(actuator, "position", attrs)
 
     ET.indent(root, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def write_mjcf(params: PlatformParams, path: str | Path) -> Path:
-    """Write the MJCF of a platform to the file ``path`` (folders created); return it."""
+def write_mjcf(params: PlatformParams, path: str | Path, servo_delay: bool = True) -> Path:
+    """Write the MJCF of a platform to the file ``path`` (folders created); return it.
+
+    ``servo_delay`` as in :func:`generate_mjcf`.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(generate_mjcf(params), encoding="utf-8")
+    path.write_text(generate_mjcf(params, servo_delay), encoding="utf-8")
     return path
 
 
 # ---------------------------------------------------------------------------- CLI
 def configure_parser(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``stewart mjcf``: ``--out FILE``.
+    """Arguments of ``stewart mjcf``: ``--out FILE``, ``--no-delay``.
 
     ``--params FILE`` is the CLI's shared option (added by :mod:`stewart_model.cli` for
     commands with ``params_option=True``); :func:`run` reads ``args.params`` when present.
     """
     parser.add_argument("--out", default=None, metavar="FILE",
                         help="MJCF file to write (default: print the MJCF to stdout)")
+    parser.add_argument("--no-delay", action="store_true",
+                        help="leave the servos' transport delay out of the actuators (for "
+                             "MuJoCo before 3.5, which has no actuator delay; then delay "
+                             "ctrl yourself)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -386,8 +450,9 @@ def run(args: argparse.Namespace) -> int:
     from .params import load_params
 
     params = load_params(getattr(args, "params", None))
+    servo_delay = not getattr(args, "no_delay", False)
     if args.out is None:
-        print(generate_mjcf(params), end="")
+        print(generate_mjcf(params, servo_delay), end="")
         return 0
-    print(write_mjcf(params, args.out))
+    print(write_mjcf(params, args.out, servo_delay))
     return 0
