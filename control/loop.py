@@ -20,7 +20,11 @@ Optional plant hooks (duck typed, for plants that can refuse commands, e.g. the 
 link's fail-safe): a plant with a ``take_restart()`` method that returns True after a
 measurement tells the loop that it held or levelled the plate on its own and has just
 re-armed; the loop then restarts the observer and the controller from that measurement
-and logs it.
+and logs it. A plant with a ``controlling()`` method that returns False has taken the
+servos from the controller (hold, level, a lost ball): the loop then runs neither the
+observer nor the controller (their output would not be sent; an observer predicting a
+ball that is gone runs away, and the controller's cost with it), logs the last estimate and
+command, and waits for ``take_restart``.
 """
 
 from __future__ import annotations
@@ -370,6 +374,8 @@ class ControlLoop:
             log = TickLog(ticks)
         ticks = min(ticks, log.capacity)
         restart = getattr(self.plant, "take_restart", None)
+        controlling = getattr(self.plant, "controlling", None)
+        paused = False
         measurement = self.plant.reset(ball)
         estimate: Estimate = self.observer.reset(measurement)
         self.controller.reset()
@@ -388,8 +394,26 @@ class ControlLoop:
                 angles, rates = np.zeros(2), np.zeros(2)
                 servo, _ = self.servo_angles(angles)
                 log.statuses.append((k, "plant re-armed: observer and controller restarted"))
+            elif k > 0 and controlling is not None and not controlling():
+                if not paused:
+                    log.statuses.append((k, "plant took the servos: observer and controller "
+                                            "paused"))
+                paused = True
+                t1 = time.perf_counter()
+                preview = self.reference.preview(t, s.horizon, s.control_dt)
+                t3, c3 = time.perf_counter(), time.thread_time()
+                log.record(t=t, measurement=measurement.ball, valid=measurement.valid,
+                           estimate=estimate.x, disturbance=estimate.d,
+                           outlier=estimate.outlier, reference=preview[0],
+                           plate_angles=angles, plate_rates=rates, servo_angles=servo,
+                           ik_ok=True, controller_ok=False, iterations=0,
+                           observer_time=0.0, controller_time=0.0, ik_time=0.0,
+                           tick_time=t3 - t0, tick_cpu_time=c3 - c0)
+                measurement = self.plant.apply(servo)
+                continue
             elif k > 0:
                 estimate = self.observer.update(measurement, angles, rates)
+            paused = False
             t1 = time.perf_counter()
             preview = self.reference.preview(t, s.horizon, s.control_dt)
             out = self.controller.compute(estimate, preview, angles)

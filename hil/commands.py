@@ -69,8 +69,27 @@ def parse_faults(specs: list[str] | None):
 
 
 # -- stewart hil ----------------------------------------------------------------------------
+#: ``stewart hil``'s exit codes (its --help epilog and the README list them).
+HIL_EXIT_CODES = """exit codes:
+  0  the run ended as asked: its --duration, or SIGINT / SIGTERM (plate levelled, servos
+     disabled, log complete)
+  1  an error in the PC's own code (a traceback; the plate was levelled and the servos
+     disabled first)
+  2  bad input: a flag, a port that cannot be opened, a baud rate below the line budget
+  3  the device or the link failed: no or a refused acknowledgement, no sane
+     measurements at start-up, the firmware reported FAULT or switched its servos off
+     (e.g. its own watchdog), the link was lost; the message says which
+  130 a second Ctrl-C (the exit path still levelled the plate and disabled the servos)"""
+
+#: Exit code of ``stewart hil`` when the device or the link failed.
+EXIT_DEVICE = 3
+
+
 def _configure_hil(parser: argparse.ArgumentParser) -> None:
     from control.factory import CONTROLLERS, OBSERVERS, QP_SOLVERS, REFERENCES
+
+    parser.epilog = HIL_EXIT_CODES
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
 
     parser.add_argument("--port", required=True,
                         help="serial device or pyserial URL: /dev/ttyUSB0, /dev/pts/N, "
@@ -133,8 +152,15 @@ def _run_hil(args: argparse.Namespace) -> int:
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
         busy_wait=args.busy_wait,
         hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3)))
-    result = run_hil(params, settings, load_servo_map(args.servo_map),
-                     status=None if args.quiet else sys.stderr)
+    from .errors import HandshakeFailed
+
+    try:
+        result = run_hil(params, settings, load_servo_map(args.servo_map),
+                         status=None if args.quiet else sys.stderr)
+    except HandshakeFailed as exc:  # the device's failure, not the user's input
+        print(f"stewart hil: start-up failed ({exc.stage}): {exc}; the servos were not "
+              "enabled", file=sys.stderr)
+        return EXIT_DEVICE
     if args.json:
         print(json.dumps({**result.summary, "logs": [str(p) for p in result.log_paths]}))
     else:
@@ -146,7 +172,9 @@ def _run_hil(args: argparse.Namespace) -> int:
               f"{result.summary['watchdog']['trips']}")
         for p in result.log_paths:
             print(f"log: {p}")
-    return 0 if result.ok else 1
+    if not result.ok:
+        print(f"stewart hil: {result.reason}", file=sys.stderr)
+    return 0 if result.ok else EXIT_DEVICE
 
 
 # -- stewart emulate ------------------------------------------------------------------------

@@ -8,9 +8,19 @@ receives (firmware angles, mapped back through the servo map and the servos' tru
 offsets). The reduced model's servos follow at most ``max_speed``; the full model has the
 complete servo model.
 
+Its firmware side follows ``hil/PROTOCOL.md`` as a firmware must: configurations are
+applied only within the ranges of section 10 (else ``BAD_VERSION`` / ``BAD_VALUE``, nothing
+applied), and the firmware's own watchdog of section 9.7 (no setpoint for
+``Configuration.watchdog_ms`` while enabled: slew to the safe pose, disable, report FAULT,
+keep streaming; cleared by the next configuration applied). While the servos are off a
+hand holds the ball at rest (``EmulatorSettings.hand``), as a person holds it on the
+real platform until the run starts: on a tilted base it would otherwise roll off before
+the PC has even connected; a ball that fell off is put back at its start position.
+
 Faults on demand (:class:`FaultSettings`): corrupted frames (a flipped byte), dropped
 frames, garbage bytes between frames, send jitter, measurement outliers, blackouts (no
-frames for a while) and the ball lifting (no contact). The emulator also judges every
+frames for a while), the ball lifting (no contact) and pushes (the ball given a velocity,
+e.g. knocked off the plate at speed). The emulator also judges every
 setpoint that reaches it (:class:`SafetyMonitor`): outside the firmware's or the cranks'
 limits, faster than the servos, or not assembling (forward kinematics) counts as unsafe;
 and it times the PC: from its measurement written to the setpoint that answers it.
@@ -61,6 +71,8 @@ class FaultSettings:
             ``outlier_size`` per axis) [-]; outlier_size [m].
         blackouts: ``(start, duration)`` pairs [s] from the start of streaming: no frames.
         lifts: ``(start, duration)`` pairs [s]: the ball lifts off the film (no contact).
+        pushes: ``(start, vx, vy)`` [s, m/s, m/s]: at ``start`` the ball's velocity on the
+            plate becomes ``(vx, vy)`` (the reduced model only).
     """
 
     corrupt: float = 0.0
@@ -71,6 +83,7 @@ class FaultSettings:
     outlier_size: float = 0.03
     blackouts: tuple[tuple[float, float], ...] = ()
     lifts: tuple[tuple[float, float], ...] = ()
+    pushes: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("corrupt", "drop", "garbage", "outlier"):
@@ -83,11 +96,16 @@ class FaultSettings:
                 if start < 0 or not 0 < length <= 10:
                     raise InputError(f"fault {name} ({start!r}, {length!r}): start >= 0 s, "
                                      "duration in (0, 10] s")
+        for push in self.pushes:
+            if (len(push) != 3 or not np.all(np.isfinite(push)) or push[0] < 0
+                    or max(abs(push[1]), abs(push[2])) > 5.0):
+                raise InputError(f"fault push {push!r}: (start >= 0 s, vx, vy) with |vx|, "
+                                 "|vy| <= 5 m/s")
 
     @property
     def any(self) -> bool:
         return bool(self.corrupt or self.drop or self.garbage or self.jitter or self.outlier
-                    or self.blackouts or self.lifts)
+                    or self.blackouts or self.lifts or self.pushes)
 
 
 @dataclass(frozen=True)
@@ -105,6 +123,9 @@ class EmulatorSettings:
         seed: random seed of noise and faults.
         substeps: RK4 steps per period (reduced model).
         faults: what to inject.
+        hand: while the servos are off, hold the ball at rest where it is (back at
+            ``ball`` if it is off the film), as a person does before a run starts; False:
+            the ball rolls from the start, whatever the servos do.
     """
 
     model: str = "reduced"
@@ -116,6 +137,7 @@ class EmulatorSettings:
     seed: int = 0
     substeps: int = 4
     faults: FaultSettings = field(default_factory=FaultSettings)
+    hand: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in ("reduced", "full"):
@@ -129,6 +151,8 @@ class EmulatorSettings:
         if len(self.servo_offsets) != 6 or not all(abs(o) < 0.1 for o in self.servo_offsets):
             raise InputError(f"servo_offsets = {self.servo_offsets!r}: allowed 6 angles in "
                              "(-0.1, 0.1) rad")
+        if self.faults.pushes and self.model != "reduced":
+            raise InputError("fault pushes: only with the reduced ball model")
 
 
 class SafetyMonitor:
@@ -218,13 +242,21 @@ class PlatformEmulator:
         self.stream_t0: float | None = None
         self.counts = {"measurements": 0, "dropped": 0, "corrupted": 0, "garbage": 0,
                        "outliers": 0, "blackout": 0, "lifted": 0, "setpoints": 0,
-                       "setpoints_ignored": 0, "configurations": 0, "answered": 0,
-                       "unanswered": 0, "overruns": 0}
+                       "setpoints_ignored": 0, "configurations": 0, "refused": 0,
+                       "answered": 0, "unanswered": 0, "overruns": 0, "watchdog": 0,
+                       "pushes": 0}
         self.rtt: list[float] = []
         self._sent_seq: int | None = None
         self._sent_time = 0.0
         self._answered = True
         self._sent_enabled = False
+        # The firmware's own watchdog (PROTOCOL.md 9.7).
+        self.watchdog_s = Configuration().watchdog_ms * 1e-3
+        self._last_setpoint = 0.0     # last valid setpoint (or the enable) while enabled [s]
+        self._safe: np.ndarray | None = None  # the safe pose (command crank angles) [rad]
+        self._fired: float | None = None  # when the watchdog fired (slewing to the safe pose)
+        self.fault = False            # the watchdog disabled the servos; cleared by a config
+        self._pushes_done: set[int] = set()
 
     # -- the firmware's side of the protocol ------------------------------------------------
     def _now_us(self) -> int:
@@ -236,59 +268,116 @@ class PlatformEmulator:
         self.seq_out = (seq + 1) & 0xFF
         return encode_message(replace(message, seq=seq)), seq
 
+    #: Time of one film ADC sample in the emulator's timing model [µs] (PROTOCOL.md 10).
+    FILM_SAMPLE_US = 20
+
+    def check_configuration(self, msg: Configuration) -> Status:
+        """The status a firmware answers ``msg`` with (PROTOCOL.md section 10)."""
+        if msg.version != PROTOCOL_VERSION:
+            return Status.BAD_VERSION
+        period_us = 1e6 / self.settings.rate_hz
+        film_read_us = 2 * (msg.film_settle_us + self.FILM_SAMPLE_US * msg.film_oversampling)
+        ok = (abs(msg.measurement_rate_hz - self.settings.rate_hz) <= 0.5
+              and 50 <= msg.servo_rate_hz <= 400
+              and 1 <= msg.film_oversampling <= 16
+              and 1 <= msg.film_contact_threshold <= 65535
+              and 0 <= msg.film_settle_us <= 2000 and film_read_us <= period_us
+              and 20 <= msg.watchdog_ms <= 5000)
+        return Status.OK if ok else Status.BAD_VALUE
+
+    def _status(self, link: Link, acked_type: int, acked_seq: int, status: Status) -> None:
+        ack = Acknowledgement(acked_type=acked_type, acked_seq=acked_seq, status=status,
+                              servos_enabled=self.enabled, streaming=self.streaming,
+                              rx_errors=min(self.rx_errors, 0xFFFF),
+                              timestamp_us=self._now_us())
+        link.write_raw(self._send(ack)[0])
+
     def handle(self, link: Link, arrival: float, msg) -> None:
         """React to one message from the PC."""
         if isinstance(msg, Configuration):
             self.counts["configurations"] += 1
-            status = Status.OK
-            if msg.version != PROTOCOL_VERSION:
-                status = Status.BAD_VERSION
-            elif abs(msg.measurement_rate_hz - self.settings.rate_hz) > 0.5:
-                status = Status.BAD_VALUE
-            else:
+            status = self.check_configuration(msg)
+            if status == Status.OK:
+                # An applied configuration clears a watchdog fault (PROTOCOL.md 9.7).
+                self.fault, self._fired = False, None
                 if msg.servos_enabled and not self.enabled:
                     # On enable the servos go to the last setpoint received while off (the
-                    # PC sends the level pose first), else they stay where they are.
+                    # PC sends the level pose first), else they stay where they are; that
+                    # pose is also the watchdog's safe pose.
                     if self._held is not None:
                         self.command = self._held
-                    self.monitor.restart(self.physics.crank if self._held is None
-                                         else self._held + self.offsets)
+                    self._safe = (self._held if self._held is not None
+                                  else self.physics.crank - self.offsets)
+                    self.monitor.restart(self._safe + self.offsets)
+                if msg.servos_enabled:
+                    self._last_setpoint = arrival
                 self.enabled, self.streaming = msg.servos_enabled, msg.streaming
+                self.watchdog_s = msg.watchdog_ms * 1e-3
                 if self.streaming and self.stream_t0 is None:
                     self.stream_t0 = time.perf_counter()
-            ack = Acknowledgement(acked_type=spec_for(Configuration).type_id,
-                                  acked_seq=msg.seq, status=status,
-                                  servos_enabled=self.enabled, streaming=self.streaming,
-                                  rx_errors=min(self.rx_errors, 0xFFFF),
-                                  timestamp_us=self._now_us())
-            link.write_raw(self._send(ack)[0])
+            else:
+                self.counts["refused"] += 1
+            self._status(link, spec_for(Configuration).type_id, msg.seq, status)
         elif isinstance(msg, ServoSetpoints):
             self.counts["setpoints"] += 1
             firmware = np.array(msg.angles)
             crank = self.servo_map.to_physical(firmware)  # the command, before the horn
+            if self.fault or self._fired is not None:
+                # After the watchdog fired a setpoint is not applied, nor kept.
+                self.counts["setpoints_ignored"] += 1
+                return
             if not self.enabled:
                 self.counts["setpoints_ignored"] += 1
                 self._held = crank
                 return
             self.monitor.check(firmware, crank + self.offsets)
             self.command = crank
+            self._last_setpoint = arrival
             if msg.reply and msg.reply_to == self._sent_seq and not self._answered:
                 self._answered = True
                 self.counts["answered"] += 1
                 self.rtt.append(arrival - self._sent_time)
+
+    def firmware_watchdog(self, link: Link, now: float) -> None:
+        """The firmware's own watchdog (PROTOCOL.md 9.7), checked once per period.
+
+        With the servos enabled and no valid setpoint for ``watchdog_ms``: the servos slew
+        to the safe pose (at the servos' speed); once there, or 1 s after firing at the
+        latest, they are disabled and an unsolicited FAULT is sent. Streaming goes on.
+        """
+        if not self.enabled:
+            return
+        if self._fired is None:
+            if now - self._last_setpoint < self.watchdog_s:
+                return
+            self._fired = now
+            self.counts["watchdog"] += 1
+            self.command = self._safe
+        safe = self._safe + self.offsets  # type: ignore[operator]
+        there = float(np.max(np.abs(self.physics.crank - safe))) < 1e-3
+        if there or now - self._fired >= 1.0:
+            self.enabled, self.fault, self._fired = False, True, None
+            self._status(link, 0, 0, Status.FAULT)
 
     def _in(self, windows: tuple[tuple[float, float], ...], t: float) -> bool:
         return any(a <= t < a + d for a, d in windows)
 
     def sample(self) -> BallMeasurement:
         """Step the physics one period with the latest command; the film's reading."""
-        target = None
-        if self.enabled and self.command is not None:
-            target = self.command if self.settings.model == "full" else (
-                self.command + self.offsets)
-        self.physics.step(target)
         f, s = self.settings.faults, self.settings
         t_stream = time.perf_counter() - (self.stream_t0 or time.perf_counter())
+        if s.hand and not self.enabled:
+            self.physics.hold(s.ball)  # a hand holds the ball while the servos are off
+        else:
+            target = None
+            if self.enabled and self.command is not None:
+                target = self.command if s.model == "full" else self.command + self.offsets
+            for k, (start, vx, vy) in enumerate(f.pushes):
+                if k not in self._pushes_done and t_stream >= start:
+                    self._pushes_done.add(k)
+                    self.physics.push((vx, vy))
+                    self.counts["pushes"] += 1
+            self.physics.step(target)
         pos = self.physics.position
         contact = self.physics.on_plate and bool(
             np.all(np.abs(pos) <= np.array(self.params.touch_film_half_size)))
@@ -332,6 +421,7 @@ class PlatformEmulator:
         try:
             while (end is None or next_t < end) and not (stop is not None and stop()):
                 self._wait_until(link, next_t)
+                self.firmware_watchdog(link, time.perf_counter())
                 m = self.sample()
                 next_t += self.dt
                 if time.perf_counter() > next_t:  # fell a whole period behind
@@ -347,7 +437,11 @@ class PlatformEmulator:
                     junk = self.rng.integers(0, 256, int(self.rng.integers(1, 21)), np.uint8)
                     link.write_raw(junk.tobytes())
                     self.counts["garbage"] += 1
-                frame, seq = self._send(m)
+                if f.jitter:
+                    self._wait_until(link, time.perf_counter() + self.rng.uniform(0, f.jitter))
+                # The flag is the servos' state when the measurement is sent (a configuration
+                # handled during the jitter may have changed it): PROTOCOL.md 9.4.
+                frame, seq = self._send(replace(m, servos_enabled=self.enabled))
                 if f.drop and self.rng.random() < f.drop:
                     self.counts["dropped"] += 1
                     continue
@@ -357,8 +451,6 @@ class PlatformEmulator:
                     b[i] ^= 1 << int(self.rng.integers(0, 8))
                     frame = bytes(b)
                     self.counts["corrupted"] += 1
-                if f.jitter:
-                    self._wait_until(link, time.perf_counter() + self.rng.uniform(0, f.jitter))
                 if not self._answered and self.enabled and self._sent_enabled:
                     self.counts["unanswered"] += 1
                 sent = time.perf_counter()  # before the write: a late clock read after it
@@ -380,7 +472,8 @@ class PlatformEmulator:
                 "unsafe_total": self.monitor.total_unsafe, "checked": self.monitor.checked,
                 "worst_speed_fraction": self.monitor.worst_speed,
                 "answer_time_us": stats, "ball": self.physics.position.tolist(),
-                "on_plate": bool(self.physics.on_plate), "enabled": self.enabled}
+                "on_plate": bool(self.physics.on_plate), "enabled": self.enabled,
+                "fault": self.fault, "streaming": self.streaming}
 
 
 class FdPort:

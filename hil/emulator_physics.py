@@ -5,7 +5,9 @@ the closed-loop forward kinematics gives for the cranks; the cranks follow their
 at most at the servos' ``max_speed``, and within a period the plate moves along a
 fifth-order profile (the same scheme as the SIL's reduced plant). :class:`FullBall` is the
 full Pinocchio model with its servo model. Both expose ``step(crank_target)``,
-``position`` (2,), ``on_plate`` and ``crank`` (6,).
+``hold(start)`` (a hand holds the ball at rest, and puts it back at ``start`` if it is off
+the film), ``position`` (2,), ``on_plate`` and ``crank`` (6,); the reduced one also
+``push(velocity)``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class ReducedBall:
         self.max_step = params.servo.max_speed * dt
         self.tilt = np.array(s.base_tilt)
         self.plate_half = 0.5 * np.array(params.plate_size)
+        self.film_half = np.array(params.touch_film_half_size)
         home = geo.home_pose(params)
         self.crank = analytic_ik(params, home).servo_angles[0].copy()
         fk = kin.forward(self.crank)
@@ -57,6 +60,18 @@ class ReducedBall:
         if abs(x[0]) > self.plate_half[0] or abs(x[2]) > self.plate_half[1]:
             self.on_plate = False
 
+    def hold(self, start: tuple[float, float]) -> None:
+        """A hand holds the ball at rest (at ``start`` [m] if it is off the film)."""
+        if not self.on_plate or np.any(np.abs(self.state[[0, 2]]) > self.film_half):
+            self.state = np.array([start[0], 0.0, start[1], 0.0, 0.0])
+            self.on_plate = True
+        self.state[[1, 3, 4]] = 0.0
+
+    def push(self, velocity: tuple[float, float]) -> None:
+        """Give the ball the velocity ``(vx, vy)`` [m/s] on the plate (a knock)."""
+        if self.on_plate:
+            self.state[[1, 3]] = velocity
+
     @property
     def position(self) -> np.ndarray:
         return self.state[[0, 2]].copy()
@@ -72,11 +87,28 @@ class FullBall:
         self.sim = Simulator(stewart, SimulationSettings(
             control_dt=dt, servo_offsets=tuple(s.servo_offsets),
             dynamics=DynamicsSettings(base_tilt=tuple(s.base_tilt))))
-        self.obs = self.sim.reset(geo.home_pose(params), ball=s.ball)
+        self.home = geo.home_pose(params)
+        self.film_half = np.array(params.touch_film_half_size)
+        self.obs = self.sim.reset(self.home, ball=s.ball)
+        self._held = True
 
     def step(self, target_crank: np.ndarray | None) -> None:
         # The simulator adds the true offsets itself: give it the command.
+        self._held = False
         self.obs = self.sim.step(target_crank)
+
+    def hold(self, start: tuple[float, float]) -> None:
+        """A hand holds the ball at rest (at ``start`` [m] if it is off the film).
+
+        The platform is put at rest at home and nothing is integrated meanwhile.
+        """
+        if self._held:
+            return
+        ball = self.obs.ball
+        if not self.obs.contact or np.any(np.abs(ball) > self.film_half):
+            ball = np.asarray(start, float)
+        self.obs = self.sim.reset(self.home, ball=(float(ball[0]), float(ball[1])))
+        self._held = True
 
     @property
     def on_plate(self) -> bool:

@@ -181,10 +181,15 @@ class Watchdog:
         self.rearmed = False
 
     def trip(self, to: State) -> None:
-        """Take the servos from the controller: to HOLD or LEVEL (counted once from ARMED)."""
+        """Take the servos from the controller: to HOLD or LEVEL (counted once from ARMED).
+
+        The run of good measurements starts again: whatever took the servos away, the
+        controller gets them back only after ``rearm_ticks`` good measurements from now.
+        """
         if self.state == State.ARMED:
             self.trips += 1
         self.state = to
+        self.good_run = 0
 
     def measurement(self, now: float, good: bool, contact: bool) -> State:
         """A measurement arrived at ``now`` [s]: ``good`` (sane and with contact) or not."""
@@ -213,7 +218,6 @@ class Watchdog:
                 self.trip(State.LEVEL)
             elif quiet >= s.watchdog_timeout and self.state == State.ARMED:
                 self.trip(State.HOLD)
-                self.good_run = 0
         return self.state
 
     def take_rearmed(self) -> bool:

@@ -12,15 +12,20 @@ that arrives (a blocking read with a timeout, :meth:`hil.transport.Link.receive`
   controller plans for.
 - If the PC falls behind and several measurements are waiting, the newest one starts the
   tick and the older ones are counted as ``stale``.
-- No valid measurement for ``watchdog_timeout``: the call returns an invalid measurement
-  (the observers predict), the :class:`~hil.failsafe.Watchdog` takes the servos from the
-  controller (hold, then level) and gives them back after a run of good measurements; the
-  loop then restarts its observer and controller (``take_restart``).
+- No valid measurement for ``watchdog_timeout``: the call returns an invalid measurement,
+  the :class:`~hil.failsafe.Watchdog` takes the servos from the controller (hold, then
+  level) and gives them back after a run of good measurements. While it has them
+  (:meth:`HilPlant.controlling` is False) the loop runs neither the observer nor the
+  controller; on re-arm it restarts both from the measurement (``take_restart``).
+- The firmware takes the servos away (an ``Acknowledgement`` with status FAULT, or a
+  measurement with ``servos_enabled`` = 0 while the PC has them enabled, e.g. its own
+  watchdog fired): :class:`~hil.errors.FirmwareFault` ends the run (PROTOCOL.md 9.5).
 
 Lifecycle (:meth:`HilPlant.start`, called by ``reset``): nothing moves until the
 configuration is acknowledged (matching protocol version), the first ``rearm_ticks``
 measurements are sane and the enable is acknowledged. :meth:`HilPlant.close` (every exit
-path) slews to the level pose, disables the servos and closes the port.
+path, a failed start-up too) slews to the level pose (unless the firmware said its servos
+are off), disables the servos, stops the streaming and closes the port.
 
 Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
 :class:`~control.loop.TickLog`), which :class:`~hil.logwriter.ChunkedLogWriter` copies to
@@ -39,7 +44,7 @@ from control.loop import TickLog
 from stewart_model.exceptions import InputError
 from stewart_model.params import PlatformParams
 
-from .errors import HandshakeFailed, LinkLost
+from .errors import FirmwareFault, HandshakeFailed, LinkLost
 from .failsafe import CommandGuard, FailSafeSettings, State, Watchdog
 from .protocol import (
     PROTOCOL_VERSION,
@@ -120,6 +125,9 @@ class HilPlant(Plant):
         self.enabled = False
         self.started = False
         self.closed = False
+        self.configured = False   # a configuration was sent: close() stops the firmware
+        self.firmware_off = False  # the firmware said its servos are off (no setpoints then)
+        self.fault: str | None = None
         self.last_status: Acknowledgement | None = None
         self.stale = 0
         self.t0 = time.perf_counter()
@@ -140,6 +148,7 @@ class HilPlant(Plant):
         type_id = spec_for(Configuration).type_id
         for _ in range(self.settings.ack_attempts):
             seq = self.link.encoder.next_seq
+            self.configured = True
             self.link.send(cfg)
             deadline = time.perf_counter() + self.settings.ack_timeout
             while (left := deadline - time.perf_counter()) > 0:
@@ -181,8 +190,15 @@ class HilPlant(Plant):
                 raise HandshakeFailed(f"{good} of {need} sane measurements within "
                                       f"{self.settings.start_timeout:g} s (ball on the "
                                       "film, contact, inside it?)", "measurements")
-            if isinstance(got[1], BallMeasurement):
-                last = got[1]
+            msg = got[1]
+            if isinstance(msg, Acknowledgement) and msg.status == Status.FAULT:
+                self._firmware_fault(msg)
+            if isinstance(msg, BallMeasurement):
+                if msg.servos_enabled:
+                    raise HandshakeFailed("the firmware's measurements report its servos "
+                                          "enabled, though the PC configured them off",
+                                          "measurements")
+                last = msg
                 good = good + 1 if self._sane(last) else 0
         # The servos start from the level pose: send it before enabling them.
         self.guard.reset()
@@ -195,6 +211,9 @@ class HilPlant(Plant):
             got = self.link.receive(self.settings.start_timeout)
         if got is None:
             raise HandshakeFailed("no measurement after enabling the servos", "enable")
+        if not got[1].servos_enabled:
+            raise HandshakeFailed("the firmware acknowledged the enable, but its next "
+                                  "measurement reports the servos off", "enable")
         self.watchdog.state = State.ARMED
         self.watchdog.last_good = got[0]
         self.watchdog.good_run = need
@@ -302,8 +321,8 @@ class HilPlant(Plant):
             arrival, msg = got
             if isinstance(msg, Acknowledgement):
                 self.last_status = msg
-                if msg.status == Status.FAULT and self.watchdog.state == State.ARMED:
-                    self.watchdog.trip(State.LEVEL)
+                if msg.status == Status.FAULT:
+                    self._firmware_fault(msg)
                 continue
             if not isinstance(msg, BallMeasurement):
                 continue
@@ -316,10 +335,35 @@ class HilPlant(Plant):
                 link.pending.clear()
                 link.pending.extend(kept)
             m = self._accept(arrival, msg)
+            if not msg.servos_enabled:
+                self._firmware_fault(msg)
             break
         if deferred:
             self._send_for_tick()
         return m
+
+    def _firmware_fault(self, msg: Acknowledgement | BallMeasurement) -> None:
+        """The firmware took the servos away: level, then end the run (PROTOCOL.md 9.5)."""
+        if isinstance(msg, Acknowledgement):
+            self.firmware_off = not msg.servos_enabled
+            what = (f"the firmware reported FAULT (servos "
+                    f"{'on' if msg.servos_enabled else 'off'}: servo power, film or its "
+                    "own watchdog)")
+        else:
+            self.firmware_off = True
+            what = (f"measurement {msg.seq} reports the servos off while the PC had them "
+                    "enabled (the firmware's own watchdog fired, or servo power failed)")
+        self.fault = what
+        self.watchdog.trip(State.LEVEL)
+        raise FirmwareFault(what, self.firmware_off)
+
+    def controlling(self) -> bool:
+        """Whether the controller drives the servos now (the watchdog is ARMED).
+
+        While it does not, the loop runs neither observer nor controller: their output
+        would not be sent, and an observer predicting a lost ball runs away.
+        """
+        return self.started and self.watchdog.state == State.ARMED
 
     def take_restart(self) -> bool:
         """True once after the watchdog gave the servos back to the controller."""
@@ -333,7 +377,7 @@ class HilPlant(Plant):
         self.closed = True
         self._commit()
         try:
-            if self.enabled:
+            if self.enabled and not self.firmware_off:
                 steps = int(self.settings.exit_ramp_time / self.control_dt)
                 settle = 4  # level reached: hold it a few periods, the servos catch up
                 for _ in range(max(steps, 1) + settle):
@@ -344,14 +388,20 @@ class HilPlant(Plant):
                         settle -= 1
                         if settle < 0:
                             break
-                # Disable (and stop streaming); wait briefly for the acknowledgement.
+            if self.configured:
+                # Disable and stop streaming, on every exit (a failed start-up too: the
+                # firmware may stream or even have enabled its servos); wait briefly for
+                # the acknowledgement.
+                seq = self.link.encoder.next_seq
                 self.link.send(replace(self.settings.configuration, servos_enabled=False,
                                        streaming=False))
                 self.enabled = False
                 deadline = time.perf_counter() + 0.1
                 while (left := deadline - time.perf_counter()) > 0:
                     got = self.link.receive(left)
-                    if got is None or isinstance(got[1], Acknowledgement):
+                    if got is None or (isinstance(got[1], Acknowledgement)
+                                       and got[1].acked_seq == seq
+                                       and got[1].acked_type == spec_for(Configuration).type_id):
                         break
         except LinkLost:
             pass
@@ -363,5 +413,6 @@ class HilPlant(Plant):
         return {"decoder": self.link.decoder.summary(), "guard": dict(self.guard.count),
                 "watchdog": {"trips": self.watchdog.trips, "rearms": self.watchdog.rearms,
                              "state": self.watchdog.state.name},
+                "fault": self.fault,
                 "stale": self.stale, "bytes_in": self.link.bytes_in,
                 "bytes_out": self.link.bytes_out, "rows": self.log.n}

@@ -29,7 +29,7 @@ from control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from stewart_model.exceptions import InputError
 from stewart_model.params import PlatformParams
 
-from .errors import HandshakeFailed, LinkLost
+from .errors import FirmwareFault, HandshakeFailed, LinkLost
 from .logwriter import ChunkedLogWriter, StatusLine
 from .plant import HilPlant, HilSettings
 from .protocol import check_line_budget
@@ -102,8 +102,9 @@ class RunResult:
 
     Attributes:
         reason: why the run ended ("end of run", "stopped by SIGINT", "link lost: ...",
-            "exception: ...").
-        ok: the run ended normally (end of run or a stop request).
+            "firmware fault: ...", "exception: ...").
+        ok: the run ended normally (end of run or a stop request); False: the link was
+            lost or the firmware took the servos away (``stewart hil`` exits 3).
         loop: the loop's channels (:meth:`control.loop.TickLog.arrays`).
         link: the link's channels (:data:`hil.plant.LINK_CHANNELS`).
         summary: counters and timing figures (JSON-ready).
@@ -192,7 +193,8 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
 
     Raises:
         InputError: bad settings or a port that cannot be opened.
-        HandshakeFailed: the firmware did not come up (the servos were never enabled).
+        HandshakeFailed: the firmware did not come up (the servos were never enabled, and
+            the firmware was told to disable them and stop streaming).
     """
     check_line_budget(s.baud)
     servo_map = servo_map or load_servo_map()
@@ -239,6 +241,8 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
                 reason = f"stopped by {signals.which}" if signals.which else "stopped"
         except LinkLost as exc:
             reason, ok = f"link lost: {exc}", False
+        except FirmwareFault as exc:
+            reason, ok = f"firmware fault: {exc}", False
         except HandshakeFailed as exc:
             reason, ok, error = f"start-up failed ({exc.stage}): {exc}", False, exc
         except BaseException as exc:

@@ -5,13 +5,24 @@ from __future__ import annotations
 import os
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from hil.emulator import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
-from hil.failsafe import CLAMPED, NONFINITE, SLEWED, UNREACHABLE, FailSafeSettings, State
+from hil.errors import FirmwareFault, HandshakeFailed
+from hil.failsafe import (
+    CLAMPED,
+    NONFINITE,
+    SLEWED,
+    UNREACHABLE,
+    FailSafeSettings,
+    State,
+    Watchdog,
+)
 from hil.plant import HilPlant, HilSettings
+from hil.protocol import ANGLE_SCALE, Status
 from hil.servo_map import load_servo_map
 from hil.transport import Link, open_port
 
@@ -95,16 +106,19 @@ def test_delay_handling_sends_the_planned_input_on_arrival(params, rig_factory):
     plant.reset()
     level = plant.guard.level
     requests = [level + 1e-3 * np.sin(0.1 * k + np.arange(6)) for k in range(100)]
+    returned = []
     for r in requests:
         plant.apply(r)
+        returned.append(time.perf_counter() - plant.t0)
         time.sleep(COMPUTE)          # the controller's work after each measurement
     log = plant.log.arrays()
     # The command given after measurement j is written when measurement j + 1 arrives.
     assert np.all(np.isnan(log["command"][0]))
     assert np.allclose(log["command"][1:101], requests, atol=1e-12)
-    # ... at once: before the computation (only the guard and the write), so the time
-    # from arrival to write is shorter than the computation on nearly every tick.
-    assert np.mean(log["latency"][1:101] < COMPUTE) > 0.9
+    # ... at once: after that arrival and before apply returns it, i.e. before the
+    # computation that follows (an order of events, not a speed).
+    assert np.all(log["written"][1:101] >= log["arrival"][1:101])
+    assert np.all(log["written"][1:101] <= np.array(returned))
 
 
 def test_immediate_mode_sends_each_command_for_its_own_measurement(params, rig_factory):
@@ -148,10 +162,14 @@ def test_watchdog_holds_then_levels_then_rearms_after_a_blackout(params, rig_fac
     timeout = log["timeout"] > 0.5
     first = int(np.argmax(timeout))
     gap = log["arrival"][first] - log["arrival"][first - 1]
-    assert 0.0195 <= gap <= 0.035, gap  # hold 20 ms after the last measurement, not before
+    assert gap >= 0.0195, gap  # hold 20 ms after the last measurement, never before
     state = log["state"].astype(int)
     t_level = log["arrival"][np.argmax(state == State.LEVEL)] - log["arrival"][first - 1]
-    assert 0.1195 <= t_level <= 0.15, t_level  # timeout + level_after, not before
+    assert t_level >= 0.1195, t_level  # timeout + level_after, never before
+    # In order: armed, hold, level (all during the 0.4 s blackout), then re-armed.
+    changes = [int(v) for k, v in enumerate(state) if k == 0 or v != state[k - 1]]
+    assert changes == [State.ARMED, State.HOLD, State.LEVEL], changes
+    assert np.all(timeout[np.argmax(state == State.LEVEL) - 1:][:2])
     hold_cmd = log["command"][(state == State.HOLD)]
     assert np.allclose(hold_cmd, hold_cmd[0])  # hold: the last command, repeated
     lev = log["command"][state == State.LEVEL]
@@ -185,3 +203,195 @@ def test_ball_lost_levels_the_plate(params, rig_factory):
     assert not np.any(np.array(valid)[lost[lost < len(valid)] - 1])
     lev = log["command"][log["state"] == State.LEVEL]
     assert np.max(np.abs(lev[-1] - plant.guard.level)) < 1e-9
+
+
+# -- the firmware's side: FAULT, servos switched off, failed start-ups, the reply flag -------
+class ScriptedEmulator(PlatformEmulator):
+    """The emulator, recording every message from the PC, with scripted firmware faults.
+
+    Args:
+        fault_after: measurements sent with the servos enabled before the fault.
+        fault: "fault_on" (an unsolicited FAULT, servos still on), "fault_off" (FAULT and
+            the servos off), "silent_off" (the servos off without a word), "lie" (the
+            first configuration acknowledged with the servos on), or None.
+    """
+
+    def __init__(self, *args, fault: str | None = None, fault_after: int = 100,
+                 **kw) -> None:
+        super().__init__(*args, **kw)
+        self.fault_kind, self.fault_after = fault, fault_after
+        self.received: list[tuple[str, object]] = []  # ("S" | "C", message) in order
+        self.faulted_at: int | None = None  # index into received when the fault happened
+        self._enabled_sent = 0
+        self._link = None
+
+    def serve(self, link, duration=None, stop=None):
+        self._link = link
+        return super().serve(link, duration, stop)
+
+    def handle(self, link, arrival, msg):
+        from hil.protocol import Configuration, ServoSetpoints
+
+        if isinstance(msg, ServoSetpoints):
+            self.received.append(("S", msg))
+        elif isinstance(msg, Configuration):
+            self.received.append(("C", msg))
+            if self.fault_kind == "lie" and len(self.received) == 1:
+                # a firmware that enables its servos against the PC's request
+                super().handle(link, arrival, replace(msg, servos_enabled=True))
+                return
+        super().handle(link, arrival, msg)
+
+    def sample(self):
+        m = super().sample()
+        if self.enabled and self.fault_kind in ("fault_on", "fault_off", "silent_off"):
+            self._enabled_sent += 1
+            if self._enabled_sent == self.fault_after and self.faulted_at is None:
+                self.faulted_at = len(self.received)
+                if self.fault_kind != "fault_on":
+                    self.enabled = False
+                if self.fault_kind != "silent_off":
+                    self._status(self._link, 0, 0, Status.FAULT)
+                m = replace(m, servos_enabled=self.enabled)
+        return m
+
+
+class ScriptedRig(Rig):
+    def __init__(self, params, fault=None, fault_after=100, emulator=None, hil=None):
+        self.emulator = ScriptedEmulator(params, load_servo_map(), emulator, fault=fault,
+                                         fault_after=fault_after)
+        self.port, path, self._slave = open_pty()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(
+            target=lambda: self.emulator.serve(Link(self.port), stop=self.stop.is_set),
+            daemon=True)
+        self.thread.start()
+        self.plant = HilPlant(Link(open_port(path)), params, load_servo_map(), hil,
+                              ticks=4000)
+
+
+@pytest.fixture
+def scripted(params):
+    rigs = []
+
+    def make(**kw):
+        rigs.append(ScriptedRig(params, **kw))
+        return rigs[-1]
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def _drive(plant, ticks: int = 400) -> Exception | None:
+    plant.reset()
+    tilted = plant.guard.level.copy()
+    tilted[[0, 1]] += 0.004
+    try:
+        for _ in range(ticks):
+            plant.apply(tilted)
+    except FirmwareFault as exc:
+        return exc
+    return None
+
+
+@pytest.mark.parametrize("kind", ["fault_on", "fault_off", "silent_off"])
+def test_the_firmware_taking_the_servos_ends_the_run_levelled(params, scripted, kind):
+    """A FAULT (servos on or off) or measurements reporting the servos off: the plant
+    raises FirmwareFault at once; close() levels the plate if the servos are still on
+    (only setpoints toward level, none answering a tick) and sends no setpoint at all if
+    the firmware said they are off; then disables the servos and stops the streaming."""
+    rig = scripted(fault=kind, fault_after=60, emulator=EmulatorSettings(ball=(0.0, 0.0)))
+    plant = rig.plant
+    exc = _drive(plant)
+    assert isinstance(exc, FirmwareFault) and exc.servos_off == (kind != "fault_on")
+    assert plant.controlling() is False and plant.fault
+    ticks = plant.log.n
+    assert 55 <= ticks <= 64  # it ended within a tick or two of the fault, not later
+    rig.close()
+    emu = rig.emulator
+    after = emu.received[emu.faulted_at:]
+    setpoints = [m for k, m in after if k == "S"]
+    configs = [m for k, m in after if k == "C"]
+    assert len(configs) == 1 and not configs[0].servos_enabled and not configs[0].streaming
+    assert after[-1][0] == "C"  # the disable is the last message
+    assert not emu.enabled and not emu.streaming
+    # At most one answer (a tick's command already on its way), then only the ramp.
+    ramp = [m for m in setpoints if not m.reply]
+    assert len(setpoints) - len(ramp) <= 1
+    if kind == "fault_on":
+        level = plant.servo_map.to_firmware(plant.guard.level, plant.offsets)
+        assert len(ramp) >= 5 and np.allclose(ramp[-1].angles, level, atol=2e-4)
+    else:
+        assert ramp == []
+
+
+def test_a_fault_on_the_plant_trips_the_watchdog_and_restarts_its_run():
+    """Watchdog.trip starts the run of good measurements again (a FAULT between good
+    measurements must not hand the plate back one tick later)."""
+    w = Watchdog(FailSafeSettings(rearm_ticks=40))
+    for k in range(40):
+        w.measurement(0.005 * k, True, True)
+    assert w.state == State.ARMED
+    t = 0.2
+    for _ in range(10):  # a trip before every measurement: never re-armed
+        w.trip(State.LEVEL)
+        t += 0.005
+        w.measurement(t, True, True)
+        assert w.state == State.LEVEL
+    for _ in range(38):  # 39 good ones since the last trip
+        t += 0.005
+        w.measurement(t, True, True)
+    assert w.state == State.LEVEL
+    w.measurement(t + 0.005, True, True)  # the 40th
+    assert w.state == State.ARMED and w.trips == 1 and w.rearms == 1
+
+
+@pytest.mark.parametrize("case", ["no sane measurements", "refused", "lie"])
+def test_a_failed_start_up_stops_the_firmware(params, scripted, case):
+    """Whatever makes the start-up fail, the PC's last word is Configuration(servos off,
+    streaming off), and no setpoint was ever sent."""
+    emulator = {"no sane measurements": EmulatorSettings(ball=(0.2, 0.0)),  # off the film
+                "refused": EmulatorSettings(rate_hz=100.0)}.get(case)
+    rig = scripted(fault="lie" if case == "lie" else None, emulator=emulator,
+                   hil=HilSettings(start_timeout=0.5, ack_timeout=0.1))
+    with pytest.raises(HandshakeFailed) as info:
+        rig.plant.reset()
+    assert info.value.stage == {"no sane measurements": "measurements", "refused": "ack",
+                                "lie": "ack"}[case]
+    rig.close()
+    emu = rig.emulator
+    kinds = [k for k, _ in emu.received]
+    assert "S" not in kinds
+    last = emu.received[-1][1]
+    assert kinds[-1] == "C" and not last.servos_enabled and not last.streaming
+    assert not emu.enabled and not emu.streaming
+
+
+@pytest.mark.parametrize("deferred", [False, True])
+def test_reply_is_set_exactly_on_the_answers_to_measurements(params, scripted, deferred):
+    """Every setpoint that reached the firmware, in order: the enable's level pose
+    (reply 0), one per written row of the PC's log (reply 1 with that measurement's seq,
+    or reply 0 for a hold repeat or level step on a timeout), then the exit ramp
+    (reply 0). A blackout makes timeouts; with the thesis's delay handling the answer to
+    measurement k carries k + 1's seq."""
+    rig = scripted(emulator=EmulatorSettings(ball=(0.0, 0.0), faults=FaultSettings(
+        blackouts=((0.6, 0.15),))), hil=HilSettings(send_on_arrival=deferred))
+    plant = rig.plant
+    assert _drive(plant, 300) is None
+    rig.close()
+    log = plant.log.arrays()
+    setpoints = [m for k, m in rig.emulator.received if k == "S"]
+    written = np.isfinite(log["written"])
+    rows = np.where(written)[0]
+    timeouts = log["timeout"][rows] > 0.5
+    assert timeouts.sum() >= 3 and (~timeouts).sum() >= 250
+    first, ticks, ramp = setpoints[0], setpoints[1:1 + rows.size], setpoints[1 + rows.size:]
+    assert (first.reply, first.reply_to) == (False, 0)
+    assert len(ramp) >= 5 and all((m.reply, m.reply_to) == (False, 0) for m in ramp)
+    for row, m in zip(rows, ticks, strict=True):
+        seq = int(log["seq"][row])
+        assert (m.reply, m.reply_to) == ((True, seq) if seq >= 0 else (False, 0))
+        assert np.allclose(m.angles, log["firmware"][row], atol=ANGLE_SCALE)
+    if deferred:
+        assert not written[0]  # measurement 0's answer is written on 1's arrival

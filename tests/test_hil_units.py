@@ -140,12 +140,14 @@ def test_link_over_a_pty_and_a_vanishing_peer():
         peer.send(m)
         got = link.receive(1.0)
         assert got is not None and got[1].x == pytest.approx(0.01)
+        timeouts = _record_reads(link)
         t0 = time.perf_counter()
         assert link.receive(0.02) is None  # a blocking read that times out ...
         waited = time.perf_counter() - t0
-        # ... on time: never early; late only by what a shared machine's scheduler adds
-        # (not a speed test: a read that ignored its timeout would wait the full second)
-        assert 0.019 < waited < 0.5
+        # ... never early (how late is the scheduler's business, not asserted), and by
+        # sleeping in the read: its first read blocks for the whole timeout
+        assert waited >= 0.02
+        assert 0.0 < timeouts[0] <= 0.02 and len(timeouts) <= 3
         link.send(ServoSetpoints(angles=(0.1,) * 6, reply_to=3))
         back = peer.receive(1.0)
         assert back is not None and back[1].reply_to == 3
@@ -157,18 +159,33 @@ def test_link_over_a_pty_and_a_vanishing_peer():
     link.close()
 
 
+def _record_reads(link: Link) -> list[float]:
+    """Wrap ``link``'s port reads: the list of the timeouts they were called with [s]."""
+    timeouts: list[float] = []
+    read = link._read_some
+
+    def recorded(timeout: float) -> bytes:
+        timeouts.append(timeout)
+        return read(timeout)
+
+    link._read_some = recorded  # type: ignore[method-assign]
+    return timeouts
+
+
 def test_busy_wait_link_spins_but_keeps_time_and_delivers():
     master, path, slave = open_pty()
     link = Link(open_port(path), busy_wait=True)
     peer = Link(master)
     try:
-        c0, t0 = time.thread_time(), time.perf_counter()
+        timeouts = _record_reads(link)
+        t0 = time.perf_counter()
         assert link.receive(0.03) is None               # nothing: back at the deadline ...
-        waited, spun = time.perf_counter() - t0, time.thread_time() - c0
-        assert 0.029 < waited < 0.5
-        # ... having spun, not slept (a sleeping wait uses next to no CPU time; spinning
-        # uses all of it but what other processes on a shared machine take)
-        assert spun > 0.25 * waited
+        assert time.perf_counter() - t0 >= 0.03          # (never early)
+        # ... having spun, not slept: every read of the wait polled without blocking, and
+        # it read again until the deadline (at least twice: before and at the deadline).
+        # Counting reads, not CPU time: a loaded machine takes CPU time from a spinning
+        # thread, but it cannot make it block.
+        assert len(timeouts) >= 2 and all(t == 0.0 for t in timeouts)
         threading.Timer(0.01, lambda: peer.send(BallMeasurement(
             timestamp_us=7, x=0.02, y=0.0, contact=True))).start()
         got = link.receive(1.0)
