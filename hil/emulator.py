@@ -256,6 +256,11 @@ class PlatformEmulator:
         self._safe: np.ndarray | None = None  # the safe pose (command crank angles) [rad]
         self._fired: float | None = None  # when the watchdog fired (slewing to the safe pose)
         self.fault = False            # the watchdog disabled the servos; cleared by a config
+        self._slew_periods = 0        # periods stepped since the watchdog fired
+        #: each firing: ``quiet_s`` (no setpoint for this long [s]), ``periods`` (stepped
+        #: until disabled), ``deviation_rad`` (largest crank error to the safe pose then)
+        self.watchdog_events: list[dict] = []
+        self._link: Link | None = None
         self._pushes_done: set[int] = set()
 
     # -- the firmware's side of the protocol ------------------------------------------------
@@ -350,13 +355,16 @@ class PlatformEmulator:
         if self._fired is None:
             if now - self._last_setpoint < self.watchdog_s:
                 return
-            self._fired = now
+            self._fired, self._slew_periods = now, 0
             self.counts["watchdog"] += 1
             self.command = self._safe
+            self.watchdog_events.append({"quiet_s": now - self._last_setpoint})
         safe = self._safe + self.offsets  # type: ignore[operator]
-        there = float(np.max(np.abs(self.physics.crank - safe))) < 1e-3
-        if there or now - self._fired >= 1.0:
+        deviation = float(np.max(np.abs(self.physics.crank - safe)))
+        if deviation < 1e-3 or now - self._fired >= 1.0:
             self.enabled, self.fault, self._fired = False, True, None
+            self.watchdog_events[-1].update(periods=self._slew_periods,
+                                            deviation_rad=deviation)
             self._status(link, 0, 0, Status.FAULT)
 
     def _in(self, windows: tuple[tuple[float, float], ...], t: float) -> bool:
@@ -378,6 +386,8 @@ class PlatformEmulator:
                     self.physics.push((vx, vy))
                     self.counts["pushes"] += 1
             self.physics.step(target)
+            if self._fired is not None:
+                self._slew_periods += 1
         pos = self.physics.position
         contact = self.physics.on_plate and bool(
             np.all(np.abs(pos) <= np.array(self.params.touch_film_half_size)))
@@ -416,6 +426,8 @@ class PlatformEmulator:
             :meth:`report`.
         """
         f = self.settings.faults
+        link.drop_when_full()  # a firmware never stalls on a line nobody reads
+        self._link = link
         next_t = time.perf_counter() + self.dt
         end = None if duration is None else time.perf_counter() + duration
         try:
@@ -465,6 +477,7 @@ class PlatformEmulator:
 
     def report(self) -> dict:
         """What happened: counts, the safety monitor, the PC's answer times."""
+        link_dropped = self._link.bytes_dropped if self._link is not None else 0
         rtt = np.array(self.rtt) * 1e6
         stats = ({"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99)),
                   "max": float(rtt.max()), "n": int(rtt.size)} if rtt.size else {"n": 0})
@@ -473,7 +486,8 @@ class PlatformEmulator:
                 "worst_speed_fraction": self.monitor.worst_speed,
                 "answer_time_us": stats, "ball": self.physics.position.tolist(),
                 "on_plate": bool(self.physics.on_plate), "enabled": self.enabled,
-                "fault": self.fault, "streaming": self.streaming}
+                "fault": self.fault, "streaming": self.streaming,
+                "watchdog": self.watchdog_events, "bytes_dropped": link_dropped}
 
 
 class FdPort:

@@ -74,6 +74,8 @@ class Link:
     def __init__(self, port: serial.SerialBase, busy_wait: bool = False) -> None:
         self.port = port
         self.busy_wait = bool(busy_wait)
+        self.bytes_dropped = 0
+        self._drop_when_full = False
         self.decoder = MessageDecoder()
         self.encoder = MessageEncoder()
         self.pending: deque[tuple[float, Message]] = deque()
@@ -103,7 +105,14 @@ class Link:
             if self._fd is not None:
                 view = memoryview(data)
                 while view:
-                    n = os.write(self._fd, view)
+                    try:
+                        n = os.write(self._fd, view)
+                    except BlockingIOError:
+                        if not self._drop_when_full:
+                            raise
+                        self.bytes_dropped += len(view)
+                        self.bytes_out -= len(view)
+                        break
                     view = view[n:]
             elif self._sock is not None:
                 self._sock.sendall(data)
@@ -112,6 +121,18 @@ class Link:
         except (OSError, serial.SerialException) as exc:
             raise LinkLost(f"write to {self.port.name} failed: {exc}") from None
         self.bytes_out += len(data)
+
+    def drop_when_full(self) -> None:
+        """Writes never block from now on: bytes that find the port's buffer full are lost.
+
+        They are counted (``bytes_dropped``), as a UART transmits into the void. For the
+        emulator: with nobody reading a pty (the PC killed) its buffer fills in a
+        few seconds, and a blocking write would stall the firmware, its watchdog and its
+        reaction to SIGTERM. Only for ports with a file descriptor (a pty, a device).
+        """
+        if self._fd is not None:
+            os.set_blocking(self._fd, False)
+            self._drop_when_full = True
 
     @staticmethod
     def frame(message: Message) -> bytes:

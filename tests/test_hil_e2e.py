@@ -21,7 +21,7 @@ import pytest
 
 from control.loop import load_log
 from hil.commands import parse_faults
-from hil.emulator import EmulatorSettings, PlatformEmulator, open_pty
+from hil.emulator import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
 from hil.errors import HandshakeFailed
 from hil.failsafe import State
 from hil.runner import RunSettings, run_hil
@@ -80,16 +80,102 @@ def test_delay_compensation_balances_and_writes_on_arrival(params, tmp_path):
                          controller="offset-free-mpc", delay_compensation=True, duration=4.0)
     assert result.ok and report["unsafe_total"] == 0
     assert np.linalg.norm(np.array(report["ball"])) < 3e-3
-    # The answer to measurement k is written when k + 1 arrives, before any computation:
-    # well inside the period (tests/test_hil_plant.py checks the order against a known
-    # computation time; this is not a speed test).
-    assert result.summary["latency"]["median_us"] < 2500
+    # The command computed after measurement k is the one written when k + 1 arrives
+    # (row k + 1 of the link's log; where the guard passed it unchanged). Behaviour, not a
+    # speed: tests/test_hil_plant.py checks that the write comes before the computation.
+    link, loop = result.link, result.loop
+    n = len(loop["t"]) - 1
+    same = (link["guard_flags"][1:n + 1] == 0) & (link["state"][1:n + 1] == State.ARMED)
+    assert same.sum() > 0.9 * n
+    assert np.allclose(link["command"][1:n + 1][same], loop["servo_angles"][:n][same],
+                       atol=1e-12)
 
 
 def _rms_after(d: dict, t0: float) -> float:
     late = d["t"] >= t0
     err = np.linalg.norm(d["measurement"][late] - d["reference"][late], axis=1)
     return float(np.sqrt(np.mean(err**2)))
+
+
+def _settled(d: dict, seconds: float) -> np.ndarray:
+    """The mean measured ball position over the run's last ``seconds`` [m], (2,)."""
+    late = d["t"] >= d["t"][-1] - seconds
+    return d["measurement"][late].mean(axis=0)
+
+
+def test_tilted_base_offset_free_mpc_settles_plain_mpc_does_not(params, tmp_path):
+    """The README's tilted-base claim: on a base tilted by (0.5, -0.4) deg the offset-free
+    MPC brings the ball to within 1 mm of the centre and estimates the tilt as its offset;
+    plain MPC stays several mm off (the thesis's point for the offset-free formulation)."""
+    tilt = np.radians([0.5, -0.4])
+    emulator = EmulatorSettings(base_tilt=tuple(tilt))  # the ball starts at (30, -20) mm
+    free, report = run(params, tmp_path, emulator, controller="offset-free-mpc",
+                       duration=6.0)
+    assert free.ok and report["unsafe_total"] == 0
+    assert np.linalg.norm(_settled(free.loop, 1.5)) < 1e-3
+    # d = [d_beta, d_alpha]: the base tilt about y acts as beta, about x as alpha.
+    assert np.allclose(free.loop["disturbance"][-1], tilt[::-1], atol=np.radians(0.05))
+    plain, report = run(params, tmp_path, emulator, controller="mpc", duration=6.0)
+    assert plain.ok and report["unsafe_total"] == 0
+    assert np.linalg.norm(_settled(plain.loop, 1.5)) > 5e-3
+
+
+class _Counting:
+    """A controller that counts its compute calls."""
+
+    def __init__(self, name: str) -> None:
+        from control.factory import make_controller
+
+        self.inner, self.calls = make_controller(name), 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def compute(self, *args):
+        self.calls += 1
+        return self.inner.compute(*args)
+
+
+def test_a_ball_knocked_off_at_speed_runs_no_controller_until_rearmed(params, tmp_path,
+                                                                       monkeypatch):
+    """The ball pushed off the plate at 1.5 m/s: the plate levels, and from then on the
+    PC's ticks run neither the observer (its estimate stays where the ball was lost,
+    instead of extrapolating for ever) nor the MPC."""
+    import hil.runner
+
+    counting = _Counting("offset-free-mpc")
+    monkeypatch.setattr(hil.runner, "make_controller", lambda *a, **k: counting)
+    emulator = EmulatorSettings(ball=(0.0, 0.0), faults=FaultSettings(
+        pushes=((1.0, 1.5, 0.0),)))
+    result, report = run(params, tmp_path, emulator, duration=2.5)
+    assert result.ok and report["counts"]["pushes"] == 1
+    loop, link = result.loop, result.link
+    n = len(loop["t"])
+    armed = link["state"][:n] == State.ARMED
+    assert (~armed).sum() >= 150  # most of the 1.5 s after the push
+    assert np.all(link["contact"][:n][~armed] == 0)  # gone: off the film
+    assert counting.calls == armed.sum()  # one compute per armed tick, none otherwise
+    assert np.all(loop["controller_time"][~armed] == 0)
+    assert np.all(np.abs(loop["estimate"][:, [0, 2]]) < 0.3)  # no runaway (was 117 m)
+    assert any("paused" in str(x) for x in load_log(result.log_paths[0])["statuses"])
+
+
+def test_rearm_restarts_the_observer_from_the_measurement(params, tmp_path):
+    from control.factory import make_observer
+    from control.interfaces import Measurement
+
+    emulator = EmulatorSettings(ball=(0.02, 0.0), faults=FaultSettings(lifts=((1.0, 0.3),)))
+    result, _ = run(params, tmp_path, emulator, controller="offset-free-mpc", duration=2.5)
+    assert result.ok and result.summary["watchdog"]["rearms"] >= 1  # (the lift, and
+    # any stall of this shared machine long enough for a hold)
+    statuses = [str(x) for x in load_log(result.log_paths[0])["statuses"]]
+    rearmed = [int(x.split(":")[0]) for x in statuses if "re-armed" in x]
+    assert len(rearmed) == result.summary["watchdog"]["rearms"]
+    loop = result.loop
+    for k in rearmed:  # each tick of a re-arm starts the observer afresh
+        fresh = make_observer("kf").reset(Measurement(t=0.0, ball=loop["measurement"][k]))
+        assert np.allclose(loop["estimate"][k], fresh.x, atol=1e-12)
+        assert np.allclose(loop["disturbance"][k], fresh.d, atol=1e-12)
 
 
 def test_tracks_the_square_as_in_sil(params, stewart, tmp_path):
@@ -259,7 +345,8 @@ def test_sigterm_sigint_and_a_vanishing_port_end_safely(tmp_path):
         report = _finish(emu, tmp_path)
     assert report["enabled"] is False and report["unsafe_total"] == 0, report["unsafe"]
     assert report["counts"]["configurations"] == 6  # off, on, off: twice
-    # The emulator dies mid-run: the loop ends with "link lost", exit code 1, log kept.
+    # The emulator dies mid-run: the loop ends with "link lost", exit code 3 (the device
+    # or the link failed), log kept.
     emu, path = _emulate(tmp_path)
     hil = _stewart("hil", "--port", path, "--controller", "pid", "--duration", "30",
                    "--log", str(tmp_path / "lost.tlog"), "--quiet")
@@ -267,8 +354,8 @@ def test_sigterm_sigint_and_a_vanishing_port_end_safely(tmp_path):
     emu.kill()
     emu.wait()
     out, err = hil.communicate(timeout=20)
-    assert hil.returncode == 1, err
-    assert "link lost" in out
+    assert hil.returncode == 3, err
+    assert "link lost" in out and "stewart hil: link lost" in err
     log = load_log(tmp_path / "lost.tlog")
     assert log["complete"] == 1 and len(log["t"]) > 100
 
@@ -288,3 +375,43 @@ def test_bench_hil_runs_the_named_observer(tmp_path, capsys):
     assert 0 < tick["median"] <= tick["p99"] <= tick["max"]
     assert summary["unsafe_total"] == 0
     assert (tmp_path / "summary.json").exists() and (tmp_path / "latency.png").exists()
+
+
+def test_kill_9_of_stewart_hil_the_firmware_watchdog_levels_and_disables(tmp_path):
+    """`kill -9` of stewart hil mid-run leaves no PC to level the plate: the emulator's own
+    watchdog (PROTOCOL.md 9.7, 250 ms by default) slews to the safe pose (the level pose
+    the PC sent before enabling), disables the servos, reports FAULT and keeps streaming;
+    the next PC finds it so on the port."""
+    from hil.protocol import Acknowledgement, BallMeasurement, Status
+    from hil.transport import open_port
+
+    emu, path = _emulate(tmp_path)
+    fault, off = None, 0
+    try:
+        hil = _stewart("hil", "--port", path, "--controller", "pid", "--duration", "30",
+                       "--log", str(tmp_path / "killed.tlog"), "--quiet")
+        _wait_for_rows(tmp_path / "killed.tlog")
+        hil.send_signal(signal.SIGKILL)
+        hil.wait()
+        link = Link(open_port(path, exclusive=False))
+        deadline = time.monotonic() + 30  # (a bound on the test, not on the firmware)
+        while time.monotonic() < deadline and not (fault is not None and off >= 10):
+            got = link.receive(1.0)
+            if got is None:
+                continue
+            msg = got[1]
+            if isinstance(msg, Acknowledgement) and msg.acked_type == 0:
+                fault = msg
+            elif isinstance(msg, BallMeasurement) and fault is not None:
+                off += not msg.servos_enabled
+        link.close()
+    finally:
+        report = _finish(emu, tmp_path)
+    assert fault is not None and fault.status == Status.FAULT and not fault.servos_enabled
+    assert fault.acked_seq == 0 and fault.streaming and off >= 10  # it goes on streaming
+    assert report["counts"]["watchdog"] == 1 and report["fault"] and not report["enabled"]
+    event = report["watchdog"][0]
+    assert event["quiet_s"] >= 0.25  # never before watchdog_ms
+    # at the safe pose, reached at the servos' speed within 1 s of periods (200 at 200 Hz)
+    assert event["deviation_rad"] < 1e-3 and event["periods"] <= 201
+    assert report["unsafe_total"] == 0

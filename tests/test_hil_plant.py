@@ -223,11 +223,6 @@ class ScriptedEmulator(PlatformEmulator):
         self.received: list[tuple[str, object]] = []  # ("S" | "C", message) in order
         self.faulted_at: int | None = None  # index into received when the fault happened
         self._enabled_sent = 0
-        self._link = None
-
-    def serve(self, link, duration=None, stop=None):
-        self._link = link
-        return super().serve(link, duration, stop)
 
     def handle(self, link, arrival, msg):
         from hil.protocol import Configuration, ServoSetpoints
@@ -395,3 +390,32 @@ def test_reply_is_set_exactly_on_the_answers_to_measurements(params, scripted, d
         assert np.allclose(m.angles, log["firmware"][row], atol=ANGLE_SCALE)
     if deferred:
         assert not written[0]  # measurement 0's answer is written on 1's arrival
+
+
+@pytest.mark.parametrize("case", ["fault", "servos off", "no sane measurements"])
+def test_stewart_hil_exits_3_when_the_device_fails(params, case, capsys):
+    """The device's failures are not bad input (exit 2): stewart hil exits 3, saying why."""
+    from stewart_model.cli import main
+
+    fault = {"fault": "fault_on", "servos off": "silent_off"}.get(case)
+    emulator = EmulatorSettings(ball=(0.2, 0.0)) if case == "no sane measurements" else None
+    emu = ScriptedEmulator(params, load_servo_map(), emulator, fault=fault, fault_after=100)
+    port, path, slave = open_pty()
+    stop = threading.Event()
+    thread = threading.Thread(target=lambda: emu.serve(Link(port), stop=stop.is_set),
+                              daemon=True)
+    thread.start()
+    try:
+        rc = main(["hil", "--port", path, "--controller", "pid", "--duration", "3",
+                   "--no-log", "--quiet"])
+    finally:
+        stop.set()
+        thread.join(5.0)
+        port.close()
+        os.close(slave)
+    err = capsys.readouterr().err
+    assert rc == 3, err
+    expected = {"fault": "firmware reported FAULT", "servos off": "reports the servos off",
+                "no sane measurements": "start-up failed (measurements)"}[case]
+    assert expected in err
+    assert not emu.enabled and not emu.streaming
