@@ -326,9 +326,14 @@ class HilPlant(Plant):
                 continue
             if not isinstance(msg, BallMeasurement):
                 continue
-            # Backlog: the newest waiting measurement starts the tick.
+            # Backlog: the newest waiting measurement starts the tick (a FAULT waiting
+            # among them is not skipped over).
             waiting = [x for x in link.pending if isinstance(x[1], BallMeasurement)]
             if waiting:
+                for _, other in link.pending:
+                    if isinstance(other, Acknowledgement) and other.status == Status.FAULT:
+                        self._accept(arrival, msg)
+                        self._firmware_fault(other)
                 self.stale += len(waiting)
                 arrival, msg = waiting[-1]
                 kept = [x for x in link.pending if not isinstance(x[1], BallMeasurement)]

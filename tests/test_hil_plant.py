@@ -243,6 +243,7 @@ class ScriptedEmulator(PlatformEmulator):
             self._enabled_sent += 1
             if self._enabled_sent == self.fault_after and self.faulted_at is None:
                 self.faulted_at = len(self.received)
+                self.fault_seq = self.seq_out  # the FAULT's seq, or the silent measurement's
                 if self.fault_kind != "fault_on":
                     self.enabled = False
                 if self.fault_kind != "silent_off":
@@ -278,6 +279,10 @@ def scripted(params):
         r.close()
 
 
+def emu_seq(rig) -> int:
+    return rig.emulator.fault_seq
+
+
 def _drive(plant, ticks: int = 400) -> Exception | None:
     plant.reset()
     tilted = plant.guard.level.copy()
@@ -301,9 +306,11 @@ def test_the_firmware_taking_the_servos_ends_the_run_levelled(params, scripted, 
     exc = _drive(plant)
     assert isinstance(exc, FirmwareFault) and exc.servos_off == (kind != "fault_on")
     assert plant.controlling() is False and plant.fault
-    ticks = plant.log.n
-    assert 55 <= ticks <= 64  # it ended within a tick or two of the fault, not later
     rig.close()
+    # It ended at the fault: no row for a measurement the firmware sent after it (the
+    # silent case: the measurement that showed the servos off is the last one).
+    last = int(np.max(plant.log.arrays()["seq"]))
+    assert last == emu_seq(rig) if kind == "silent_off" else last < emu_seq(rig)
     emu = rig.emulator
     after = emu.received[emu.faulted_at:]
     setpoints = [m for k, m in after if k == "S"]
