@@ -399,7 +399,6 @@ class ControlLoop:
                     log.statuses.append((k, "plant took the servos: observer and controller "
                                             "paused"))
                 paused = True
-                t1 = time.perf_counter()
                 preview = self.reference.preview(t, s.horizon, s.control_dt)
                 t3, c3 = time.perf_counter(), time.thread_time()
                 log.record(t=t, measurement=measurement.ball, valid=measurement.valid,
