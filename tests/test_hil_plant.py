@@ -22,7 +22,7 @@ from hil.failsafe import (
     Watchdog,
 )
 from hil.plant import HilPlant, HilSettings
-from hil.protocol import ANGLE_SCALE, Status
+from hil.protocol import ANGLE_SCALE, Configuration, Status
 from hil.servo_map import load_servo_map
 from hil.transport import Link, open_port
 
@@ -301,7 +301,10 @@ def test_the_firmware_taking_the_servos_ends_the_run_levelled(params, scripted, 
     raises FirmwareFault at once; close() levels the plate if the servos are still on
     (only setpoints toward level, none answering a tick) and sends no setpoint at all if
     the firmware said they are off; then disables the servos and stops the streaming."""
-    rig = scripted(fault=kind, fault_after=60, emulator=EmulatorSettings(ball=(0.0, 0.0)))
+    # The emulator's own watchdog (250 ms by default) must not fire on a PC stalled by a
+    # loaded machine: its FAULT would take the scripted fault's sequence number.
+    rig = scripted(fault=kind, fault_after=60, emulator=EmulatorSettings(ball=(0.0, 0.0)),
+                   hil=HilSettings(configuration=Configuration(watchdog_ms=5000)))
     plant = rig.plant
     exc = _drive(plant)
     assert isinstance(exc, FirmwareFault) and exc.servos_off == (kind != "fault_on")
