@@ -46,7 +46,9 @@ class ReducedBall:
         if target_crank is not None:
             step = np.clip(target_crank - self.crank, -self.max_step, self.max_step)
             if np.any(step != 0):
-                fk = self.kin.forward(self.crank + step, q_init=self.q)
+                # Assembly only: the plate goes where the cranks put it; whether that is
+                # reachable is the SafetyMonitor's verdict (the same rule as the guard's).
+                fk = self.kin.forward(self.crank + step, q_init=self.q, check_limits=False)
                 if fk.found:
                     self.crank, self.q = self.crank + step, fk.q
                     self.pose = fk.pose + np.r_[0, 0, 0, self.tilt, 0]

@@ -6,10 +6,13 @@
 2. clamped to the crank limits (the platform's and the firmware's, per servo);
 3. slew-limited: the step from the last command is scaled down (same direction for all
    six servos) so that no servo moves faster than ``slew_fraction * max_speed``;
-4. a command that steps 1-3 changed is checked by forward kinematics (warm-started,
-   ~0.1 ms): if the mechanism does not assemble, the last command is held.
+4. a command that steps 1-3 changed is checked by forward kinematics (warm-started) and
+   the one reachability rule that IK, FK and the workspace study apply
+   (:meth:`~stewart_model.kinematics.Kinematics.check_configuration`: assembly in the home
+   mode, servo, universal- and spherical-joint limits, collisions): if the configuration
+   is not reachable, the last command is held.
 
-So only commands that assemble, within the limits and the speed, reach the wire.
+So only commands that are reachable, within the limits and the speed, reach the wire.
 
 :class:`Watchdog` is the state machine of the link's health, fed once per measurement or
 timeout: ``ARMED`` (the controller drives) -> ``HOLD`` (no valid measurement for
@@ -28,7 +31,7 @@ import numpy as np
 from stewart_model import geometry as geo
 from stewart_model.analytic_ik import analytic_ik
 from stewart_model.exceptions import InputError
-from stewart_model.kinematics import Kinematics
+from stewart_model.kinematics import Kinematics, SolverSettings
 from stewart_model.model import build_model
 from stewart_model.params import PlatformParams
 
@@ -104,7 +107,9 @@ class CommandGuard:
         if not ik.found[0]:
             raise InputError("the level pose is not reachable with these parameters")
         self.level = ik.servo_angles[0].copy()
-        self.kinematics = Kinematics(build_model(params))
+        # found = reachable: check_configuration with the limits and the collisions.
+        self.kinematics = Kinematics(build_model(params),
+                                     SolverSettings(check_limits=True, check_collisions=True))
         fk = self.kinematics.forward(self.level)
         self._q = fk.q
         self.last = self.level.copy()

@@ -51,7 +51,10 @@ def replay_configurations(sm: StewartModel, log: dict[str, np.ndarray], fps: int
             last_ball = ball[k]
         if not np.all(np.isfinite(servo[k])):
             continue
-        fk = kin.forward(servo[k], q_init=q_prev)
+        # Drawn wherever the mechanism assembles: a frame beyond a joint limit is shown
+        # (the guard and the emulator's monitor judge reachability; a replay that dropped
+        # such frames would hide them).
+        fk = kin.forward(servo[k], q_init=q_prev, check_limits=False)
         if not fk.found:
             continue
         q_prev = fk.q

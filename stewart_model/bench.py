@@ -75,6 +75,9 @@ def timing_stats(times_s: list[float] | np.ndarray, iterations: list[int] | None
 def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dict:
     """Time FK and IK, cold (from home) and warm (from the previous 5 ms sample).
 
+    Every solve includes the reachability check (``Kinematics.check_configuration``, timed
+    alone as ``reachability_check``, with and without the collision test).
+
     Returns:
         ``{case: {median_us, p99_us, max_us, samples, ...}, "machine": {...}}``.
     """
@@ -126,6 +129,15 @@ def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dic
         kin.platform_jacobian(r.q)
         jac_times.append(time.perf_counter() - t0)
     figures["platform_jacobian"] = timing_stats(jac_times)
+    # The reachability rule alone (part of every FK and IK solve above), on the warm path.
+    for case, collisions in (("reachability_check", True),
+                             ("reachability_check_no_collision", False)):
+        check_times = []
+        for r in fk_warm[: min(len(fk_warm), 2000)]:
+            t0 = time.perf_counter()
+            kin.check_configuration(r.q, collisions=collisions)
+            check_times.append(time.perf_counter() - t0)
+        figures[case] = timing_stats(check_times)
     figures["accuracy"] = {
         "fk_warm_max_pose_error": float(max(np.max(np.abs(f.pose - p))
                                             for f, p in zip(fk_warm, path[1:], strict=True))),
@@ -137,7 +149,7 @@ def run_kinematics_benchmark(params: PlatformParams, samples: int = 2000) -> dic
 
 def format_table(figures: dict) -> str:
     """A human-readable table of :func:`run_kinematics_benchmark`'s figures."""
-    lines = [f"{'case':28s} {'median [us]':>12s} {'p99 [us]':>10s} {'max [us]':>10s} "
+    lines = [f"{'case':32s} {'median [us]':>12s} {'p99 [us]':>10s} {'max [us]':>10s} "
              f"{'iters (med/max)':>16s}"]
     for case, f in figures.items():
         if "median_us" not in f:
@@ -146,7 +158,7 @@ def format_table(figures: dict) -> str:
                  if "median_iterations" in f else "")
         p99 = f"{f['p99_us']:10.1f}" if "p99_us" in f else " " * 10
         mx = f"{f['max_us']:10.1f}" if "max_us" in f else " " * 10
-        lines.append(f"{case:28s} {f['median_us']:12.1f} {p99} {mx} {iters:>16s}")
+        lines.append(f"{case:32s} {f['median_us']:12.1f} {p99} {mx} {iters:>16s}")
     acc = figures["accuracy"]
     lines.append(f"warm FK max pose error {acc['fk_warm_max_pose_error']:.2e}; "
                  f"all solves found: {acc['all_found']}")

@@ -56,7 +56,7 @@ from .calibration_parameters import (
     vector_to_params,
 )
 from .exceptions import InputError
-from .kinematics import Kinematics
+from .kinematics import Kinematics, SolverSettings
 from .model import build_model
 from .params import PlatformParams
 
@@ -144,7 +144,8 @@ class MeasurementModel:
         p = vector_to_params(self.nominal, x)
         poses = np.full((len(self.data), 6), np.nan)
         if self._kin_rows.size:
-            kin = Kinematics(build_model(p))
+            # Identification evaluates the model at trial parameters: assembly only.
+            kin = Kinematics(build_model(p), SolverSettings(check_limits=False))
             phys = geo.physical_servo_angles(p, self.data.commanded)
             for i in self._kin_rows:
                 fk = kin.forward(phys[i], q_init=self._q_warm[i])

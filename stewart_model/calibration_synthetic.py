@@ -28,7 +28,7 @@ from .calibration_model import (
     world_angles,
 )
 from .exceptions import InputError
-from .kinematics import Kinematics
+from .kinematics import Kinematics, SolverSettings
 from .model import build_model
 from .params import N_LEGS, PlatformParams
 
@@ -100,7 +100,7 @@ def simulate(true: PlatformParams, nominal: PlatformParams, counts: dict[str, in
     Args:
         counts: rows per kind, e.g. ``{"pose": 30, "tilt": 30, "level": 10, "film": 12}``.
     """
-    kin = Kinematics(build_model(true))
+    kin = Kinematics(build_model(true), SolverSettings(check_limits=False))
     rows: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     nan6, nan2 = np.full(6, np.nan), np.full(2, np.nan)
     tilt = np.array(true.base_tilt)

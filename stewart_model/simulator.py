@@ -301,7 +301,9 @@ class Simulator:
         """Close the loops again (warm FK, servos and ball fixed) where they drifted."""
         if self.loop_residual() < 1e-10:
             return
-        fk = self.kinematics.forward(self.q[self.idx.servo_q], q_init=self.q)
+        # Assembly only: the projection restores the loops; judging limits is not its job.
+        fk = self.kinematics.forward(self.q[self.idx.servo_q], q_init=self.q,
+                                     check_limits=False)
         if fk.found:
             ball_q = self.q[self.idx.ball_q].copy()
             self.q = fk.q

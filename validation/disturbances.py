@@ -152,7 +152,7 @@ class DisturbedPlant(Plant):
                 d = d + w
         command = np.asarray(servo_angles, float)
         if np.any(d):
-            fk = self.kinematics.forward(command, q_init=self._q)
+            fk = self.kinematics.forward(command, q_init=self._q, check_limits=False)
             if fk.found:
                 self._q = fk.q
                 pose = fk.pose.copy()

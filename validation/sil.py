@@ -171,10 +171,12 @@ class ReducedModelPlant(Plant):
         target = geo.check_servo_angles(servo_angles)[0]
         servo_angles = self.servo + np.clip(target - self.servo, -self.max_step, self.max_step)
         self.servo = servo_angles
-        fk = self.kinematics.forward(servo_angles, q_init=self.q)
+        # Assembly only, as before the limits were part of FK: this plant has no command
+        # guard, and judging every tick (about 0.1 ms) would slow every SIL run.
+        fk = self.kinematics.forward(servo_angles, q_init=self.q, check_limits=False)
         if not fk.found:
             # A large jump of the command: the cold solve follows a path from home.
-            fk = self.kinematics.forward(servo_angles)
+            fk = self.kinematics.forward(servo_angles, check_limits=False)
         if not fk.found:
             raise InputError(f"servo angles {np.round(servo_angles, 4).tolist()} do not "
                              f"assemble: {fk.reason}")

@@ -39,7 +39,6 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from enum import IntEnum, IntFlag
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +54,15 @@ from stewart_model.collision import (
     ExcludedPair,
 )
 from stewart_model.exceptions import InputError
-from stewart_model.kinematics import Kinematics, SolverSettings, condition_number, leg_reach
+from stewart_model.kinematics import (
+    CLOSURE_TOLERANCE,  # noqa: F401 (re-exported: the study's closure threshold)
+    Kinematics,
+    Rule,
+    RuleFlag,
+    SolverSettings,
+    condition_number,
+    leg_reach,
+)
 from stewart_model.model import StewartModel, build_model
 from stewart_model.params import PlatformParams
 
@@ -63,26 +70,12 @@ from stewart_model.params import PlatformParams
 # Reason codes
 
 
-class Reason(IntEnum):
-    """Classification of one pose: reachable, or the first limit it violates."""
-
-    REACHABLE = 0
-    LOOP = 1             #: the Pinocchio IK cannot close the loops (a rod cannot reach)
-    SERVO = 2            #: a crank angle is outside [angle_min, angle_max]
-    UNIVERSAL = 3        #: a universal-joint axis bends beyond its limit
-    SPHERICAL = 4        #: a rod-end ball joint tilts beyond its cone
-    COLLISION = 5        #: two bodies that must not touch intersect
-
-
-class Flag(IntFlag):
-    """Bit mask of every failure of one pose (``LOOP`` alone when the loops do not close)."""
-
-    NONE = 0
-    LOOP = 1
-    SERVO = 2
-    UNIVERSAL = 4
-    SPHERICAL = 8
-    COLLISION = 16
+#: Reason codes of a pose: reachable, or the first limit it violates (the kinematics'
+#: :class:`~stewart_model.kinematics.Rule`: the study classifies with the same function,
+#: :meth:`~stewart_model.kinematics.Kinematics.check_configuration`, as IK and FK).
+Reason = Rule
+#: Bit mask of every failure of one pose (``LOOP`` alone when the loops do not close).
+Flag = RuleFlag
 
 
 #: Human-readable label of each reason, indexed by :class:`Reason`.
@@ -490,8 +483,6 @@ def _nanmax(values: np.ndarray) -> float | None:
 # ----------------------------------------------------------------------------------------
 # The classifier
 
-#: Largest loop residual [m] at which the classifier accepts that the loops closed.
-CLOSURE_TOLERANCE = 1e-9
 
 
 @dataclass
@@ -510,13 +501,15 @@ class _Point:
 class _Classifier:
     """Classifies poses with the Pinocchio model; counts its IK evaluations.
 
-    A pose's loops count as closed only when this class confirms, on the configuration the
-    solver returns, that (1) every loop residual is below :data:`CLOSURE_TOLERANCE`,
-    (2) the plate sits at the requested pose, and (3) every leg is in its home assembly
-    mode: the sign of the determinant of each leg's 3x3 block of the IK constraint
-    Jacobian (servo and two universal-joint columns) equals its sign at home. The solver's
-    own mode check compares with its start, so a chain of warm starts that slipped past a
-    leg singularity would otherwise carry the other mode along.
+    The verdict on the configuration the solver returns is the kinematics' own,
+    :meth:`~stewart_model.kinematics.Kinematics.check_configuration` (the rule IK, FK and
+    the hardware's command guard apply): its loops count as closed only when (1) every
+    loop residual is below :data:`CLOSURE_TOLERANCE` and (2) every leg is in its home
+    assembly mode (the sign of the determinant of each leg's 3x3 block of the IK
+    constraint Jacobian, servo and two universal-joint columns, equals its sign at home);
+    this class adds (3) that the plate sits at the requested pose. The solver's own mode
+    check compares with its start, so a chain of warm starts that slipped past a leg
+    singularity would otherwise carry the other mode along.
     """
 
     def __init__(self, sm: StewartModel, checker: CollisionChecker,
@@ -524,24 +517,15 @@ class _Classifier:
         self.sm = sm
         self.condition_limit = condition_limit
         self.params = sm.params
-        self.kin = Kinematics(sm, SolverSettings(check_limits=False))
+        # The solver's own verdict is not used (check_limits off): evaluate() judges every
+        # solution with check_configuration, with this study's collision checker.
+        self.kin = Kinematics(sm, SolverSettings(check_limits=False), collision_checker=checker)
         self.checker = checker
         self.n_evaluations = 0
         self.n_other_mode = 0
-        p = sm.params
-        self.low, self.high = p.servo.angle_min, p.servo.angle_max
-        idx = sm.index
-        legs = np.arange(6)
-        self._block_rows = 3 * legs[:, None, None] + np.arange(3)[None, :, None]
-        cols = np.stack([idx.servo_v, idx.ujoint_v[0::2], idx.ujoint_v[1::2]], axis=1)
-        self._block_cols = cols[:, None, :]
         self._analytic_start = np.zeros(0)  # marker of the eq. 6 start in evaluate()
         self._data = sm.model.createData()
         self._ujoint_a_ids = [sm.model.getJointId(f"ujoint_{k + 1}_a") for k in range(6)]
-        self.home_signs = self.mode_signs(sm.q_home)
-        if np.any(self.home_signs == 0):
-            raise InputError("the home configuration is singular for a leg (a zero "
-                             "determinant of its IK Jacobian block)")
         self.home_fk_sign = self.conditioning(sm.q_home)[1]
 
     def _closed_form_start(self, pose: np.ndarray) -> np.ndarray | None:
@@ -570,19 +554,6 @@ class _Classifier:
             q[i_a] = math.atan2(-d[1], d[2])
         return q
 
-    def mode_signs(self, q: np.ndarray) -> np.ndarray:
-        """Per leg, the sign of its IK Jacobian block's determinant at ``q``, shape (6,)."""
-        jac = self.kin.constraint_jacobian(q)
-        return np.sign(np.linalg.det(jac[self._block_rows, self._block_cols]))
-
-    def _closed(self, q: np.ndarray, pose: np.ndarray) -> tuple[bool, bool]:
-        """``(loops closed at pose, in the home assembly mode)`` for a solver result."""
-        closed = bool(np.max(np.abs(self.kin.residual(q))) <= CLOSURE_TOLERANCE)
-        at_pose = np.allclose(self.sm.plate_pose(q), pose, rtol=0.0, atol=1e-9)
-        if not (closed and at_pose):
-            return False, False
-        return True, bool(np.all(self.mode_signs(q) == self.home_signs))
-
     def evaluate(self, pose: np.ndarray, q_init: np.ndarray | None,
                  with_condition: bool = False) -> _Point:
         """Close the loops at ``pose`` (6,) from ``q_init`` and check every limit.
@@ -608,26 +579,19 @@ class _Classifier:
             # The solver's verdict is not used: a solve that it rejects because a
             # universal joint bent past 90 degrees still closed the loops (the pose is
             # then beyond the universal-joint limit), and its mode check is relative.
-            closed, home_mode = self._closed(res.q, pose)
-            if closed and home_mode:
+            if not np.allclose(self.sm.plate_pose(res.q), pose, rtol=0.0, atol=1e-9):
+                continue
+            verdict = self.kin.check_configuration(res.q, collisions=True)
+            if verdict.home_mode:
                 q = res.q
                 break
-            if closed:
+            if verdict.closed:
                 self.n_other_mode += 1
         if q is None:
             return _Point(closed=False, flags=int(Flag.LOOP), q=None, deficit=deficit)
-        usage = self.kin.joint_usage(q)
+        usage = verdict.usage
         servo, uni, sph = usage["servo"], np.abs(usage["universal"]), usage["spherical"]
-        flags = 0
-        if np.any(servo < self.low) or np.any(servo > self.high):
-            flags |= Flag.SERVO
-        if np.any(uni > self.params.universal_joint_max_angle):
-            flags |= Flag.UNIVERSAL
-        if np.any(sph > self.params.spherical_joint_max_angle):
-            flags |= Flag.SPHERICAL
-        if self.checker.in_collision(q):
-            flags |= Flag.COLLISION
-        pt = _Point(closed=True, flags=int(flags), q=q,
+        pt = _Point(closed=True, flags=verdict.flags, q=q,
                     servo_max=float(np.max(np.abs(servo))), universal_max=float(uni.max()),
                     spherical_max=float(sph.max()), deficit=deficit)
         if with_condition:
