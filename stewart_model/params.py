@@ -11,7 +11,9 @@ field, the value and the allowed range.
 
 from __future__ import annotations
 
+import difflib
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
@@ -31,24 +33,52 @@ N_LEGS = 6
 IDENTITY_FILM_MAP = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
 
+def _is_number(value: Any) -> bool:
+    """A real number, not a bool (TOML's ``true`` is no length) and not a string."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _type_name(value: Any) -> str:
+    """What a value is, in the words of a parameter file."""
+    if isinstance(value, (bool, np.bool_)):
+        return "a boolean"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (list, tuple)):
+        return f"a list of {len(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    if value is None:
+        return "nothing"
+    if isinstance(value, numbers.Real):
+        return "a number"
+    return f"a {type(value).__name__} value"
+
+
 def _check_range(
-    name: str, value: float, low: float, high: float, *, open_low: bool = True, unit: str = ""
+    name: str, value: float, low: float, high: float, *, open_low: bool = True, unit: str = "",
+    open_high: bool = False,
 ) -> float:
-    """Return ``value`` as float if ``low < value <= high`` (or ``<=`` when not open)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
+    """Return ``value`` as float if ``low < value <= high`` (``<=``/``<`` as not open/open)."""
+    bounds = (low, high, open_low, open_high, unit)
+    if not _is_number(value):
         raise ParameterError(name, value,
-                             f"a number in {_range_text(low, high, open_low, unit)}") from None
+                             f"a number in {_range_text(low, high, open_low, unit, open_high)}",
+                             detail=f"got {_type_name(value)}", bounds=bounds)
+    v = float(value)
     lower_ok = v > low if open_low else v >= low
-    if not (math.isfinite(v) and lower_ok and v <= high):
-        raise ParameterError(name, value, _range_text(low, high, open_low, unit))
+    upper_ok = v < high if open_high else v <= high
+    if not (math.isfinite(v) and lower_ok and upper_ok):
+        raise ParameterError(name, value, _range_text(low, high, open_low, unit, open_high),
+                             bounds=bounds)
     return v
 
 
-def _range_text(low: float, high: float, open_low: bool, unit: str) -> str:
+def _range_text(low: float, high: float, open_low: bool, unit: str,
+                open_high: bool = False) -> str:
     bracket = "(" if open_low else "["
-    return f"{bracket}{low:g}, {high:g}]{(' ' + unit) if unit else ''}"
+    close = ")" if open_high else "]"
+    return f"{bracket}{low:g}, {high:g}{close}{(' ' + unit) if unit else ''}"
 
 
 def _check_vector(
@@ -57,7 +87,8 @@ def _check_vector(
 ) -> tuple[float, ...]:
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != length:
         raise ParameterError(name, value, f"a list of {length} numbers in "
-                             f"{_range_text(low, high, open_low, unit)}")
+                             f"{_range_text(low, high, open_low, unit)}",
+                             bounds=(low, high, open_low, False, unit))
     return tuple(
         _check_range(f"{name}[{i}]", v, low, high, open_low=open_low, unit=unit)
         for i, v in enumerate(value)
@@ -378,10 +409,8 @@ def _validate(p: PlatformParams) -> None:
                        _check_range("geometry.rod_length", p.rod_length, 0.01, 1.0, unit="m"))
     s = p.servo
     amin = _check_range("servo.angle_min", s.angle_min, -math.pi, 0.0, open_low=False,
-                        unit="rad")
+                        open_high=True, unit="rad")
     amax = _check_range("servo.angle_max", s.angle_max, 0.0, math.pi, unit="rad")
-    if amin >= 0.0:
-        raise ParameterError("servo.angle_min", s.angle_min, "[-pi, 0) rad (below zero)")
     object.__setattr__(p, "servo", ServoParams(
         angle_min=amin, angle_max=amax,
         max_speed=_check_range("servo.max_speed", s.max_speed, 0.0, 100.0, unit="rad/s"),
@@ -457,6 +486,185 @@ def _check_assembly(p: PlatformParams) -> None:
 # ----------------------------------------------------------------------------------------
 # Reading and writing files
 
+_LINK_KEYS = {"mass": ("number", "kg"), "inertia": (3, "kg m^2"), "radius": ("number", "m")}
+
+#: Every key a parameter file may hold, per section (``links`` has the sub-tables
+#: ``crank``, ``rod`` and ``cross``), with its shape and unit: ``"string"``, ``"number"``,
+#: ``n`` (a list of n numbers) or ``(2, 3)`` (two rows of three). A file is a contract:
+#: a name not listed here is an error (a misspelt key would otherwise be ignored, and a
+#: misspelt ``[calibraton]`` would drop a whole calibration without a word).
+FILE_SCHEMA: dict[str, dict[str, Any]] = {
+    "meta": {"name": ("string", "")},
+    "layout": {"servo_position_angles_deg": (6, "deg"), "plate_joint_angles_deg": (6, "deg"),
+               "servo_mount_angles_deg": (6, "deg")},
+    "geometry": {"base_radius": ("number", "m"), "plate_joint_radius": ("number", "m"),
+                 "arm_length": ("number", "m"), "rod_length": ("number", "m")},
+    "servo": {"angle_min_deg": ("number", "deg"), "angle_max_deg": ("number", "deg"),
+              "max_speed": ("number", "rad/s"), "body_size": (3, "m")},
+    "plate": {"size": (2, "m"), "thickness": ("number", "m"), "mass": ("number", "kg"),
+              "inertia": (3, "kg m^2"), "surface_height": ("number", "m"),
+              "touch_film_half_size": (2, "m")},
+    "ball": {"radius": ("number", "m"), "mass": ("number", "kg")},
+    "links": {"crank": _LINK_KEYS, "rod": _LINK_KEYS, "cross": _LINK_KEYS},
+    "base": {"thickness": ("number", "m"), "axis_height": ("number", "m")},
+    "limits": {"universal_joint_max_angle_deg": ("number", "deg"),
+               "spherical_joint_max_angle_deg": ("number", "deg")},
+    "servo_model": {"transport_delay": ("number", "s"), "quantisation": ("number", "rad"),
+                    "deadband": ("number", "rad"), "natural_frequency": ("number", "rad/s"),
+                    "damping_ratio": ("number", ""), "armature": ("number", "kg m^2"),
+                    "torque_limit": ("number", "N m")},
+    "calibration": {"arm_lengths": (6, "m"), "rod_lengths": (6, "m"), "base_radii": (6, "m"),
+                    "plate_joint_radii": (6, "m"), "servo_zero_offsets_deg": (6, "deg"),
+                    "base_tilt_deg": (2, "deg"), "touch_film_map": ((2, 3), "")},
+}
+#: Sections a file may leave out (every key of the others is required).
+OPTIONAL_SECTIONS = ("calibration",)
+
+#: Fields checked in radians whose file keys are in degrees: field -> (section, key).
+_DEGREE_FIELDS = {
+    "servo.angle_min": ("servo", "angle_min_deg"),
+    "servo.angle_max": ("servo", "angle_max_deg"),
+    "layout.servo_position_angles": ("layout", "servo_position_angles_deg"),
+    "layout.plate_joint_angles": ("layout", "plate_joint_angles_deg"),
+    "layout.servo_mount_angles": ("layout", "servo_mount_angles_deg"),
+    "limits.universal_joint_max_angle": ("limits", "universal_joint_max_angle_deg"),
+    "limits.spherical_joint_max_angle": ("limits", "spherical_joint_max_angle_deg"),
+    "calibration.servo_zero_offsets": ("calibration", "servo_zero_offsets_deg"),
+    "calibration.base_tilt": ("calibration", "base_tilt_deg"),
+}
+
+
+def _unknown(where: str, name: str, value: Any, allowed: list[str]) -> ParameterError:
+    """The error for a name the schema does not know, with a close match if there is one."""
+    close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+    kind = "key" if where else "section"
+    return ParameterError(
+        f"{where}.{name}" if where else name, value,
+        (f"the keys of [{where}]: " if where else "the sections: ") + ", ".join(allowed),
+        detail=f"an unknown {kind}" + (f"; did you mean {close[0]!r}?" if close else ""),
+        shown_as=f"[{where}].{name}" if where else f"[{name}]",
+        show_value=not isinstance(value, dict))
+
+
+def _check_shape(section: str, key: str, value: Any, shape: Any, unit: str) -> None:
+    """Raise :class:`ParameterError` unless ``value`` has the schema's type and shape."""
+    shown = f"[{section}].{key}"
+    units = f" [{unit}]" if unit else ""
+
+    def fail(allowed: str, got: Any) -> ParameterError:
+        return ParameterError(f"{section}.{key}", value, allowed,
+                              detail=f"got {_type_name(got)}", shown_as=shown)
+
+    if shape == "string":
+        if not isinstance(value, str):
+            raise fail("a string", value)
+    elif shape == "number":
+        if not _is_number(value):
+            raise fail(f"a number{units}", value)
+    elif isinstance(shape, int):
+        if not isinstance(value, (list, tuple)) or len(value) != shape:
+            raise fail(f"a list of {shape} numbers{units}", value)
+        for i, v in enumerate(value):
+            if not _is_number(v):
+                raise ParameterError(f"{section}.{key}[{i}]", v, f"a number{units}",
+                                     detail=f"got {_type_name(v)}",
+                                     shown_as=f"{shown}[{i}]")
+    else:
+        rows, cols = shape
+        if (not isinstance(value, (list, tuple)) or len(value) != rows
+                or not all(isinstance(r, (list, tuple)) and len(r) == cols for r in value)):
+            raise fail(f"{rows} rows of {cols} numbers", value)
+        for i, row in enumerate(value):
+            for j, v in enumerate(row):
+                if not _is_number(v):
+                    raise ParameterError(f"{section}.{key}[{i}][{j}]", v, "a number",
+                                         detail=f"got {_type_name(v)}",
+                                         shown_as=f"{shown}[{i}][{j}]")
+
+
+def _check_keys(where: str, table: Any, schema: dict[str, Any], required: bool) -> None:
+    """Unknown, missing and mistyped keys of one section (``where``: its dotted name)."""
+    if not isinstance(table, dict):
+        raise ParameterError(where, table, f"a [{where}] table", shown_as=f"[{where}]",
+                             detail=f"got {_type_name(table)}")
+    allowed = list(schema)
+    for key, value in table.items():
+        if key not in schema:
+            raise _unknown(where, key, value, allowed)
+        spec = schema[key]
+        if isinstance(spec, dict):
+            _check_keys(f"{where}.{key}", value, spec, required=True)
+        else:
+            _check_shape(where, key, value, *spec)
+    if required:
+        for key, spec in schema.items():
+            if key not in table:
+                if isinstance(spec, dict):
+                    raise ParameterError(f"{where}.{key}", None,
+                                         f"a [{where}.{key}] table in the file",
+                                         detail="it is missing", shown_as=f"[{where}.{key}]",
+                                         show_value=False)
+                raise ParameterError(f"{where}.{key}", None, "a value",
+                                     detail="the key is missing from the parameter file",
+                                     shown_as=f"[{where}].{key}", show_value=False)
+
+
+def check_file_table(table: dict[str, Any]) -> None:
+    """Check a parsed parameter file against :data:`FILE_SCHEMA` (names, types, shapes).
+
+    Raises:
+        ParameterError: naming the section and the key as the file spells them, the
+            allowed names (with a close match when there is one) or the expected type.
+    """
+    sections = list(FILE_SCHEMA)
+    for name, value in table.items():
+        if name not in FILE_SCHEMA:
+            if not isinstance(value, dict):
+                close = difflib.get_close_matches(name, sections, n=1, cutoff=0.6)
+                raise ParameterError(name, value, "keys inside a [section]; the sections: "
+                                     + ", ".join(sections),
+                                     detail="a key outside any section"
+                                     + (f"; did you mean [{close[0]}]?" if close else ""))
+            raise _unknown("", name, value, sections)
+    for name, schema in FILE_SCHEMA.items():
+        if name not in table:
+            if name in OPTIONAL_SECTIONS:
+                continue
+            raise ParameterError(name, None, f"a [{name}] table in the file",
+                                 detail="it is missing", shown_as=f"[{name}]",
+                                 show_value=False)
+        _check_keys(name, table[name], schema, required=name not in OPTIONAL_SECTIONS)
+
+
+def _as_file_error(exc: ParameterError, table: dict[str, Any]) -> ParameterError:
+    """``exc`` (raised on a field in SI units and radians) as the file's key and units.
+
+    ``servo.angle_min = 1.2217 rad`` becomes ``[servo].angle_min_deg = 70 deg`` with the
+    range in degrees; other fields keep their value and unit, shown as ``[section].key``.
+    """
+    field, index = exc.field, ""
+    if "[" in field:
+        field, index = field[:field.index("[")], field[field.index("["):]
+    if field in _DEGREE_FIELDS:
+        section, key = _DEGREE_FIELDS[field]
+        value: Any = table.get(section, {}).get(key)
+        for part in index.strip("[]").split("]["):
+            if part and isinstance(value, (list, tuple)) and int(part) < len(value):
+                value = value[int(part)]
+        allowed = exc.allowed
+        if exc.bounds is not None:
+            low, high, open_low, open_high, _ = exc.bounds
+            allowed = _range_text(math.degrees(low), math.degrees(high), open_low, "deg",
+                                  open_high)
+        return ParameterError(f"{section}.{key}{index}", value, allowed, detail=exc.detail,
+                              unit="deg" if _is_number(value) else "", bounds=exc.bounds,
+                              shown_as=f"[{section}].{key}{index}")
+    section, _, key = field.rpartition(".")
+    if not section or section.split(".")[0] not in FILE_SCHEMA:
+        return exc
+    return ParameterError(exc.field, exc.value, exc.allowed, detail=exc.detail, unit=exc.unit,
+                          bounds=exc.bounds, shown_as=f"[{section}].{key}{index}")
+
 
 def _get(table: dict[str, Any], section: str, key: str) -> Any:
     try:
@@ -485,14 +693,27 @@ def _link(table: dict[str, Any], name: str) -> LinkParams:
 
 
 def params_from_dict(table: dict[str, Any], source: str = "<memory>") -> PlatformParams:
-    """Build :class:`PlatformParams` from a parsed parameter file (degrees under ``_deg``)."""
-    for section in ("meta", "layout", "geometry", "servo", "plate", "ball", "links", "base",
-                    "limits", "servo_model"):
-        if section not in table or not isinstance(table[section], dict):
-            raise ParameterError(section, None, "a [" + section + "] table in the file")
-    for link in ("crank", "rod", "cross"):
-        if link not in table["links"]:
-            raise ParameterError(f"links.{link}", None, f"a [links.{link}] table in the file")
+    """Build :class:`PlatformParams` from a parsed parameter file (degrees under ``_deg``).
+
+    The table is checked against :data:`FILE_SCHEMA` first (unknown sections and keys,
+    types and shapes), then every value is validated; an error names the key as the file
+    spells it, in the file's units (degrees under ``_deg`` keys).
+
+    Raises:
+        ParameterError: the first bad section, key or value.
+    """
+    where = f"in {source}" if source != "<memory>" else ""
+    try:
+        check_file_table(table)
+    except ParameterError as exc:
+        raise exc.with_detail(where) from None
+    try:
+        return _params_from_checked_table(table, source)
+    except ParameterError as exc:
+        raise _as_file_error(exc, table).with_detail(where) from None
+
+
+def _params_from_checked_table(table: dict[str, Any], source: str) -> PlatformParams:
     layout = table["layout"]
     servo = table["servo"]
     return PlatformParams(
