@@ -44,7 +44,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.linalg.lapack import dposv as _dposv
 
 from stewart_model.ball_models import SIGNS, G
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.fastpath import FAST
 
 from .interfaces import Estimate, Measurement, Observer
@@ -62,7 +62,7 @@ THESIS_OUTLIER_FACTOR = 2.0
 def _positive_tuple(owner: str, name: str, value: object, length: int) -> tuple[float, ...]:
     arr = np.asarray(value, dtype=float).ravel()
     if arr.shape != (length,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise InputError(f"{owner}.{name} = {value!r}: allowed {length} finite values > 0")
+        raise InputError(f"{owner}.{name} = {plain(value)}: allowed {length} finite values > 0")
     return tuple(float(v) for v in arr)
 
 
@@ -98,15 +98,16 @@ class OutlierSettings:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.window, int) and self.window >= 2):
-            raise InputError(f"OutlierSettings.window = {self.window!r}: allowed an integer >= 2")
+            raise InputError(f"OutlierSettings.window = {plain(self.window)}: allowed an "
+                             "integer >= 2")
         if not (math.isfinite(self.factor) and self.factor > 0):
-            raise InputError(f"OutlierSettings.factor = {self.factor!r}: allowed a finite "
+            raise InputError(f"OutlierSettings.factor = {plain(self.factor)}: allowed a finite "
                              "value > 0 [standard deviations]")
         if not (isinstance(self.min_samples, int) and 2 <= self.min_samples <= self.window):
-            raise InputError(f"OutlierSettings.min_samples = {self.min_samples!r}: allowed an "
+            raise InputError(f"OutlierSettings.min_samples = {plain(self.min_samples)}: allowed an "
                              f"integer in [2, window = {self.window}]")
         if not (isinstance(self.max_consecutive, int) and self.max_consecutive >= 1):
-            raise InputError(f"OutlierSettings.max_consecutive = {self.max_consecutive!r}: "
+            raise InputError(f"OutlierSettings.max_consecutive = {plain(self.max_consecutive)}: "
                              "allowed an integer >= 1")
 
 
@@ -222,18 +223,18 @@ class KalmanSettings:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.Ts) and self.Ts > 0):
-            raise InputError(f"KalmanSettings.Ts = {self.Ts!r}: allowed a finite value > 0 s")
+            raise InputError(f"KalmanSettings.Ts = {plain(self.Ts)}: allowed a finite value > 0 s")
         for name, length in (("measurement_var", 2), ("process_var", 4),
                              ("disturbance_var", 2), ("initial_std", 6)):
             object.__setattr__(self, name, _positive_tuple("KalmanSettings", name,
                                                            getattr(self, name), length))
         if self.signs not in SIGNS:
-            raise InputError(f"KalmanSettings.signs = {self.signs!r}: allowed {SIGNS}")
+            raise InputError(f"KalmanSettings.signs = {plain(self.signs)}: allowed {SIGNS}")
         if not (math.isfinite(self.gravity) and self.gravity > 0):
-            raise InputError(f"KalmanSettings.gravity = {self.gravity!r}: allowed a finite "
+            raise InputError(f"KalmanSettings.gravity = {plain(self.gravity)}: allowed a finite "
                              "value > 0 m/s^2")
         if not isinstance(self.outliers, OutlierSettings):
-            raise InputError(f"KalmanSettings.outliers = {self.outliers!r}: allowed an "
+            raise InputError(f"KalmanSettings.outliers = {plain(self.outliers)}: allowed an "
                              "OutlierSettings")
 
     def model(self) -> DiscreteModel:
@@ -283,7 +284,7 @@ def check_angles(plate_angles: np.ndarray) -> np.ndarray:
     """``[beta, alpha]`` as a (2,) finite array [rad]; raises InputError otherwise."""
     u = np.asarray(plate_angles, dtype=float)
     if u.shape != (2,) or not (math.isfinite(u[0]) and math.isfinite(u[1])):
-        raise InputError(f"plate_angles = {plate_angles!r}: allowed 2 finite values "
+        raise InputError(f"plate_angles = {plain(plate_angles)}: allowed 2 finite values "
                          "[beta, alpha] [rad]")
     return u
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from stewart_model import geometry as geo
 from stewart_model.analytic_ik import CorrectedIK, analytic_ik
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.params import PlatformParams
 
 from .interfaces import Controller, Estimate, Observer, Plant
@@ -258,7 +258,7 @@ def read_chunked_log(path: str | Path) -> dict[str, np.ndarray]:
     """
     raw = Path(path).read_bytes()
     if not raw.startswith(CHUNKED_MAGIC):
-        raise InputError(f"{path} is not a chunked log (no {CHUNKED_MAGIC!r} header)")
+        raise InputError(f"{path} is not a chunked log (no {plain(CHUNKED_MAGIC)} header)")
     pos, parts, statuses, meta = len(CHUNKED_MAGIC), {}, [], {}
     complete = 1
     while pos < len(raw):
@@ -365,7 +365,7 @@ class ControlLoop:
         s = self.settings
         ticks = round(duration / s.control_dt)
         if not 1 <= ticks <= 10_000_000:
-            raise InputError(f"duration = {duration!r} s: allowed one tick to 10^7 ticks")
+            raise InputError(f"duration = {plain(duration)} s: allowed one tick to 10^7 ticks")
         if log is None:
             log = TickLog(ticks)
         ticks = min(ticks, log.capacity)

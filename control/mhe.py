@@ -55,7 +55,7 @@ import numpy as np
 import proxsuite
 from scipy.linalg.lapack import dgesv as _dgesv
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.fastpath import FAST
 
 from .interfaces import Estimate, Measurement, Observer
@@ -114,25 +114,25 @@ class MHESettings:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
-            raise InputError(f"MHESettings.horizon = {self.horizon!r}: allowed an integer "
+            raise InputError(f"MHESettings.horizon = {plain(self.horizon)}: allowed an integer "
                              "in [1, 100]")
         if not isinstance(self.kalman, KalmanSettings):
-            raise InputError(f"MHESettings.kalman = {self.kalman!r}: allowed a KalmanSettings")
+            raise InputError(f"MHESettings.kalman = {plain(self.kalman)}: allowed a KalmanSettings")
         for name, length in (("state_bounds", 4), ("disturbance_bounds", 2)):
             arr = np.asarray(getattr(self, name), dtype=float).ravel()
             if arr.shape != (length,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
-                raise InputError(f"MHESettings.{name} = {getattr(self, name)!r}: allowed "
+                raise InputError(f"MHESettings.{name} = {plain(getattr(self, name))}: allowed "
                                  f"{length} values > 0 (inf for none)")
             object.__setattr__(self, name, tuple(float(v) for v in arr))
         if not (math.isfinite(self.eps_abs) and self.eps_abs > 0):
-            raise InputError(f"MHESettings.eps_abs = {self.eps_abs!r}: allowed a finite "
+            raise InputError(f"MHESettings.eps_abs = {plain(self.eps_abs)}: allowed a finite "
                              "value > 0")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise InputError(f"MHESettings.max_iter = {self.max_iter!r}: allowed an "
+            raise InputError(f"MHESettings.max_iter = {plain(self.max_iter)}: allowed an "
                              "integer >= 1")
         for name in ("warm_start", "unconstrained_first"):
             if not isinstance(getattr(self, name), bool):
-                raise InputError(f"MHESettings.{name} = {getattr(self, name)!r}: allowed "
+                raise InputError(f"MHESettings.{name} = {plain(getattr(self, name))}: allowed "
                                  "True or False")
 
 

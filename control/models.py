@@ -32,7 +32,7 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 from stewart_model.ball_models import G, disturbance_matrices, eq16, eq21
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 #: The thesis's sampling time [s] (200 Hz).
 TS_DEFAULT = 0.005
@@ -72,7 +72,7 @@ class DiscreteModel:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.Ts) and self.Ts > 0):
-            raise InputError(f"DiscreteModel.Ts = {self.Ts!r}: allowed a finite value > 0 s")
+            raise InputError(f"DiscreteModel.Ts = {plain(self.Ts)}: allowed a finite value > 0 s")
         n, m, p, nd = (len(self.state_names), len(self.input_names), len(self.output_names),
                        len(self.disturbance_names))
         shapes = {"A": (n, n), "B": (n, m), "C": (p, n), "Bd": (n, nd), "Cd": (p, nd)}
@@ -121,7 +121,7 @@ def discretise(A: np.ndarray, B: np.ndarray, C: np.ndarray, Bd: np.ndarray, Ts: 
     Shapes: A (n, n), B (n, m), Bd (n, n_d) -> (n, n), (n, m), (n, n_d).
     """
     if not (math.isfinite(Ts) and Ts > 0):
-        raise InputError(f"Ts = {Ts!r}: allowed a finite sampling time > 0 s")
+        raise InputError(f"Ts = {plain(Ts)}: allowed a finite sampling time > 0 s")
     m = B.shape[1]
     inputs = np.hstack([B, Bd])
     ad, bd_all, _, _, _ = cont2discrete((A, inputs, C, np.zeros((C.shape[0], inputs.shape[1]))),
@@ -239,5 +239,5 @@ def check_detectable(model: DiscreteModel) -> None:
     bad = unobservable_eigenvalues(model.A, model.C)
     bad = bad[np.abs(bad) >= 1.0 - 1e-12]
     if bad.size:
-        raise InputError(f"model {model.source!r} is not detectable: unobservable modes at "
+        raise InputError(f"model {plain(model.source)} is not detectable: unobservable modes at "
                          f"eigenvalues {bad.tolist()} (allowed: |lambda| < 1 only)")

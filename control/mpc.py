@@ -107,7 +107,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from stewart_model.ball_models import SIGNS, G, eq21
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.fastpath import FAST
 
 from .interfaces import Controller, ControlOutput, Estimate
@@ -230,15 +230,15 @@ class MPCSettings:
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool)
                 and self.horizon >= 1):
-            raise InputError(f"MPCSettings.horizon = {self.horizon!r}: must be an int >= 1")
+            raise InputError(f"MPCSettings.horizon = {plain(self.horizon)}: must be an int >= 1")
         for name in ("dt", "eps_abs", "gravity", "slack_linear", "slack_quadratic"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InputError(f"MPCSettings.{name} = {value!r}: must be finite and > 0")
+                raise InputError(f"MPCSettings.{name} = {plain(value)}: must be finite and > 0")
         for name in ("max_iter", "max_iter_in"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise InputError(f"MPCSettings.{name} = {value!r}: must be an int >= 1")
+                raise InputError(f"MPCSettings.{name} = {plain(value)}: must be an int >= 1")
         for name, size in (("q", NX), ("r", NU), ("state_bound", NX), ("input_bound", NU)):
             object.__setattr__(self, name, _tuple(name, getattr(self, name), size))
         if not all(math.isfinite(v) and v >= 0 for v in self.q):
@@ -258,7 +258,7 @@ class MPCSettings:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise InputError(f"MPCSettings.{name} must be one of {allowed}; "
-                                 f"got {getattr(self, name)!r}")
+                                 f"got {plain(getattr(self, name))}")
         for name in ("preview", "delay_compensation", "state_constraints",
                      "soft_state_bounds", "normalise_rows", "unconstrained_first"):
             if not isinstance(getattr(self, name), bool):

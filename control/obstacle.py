@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 from .mpc import MPC, NU, NX, POSITIONS, MPCSettings
 from .qp import HAVE_DAQP, QPProblem, QPResult
@@ -82,14 +82,14 @@ class ObstacleSettings:
         except TypeError as exc:
             raise InputError("ObstacleSettings.centre must be two numbers") from exc
         if len(centre) != 2 or not all(math.isfinite(v) for v in centre):
-            raise InputError(f"ObstacleSettings.centre = {self.centre!r}: two finite numbers")
+            raise InputError(f"ObstacleSettings.centre = {plain(self.centre)}: two finite numbers")
         object.__setattr__(self, "centre", centre)
         for name in ("radius", "slack_linear", "slack_quadratic"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InputError(f"ObstacleSettings.{name} = {value!r}: must be finite, > 0")
+                raise InputError(f"ObstacleSettings.{name} = {plain(value)}: must be finite, > 0")
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
-            raise InputError(f"ObstacleSettings.iterations = {self.iterations!r}: "
+            raise InputError(f"ObstacleSettings.iterations = {plain(self.iterations)}: "
                              "must be an int >= 1")
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 from .interfaces import Controller, ControlOutput, Estimate
 
@@ -56,13 +56,13 @@ class PIDSettings:
         for name in ("kp", "ki", "kd"):
             value = getattr(self, name)
             if not (np.isfinite(value) and 0 <= value <= 1e4):
-                raise InputError(f"PID {name} = {value!r}: allowed [0, 1e4]")
+                raise InputError(f"PID {name} = {plain(value)}: allowed [0, 1e4]")
         for name in ("output_limit", "integrator_limit"):
             value = getattr(self, name)
             if not 0 < value <= 1.0:
-                raise InputError(f"PID {name} = {value!r} rad: allowed (0, 1]")
+                raise InputError(f"PID {name} = {plain(value)} rad: allowed (0, 1]")
         if not 1e-4 <= self.sample_time <= 0.1:
-            raise InputError(f"PID sample_time = {self.sample_time!r} s: allowed [1e-4, 0.1]")
+            raise InputError(f"PID sample_time = {plain(self.sample_time)} s: allowed [1e-4, 0.1]")
 
 
 class PID(Controller):

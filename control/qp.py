@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import proxsuite
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 try:  # optional second backend, never a dependency
     import osqp as _osqp
@@ -317,15 +317,15 @@ class ProxSuiteDense(QPSolver):
                  initial_guess: str = "warm_reset_mu", max_iter_in: int = 1500,
                  check_duality_gap: bool = True) -> None:
         if not (math.isfinite(eps_abs) and eps_abs > 0):
-            raise InputError(f"eps_abs = {eps_abs!r}: must be finite and > 0")
+            raise InputError(f"eps_abs = {plain(eps_abs)}: must be finite and > 0")
         if not (math.isfinite(eps_rel) and eps_rel >= 0):
-            raise InputError(f"eps_rel = {eps_rel!r}: must be finite and >= 0")
+            raise InputError(f"eps_rel = {plain(eps_rel)}: must be finite and >= 0")
         for name, value in (("max_iter", max_iter), ("max_iter_in", max_iter_in)):
             if not (isinstance(value, int) and value >= 1):
-                raise InputError(f"{name} = {value!r}: must be an int >= 1")
+                raise InputError(f"{name} = {plain(value)}: must be an int >= 1")
         if initial_guess not in INITIAL_GUESSES:
             raise InputError(f"initial_guess must be one of {INITIAL_GUESSES}; "
-                             f"got {initial_guess!r}")
+                             f"got {plain(initial_guess)}")
         self.eps_abs = eps_abs
         self.eps_rel = eps_rel
         self.max_iter = max_iter
@@ -478,7 +478,7 @@ class DAQPSolver(QPSolver):
         if not HAVE_DAQP:
             raise InputError("DAQP is not installed (`import daqp` failed)")
         if not (math.isfinite(primal_tol) and primal_tol > 0):
-            raise InputError(f"primal_tol = {primal_tol!r}: must be finite and > 0")
+            raise InputError(f"primal_tol = {plain(primal_tol)}: must be finite and > 0")
         self.primal_tol = primal_tol
         self.iter_limit = int(iter_limit)
         self.reset()
@@ -537,4 +537,4 @@ def make_solver(name: str = "proxsuite", **kwargs: object) -> QPSolver:
         return OSQPSolver(**{k: v for k, v in kwargs.items() if k not in skip})
     if name == "daqp":
         return DAQPSolver()
-    raise InputError(f"solver must be 'proxsuite', 'osqp' or 'daqp'; got {name!r}")
+    raise InputError(f"solver must be 'proxsuite', 'osqp' or 'daqp'; got {plain(name)}")

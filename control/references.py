@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 
 def quintic(s: np.ndarray) -> np.ndarray:
@@ -39,7 +39,7 @@ class Reference(ABC):
 def _point(value: tuple[float, float] | np.ndarray, name: str) -> np.ndarray:
     p = np.asarray(value, dtype=float)
     if p.shape != (2,) or not np.all(np.isfinite(p)) or np.any(np.abs(p) > 0.2):
-        raise InputError(f"{name} = {value!r}: allowed two finite positions within +-0.2 m")
+        raise InputError(f"{name} = {plain(value)}: allowed two finite positions within +-0.2 m")
     return p
 
 
@@ -73,7 +73,7 @@ class QuinticMove(Reference):
         _point(self.start_point, "start_point")
         _point(self.end_point, "end_point")
         if not 0.01 <= self.duration <= 100:
-            raise InputError(f"duration = {self.duration!r} s: allowed [0.01, 100]")
+            raise InputError(f"duration = {plain(self.duration)} s: allowed [0.01, 100]")
 
     def position(self, t: np.ndarray) -> np.ndarray:
         s = quintic((np.atleast_1d(np.asarray(t, float)) - self.start) / self.duration)
@@ -98,9 +98,9 @@ class Square(Reference):
 
     def __post_init__(self) -> None:
         if not 0.0 < self.side <= 0.18:
-            raise InputError(f"square side = {self.side!r} m: allowed (0, 0.18] (the film)")
+            raise InputError(f"square side = {plain(self.side)} m: allowed (0, 0.18] (the film)")
         if not 0.05 <= self.side_time <= 100:
-            raise InputError(f"side_time = {self.side_time!r} s: allowed [0.05, 100]")
+            raise InputError(f"side_time = {plain(self.side_time)} s: allowed [0.05, 100]")
         h = self.side / 2
         object.__setattr__(self, "corners", np.array([[h, -h], [h, h], [-h, h], [-h, -h]]))
         object.__setattr__(self, "_tables", {})

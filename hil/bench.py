@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.params import PlatformParams
 
 from .runner import RunSettings, run_hil
@@ -93,7 +93,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
               realtime: int = 0, busy_wait: bool = False, observer: str = "kf") -> dict:
     """Run the benchmark (see the module docstring); returns the summary (also written)."""
     if not 1.0 <= duration <= 3600.0:
-        raise InputError(f"duration = {duration!r} s: allowed [1, 3600] s")
+        raise InputError(f"duration = {plain(duration)} s: allowed [1, 3600] s")
     load_before = list(os.getloadavg())  # a busy machine shows in the tail latencies
     extra = ["--model", model] + (["--realtime", str(realtime)] if realtime else [])
     proc, path, report_path = start_emulator(params_path, extra)

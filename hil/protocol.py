@@ -36,7 +36,7 @@ from dataclasses import field as dataclass_field
 from dataclasses import fields as dataclass_fields
 from enum import IntEnum
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 from .slip import SlipDecoder, encode, framed_size
 
@@ -315,7 +315,7 @@ class MessageSpec:
             raise InputError(f"type byte {self.type_id} is not a uint8")
         for f in self.fields:
             if f.code not in _INT_RANGES:
-                raise InputError(f"{self.cls.__name__}.{f.name}: code {f.code!r} is not an "
+                raise InputError(f"{self.cls.__name__}.{f.name}: code {plain(f.code)} is not an "
                                  f"integer code (no floats on the wire)")
             if f.bits and (f.code != "B" or f.count != 1 or len(f.bits) > 8):
                 raise InputError(f"{self.cls.__name__}.{f.name}: flags are one uint8")
@@ -412,9 +412,9 @@ def _wire_int(value: object, code: str, what: str) -> int:
         try:
             as_int = int(value)  # type: ignore[call-overload]
         except (TypeError, ValueError):
-            raise InputError(f"{what} = {value!r} is not an integer") from None
+            raise InputError(f"{what} = {plain(value)} is not an integer") from None
         if as_int != value:
-            raise InputError(f"{what} = {value!r} is not an integer")
+            raise InputError(f"{what} = {plain(value)} is not an integer")
         value = as_int
     lo, hi = _INT_RANGES[code]
     if not lo <= value <= hi:
@@ -426,7 +426,7 @@ def _wire_scaled(value: object, f: Field, what: str) -> int:
     try:
         v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise InputError(f"{what} = {value!r} is not a number") from None
+        raise InputError(f"{what} = {plain(value)} is not a number") from None
     if not math.isfinite(v):
         raise InputError(f"{what} = {v} is not finite")
     counts = round(v / f.scale)  # type: ignore[operator]
@@ -727,18 +727,18 @@ def line_budget(baud: int, *, to_platform: Iterable[int] | None = None,
         bits_per_byte: bits on the line per byte (10 for 8N1).
     """
     if not (isinstance(baud, int) and baud > 0):
-        raise InputError(f"baud must be a positive integer; got {baud!r}")
+        raise InputError(f"baud must be a positive integer; got {plain(baud)}")
     if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise InputError(f"rate_hz must be positive; got {rate_hz!r}")
+        raise InputError(f"rate_hz must be positive; got {plain(rate_hz)}")
     if not (math.isfinite(reserve) and reserve >= 0):
-        raise InputError(f"reserve must be >= 0 s; got {reserve!r}")
+        raise InputError(f"reserve must be >= 0 s; got {plain(reserve)}")
     if bits_per_byte < 8:
-        raise InputError(f"bits_per_byte must be at least 8; got {bits_per_byte!r}")
+        raise InputError(f"bits_per_byte must be at least 8; got {plain(bits_per_byte)}")
     down = _per_tick_sizes("pc->platform") if to_platform is None else tuple(to_platform)
     up = _per_tick_sizes("platform->pc") if from_platform is None else tuple(from_platform)
     for n in (*down, *up):
         if not (isinstance(n, int) and n >= 0):
-            raise InputError(f"message sizes must be non-negative integers; got {n!r}")
+            raise InputError(f"message sizes must be non-negative integers; got {plain(n)}")
     return LineBudget(
         baud=baud, rate_hz=float(rate_hz), escaping=escaping,
         to_platform_bytes=sum(framed_size(n, escaping) for n in down),

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import Kinematics
 from stewart_model.model import StewartModel
 
@@ -70,6 +70,6 @@ def write_replay(sm: StewartModel, log: dict[str, np.ndarray], path: str | Path,
     from stewart_model.view import write_html
 
     if not 1 <= fps <= 200:
-        raise InputError(f"fps = {fps!r}: allowed 1 .. 200")
+        raise InputError(f"fps = {plain(fps)}: allowed 1 .. 200")
     frames = replay_configurations(sm, log, fps)
     return write_html(sm, path, sweep=frames, place_ball=False, fps=fps)

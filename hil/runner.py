@@ -26,7 +26,7 @@ import numpy as np
 from control.factory import make_controller, make_observer, make_reference
 from control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
 from control.realtime import RealtimePriority, check_sleeps, frozen_gc
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.params import PlatformParams
 
 from .errors import HandshakeFailed, LinkLost
@@ -88,11 +88,12 @@ class RunSettings:
 
     def __post_init__(self) -> None:
         if not 0.0 < self.duration <= MAX_DURATION:
-            raise InputError(f"duration = {self.duration!r} s: allowed (0, {MAX_DURATION:g}] s")
+            raise InputError(f"duration = {plain(self.duration)} s: allowed "
+                             f"(0, {MAX_DURATION:g}] s")
         if not 0.0005 <= self.deadline <= 0.05:
-            raise InputError(f"deadline = {self.deadline!r} s: allowed [0.0005, 0.05] s")
+            raise InputError(f"deadline = {plain(self.deadline)} s: allowed [0.0005, 0.05] s")
         if not 0 <= self.realtime <= 99:
-            raise InputError(f"realtime = {self.realtime!r}: allowed 0 (off) or 1 .. 99")
+            raise InputError(f"realtime = {plain(self.realtime)}: allowed 0 (off) or 1 .. 99")
         check_sleeps(self.realtime, not self.busy_wait, "a busy-waiting loop")
 
 
@@ -242,7 +243,7 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
         except HandshakeFailed as exc:
             reason, ok, error = f"start-up failed ({exc.stage}): {exc}", False, exc
         except BaseException as exc:
-            reason, ok, error = f"exception: {exc!r}", False, exc
+            reason, ok, error = f"exception: {plain(exc)}", False, exc
         finally:
             signals.exiting = True
             plant.close()

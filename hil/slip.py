@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 END = b"\xc0"
 ESC = b"\xdb"
@@ -89,7 +89,7 @@ def framed_size(n: int, escaping: str = "worst") -> int:
         return n + 2 + -(-n // 128)
     if escaping == "none":
         return n + 2
-    raise InputError(f"escaping must be 'worst', 'typical' or 'none'; got {escaping!r}")
+    raise InputError(f"escaping must be 'worst', 'typical' or 'none'; got {plain(escaping)}")
 
 
 @dataclass

@@ -20,7 +20,7 @@ from collections import deque
 
 import serial
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 
 from .errors import LinkLost
 from .protocol import Message, MessageDecoder, MessageEncoder, encode_message
@@ -38,7 +38,7 @@ def open_port(url: str, baud: int = 230400, *, exclusive: bool = True) -> serial
         InputError: the port cannot be opened (the message names it).
     """
     if baud <= 0:
-        raise InputError(f"baud = {baud!r}: must be positive")
+        raise InputError(f"baud = {plain(baud)}: must be positive")
     try:
         if "://" in url:
             port = serial.serial_for_url(url, baudrate=baud, timeout=0.0, write_timeout=0.5)
@@ -46,7 +46,7 @@ def open_port(url: str, baud: int = 230400, *, exclusive: bool = True) -> serial
             port = serial.Serial(url, baudrate=baud, timeout=0.0, write_timeout=0.5,
                                  exclusive=exclusive)
     except (serial.SerialException, OSError, ValueError) as exc:
-        raise InputError(f"cannot open serial port {url!r}: {exc}") from None
+        raise InputError(f"cannot open serial port {plain(url)}: {exc}") from None
     sock = getattr(port, "_socket", None)
     if isinstance(sock, socket.socket):
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .exceptions import InputError
+from .exceptions import InputError, plain
 from .params import PlatformParams
 
 #: Gravitational acceleration [m/s^2] (Pinocchio's default too).
@@ -61,7 +61,7 @@ class StateSpace(NamedTuple):
 def _gain(signs: str, g: float) -> float:
     """``5/7 g`` with the sign of ``x_b''`` per unit ``beta`` in the chosen convention."""
     if signs not in SIGNS:
-        raise InputError(f"signs must be one of {SIGNS}; got {signs!r}")
+        raise InputError(f"signs must be one of {SIGNS}; got {plain(signs)}")
     return (5.0 / 7.0) * g * (1.0 if signs == "project" else -1.0)
 
 
@@ -139,7 +139,7 @@ def disturbance_matrices(signs: str = "project", model: str = "eq21", g: float =
         return b4, np.zeros((2, 2))
     if model == "eq21":
         return np.vstack([b4, np.zeros((2, 2))]), np.zeros((2, 2))
-    raise InputError(f"model must be 'eq16' or 'eq21'; got {model!r}")
+    raise InputError(f"model must be 'eq16' or 'eq21'; got {plain(model)}")
 
 
 def disturbance_matrices_as_printed(g: float = G) -> tuple[np.ndarray, np.ndarray]:
@@ -175,9 +175,9 @@ class BallParams:
         for name in ("radius", "mass", "inertia_factor", "gravity"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise InputError(f"BallParams.{name} = {value!r}: must be finite and > 0")
+                raise InputError(f"BallParams.{name} = {plain(value)}: must be finite and > 0")
         if not (math.isfinite(self.height) and self.height >= 0):
-            raise InputError(f"BallParams.height = {self.height!r}: must be finite, >= 0")
+            raise InputError(f"BallParams.height = {plain(self.height)}: must be finite, >= 0")
 
     @classmethod
     def from_platform(cls, p: PlatformParams) -> BallParams:

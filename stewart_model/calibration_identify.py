@@ -31,7 +31,7 @@ from .calibration_model import (
     typical_scale,
     vector_to_params,
 )
-from .exceptions import InputError
+from .exceptions import InputError, plain
 from .params import PlatformParams
 
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
@@ -96,13 +96,13 @@ class CalibrationSettings:
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
-            raise InputError(f"loss = {self.loss!r}: allowed {', '.join(LOSSES)}")
+            raise InputError(f"loss = {plain(self.loss)}: allowed {', '.join(LOSSES)}")
         if not 0.0 < self.f_scale <= 100.0:
-            raise InputError(f"f_scale = {self.f_scale!r}: allowed (0, 100]")
+            raise InputError(f"f_scale = {plain(self.f_scale)}: allowed (0, 100]")
         if not 0.0 < self.min_information <= 1e3:
-            raise InputError(f"min_information = {self.min_information!r}: allowed (0, 1000]")
+            raise InputError(f"min_information = {plain(self.min_information)}: allowed (0, 1000]")
         if not 1 <= self.max_nfev <= 10_000:
-            raise InputError(f"max_nfev = {self.max_nfev!r}: allowed [1, 10000]")
+            raise InputError(f"max_nfev = {plain(self.max_nfev)}: allowed [1, 10000]")
 
 
 @dataclass(frozen=True)

@@ -55,7 +55,7 @@ from .calibration_parameters import (
     typical_scale,
     vector_to_params,
 )
-from .exceptions import InputError
+from .exceptions import InputError, plain
 from .kinematics import Kinematics, SolverSettings
 from .model import build_model
 from .params import PlatformParams
@@ -96,7 +96,7 @@ class NoiseLevels:
                            ("angle", 0.1), ("film", 0.01)):
             value = getattr(self, name)
             if not 0.0 < value <= high:
-                raise InputError(f"noise level {name} = {value!r}: allowed (0, {high:g}]")
+                raise InputError(f"noise level {name} = {plain(value)}: allowed (0, {high:g}]")
 
 
 #: Weighted residual of a row that the trial parameters cannot assemble (the solver then

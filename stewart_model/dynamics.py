@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import geometry as geo
-from .exceptions import InputError
+from .exceptions import InputError, plain
 from .model import StewartModel
 
 #: Standard gravity [m/s^2].
@@ -62,13 +62,13 @@ class DynamicsSettings:
 
     def __post_init__(self) -> None:
         if len(self.base_tilt) != 2 or not all(abs(t) < 0.5 for t in self.base_tilt):
-            raise InputError(f"base_tilt = {self.base_tilt!r}: allowed two angles in "
+            raise InputError(f"base_tilt = {plain(self.base_tilt)}: allowed two angles in "
                              "(-0.5, 0.5) rad")
         if not 0.0 <= self.gravity <= 100.0:
-            raise InputError(f"gravity = {self.gravity!r}: allowed [0, 100] m/s^2")
+            raise InputError(f"gravity = {plain(self.gravity)}: allowed [0, 100] m/s^2")
         for name in ("loop_stiffness", "contact_stiffness"):
             if not 0.0 <= getattr(self, name) <= 1e5:
-                raise InputError(f"{name} = {getattr(self, name)!r}: allowed [0, 1e5] rad/s")
+                raise InputError(f"{name} = {plain(getattr(self, name))}: allowed [0, 1e5] rad/s")
 
 
 @dataclass(frozen=True)

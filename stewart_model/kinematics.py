@@ -35,7 +35,7 @@ from scipy.linalg import lapack
 
 from . import geometry as geo
 from .collision import BASE_PAIR_CATEGORIES, DEFAULT_PAIR_CATEGORIES, CollisionChecker
-from .exceptions import InputError, UnreachablePoseError
+from .exceptions import InputError, UnreachablePoseError, plain
 from .model import StewartModel
 
 
@@ -156,11 +156,11 @@ class SolverSettings:
 
     def __post_init__(self) -> None:
         if not 0 < self.tolerance < 1e-3:
-            raise InputError(f"tolerance = {self.tolerance!r} m: allowed (0, 1e-3)")
+            raise InputError(f"tolerance = {plain(self.tolerance)} m: allowed (0, 1e-3)")
         if not 1 <= self.max_iterations <= 10_000:
-            raise InputError(f"max_iterations = {self.max_iterations!r}: allowed [1, 10000]")
+            raise InputError(f"max_iterations = {plain(self.max_iterations)}: allowed [1, 10000]")
         if not 0 < self.max_step <= 1.0:
-            raise InputError(f"max_step = {self.max_step!r}: allowed (0, 1]")
+            raise InputError(f"max_step = {plain(self.max_step)}: allowed (0, 1]")
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from collections import deque
 
 import numpy as np
 
-from .exceptions import InputError
+from .exceptions import InputError, plain
 from .params import PlatformParams
 
 
@@ -57,7 +57,7 @@ class ServoBank:
         """A command arriving at time ``t`` [s]: crank angles [rad], (6,)."""
         a = np.asarray(angles, dtype=float)
         if a.shape != (6,) or not np.all(np.isfinite(a)):
-            raise InputError(f"a servo command must be 6 finite angles; got {a!r}")
+            raise InputError(f"a servo command must be 6 finite angles; got {plain(a)}")
         low, high = self.params.servo.angle_min, self.params.servo.angle_max
         if np.any(a < low) or np.any(a > high):
             bad = int(np.flatnonzero((a < low) | (a > high))[0])

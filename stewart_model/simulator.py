@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from .dynamics import DynamicsSettings, PlatformDynamics
-from .exceptions import InputError, UnreachablePoseError
+from .exceptions import InputError, UnreachablePoseError, plain
 from .kinematics import Kinematics
 from .model import StewartModel
 from .servo import ServoBank
@@ -67,19 +67,19 @@ class SimulationSettings:
 
     def __post_init__(self) -> None:
         if not 1e-5 <= self.physics_dt <= self.control_dt <= 0.1:
-            raise InputError(f"physics_dt = {self.physics_dt!r} s and control_dt = "
-                             f"{self.control_dt!r} s: allowed 1e-5 <= physics_dt <= "
+            raise InputError(f"physics_dt = {plain(self.physics_dt)} s and control_dt = "
+                             f"{plain(self.control_dt)} s: allowed 1e-5 <= physics_dt <= "
                              "control_dt <= 0.1")
         ratio = self.control_dt / self.physics_dt
         if abs(ratio - round(ratio)) > 1e-6:
             raise InputError(f"control_dt / physics_dt = {ratio:.6g}: must be a whole number")
         if self.integrator not in ("euler", "rk4"):
-            raise InputError(f"integrator = {self.integrator!r}: allowed 'euler' or 'rk4'")
+            raise InputError(f"integrator = {plain(self.integrator)}: allowed 'euler' or 'rk4'")
         if self.servo_model not in ("servo", "free", "locked"):
-            raise InputError(f"servo_model = {self.servo_model!r}: allowed 'servo', 'free', "
+            raise InputError(f"servo_model = {plain(self.servo_model)}: allowed 'servo', 'free', "
                              "'locked'")
         if len(self.servo_offsets) != 6 or not all(abs(o) < 0.2 for o in self.servo_offsets):
-            raise InputError(f"servo_offsets = {self.servo_offsets!r}: allowed 6 angles in "
+            raise InputError(f"servo_offsets = {plain(self.servo_offsets)}: allowed 6 angles in "
                              "(-0.2, 0.2) rad")
 
     @property
@@ -181,7 +181,7 @@ class Simulator:
             raise UnreachablePoseError(f"the start pose is not reachable: {ik.reason}")
         for axis, (value, half) in enumerate(zip(ball, p.plate_size, strict=True)):
             if abs(value) > half / 2:
-                raise InputError(f"ball[{axis}] = {value!r} m is off the plate: allowed "
+                raise InputError(f"ball[{axis}] = {plain(value)} m is off the plate: allowed "
                                  f"[-{half / 2:g}, {half / 2:g}] m")
         q = ik.q.copy()
         placement_plate = pin.XYZQUATToSE3(q[self.idx.plate_q])

@@ -40,7 +40,7 @@ from control.interfaces import Estimate, Measurement, Observer, Plant
 from stewart_model import geometry as geo
 from stewart_model.analytic_ik import analytic_ik
 from stewart_model.ball_models import G
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import Kinematics
 from stewart_model.model import StewartModel
 
@@ -52,7 +52,7 @@ THESIS_PROCESS_NOISE = math.hypot(0.01, 0.2 * 0.005)
 def _pair(name: str, value: object, bound: float) -> tuple[float, float]:
     arr = np.asarray(value, dtype=float).ravel()
     if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > bound):
-        raise InputError(f"{name} = {value!r}: allowed two finite angles within +-{bound} "
+        raise InputError(f"{name} = {plain(value)}: allowed two finite angles within +-{bound} "
                          "rad ([d_beta, d_alpha])")
     return float(arr[0]), float(arr[1])
 
@@ -84,9 +84,9 @@ class AngleDisturbance:
         for name in ("pulse_start", "pulse_duration"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"{name} = {value!r} s: allowed >= 0")
+                raise InputError(f"{name} = {plain(value)} s: allowed >= 0")
         if not 0.0 <= self.process_noise <= 0.05:
-            raise InputError(f"process_noise = {self.process_noise!r} rad: allowed [0, 0.05]")
+            raise InputError(f"process_noise = {plain(self.process_noise)} rad: allowed [0, 0.05]")
 
     @property
     def active(self) -> bool:

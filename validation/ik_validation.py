@@ -26,7 +26,7 @@ import numpy as np
 
 from stewart_model import geometry as geo
 from stewart_model.analytic_ik import Variant, analytic_ik
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import Kinematics, SolverSettings
 from stewart_model.model import StewartModel, build_model
 from stewart_model.params import PlatformParams
@@ -74,12 +74,12 @@ class IKValidationSettings:
                   ("random_yaw", self.random_yaw, -1e-12, 1.0)]
         for name, value, low, high in checks:
             if not low < value <= high:
-                raise InputError(f"{name} = {value!r}: allowed ({low:g}, {high:g}]")
+                raise InputError(f"{name} = {plain(value)}: allowed ({low:g}, {high:g}]")
         for name, value in (("box_grid", self.box_grid), ("wide_grid", self.wide_grid)):
             if not 2 <= value <= 401:
-                raise InputError(f"{name} = {value!r}: allowed [2, 401]")
+                raise InputError(f"{name} = {plain(value)}: allowed [2, 401]")
         if not 0 <= self.random_poses <= 100_000:
-            raise InputError(f"random_poses = {self.random_poses!r}: allowed [0, 100000]")
+            raise InputError(f"random_poses = {plain(self.random_poses)}: allowed [0, 100000]")
 
     @classmethod
     def quick(cls) -> IKValidationSettings:

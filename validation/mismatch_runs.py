@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from stewart_model import geometry as geo
 from stewart_model.dynamics import DynamicsSettings
-from stewart_model.exceptions import InputError, UnreachablePoseError
+from stewart_model.exceptions import InputError, UnreachablePoseError, plain
 from stewart_model.model import StewartModel
 from stewart_model.simulator import SimulationSettings, Simulator
 
@@ -102,7 +102,7 @@ class MismatchSettings:
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str) -> InputError:
-            return InputError(f"MismatchSettings.{name} = {getattr(self, name)!r}: "
+            return InputError(f"MismatchSettings.{name} = {plain(getattr(self, name))}: "
                               f"allowed {allowed}")
 
         for name in ("amplitudes", "step_amplitudes", "ramp_amplitudes"):
@@ -201,7 +201,7 @@ class Case:
             rate = self.rate if self.kind == "ramp" else a / SimulationSettings().control_dt
             u = np.clip((t - s.step_time) * rate / a, 0.0, 1.0)
         else:
-            raise InputError(f"case {self.kind!r} is closed loop: no open-loop angles")
+            raise InputError(f"case {plain(self.kind)} is closed loop: no open-loop angles")
         return a * np.stack([u, u], axis=-1)
 
     def sine_motion(self, home: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, ...]]:

@@ -23,7 +23,7 @@ import numpy as np
 from control.interfaces import Measurement, Plant
 from stewart_model import geometry as geo
 from stewart_model.ball_models import BallParams, exact_step_quintic
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import Kinematics
 from stewart_model.model import StewartModel
 from stewart_model.simulator import SimulationSettings, Simulator
@@ -51,9 +51,9 @@ class SensorSettings:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.noise <= 0.01:
-            raise InputError(f"noise = {self.noise!r} m: allowed [0, 0.01]")
+            raise InputError(f"noise = {plain(self.noise)} m: allowed [0, 0.01]")
         if not 0.0 <= self.outlier_probability <= 0.5:
-            raise InputError(f"outlier_probability = {self.outlier_probability!r}: allowed "
+            raise InputError(f"outlier_probability = {plain(self.outlier_probability)}: allowed "
                              "[0, 0.5]")
 
 

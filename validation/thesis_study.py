@@ -57,7 +57,7 @@ from control.mpc import MPC, MPCSettings, OffsetFreeMPC
 from control.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
 from control.pid import PID, PIDSettings
 from control.references import Reference, Setpoint, Square
-from stewart_model.exceptions import InputError, StewartError
+from stewart_model.exceptions import InputError, StewartError, plain
 from stewart_model.model import StewartModel, build_model
 from stewart_model.params import PlatformParams
 
@@ -115,7 +115,7 @@ def controller(name: str) -> Controller:
                                             OBSTACLE),
     }
     if name not in table:
-        raise InputError(f"study controller {name!r}: allowed {sorted(table)}")
+        raise InputError(f"study controller {plain(name)}: allowed {sorted(table)}")
     return table[name]()
 
 
@@ -235,7 +235,7 @@ def _observer(spec: RunSpec, plant: Plant) -> Observer:
         # The thesis's weights; outlier gate off (no outliers are simulated here, and a
         # 3-sigma gate on a noise-free run would reject the first real moves).
         return KalmanFilter(KalmanSettings(outliers=OutlierSettings(enabled=False)))
-    raise InputError(f"study observer {spec.observer!r}: allowed 'truth', 'kf'")
+    raise InputError(f"study observer {plain(spec.observer)}: allowed 'truth', 'kf'")
 
 
 def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
@@ -250,7 +250,7 @@ def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
     elif spec.plant == "full":
         inner = FullModelPlant(stewart, sensor=sensor)
     else:
-        raise InputError(f"plant {spec.plant!r}: allowed {PLANTS}")
+        raise InputError(f"plant {plain(spec.plant)}: allowed {PLANTS}")
     plant: Plant = inner
     if spec.disturbance.active:
         plant = DisturbedPlant(inner, stewart, replace(spec.disturbance,
@@ -296,9 +296,9 @@ class StudySettings:
                                  f"subset of {allowed}")
             object.__setattr__(self, name, value)
         if not (isinstance(self.seeds, int) and 1 <= self.seeds <= 1000):
-            raise InputError(f"seeds = {self.seeds!r}: allowed 1..1000")
+            raise InputError(f"seeds = {plain(self.seeds)}: allowed 1..1000")
         if not (isinstance(self.laps, int) and 1 <= self.laps <= 20):
-            raise InputError(f"laps = {self.laps!r}: allowed 1..20")
+            raise InputError(f"laps = {plain(self.laps)}: allowed 1..20")
 
 
 def _observer_for(plant: str, noisy: bool) -> str:
@@ -433,7 +433,7 @@ class _backend:
             register_ray()
             self._close.append(ray.shutdown)
             return "ray", -1
-        raise InputError(f"cluster {c!r}: allowed 'dask', 'dask://HOST:PORT', "
+        raise InputError(f"cluster {plain(c)}: allowed 'dask', 'dask://HOST:PORT', "
                          "'tcp://HOST:PORT', 'ray' or 'ray://HOST:PORT'")
 
     def __exit__(self, *exc: object) -> None:

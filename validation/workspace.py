@@ -53,7 +53,7 @@ from stewart_model.collision import (
     CollisionChecker,
     ExcludedPair,
 )
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import (
     CLOSURE_TOLERANCE,  # noqa: F401 (re-exported: the study's closure threshold)
     Kinematics,
@@ -146,7 +146,7 @@ class WorkspaceSettings:
     def __post_init__(self) -> None:
         def check(name: str, ok: bool, allowed: str) -> None:
             if not ok:
-                raise InputError(f"WorkspaceSettings.{name} = {getattr(self, name)!r}: "
+                raise InputError(f"WorkspaceSettings.{name} = {plain(getattr(self, name))}: "
                                  f"allowed {allowed}")
 
         def number(name: str, low: float, high: float) -> None:
@@ -801,7 +801,7 @@ def run_workspace_study(params: PlatformParams, settings: WorkspaceSettings | No
 
     home_pt = clf.evaluate(home, None)
     if not home_pt.closed:
-        raise InputError(f"the home pose {home.tolist()} of platform {params.name!r} does "
+        raise InputError(f"the home pose {home.tolist()} of platform {plain(params.name)} does "
                          "not close its loops in the Pinocchio model")
     q_home = home_pt.q
     home_cond = clf.conditioning(q_home)[0]
