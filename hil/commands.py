@@ -19,6 +19,7 @@ import threading
 from pathlib import Path
 
 from stewart_model.cli import Command, Registry
+from stewart_model.cli_options import add_vector_option
 from stewart_model.exceptions import InputError
 
 #: ``--faults all``: every fault at once, the mix the end-to-end test uses.
@@ -57,12 +58,16 @@ def parse_faults(specs: list[str] | None):
                 raise ValueError
             if name in ("blackout", "lift"):
                 start, length = (float(v) for v in value.split(":"))
+                if not (math.isfinite(start) and math.isfinite(length)):
+                    raise ValueError
                 values[name + "s"].append((start, length))
             else:
                 values[name] = float(value)
+                if not math.isfinite(values[name]):
+                    raise ValueError
         except ValueError:
-            raise InputError(f"fault {item!r}: expected NAME=VALUE (blackout/lift: "
-                             "NAME=START:DURATION in s)") from None
+            raise InputError(f"fault {item!r}: expected NAME=VALUE with a finite number "
+                             "(blackout/lift: NAME=START:DURATION in s)") from None
     values["blackouts"] = tuple(values["blackouts"])
     values["lifts"] = tuple(values["lifts"])
     return FaultSettings(**values)
@@ -81,8 +86,8 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
     parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
     parser.add_argument("--reference", choices=REFERENCES, default="center")
-    parser.add_argument("--point", type=float, nargs=2, default=(0.03, 0.03),
-                        metavar=("X", "Y"), help="setpoint / move target [m]")
+    add_vector_option(parser, "--point", count=2, default=(0.03, 0.03), metavar="X,Y",
+                      help="setpoint / move target [m]")
     parser.add_argument("--side", type=float, default=0.1, help="square side [m]")
     parser.add_argument("--side-time", type=float, default=1.0, help="time per side [s]")
     parser.add_argument("--duration", type=float, default=30.0, help="run length [s]")
@@ -158,14 +163,14 @@ def _configure_emulate(parser: argparse.ArgumentParser) -> None:
                        help="serve on an existing serial device or pyserial URL instead")
     parser.add_argument("--model", choices=("reduced", "full"), default="reduced",
                         help="ball model: exact reduced (fast, default) or full Pinocchio")
-    parser.add_argument("--ball", type=float, nargs=2, default=(0.03, -0.02),
-                        metavar=("X", "Y"), help="the ball's start position [m]")
+    add_vector_option(parser, "--ball", count=2, default=(0.03, -0.02), metavar="X,Y",
+                      help="the ball's start position on the film [m]")
     parser.add_argument("--noise", type=float, default=0.0,
                         help="measurement noise per axis [m] (thesis: 2.5e-3)")
-    parser.add_argument("--base-tilt-deg", type=float, nargs=2, default=(0.0, 0.0),
-                        metavar=("TX", "TY"), help="base tilt about x and y [deg]")
-    parser.add_argument("--servo-offsets-deg", type=float, nargs=6, default=None,
-                        metavar="DEG", help="the servos' true zero offsets [deg]")
+    add_vector_option(parser, "--base-tilt-deg", count=2, default=(0.0, 0.0),
+                      metavar="TX,TY", help="base tilt about x and y [deg]")
+    add_vector_option(parser, "--servo-offsets-deg", count=6, default=None,
+                      metavar="D1,...,D6", help="the servos' true zero offsets [deg]")
     parser.add_argument("--faults", action="append", default=None, metavar="SPEC",
                         help="faults to inject: NAME=VALUE[,...] with corrupt, drop, garbage, "
                              "outlier (probabilities), outlier_size [m], jitter [s], "
@@ -183,6 +188,43 @@ def _configure_emulate(parser: argparse.ArgumentParser) -> None:
                         help="write the final report here (default: print it as JSON)")
 
 
+def _check_option(option: str, value: float, low: float, high: float, unit: str,
+                  open_low: bool = False, open_high: bool = False, where: str = "") -> None:
+    """Raise :class:`InputError` unless ``low <= value <= high`` (``<`` where open)."""
+    ok = (math.isfinite(value) and (value > low if open_low else value >= low)
+          and (value < high if open_high else value <= high))
+    if not ok:
+        interval = f"{'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
+        raise InputError(f"{option} = {value:g} {unit}: allowed a finite number in {interval} "
+                         f"{unit}{where}")
+
+
+def check_emulate_args(args: argparse.Namespace, params) -> None:
+    """The numeric options of ``stewart emulate``, checked before anything starts.
+
+    Raises:
+        InputError: the option, its value and the allowed range (exit code 2).
+    """
+    half = params.touch_film_half_size
+    for axis, (name, v) in enumerate(zip("xy", args.ball, strict=True)):
+        _check_option(f"--ball {name}", v, -half[axis], half[axis], "m",
+                      where=" (on the touch film)")
+    if args.duration is not None:
+        _check_option("--duration", args.duration, 0.0, 1e7, "s", open_low=True)
+    _check_option("--noise", args.noise, 0.0, 0.01, "m")
+    limit = math.degrees(0.1)  # EmulatorSettings: |tilt|, |offset| < 0.1 rad
+    for k, v in enumerate(args.base_tilt_deg):
+        _check_option(f"--base-tilt-deg {'xy'[k]}", v, -limit, limit, "deg", open_low=True,
+                      open_high=True)
+    for k, v in enumerate(args.servo_offsets_deg or ()):
+        _check_option(f"--servo-offsets-deg servo {k + 1}", v, -limit, limit, "deg",
+                      open_low=True, open_high=True)
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"--seed = {args.seed}: allowed an integer in [0, 2^32)")
+    if not 0 <= args.realtime <= 99:
+        raise InputError(f"--realtime = {args.realtime}: allowed 0 (off) or 1 .. 99")
+
+
 def _run_emulate(args: argparse.Namespace) -> int:
     import os
 
@@ -191,6 +233,7 @@ def _run_emulate(args: argparse.Namespace) -> int:
     from .transport import Link, open_port
 
     params = _params(args)
+    check_emulate_args(args, params)
     offsets = tuple(math.radians(v) for v in (args.servo_offsets_deg or (0.0,) * 6))
     settings = EmulatorSettings(
         model=args.model, noise=args.noise,

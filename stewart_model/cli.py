@@ -10,12 +10,14 @@ metadata which modules offer commands.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import import_module
 from importlib.metadata import entry_points
 
+from .cli_options import accept_negative_numbers
 from .exceptions import StewartError
 
 #: Modules that register commands when the package metadata is missing (a source tree on
@@ -78,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="stewart",
         description="Model, validate and control a ball-balancing rotary 6-6 Stewart "
                     "platform. SI units and radians unless a flag says degrees.")
+    accept_negative_numbers(parser)
     groups: dict[tuple[str, ...], argparse._SubParsersAction] = {
         (): parser.add_subparsers(dest="command", metavar="COMMAND")}
     parsers: dict[tuple[str, ...], argparse.ArgumentParser] = {}
@@ -86,10 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
             prefix = command.path[:depth]
             if prefix not in groups:
                 sub = groups[prefix[:-1]].add_parser(prefix[-1], help=f"{prefix[-1]} commands")
+                accept_negative_numbers(sub)
                 parsers[prefix] = sub
                 groups[prefix] = sub.add_subparsers(dest="_".join(prefix), metavar="COMMAND")
         leaf = groups[command.path[:-1]].add_parser(command.path[-1], help=command.help,
                                                     description=command.help)
+        accept_negative_numbers(leaf)
         if command.params_option:
             leaf.add_argument("--params", metavar="FILE", default=None,
                               help="platform parameter file (TOML); default: the bundled "
@@ -104,22 +109,53 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``stewart`` command line; returns the exit code.
 
     Exit codes: 0 success, 1 a check failed or a result is not found (the command says
-    which), 2 bad input (the message names the bad value and the allowed range).
+    which), 2 bad input (the message names the bad value and the allowed range), 141 the
+    reader of standard output went away (``stewart geometry --json | head -c 100``: the
+    output stops there quietly, as a process killed by SIGPIPE would, 128 + 13).
     """
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    run = getattr(args, "_run", None)
-    if run is None:
-        parser.print_help()
-        return 2
     try:
-        return int(run(args) or 0)
-    except StewartError as exc:
-        print(f"stewart: error: {exc}", file=sys.stderr)
-        return 2
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help (0) or a usage error (2): argparse said why
+            return exc.code if isinstance(exc.code, int) else 2
+        run = getattr(args, "_run", None)
+        if run is None:
+            parser.print_help()
+            return 2
+        try:
+            code = int(run(args) or 0)
+        except StewartError as exc:
+            print(f"stewart: error: {exc}", file=sys.stderr)
+            code = 2
+        # A closed pipe shows on the flush of what is still buffered: flush here, where
+        # it is caught, not at interpreter exit.
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        _silence_stdout()
+        return BROKEN_PIPE_EXIT
     except KeyboardInterrupt:
         print("stewart: interrupted", file=sys.stderr)
         return 130
+
+
+#: Exit code when standard output's reader closed the pipe (128 + SIGPIPE).
+BROKEN_PIPE_EXIT = 141
+
+
+def _silence_stdout() -> None:
+    """Point standard output at the null device.
+
+    The interpreter's last flush of the lost output then does not fail again (Python's
+    documented recipe for SIGPIPE).
+    """
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass  # no file descriptor (an in-memory stdout in tests): nothing to flush later
 
 
 if __name__ == "__main__":  # pragma: no cover

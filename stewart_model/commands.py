@@ -11,22 +11,17 @@ from pathlib import Path
 import numpy as np
 
 from .cli import Command, Registry
+from .cli_options import add_vector_option, parse_vector
 from .exceptions import InputError
 from .params import load_params
 
 
 def _floats(text: str, count: int, name: str) -> np.ndarray:
-    parts = [t for t in text.replace(";", ",").split(",") if t.strip()]
-    if len(parts) != count:
-        raise InputError(f"{name} needs {count} comma-separated numbers; got {len(parts)} "
-                         f"in {text!r}")
+    """``count`` finite numbers from comma- or space-separated text, shape (count,)."""
     try:
-        values = np.array([float(t) for t in parts])
-    except ValueError:
-        raise InputError(f"{name}: {text!r} contains something that is not a number") from None
-    if not np.all(np.isfinite(values)):
-        raise InputError(f"{name}: every entry must be finite; got {text!r}")
-    return values
+        return np.array(parse_vector(text, count, name))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
 
 
 def read_rows(path: str, count: int, name: str) -> np.ndarray:
@@ -54,10 +49,22 @@ def read_rows(path: str, count: int, name: str) -> np.ndarray:
     return np.array(rows)
 
 
-def _angles_to_rad(values: np.ndarray, columns: slice, deg: bool) -> np.ndarray:
+def _angles_to_rad(values: np.ndarray, columns: slice, deg: bool, name: str = "angles",
+                   limit_deg: float = 180.0) -> np.ndarray:
+    """``values`` with the angle ``columns`` converted to radians when ``deg``.
+
+    Degrees are checked in degrees (``|angle| <= limit_deg``), so that a bad angle is
+    reported in the unit the user typed.
+    """
     out = np.array(values, dtype=float)
     if deg:
-        out[..., columns] = np.radians(out[..., columns])
+        angles = out[..., columns]
+        bad = np.argwhere(np.abs(angles) > limit_deg)
+        if bad.size:
+            where = tuple(bad[0])
+            raise InputError(f"{name}: angle {float(angles[where]):g} deg: allowed "
+                             f"[-{limit_deg:g}, {limit_deg:g}] deg")
+        out[..., columns] = np.radians(angles)
     return out
 
 
@@ -133,9 +140,9 @@ def _run_urdf(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- ik
 def _configure_ik(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--pose", metavar="X,Y,Z,ALPHA,BETA,GAMMA",
-                       help="plate pose in the base frame: metres, radians (degrees with "
-                            "--deg); R = Rz(gamma) Ry(beta) Rx(alpha)")
+    add_vector_option(group, "--pose", count=6, metavar="X,Y,Z,ALPHA,BETA,GAMMA",
+                      help="plate pose in the base frame: metres, radians (degrees with "
+                           "--deg); R = Rz(gamma) Ry(beta) Rx(alpha)")
     group.add_argument("--poses", metavar="FILE",
                        help="CSV file, one pose a line; prints one JSON object a line")
     parser.add_argument("--deg", action="store_true", help="input angles are in degrees")
@@ -145,6 +152,7 @@ def _configure_ik(parser: argparse.ArgumentParser) -> None:
 def ik_record(kin, params, pose: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
     """The JSON record of ``stewart ik`` for one pose, and the configuration reached."""
     from .analytic_ik import Variant, analytic_ik
+    from .kinematics import RULE_NAMES
 
     result = kin.inverse(pose, q_init=q_init)
     corrected = analytic_ik(params, pose, Variant.CORRECTED)
@@ -161,6 +169,9 @@ def ik_record(kin, params, pose: np.ndarray, q_init=None) -> tuple[dict, np.ndar
         "analytic_reachable": bool(corrected.found[0]),
         "residual": result.residual,
         "iterations": result.iterations,
+        "loops_closed": bool(result.loops_closed),
+        "rule": RULE_NAMES[int(result.rule)],
+        "leg": result.leg,
     }
     if result.found:
         diff = corrected.servo_angles[0] - result.servo_angles
@@ -180,7 +191,8 @@ def _run_ik(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     kin = Kinematics(build_model(params))
     if args.poses:
-        poses = _angles_to_rad(read_rows(args.poses, 6, "poses"), slice(3, 6), args.deg)
+        poses = _angles_to_rad(read_rows(args.poses, 6, "poses"), slice(3, 6), args.deg,
+                               args.poses, 90.0)
         all_found = True
         q_prev = None
         for pose in poses:
@@ -189,7 +201,7 @@ def _run_ik(args: argparse.Namespace) -> int:
             all_found &= record["reachable"]
             print(json.dumps(record))
         return 0 if all_found else 1
-    pose = _angles_to_rad(_floats(args.pose, 6, "--pose"), slice(3, 6), args.deg)
+    pose = _angles_to_rad(np.array(args.pose), slice(3, 6), args.deg, "--pose", 90.0)
     record, _ = ik_record(kin, params, pose)
     if args.json:
         print(json.dumps(record, indent=2))
@@ -213,9 +225,9 @@ def _run_ik(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- fk
 def _configure_fk(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--servos", metavar="Q1,...,Q6",
-                       help="six servo angles: radians (degrees with --deg), project "
-                            "convention (0 = arm horizontal, positive lifts the tip)")
+    add_vector_option(group, "--servos", count=6, metavar="Q1,...,Q6",
+                      help="six servo angles: radians (degrees with --deg), project "
+                           "convention (0 = arm horizontal, positive lifts the tip)")
     group.add_argument("--poses", "--servos-file", dest="poses", metavar="FILE",
                        help="CSV file, six servo angles a line; prints one JSON object a line")
     parser.add_argument("--deg", action="store_true", help="servo angles are in degrees")
@@ -223,7 +235,14 @@ def _configure_fk(parser: argparse.ArgumentParser) -> None:
 
 
 def fk_record(kin, servo: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
-    """The JSON record of ``stewart fk`` for one set of servo angles."""
+    """The JSON record of ``stewart fk`` for one set of servo angles.
+
+    ``reachable`` is the verdict of the one reachability rule that IK applies too
+    (:meth:`~stewart_model.kinematics.Kinematics.check_configuration`); ``rule`` names the
+    first rule violated and ``leg`` its leg; ``pose`` is null unless reachable.
+    """
+    from .kinematics import RULE_NAMES
+
     result = kin.forward(servo, q_init=q_init)
     return {
         "servo_angles": _json_list(servo),
@@ -232,6 +251,9 @@ def fk_record(kin, servo: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
         "pose": _json_list(result.pose) if result.found else None,
         "residual": result.residual,
         "iterations": result.iterations,
+        "loops_closed": bool(result.loops_closed),
+        "rule": RULE_NAMES[int(result.rule)],
+        "leg": result.leg,
     }, result.q
 
 
@@ -242,7 +264,8 @@ def _run_fk(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     kin = Kinematics(build_model(params))
     if args.poses:
-        rows = _angles_to_rad(read_rows(args.poses, 6, "servo angles"), slice(0, 6), args.deg)
+        rows = _angles_to_rad(read_rows(args.poses, 6, "servo angles"), slice(0, 6), args.deg,
+                              args.poses)
         ok = True
         q_prev = None
         for servo in rows:
@@ -251,7 +274,7 @@ def _run_fk(args: argparse.Namespace) -> int:
             ok &= record["reachable"]
             print(json.dumps(record))
         return 0 if ok else 1
-    servo = _angles_to_rad(_floats(args.servos, 6, "--servos"), slice(0, 6), args.deg)
+    servo = _angles_to_rad(np.array(args.servos), slice(0, 6), args.deg, "--servos")
     record, _ = fk_record(kin, servo)
     if args.json:
         print(json.dumps(record, indent=2))
@@ -263,7 +286,7 @@ def _run_fk(args: argparse.Namespace) -> int:
         print(f"loop residual {record['residual']:.2e} m after {record['iterations']} "
               "iterations")
     else:
-        print(f"NOT FOUND: {record['reason']}")
+        print(f"NOT REACHABLE: {record['reason']}")
     return 0 if record["reachable"] else 1
 
 
@@ -330,11 +353,11 @@ def _run_mjcf(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- view
 def _configure_view(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--pose", metavar="X,Y,Z,ALPHA,BETA,GAMMA",
-                       help="plate pose to show (metres, radians; degrees with --deg); "
-                            "default: home")
-    group.add_argument("--servos", metavar="Q1,...,Q6",
-                       help="servo angles to show (through FK) instead of a pose")
+    add_vector_option(group, "--pose", count=6, metavar="X,Y,Z,ALPHA,BETA,GAMMA",
+                      help="plate pose to show (metres, radians; degrees with --deg); "
+                           "default: home")
+    add_vector_option(group, "--servos", count=6, metavar="Q1,...,Q6",
+                      help="servo angles to show (through FK) instead of a pose")
     parser.add_argument("--deg", action="store_true", help="angles are in degrees")
     parser.add_argument("--sweep", action="store_true",
                         help="animate a tilt sweep around the operating box")

@@ -47,6 +47,11 @@ SERVO_ANGLE_CONVENTION = (
 )
 
 #: ``+1`` for the odd servos (1, 3, 5) and ``-1`` for the even ones, shape (6,).
+#: Largest plate translation a pose may name [m], per axis: no platform that a parameter
+#: file allows reaches farther (r_b + r_m + d + r_p <= 3.5 m); a larger number is a typo,
+#: and squares of numbers near 1e308 would overflow into warnings and infinities.
+MAX_POSE_TRANSLATION = 5.0
+
 MIRROR_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
 
@@ -102,7 +107,8 @@ def check_poses(poses: np.ndarray | list, name: str = "pose") -> np.ndarray:
         A float array of shape (N, 6).
 
     Raises:
-        InputError: wrong shape, a non-finite entry, or a tilt with ``|beta| >= pi/2``.
+        InputError: wrong shape, a non-finite entry, a translation beyond
+            :data:`MAX_POSE_TRANSLATION`, or an angle with magnitude ``>= pi/2``.
     """
     arr = np.asarray(poses, dtype=float) if not isinstance(poses, np.ndarray) else poses
     if arr.ndim == 1:
@@ -114,8 +120,13 @@ def check_poses(poses: np.ndarray | list, name: str = "pose") -> np.ndarray:
     bad = ~np.isfinite(arr)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise InputError(f"{name}[{row}] entry {col} is {arr[row, col]!r}: every entry must "
-                         "be a finite number")
+        raise InputError(f"{name}[{row}] entry {col} is {float(arr[row, col])}: every entry "
+                         "must be a finite number")
+    far = np.abs(arr[:, :3]) > MAX_POSE_TRANSLATION
+    if far.any():
+        row, col = np.argwhere(far)[0]
+        raise InputError(f"{name}[{row}] {'xyz'[col]} = {float(arr[row, col]):.6g} m: allowed "
+                         f"[-{MAX_POSE_TRANSLATION:g}, {MAX_POSE_TRANSLATION:g}] m")
     big = np.abs(arr[:, 3:6]) >= np.pi / 2
     if big.any():
         row, col = np.argwhere(big)[0]
@@ -140,8 +151,8 @@ def check_servo_angles(servo_angles: np.ndarray | list, name: str = "servo angle
     bad = ~np.isfinite(arr) | (np.abs(arr) > np.pi)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise InputError(f"{name}[{row}] servo {col + 1} = {arr[row, col]!r} rad: allowed a "
-                         "finite angle in [-pi, pi]")
+        raise InputError(f"{name}[{row}] servo {col + 1} = {float(arr[row, col])} rad: "
+                         "allowed a finite angle in [-pi, pi]")
     return arr
 
 

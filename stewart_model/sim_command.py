@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_options import add_vector_option
 from .exceptions import InputError
 
 KEYS = ("x", "y", "z", "alpha", "beta", "gamma")
@@ -259,10 +260,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="e.g. 'alpha=sin:0.05@1,beta=step:0.03@0.2' (see README)")
     parser.add_argument("--duration", type=float, default=2.0, help="seconds (default 2)")
     parser.add_argument("--deg", action="store_true", help="angles in SPEC are in degrees")
-    parser.add_argument("--ball", default="0,0", metavar="X,Y",
-                        help="initial ball position on the plate [m] (default 0,0)")
-    parser.add_argument("--base-tilt", default="0,0", metavar="TX,TY",
-                        help="base tilt about x and y [rad] (default level)")
+    add_vector_option(parser, "--ball", count=2, default=(0.0, 0.0), metavar="X,Y",
+                      help="initial ball position on the plate [m] (default 0,0)")
+    add_vector_option(parser, "--base-tilt", count=2, default=(0.0, 0.0), metavar="TX,TY",
+                      help="base tilt about x and y [rad] (default level)")
     parser.add_argument("--out", metavar="FILE.csv", help="write the run as CSV")
     parser.add_argument("--plot", metavar="FILE.png", default="reports/sim/ball.png",
                         help="plot of the ball under each model (default reports/sim/)")
@@ -271,7 +272,6 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .commands import _floats
     from .dynamics import DynamicsSettings
     from .model import build_model
     from .params import load_params
@@ -281,8 +281,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.005 <= args.duration <= 600:
         raise InputError(f"--duration = {args.duration!r} s: allowed [0.005, 600]")
     params = load_params(args.params)
-    ball = tuple(_floats(args.ball, 2, "--ball"))
-    tilt = tuple(_floats(args.base_tilt, 2, "--base-tilt"))
+    ball, tilt = tuple(args.ball), tuple(args.base_tilt)
     channels = parse_plate_motion(args.plate_motion, deg=args.deg)
     sm = build_model(params)
     settings = SimulationSettings(dynamics=DynamicsSettings(base_tilt=tilt))

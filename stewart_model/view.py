@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .exceptions import InputError, UnreachablePoseError
+from .exceptions import InputError, UnreachablePoseError, plain
 
 if TYPE_CHECKING:  # pragma: no cover
     import argparse
@@ -132,9 +132,9 @@ def sweep_configurations(sm: StewartModel, kin: Kinematics | None = None,
     from .kinematics import Kinematics
 
     if not 4 <= int(frames) <= 10_000 or int(frames) != frames:
-        raise InputError(f"frames = {frames!r}: allowed an integer in [4, 10000]")
+        raise InputError(f"frames = {plain(frames)}: allowed an integer in [4, 10000]")
     if not (math.isfinite(amplitude) and 0.0 <= amplitude <= 1.0):
-        raise InputError(f"amplitude = {amplitude!r} rad: allowed [0, 1]")
+        raise InputError(f"amplitude = {plain(amplitude)} rad: allowed [0, 1]")
     kin = kin if kin is not None else Kinematics(sm)
     home = geo.home_pose(sm.params)
     q_prev = sm.q_home
@@ -212,7 +212,7 @@ class _SceneRecorder:
             else:
                 self.tree = self._new_tree()
         else:
-            raise ValueError(f"meshcat command {kind!r} needs a live viewer")
+            raise ValueError(f"meshcat command {plain(kind)} needs a live viewer")
 
     def open(self) -> _SceneRecorder:
         return self
@@ -425,23 +425,18 @@ def write_html(sm: StewartModel, path: str | Path, q: np.ndarray | None = None,
 def _configuration(args: argparse.Namespace, sm: StewartModel, kin: Kinematics) -> np.ndarray:
     """The configuration ``stewart view`` shows, ball on the plate; raises if unreachable."""
     from . import geometry as geo
-    from .commands import _floats
 
     if args.servos is not None:
-        servos = _floats(args.servos, 6, "--servos")
+        servos = np.array(args.servos, dtype=float)
         if args.deg:
             servos = np.radians(servos)
-        fk = kin.forward(servos)
-        reason = fk.reason
-        if fk.found and kin.settings.check_limits:
-            # The same servo and passive-joint limits as inverse kinematics applies.
-            reason = kin.limit_violation(fk.q)[1]
-        if reason:
+        fk = kin.forward(servos)   # the same reachability rule as inverse kinematics
+        if not fk.found:
             raise UnreachablePoseError(f"servo angles {np.round(servos, 6).tolist()} rad: "
-                                       f"{reason}")
+                                       f"{fk.reason}")
         return configuration_with_ball(sm, fk.q)
     if args.pose is not None:
-        pose = _floats(args.pose, 6, "--pose")
+        pose = np.array(args.pose, dtype=float)
         if args.deg:
             pose[3:] = np.radians(pose[3:])
     else:
@@ -478,7 +473,7 @@ def run(args: argparse.Namespace) -> int:
 
     hold = args.hold
     if hold is not None and not (math.isfinite(hold) and hold >= 0):
-        raise InputError(f"--hold = {hold!r} s: allowed a finite number >= 0")
+        raise InputError(f"--hold = {plain(hold)} s: allowed a finite number >= 0")
     sm = build_model(load_params(args.params))
     kin = Kinematics(sm)
     if args.sweep:
