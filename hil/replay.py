@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import Kinematics
 from stewart_model.model import StewartModel
 
@@ -51,7 +51,10 @@ def replay_configurations(sm: StewartModel, log: dict[str, np.ndarray], fps: int
             last_ball = ball[k]
         if not np.all(np.isfinite(servo[k])):
             continue
-        fk = kin.forward(servo[k], q_init=q_prev)
+        # Drawn wherever the mechanism assembles: a frame beyond a joint limit is shown
+        # (the guard and the emulator's monitor judge reachability; a replay that dropped
+        # such frames would hide them).
+        fk = kin.forward(servo[k], q_init=q_prev, check_limits=False)
         if not fk.found:
             continue
         q_prev = fk.q
@@ -67,6 +70,6 @@ def write_replay(sm: StewartModel, log: dict[str, np.ndarray], path: str | Path,
     from stewart_model.view import write_html
 
     if not 1 <= fps <= 200:
-        raise InputError(f"fps = {fps!r}: allowed 1 .. 200")
+        raise InputError(f"fps = {plain(fps)}: allowed 1 .. 200")
     frames = replay_configurations(sm, log, fps)
     return write_html(sm, path, sweep=frames, place_ball=False, fps=fps)

@@ -55,8 +55,8 @@ from .calibration_parameters import (
     typical_scale,
     vector_to_params,
 )
-from .exceptions import InputError
-from .kinematics import Kinematics
+from .exceptions import InputError, plain
+from .kinematics import Kinematics, SolverSettings
 from .model import build_model
 from .params import PlatformParams
 
@@ -96,7 +96,7 @@ class NoiseLevels:
                            ("angle", 0.1), ("film", 0.01)):
             value = getattr(self, name)
             if not 0.0 < value <= high:
-                raise InputError(f"noise level {name} = {value!r}: allowed (0, {high:g}]")
+                raise InputError(f"noise level {name} = {plain(value)}: allowed (0, {high:g}]")
 
 
 #: Weighted residual of a row that the trial parameters cannot assemble (the solver then
@@ -144,7 +144,8 @@ class MeasurementModel:
         p = vector_to_params(self.nominal, x)
         poses = np.full((len(self.data), 6), np.nan)
         if self._kin_rows.size:
-            kin = Kinematics(build_model(p))
+            # Identification evaluates the model at trial parameters: assembly only.
+            kin = Kinematics(build_model(p), SolverSettings(check_limits=False))
             phys = geo.physical_servo_angles(p, self.data.commanded)
             for i in self._kin_rows:
                 fk = kin.forward(phys[i], q_init=self._q_warm[i])

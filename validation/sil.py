@@ -23,7 +23,7 @@ import numpy as np
 from control.interfaces import Measurement, Plant
 from stewart_model import geometry as geo
 from stewart_model.ball_models import BallParams, exact_step_quintic
-from stewart_model.exceptions import InputError
+from stewart_model.exceptions import InputError, plain
 from stewart_model.kinematics import Kinematics
 from stewart_model.model import StewartModel
 from stewart_model.simulator import SimulationSettings, Simulator
@@ -51,9 +51,9 @@ class SensorSettings:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.noise <= 0.01:
-            raise InputError(f"noise = {self.noise!r} m: allowed [0, 0.01]")
+            raise InputError(f"noise = {plain(self.noise)} m: allowed [0, 0.01]")
         if not 0.0 <= self.outlier_probability <= 0.5:
-            raise InputError(f"outlier_probability = {self.outlier_probability!r}: allowed "
+            raise InputError(f"outlier_probability = {plain(self.outlier_probability)}: allowed "
                              "[0, 0.5]")
 
 
@@ -171,10 +171,12 @@ class ReducedModelPlant(Plant):
         target = geo.check_servo_angles(servo_angles)[0]
         servo_angles = self.servo + np.clip(target - self.servo, -self.max_step, self.max_step)
         self.servo = servo_angles
-        fk = self.kinematics.forward(servo_angles, q_init=self.q)
+        # Assembly only, as before the limits were part of FK: this plant has no command
+        # guard, and judging every tick (about 0.1 ms) would slow every SIL run.
+        fk = self.kinematics.forward(servo_angles, q_init=self.q, check_limits=False)
         if not fk.found:
             # A large jump of the command: the cold solve follows a path from home.
-            fk = self.kinematics.forward(servo_angles)
+            fk = self.kinematics.forward(servo_angles, check_limits=False)
         if not fk.found:
             raise InputError(f"servo angles {np.round(servo_angles, 4).tolist()} do not "
                              f"assemble: {fk.reason}")
