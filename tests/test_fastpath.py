@@ -61,8 +61,10 @@ def test_mhe_fused_is_the_numpy_step(seed, zeros, bound):
     mhe_module.FAST, saved = None, mhe_module.FAST
     try:
         traj_ref, data_ref = mhe._fused_tick(maps, xi_bar, P)
-        np.testing.assert_allclose(fast[0], traj_ref, rtol=1e-10, atol=1e-14)
-        np.testing.assert_allclose(fast[1], data_ref, rtol=1e-10, atol=1e-14)
+        # To rounding: the C sums run in another order, so an element much smaller than
+        # the vector's largest carries that element's rounding (a seed found 1.7e-10).
+        for got, ref in ((fast[0], traj_ref), (fast[1], data_ref)):
+            np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
         # bounds through the solution: scaled by `bound` of its largest value
         mhe._bounds_window = np.full(traj_ref.size, bound * np.abs(traj_ref).max())
         mhe_module.FAST = saved
