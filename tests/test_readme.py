@@ -34,6 +34,11 @@ PLACEHOLDERS = {"DIR": "out_dir", "N": "2", "FILE": "file.toml", "LOG": "run.npz
 CHEAP = {("geometry",), ("ik",), ("fk",), ("mjcf",), ("urdf",)}
 
 
+def _before_pipe(line: str) -> str:
+    """A shell pipe ("| head -c 100") ends the command; "[-a | -b]" alternatives stay."""
+    return re.split(r"\s\|\s+(?=[^-\s])", line)[0]
+
+
 def readme_commands(kinds: bool = False) -> list:
     """Every ``stewart ...`` command line of the README, in order (see the module).
 
@@ -60,9 +65,9 @@ def readme_commands(kinds: bool = False) -> list:
             pending = line[:-1].rstrip()
             continue
         pending = ""
-        found.append(("code", line))
+        found.append(("code", _before_pipe(line)))
     joined = " ".join(prose)  # inline code may wrap across lines
-    found += [("inline", m.group(1).strip())
+    found += [("inline", _before_pipe(m.group(1).strip()))
               for m in re.finditer(r"`(stewart(?: [^`]*)?)`", joined)]
     return found if kinds else [line for _, line in found]
 
@@ -153,17 +158,14 @@ def test_every_subcommand_the_readme_shows_answers_help(capsys):
     shown = {_command(_argv(line)) for line in readme_commands()} - {()}
     assert {("hil",), ("emulate",), ("bench", "hil"), ("replay",), ("plot",)} <= shown
     for path in sorted(shown):
-        with pytest.raises(SystemExit) as info:
-            main([*path, "--help"])
-        assert info.value.code == 0, path
+        assert main([*path, "--help"]) == 0, path
         assert "usage: stewart" in capsys.readouterr().out
 
 
 def test_the_readme_documents_every_exit_code_of_stewart_hil(capsys):
     from hil.commands import HIL_EXIT_CODES
 
-    with pytest.raises(SystemExit):
-        main(["hil", "--help"])
+    assert main(["hil", "--help"]) == 0
     assert HIL_EXIT_CODES.splitlines()[0] in capsys.readouterr().out
     text = README.read_text(encoding="utf-8")
     section = text[text.index("## Hardware in the loop"):text.index("## Commands")]
