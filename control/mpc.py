@@ -382,11 +382,15 @@ class MPC(Controller):
             raise InputError(f"settings must be MPCSettings; got {type(s).__name__}")
         self.settings = s
         self.N = s.horizon
-        self.model = discretise(s.dt, s.signs, s.gravity)
+        self.model = self._prediction_model(s)
+        #: The prediction model's state size (6: eq. 21; a subclass's model may add states
+        #: after the first six, which then carry no weight and no bound).
+        self._nx = nx = self.model.A.shape[0]
+        self._x0_tail = np.zeros(nx - NX)        # (those states' values this tick)
         a_cont = eq21(s.signs, s.gravity).A
         #: x_b'' per beta and y_b'' per alpha [m/s^2/rad] (+5/7 g, -5/7 g, project signs)
         self._accel_gain = np.array([a_cont[1, 4], a_cont[3, 5]])
-        self.Q = np.diag(s.q)
+        self.Q = np.diag(np.concatenate([s.q, np.zeros(nx - NX)]))
         self.R = np.diag(s.r)
         try:
             self.K, p_dare = lqr_gain(self.model, self.Q, self.R)
@@ -398,10 +402,10 @@ class MPC(Controller):
                                                         self.model.E, self.N)
         self._mr, self._md = steady_state_maps(self.model)
         n_steps = self.N
-        qbar = np.zeros((n_steps * NX, n_steps * NX))
+        qbar = np.zeros((n_steps * nx, n_steps * nx))
         for i in range(n_steps):
             w = self.P if i == n_steps - 1 else self.Q
-            qbar[i * NX:(i + 1) * NX, i * NX:(i + 1) * NX] = w
+            qbar[i * nx:(i + 1) * nx, i * nx:(i + 1) * nx] = w
         rbar = np.kron(np.eye(n_steps), self.R)
         h = 2.0 * (self.Su.T @ qbar @ self.Su + rbar)
         self._H = 0.5 * (h + h.T)
@@ -413,7 +417,7 @@ class MPC(Controller):
         self._Gd = self._F @ self.Sd
         self._R2 = 2.0 * rbar
         # State constraints on x_1..x_N: rows of Su with finite bounds, normalised.
-        xmax = np.tile(np.asarray(s.state_bound), n_steps)
+        xmax = np.tile(np.concatenate([s.state_bound, np.full(nx - NX, np.inf)]), n_steps)
         rows = np.flatnonzero(np.isfinite(xmax)) if s.state_constraints else np.zeros(0, int)
         self._rows = rows
         self._rows_all = len(rows) == len(xmax)         # every state bounded: no gather
@@ -427,7 +431,7 @@ class MPC(Controller):
         n_u = NU * n_steps
         # Soft ball-state rows: -xmax - s_j <= x_ij <= xmax + s_j, as two one-sided rows
         # each, with the slack s_j (j = the state) in the same normalised units.
-        component = rows % NX
+        component = rows % nx
         soft = (np.isin(component, BALL_STATES) if s.soft_state_bounds
                 else np.zeros(len(rows), bool))
         self._soft = soft
@@ -463,7 +467,7 @@ class MPC(Controller):
         self._diff_ops: dict[int, np.ndarray] = {}
         self._affine: dict[int, tuple[np.ndarray, ...]] = {}
         self._n_u = n_u
-        x_limit = np.full(NX * n_steps, np.inf)
+        x_limit = np.full(nx * n_steps, np.inf)
         x_limit[rows] = self._xmax_rows
         self._ux_limit = np.concatenate([self._umax_all, x_limit])
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
@@ -477,7 +481,7 @@ class MPC(Controller):
         # (_fast_plan_keeps: the obstacle MPC).
         cls = type(self)
         self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
-        self._c_tick = (FAST is not None and s.unconstrained_first
+        self._c_tick = (FAST is not None and s.unconstrained_first and nx == NX
                         and (cls._solve is MPC._solve or self._c_rows))
         self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
                               for m in (self.model.A, self.model.B, self.model.E))
@@ -493,6 +497,15 @@ class MPC(Controller):
     # ---------------------------------------------------------------------------------
     # Building blocks (public for tests and for the obstacle MPC)
 
+    def _prediction_model(self, s: MPCSettings) -> DiscreteModel:
+        """The model the MPC predicts with: eq. 21 (6 states); a subclass may extend it.
+
+        A subclass's model keeps eq. 21's first six states ``[x_b, x_b', y_b, y_b',
+        beta, alpha]`` (beta, alpha: the commanded angles, integrated from the input) and
+        may add states after them; their values at the tick are ``_x0_tail``.
+        """
+        return discretise(s.dt, s.signs, s.gravity)
+
     def targets(self, reference: np.ndarray, d: np.ndarray, past: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state targets per node: ``(xr (N+1, 6), ur (N+1, 2))``.
@@ -502,7 +515,7 @@ class MPC(Controller):
         differences at node 0 are central ones.
         """
         both = reference @ self._mr.T + self._md @ d
-        xr, ur = both[:, :NX].copy(), both[:, NX:].copy()
+        xr, ur = both[:, :self._nx].copy(), both[:, self._nx:].copy()
         mode = self.settings.reference_velocity
         dt = self.settings.dt
         if mode == "feedforward" and len(reference) > 3:
@@ -531,9 +544,9 @@ class MPC(Controller):
         return op
 
     def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """States ``x_0..x_N`` (N+1, 6) for the plan ``u`` (N, 2)."""
+        """States ``x_0..x_N`` (N+1, nx) for the plan ``u`` (N, 2) (nx = 6 for eq. 21)."""
         xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
-        return np.concatenate([x0, xs]).reshape(self.N + 1, NX)
+        return np.concatenate([x0, xs]).reshape(self.N + 1, self._nx)
 
     def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
                       ) -> QPProblem:
@@ -601,14 +614,15 @@ class MPC(Controller):
         (The stacked map gives both in one product; the C fast path reads it transposed.)
         """
         n_ref = int(np.prod(ref_shape))
-        size = NX + ND + 2 * k + n_ref
-        m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((NX * self.N, size))
+        nx = self._nx
+        size = nx + ND + 2 * k + n_ref
+        m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((nx * self.N, size))
         for i in range(size):
             v = np.zeros(size)
             v[i] = 1.0
-            x0, d = v[:NX], v[NX:NX + ND]
-            past = v[NX + ND:NX + ND + 2 * k].reshape(k, 2) if k else None
-            xr, ur = self.targets(v[NX + ND + 2 * k:].reshape(ref_shape), d, past)
+            x0, d = v[:nx], v[nx:nx + ND]
+            past = v[nx + ND:nx + ND + 2 * k].reshape(k, 2) if k else None
+            xr, ur = self.targets(v[nx + ND + 2 * k:].reshape(ref_shape), d, past)
             m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
         m_ux = np.vstack([m_u, m_x])
         return m_u, m_x, m_ux, np.ascontiguousarray(m_ux.T)
@@ -866,10 +880,10 @@ class MPC(Controller):
             notes.append("non-finite plate_angles replaced by the last command")
         dt = self.settings.dt
         if self.settings.delay_compensation:
-            now = np.concatenate([xb, theta - dt * self._u_sent])
+            now = np.concatenate([xb, theta - dt * self._u_sent, self._x0_tail])
             x0 = self.model.A @ now + self.model.B @ self._u_sent + self.model.E @ d
         else:
-            x0 = np.concatenate([xb, theta])
+            x0 = np.concatenate([xb, theta, self._x0_tail])
         u, result = None, None
         finite = math.isfinite(x0.sum()) or bool(np.isfinite(x0).all())
         why = "" if finite and math.isfinite(d.sum() + ref.sum()) else _non_finite(x0, d, ref)
@@ -896,7 +910,7 @@ class MPC(Controller):
         if notes:
             status += " (" + "; ".join(notes) + ")"
         if result is not None and result.backend == "unconstrained":
-            plan = np.concatenate([x0, self._fast_states]).reshape(self.N + 1, NX)
+            plan = np.concatenate([x0, self._fast_states]).reshape(self.N + 1, self._nx)
         else:
             plan = self.predict(x0, self._plan_u, d) if finite else None
         self._u_sent = rate
