@@ -1,0 +1,23 @@
+/* CRC-16/CCITT-FALSE (hil/PROTOCOL.md, section 3): polynomial 0x1021, initial value 0xFFFF,
+ * no reflection, no final XOR, check value 0x29B1 for "123456789". Table-driven (the table
+ * in program memory), one byte per step. */
+#ifndef FW_CRC16_H
+#define FW_CRC16_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define CRC16_INIT 0xFFFFu
+#define CRC16_CHECK 0x29B1u
+
+/* CRC register after one more byte. */
+uint16_t crc16_update(uint16_t crc, uint8_t byte);
+
+/* CRC of n bytes from the initial value. Over a whole message with its CRC appended high
+ * byte first, the result is 0 (how a receiver checks it). */
+uint16_t crc16_ccitt_false(const uint8_t *p, size_t n);
+
+/* Entry i of the 256-entry table (for tests). */
+uint16_t crc16_table_entry(uint8_t i);
+
+#endif

@@ -1,0 +1,73 @@
+#include "film.h"
+
+#include "config.h"
+#include "fw_port.h"
+
+static const film_drive_t DRIVES[4] = {
+    [FILM_X] = {FILM_XP, FILM_XM, FILM_YP, 1},
+    [FILM_Y] = {FILM_YP, FILM_YM, FILM_XP, 1},
+    [FILM_Z1] = {FILM_YP, FILM_XM, FILM_XP, 1},
+    [FILM_Z2] = {FILM_YP, FILM_XM, FILM_YM, 0},
+};
+
+void film_start(film_seq_t *s, uint8_t oversampling)
+{
+    s->phase = FILM_X;
+    s->oversampling = oversampling ? oversampling : 1;
+    s->count = 0;
+    s->sum[0] = s->sum[1] = s->sum[2] = s->sum[3] = 0;
+    s->t_first_us = s->t_last_us = 0;
+}
+
+const film_drive_t *film_drive(film_phase_t phase)
+{
+    return phase < FILM_DONE ? &DRIVES[phase] : 0;
+}
+
+film_next_t film_sample(film_seq_t *s, uint16_t adc, uint32_t now_us)
+{
+    if (s->phase >= FILM_DONE) return FILM_NEXT_DONE;
+    if (adc > FW_ADC_CODES - 1u) adc = FW_ADC_CODES - 1u;
+    if (s->phase == FILM_X && s->count == 0) s->t_first_us = now_us;
+    if (s->phase == FILM_Y) s->t_last_us = now_us;
+    s->sum[s->phase] += adc;
+    if (++s->count < s->oversampling) return FILM_NEXT_SAMPLE;
+    s->count = 0;
+    s->phase = (film_phase_t)(s->phase + 1);
+    return s->phase == FILM_DONE ? FILM_NEXT_DONE : FILM_NEXT_PHASE;
+}
+
+/* Position from a sum of n codes: each code c stands for the middle of its bin,
+ * (c + 1/2) / 1024 of the supply, and the supply spans -half .. +half:
+ * half * (2 sum + n - 1024 n) / (1024 n), rounded to the nearest count. */
+static int16_t position(uint16_t sum, uint8_t n, int32_t half)
+{
+    int32_t num = half * ((int32_t)2 * sum + n - (int32_t)FW_ADC_CODES * n);
+    int32_t den = (int32_t)FW_ADC_CODES * n;
+    int32_t q = num >= 0 ? (num + den / 2) / den : -((-num + den / 2) / den);
+    return (int16_t)q;
+}
+
+void film_convert(const film_seq_t *s, uint16_t threshold, film_reading_t *out)
+{
+    uint8_t n = s->oversampling;
+    int32_t drop = (int32_t)s->sum[FILM_Z2] - (int32_t)s->sum[FILM_Z1];
+    int32_t p = (int32_t)(FW_ADC_CODES - 1u) * n - drop;
+    if (p < 0) p = 0;
+    p = (p + n / 2) / n;
+    if (p > (int32_t)(FW_ADC_CODES - 1u)) p = FW_ADC_CODES - 1u;
+    out->pressure = (uint16_t)p;
+    out->contact = out->pressure >= threshold;
+    if (out->contact) {
+        out->x = position(s->sum[FILM_X], n, FW_FILM_HALF_X);
+        out->y = position(s->sum[FILM_Y], n, FW_FILM_HALF_Y);
+    } else {
+        out->x = out->y = 0;
+    }
+    out->timestamp_us = s->t_first_us + (uint32_t)(s->t_last_us - s->t_first_us) / 2u;
+}
+
+uint32_t film_sequence_us(uint8_t oversampling, uint16_t settle_us)
+{
+    return (uint32_t)(3u * (uint32_t)settle_us + 4u * (uint32_t)oversampling * FW_ADC_SAMPLE_US);
+}

@@ -1,0 +1,39 @@
+#include "servo.h"
+
+uint16_t servo_pulse(const servo_table_t *t, uint8_t i, int16_t angle_cdeg)
+{
+    const servo_channel_t *c = &t->ch[i];
+    int32_t delta = (int32_t)angle_cdeg * c->per_cdeg_q16;
+    /* round half away from zero */
+    int32_t counts = delta >= 0 ? (delta + 32768) >> 16 : -((-delta + 32768) >> 16);
+    int32_t pulse = (int32_t)c->centre_half_us + counts;
+    if (pulse < (int32_t)t->pulse_min_half_us) pulse = t->pulse_min_half_us;
+    if (pulse > (int32_t)t->pulse_max_half_us) pulse = t->pulse_max_half_us;
+    return (uint16_t)pulse;
+}
+
+int servo_in_limits(const servo_table_t *t, const int16_t angles[SERVO_COUNT])
+{
+    for (uint8_t i = 0; i < SERVO_COUNT; i++)
+        if (angles[i] < t->ch[i].min_cdeg || angles[i] > t->ch[i].max_cdeg) return 0;
+    return 1;
+}
+
+int servo_slew(int16_t cur[SERVO_COUNT], const int16_t target[SERVO_COUNT], int16_t max_step)
+{
+    int32_t delta[SERVO_COUNT];
+    int32_t biggest = 0;
+    for (uint8_t i = 0; i < SERVO_COUNT; i++) {
+        delta[i] = (int32_t)target[i] - cur[i];
+        int32_t a = delta[i] < 0 ? -delta[i] : delta[i];
+        if (a > biggest) biggest = a;
+    }
+    if (biggest <= max_step) {
+        for (uint8_t i = 0; i < SERVO_COUNT; i++) cur[i] = target[i];
+        return 1;
+    }
+    /* scale every step by max_step / biggest, truncating toward zero: none exceeds max_step */
+    for (uint8_t i = 0; i < SERVO_COUNT; i++)
+        cur[i] = (int16_t)(cur[i] + delta[i] * max_step / biggest);
+    return 0;
+}
