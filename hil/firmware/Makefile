@@ -34,9 +34,9 @@ F_CPU   := 16000000UL
 AVR_CC  := avr-gcc
 AVR_OBJCOPY := avr-objcopy
 AVR_SIZE := avr-size
-AVR_CFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -g -Wall -Wextra -Werror \
+AVR_CFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 -flto -g -Wall -Wextra -Werror \
               -ffunction-sections -fdata-sections -fshort-enums
-AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
+AVR_LDFLAGS := -mmcu=$(MCU) -O2 -flto -Wl,--gc-sections
 BOARDDIR := $(BUILD)/mega2560
 # The budget (README): at most half of the flash the bootloader leaves (256 KiB - 8 KiB) and
 # half of the 8 KiB of RAM for data, bss and the deepest stack simavr measured.

@@ -37,30 +37,35 @@ film_next_t film_sample(film_seq_t *s, uint16_t adc, uint32_t now_us)
     return s->phase == FILM_DONE ? FILM_NEXT_DONE : FILM_NEXT_PHASE;
 }
 
-/* Position from a sum of n codes: each code c stands for the middle of its bin,
- * (c + 1/2) / 1024 of the supply, and the supply spans -half .. +half:
- * half * (2 sum + n - 1024 n) / (1024 n), rounded to the nearest count. */
-static int16_t position(uint16_t sum, uint8_t n, int32_t half)
+/* The average of n codes in quarter codes, rounded: one 16-bit division (4 x 16 x 1023 fits),
+ * a resolution of 1/4 code (22 um on y) against the ADC's code of 88 / 107 um. */
+static uint16_t average_q2(uint16_t sum, uint8_t n)
 {
-    int32_t num = half * ((int32_t)2 * sum + n - (int32_t)FW_ADC_CODES * n);
-    int32_t den = (int32_t)FW_ADC_CODES * n;
-    int32_t q = num >= 0 ? (num + den / 2) / den : -((-num + den / 2) / den);
-    return (int16_t)q;
+    return (uint16_t)(((uint16_t)(sum << 2) + (uint16_t)(n >> 1)) / n);
+}
+
+/* Position from an average of codes in quarter codes, a: each code c stands for the middle
+ * of its bin, (c + 1/2) / 1024 of the supply, and the supply spans -half .. +half:
+ * half * (2 c + 1 - 1024) / 1024 = half * (2 a + 4 - 4096) / 4096, rounded. */
+static int16_t position(uint16_t a, int32_t half)
+{
+    int32_t num = half * ((int32_t)2 * a + 4 - 4 * (int32_t)FW_ADC_CODES);
+    return (int16_t)(num >= 0 ? (num + 2048) >> 12 : -((-num + 2048) >> 12));
 }
 
 void film_convert(const film_seq_t *s, uint16_t threshold, film_reading_t *out)
 {
     uint8_t n = s->oversampling;
-    int32_t drop = (int32_t)s->sum[FILM_Z2] - (int32_t)s->sum[FILM_Z1];
-    int32_t p = (int32_t)(FW_ADC_CODES - 1u) * n - drop;
+    /* pressure = 1023 - (Z2 - Z1) on the averages; the sums' form stays in 0 .. 2046 n */
+    int32_t p = (int32_t)(FW_ADC_CODES - 1u) * n - ((int32_t)s->sum[FILM_Z2] - s->sum[FILM_Z1]);
     if (p < 0) p = 0;
-    p = (p + n / 2) / n;
+    p = (uint16_t)(((uint16_t)p + (uint16_t)(n >> 1)) / n);
     if (p > (int32_t)(FW_ADC_CODES - 1u)) p = FW_ADC_CODES - 1u;
     out->pressure = (uint16_t)p;
     out->contact = out->pressure >= threshold;
     if (out->contact) {
-        out->x = position(s->sum[FILM_X], n, FW_FILM_HALF_X);
-        out->y = position(s->sum[FILM_Y], n, FW_FILM_HALF_Y);
+        out->x = position(average_q2(s->sum[FILM_X], n), FW_FILM_HALF_X);
+        out->y = position(average_q2(s->sum[FILM_Y], n), FW_FILM_HALF_Y);
     } else {
         out->x = out->y = 0;
     }

@@ -60,6 +60,12 @@ typedef struct {
 
 void film_start(film_seq_t *s, uint8_t oversampling);
 const film_drive_t *film_drive(film_phase_t phase);
+/* Whether the next sample's time is used (the first X and the Y samples): a board may skip
+ * reading its clock for the others. */
+static inline uint8_t film_needs_time(const film_seq_t *s)
+{
+    return (uint8_t)((s->phase == FILM_X && s->count == 0) || s->phase == FILM_Y);
+}
 /* One ADC sample (0 .. 1023) of the current phase's sense pin, taken at now_us. */
 film_next_t film_sample(film_seq_t *s, uint16_t adc, uint32_t now_us);
 /* The reading of a completed sequence. */

@@ -144,16 +144,17 @@ static void on_setpoints(fw_t *f, const msg_t *m, uint32_t now_us)
     }
 }
 
-void fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us)
+uint8_t fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us)
 {
     msg_t m;
-    if (!msg_decoder_feed(&f->dec, byte, &m)) return;
+    if (!msg_decoder_feed(&f->dec, byte, &m)) return 0;
     if (m.type == MSG_CONFIGURATION)
         on_configuration(f, &m, now_us);
     else if (m.type == MSG_SETPOINTS)
         on_setpoints(f, &m, now_us);
     else
         f->stats.wrong_direction++; /* a platform -> PC message: echo or crossed wires */
+    return m.type;
 }
 
 void fw_tick(fw_t *f, const film_seq_t *film, uint32_t now_us)

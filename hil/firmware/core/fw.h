@@ -65,7 +65,8 @@ typedef struct {
 } fw_t;
 
 void fw_init(fw_t *f, const servo_table_t *table, fw_tx_fn tx, void *tx_ctx);
-void fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us);
+/* Returns the type of the message the byte completed and handled (MSG_*), or 0. */
+uint8_t fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us);
 /* One tick: the watchdog, the slew, then the measurement of the completed reading `film`. */
 void fw_tick(fw_t *f, const film_seq_t *film, uint32_t now_us);
 /* The pulses to output [0.5 us counts]; returns 0 when the servos are off (no pulses). */

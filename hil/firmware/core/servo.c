@@ -32,8 +32,13 @@ int servo_slew(int16_t cur[SERVO_COUNT], const int16_t target[SERVO_COUNT], int1
         for (uint8_t i = 0; i < SERVO_COUNT; i++) cur[i] = target[i];
         return 1;
     }
-    /* scale every step by max_step / biggest, truncating toward zero: none exceeds max_step */
-    for (uint8_t i = 0; i < SERVO_COUNT; i++)
-        cur[i] = (int16_t)(cur[i] + delta[i] * max_step / biggest);
+    /* every step scaled by max_step / biggest (Q16, rounded down: one division), magnitudes
+     * truncated: none exceeds max_step; the biggest moves by max_step exactly */
+    uint32_t factor = ((uint32_t)max_step << 16) / (uint32_t)biggest;
+    for (uint8_t i = 0; i < SERVO_COUNT; i++) {
+        uint32_t a = (uint32_t)(delta[i] < 0 ? -delta[i] : delta[i]);
+        int16_t step = a == (uint32_t)biggest ? max_step : (int16_t)((a * factor) >> 16);
+        cur[i] = (int16_t)(cur[i] + (delta[i] < 0 ? -step : step));
+    }
     return 0;
 }

@@ -64,14 +64,15 @@ static void slew_keeps_the_direction_and_never_exceeds_the_step(void **state)
     }
     assert_memory_equal(cur, target, sizeof cur);
     assert_int_equal(ticks + 1, (3000 + 269) / 270); /* the biggest move at the full step */
-    /* one step from the start: the biggest at exactly the step, the others in proportion */
+    /* one step from the start: the biggest at exactly the step, the others in proportion
+       (within one count, never more) */
     int16_t c2[6] = {0, 0, 0, 0, 0, 0};
     servo_slew(c2, target, 270);
     assert_int_equal(c2[0], 270);
     assert_int_equal(c2[4], -270);
-    assert_int_equal(c2[1], -135);
-    assert_int_equal(c2[2], 54);
-    assert_int_equal(c2[5], 0); /* 10 * 270 / 3000 truncates toward zero */
+    assert_in_range(-c2[1], 134, 135); /* 1500 * 270 / 3000 */
+    assert_in_range(c2[2], 53, 54);    /* 600 * 270 / 3000 */
+    assert_int_equal(c2[5], 0);        /* 10 * 270 / 3000 truncates toward zero */
     for (int i = 0; i < 6; i++) assert_true(abs(c2[i]) <= 270);
 }
 

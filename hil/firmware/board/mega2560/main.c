@@ -1,0 +1,356 @@
+/* Board layer for the Arduino Mega 2560 (ATmega2560, 16 MHz): the core of ../../core on the
+ * board's peripherals.
+ *
+ *   USART0 (D0/D1, the USB-serial chip)  500000 baud 8N1 (U2X, UBRR 3: exact), interrupt-
+ *                                        driven ring buffers, the core runs in the main loop
+ *   Timer1                               the clock (2 MHz, 32-bit with its overflow count),
+ *                                        the 5 ms tick (compare A), the film's settle time
+ *                                        (compare B)
+ *   Timer3 / Timer4, fast PWM (mode 14)  six servo pulses in hardware, 0.5 us resolution,
+ *                                        period ICR = 2 MHz / servo_rate_hz; no interrupt per
+ *                                        pulse
+ *   ADC (AVcc reference, 250 kHz)        the film's sense pins, one conversion per interrupt
+ *   Port F (A0-A3)                       the film's four electrodes
+ *   Watchdog, 60 ms                      reset when no tick has been processed for 60 ms
+ *
+ * Pins (the README's wiring table):
+ *   servo 1 D2 (OC3B, PE4)   servo 2 D3 (OC3C, PE5)   servo 3 D5 (OC3A, PE3)
+ *   servo 4 D6 (OC4A, PH3)   servo 5 D7 (OC4B, PH4)   servo 6 D8 (OC4C, PH5)
+ *   film X+ A0 (PF0, ADC0)   film Y+ A1 (PF1, ADC1)   film X- A2 (PF2)   film Y- A3 (PF3, ADC3)
+ *   LED D13 (PB7): on while the servos are enabled
+ *
+ * Interrupt handlers do integer work only: bytes in and out of the rings, the clock, the
+ * film sequencer's bookkeeping (core/film.c). Everything else runs in the main loop, which
+ * sleeps (idle mode) whenever it has nothing to do.
+ */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/sleep.h>
+#include <avr/wdt.h>
+#include <stdint.h>
+#include <util/atomic.h>
+
+#include "../../core/config.h"
+#include "../../core/fw.h"
+
+#if F_CPU != 16000000UL
+#error "the timer and UART settings below assume a 16 MHz clock"
+#endif
+
+#define TIMER_COUNTS_PER_US 2u                       /* Timer1/3/4 at F_CPU / 8 */
+#define TICK_COUNTS (FW_TICK_US * TIMER_COUNTS_PER_US) /* 10000: one 5 ms tick */
+#define UBRR_VALUE ((F_CPU / (8ul * FW_BAUD)) - 1ul)     /* U2X: 3 */
+#if F_CPU / (8ul * (UBRR_VALUE + 1ul)) != FW_BAUD
+#error "FW_BAUD is not exact from this clock"
+#endif
+
+/* ---- film pins on port F ------------------------------------------------------------------ */
+#define PIN_XP _BV(PF0)
+#define PIN_YP _BV(PF1)
+#define PIN_XM _BV(PF2)
+#define PIN_YM _BV(PF3)
+#define FILM_MASK (PIN_XP | PIN_YP | PIN_XM | PIN_YM)
+
+static uint8_t film_pins(uint8_t bits)
+{
+    return (uint8_t)(((bits & FILM_XP) ? PIN_XP : 0) | ((bits & FILM_XM) ? PIN_XM : 0) |
+                     ((bits & FILM_YP) ? PIN_YP : 0) | ((bits & FILM_YM) ? PIN_YM : 0));
+}
+
+static uint8_t adc_channel(uint8_t sense)
+{
+    return sense == FILM_XP ? 0 : sense == FILM_YP ? 1 : 3;
+}
+
+/* ---- the clock ----------------------------------------------------------------------------- */
+static volatile uint32_t timer1_base_us; /* the clock at the last Timer1 overflow */
+
+ISR(TIMER1_OVF_vect) { timer1_base_us += 32768u; /* 2^16 counts of 0.5 us */ }
+
+/* Microseconds since boot (wraps after 71.6 minutes); safe inside and outside interrupts. */
+static uint32_t now_us(void)
+{
+    uint32_t base;
+    uint16_t t;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+    {
+        t = TCNT1;
+        base = timer1_base_us;
+        if ((TIFR1 & _BV(TOV1)) && t < 0x8000u) base += 32768u; /* the overflow is pending */
+    }
+    return base + (t >> 1);
+}
+
+/* ---- UART rings ------------------------------------------------------------------------------ */
+#define RX_SIZE 128u
+#define TX_SIZE 128u
+static volatile uint8_t rx_buf[RX_SIZE], tx_buf[TX_SIZE];
+static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;
+static volatile uint16_t rx_overflows, uart_errors;
+
+ISR(USART0_RX_vect)
+{
+    uint8_t status = UCSR0A;
+    uint8_t b = UDR0;
+    if (status & (_BV(FE0) | _BV(DOR0))) uart_errors++;
+    uint8_t next = (uint8_t)((rx_head + 1u) & (RX_SIZE - 1u));
+    if (next == rx_tail) {
+        rx_overflows++; /* the frame it belonged to fails its CRC: counted there */
+        return;
+    }
+    rx_buf[rx_head] = b;
+    rx_head = next;
+}
+
+ISR(USART0_UDRE_vect)
+{
+    if (tx_tail == tx_head) {
+        UCSR0B &= (uint8_t)~_BV(UDRIE0);
+        return;
+    }
+    UDR0 = tx_buf[tx_tail];
+    tx_tail = (uint8_t)((tx_tail + 1u) & (TX_SIZE - 1u));
+}
+
+/* The core's tx function: a whole frame into the ring, or nothing. */
+static uint8_t uart_send(void *ctx, const uint8_t *p, uint8_t n)
+{
+    (void)ctx;
+    uint8_t used = (uint8_t)((tx_head - tx_tail) & (TX_SIZE - 1u));
+    if ((uint8_t)(TX_SIZE - 1u - used) < n) return 0;
+    uint8_t h = tx_head;
+    for (uint8_t i = 0; i < n; i++) {
+        tx_buf[h] = p[i];
+        h = (uint8_t)((h + 1u) & (TX_SIZE - 1u));
+    }
+    tx_head = h;
+    UCSR0B |= _BV(UDRIE0);
+    return 1;
+}
+
+/* ---- the film sequence, driven by Timer1 compare A (tick), compare B (settle), the ADC ----- */
+static film_seq_t film_seq;           /* owned by the interrupts while a reading runs */
+static film_seq_t film_done;          /* the last completed reading */
+static volatile uint8_t film_busy, film_ready;
+static volatile uint16_t film_overruns;
+static volatile uint8_t film_oversampling = FW_DEFAULT_OVERSAMPLING;
+static volatile uint16_t film_settle_counts = FW_DEFAULT_SETTLE_US * TIMER_COUNTS_PER_US;
+static uint32_t sample_time_us;
+
+static void film_release(void)
+{
+    DDRF &= (uint8_t)~FILM_MASK;
+    PORTF &= (uint8_t)~FILM_MASK;
+}
+
+static void adc_start(void)
+{
+    if (film_needs_time(&film_seq)) sample_time_us = now_us();
+    ADCSRA |= _BV(ADSC);
+}
+
+static void film_phase_begin(void)
+{
+    const film_drive_t *d = film_drive(film_seq.phase);
+    if (d->settle) {
+        film_release(); /* never two drivers on one electrode, even for a cycle */
+        PORTF |= film_pins(d->high);
+        DDRF |= film_pins((uint8_t)(d->high | d->low));
+    }
+    ADMUX = (uint8_t)(_BV(REFS0) | adc_channel(d->sense));
+    uint16_t settle = film_settle_counts;
+    if (d->settle && settle) {
+        OCR1B = (uint16_t)(TCNT1 + settle);
+        TIFR1 = _BV(OCF1B);
+        TIMSK1 |= _BV(OCIE1B);
+    } else {
+        adc_start();
+    }
+}
+
+ISR(TIMER1_COMPA_vect)
+{
+    OCR1A += TICK_COUNTS;
+    if (film_busy) {
+        film_overruns++;
+        return;
+    }
+    film_busy = 1;
+    film_start(&film_seq, film_oversampling);
+    film_phase_begin();
+}
+
+ISR(TIMER1_COMPB_vect)
+{
+    TIMSK1 &= (uint8_t)~_BV(OCIE1B);
+    adc_start();
+}
+
+ISR(ADC_vect)
+{
+    film_next_t next = film_sample(&film_seq, ADC, sample_time_us);
+    if (next == FILM_NEXT_SAMPLE) {
+        adc_start();
+    } else if (next == FILM_NEXT_PHASE) {
+        film_phase_begin();
+    } else {
+        film_release();
+        film_done = film_seq;
+        film_busy = 0;
+        film_ready = 1;
+    }
+}
+
+/* ---- servos ---------------------------------------------------------------------------------- */
+#define COM3 (_BV(COM3A1) | _BV(COM3B1) | _BV(COM3C1))
+#define COM4 (_BV(COM4A1) | _BV(COM4B1) | _BV(COM4C1))
+static uint16_t servo_rate_applied;
+static uint8_t servos_on;
+
+/* Switching a channel off in its own compare interrupt: the pulse of this period has just
+ * ended, so no servo ever sees a cut-short pulse (which it would read as another angle). */
+#define OFF_ISR(vect, tccr, com, timsk, ocie)                                                   \
+    ISR(vect)                                                                                   \
+    {                                                                                           \
+        tccr &= (uint8_t)~_BV(com);                                                             \
+        timsk &= (uint8_t)~_BV(ocie);                                                           \
+    }
+OFF_ISR(TIMER3_COMPA_vect, TCCR3A, COM3A1, TIMSK3, OCIE3A)
+OFF_ISR(TIMER3_COMPB_vect, TCCR3A, COM3B1, TIMSK3, OCIE3B)
+OFF_ISR(TIMER3_COMPC_vect, TCCR3A, COM3C1, TIMSK3, OCIE3C)
+OFF_ISR(TIMER4_COMPA_vect, TCCR4A, COM4A1, TIMSK4, OCIE4A)
+OFF_ISR(TIMER4_COMPB_vect, TCCR4A, COM4B1, TIMSK4, OCIE4B)
+OFF_ISR(TIMER4_COMPC_vect, TCCR4A, COM4C1, TIMSK4, OCIE4C)
+
+static void servo_timers_init(void)
+{
+    DDRE |= _BV(PE3) | _BV(PE4) | _BV(PE5);
+    DDRH |= _BV(PH3) | _BV(PH4) | _BV(PH5);
+    PORTE &= (uint8_t)~(_BV(PE3) | _BV(PE4) | _BV(PE5)); /* low while disconnected */
+    PORTH &= (uint8_t)~(_BV(PH3) | _BV(PH4) | _BV(PH5));
+    TCCR3A = _BV(WGM31); /* fast PWM, TOP = ICR (mode 14), outputs disconnected */
+    TCCR3B = _BV(WGM33) | _BV(WGM32) | _BV(CS31);
+    TCCR4A = _BV(WGM41);
+    TCCR4B = _BV(WGM43) | _BV(WGM42) | _BV(CS41);
+}
+
+static void servo_apply(const fw_t *f)
+{
+    uint16_t p[SERVO_COUNT];
+    uint8_t on = fw_servo_pulses(f, p);
+    if (f->servo_rate_hz != servo_rate_applied) {
+        uint16_t top = (uint16_t)(F_CPU / 8ul / f->servo_rate_hz - 1ul);
+        ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+        {
+            ICR3 = top;
+            ICR4 = top;
+            TCNT3 = 0; /* both periods restart together, never past the new TOP */
+            TCNT4 = 0;
+        }
+        servo_rate_applied = f->servo_rate_hz;
+    }
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+    {
+        /* fast PWM holds the pin high for OCR + 1 counts */
+        OCR3B = p[0] - 1u;
+        OCR3C = p[1] - 1u;
+        OCR3A = p[2] - 1u;
+        OCR4A = p[3] - 1u;
+        OCR4B = p[4] - 1u;
+        OCR4C = p[5] - 1u;
+        if (on && !servos_on) {
+            TIMSK3 &= (uint8_t)~(_BV(OCIE3A) | _BV(OCIE3B) | _BV(OCIE3C));
+            TIMSK4 &= (uint8_t)~(_BV(OCIE4A) | _BV(OCIE4B) | _BV(OCIE4C));
+            TCCR3A |= COM3; /* the pins go high at the next period's start */
+            TCCR4A |= COM4;
+            PORTB |= _BV(PB7);
+        } else if (!on && servos_on) {
+            TIFR3 = _BV(OCF3A) | _BV(OCF3B) | _BV(OCF3C);
+            TIFR4 = _BV(OCF4A) | _BV(OCF4B) | _BV(OCF4C);
+            TIMSK3 |= _BV(OCIE3A) | _BV(OCIE3B) | _BV(OCIE3C);
+            TIMSK4 |= _BV(OCIE4A) | _BV(OCIE4B) | _BV(OCIE4C);
+            PORTB &= (uint8_t)~_BV(PB7);
+        }
+    }
+    servos_on = on;
+}
+
+/* ---- boot ------------------------------------------------------------------------------------ */
+/* Before main: a watchdog reset leaves the watchdog running at its shortest period; stop it
+ * before the C runtime spends that time clearing memory. */
+uint8_t reset_cause __attribute__((section(".noinit")));
+void early_init(void) __attribute__((naked, used, section(".init3")));
+void early_init(void)
+{
+    reset_cause = MCUSR;
+    MCUSR = 0;
+    wdt_disable();
+}
+
+static fw_t fw;
+
+static void settings_apply(const fw_t *f)
+{
+    film_oversampling = f->oversampling;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { film_settle_counts = f->settle_us * TIMER_COUNTS_PER_US; }
+}
+
+int main(void)
+{
+    DDRB |= _BV(PB7);
+    film_release();
+    DIDR0 = _BV(ADC0D) | _BV(ADC1D) | _BV(ADC2D) | _BV(ADC3D);
+    ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1); /* 16 MHz / 64 = 250 kHz */
+
+    UBRR0 = UBRR_VALUE;
+    UCSR0A = _BV(U2X0);
+    UCSR0C = _BV(UCSZ01) | _BV(UCSZ00); /* 8N1 */
+    UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
+
+    TCCR1A = 0;
+    TCCR1B = _BV(CS11); /* normal mode, 2 MHz */
+    OCR1A = TICK_COUNTS;
+    TIMSK1 = _BV(TOIE1) | _BV(OCIE1A);
+
+    servo_timers_init();
+    fw_init(&fw, &SERVO_TABLE, uart_send, 0);
+    servo_apply(&fw);
+    settings_apply(&fw);
+    wdt_enable(WDTO_60MS);
+    set_sleep_mode(SLEEP_MODE_IDLE);
+    sei();
+
+    for (;;) {
+        /* the bytes waiting arrived since the last wake-up: one clock reading for them all */
+        uint32_t arrival = rx_tail != rx_head ? now_us() : 0;
+        while (rx_tail != rx_head) {
+            uint8_t b = rx_buf[rx_tail];
+            rx_tail = (uint8_t)((rx_tail + 1u) & (RX_SIZE - 1u));
+            if (fw_rx_byte(&fw, b, arrival) == MSG_CONFIGURATION) {
+                settings_apply(&fw); /* settings and the servos' on/off: at once */
+                servo_apply(&fw);
+            } /* a setpoint's angles reach the pins at the next tick, through the slew */
+        }
+        if (film_ready) {
+            film_seq_t reading;
+            ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+            {
+                reading = film_done;
+                film_ready = 0;
+            }
+            fw_tick(&fw, &reading, now_us());
+            servo_apply(&fw);
+            wdt_reset(); /* only a tick that ran feeds the watchdog */
+        }
+        /* sleep until an interrupt (avr-libc's idiom: the instruction after sei runs before
+         * any interrupt, so a wake-up between the test and the sleep is never lost) */
+        cli();
+        if (rx_tail == rx_head && !film_ready) {
+            sleep_enable();
+            sei();
+            sleep_cpu();
+            sleep_disable();
+        }
+        sei();
+    }
+}
