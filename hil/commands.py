@@ -75,9 +75,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", required=True,
                         help="serial device or pyserial URL: /dev/ttyUSB0, /dev/pts/N, "
                              "socket://HOST:PORT")
-    parser.add_argument("--baud", type=int, default=230400,
-                        help="line rate [baud] (default 230400; checked against the 200 Hz "
-                             "line budget)")
+    parser.add_argument("--baud", type=int, default=500000,
+                        help="line rate [baud] (default 500000, the reference firmware's; "
+                             "checked against the 200 Hz line budget)")
     parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
     parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
     parser.add_argument("--reference", choices=REFERENCES, default="center")

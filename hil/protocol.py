@@ -804,7 +804,7 @@ def layout_markdown() -> str:
     return "\n".join(lines)
 
 
-def budget_markdown(bauds: Sequence[int] = (115200, 230400, 460800, 1000000),
+def budget_markdown(bauds: Sequence[int] = (115200, 230400, 500000, 1000000),
                     rate_hz: float = 200.0) -> str:
     """The line budget table (bytes per message, time at each baud rate), as Markdown."""
     head = "| message | bytes | framed typical | framed worst | " + " | ".join(

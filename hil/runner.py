@@ -50,7 +50,8 @@ class RunSettings:
 
     Attributes:
         port: serial device or pyserial URL.
-        baud: line rate [baud]; checked against the 200 Hz line budget (worst case).
+        baud: line rate [baud]; checked against the 200 Hz line budget (worst case). The
+            default is the reference firmware's (hil/firmware): 500000, exact from 16 MHz.
         controller, observer, reference: names from :mod:`control.factory`.
         point: setpoint / move target [m]; side: square side [m]; side_time: [s].
         duration: run length [s].
@@ -70,7 +71,7 @@ class RunSettings:
     """
 
     port: str
-    baud: int = 230400
+    baud: int = 500000
     controller: str = "offset-free-mpc"
     observer: str = "kf"
     reference: str = "center"

@@ -26,7 +26,7 @@ from .errors import LinkLost
 from .protocol import Message, MessageDecoder, MessageEncoder, encode_message
 
 
-def open_port(url: str, baud: int = 230400, *, exclusive: bool = True) -> serial.SerialBase:
+def open_port(url: str, baud: int = 500000, *, exclusive: bool = True) -> serial.SerialBase:
     """Open a serial port by device path or pyserial URL.
 
     Args:

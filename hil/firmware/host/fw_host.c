@@ -10,10 +10,10 @@
  *           --report FILE           counters as JSON on exit (default: "REPORT {...}")
  *           --info                  the firmware's constants and servo table as JSON
  *
- * Timing is real: one tick every 5 ms on the monotonic clock. At each tick the servo pulses
- * in effect go to the plant, the plant answers with the ball, the read sequence runs on the
- * simulated film with the board's timing (settle times, 56 us per ADC sample), and the core's
- * tick runs when the board's sequence would have ended.
+ * Timing is real: one tick every 5 ms on the monotonic clock. At each tick the film gets the
+ * ball where the plant last put it, the pulses in effect for the coming period go to the
+ * plant, the read sequence runs on the simulated film with the board's timing (settle times,
+ * 56 us per ADC sample), and the core's tick runs when the board's sequence would have ended.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -81,16 +81,18 @@ static void print_info(void)
 }
 
 static void report(FILE *out, const fw_t *f, const uart_t *u, const sim_film_t *film,
-                   uint64_t overruns)
+                   uint64_t overruns, uint32_t plant_stale)
 {
     const fw_stats_t *s = &f->stats;
     const slip_counters_t *sc = &f->dec.slip.c;
     const proto_counters_t *pc = &f->dec.c;
     fprintf(out,
             "{\"state\": %d, \"streaming\": %u, \"rx_errors\": %u, \"overruns\": %" PRIu64 ", "
+            "\"plant_stale\": %u, "
             "\"bytes_in\": %" PRIu64 ", \"bytes_out\": %" PRIu64 ", \"bytes_dropped\": %" PRIu64
             ", \"film_violations\": %u, \"film_floating_reads\": %u, ",
-            (int)f->state, f->streaming, fw_rx_errors(f), overruns, u->bytes_in, u->bytes_out,
+            (int)f->state, f->streaming, fw_rx_errors(f), overruns, plant_stale, u->bytes_in,
+            u->bytes_out,
             u->bytes_dropped, film->violations, film->floating_reads);
     fprintf(out,
             "\"stats\": {\"ticks\": %u, \"measurements\": %u, \"setpoints\": %u, "
@@ -165,7 +167,7 @@ int main(int argc, char **argv)
     film.u = ball_u;
     film.v = ball_v;
     film.contact = have_ball;
-    plant_link_t plant = {plant_fd, {0}, 0};
+    plant_link_t plant = {plant_fd, {0}, 0, 0};
 
     const uint64_t tick_ns = FW_TICK_US * 1000ull;
     uint64_t t0 = hostio_now_ns();
@@ -210,10 +212,11 @@ int main(int argc, char **argv)
             uint16_t pulses[SERVO_COUNT];
             int on = fw_servo_pulses(&fw, pulses);
             if (!on) memset(pulses, 0, sizeof pulses);
-            if (plant_fd >= 0) {
-                int contact;
-                if (plant_exchange(&plant, tick, on, pulses, &film.u, &film.v, &contact)) break;
+            if (plant_fd >= 0) { /* the ball now, then the pulses for the coming period */
+                int contact = film.contact;
+                if (plant_receive(&plant, tick == 0, &film.u, &film.v, &contact) < 0) break;
                 film.contact = contact;
+                if (plant_send(&plant, tick, on, pulses)) break;
             }
             /* the read sequence, with the board's timing */
             film_start(&seq, fw.oversampling);
@@ -240,12 +243,12 @@ int main(int argc, char **argv)
     if (report_path) {
         FILE *out = fopen(report_path, "w");
         if (out) {
-            report(out, &fw, &uart, &film, overruns);
+            report(out, &fw, &uart, &film, overruns, plant.stale);
             fclose(out);
         }
     } else {
         printf("REPORT ");
-        report(stdout, &fw, &uart, &film, overruns);
+        report(stdout, &fw, &uart, &film, overruns, plant.stale);
         fflush(stdout);
     }
     if (slave >= 0) close(slave);

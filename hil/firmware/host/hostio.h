@@ -14,18 +14,24 @@ int hostio_open_pty(int *slave_fd);
  * UART's bytes are on a line nobody reads). Returns the bytes dropped. */
 size_t hostio_write_or_drop(int fd, const uint8_t *p, size_t n);
 
-/* The plant channel (a socket to the harness that owns the ball physics), one exchange per
- * 5 ms: "T <tick> <on> <p1> .. <p6>\n" out (pulses in 0.5 us counts, 0 = no pulses), then
- * "B <u> <v> <contact>\n" back: the ball's contact point as fractions of the film from X- to
- * X+ and Y- to Y+. Returns 0 on success, -1 if the channel is gone. */
+/* The plant channel: a socket to the harness that owns the ball physics. Every 5 ms the
+ * firmware side reads the harness's latest answer, "B <u> <v> <contact>\n" (where the ball
+ * presses the film, as fractions from X- to X+ and Y- to Y+), and then reports the servo
+ * pulses in effect for the coming period, "T <tick> <on> <p1> .. <p6>\n" (0.5 us counts,
+ * on = 0: no pulses); the harness steps its physics over that period and answers. The
+ * firmware never waits for the physics (but for its very first answer, the ball's start): a
+ * late answer leaves the film with the ball where it was one period earlier (counted). */
 typedef struct {
     int fd;
-    char buf[256];
+    char buf[512];
     size_t len;
+    uint32_t stale; /* periods without a fresh answer */
 } plant_link_t;
 
-int plant_exchange(plant_link_t *p, uint32_t tick, int on, const uint16_t pulses[6], double *u,
-                   double *v, int *contact);
+/* The answers that arrived (all of them: the last one counts); wait: block for at least one.
+ * Returns the number of answers read, or -1 if the channel is gone. */
+int plant_receive(plant_link_t *p, int wait, double *u, double *v, int *contact);
+int plant_send(plant_link_t *p, uint32_t tick, int on, const uint16_t pulses[6]);
 
 /* Monotonic clock [ns]. */
 uint64_t hostio_now_ns(void);

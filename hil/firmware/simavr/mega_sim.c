@@ -221,7 +221,7 @@ static void tick_flag(struct avr_irq_t *irq, uint32_t value, void *param)
 
 
 /* ---- the 5 ms window: accounting and the plant -------------------------------------------- */
-static plant_link_t plant = {-1, {0}, 0};
+static plant_link_t plant = {-1, {0}, 0, 0};
 static uint32_t plant_ticks;
 static int plant_failed;
 static uint64_t stall_at_cycle, duration_cycles;
@@ -244,11 +244,12 @@ static avr_cycle_count_t window(struct avr_t *a, avr_cycle_count_t when, void *p
         uint16_t p[6] = {0};
         int on = pulses_on();
         for (int i = 0; i < 6 && on; i++) p[i] = (uint16_t)((ch[i].width + 4u) / 8u); /* 0.5 us */
-        int contact;
-        if (plant_exchange(&plant, plant_ticks++, on, p, &film.u, &film.v, &contact))
+        int contact = film.contact; /* the ball now, then the pulses for the coming period */
+        if (plant_receive(&plant, plant_ticks == 0, &film.u, &film.v, &contact) < 0 ||
+            plant_send(&plant, plant_ticks, on, p))
             plant_failed = 1;
-        else
-            film.contact = contact;
+        film.contact = contact;
+        plant_ticks++;
     }
     if (stall_at_cycle && !stalled && a->cycle >= stall_at_cycle) {
         stalled = 1;
@@ -317,12 +318,12 @@ static void report(FILE *out)
             "\"stack_bytes\": %u, \"boots\": %u, \"wdt_resets\": %u, "
             "\"bytes_in\": %" PRIu64 ", \"bytes_out\": %" PRIu64 ", \"bytes_dropped\": %" PRIu64
             ", \"adc_conversions\": %" PRIu64 ", \"film_violations\": %u, \"plant_ticks\": %u, "
-            "\"stalled\": %d, \"pulses\": [",
+            "\"stalled\": %d, \"plant_stale\": %u, \"pulses\": [",
             (uint64_t)avr->cycle, F_CPU, ticks_seen > 3 ? ticks_seen - 3 : 0,
             (double)tick_busy_sum / (double)nt, tick_busy_max, p99_percent(tick_hist, nt),
             windows, WINDOW_CYCLES, (double)busy_sum / (double)nw, busy_max,
             p99_percent(busy_hist, nw), stack, boots, wdt_resets, bytes_in, bytes_out,
-            bytes_dropped, adc_conversions, film.violations, plant_ticks, stalled);
+            bytes_dropped, adc_conversions, film.violations, plant_ticks, stalled, plant.stale);
     for (int i = 0; i < 6; i++)
         fprintf(out, "%s{\"width_us\": %.3f, \"period_us\": %.3f, \"count\": %" PRIu64 "}",
                 i ? ", " : "", ch[i].width / 16.0, ch[i].period / 16.0, ch[i].pulses);

@@ -1,0 +1,70 @@
+"""Every import of project code that the firmware tests use, in one place.
+
+The firmware under ``hil/firmware`` imports nothing of ours; its tests drive it with the PC
+side (``hil``), the physics (``stewart_model``) and the control loop. When the packages move
+under one namespace, this module is the one edit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from control.loop import load_log, read_chunked_log
+from hil.commands import parse_faults
+from hil.emulator import EmulatorSettings, PlatformEmulator, SafetyMonitor, open_pty
+from hil.emulator_physics import ReducedBall
+from hil.failsafe import FailSafeSettings, State
+from hil.plant import HilSettings
+from hil.protocol import (
+    ANGLE_SCALE,
+    POSITION_SCALE,
+    PROTOCOL_VERSION,
+    Acknowledgement,
+    BallMeasurement,
+    Configuration,
+    MessageDecoder,
+    ServoSetpoints,
+    Status,
+    check_line_budget,
+    encode_body,
+    encode_message,
+)
+from hil.runner import RunSettings, run_hil
+from hil.servo_map import load_servo_map
+from hil.transport import Link, open_port
+from stewart_model import geometry
+from stewart_model.analytic_ik import analytic_ik
+from stewart_model.kinematics import Kinematics
+from stewart_model.model import build_model
+from stewart_model.params import load_params
+
+#: ``python -m CLI_MODULE ...`` runs the ``stewart`` command.
+CLI_MODULE = "stewart_model.cli"
+#: The hil package's folder (PROTOCOL.md, the default servo map, the firmware).
+HIL_DIR = Path(__file__).resolve().parents[2] / "hil"
+FIRMWARE_DIR = HIL_DIR / "firmware"
+HOST_DIR = FIRMWARE_DIR / "build" / "host"
+BOARD_ELF = FIRMWARE_DIR / "build" / "mega2560" / "firmware.elf"
+
+
+def stewart_hil_parser():
+    """The argument parser of ``stewart hil`` (for its defaults)."""
+    import argparse
+
+    from hil.commands import _configure_hil
+
+    parser = argparse.ArgumentParser()
+    _configure_hil(parser)
+    return parser
+
+
+__all__ = [
+    "ANGLE_SCALE", "BOARD_ELF", "CLI_MODULE", "FIRMWARE_DIR", "HIL_DIR", "HOST_DIR",
+    "POSITION_SCALE", "PROTOCOL_VERSION", "Acknowledgement", "BallMeasurement",
+    "Configuration", "EmulatorSettings", "FailSafeSettings", "HilSettings", "Kinematics", "Link",
+    "MessageDecoder", "PlatformEmulator", "ReducedBall", "RunSettings", "SafetyMonitor",
+    "ServoSetpoints", "State", "Status", "analytic_ik", "build_model", "check_line_budget",
+    "encode_body", "encode_message", "geometry", "load_log", "load_params", "load_servo_map",
+    "open_port", "open_pty", "parse_faults", "read_chunked_log", "run_hil",
+    "stewart_hil_parser",
+]
