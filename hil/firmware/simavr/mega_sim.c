@@ -5,19 +5,20 @@
  * harness can run the real binary.
  *
  *   mega_sim FIRMWARE.elf  --pty | --uart-fd N   [--plant-fd N | --ball U V | --no-ball]
- *            [--seed S] [--duration-ms T] [--stall-at-ms T] [--report FILE]
+ *            [--seed S] [--duration-ms T] [--stall-after-ms T] [--report FILE]
  *            [--tick-log FILE]    one line per tick: busy cycles, bytes in, bytes out
  *
  * It measures what the issue calls the firmware's work: per 5 ms window of simulated time,
  * the cycles the CPU was awake (not in the idle sleep it enters whenever the main loop has
  * nothing to do), interrupts included; the deepest stack (the RAM above the static data is
  * painted before boot and scanned at the end); watchdog resets (MCUSR's WDRF at boot).
- * --stall-at-ms stops Timer1, the tick source, through its register (a hung peripheral or a
- * runaway write): no tick runs, the main loop stops feeding the watchdog, and the chip must
- * reset itself.
+ * --stall-after-ms T stops Timer5, the tick source, through its register (a hung peripheral
+ * or a runaway write) T ms of simulated time after the servos were first switched on: no
+ * tick runs, the main loop stops feeding the watchdog, and the chip must reset itself.
  *
- * simavr paces simulated time to the wall clock while the firmware sleeps, so the line runs
- * at the firmware's real rate; byte timing on USART0 follows the baud register.
+ * Simulated time follows the wall clock while the firmware sleeps (sleep_hook), so the line
+ * runs at the firmware's real rate; byte timing on USART0 follows the baud register (simavr
+ * counts 11 bits per byte: 22 us at 500000 baud instead of 20).
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -28,6 +29,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "avr_adc.h"
@@ -45,9 +47,9 @@
 #define WINDOW_CYCLES 80000u  /* 5 ms */
 #define SERVICE_CYCLES 1600u  /* the pty is serviced every 100 us */
 #define ADDR_MCUSR 0x54       /* ATmega2560 data addresses (datasheet, register summary) */
-#define ADDR_TCCR1B 0x81
+#define ADDR_TCCR5B 0x121
 #define WDRF_BIT 0x08
-#define VECTOR_TIMER1_COMPA 17
+#define VECTOR_TICK 47 /* TIMER5_COMPA: the firmware's tick */
 #define RAM_START 0x200
 #define RAM_END 0x21FF
 #define PAINT 0xA5
@@ -184,13 +186,30 @@ static int pulses_on(void)
 static avr_cycle_count_t slept, window_start, slept_at_window;
 static uint64_t windows, busy_sum, busy_max, busy_hist[101];
 
+/* While the firmware sleeps, simulated time follows the wall clock: a few milliseconds of
+ * lag (a sleep that overshot) are caught up; a longer one (the harness was descheduled) is
+ * given up: catching it up would run the simulated clock fast, and the firmware would see a
+ * quiet line that was never quiet (its watchdog would fire on the host's hiccup). */
+static uint64_t wall_base_ns;
+static uint64_t given_up_ns;
+
 static void sleep_hook(avr_t *a, avr_cycle_count_t how_long)
 {
     slept += how_long + 1; /* the core adds 1 + how_long to the cycle count */
-    avr_callback_sleep_raw(a, how_long);
+    uint64_t due = wall_base_ns + (a->cycle + how_long) * 1000000000ull / F_CPU;
+    uint64_t now = hostio_now_ns();
+    if (now > due + 20000000ull) {
+        given_up_ns += now - due;
+        wall_base_ns += now - due;
+    } else if (due > now + 1000000ull) { /* run up to 1 ms ahead, then sleep: short sleeps
+                                             overshoot on a busy host */
+        struct timespec ts = {(time_t)((due - now) / 1000000000ull),
+                              (long)((due - now) % 1000000000ull)};
+        nanosleep(&ts, NULL);
+    }
 }
 
-/* ---- the firmware's ticks: the work from one Timer1 compare A (the tick interrupt's flag)
+/* ---- the firmware's ticks: the work from one Timer5 compare A (the tick interrupt's flag)
  * to the next, interrupts included ---------------------------------------------------------- */
 static avr_cycle_count_t tick_start, slept_at_tick;
 static uint64_t ticks_seen, tick_busy_sum, tick_busy_max, tick_hist[101];
@@ -224,7 +243,7 @@ static void tick_flag(struct avr_irq_t *irq, uint32_t value, void *param)
 static plant_link_t plant = {-1, {0}, 0, 0};
 static uint32_t plant_ticks;
 static int plant_failed;
-static uint64_t stall_at_cycle, duration_cycles;
+static uint64_t stall_after_cycles, servos_on_since, duration_cycles;
 static int stalled;
 
 static avr_cycle_count_t window(struct avr_t *a, avr_cycle_count_t when, void *param)
@@ -251,10 +270,12 @@ static avr_cycle_count_t window(struct avr_t *a, avr_cycle_count_t when, void *p
         film.contact = contact;
         plant_ticks++;
     }
-    if (stall_at_cycle && !stalled && a->cycle >= stall_at_cycle) {
+    if (!servos_on_since && pulses_on()) servos_on_since = a->cycle;
+    if (stall_after_cycles && servos_on_since && !stalled &&
+        a->cycle >= servos_on_since + stall_after_cycles) {
         stalled = 1;
-        a->io[AVR_DATA_TO_IO(ADDR_TCCR1B)].w.c(a, ADDR_TCCR1B, 0,
-                                             a->io[AVR_DATA_TO_IO(ADDR_TCCR1B)].w.param);
+        a->io[AVR_DATA_TO_IO(ADDR_TCCR5B)].w.c(a, ADDR_TCCR5B, 0,
+                                             a->io[AVR_DATA_TO_IO(ADDR_TCCR5B)].w.param);
     }
     return when + WINDOW_CYCLES;
 }
@@ -318,12 +339,16 @@ static void report(FILE *out)
             "\"stack_bytes\": %u, \"boots\": %u, \"wdt_resets\": %u, "
             "\"bytes_in\": %" PRIu64 ", \"bytes_out\": %" PRIu64 ", \"bytes_dropped\": %" PRIu64
             ", \"adc_conversions\": %" PRIu64 ", \"film_violations\": %u, \"plant_ticks\": %u, "
-            "\"stalled\": %d, \"plant_stale\": %u, \"pulses\": [",
+            "\"stalled\": %d, \"pulses_on\": %d, \"plant_stale\": %u, "
+            "\"wall_time_given_up_ms\": %.1f, "
+            "\"pulses\": [",
             (uint64_t)avr->cycle, F_CPU, ticks_seen > 3 ? ticks_seen - 3 : 0,
             (double)tick_busy_sum / (double)nt, tick_busy_max, p99_percent(tick_hist, nt),
             windows, WINDOW_CYCLES, (double)busy_sum / (double)nw, busy_max,
             p99_percent(busy_hist, nw), stack, boots, wdt_resets, bytes_in, bytes_out,
-            bytes_dropped, adc_conversions, film.violations, plant_ticks, stalled, plant.stale);
+            bytes_dropped, adc_conversions, film.violations, plant_ticks, stalled, pulses_on(),
+            plant.stale,
+            (double)given_up_ns * 1e-6);
     for (int i = 0; i < 6; i++)
         fprintf(out, "%s{\"width_us\": %.3f, \"period_us\": %.3f, \"count\": %" PRIu64 "}",
                 i ? ", " : "", ch[i].width / 16.0, ch[i].period / 16.0, ch[i].pulses);
@@ -348,7 +373,7 @@ int main(int argc, char **argv)
             film.v = atof(argv[++i]);
         } else if (!strcmp(a, "--no-ball")) film.contact = 0;
         else if (!strcmp(a, "--seed") && more) seed = strtoull(argv[++i], NULL, 10);
-        else if (!strcmp(a, "--stall-at-ms") && more) stall_ms = atof(argv[++i]);
+        else if (!strcmp(a, "--stall-after-ms") && more) stall_ms = atof(argv[++i]);
         else if (!strcmp(a, "--duration-ms") && more) duration_ms = atof(argv[++i]);
         else if (!strcmp(a, "--report") && more) report_path = argv[++i];
         else if (!strcmp(a, "--tick-log") && more) tick_log = fopen(argv[++i], "w");
@@ -420,11 +445,12 @@ int main(int argc, char **argv)
             avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ(timer[i]), TIMER_IRQ_OUT_COMP + comp[i]),
             pwm_edge, &ch[i]);
     avr_register_io_write(avr, ADDR_MCUSR, mcusr_write, NULL);
-    avr_irq_register_notify(avr_get_interrupt_irq(avr, VECTOR_TIMER1_COMPA) + AVR_INT_IRQ_PENDING,
+    avr_irq_register_notify(avr_get_interrupt_irq(avr, VECTOR_TICK) + AVR_INT_IRQ_PENDING,
                             tick_flag, NULL);
     avr->sleep = sleep_hook;
+    wall_base_ns = hostio_now_ns();
     start_timers();
-    stall_at_cycle = (uint64_t)(stall_ms * 16000.0);
+    stall_after_cycles = (uint64_t)(stall_ms * 16000.0);
     duration_cycles = (uint64_t)(duration_ms * 16000.0);
 
     int state = cpu_Running;

@@ -3,9 +3,10 @@
  *
  *   USART0 (D0/D1, the USB-serial chip)  500000 baud 8N1 (U2X, UBRR 3: exact), interrupt-
  *                                        driven ring buffers, the core runs in the main loop
- *   Timer1                               the clock (2 MHz, 32-bit with its overflow count),
- *                                        the 5 ms tick (compare A), the film's settle time
- *                                        (compare B)
+ *   Timer1                               the clock: free-running at 2 MHz, 32-bit with its
+ *                                        overflow count (nothing ever writes its registers)
+ *   Timer5, CTC                          the 5 ms tick (TOP = 9999 at 2 MHz, set once)
+ *   Timer2, CTC one-shot                 the film's settle time (8 us steps, up to 2040 us)
  *   Timer3 / Timer4, fast PWM (mode 14)  six servo pulses in hardware, 0.5 us resolution,
  *                                        period ICR = 2 MHz / servo_rate_hz; no interrupt per
  *                                        pulse
@@ -37,8 +38,9 @@
 #error "the timer and UART settings below assume a 16 MHz clock"
 #endif
 
-#define TIMER_COUNTS_PER_US 2u                       /* Timer1/3/4 at F_CPU / 8 */
+#define TIMER_COUNTS_PER_US 2u                       /* Timer1/3/4/5 at F_CPU / 8 */
 #define TICK_COUNTS (FW_TICK_US * TIMER_COUNTS_PER_US) /* 10000: one 5 ms tick */
+#define SETTLE_US_PER_COUNT 8u                       /* Timer2 at F_CPU / 128 */
 #define UBRR_VALUE ((F_CPU / (8ul * FW_BAUD)) - 1ul)     /* U2X: 3 */
 #if F_CPU / (8ul * (UBRR_VALUE + 1ul)) != FW_BAUD
 #error "FW_BAUD is not exact from this clock"
@@ -134,7 +136,8 @@ static film_seq_t film_done;          /* the last completed reading */
 static volatile uint8_t film_busy, film_ready;
 static volatile uint16_t film_overruns;
 static volatile uint8_t film_oversampling = FW_DEFAULT_OVERSAMPLING;
-static volatile uint16_t film_settle_counts = FW_DEFAULT_SETTLE_US * TIMER_COUNTS_PER_US;
+static volatile uint8_t film_settle_counts =
+    (FW_DEFAULT_SETTLE_US + SETTLE_US_PER_COUNT - 1u) / SETTLE_US_PER_COUNT;
 static uint32_t sample_time_us;
 
 static void film_release(void)
@@ -158,19 +161,19 @@ static void film_phase_begin(void)
         DDRF |= film_pins((uint8_t)(d->high | d->low));
     }
     ADMUX = (uint8_t)(_BV(REFS0) | adc_channel(d->sense));
-    uint16_t settle = film_settle_counts;
+    uint8_t settle = film_settle_counts;
     if (d->settle && settle) {
-        OCR1B = (uint16_t)(TCNT1 + settle);
-        TIFR1 = _BV(OCF1B);
-        TIMSK1 |= _BV(OCIE1B);
+        TCNT2 = 0;
+        OCR2A = (uint8_t)(settle - 1u); /* CTC: the match comes settle counts after the start */
+        TIFR2 = _BV(OCF2A);
+        TCCR2B = _BV(CS22) | _BV(CS20); /* start: F_CPU / 128 */
     } else {
         adc_start();
     }
 }
 
-ISR(TIMER1_COMPA_vect)
+ISR(TIMER5_COMPA_vect)
 {
-    OCR1A += TICK_COUNTS;
     if (film_busy) {
         film_overruns++;
         return;
@@ -180,9 +183,9 @@ ISR(TIMER1_COMPA_vect)
     film_phase_begin();
 }
 
-ISR(TIMER1_COMPB_vect)
+ISR(TIMER2_COMPA_vect)
 {
-    TIMSK1 &= (uint8_t)~_BV(OCIE1B);
+    TCCR2B = 0; /* one shot */
     adc_start();
 }
 
@@ -292,7 +295,8 @@ static fw_t fw;
 static void settings_apply(const fw_t *f)
 {
     film_oversampling = f->oversampling;
-    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { film_settle_counts = f->settle_us * TIMER_COUNTS_PER_US; }
+    /* section 10 allows up to 2000 us: 250 counts of 8 us */
+    film_settle_counts = (uint8_t)((f->settle_us + SETTLE_US_PER_COUNT - 1u) / SETTLE_US_PER_COUNT);
 }
 
 int main(void)
@@ -308,9 +312,15 @@ int main(void)
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 
     TCCR1A = 0;
-    TCCR1B = _BV(CS11); /* normal mode, 2 MHz */
-    OCR1A = TICK_COUNTS;
-    TIMSK1 = _BV(TOIE1) | _BV(OCIE1A);
+    TCCR1B = _BV(CS11); /* normal mode, 2 MHz: the clock */
+    TIMSK1 = _BV(TOIE1);
+    TCCR2A = _BV(WGM21); /* CTC, stopped until a settle time starts it */
+    TCCR2B = 0;
+    TIMSK2 = _BV(OCIE2A);
+    OCR5A = TICK_COUNTS - 1u; /* CTC at 2 MHz: a match every 5 ms */
+    TCCR5A = 0;
+    TCCR5B = _BV(WGM52) | _BV(CS51);
+    TIMSK5 = _BV(OCIE5A);
 
     servo_timers_init();
     fw_init(&fw, &SERVO_TABLE, uart_send, 0);
