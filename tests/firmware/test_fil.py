@@ -122,18 +122,23 @@ def test_a_long_blackout_makes_the_firmware_level_disable_and_report(firmware_ho
     with PlatformProcess(tmp_path, "--faults", "blackout=2.0:0.6") as platform:
         result = run_pc(platform.path, tmp_path, controller="offset-free-mpc", duration=4.0)
         report = platform.stop()
-    assert result.ok and report["unsafe_total"] == 0, report["unsafe"]
+    assert report["unsafe_total"] == 0, report["unsafe"]
     fault = fault_tick(report)
     last = max(t for t, *_ in report["setpoints"] if t < fault)
     phases = watchdog_timeline(report, last)
     assert abs(fault - phases["off"]) <= 2
     fw = report["firmware"]
     assert fw["stats"]["watchdog_trips"] == 1
-    assert fw["stats"]["setpoints_ignored"] > 100  # the PC's setpoints after the blackout
-    # streaming went on with the servos off; the PC's exit configuration cleared the fault
+    # the FAULT report itself was lost in the blackout; the PC saw the servos off in the
+    # measurements after it, ended the run (exit code 3 from stewart hil) and sent no more
+    # than what was on its way; the firmware applied none of it
+    assert not result.ok and result.reason.startswith("firmware fault"), result.reason
+    late = [t for t, *_ in report["setpoints"] if t > fault]
+    assert len(late) <= 3 and fw["stats"]["setpoints_ignored"] == len(late)
     m = report["measurements"]
     after = [f for t, f in zip(m["tick"], m["flags"], strict=True) if t > fault + 1]
-    assert after and not any(f & 2 for f in after)
+    assert after and not any(f & 2 for f in after)  # streaming on, servos off
+    # the PC's exit configuration cleared the fault
     assert acks(report)[-1] == (CONFIG, Status.OK, 0, 0)
     assert fw["state"] == 0
 
