@@ -291,6 +291,14 @@ class PlatformEmulator:
         return Status.OK if ok else Status.BAD_VALUE
 
     def _status(self, link: Link, acked_type: int, acked_seq: int, status: Status) -> None:
+        # rx_errors: the bad frames received so far, framing and message checks (PROTOCOL.md
+        # section 5; the reference firmware counts the same). A link without a decoder (a
+        # test's fake) has received none.
+        decoder = getattr(link, "decoder", None)
+        if decoder is not None:
+            c, f = decoder.counters, decoder.slip.counters
+            self.rx_errors = (c.crc_errors + c.unknown_type + c.bad_length + c.bad_value
+                              + f.dropped_bad_escape + f.dropped_oversize)
         ack = Acknowledgement(acked_type=acked_type, acked_seq=acked_seq, status=status,
                               servos_enabled=self.enabled, streaming=self.streaming,
                               rx_errors=min(self.rx_errors, 0xFFFF),
