@@ -6,5 +6,5 @@ Everything else is in pyproject.toml. The extension is optional: where it does n
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("stewart_model._fastpath", ["stewart_model/_fastpath.c"],
+setup(ext_modules=[Extension("stewart._fastpath", ["stewart_model/_fastpath.c"],
                              optional=True, extra_compile_args=["-O3"])])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stewart_model.cli import Command, Registry
+from stewart.cli.app import Command, Registry
 
 
 def _configure_plot(parser: argparse.ArgumentParser) -> None:
@@ -15,8 +15,8 @@ def _configure_plot(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_plot(args: argparse.Namespace) -> int:
-    from .loop import load_log
-    from .plotting import plot_log
+    from stewart.control.loop import load_log
+    from stewart.control.plotting import plot_log
 
     log = load_log(args.log)
     out = Path(args.out) if args.out else Path(args.log).with_suffix(".png")

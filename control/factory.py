@@ -8,8 +8,8 @@ Observers: ``kf`` (Kalman filter on the disturbance-augmented model, the thesis'
 (the measurement itself, finite-difference velocity).
 
 Controllers: ``pid`` (eq. 17-18 with gains that stabilise this platform: the thesis's
-15.2 / 1 / 4.2 do not, see :mod:`control.pid`), ``pid-thesis`` (the printed gains),
-``mpc``, ``offset-free-mpc``, ``obstacle-mpc`` (keep-out circle of radius 0.05 m at the
+15.2 / 1 / 4.2 do not, see :mod:`stewart.control.controllers.pid`), ``pid-thesis`` (the printed
+gains), ``mpc``, ``offset-free-mpc``, ``obstacle-mpc`` (keep-out circle of radius 0.05 m at the
 centre).
 
 References: ``center``, ``setpoint`` (a point), ``square`` (Fig. 11), ``move`` (a quintic
@@ -20,16 +20,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from stewart_model.exceptions import InputError
-
-from .direct_observer import DirectObserver
-from .interfaces import Controller, Observer
-from .kalman import KalmanFilter, SteadyStateKalmanFilter
-from .mhe import MovingHorizonEstimator
-from .mpc import MPC, MPCSettings, OffsetFreeMPC
-from .obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
-from .pid import PID, PIDSettings
-from .references import QuinticMove, Reference, Setpoint, Square
+from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
+from stewart.control.controllers.pid import PID, PIDSettings
+from stewart.control.interfaces import Controller, Observer
+from stewart.control.observers.direct import DirectObserver
+from stewart.control.observers.kalman import KalmanFilter, SteadyStateKalmanFilter
+from stewart.control.observers.mhe import MovingHorizonEstimator
+from stewart.control.references import QuinticMove, Reference, Setpoint, Square
+from stewart.exceptions import InputError
 
 #: PID gains that stabilise the default platform's full model (kp [rad/m], ki, kd
 #: [rad/(m/s)]), with the observer's velocity (the printed gains give growing oscillation).
@@ -76,7 +75,7 @@ def make_controller(name: str, delay_compensation: bool = False,
     """A fresh controller by name (see :data:`CONTROLLERS`).
 
     ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`); None: ProxSuite for ``mpc`` and
-    ``offset-free-mpc``, :data:`control.obstacle.OBSTACLE_SOLVER` (DAQP) for
+    ``offset-free-mpc``, :data:`stewart.control.controllers.obstacle.OBSTACLE_SOLVER` (DAQP) for
     ``obstacle-mpc``.
     """
     if solver is not None and solver not in QP_SOLVERS:

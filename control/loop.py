@@ -13,7 +13,7 @@ with the wall time of each part (``observer_time``, ``controller_time``, ``ik_ti
 tick computed, without the time the thread was preempted), saved as NPZ; ``stewart plot
 LOG`` turns it into figures. For runs that command hardware, a :class:`TickLog` can live
 in shared memory (``shared=True``), from where a writer in another process
-(``hil.logwriter``) appends it in chunks to a ``.tlog`` file: readable after a crash or a
+(``stewart.hil.logwriter``) appends it in chunks to a ``.tlog`` file: readable after a crash or a
 kill, and by :func:`load_log` like an NPZ.
 
 Optional plant hooks (duck typed, for plants that can refuse commands, e.g. the serial
@@ -40,13 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import CorrectedIK, analytic_ik
-from stewart_model.exceptions import InputError, plain
-from stewart_model.params import PlatformParams
-
-from .interfaces import Controller, Estimate, Observer, Plant
-from .references import Reference
+from stewart import geometry as geo
+from stewart.control.interfaces import Controller, Estimate, Observer, Plant
+from stewart.control.references import Reference
+from stewart.exceptions import InputError, plain
+from stewart.kinematics.analytic import CorrectedIK, analytic_ik
+from stewart.params import PlatformParams
 
 #: The per-tick channels of a log, with their widths.
 CHANNELS = {
@@ -253,7 +252,7 @@ def read_chunked_log(path: str | Path) -> dict[str, np.ndarray]:
     "channels": [[name, width], ...]}``, or ``{"statuses": [[source, tick, text], ...]}``,
     or ``{"meta": {...}}``) followed, for row blocks, by the float64 rows of each channel
     in turn (C order). Reading stops at the first incomplete or corrupt block, so a run
-    that was killed loses at most the block being written (``hil.logwriter`` writes them).
+    that was killed loses at most the block being written (``stewart.hil.logwriter`` writes them).
 
     Returns:
         The same keys as an NPZ log (channels, ``statuses``, ``meta`` as JSON text), plus

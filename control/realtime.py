@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TextIO
 
-from stewart_model.exceptions import InputError
+from stewart.exceptions import InputError
 
 
 def check_sleeps(priority: int, sleeps: bool, what: str) -> None:

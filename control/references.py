@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stewart_model.exceptions import InputError, plain
+from stewart.exceptions import InputError, plain
 
 
 def quintic(s: np.ndarray) -> np.ndarray:

@@ -1,10 +1,11 @@
-"""Hardware in the loop: serial link, emulator, the 200 Hz command (issue 5).
+"""Hardware in the loop: serial link, emulator, the 200 Hz command (``stewart.hil``, ``hil/``).
 
-Modules: :mod:`hil.slip` and :mod:`hil.protocol` (the bytes, ``hil/PROTOCOL.md``),
-:mod:`hil.transport` (ports and the blocking, timed read), :mod:`hil.servo_map` (physical
-crank angles <-> firmware angles), :mod:`hil.failsafe` (command guard, watchdog),
-:mod:`hil.plant` (the link as a :class:`control.interfaces.Plant`), :mod:`hil.logwriter`
-(the crash-surviving log), :mod:`hil.runner` (``stewart hil``), :mod:`hil.emulator` and
-:mod:`hil.emulator_physics` (``stewart emulate``), :mod:`hil.bench` (``stewart bench
-hil``), :mod:`hil.replay` (``stewart replay``), :mod:`hil.commands` (the CLI).
+Modules: :mod:`stewart.hil.protocol.slip` and :mod:`stewart.hil.protocol` (the bytes,
+``hil/PROTOCOL.md``), :mod:`stewart.hil.transport` (ports and the blocking, timed read),
+:mod:`stewart.hil.servo_map` (physical crank angles <-> firmware angles),
+:mod:`stewart.hil.failsafe` (command guard, watchdog), :mod:`stewart.hil.plant` (the link as a
+:class:`stewart.control.interfaces.Plant`), :mod:`stewart.hil.logwriter` (the crash-surviving log),
+:mod:`stewart.hil.runner` (``stewart hil``), :mod:`stewart.hil.emulator.device` and
+:mod:`stewart.hil.emulator.physics` (``stewart emulate``), :mod:`stewart.hil.bench` (``stewart bench
+hil``), :mod:`stewart.hil.replay` (``stewart replay``), :mod:`stewart.hil.commands` (the CLI).
 """

@@ -22,17 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model.exceptions import InputError, plain
-from stewart_model.params import PlatformParams
-
-from .runner import RunSettings, run_hil
+from stewart.exceptions import InputError, plain
+from stewart.hil.runner import RunSettings, run_hil
+from stewart.params import PlatformParams
 
 
 def start_emulator(params_path: str | None = None, extra: list[str] | None = None,
                    timeout: float = 30.0) -> tuple[subprocess.Popen, str, Path]:
     """Start ``stewart emulate --pty`` as a subprocess; returns (process, pty path, report)."""
     report = Path(tempfile.mkdtemp(prefix="stewart-emu-")) / "report.json"
-    cmd = [sys.executable, "-m", "stewart_model.cli", "emulate", "--pty", "--report",
+    cmd = [sys.executable, "-m", "stewart.cli.app", "emulate", "--pty", "--report",
            str(report), *(["--params", params_path] if params_path else []), *(extra or [])]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + timeout

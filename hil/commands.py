@@ -18,9 +18,9 @@ import sys
 import threading
 from pathlib import Path
 
-from stewart_model.cli import Command, Registry
-from stewart_model.cli_options import add_vector_option
-from stewart_model.exceptions import InputError
+from stewart.cli.app import Command, Registry
+from stewart.cli.options import add_vector_option
+from stewart.exceptions import InputError
 
 #: ``--faults all``: every fault at once, the mix the end-to-end test uses.
 ALL_FAULTS = ("corrupt=0.02,drop=0.02,garbage=0.02,jitter=0.0005,outlier=0.01,"
@@ -28,7 +28,7 @@ ALL_FAULTS = ("corrupt=0.02,drop=0.02,garbage=0.02,jitter=0.0005,outlier=0.01,"
 
 
 def _params(args: argparse.Namespace):
-    from stewart_model.params import load_params
+    from stewart.params import load_params
 
     return load_params(args.params)
 
@@ -40,7 +40,7 @@ def parse_faults(specs: list[str] | None):
     blackout=START:DURATION and lift=START:DURATION [s] (repeatable); ``all`` is
     :data:`ALL_FAULTS`.
     """
-    from .emulator import FaultSettings
+    from stewart.hil.emulator.device import FaultSettings
 
     values: dict = {"blackouts": [], "lifts": []}
     items = [i for spec in specs or [] for i in spec.split(",") if i.strip()]
@@ -91,7 +91,7 @@ EXIT_DEVICE = 3
 
 
 def _configure_hil(parser: argparse.ArgumentParser) -> None:
-    from control.factory import CONTROLLERS, OBSERVERS, QP_SOLVERS, REFERENCES
+    from stewart.control.factory import CONTROLLERS, OBSERVERS, QP_SOLVERS, REFERENCES
 
     parser.epilog = HIL_EXIT_CODES
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -139,10 +139,10 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
 def _run_hil(args: argparse.Namespace) -> int:
     import datetime as dt
 
-    from .failsafe import FailSafeSettings
-    from .plant import HilSettings
-    from .runner import RunSettings, run_hil
-    from .servo_map import load_servo_map
+    from stewart.hil.failsafe import FailSafeSettings
+    from stewart.hil.plant import HilSettings
+    from stewart.hil.runner import RunSettings, run_hil
+    from stewart.hil.servo_map import load_servo_map
 
     params = _params(args)
     log = None
@@ -157,7 +157,7 @@ def _run_hil(args: argparse.Namespace) -> int:
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
         busy_wait=args.busy_wait,
         hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3)))
-    from .errors import HandshakeFailed
+    from stewart.hil.errors import HandshakeFailed
 
     try:
         result = run_hil(params, settings, load_servo_map(args.servo_map),
@@ -256,9 +256,9 @@ def check_emulate_args(args: argparse.Namespace, params) -> None:
 def _run_emulate(args: argparse.Namespace) -> int:
     import os
 
-    from .emulator import EmulatorSettings, PlatformEmulator, open_pty
-    from .servo_map import load_servo_map
-    from .transport import Link, open_port
+    from stewart.hil.emulator.device import EmulatorSettings, PlatformEmulator, open_pty
+    from stewart.hil.servo_map import load_servo_map
+    from stewart.hil.transport import Link, open_port
 
     params = _params(args)
     check_emulate_args(args, params)
@@ -302,7 +302,7 @@ def _run_emulate(args: argparse.Namespace) -> int:
 
 # -- stewart bench hil ----------------------------------------------------------------------
 def _configure_bench(parser: argparse.ArgumentParser) -> None:
-    from control.factory import CONTROLLERS, OBSERVERS
+    from stewart.control.factory import CONTROLLERS, OBSERVERS
 
     parser.add_argument("--duration", type=float, default=60.0, help="run length [s]")
     parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
@@ -322,7 +322,7 @@ def _configure_bench(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_bench(args: argparse.Namespace) -> int:
-    from .bench import bench_hil
+    from stewart.hil.bench import bench_hil
 
     summary = bench_hil(_params(args), args.params, duration=args.duration,
                         controller=args.controller, reference=args.reference,
@@ -357,10 +357,9 @@ def _configure_replay(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from control.loop import load_log
-    from stewart_model.model import build_model
-
-    from .replay import write_replay
+    from stewart.control.loop import load_log
+    from stewart.hil.replay import write_replay
+    from stewart.model import build_model
 
     log = load_log(args.log)
     out = Path(args.html) if args.html else Path(args.log).with_suffix(".html")

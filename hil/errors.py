@@ -1,8 +1,8 @@
-"""Exceptions of the hardware link (all are :class:`~stewart_model.exceptions.StewartError`)."""
+"""Exceptions of the hardware link (all are :class:`~stewart.exceptions.StewartError`)."""
 
 from __future__ import annotations
 
-from stewart_model.exceptions import StewartError
+from stewart.exceptions import StewartError
 
 
 class HilError(StewartError):

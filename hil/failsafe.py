@@ -8,7 +8,7 @@
    six servos) so that no servo moves faster than ``slew_fraction * max_speed``;
 4. a command that steps 1-3 changed is checked by forward kinematics (warm-started) and
    the one reachability rule that IK, FK and the workspace study apply
-   (:meth:`~stewart_model.kinematics.Kinematics.check_configuration`: assembly in the home
+   (:meth:`~stewart.kinematics.closed_loop.Kinematics.check_configuration`: assembly in the home
    mode, servo, universal- and spherical-joint limits, collisions): if the configuration
    is not reachable, the last command is held.
 
@@ -28,14 +28,13 @@ from enum import IntEnum
 
 import numpy as np
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.exceptions import InputError
-from stewart_model.kinematics import Kinematics, SolverSettings
-from stewart_model.model import build_model
-from stewart_model.params import PlatformParams
-
-from .servo_map import ServoMap
+from stewart import geometry as geo
+from stewart.exceptions import InputError
+from stewart.hil.servo_map import ServoMap
+from stewart.kinematics.analytic import analytic_ik
+from stewart.kinematics.closed_loop import Kinematics, SolverSettings
+from stewart.model import build_model
+from stewart.params import PlatformParams
 
 
 @dataclass(frozen=True)

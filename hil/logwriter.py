@@ -1,11 +1,11 @@
 """The crash-surviving log of a run: a writer outside the control loop's thread.
 
-The loop and the plant record into preallocated :class:`~control.loop.TickLog` arrays (no
+The loop and the plant record into preallocated :class:`~stewart.control.loop.TickLog` arrays (no
 I/O in the tick). :class:`ChunkedLogWriter` appends the rows recorded since its last chunk
-to a ``.tlog`` file (format: :func:`control.loop.read_chunked_log`) every ``interval``:
+to a ``.tlog`` file (format: :func:`stewart.control.loop.read_chunked_log`) every ``interval``:
 
 - **process mode** (all sources in shared memory, ``TickLog(shared=True)``, as ``stewart
-  hil`` uses): the writer is another process (``python -m hil.logwriter``). It never
+  hil`` uses): the writer is another process (``python -m stewart.hil.logwriter``). It never
   takes the loop's GIL, so it cannot hold the loop up (a low-priority thread holding the
   GIL while descheduled would stall a real-time loop for milliseconds), and it outlives
   the loop's process: if that dies, even by ``kill -9``, the writer notices (its stdin
@@ -32,14 +32,14 @@ from typing import TextIO
 
 import numpy as np
 
-from control.loop import CHUNKED_MAGIC, TickLog, rows_block, write_block
+from stewart.control.loop import CHUNKED_MAGIC, TickLog, rows_block, write_block
 
 
 class StatusLine:
     """The live status of a run from its logs: rate, tick time, misses, ball, offset, state.
 
     Args:
-        loop_log: the loop's log; link_log: the link's (``hil.plant.LINK_CHANNELS``).
+        loop_log: the loop's log; link_log: the link's (``stewart.hil.plant.LINK_CHANNELS``).
         deadline: a tick later than this is a miss [s].
         stream: where to print (a terminal gets one line rewritten in place).
     """
@@ -56,7 +56,7 @@ class StatusLine:
 
     def line(self) -> str:
         """The status over the rows since the last call."""
-        from .failsafe import State
+        from stewart.hil.failsafe import State
 
         link = self.link_log
         n, now = link.n, time.perf_counter()
@@ -149,7 +149,7 @@ _DIED = {"ended": "the run's process died; rows up to its last tick are kept"}
 
 
 def _child_main() -> None:
-    """The writer process (``python -m hil.logwriter``), driven over its stdin and stdout.
+    """The writer process (``python -m stewart.hil.logwriter``), driven over its stdin and stdout.
 
     stdin: one JSON line with the configuration, later one with ``{"close": meta}``; end of
     file means the run's process died. stdout: ``ready`` and ``done`` lines.
@@ -234,7 +234,7 @@ class ChunkedLogWriter:
         if self.process_mode:
             # A plain subprocess, not multiprocessing: nothing of the caller's main module
             # is imported again, and it outlives a kill -9 of this process.
-            self._proc = subprocess.Popen([sys.executable, "-m", "hil.logwriter"],
+            self._proc = subprocess.Popen([sys.executable, "-m", "stewart.hil.logwriter"],
                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE)
             cfg = {"path": str(self.path) if self.path else None,
                    "layouts": {k: v.layout() for k, v in self.sources.items()},

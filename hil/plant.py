@@ -1,11 +1,11 @@
-"""The real platform as a :class:`~control.interfaces.Plant`: the serial link with fail-safe.
+"""The real platform as a control-loop Plant: the serial link with its fail-safe.
 
-``stewart hil`` runs :class:`control.loop.ControlLoop` on a :class:`HilPlant`, with the
+``stewart hil`` runs :class:`stewart.control.loop.ControlLoop` on a :class:`HilPlant`, with the
 estimators and controllers of the SIL studies. One tick is started by each measurement
-that arrives (a blocking read with a timeout, :meth:`hil.transport.Link.receive`):
+that arrives (a blocking read with a timeout, :meth:`stewart.hil.transport.Link.receive`):
 
 - :meth:`HilPlant.apply` sends the servo command for the measurement that started the tick
-  (through :class:`~hil.failsafe.CommandGuard` and the servo map), then blocks until the
+  (through :class:`~stewart.hil.failsafe.CommandGuard` and the servo map), then blocks until the
   next measurement and returns it. With ``send_on_arrival`` (the thesis's VI-A delay
   handling, together with the MPC's ``delay_compensation``) the command is held instead and
   written the moment the next measurement arrives: a constant one-period delay, which the
@@ -13,13 +13,13 @@ that arrives (a blocking read with a timeout, :meth:`hil.transport.Link.receive`
 - If the PC falls behind and several measurements are waiting, the newest one starts the
   tick and the older ones are counted as ``stale``.
 - No valid measurement for ``watchdog_timeout``: the call returns an invalid measurement,
-  the :class:`~hil.failsafe.Watchdog` takes the servos from the controller (hold, then
+  the :class:`~stewart.hil.failsafe.Watchdog` takes the servos from the controller (hold, then
   level) and gives them back after a run of good measurements. While it has them
   (:meth:`HilPlant.controlling` is False) the loop runs neither the observer nor the
   controller; on re-arm it restarts both from the measurement (``take_restart``).
 - The firmware takes the servos away (an ``Acknowledgement`` with status FAULT, or a
   measurement with ``servos_enabled`` = 0 while the PC has them enabled, e.g. its own
-  watchdog fired): :class:`~hil.errors.FirmwareFault` ends the run (PROTOCOL.md 9.5).
+  watchdog fired): :class:`~stewart.hil.errors.FirmwareFault` ends the run (PROTOCOL.md 9.5).
 
 Lifecycle (:meth:`HilPlant.start`, called by ``reset``): nothing moves until the
 configuration is acknowledged (matching protocol version), the first ``rearm_ticks``
@@ -28,8 +28,8 @@ path, a failed start-up too) slews to the level pose (unless the firmware said i
 are off), disables the servos, stops the streaming and closes the port.
 
 Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
-:class:`~control.loop.TickLog`), which :class:`~hil.logwriter.ChunkedLogWriter` copies to
-disk from another process: no I/O but the port's in the tick.
+:class:`~stewart.control.loop.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
+copies to disk from another process: no I/O but the port's in the tick.
 """
 
 from __future__ import annotations
@@ -39,14 +39,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from control.interfaces import Measurement, Plant
-from control.loop import TickLog
-from stewart_model.exceptions import InputError
-from stewart_model.params import PlatformParams
-
-from .errors import FirmwareFault, HandshakeFailed, LinkLost
-from .failsafe import CommandGuard, FailSafeSettings, State, Watchdog
-from .protocol import (
+from stewart.control.interfaces import Measurement, Plant
+from stewart.control.loop import TickLog
+from stewart.exceptions import InputError
+from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
+from stewart.hil.failsafe import CommandGuard, FailSafeSettings, State, Watchdog
+from stewart.hil.protocol import (
     PROTOCOL_VERSION,
     Acknowledgement,
     BallMeasurement,
@@ -55,8 +53,9 @@ from .protocol import (
     Status,
     spec_for,
 )
-from .servo_map import ServoMap
-from .transport import Link
+from stewart.hil.servo_map import ServoMap
+from stewart.hil.transport import Link
+from stewart.params import PlatformParams
 
 #: Per-measurement channels of the link log (widths).
 LINK_CHANNELS = {
@@ -98,7 +97,7 @@ class HilSettings:
 
 
 class HilPlant(Plant):
-    """The platform over a :class:`~hil.transport.Link` (see the module docstring).
+    """The platform over a :class:`~stewart.hil.transport.Link` (see the module docstring).
 
     Args:
         link: the open link.

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model.exceptions import InputError, plain
-from stewart_model.kinematics import Kinematics
-from stewart_model.model import StewartModel
+from stewart.exceptions import InputError, plain
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.model import StewartModel
 
 
 def ball_configuration(sm: StewartModel, q: np.ndarray, ball: np.ndarray) -> np.ndarray:
@@ -67,7 +67,7 @@ def replay_configurations(sm: StewartModel, log: dict[str, np.ndarray], fps: int
 def write_replay(sm: StewartModel, log: dict[str, np.ndarray], path: str | Path,
                  fps: int = 25) -> Path:
     """Write the replay as a self-contained meshcat HTML file; returns its path."""
-    from stewart_model.view import write_html
+    from stewart.view import write_html
 
     if not 1 <= fps <= 200:
         raise InputError(f"fps = {plain(fps)}: allowed 1 .. 200")

@@ -1,11 +1,11 @@
 """``stewart hil``: the control loop on the serial link, with every exit path made safe.
 
-:func:`run_hil` opens the port, builds the :class:`~hil.plant.HilPlant` and the SIL
-study's observer and controller (:mod:`control.factory`), runs
-:class:`~control.loop.ControlLoop` paced by the measurements, and on *every* exit path
+:func:`run_hil` opens the port, builds the :class:`~stewart.hil.plant.HilPlant` and the SIL
+study's observer and controller (:mod:`stewart.control.factory`), runs
+:class:`~stewart.control.loop.ControlLoop` paced by the measurements, and on *every* exit path
 (end of run, Ctrl-C, SIGTERM, an exception, the port vanishing) slews the plate to level,
 disables the servos and closes the log. The log is written while the loop runs by
-:class:`~hil.logwriter.ChunkedLogWriter`, a separate process (``.tlog``; it outlives a
+:class:`~stewart.hil.logwriter.ChunkedLogWriter`, a separate process (``.tlog``; it outlives a
 killed run and keeps every row recorded); a clean exit also writes the same content as
 NPZ. A status line (rate, tick time, misses, ball, estimated offset, watchdog state) is
 refreshed twice a second.
@@ -23,18 +23,17 @@ from typing import TextIO
 
 import numpy as np
 
-from control.factory import make_controller, make_observer, make_reference
-from control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
-from control.realtime import RealtimePriority, check_sleeps, frozen_gc
-from stewart_model.exceptions import InputError, plain
-from stewart_model.params import PlatformParams
-
-from .errors import FirmwareFault, HandshakeFailed, LinkLost
-from .logwriter import ChunkedLogWriter, StatusLine
-from .plant import HilPlant, HilSettings
-from .protocol import check_line_budget
-from .servo_map import ServoMap, load_servo_map
-from .transport import Link, open_port
+from stewart.control.factory import make_controller, make_observer, make_reference
+from stewart.control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
+from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
+from stewart.exceptions import InputError, plain
+from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
+from stewart.hil.logwriter import ChunkedLogWriter, StatusLine
+from stewart.hil.plant import HilPlant, HilSettings
+from stewart.hil.protocol import check_line_budget
+from stewart.hil.servo_map import ServoMap, load_servo_map
+from stewart.hil.transport import Link, open_port
+from stewart.params import PlatformParams
 
 #: The interpreter's thread switch interval during a run [s] (default 5 ms): how long the
 #: loop may wait for the GIL held by the log writer or the status line.
@@ -52,7 +51,7 @@ class RunSettings:
         port: serial device or pyserial URL.
         baud: line rate [baud]; checked against the 200 Hz line budget (worst case). The
             default is the reference firmware's (hil/firmware): 500000, exact from 16 MHz.
-        controller, observer, reference: names from :mod:`control.factory`.
+        controller, observer, reference: names from :mod:`stewart.control.factory`.
         point: setpoint / move target [m]; side: square side [m]; side_time: [s].
         duration: run length [s].
         delay_compensation: thesis VI-A delay handling (MPC plans for the next state and
@@ -64,8 +63,8 @@ class RunSettings:
             root or CAP_SYS_NICE; without it the run goes on at normal priority, with a
             warning.
         busy_wait: poll the port without sleeping between measurements (see
-            :class:`hil.transport.Link`); not together with ``realtime``.
-        qp_solver: the MPCs' QP backend (``control.factory.QP_SOLVERS``); None: each
+            :class:`stewart.hil.transport.Link`); not together with ``realtime``.
+        qp_solver: the MPCs' QP backend (``stewart.control.factory.QP_SOLVERS``); None: each
             controller's own (ProxSuite; DAQP for the obstacle MPC).
         hil: plant settings (fail-safe, lifecycle).
     """
@@ -107,8 +106,8 @@ class RunResult:
             "firmware fault: ...", "exception: ...").
         ok: the run ended normally (end of run or a stop request); False: the link was
             lost or the firmware took the servos away (``stewart hil`` exits 3).
-        loop: the loop's channels (:meth:`control.loop.TickLog.arrays`).
-        link: the link's channels (:data:`hil.plant.LINK_CHANNELS`).
+        loop: the loop's channels (:meth:`stewart.control.loop.TickLog.arrays`).
+        link: the link's channels (:data:`stewart.hil.plant.LINK_CHANNELS`).
         summary: counters and timing figures (JSON-ready).
         log_paths: files written.
     """

@@ -1,7 +1,7 @@
 """The per-servo mapping between physical crank angles and the firmware's servo angles.
 
 DESIGN.md: servo angles inside the project are physical crank angles (0 with the arm
-horizontal, positive lifting the tip; :mod:`stewart_model.geometry`); the firmware has its
+horizontal, positive lifting the tip; :mod:`stewart.geometry`); the firmware has its
 own sign, zero and scale per servo. The mapping, per servo ``i``::
 
     firmware_i = zero_i + sign_i * scale_i * (q_i - offset_i)
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model.exceptions import InputError, plain
-from stewart_model.params import PlatformParams
+from stewart.exceptions import InputError, plain
+from stewart.params import PlatformParams
 
 DEFAULT_MAP_PATH = Path(__file__).with_name("firmware_default.toml")
 

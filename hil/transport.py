@@ -4,10 +4,10 @@
 ``/dev/pts/N``, ``socket://host:port``, ``loop://``) and sets ``TCP_NODELAY`` on a socket
 (pyserial does not, and two writes per tick would then cost a whole period: FACTS.md).
 
-:class:`Link` frames outgoing messages (:mod:`hil.protocol`) and decodes incoming bytes.
+:class:`Link` frames outgoing messages (:mod:`stewart.hil.protocol`) and decodes incoming bytes.
 :meth:`Link.receive` is a *blocking read with a timeout* on the port's file descriptor
 (``select``), not a polling sleep: it returns as soon as a whole message has arrived. A
-port that reports data but reads nothing, or raises, is gone: :class:`~hil.errors.LinkLost`.
+port that reports data but reads nothing, or raises, is gone: :class:`~stewart.hil.errors.LinkLost`.
 """
 
 from __future__ import annotations
@@ -20,10 +20,9 @@ from collections import deque
 
 import serial
 
-from stewart_model.exceptions import InputError, plain
-
-from .errors import LinkLost
-from .protocol import Message, MessageDecoder, MessageEncoder, encode_message
+from stewart.exceptions import InputError, plain
+from stewart.hil.errors import LinkLost
+from stewart.hil.protocol import Message, MessageDecoder, MessageEncoder, encode_message
 
 
 def open_port(url: str, baud: int = 500000, *, exclusive: bool = True) -> serial.SerialBase:
@@ -64,8 +63,8 @@ class Link:
             core. Not with SCHED_FIFO (a thread that never sleeps is throttled).
 
     Attributes:
-        decoder: the :class:`~hil.protocol.MessageDecoder` (its counters).
-        encoder: the :class:`~hil.protocol.MessageEncoder` (outgoing sequence numbers).
+        decoder: the :class:`~stewart.hil.protocol.MessageDecoder` (its counters).
+        encoder: the :class:`~stewart.hil.protocol.MessageEncoder` (outgoing sequence numbers).
         bytes_in, bytes_out: byte counts.
         last_rx_time: ``time.perf_counter()`` right after the read that completed the last
             message [s].

@@ -14,11 +14,11 @@ import math
 
 import numpy as np
 
-from stewart_model import geometry as geo
-from stewart_model.exceptions import ParameterError
-from stewart_model.kinematics import Kinematics, condition_number
-from stewart_model.model import build_model
-from stewart_model.params import load_params
+from stewart import geometry as geo
+from stewart.exceptions import ParameterError
+from stewart.kinematics.closed_loop import Kinematics, condition_number
+from stewart.model import build_model
+from stewart.params import load_params
 
 CANDIDATES = [  # r_b, r_p, r_m, d [m]
     (0.100, 0.120, 0.035, 0.120),   # the warning: rods almost vertical

@@ -28,10 +28,10 @@ import time
 
 import numpy as np
 
-from control.interfaces import Estimate
-from control.mpc import MPC, MPCSettings
-from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.qp import HAVE_OSQP, ProxSuiteDense
+from stewart.control.controllers.mpc import MPC, MPCSettings
+from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
+from stewart.control.interfaces import Estimate
+from stewart.control.qp import HAVE_OSQP, ProxSuiteDense
 
 
 def setpoints(rng: np.random.Generator, ticks: int, every: int, obstacle: bool

@@ -1,13 +1,19 @@
 """Physics of the ball-balancing rotary 6-6 Stewart platform, on Pinocchio.
 
-Geometry and parameters (:mod:`.params`, :mod:`.geometry`), the URDF with its loop
-closures (:mod:`.urdf`), the Pinocchio model (:mod:`.model`), closed-loop kinematics
-(:mod:`.kinematics`), the thesis's analytic servo IK (:mod:`.analytic_ik`) and the 3-D
-view (:mod:`.view`). This package imports nothing else of the project.
+The package ``stewart`` (folder ``stewart_model/``).
+
+Parameters and geometry (:mod:`.params`, :mod:`.geometry`), the URDF and MJCF descriptions
+(:mod:`.description`), the Pinocchio model (:mod:`.model`), kinematics (:mod:`.kinematics`:
+closed-loop FK/IK, eq. 6, collisions), dynamics (:mod:`.dynamics`: the constrained
+mechanism with the ball, the servo model, the simulator), the ball models (:mod:`.ball`),
+kinematic calibration (:mod:`.calibration`), the 3-D view (:mod:`.view`) and the command
+line (:mod:`.cli`). The physics imports nothing of :mod:`stewart.control`,
+:mod:`stewart.validation` or :mod:`stewart.hil`, which are sub-packages of this namespace
+only so that the project installs under one name.
 """
 
-from .exceptions import InputError, ParameterError, StewartError, UnreachablePoseError
-from .params import DEFAULT_PARAMS_PATH, PlatformParams, load_params
+from stewart.exceptions import InputError, ParameterError, StewartError, UnreachablePoseError
+from stewart.params import DEFAULT_PARAMS_PATH, PlatformParams, load_params
 
 __all__ = [
     "DEFAULT_PARAMS_PATH",

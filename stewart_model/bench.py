@@ -12,12 +12,12 @@ import time
 
 import numpy as np
 
-from . import fastpath
-from . import geometry as geo
-from .analytic_ik import analytic_ik
-from .kinematics import Kinematics
-from .model import build_model
-from .params import PlatformParams
+from stewart import fastpath
+from stewart import geometry as geo
+from stewart.kinematics.analytic import analytic_ik
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.model import build_model
+from stewart.params import PlatformParams
 
 
 def operating_box_poses(params: PlatformParams, count: int, seed: int = 0,
@@ -178,7 +178,7 @@ def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
     Returns:
         ``{case: {real_time_factor, tick_median_us, tick_p99_us, ticks}, "settings": ...}``.
     """
-    from .simulator import SimulationSettings, Simulator
+    from stewart.dynamics.simulator import SimulationSettings, Simulator
 
     sm = build_model(params)
     settings = SimulationSettings(physics_dt=physics_dt)

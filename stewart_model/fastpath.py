@@ -21,7 +21,7 @@ if os.environ.get("STEWART_PURE_PYTHON", "") not in ("", "0"):
     FAST, _WHY = None, "off (STEWART_PURE_PYTHON is set)"
 else:
     try:
-        from . import _fastpath as FAST
+        from stewart import _fastpath as FAST
         _WHY = "on (stewart_model/_fastpath.c, compiled)"
     except ImportError as exc:        # not built: no compiler at install time
         FAST, _WHY = None, f"off (not built: {exc})"

@@ -19,8 +19,8 @@ Per-leg geometry: every function reads the per-leg arrays of :class:`PlatformPar
 (``arm_lengths_array``, ``rod_lengths_array``, ``base_radii_array``,
 ``plate_joint_radii_array``), which equal the uniform values unless a calibration set them.
 
-Servo zero offsets: every angle in this module, in :mod:`stewart_model.kinematics` and in
-:mod:`stewart_model.analytic_ik` is the physical crank angle. A calibrated platform's
+Servo zero offsets: every angle in this module, in :mod:`stewart.kinematics.closed_loop` and in
+:mod:`stewart.kinematics.analytic` is the physical crank angle. A calibrated platform's
 servos reach ``physical = commanded + servo_zero_offsets``; the mapping happens at the
 hardware edge with :func:`commanded_servo_angles` (physical -> what to send) and
 :func:`physical_servo_angles` (what was sent -> physical).
@@ -35,8 +35,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .exceptions import InputError
-from .params import N_LEGS, PlatformParams
+from stewart.exceptions import InputError
+from stewart.params import N_LEGS, PlatformParams
 
 SERVO_ANGLE_CONVENTION = (
     "q_i is the physical crank angle of servo i (thesis numbering 1-6, array index i-1) in "

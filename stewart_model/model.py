@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import geometry as geo
-from .exceptions import InputError, UrdfError
-from .params import PlatformParams, load_params
-from .urdf import LoopClosure, generate_urdf, parse_loops
+from stewart import geometry as geo
+from stewart.description.urdf import LoopClosure, generate_urdf, parse_loops
+from stewart.exceptions import InputError, UrdfError
+from stewart.params import PlatformParams, load_params
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ metres, masses in kilograms, inertias in kg m^2, speeds in rad/s. Angles are wri
 degrees in the file, under keys that end in ``_deg`` (the file is an edge where people
 type numbers from drawings and from the thesis's Table II); inside the code they are
 radians. :func:`load_params` reads and validates a file into :class:`PlatformParams`;
-every invalid field raises :class:`~stewart_model.exceptions.ParameterError` naming the
+every invalid field raises :class:`~stewart.exceptions.ParameterError` naming the
 field, the value and the allowed range.
 """
 
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import ParameterError
+from stewart.exceptions import ParameterError
 
 #: Path of the bundled default platform's parameter file.
-DEFAULT_PARAMS_PATH = Path(str(resources.files("stewart_model") / "platforms" / "default.toml"))
+DEFAULT_PARAMS_PATH = Path(str(resources.files("stewart.platforms") / "default.toml"))
 
 N_LEGS = 6
 
@@ -129,7 +129,7 @@ class LinkParams:
 
 @dataclass(frozen=True)
 class ServoParams:
-    """Servo limits in the project's servo convention (see :mod:`stewart_model.geometry`).
+    """Servo limits in the project's servo convention (see :mod:`stewart.geometry`).
 
     Attributes:
         angle_min: lower crank angle limit [rad].
@@ -146,7 +146,7 @@ class ServoParams:
 
 @dataclass(frozen=True)
 class ServoDynamicsParams:
-    """The servo model: command -> crank angle (see :mod:`stewart_model.servo`).
+    """The servo model: command -> crank angle (see :mod:`stewart.dynamics.servo`).
 
     A command is delayed, quantised and rate-limited into a reference; the crank follows
     the reference through the servo's internal position loop, modelled as a PD torque on
@@ -242,7 +242,7 @@ class PlatformParams:
             ``None`` for ``plate_joint_radius``.
         servo_zero_offsets: per-servo zero offset [rad], shape (6,): the true crank angle
             is the commanded angle plus the offset (see
-            :func:`stewart_model.geometry.physical_servo_angles`). Zeros by default.
+            :func:`stewart.geometry.physical_servo_angles`). Zeros by default.
         base_tilt: the base's orientation in the world, ``(tilt_x, tilt_y)`` [rad], the
             base rotated by ``Ry(tilt_y) Rx(tilt_x)`` (as ``DynamicsSettings.base_tilt``).
             Found by calibration; the simulators take their own tilt setting.
@@ -457,7 +457,7 @@ def _validate(p: PlatformParams) -> None:
 def _check_assembly(p: PlatformParams) -> None:
     """The mechanism must assemble at the home pose (arms horizontal, plate level)."""
     # Imported here: geometry depends on this module for the dataclass.
-    from .geometry import home_leg_heights
+    from stewart.geometry import home_leg_heights
 
     heights = home_leg_heights(p)
     min_height = p.servo.body_size[2] / 2 + p.plate_thickness

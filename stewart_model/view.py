@@ -44,13 +44,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .exceptions import InputError, UnreachablePoseError, plain
+from stewart.exceptions import InputError, UnreachablePoseError, plain
 
 if TYPE_CHECKING:  # pragma: no cover
     import argparse
 
-    from .kinematics import Kinematics
-    from .model import StewartModel
+    from stewart.kinematics.closed_loop import Kinematics
+    from stewart.model import StewartModel
 
 #: Tilt amplitude of the sweep: the circle in (alpha, beta) [rad].
 SWEEP_AMPLITUDE = 0.2
@@ -128,8 +128,8 @@ def sweep_configurations(sm: StewartModel, kin: Kinematics | None = None,
     Raises:
         UnreachablePoseError: a frame's pose is not reachable.
     """
-    from . import geometry as geo
-    from .kinematics import Kinematics
+    from stewart import geometry as geo
+    from stewart.kinematics.closed_loop import Kinematics
 
     if not 4 <= int(frames) <= 10_000 or int(frames) != frames:
         raise InputError(f"frames = {plain(frames)}: allowed an integer in [4, 10000]")
@@ -276,7 +276,7 @@ def scene_offset(sm: StewartModel) -> float:
     Everything drawn under ``/meshcat`` (all of Pinocchio's nodes) keeps base-frame
     coordinates relative to that root.
     """
-    from . import geometry as geo
+    from stewart import geometry as geo
 
     p = sm.params
     bottom = -p.base_axis_height - p.base_thickness
@@ -424,7 +424,7 @@ def write_html(sm: StewartModel, path: str | Path, q: np.ndarray | None = None,
 # ---------------------------------------------------------------------------- the command
 def _configuration(args: argparse.Namespace, sm: StewartModel, kin: Kinematics) -> np.ndarray:
     """The configuration ``stewart view`` shows, ball on the plate; raises if unreachable."""
-    from . import geometry as geo
+    from stewart import geometry as geo
 
     if args.servos is not None:
         servos = np.array(args.servos, dtype=float)
@@ -467,9 +467,9 @@ def run(args: argparse.Namespace) -> int:
         UnreachablePoseError: the pose, the servo angles or a sweep frame is unreachable.
         InputError: malformed numbers or ``--hold`` negative.
     """
-    from .kinematics import Kinematics
-    from .model import build_model
-    from .params import load_params
+    from stewart.kinematics.closed_loop import Kinematics
+    from stewart.model import build_model
+    from stewart.params import load_params
 
     hold = args.hold
     if hold is not None and not (math.isfinite(hold) and hold >= 0):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-from stewart_model import geometry as geo
-from stewart_model.kinematics import Kinematics
-from stewart_model.model import build_model
-from stewart_model.params import load_params
+from stewart import geometry as geo
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.model import build_model
+from stewart.params import load_params
 
 # Profiles (choose with HYPOTHESIS_PROFILE): "default" explores new random inputs on every
 # run; "ci" draws the same inputs on every run (CI must not go red on an input that no

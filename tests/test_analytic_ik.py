@@ -2,8 +2,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import CorrectedIK, Variant, analytic_ik
+from stewart import geometry as geo
+from stewart.kinematics.analytic import CorrectedIK, Variant, analytic_ik
 
 tilt = st.floats(-0.2, 0.2)
 shift = st.floats(-0.008, 0.008)

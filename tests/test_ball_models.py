@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from stewart_model import ball_models as bm
-from stewart_model.ball_derivation import eq14_coefficients, exact_function
-from stewart_model.exceptions import InputError
-from stewart_model.geometry import rotation_matrix
+from stewart.ball import models as bm
+from stewart.ball.derivation import eq14_coefficients, exact_function
+from stewart.exceptions import InputError
+from stewart.geometry import rotation_matrix
 
 G = bm.G
 R_BALL, H_BALL, M_BALL = 0.02, 0.035, 0.263

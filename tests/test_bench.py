@@ -1,4 +1,4 @@
-from stewart_model.bench import format_table, run_kinematics_benchmark
+from stewart.bench import format_table, run_kinematics_benchmark
 
 
 def test_benchmark_reports_percentiles_without_asserting_times(params):

@@ -5,23 +5,23 @@ import math
 import numpy as np
 import pytest
 
-from stewart_model import calibration_model as cm
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.calibration_data import (
+from stewart.calibration import model as cm
+from stewart.calibration.data import (
     CalibrationData,
     from_columns,
     load_calibration_data,
     to_columns,
     write_calibration_csv,
 )
-from stewart_model.calibration_identify import (
+from stewart.calibration.identify import (
     CalibrationProblem,
     CalibrationSettings,
     calibrate,
     residual_summary,
 )
-from stewart_model.calibration_synthetic import perturbed_params, simulate, workspace_poses
-from stewart_model.exceptions import InputError
+from stewart.calibration.synthetic import perturbed_params, simulate, workspace_poses
+from stewart.exceptions import InputError
+from stewart.kinematics.analytic import analytic_ik
 
 COUNTS = {"pose": 30, "tilt": 30, "level": 12, "film": 16}
 

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from stewart_model.calibration_commands import EXAMPLE_PATH
-from stewart_model.calibration_data import load_calibration_data, write_calibration_csv
-from stewart_model.calibration_model import NoiseLevels
-from stewart_model.calibration_synthetic import perturbed_params, simulate
-from stewart_model.cli import main
-from stewart_model.params import load_params
+from stewart.calibration.data import load_calibration_data, write_calibration_csv
+from stewart.calibration.model import NoiseLevels
+from stewart.calibration.synthetic import perturbed_params, simulate
+from stewart.cli import main
+from stewart.cli.calibrate import EXAMPLE_PATH
+from stewart.params import load_params
 
 
 def _summary(capsys):
@@ -67,7 +67,7 @@ def test_calibrate_a_user_file_with_fixed_parameters(tmp_path, capsys, params):
 
 
 def test_user_npz_with_perturbed_geometry(tmp_path, capsys, params):
-    from stewart_model.calibration_data import to_columns
+    from stewart.calibration.data import to_columns
 
     rng = np.random.default_rng(22)
     true = perturbed_params(params, rng)

@@ -15,24 +15,20 @@ import pinocchio as pin
 import pytest
 from scipy.stats import chi2
 
-from control.interfaces import Plant
-from control.kalman import KalmanFilter
-from control.loop import ControlLoop
-from control.mpc import OffsetFreeMPC
-from control.references import Setpoint
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.calibration_data import CalibrationData
-from stewart_model.calibration_identify import (
-    CalibrationProblem,
-    CalibrationSettings,
-    calibrate,
-)
-from stewart_model.calibration_model import TILT_INDEX, MeasurementModel
-from stewart_model.calibration_synthetic import workspace_poses
-from stewart_model.dynamics import DynamicsSettings, base_gravity
-from stewart_model.simulator import SimulationSettings
-from validation.sil import FullModelPlant, SensorSettings
+from stewart import geometry as geo
+from stewart.calibration.data import CalibrationData
+from stewart.calibration.identify import CalibrationProblem, CalibrationSettings, calibrate
+from stewart.calibration.model import TILT_INDEX, MeasurementModel
+from stewart.calibration.synthetic import workspace_poses
+from stewart.control.controllers.mpc import OffsetFreeMPC
+from stewart.control.interfaces import Plant
+from stewart.control.loop import ControlLoop
+from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.references import Setpoint
+from stewart.dynamics.platform import DynamicsSettings, base_gravity
+from stewart.dynamics.simulator import SimulationSettings
+from stewart.kinematics.analytic import analytic_ik
+from stewart.validation.sil.plants import FullModelPlant, SensorSettings
 
 TILT = (0.02, 0.0)     # rad about the base x axis, as tests/test_closed_loop.py
 OFFSETS = np.radians([0.4, -0.3, 0.2, 0.5, -0.2, 0.1])

@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from stewart_model import geometry as geo
-from stewart_model.cli import main
-from stewart_model.params import dump_params
+from stewart import geometry as geo
+from stewart.cli import main
+from stewart.params import dump_params
 
 
 def _json(capsys):

@@ -15,10 +15,10 @@ import warnings
 import numpy as np
 import pytest
 
-from stewart_model.cli import BROKEN_PIPE_EXIT, build_parser, main
-from stewart_model.cli_options import is_vector_option, parse_vector
+from stewart.cli.app import BROKEN_PIPE_EXIT, build_parser, main
+from stewart.cli.options import is_vector_option, parse_vector
 
-STEWART = [sys.executable, "-m", "stewart_model.cli"]
+STEWART = [sys.executable, "-m", "stewart"]
 
 
 def _leaves(parser: argparse.ArgumentParser, path=()):
@@ -190,10 +190,10 @@ def test_emulate_rejects_bad_numbers_before_it_starts(capsys, argv, words):
 
 
 def test_messages_show_plain_numbers(capsys, tmp_path):
-    from stewart_model.exceptions import InputError
-    from stewart_model.model import build_model
-    from stewart_model.params import load_params
-    from stewart_model.simulator import Simulator
+    from stewart.dynamics.simulator import Simulator
+    from stewart.exceptions import InputError
+    from stewart.model import build_model
+    from stewart.params import load_params
 
     sim = Simulator(build_model(load_params()))
     with pytest.raises(InputError) as info:

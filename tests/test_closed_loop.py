@@ -5,15 +5,15 @@ circle. Measurement noise at 0.25 mm; the Kalman filter with the thesis's weight
 import numpy as np
 import pytest
 
-from control.kalman import KalmanFilter
-from control.loop import ControlLoop
-from control.mpc import MPC, OffsetFreeMPC
-from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.pid import PID, PIDSettings
-from control.references import Setpoint
-from stewart_model.dynamics import DynamicsSettings
-from stewart_model.simulator import SimulationSettings
-from validation.sil import FullModelPlant, ReducedModelPlant, SensorSettings
+from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
+from stewart.control.controllers.pid import PID, PIDSettings
+from stewart.control.loop import ControlLoop
+from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.references import Setpoint
+from stewart.dynamics.platform import DynamicsSettings
+from stewart.dynamics.simulator import SimulationSettings
+from stewart.validation.sil.plants import FullModelPlant, ReducedModelPlant, SensorSettings
 
 NOISE = SensorSettings(noise=2.5e-4, seed=1)
 
@@ -49,7 +49,7 @@ def test_offset_free_mpc_removes_the_offset_of_a_tilted_base(params, stewart):
 
 
 def test_mhe_with_offset_free_mpc_removes_the_offset_on_the_full_model(params, stewart):
-    from control.mhe import MovingHorizonEstimator
+    from stewart.control.observers.mhe import MovingHorizonEstimator
 
     tilt = 0.02
     data, final = _run(params, stewart, OffsetFreeMPC(), tilt=tilt,
@@ -73,7 +73,7 @@ def test_obstacle_mpc_goes_around_the_keep_out_circle(params, stewart):
 def test_bench_control_reports_every_part(capsys, tmp_path):
     import json
 
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     assert main(["bench", "control", "--ticks", "100", "--json", "--plot",
                  str(tmp_path / "b.png")]) == 0
@@ -92,7 +92,7 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
     assert figures["kf_mpc_qp_every_tick"]["qp_ticks"] == 100      # the solver comparison
     floor = figures["floor"]["tick"]                  # the machine's own fixed-work tick
     assert 0 < floor["median_us"] <= floor["p99_us"] <= floor["max_us"]
-    from validation.bench_control import format_table
+    from stewart.validation.bench_control import format_table
 
     table = format_table(figures)
     assert "machine floor (60 fixed" in table and "ticks over 0.5 / 2 / 4 ms" in table
@@ -112,8 +112,8 @@ def test_machine_floor_is_paced_like_the_cases(monkeypatch):
     report wall and CPU time."""
     import time
 
-    from validation import bench_control
-    from validation.bench_control import FLOOR_PRODUCTS, machine_floor
+    from stewart.validation import bench_control
+    from stewart.validation.bench_control import FLOOR_PRODUCTS, machine_floor
 
     waits = []
     paced_apply = bench_control.PacedPlant.apply
@@ -137,7 +137,7 @@ def test_machine_floor_is_paced_like_the_cases(monkeypatch):
 
 
 def test_bench_control_refuses_a_real_time_loop_that_never_sleeps(capsys):
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     for extra in (["--unpaced"], ["--busy-wait"]):
         assert main(["bench", "control", "--ticks", "100", "--realtime", "10", *extra]) == 2
@@ -157,12 +157,12 @@ class _Clock:
         self.time, self.work, self.calls = time, work, []
 
     def reset(self, ball=(0.0, 0.0)):
-        from control.interfaces import Measurement
+        from stewart.control.interfaces import Measurement
 
         return Measurement(0.0, np.zeros(2))
 
     def apply(self, servo_angles):
-        from control.interfaces import Measurement
+        from stewart.control.interfaces import Measurement
 
         self.calls.append(self.time.perf_counter())
         if self.work:
@@ -174,7 +174,7 @@ class _Clock:
 def test_paced_plant_hands_out_measurements_on_the_period_grid(busy_wait):
     import time
 
-    from validation.bench_control import PacedPlant
+    from stewart.validation.bench_control import PacedPlant
 
     inner = _Clock()
     paced = PacedPlant(inner, 0.005, busy_wait)
@@ -198,7 +198,7 @@ def test_paced_plant_hands_out_measurements_on_the_period_grid(busy_wait):
 
 
 def test_goal_verdicts_compare_each_goal_with_its_figure():
-    from validation.bench_control import GOALS, goal_verdicts
+    from stewart.validation.bench_control import GOALS, goal_verdicts
 
     def case(p99, mx):
         return {"tick": {"median_us": 1.0, "p99_us": p99, "max_us": mx}}

@@ -3,12 +3,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from control.direct_observer import DirectObserver
-from control.loop import ControlLoop, load_log
-from control.pid import PID, PIDSettings
-from control.references import QuinticMove, Setpoint, Square, quintic
-from stewart_model.exceptions import InputError
-from validation.sil import FullModelPlant, ReducedModelPlant, SensorSettings
+from stewart.control.controllers.pid import PID, PIDSettings
+from stewart.control.loop import ControlLoop, load_log
+from stewart.control.observers.direct import DirectObserver
+from stewart.control.references import QuinticMove, Setpoint, Square, quintic
+from stewart.exceptions import InputError
+from stewart.validation.sil.plants import FullModelPlant, ReducedModelPlant, SensorSettings
 
 # Gentle gains: with the ball centre 35 mm above the plate's rotation point, a plate move
 # shifts the ball (transport), and eq. 18's difference quotient turns that shift into a
@@ -55,7 +55,7 @@ def test_square_preview_table_is_the_quintics(side_time, start, dt, k, horizon):
 
 
 def test_pid_signs_push_the_ball_back(stewart):
-    from control.interfaces import Estimate
+    from stewart.control.interfaces import Estimate
 
     pid = PID()
     out = pid.compute(Estimate(x=np.array([0.02, 0.0, -0.01, 0.0])), np.zeros((1, 2)),
@@ -66,7 +66,7 @@ def test_pid_signs_push_the_ball_back(stewart):
 
 
 def test_pid_integrator_does_not_wind_up():
-    from control.interfaces import Estimate
+    from stewart.control.interfaces import Estimate
 
     pid = PID(PIDSettings(kp=1.0, ki=1.0, kd=0.0))
     big = Estimate(x=np.array([0.5, 0.0, 0.0, 0.0]))
@@ -97,7 +97,7 @@ def test_closed_loop_on_the_full_model_with_noise(params, stewart):
 
 
 def test_plot_command_turns_a_log_into_a_figure(params, stewart, tmp_path, capsys):
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     loop = ControlLoop(params, ReducedModelPlant(stewart), DirectObserver(), PID(GENTLE),
                        Setpoint((0.0, 0.0)))

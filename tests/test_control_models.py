@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from control import models as cm
-from stewart_model import ball_models as bm
-from stewart_model.exceptions import InputError
+from stewart.ball import models as bm
+from stewart.control.models import thesis as cm
+from stewart.exceptions import InputError
 
 B_GAIN = 5.0 / 7.0 * bm.G
 

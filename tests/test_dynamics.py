@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from stewart_model.dynamics import GRAVITY, DynamicsSettings, PlatformDynamics, _Body
-from stewart_model.exceptions import InputError, UnreachablePoseError
-from stewart_model.simulator import SimulationSettings, Simulator
+from stewart.dynamics.platform import GRAVITY, DynamicsSettings, PlatformDynamics, _Body
+from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.exceptions import InputError, UnreachablePoseError
 
 
 def _ball_acceleration_in_plate(sim, a):
@@ -190,11 +190,11 @@ def test_dynamics_are_fast_enough_to_benchmark(stewart):
 
 def test_full_model_ball_agrees_with_the_exact_reduced_model(stewart, home):
     """The ball of the full Pinocchio model, on the plate that the servos move, against the
-    independently derived reduced model (stewart_model.ball_models) driven by the same
+    independently derived reduced model (stewart.ball.models) driven by the same
     plate motion: agreement to integration accuracy."""
     import pinocchio as pin
 
-    from stewart_model.ball_models import BallParams, PlateKinematics, exact_rhs
+    from stewart.ball.models import BallParams, PlateKinematics, exact_rhs
 
     sim = Simulator(stewart, SimulationSettings(contact_refresh=1, physics_dt=0.0005))
     sim.reset(home, ball=(0.01, -0.01))

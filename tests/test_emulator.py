@@ -7,8 +7,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.emulator import EmulatorSettings, FaultSettings, PlatformEmulator
-from hil.protocol import (
+from stewart import geometry as geo
+from stewart.ball.models import G
+from stewart.exceptions import InputError
+from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator
+from stewart.hil.protocol import (
     PROTOCOL_VERSION,
     Acknowledgement,
     BallMeasurement,
@@ -17,11 +20,8 @@ from hil.protocol import (
     ServoSetpoints,
     Status,
 )
-from hil.servo_map import load_servo_map
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.ball_models import G
-from stewart_model.exceptions import InputError
+from stewart.hil.servo_map import load_servo_map
+from stewart.kinematics.analytic import analytic_ik
 
 
 class FakeLink:

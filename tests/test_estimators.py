@@ -17,7 +17,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
-from control.estimators import (
+from stewart.control.interfaces import Estimate, Measurement, Observer
+from stewart.control.observers import (
     SIGMA_V_THESIS,
     THESIS_OUTLIER_FACTOR,
     KalmanFilter,
@@ -28,8 +29,7 @@ from control.estimators import (
     SteadyStateKalmanFilter,
     steady_state_covariance,
 )
-from control.interfaces import Estimate, Measurement, Observer
-from stewart_model.exceptions import InputError
+from stewart.exceptions import InputError
 
 TS = 0.005
 NO_OUTLIERS = KalmanSettings(outliers=OutlierSettings(enabled=False))
@@ -501,7 +501,7 @@ def test_mhe_fused_maps_cover_up_to_two_zero_weights():
     """The fused maps exist for the windows with at most two slots weighted 0 (built at
     construction, so that no tick pays for one); the other windows take the general
     path, with the same estimates."""
-    from control import mhe as mhe_module
+    from stewart.control.observers import mhe as mhe_module
 
     mhe = MovingHorizonEstimator()
     assert set(mhe._fused) == {m for m in range(1 << 10)
@@ -522,7 +522,7 @@ def test_outlier_gate_is_the_two_pass_window_test(seed, scale, bias):
     """The gate's one-pass float sums against section VI-A's test written out with numpy
     (mean and sample spread of the accepted innovations, floor sqrt(S_ii)), over streams
     with outliers, a bias and spreads from 10 um to 10 cm."""
-    from control.kalman import OutlierGate
+    from stewart.control.observers.kalman import OutlierGate
 
     s = OutlierSettings()
     gate = OutlierGate(s)

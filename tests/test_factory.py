@@ -1,15 +1,15 @@
 import numpy as np
 import pytest
 
-from control.factory import (
+from stewart.control.factory import (
     CONTROLLERS,
     OBSERVERS,
     make_controller,
     make_observer,
     make_reference,
 )
-from control.interfaces import Controller, Observer
-from stewart_model.exceptions import InputError
+from stewart.control.interfaces import Controller, Observer
+from stewart.exceptions import InputError
 
 
 def test_every_name_builds_a_fresh_object():
@@ -36,7 +36,7 @@ def test_unknown_names_are_refused_with_the_choices(maker):
 
 
 def test_the_mpcs_take_the_named_qp_solver():
-    from control.qp import HAVE_DAQP
+    from stewart.control.qp import HAVE_DAQP
 
     assert make_controller("mpc").solver.name == "proxsuite"
     assert make_controller("obstacle-mpc").solver.name == ("daqp" if HAVE_DAQP else "proxsuite")

@@ -15,18 +15,18 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-import control.kalman as kalman_module
-import control.mhe as mhe_module
-import control.mpc as mpc_module
-import stewart_model.analytic_ik as ik_module
-from control.interfaces import Estimate, Measurement
-from control.kalman import KalmanFilter, KalmanSettings, OutlierSettings
-from control.mhe import MHESettings, MovingHorizonEstimator
-from control.mpc import OffsetFreeMPC
-from control.obstacle import ObstacleMPC, ObstacleSettings
-from stewart_model import fastpath
-from stewart_model.analytic_ik import CorrectedIK
-from stewart_model.exceptions import InputError
+import stewart.control.controllers.mpc as mpc_module
+import stewart.control.observers.kalman as kalman_module
+import stewart.control.observers.mhe as mhe_module
+import stewart.kinematics.analytic as ik_module
+from stewart import fastpath
+from stewart.control.controllers.mpc import OffsetFreeMPC
+from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
+from stewart.control.interfaces import Estimate, Measurement
+from stewart.control.observers.kalman import KalmanFilter, KalmanSettings, OutlierSettings
+from stewart.control.observers.mhe import MHESettings, MovingHorizonEstimator
+from stewart.exceptions import InputError
+from stewart.kinematics.analytic import CorrectedIK
 
 FAST = fastpath.FAST
 if FAST is None and os.environ.get("STEWART_REQUIRE_FASTPATH") == "1":
@@ -149,11 +149,11 @@ def test_servo_ik_reaches_the_far_cases(params, home):
 
 def _closed_loop(ticks: int) -> np.ndarray:
     """MHE + offset-free MPC + IK on the exact reduced model, (ticks, 12)."""
-    from control.loop import ControlLoop
-    from control.references import Square
-    from stewart_model.model import build_model
-    from stewart_model.params import load_params
-    from validation.sil import ReducedModelPlant, SensorSettings
+    from stewart.control.loop import ControlLoop
+    from stewart.control.references import Square
+    from stewart.model import build_model
+    from stewart.params import load_params
+    from stewart.validation.sil.plants import ReducedModelPlant, SensorSettings
 
     params = load_params()
     plant = ReducedModelPlant(build_model(params), SensorSettings(seed=3))
@@ -212,7 +212,7 @@ def test_kalman_correct_refuses_an_indefinite_S():
        scale=st.floats(1e-5, 1e-1), factor=st.floats(0.5, 4.0))
 def test_window_gate_is_the_python_gate(seed, count, scale, factor):
     """The C window test against the Python one, off a tie; NaN is an outlier."""
-    from control.kalman import OutlierGate
+    from stewart.control.observers.kalman import OutlierGate
 
     rng = np.random.default_rng(seed)
     window = scale * rng.standard_normal((count, 2))

@@ -4,8 +4,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stewart_model import geometry as geo
-from stewart_model.exceptions import InputError
+from stewart import geometry as geo
+from stewart.exceptions import InputError
 
 angles = st.floats(-1.4, 1.4)
 
@@ -117,9 +117,9 @@ def test_servo_zero_offsets_map_commands_to_crank_angles(params):
 
 
 def test_analytic_ik_and_the_closed_loop_model_agree_on_per_leg_geometry(params):
-    from stewart_model.analytic_ik import analytic_ik
-    from stewart_model.kinematics import Kinematics
-    from stewart_model.model import build_model
+    from stewart.kinematics.analytic import analytic_ik
+    from stewart.kinematics.closed_loop import Kinematics
+    from stewart.model import build_model
 
     p = _per_leg(params)
     kin = Kinematics(build_model(p))

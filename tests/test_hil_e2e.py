@@ -2,7 +2,7 @@
 
 Most runs put the emulator in a thread of this process (fast to start); one pair of tests
 runs the real commands as subprocesses (``stewart emulate --pty`` and ``stewart hil``).
-The emulator's :class:`~hil.emulator.SafetyMonitor` is the independent judge of what
+The emulator's :class:`~stewart.hil.emulator.device.SafetyMonitor` is the independent judge of what
 reached the wire: limits, servo speed and assembly by its own forward kinematics.
 """
 
@@ -19,14 +19,14 @@ import time
 import numpy as np
 import pytest
 
-from control.loop import load_log
-from hil.commands import parse_faults
-from hil.emulator import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
-from hil.errors import HandshakeFailed
-from hil.failsafe import State
-from hil.runner import RunSettings, run_hil
-from hil.servo_map import load_servo_map
-from hil.transport import Link
+from stewart.control.loop import load_log
+from stewart.hil.commands import parse_faults
+from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
+from stewart.hil.errors import HandshakeFailed
+from stewart.hil.failsafe import State
+from stewart.hil.runner import RunSettings, run_hil
+from stewart.hil.servo_map import load_servo_map
+from stewart.hil.transport import Link
 
 
 class EmulatorThread:
@@ -107,8 +107,8 @@ def test_tilted_base_offset_free_mpc_settles_plain_mpc_does_not(params, tmp_path
     """The README's tilted-base claim: on a base tilted by (0.5, -0.4) deg the offset-free
     MPC brings the ball to within 1 mm of the centre and estimates the tilt as its offset;
     plain MPC stays several mm off (the thesis's point for the offset-free formulation)."""
-    from hil.failsafe import FailSafeSettings
-    from hil.plant import HilSettings
+    from stewart.hil.failsafe import FailSafeSettings
+    from stewart.hil.plant import HilSettings
 
     tilt = np.radians([0.5, -0.4])
     emulator = EmulatorSettings(base_tilt=tuple(tilt))  # the ball starts at (30, -20) mm
@@ -132,7 +132,7 @@ class _Counting:
     """A controller that counts its compute calls."""
 
     def __init__(self, name: str) -> None:
-        from control.factory import make_controller
+        from stewart.control.factory import make_controller
 
         self.inner, self.calls = make_controller(name), 0
 
@@ -149,10 +149,10 @@ def test_a_ball_knocked_off_at_speed_runs_no_controller_until_rearmed(params, tm
     """The ball pushed off the plate at 1.5 m/s: the plate levels, and from then on the
     PC's ticks run neither the observer (its estimate stays where the ball was lost,
     instead of extrapolating for ever) nor the MPC."""
-    import hil.runner
+    import stewart.hil.runner
 
     counting = _Counting("offset-free-mpc")
-    monkeypatch.setattr(hil.runner, "make_controller", lambda *a, **k: counting)
+    monkeypatch.setattr(stewart.hil.runner, "make_controller", lambda *a, **k: counting)
     emulator = EmulatorSettings(ball=(0.0, 0.0), faults=FaultSettings(
         pushes=((1.0, 1.5, 0.0),)))
     result, report = run(params, tmp_path, emulator, duration=2.5)
@@ -169,8 +169,8 @@ def test_a_ball_knocked_off_at_speed_runs_no_controller_until_rearmed(params, tm
 
 
 def test_rearm_restarts_the_observer_from_the_measurement(params, tmp_path):
-    from control.factory import make_observer
-    from control.interfaces import Measurement
+    from stewart.control.factory import make_observer
+    from stewart.control.interfaces import Measurement
 
     emulator = EmulatorSettings(ball=(0.02, 0.0), faults=FaultSettings(lifts=((1.0, 0.3),)))
     result, _ = run(params, tmp_path, emulator, controller="offset-free-mpc", duration=2.5)
@@ -187,9 +187,9 @@ def test_rearm_restarts_the_observer_from_the_measurement(params, tmp_path):
 
 
 def test_tracks_the_square_as_in_sil(params, stewart, tmp_path):
-    from control.factory import make_controller, make_observer, make_reference
-    from control.loop import ControlLoop
-    from validation.sil import ReducedModelPlant
+    from stewart.control.factory import make_controller, make_observer, make_reference
+    from stewart.control.loop import ControlLoop
+    from stewart.validation.sil.plants import ReducedModelPlant
 
     square = {"reference": "square", "side": 0.08, "side_time": 1.5}
     result, report = run(params, tmp_path, EmulatorSettings(ball=(0.0, 0.0)),
@@ -232,8 +232,8 @@ def test_every_fault_no_unsafe_command_and_the_loop_recovers(params, tmp_path):
 
 
 def test_an_exception_in_the_loop_still_levels_and_disables(params, tmp_path, monkeypatch):
-    import hil.runner
-    from control.factory import make_controller
+    import stewart.hil.runner
+    from stewart.control.factory import make_controller
 
     class Exploding:
         def __init__(self) -> None:
@@ -248,7 +248,7 @@ def test_an_exception_in_the_loop_still_levels_and_disables(params, tmp_path, mo
                 raise RuntimeError("controller bug")
             return self.inner.compute(*args)
 
-    monkeypatch.setattr(hil.runner, "make_controller", lambda *a, **k: Exploding())
+    monkeypatch.setattr(stewart.hil.runner, "make_controller", lambda *a, **k: Exploding())
     with EmulatorThread(params) as emu:
         with pytest.raises(RuntimeError, match="controller bug"):
             run_hil(params, RunSettings(port=emu.path, duration=5.0,
@@ -267,7 +267,7 @@ def test_no_acknowledgement_nothing_is_enabled(params, tmp_path):
             run_hil(params, RunSettings(port=path, duration=1.0, log=None))
         assert info.value.stage == "ack"
         got = os.read(port.fd, 4096)
-        from hil.protocol import MessageDecoder, ServoSetpoints
+        from stewart.hil.protocol import MessageDecoder, ServoSetpoints
 
         messages = MessageDecoder().feed(got)
         assert messages and not any(isinstance(m, ServoSetpoints) for m in messages)
@@ -278,7 +278,7 @@ def test_no_acknowledgement_nothing_is_enabled(params, tmp_path):
 
 # -- the real commands, as subprocesses ------------------------------------------------------
 def _stewart(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "stewart_model.cli", *args],
+    return subprocess.Popen([sys.executable, "-m", "stewart", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
@@ -309,14 +309,14 @@ def test_stewart_emulate_and_stewart_hil_processes(tmp_path):
     assert report["unsafe_total"] == 0 and report["enabled"] is False
     assert np.linalg.norm(report["ball"]) < 5e-3
     assert "Hz" in err  # the live status line
-    plot = subprocess.run([sys.executable, "-m", "stewart_model.cli", "plot",
+    plot = subprocess.run([sys.executable, "-m", "stewart", "plot",
                            str(tmp_path / "cli.tlog")], capture_output=True, text=True)
     assert plot.returncode == 0 and (tmp_path / "cli.png").exists()
 
 
 def _wait_for_rows(path, rows: int = 200, timeout: float = 60.0) -> None:
     """Until the run's log holds ``rows`` ticks (the loop is running): no fixed sleeps."""
-    from control.loop import read_chunked_log
+    from stewart.control.loop import read_chunked_log
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -372,7 +372,7 @@ def test_sigterm_sigint_and_a_vanishing_port_end_safely(tmp_path):
 def test_bench_hil_runs_the_named_observer(tmp_path, capsys):
     """`stewart bench hil --observer mhe` against the emulator process: the summary names
     the observer, counts the ticks of the run and reports the loop's tick percentiles."""
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     rc = main(["bench", "hil", "--duration", "2", "--observer", "mhe", "--out",
                str(tmp_path), "--json"])
@@ -391,8 +391,8 @@ def test_kill_9_of_stewart_hil_the_firmware_watchdog_levels_and_disables(tmp_pat
     watchdog (PROTOCOL.md 9.7, 250 ms by default) slews to the safe pose (the level pose
     the PC sent before enabling), disables the servos, reports FAULT and keeps streaming;
     the next PC finds it so on the port."""
-    from hil.protocol import Acknowledgement, BallMeasurement, Status
-    from hil.transport import open_port
+    from stewart.hil.protocol import Acknowledgement, BallMeasurement, Status
+    from stewart.hil.transport import open_port
 
     emu, path = _emulate(tmp_path)
     fault, off = None, 0

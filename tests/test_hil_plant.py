@@ -10,9 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hil.emulator import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
-from hil.errors import FirmwareFault, HandshakeFailed
-from hil.failsafe import (
+from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
+from stewart.hil.errors import FirmwareFault, HandshakeFailed
+from stewart.hil.failsafe import (
     CLAMPED,
     NONFINITE,
     SLEWED,
@@ -21,10 +21,10 @@ from hil.failsafe import (
     State,
     Watchdog,
 )
-from hil.plant import HilPlant, HilSettings
-from hil.protocol import ANGLE_SCALE, Configuration, Status
-from hil.servo_map import load_servo_map
-from hil.transport import Link, open_port
+from stewart.hil.plant import HilPlant, HilSettings
+from stewart.hil.protocol import ANGLE_SCALE, Configuration, Status
+from stewart.hil.servo_map import load_servo_map
+from stewart.hil.transport import Link, open_port
 
 #: The controller's computation the tests stand in for by a sleep [s] (< the 5 ms period).
 COMPUTE = 0.003
@@ -225,7 +225,7 @@ class ScriptedEmulator(PlatformEmulator):
         self._enabled_sent = 0
 
     def handle(self, link, arrival, msg):
-        from hil.protocol import Configuration, ServoSetpoints
+        from stewart.hil.protocol import Configuration, ServoSetpoints
 
         if isinstance(msg, ServoSetpoints):
             self.received.append(("S", msg))
@@ -405,7 +405,7 @@ def test_reply_is_set_exactly_on_the_answers_to_measurements(params, scripted, d
 @pytest.mark.parametrize("case", ["fault", "servos off", "no sane measurements"])
 def test_stewart_hil_exits_3_when_the_device_fails(params, case, capsys):
     """The device's failures are not bad input (exit 2): stewart hil exits 3, saying why."""
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     fault = {"fault": "fault_on", "servos off": "silent_off"}.get(case)
     emulator = EmulatorSettings(ball=(0.2, 0.0)) if case == "no sane measurements" else None

@@ -14,10 +14,11 @@ import time
 import numpy as np
 import pytest
 
-from control.loop import CHANNELS, TickLog, load_log, read_chunked_log
-from hil.emulator import open_pty
-from hil.errors import LinkLost
-from hil.failsafe import (
+from stewart.control.loop import CHANNELS, TickLog, load_log, read_chunked_log
+from stewart.exceptions import InputError
+from stewart.hil.emulator.device import open_pty
+from stewart.hil.errors import LinkLost
+from stewart.hil.failsafe import (
     CLAMPED,
     NONFINITE,
     SLEWED,
@@ -27,12 +28,11 @@ from hil.failsafe import (
     State,
     Watchdog,
 )
-from hil.logwriter import ChunkedLogWriter
-from hil.protocol import BallMeasurement, ServoSetpoints
-from hil.runner import RunSettings
-from hil.servo_map import ServoChannel, ServoMap, load_servo_map
-from hil.transport import Link, open_port
-from stewart_model.exceptions import InputError
+from stewart.hil.logwriter import ChunkedLogWriter
+from stewart.hil.protocol import BallMeasurement, ServoSetpoints
+from stewart.hil.runner import RunSettings
+from stewart.hil.servo_map import ServoChannel, ServoMap, load_servo_map
+from stewart.hil.transport import Link, open_port
 
 
 # -- servo map ------------------------------------------------------------------------------
@@ -249,8 +249,8 @@ def test_chunked_log_round_trip_and_a_cut_tail(tmp_path):
 
 _KILLED_RUN = """
 import sys, time
-from control.loop import TickLog
-from hil.logwriter import ChunkedLogWriter
+from stewart.control.loop import TickLog
+from stewart.hil.logwriter import ChunkedLogWriter
 log = TickLog(100000, shared=True)
 w = ChunkedLogWriter(sys.argv[1], {"loop": log}, interval=0.05)
 k = 0
@@ -303,9 +303,9 @@ def test_shared_log_is_readable_from_another_process_and_released(tmp_path):
 def test_replay_puts_the_plate_and_the_ball_where_the_log_says(stewart, kin, params, tmp_path):
     import pinocchio as pin
 
-    from hil.replay import replay_configurations, write_replay
-    from stewart_model import geometry as geo
-    from stewart_model.analytic_ik import analytic_ik
+    from stewart import geometry as geo
+    from stewart.hil.replay import replay_configurations, write_replay
+    from stewart.kinematics.analytic import analytic_ik
 
     poses = np.repeat(geo.home_pose(params)[None], 40, axis=0)
     poses[:, 3] = np.linspace(0, 0.1, 40)
@@ -326,7 +326,7 @@ def test_replay_puts_the_plate_and_the_ball_where_the_log_says(stewart, kin, par
 
 
 def test_cli_bad_input_names_the_value(tmp_path, capsys):
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     assert main(["emulate", "--faults", "drop=0.9", "--duration", "0.1"]) == 2
     assert "drop" in capsys.readouterr().err

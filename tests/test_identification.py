@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control.servo_lag import IDENTIFIED_LAG, IDENTIFIED_LAG_FIRST_ORDER
-from stewart_model.exceptions import InputError
-from validation.identification import LagFit, StepResponse, fit_lag
+from stewart.control.models.servo_lag import IDENTIFIED_LAG, IDENTIFIED_LAG_FIRST_ORDER
+from stewart.exceptions import InputError
+from stewart.validation.identification import LagFit, StepResponse, fit_lag
 
 
 def _synthetic(order: int, params: np.ndarray) -> list[StepResponse]:
@@ -41,9 +41,9 @@ def test_fit_refuses_bad_input():
 
 
 def test_identified_defaults_match_a_fresh_identification():
-    from stewart_model.model import build_model
-    from stewart_model.params import load_params
-    from validation.identification import identify_servo_lag
+    from stewart.model import build_model
+    from stewart.params import load_params
+    from stewart.validation.identification import identify_servo_lag
 
     ident = identify_servo_lag(build_model(load_params()))
     second, first = ident.second, ident.first

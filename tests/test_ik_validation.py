@@ -2,8 +2,8 @@ import json
 
 import numpy as np
 
-from stewart_model.analytic_ik import Variant
-from validation.ik_validation import IKValidationSettings, run_ik_validation, write_plots
+from stewart.kinematics.analytic import Variant
+from stewart.validation.ik_validation import IKValidationSettings, run_ik_validation, write_plots
 
 
 def test_quick_validation_finds_the_thesis_errors_and_the_fix(params, stewart, tmp_path):

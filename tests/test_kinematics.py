@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stewart_model import geometry as geo
-from stewart_model.exceptions import InputError, UnreachablePoseError
-from stewart_model.kinematics import Kinematics, SolverSettings, condition_number, leg_reach
+from stewart import geometry as geo
+from stewart.exceptions import InputError, UnreachablePoseError
+from stewart.kinematics.closed_loop import Kinematics, SolverSettings, condition_number, leg_reach
 
 tilt = st.floats(-0.2, 0.2)
 shift = st.floats(-0.008, 0.008)
@@ -162,7 +162,7 @@ def test_servo_limit_is_reported(stewart, home):
     pose = home + np.array([0, 0, 0.0, 0.0, 0.0, 0.0])
     tight = stewart.params.with_changes(
         servo=replace(stewart.params.servo, angle_min=-0.05, angle_max=0.05))
-    from stewart_model.model import build_model
+    from stewart.model import build_model
     kin_tight = Kinematics(build_model(tight))
     tilted = pose + np.array([0, 0, 0, 0.2, 0, 0])
     result = kin_tight.inverse(tilted)
@@ -193,7 +193,7 @@ def test_servo_torques_balance_the_plate_weight_as_pinocchio_statics_says(params
     constraint forces eliminated through the passive rows, gives the servo torques."""
     from dataclasses import replace as dc_replace
 
-    from stewart_model.model import build_model
+    from stewart.model import build_model
 
     light = dc_replace(params.crank, mass=1e-12)
     sm = build_model(params.with_changes(crank=light, rod=dc_replace(params.rod, mass=1e-12),

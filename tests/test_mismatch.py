@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from stewart_model.ball_models import G, PlateMotion, plate_kinematics
-from stewart_model.cli import main
-from stewart_model.exceptions import InputError
-from validation import mismatch_models as mm
-from validation.mismatch import Case, MismatchSettings, run_case, run_mismatch_study
-from validation.report import clean_for_json
+from stewart.ball.models import G, PlateMotion, plate_kinematics
+from stewart.cli import main
+from stewart.exceptions import InputError
+from stewart.validation.mismatch import models as mm
+from stewart.validation.mismatch.study import Case, MismatchSettings, run_case, run_mismatch_study
+from stewart.validation.report import clean_for_json
 
 H = 0.1      # the MPC horizon
 

@@ -13,15 +13,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from stewart_model import geometry as geo
-from stewart_model import mjcf
-from stewart_model.dynamics import DynamicsSettings, PlatformDynamics
-from stewart_model.kinematics import Kinematics
-from stewart_model.model import build_model
-from stewart_model.params import dump_params, load_params
-from stewart_model.servo import position_loop_gains
-from stewart_model.simulator import Simulator
-from stewart_model.urdf import COLORS
+from stewart import geometry as geo
+from stewart.description import mjcf
+from stewart.description.urdf import COLORS
+from stewart.dynamics.platform import DynamicsSettings, PlatformDynamics
+from stewart.dynamics.servo import position_loop_gains
+from stewart.dynamics.simulator import Simulator
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.model import build_model
+from stewart.params import dump_params, load_params
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +162,7 @@ def test_generation_is_deterministic(params, mjcf_text, tmp_path):
 
 
 def test_module_import_is_light():
-    code = ("import sys, stewart_model.mjcf; "
+    code = ("import sys, stewart.description.mjcf; "
             "sys.exit(int(any(m in sys.modules for m in ('pinocchio', 'coal', 'mujoco'))))")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
@@ -359,7 +359,7 @@ class MujocoPlatform:
     """Drives the exported MJCF in MuJoCo as the project's servo model would be driven.
 
     The file holds the servos' gains, armature, torque limit, crank limits and transport
-    delay; this driver does the rest of :class:`stewart_model.servo.ServoBank`'s pipeline
+    delay; this driver does the rest of :class:`stewart.dynamics.servo.ServoBank`'s pipeline
     to ``ctrl``: quantisation of each command and the rate limit per MuJoCo step (both
     commute with the delay, so their order does not matter). The deadband has no MuJoCo
     equivalent and is left out.
@@ -371,7 +371,7 @@ class MujocoPlatform:
             alone.
         hold_pose: weld the plate to the world at this plate pose (6,) [m, rad] with
             MuJoCo's stiffest constraint: a held plate.
-        servo_delay: as :func:`stewart_model.mjcf.generate_mjcf`'s.
+        servo_delay: as :func:`stewart.description.mjcf.generate_mjcf`'s.
     """
 
     def __init__(self, mujoco, params, *, float_ball=False, hold_pose=None, servo_delay=True):
@@ -584,7 +584,7 @@ def project_static_pose(stewart, kin, dynamics, pose, moment):
     The servos command ``pose`` (IK) and act as the springs of their position loop (no
     deadband); a pure ``moment`` [N m] (3,) in the base frame acts on the plate; gravity
     as ``dynamics`` has it, the ball out of contact. Newton on the servo angles until the
-    constrained accelerations of :class:`~stewart_model.dynamics.PlatformDynamics`
+    constrained accelerations of :class:`~stewart.dynamics.platform.PlatformDynamics`
     vanish at rest.
 
     Returns:

@@ -14,8 +14,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_discrete_are
 
-from control.interfaces import Controller, ControlOutput, Estimate
-from control.mpc import (
+from stewart.control.controllers.mpc import (
     MPC,
     THESIS_Q_PRINTED,
     MPCSettings,
@@ -25,9 +24,10 @@ from control.mpc import (
     q_per_axis,
     steady_state_maps,
 )
-from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.qp import HAVE_DAQP, DAQPSolver, ProxSuiteDense, QPResult
-from stewart_model.exceptions import InputError
+from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
+from stewart.control.interfaces import Controller, ControlOutput, Estimate
+from stewart.control.qp import HAVE_DAQP, DAQPSolver, ProxSuiteDense, QPResult
+from stewart.exceptions import InputError
 
 G = 9.81
 C5 = 5.0 / 7.0 * G
@@ -518,7 +518,7 @@ def test_feedforward_preview_tracks_the_square_on_its_own_model():
     """Thesis V-A4: with the preview's velocities, angles and rates as references, the MPC
     follows the square on eq. 21 to a fraction of a millimetre (the thesis: max 0.11 mm,
     mean 0.06 mm); with velocity references only it lags by centimetres."""
-    from control.references import Square
+    from stewart.control.references import Square
 
     ref = Square(side=0.1, side_time=1.0)
     errors = {}
@@ -584,7 +584,7 @@ def test_unconstrained_first_changes_no_closed_loop():
     """The same closed loop with and without the shortcut (a square at the edge of the
     input bounds and a fast start that activates the state bounds), and both branches are
     taken."""
-    from control.references import Square
+    from stewart.control.references import Square
 
     square = Square(side=0.1, side_time=0.5)
 

@@ -1,8 +1,8 @@
 """The platform MPC and the platform Kalman filter on their own model, and against the MPC.
 
-Truth: :class:`control.mpc.MPC` (the C tick) for the platform MPC without options (the
-numpy path must give the same commands), the platform model itself as the plant (the MPC
-must then track the square to a fraction of a millimetre and find nothing to correct), and
+Truth: :class:`stewart.control.controllers.mpc.MPC` (the C tick) for the platform MPC without
+options (the numpy path must give the same commands), the platform model itself as the plant (the
+MPC must then track the square to a fraction of a millimetre and find nothing to correct), and
 a known offset that the filter must find.
 """
 
@@ -11,25 +11,29 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control.interfaces import Estimate, Measurement
-from control.kalman import KalmanSettings, OutlierSettings
-from control.kalman_platform import (
+from stewart.control.controllers.mpc import MPC, MPCSettings
+from stewart.control.controllers.mpc_platform import (
+    PlatformMPC,
+    PlatformOffsetFreeMPC,
+    PlatformSettings,
+)
+from stewart.control.interfaces import Estimate, Measurement
+from stewart.control.models.platform import (
+    DEFAULT_TRANSPORT_HEIGHT,
+    PlatformModelSettings,
+    platform_model,
+)
+from stewart.control.models.servo_lag import IDENTIFIED_LAG
+from stewart.control.observers.kalman import KalmanSettings, OutlierSettings
+from stewart.control.observers.kalman_platform import (
     VI_C1_SCHEDULE,
     PlatformKalmanFilter,
     PlatformKalmanSettings,
     ScheduledKalmanFilter,
 )
-from control.models_platform import (
-    DEFAULT_TRANSPORT_HEIGHT,
-    PlatformModelSettings,
-    platform_model,
-)
-from control.mpc import MPC, MPCSettings
-from control.mpc_platform import PlatformMPC, PlatformOffsetFreeMPC, PlatformSettings
-from control.references import Setpoint, Square
-from control.servo_lag import IDENTIFIED_LAG
-from stewart_model.exceptions import InputError
-from stewart_model.fastpath import FAST
+from stewart.control.references import Setpoint, Square
+from stewart.exceptions import InputError
+from stewart.fastpath import FAST
 
 FULL = PlatformModelSettings(lag=IDENTIFIED_LAG, transport_height=DEFAULT_TRANSPORT_HEIGHT,
                              compliance=0.07)

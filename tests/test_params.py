@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stewart_model.exceptions import ParameterError
-from stewart_model.params import (
+from stewart.exceptions import ParameterError
+from stewart.params import (
     DEFAULT_PARAMS_PATH,
     dump_params,
     load_params,

@@ -16,18 +16,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control import models as cm
-from control.models_platform import (
+from stewart.ball.models import BallParams, G, exact_step_quintic
+from stewart.control.models import thesis as cm
+from stewart.control.models.platform import (
     DEFAULT_TRANSPORT_HEIGHT,
     PlatformModelSettings,
     angle_input_form,
     platform_model,
     transport_height,
 )
-from control.servo_lag import IDENTIFIED_LAG, NO_LAG, ServoLag
-from stewart_model.ball_models import BallParams, G, exact_step_quintic
-from stewart_model.exceptions import InputError
-from stewart_model.params import load_params
+from stewart.control.models.servo_lag import IDENTIFIED_LAG, NO_LAG, ServoLag
+from stewart.exceptions import InputError
+from stewart.params import load_params
 
 K = 5.0 / 7.0 * G
 TS = 0.005

@@ -12,8 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil import protocol as P
-from hil.protocol import (
+from stewart.exceptions import InputError
+from stewart.hil import protocol as P
+from stewart.hil.protocol import (
     ANGLE_SCALE,
     LAYOUT,
     MAX_MESSAGE_SIZE,
@@ -35,8 +36,7 @@ from hil.protocol import (
     encode_message,
     line_budget,
 )
-from hil.slip import SlipDecoder, encode
-from stewart_model.exceptions import InputError
+from stewart.hil.protocol.slip import SlipDecoder, encode
 
 PROTOCOL_MD = Path(__file__).resolve().parents[1] / "hil" / "PROTOCOL.md"
 
@@ -407,7 +407,7 @@ def test_line_budget_reserve_rate_and_bad_input():
 # --- Documentation -------------------------------------------------------------------------
 def test_protocol_md_has_the_generated_tables():
     text = PROTOCOL_MD.read_text(encoding="utf-8")
-    assert P.layout_markdown() in text, "regenerate with: python -m hil.protocol"
-    assert P.budget_markdown() in text, "regenerate with: python -m hil.protocol"
+    assert P.layout_markdown() in text, "regenerate with: python -m stewart.hil.protocol"
+    assert P.budget_markdown() in text, "regenerate with: python -m stewart.hil.protocol"
     assert "0x29B1" in text and "0x1021" in text
     assert "c0 4d 07 40 e2 01 00 d2 04 78 ec 84 03 01 be eb c0" in text

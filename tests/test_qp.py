@@ -12,9 +12,9 @@ import itertools
 import numpy as np
 import pytest
 
-from control import qp as cq
-from control.qp import ProxSuiteDense, QPProblem, QPResult, make_solver
-from stewart_model.exceptions import InputError
+from stewart.control import qp as cq
+from stewart.control.qp import ProxSuiteDense, QPProblem, QPResult, make_solver
+from stewart.exceptions import InputError
 
 
 def random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -224,7 +224,7 @@ def test_solver_settings_validated():
 
 def mpc_reference_problem(soft: bool = False) -> QPProblem:
     """A condensed MPC problem with active input and state bounds (hard, or softened)."""
-    from control.mpc import MPC, MPCSettings
+    from stewart.control.controllers.mpc import MPC, MPCSettings
 
     mpc = MPC(MPCSettings(input_bound=(1.0, 1.0), soft_state_bounds=soft))
     x0 = np.array([0.0, 0.3, 0.0, -0.3, -0.1, 0.1])
@@ -262,8 +262,8 @@ def test_osqp_matches_proxsuite():  # pragma: no cover - needs osqp
 
 @pytest.mark.skipif(not cq.HAVE_OSQP, reason="osqp is not installed")
 def test_mpc_with_osqp_backend_matches():  # pragma: no cover - needs osqp
-    from control.interfaces import Estimate
-    from control.mpc import MPC, MPCSettings
+    from stewart.control.controllers.mpc import MPC, MPCSettings
+    from stewart.control.interfaces import Estimate
 
     x = np.array([0.0, 0.3, 0.0, -0.3])
     outs = [MPC(MPCSettings(input_bound=(1.0, 1.0), solver=name)).compute(
@@ -280,7 +280,7 @@ def test_osqp_absent_is_a_clear_error():
 
 @pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
 def test_daqp_matches_proxsuite():  # pragma: no cover - needs daqp
-    from control.qp import DAQPSolver
+    from stewart.control.qp import DAQPSolver
 
     problems = (mpc_reference_problem(), mpc_reference_problem(soft=True),
                 random_problem(np.random.default_rng(5)))
@@ -298,7 +298,7 @@ def test_daqp_matches_proxsuite():  # pragma: no cover - needs daqp
 @pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
 def test_daqp_rejects_bad_data_after_a_sound_problem():  # pragma: no cover - needs daqp
     """The sound problem's matrices are not scanned again; anything new is."""
-    from control.qp import DAQPSolver
+    from stewart.control.qp import DAQPSolver
 
     solver = DAQPSolver()
     h, c = np.eye(2), np.array([[1.0, 1.0]])
@@ -316,8 +316,8 @@ def test_daqp_rejects_bad_data_after_a_sound_problem():  # pragma: no cover - ne
 
 @pytest.mark.skipif(not cq.HAVE_DAQP, reason="daqp is not installed")
 def test_mpc_with_daqp_backend_matches():  # pragma: no cover - needs daqp
-    from control.interfaces import Estimate
-    from control.mpc import MPC, MPCSettings
+    from stewart.control.controllers.mpc import MPC, MPCSettings
+    from stewart.control.interfaces import Estimate
 
     x = np.array([0.0, 0.3, 0.0, -0.3])
     outs = [MPC(MPCSettings(input_bound=(1.0, 1.0), solver=name)).compute(

@@ -17,13 +17,13 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from hil.emulator import SafetyMonitor
-from hil.failsafe import UNREACHABLE, CommandGuard, FailSafeSettings
-from hil.servo_map import load_servo_map
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.kinematics import Kinematics, Rule, RuleFlag, SolverSettings
-from stewart_model.model import build_model
+from stewart import geometry as geo
+from stewart.hil.emulator.device import SafetyMonitor
+from stewart.hil.failsafe import UNREACHABLE, CommandGuard, FailSafeSettings
+from stewart.hil.servo_map import load_servo_map
+from stewart.kinematics.analytic import analytic_ik
+from stewart.kinematics.closed_loop import Kinematics, Rule, RuleFlag, SolverSettings
+from stewart.model import build_model
 
 _LIMIT_FLAGS = (RuleFlag.SERVO, RuleFlag.UNIVERSAL, RuleFlag.SPHERICAL, RuleFlag.COLLISION)
 
@@ -275,7 +275,7 @@ def test_ik_and_fk_agree_near_a_collision(relaxed, params, angle, offset, outsid
 
 def test_workspace_flags_are_fk_verdicts(params, kin):
     """FK of the study's servo angles gets the study's flags (one function for both)."""
-    from validation.workspace import WorkspaceSettings, run_workspace_study
+    from stewart.validation.workspace import WorkspaceSettings, run_workspace_study
 
     result = run_workspace_study(params, WorkspaceSettings.quick(
         tilt_points=9, translation_points=7, ray_directions=4, box_edge_points=2))

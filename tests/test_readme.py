@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from stewart_model.cli import build_parser, main
+from stewart.cli.app import build_parser, main
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -163,7 +163,7 @@ def test_every_subcommand_the_readme_shows_answers_help(capsys):
 
 
 def test_the_readme_documents_every_exit_code_of_stewart_hil(capsys):
-    from hil.commands import HIL_EXIT_CODES
+    from stewart.hil.commands import HIL_EXIT_CODES
 
     assert main(["hil", "--help"]) == 0
     assert HIL_EXIT_CODES.splitlines()[0] in capsys.readouterr().out
@@ -202,7 +202,7 @@ def test_the_readme_hil_recipe_on_a_tilted_base(tmp_path):
     (only the port and a shorter --duration changed): the run starts and ends normally."""
     emulate = _line("emulate --pty --base-tilt-deg")
     hil = _line("hil --port /dev/pts/7", "--reference center")
-    emu = subprocess.Popen([sys.executable, "-m", "stewart_model.cli", *emulate, "--report",
+    emu = subprocess.Popen([sys.executable, "-m", "stewart", *emulate, "--report",
                             str(tmp_path / "emu.json")], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
     try:
@@ -210,7 +210,7 @@ def test_the_readme_hil_recipe_on_a_tilted_base(tmp_path):
         assert first.startswith("PTY "), first + emu.stderr.read()
         hil[hil.index("--port") + 1] = first.split()[1]
         hil[hil.index("--duration") + 1] = "3"
-        run = subprocess.run([sys.executable, "-m", "stewart_model.cli", *hil, "--no-log",
+        run = subprocess.run([sys.executable, "-m", "stewart", *hil, "--no-log",
                               "--quiet"], capture_output=True, text=True, timeout=120)
     finally:
         emu.send_signal(signal.SIGTERM)

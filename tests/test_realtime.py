@@ -1,4 +1,5 @@
-"""control.realtime (SCHED_FIFO, frozen GC), the small SPD solve and the host steal counter."""
+"""stewart.control.realtime (SCHED_FIFO, frozen GC), the small SPD solve and the host steal
+counter."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from control.kalman import spd_solve
-from control.realtime import RealtimePriority, frozen_gc
+from stewart.control.observers.kalman import spd_solve
+from stewart.control.realtime import RealtimePriority, frozen_gc
 
 
 def test_frozen_gc_freezes_inside_and_unfreezes_after():
@@ -46,7 +47,7 @@ def test_spd_solve_matches_numpy_and_refuses_an_indefinite_matrix():
 
 
 def test_host_steal_counter_reads_proc_stat():
-    from validation.bench_control import host_steal_seconds
+    from stewart.validation.bench_control import host_steal_seconds
 
     value = host_steal_seconds()
     if os.path.exists("/proc/stat"):

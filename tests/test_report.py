@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 
-from validation.report import Section, Table, clean_for_json, write_report
+from stewart.validation.report import Section, Table, clean_for_json, write_report
 
 
 def test_report_writes_page_and_summary(tmp_path):

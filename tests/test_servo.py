@@ -3,8 +3,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stewart_model.exceptions import InputError
-from stewart_model.servo import ServoBank
+from stewart.dynamics.servo import ServoBank
+from stewart.exceptions import InputError
 
 
 def _bank(params, **changes):

@@ -3,9 +3,9 @@ import csv
 import numpy as np
 import pytest
 
-from stewart_model.cli import main
-from stewart_model.exceptions import InputError
-from stewart_model.sim_command import motion_function, parse_plate_motion
+from stewart.cli import main
+from stewart.cli.sim import motion_function, parse_plate_motion
+from stewart.exceptions import InputError
 
 
 def test_plate_motion_syntax_and_derivatives(home):

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.slip import (
+from stewart.exceptions import InputError
+from stewart.hil.protocol.slip import (
     DEFAULT_MAX_PAYLOAD,
     END,
     ESC,
@@ -20,7 +21,6 @@ from hil.slip import (
     encode,
     framed_size,
 )
-from stewart_model.exceptions import InputError
 
 C0, DB, DC, DD = 0xC0, 0xDB, 0xDC, 0xDD
 

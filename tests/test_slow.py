@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from stewart_model.cli import main
+from stewart.cli import main
 
 pytestmark = pytest.mark.slow
 

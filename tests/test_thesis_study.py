@@ -5,17 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from control.loop import ControlLoop
-from control.mpc import MPC, MPCSettings
-from control.references import Setpoint
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.ball_models import G
-from stewart_model.exceptions import InputError
-from validation.disturbances import AngleDisturbance, DisturbedPlant, TrueStateObserver
-from validation.sil import ReducedModelPlant
-from validation.thesis_report import analyse, offset_removed
-from validation.thesis_study import (
+from stewart import geometry as geo
+from stewart.ball.models import G
+from stewart.control.controllers.mpc import MPC, MPCSettings
+from stewart.control.loop import ControlLoop
+from stewart.control.references import Setpoint
+from stewart.exceptions import InputError
+from stewart.kinematics.analytic import analytic_ik
+from stewart.validation.sil.disturbances import AngleDisturbance, DisturbedPlant, TrueStateObserver
+from stewart.validation.sil.plants import ReducedModelPlant
+from stewart.validation.thesis.report import analyse, offset_removed
+from stewart.validation.thesis.study import (
     THESIS_OFFSET,
     RunSpec,
     StudySettings,
@@ -109,7 +109,7 @@ def test_mpc_rise_time_is_set_by_the_velocity_weight(params, stewart):
                        MPC(MPCSettings(preview=False, q=(5e3, 2e3, 5e3, 2e3, 0, 0))),
                        Setpoint((0.0, 0.0)))
     data = loop.run(3.0, ball=(0.05, 0.0)).arrays()
-    from validation.metrics import step_metrics
+    from stewart.validation.metrics import step_metrics
 
     m = step_metrics(data["t"], data["estimate"][:, 0], 0.0, start=0.05)
     assert m.rise_time == pytest.approx(math.log(9) * math.sqrt(2 / 5), rel=0.03)
@@ -157,7 +157,7 @@ def test_study_settings_are_validated():
 
 
 def test_study_command_writes_tables_and_figures(tmp_path, capsys):
-    from stewart_model.cli import main
+    from stewart.cli import main
 
     out = tmp_path / "thesis"
     assert main(["study", "thesis", "--quick", "--experiments", "stabilisation,obstacle",

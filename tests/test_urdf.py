@@ -5,16 +5,16 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from stewart_model import geometry as geo
-from stewart_model.exceptions import UrdfError
-from stewart_model.model import build_model
-from stewart_model.urdf import (
+from stewart import geometry as geo
+from stewart.description.urdf import (
     URDF_DIR,
     URDF_FILENAME,
     generate_urdf,
     parse_loops,
     urdf_texts_match,
 )
+from stewart.exceptions import UrdfError
+from stewart.model import build_model
 
 COMMITTED = URDF_DIR / URDF_FILENAME
 
@@ -101,8 +101,8 @@ def test_pinocchio_chain_matches_the_closed_form_geometry(stewart, params):
 
 
 def test_other_parameter_files_work_everywhere(tmp_path, params):
-    from stewart_model.kinematics import Kinematics
-    from stewart_model.params import dump_params, load_params
+    from stewart.kinematics.closed_loop import Kinematics
+    from stewart.params import dump_params, load_params
 
     other = params.with_changes(name="wide", base_radius=0.09, rod_length=0.1)
     path = tmp_path / "wide.toml"

@@ -1,4 +1,4 @@
-"""Tests of stewart_model.view: configurations, HTML export, the CLI and a browser render."""
+"""Tests of stewart.view: configurations, HTML export, the CLI and a browser render."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import sys
 import numpy as np
 import pytest
 
-from stewart_model import geometry as geo
-from stewart_model.cli import main
-from stewart_model.exceptions import InputError
-from stewart_model.urdf import COLORS
-from stewart_model.view import configuration_with_ball, sweep_configurations, write_html
+from stewart import geometry as geo
+from stewart.cli import main
+from stewart.description.urdf import COLORS
+from stewart.exceptions import InputError
+from stewart.view import configuration_with_ball, sweep_configurations, write_html
 
 CHROMIUM_FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
@@ -42,7 +42,7 @@ def _commands(html: str) -> list[dict]:
 
 # ---------------------------------------------------------------------------- no browser
 def test_import_is_cheap():
-    code = ("import sys, stewart_model.view; "
+    code = ("import sys, stewart.view; "
             "print(any(m == 'meshcat' or m.startswith(('meshcat.', 'pinocchio.visualize')) "
             "for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -237,9 +237,9 @@ def _assert_plays(html, tmp_path, instants_ms: tuple[int, int], min_red: int) ->
 
 @pytest.mark.browser
 def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path):
-    """`stewart replay`'s HTML (hil.replay) shows the platform and plays the logged motion."""
-    from hil.replay import write_replay
-    from stewart_model.analytic_ik import analytic_ik
+    """`stewart replay`'s HTML (stewart.hil.replay) shows the platform, plays the motion."""
+    from stewart.hil.replay import write_replay
+    from stewart.kinematics.analytic import analytic_ik
 
     ticks = 400                                         # 2 s of a log at 200 Hz
     poses = np.repeat(geo.home_pose(params)[None], ticks, axis=0)

@@ -6,18 +6,18 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.collision import (
+from stewart import geometry as geo
+from stewart.exceptions import InputError
+from stewart.kinematics.analytic import analytic_ik
+from stewart.kinematics.closed_loop import Kinematics, SolverSettings, leg_reach
+from stewart.kinematics.collision import (
     BASE_PAIR_CATEGORIES,
     DEFAULT_PAIR_CATEGORIES,
     CollisionChecker,
 )
-from stewart_model.exceptions import InputError
-from stewart_model.kinematics import Kinematics, SolverSettings, leg_reach
-from stewart_model.model import build_model
-from stewart_model.params import LinkParams
-from validation.workspace import (
+from stewart.model import build_model
+from stewart.params import LinkParams
+from stewart.validation.workspace import (
     Flag,
     Reason,
     WorkspaceSettings,

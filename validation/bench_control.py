@@ -18,8 +18,8 @@ Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
 runs after a sleep, with the caches as cold as on the hardware. Unpaced (``paced=False``),
 ticks run back to back (faster, for solver comparisons). With ``realtime`` the loop thread
-runs at SCHED_FIFO (only paced: see :mod:`control.realtime`). The garbage collector is
-frozen for each run (:func:`control.realtime.frozen_gc`), as ``stewart hil`` does.
+runs at SCHED_FIFO (only paced: see :mod:`stewart.control.realtime`). The garbage collector is
+frozen for each run (:func:`stewart.control.realtime.frozen_gc`), as ``stewart hil`` does.
 
 Per case and part (observer, controller, IK, whole tick, and the tick's CPU time):
 median, p99 and max in microseconds, the ticks whose controller had to solve a QP (the
@@ -42,20 +42,23 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from control.interfaces import Measurement, Plant
-from control.kalman import KalmanFilter
-from control.loop import ControlLoop
-from control.mhe import MovingHorizonEstimator
-from control.mpc import MPC, MPCSettings, OffsetFreeMPC
-from control.obstacle import ObstacleMPC, ObstacleSettings
-from control.realtime import RealtimePriority, check_sleeps, frozen_gc
-from control.references import Reference, Setpoint, Square
-from stewart_model.bench import machine_info, machine_line, timing_stats
-from stewart_model.exceptions import InputError
-from stewart_model.model import build_model
-from stewart_model.params import PlatformParams
-
-from .sil import THESIS_MEASUREMENT_NOISE, ReducedModelPlant, SensorSettings
+from stewart.bench import machine_info, machine_line, timing_stats
+from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
+from stewart.control.interfaces import Measurement, Plant
+from stewart.control.loop import ControlLoop
+from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.observers.mhe import MovingHorizonEstimator
+from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
+from stewart.control.references import Reference, Setpoint, Square
+from stewart.exceptions import InputError
+from stewart.model import build_model
+from stewart.params import PlatformParams
+from stewart.validation.sil.plants import (
+    THESIS_MEASUREMENT_NOISE,
+    ReducedModelPlant,
+    SensorSettings,
+)
 
 PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time")
 
@@ -177,7 +180,7 @@ def _cases() -> dict:
             MPCSettings(solver="proxsuite"), ObstacleSettings(centre=(0.0, 0.0),
                                                               radius=0.05)), _Hopping()),
     }
-    from control.qp import HAVE_DAQP, HAVE_OSQP
+    from stewart.control.qp import HAVE_DAQP, HAVE_OSQP
 
     # QP-heavy transients: setpoints 14 cm apart, every 2 s (rate bounds active for tens
     # of ticks after each jump), ProxSuite (the MPC's default) and DAQP.

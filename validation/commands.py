@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from stewart_model.cli import Command, Registry
-from stewart_model.params import load_params
+from stewart.cli.app import Command, Registry
+from stewart.params import load_params
 
 
 def _configure_validate(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +20,7 @@ def _configure_validate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
-    from .validate import ValidateSettings, run_validate
+    from stewart.validation.validate import ValidateSettings, run_validate
 
     params = load_params(args.params)
     summary = run_validate(params, Path(args.out), ValidateSettings(
@@ -44,11 +44,10 @@ def _configure_mismatch(parser: argparse.ArgumentParser) -> None:
 def _run_mismatch(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from stewart_model.exceptions import InputError
-
-    from .mismatch import MismatchSettings, run_mismatch_study
-    from .mismatch_plots import write_plots
-    from .mismatch_report import write_study_report
+    from stewart.exceptions import InputError
+    from stewart.validation.mismatch.plots import write_plots
+    from stewart.validation.mismatch.report import write_study_report
+    from stewart.validation.mismatch.study import MismatchSettings, run_mismatch_study
 
     workers = args.workers if args.workers is not None else (1 if args.quick else 2)
     if not 1 <= workers <= 64:
@@ -68,7 +67,7 @@ def _run_mismatch(args: argparse.Namespace) -> int:
 
 
 def _configure_thesis(parser: argparse.ArgumentParser) -> None:
-    from .thesis_study import EXPERIMENTS, PLANTS
+    from stewart.validation.thesis.study import EXPERIMENTS, PLANTS
 
     parser.add_argument("--out", default="reports/thesis", metavar="DIR",
                         help="report folder (default: reports/thesis)")
@@ -95,8 +94,8 @@ def _run_thesis(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from .thesis_report import format_tables, write_thesis_report
-    from .thesis_study import StudySettings, experiment_specs, run_specs
+    from stewart.validation.thesis.report import format_tables, write_thesis_report
+    from stewart.validation.thesis.study import StudySettings, experiment_specs, run_specs
 
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else 8)
     settings = StudySettings(
@@ -140,9 +139,12 @@ def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_bench_control(args: argparse.Namespace) -> int:
-    from stewart_model.exceptions import InputError
-
-    from .bench_control import format_table, plot_distributions, run_control_benchmark
+    from stewart.exceptions import InputError
+    from stewart.validation.bench_control import (
+        format_table,
+        plot_distributions,
+        run_control_benchmark,
+    )
 
     if not 100 <= args.ticks <= 1_000_000:
         raise InputError(f"--ticks = {args.ticks}: allowed [100, 1000000]")

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from stewart_model import geometry as geo
-from stewart_model.model import StewartModel
+from stewart import geometry as geo
+from stewart.model import StewartModel
 
 
 def mechanism_points(sm: StewartModel, q: np.ndarray) -> dict[str, np.ndarray]:

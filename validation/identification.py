@@ -1,7 +1,7 @@
 """The servo lag as the controllers see it: identified from the full model's step responses.
 
 The controllers command plate angles ``[beta, alpha]``; the full model (the servo model of
-:mod:`stewart_model.servo`: transport delay, quantisation, rate limit, a PD position loop
+:mod:`stewart.dynamics.servo`: transport delay, quantisation, rate limit, a PD position loop
 with a deadband, on cranks that carry the linkage, the plate and the ball) turns each
 command into a plate motion that lags it. :func:`step_responses` records that motion for
 plate-angle steps commanded the way the control loop commands them (the corrected eq. 6 to
@@ -17,8 +17,8 @@ The fit is a joint least-squares fit over every step (each response divided by i
 commanded amplitude); its quality is the RMS and largest residual in per cent of the step.
 :func:`identify_servo_lag` does both orders and returns a :class:`LagIdentification`;
 ``stewart study servo-lag`` prints it. The controllers read the identified values from
-:data:`control.servo_lag.IDENTIFIED_LAG`, and a test checks that default against a fresh
-identification.
+:data:`stewart.control.models.servo_lag.IDENTIFIED_LAG`, and a test checks that default against a
+fresh identification.
 
 Small steps (default 0.01-0.03 rad) keep the servo's rate limit out of the response (a
 0.03 rad plate step moves a crank by about 0.1 rad, which the 10.5 rad/s limit lets through
@@ -35,11 +35,11 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import least_squares
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import CorrectedIK
-from stewart_model.exceptions import InputError
-from stewart_model.model import StewartModel
-from stewart_model.simulator import SimulationSettings, Simulator
+from stewart import geometry as geo
+from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.exceptions import InputError
+from stewart.kinematics.analytic import CorrectedIK
+from stewart.model import StewartModel
 
 #: Plate-angle step amplitudes of the identification [rad] (each up and down, per axis).
 STEP_AMPLITUDES = (0.01, 0.02, 0.03)

@@ -1,8 +1,8 @@
 """Validation of the thesis's analytic servo IK (eq. 6) against the Pinocchio closed-loop IK.
 
-The judge is :class:`stewart_model.kinematics.Kinematics.inverse`: Newton on the six loop
+The judge is :class:`stewart.kinematics.closed_loop.Kinematics.inverse`: Newton on the six loop
 closures of the full Pinocchio model, started from home (or the neighbouring pose), with
-no knowledge of eq. 6. Every variant of eq. 6 (:class:`stewart_model.analytic_ik.Variant`)
+no knowledge of eq. 6. Every variant of eq. 6 (:class:`stewart.kinematics.analytic.Variant`)
 is evaluated on the same poses:
 
 * the operating box ``|alpha|, |beta| <= 0.2 rad`` at the home height (a grid, corners
@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import Variant, analytic_ik
-from stewart_model.exceptions import InputError, plain
-from stewart_model.kinematics import Kinematics, SolverSettings
-from stewart_model.model import StewartModel, build_model
-from stewart_model.params import PlatformParams
+from stewart import geometry as geo
+from stewart.exceptions import InputError, plain
+from stewart.kinematics.analytic import Variant, analytic_ik
+from stewart.kinematics.closed_loop import Kinematics, SolverSettings
+from stewart.model import StewartModel, build_model
+from stewart.params import PlatformParams
 
 DESCRIPTIONS = {
     Variant.CORRECTED: "eq. 6 with |l|^2 = l^T l and the odd/even branches swapped back: the "

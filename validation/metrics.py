@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart_model.exceptions import InputError
+from stewart.exceptions import InputError
 
 
 @dataclass(frozen=True)

@@ -17,20 +17,20 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from stewart_model import geometry as geo
-from stewart_model.analytic_ik import Variant
-from stewart_model.bench import run_kinematics_benchmark
-from stewart_model.kinematics import Kinematics, condition_number
-from stewart_model.model import build_model
-from stewart_model.params import PlatformParams
-
-from . import ik_validation, mismatch, workspace
-from .figures import draw_platform
-from .mismatch_plots import write_plots as write_mismatch_plots
-from .mismatch_report import report_sections as mismatch_sections
-from .report import Section, Table, write_report
-from .thesis_report import offset_removed, thesis_sections, write_thesis_report
-from .thesis_study import StudySettings, experiment_specs, run_specs
+from stewart import geometry as geo
+from stewart.bench import run_kinematics_benchmark
+from stewart.kinematics.analytic import Variant
+from stewart.kinematics.closed_loop import Kinematics, condition_number
+from stewart.model import build_model
+from stewart.params import PlatformParams
+from stewart.validation import ik_validation, workspace
+from stewart.validation.figures import draw_platform
+from stewart.validation.mismatch import study as mismatch
+from stewart.validation.mismatch.plots import write_plots as write_mismatch_plots
+from stewart.validation.mismatch.report import report_sections as mismatch_sections
+from stewart.validation.report import Section, Table, write_report
+from stewart.validation.thesis.report import offset_removed, thesis_sections, write_thesis_report
+from stewart.validation.thesis.study import StudySettings, experiment_specs, run_specs
 
 
 @dataclass(frozen=True)
@@ -277,7 +277,7 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
 
     if s.view:
         stage("3-D view")
-        from stewart_model.view import write_html
+        from stewart.view import write_html
 
         write_html(sm, folder / "view.html", sweep=True)
         sections.append(Section("3-D view", paragraphs=[

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from control.loop import load_log, read_chunked_log
-from hil.commands import parse_faults
-from hil.emulator import EmulatorSettings, PlatformEmulator, SafetyMonitor, open_pty
-from hil.emulator_physics import ReducedBall
-from hil.failsafe import FailSafeSettings, State
-from hil.plant import HilSettings
-from hil.protocol import (
+from stewart import geometry
+from stewart.control.loop import load_log, read_chunked_log
+from stewart.hil.commands import parse_faults
+from stewart.hil.emulator.device import EmulatorSettings, PlatformEmulator, SafetyMonitor, open_pty
+from stewart.hil.emulator.physics import ReducedBall
+from stewart.hil.failsafe import FailSafeSettings, State
+from stewart.hil.plant import HilSettings
+from stewart.hil.protocol import (
     ANGLE_SCALE,
     POSITION_SCALE,
     PROTOCOL_VERSION,
@@ -29,17 +30,16 @@ from hil.protocol import (
     encode_body,
     encode_message,
 )
-from hil.runner import RunSettings, run_hil
-from hil.servo_map import load_servo_map
-from hil.transport import Link, open_port
-from stewart_model import geometry
-from stewart_model.analytic_ik import analytic_ik
-from stewart_model.kinematics import Kinematics
-from stewart_model.model import build_model
-from stewart_model.params import load_params
+from stewart.hil.runner import RunSettings, run_hil
+from stewart.hil.servo_map import load_servo_map
+from stewart.hil.transport import Link, open_port
+from stewart.kinematics.analytic import analytic_ik
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.model import build_model
+from stewart.params import load_params
 
 #: ``python -m CLI_MODULE ...`` runs the ``stewart`` command.
-CLI_MODULE = "stewart_model.cli"
+CLI_MODULE = "stewart"
 #: The hil package's folder (PROTOCOL.md, the default servo map, the firmware).
 HIL_DIR = Path(__file__).resolve().parents[2] / "hil"
 FIRMWARE_DIR = HIL_DIR / "firmware"
@@ -51,7 +51,7 @@ def stewart_hil_parser():
     """The argument parser of ``stewart hil`` (for its defaults)."""
     import argparse
 
-    from hil.commands import _configure_hil
+    from stewart.hil.commands import _configure_hil
 
     parser = argparse.ArgumentParser()
     _configure_hil(parser)

@@ -1,0 +1,20 @@
+"""The controllers: PID, MPC, offset-free, obstacle and platform-model MPC.
+
+PID (eqs. 17-18), MPC and offset-free MPC (eq. 20, IV-C), the obstacle-avoiding MPC
+(V-A3), and the MPC on the platform model (servo lag, pivot height).
+"""
+
+from stewart._lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "MPC": "mpc",
+    "MPCSettings": "mpc",
+    "ObstacleMPC": "obstacle",
+    "ObstacleSettings": "obstacle",
+    "OffsetFreeMPC": "mpc",
+    "PID": "pid",
+    "PIDSettings": "pid",
+    "PlatformMPC": "mpc_platform",
+    "PlatformOffsetFreeMPC": "mpc_platform",
+    "PlatformSettings": "mpc_platform",
+})

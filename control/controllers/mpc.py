@@ -1,0 +1,934 @@
+"""Linear MPC (thesis eq. 20) and offset-free MPC (section IV-C) on the rate-input model.
+
+Model: eq. 21 with the project's signs (``stewart.ball.models.eq21("project")``),
+state ``x = [x_b, x_b', y_b, y_b', beta, alpha]``, input ``u = [beta', alpha']``,
+discretised with a zero-order hold on the rates
+(:func:`stewart.control.models.thesis.rate_input_model`, ``Ts = 5 ms``), together with section
+IV-C's disturbance ``d = [d_beta, d_alpha]`` (an offset of the plate angles,
+``disturbance_matrices("project")``)::
+
+    x_{k+1} = A x_k + B u_k + E d          (E: the ZOH of B_d, exact for constant d)
+
+Optimal control problem, solved every tick (eq. 20 with a reference)::
+
+    min  sum_{i=0}^{N-1} |x_i - xr_i|_Q^2 + |u_i - ur_i|_R^2 + |x_N - xr_N|_P^2
+    s.t. x_{i+1} = A x_i + B u_i + E d,   |x_i| <= x_max (i = 1..N),   |u_i| <= u_max
+
+with ``P`` the discrete Riccati solution for ``(A, B, Q, R)`` (so that without active
+constraints the MPC is the LQR), ``x_max = [0.09, 5, 0.11, 5, 0.2, 0.2]`` and
+``u_max = [5, 5]`` (section IV-A).
+
+The weights (section V: ``Q = [5, 2, 0, 5, 2, 0]``, ``R = [0.2, 0.2]``). Read literally in
+eq. 21's state order, the printed Q would weight ``x_b`` 5, ``x_b'`` 2, ``y_b`` **0**,
+``y_b'`` 5, ``beta`` 2 and ``alpha`` 0: no weight on the y position at all (the y position
+is then not even detectable in the cost and the Riccati equation has no stabilising
+solution), while the thesis tracks both coordinates and calls the axes symmetric and
+decoupled (V-A1). The six numbers are the per-axis triple (position 5, velocity 2, angle 0)
+printed twice, for ``(x_b, x_b', beta)`` and ``(y_b, y_b', alpha)``. In eq. 21's order that
+is ``Q = diag(5, 2, 5, 2, 0, 0)`` (:func:`q_per_axis`), the default here.
+
+Condensed formulation: the decision variable is ``U = [u_0, ..., u_{N-1}]`` (2N); the
+states are ``X = Sx x_0 + Su U + Sd d`` (:func:`prediction_matrices`). The input bounds are
+box constraints; the state bounds are the rows of ``Su`` with their bounds, every row
+divided by its norm (the norms span about 1e-7, the position rows of the first steps, to
+1e-2, and unnormalised rows make ProxSuite report false infeasibility). The Hessian is
+fixed; each tick updates the linear term and the bounds of the ProxSuite dense QP
+(:class:`stewart.control.qp.ProxSuiteDense`), warm started from the previous solution with the
+proximal parameter reset, stopped at ``eps_abs = 1e-5`` with the duality-gap test on
+(without it a warm start can stop at once with stale multipliers) and at most 30 outer x 30
+inner iterations (ProxSuite does not always detect an infeasible problem).
+
+Unconstrained first (``MPCSettings.unconstrained_first``, the default): without active
+constraints the minimiser ``U = -H^-1 g`` is linear in the tick's data (``x0``, ``d``, the
+reference history and preview), so :meth:`MPC.affine_plan` gives the plan and its states as
+two matrix products with matrices built at construction. When that plan keeps every bound
+with the slacks at zero it is the QP's solution (KKT with zero multipliers), and the
+backend is not called (``QPResult.backend == "unconstrained"``); every other tick solves
+the QP as above. On the square of Fig. 11 no tick needs the QP.
+
+Limitation (the thesis's design): with hard state bounds and a 0.1 s horizon the MPC is
+not recursively feasible near the plate edge. The horizon sees a position bound too late
+to brake within the angle bound, so e.g. a ball at the centre moving at 0.4 m/s towards
+an edge, or at 15 mm from the y edge moving at 0.22 m/s towards it, makes the QP
+infeasible a few ticks later; the controller then runs on its fallback (below) and the
+ball crosses the bound by millimetres. Soft position bounds would be the remedy.
+
+Reference: ``reference`` is the ball position preview ``[x_ref, y_ref]`` for this tick
+and the next N (N+1 rows; fewer rows are extended with the last one; ``preview=False``
+uses row 0 for the whole horizon). Each row becomes a steady-state target ``(x_s, u_s)``
+(:func:`steady_state_maps`); the velocity references are zero (a set-point preview), or the
+central finite differences of the preview with ``reference_velocity="finite_difference"``
+(smooth trajectories), or with ``reference_velocity="feedforward"`` the whole trajectory
+that the model needs to follow the preview: velocities, the plate angles whose
+acceleration the preview asks for (``beta = x''/(5/7 g)``, ``alpha = -y''/(5/7 g)``) and
+their rates as the input reference. Without it the rate penalty ``R`` pulls the plan
+towards zero rates, i.e. towards lagging a moving reference.
+
+Offset-free MPC (:class:`OffsetFreeMPC`): the estimate's ``d`` enters the prediction
+(``Sd d``) and the target. The target solves the steady-state equations of the augmented
+model (23) with the output at the reference::
+
+    [I - A   -B] [x_s]   [E d]
+    [  C      0] [u_s] = [ r ]
+
+whose unique solution here is ``x_s = [x_ref, 0, y_ref, 0, -d_beta, -d_alpha]``,
+``u_s = 0``: the plate angles that cancel the offset, the ball at rest on the reference.
+The plain :class:`MPC` ignores ``d`` (it plans with ``d = 0``), so a constant offset leaves
+a steady-state error.
+
+Delay handling (section VI-A, ``delay_compensation=True``): the command computed at tick k
+is applied from tick k+1 on (the thesis sends it when the next measurement arrives, a
+constant one-tick delay). The rate sent at the previous tick is then already committed for
+``[k, k+1)``, so the controller predicts the state one tick ahead with it,
+``x_{k+1|k} = A [x_b; theta_k] + B u_sent + E d``, plans from there over the reference
+rows 1..N (+ the last repeated) and returns the first input of that plan: the input that
+belongs to the predicted next state.
+
+Angles: the controller integrates its rate into the plate angle command,
+``theta_new = plate_angles + Ts * rate`` (``plate_angles``: the previous command, which the
+plate follows as a ramp over the tick; with delay compensation the plate reaches it at the
+next tick, so the current angle is ``plate_angles - Ts * u_sent``).
+
+Safety: a command never leaves the controller unchecked. If the QP fails (not solved,
+non-finite numbers, a solution outside the bounds) or the inputs are not finite, the
+controller applies the next input of its previous plan (the shifted plan; zeros once it
+runs out or when there is none) and says so in ``ControlOutput.status``
+("fallback: ..."). Rates are clipped to the input bounds and angles to the angle bounds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from stewart.ball.models import SIGNS, G, eq21
+from stewart.control.interfaces import Controller, ControlOutput, Estimate
+from stewart.control.models.thesis import rate_input_model
+from stewart.control.qp import INITIAL_GUESSES, QPProblem, QPResult, QPSolver, make_solver
+from stewart.exceptions import InputError, plain
+from stewart.fastpath import FAST
+
+#: Section V's Q as printed (six numbers; see the module docstring for how they are read).
+THESIS_Q_PRINTED = (5.0, 2.0, 0.0, 5.0, 2.0, 0.0)
+#: Section V's R for ``[beta', alpha']``.
+THESIS_R = (0.2, 0.2)
+#: Section IV-A's symmetric state bounds ``[x_b, x_b', y_b, y_b', beta, alpha]``.
+STATE_BOUND = (0.09, 5.0, 0.11, 5.0, 0.2, 0.2)
+#: Section IV-A's symmetric input bounds ``[beta', alpha']`` [rad/s].
+INPUT_BOUND = (5.0, 5.0)
+NX, NU, ND = 6, 2, 2
+_NONE = np.zeros(0)                    # (an empty history for the C tick)
+_CLAMP_NOTE = "command clamped to the bounds"
+_CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
+POSITIONS = (0, 2)
+ANGLES = (4, 5)
+#: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
+BALL_STATES = np.array([0, 1, 2, 3])
+
+
+def q_per_axis(printed: tuple[float, ...] = THESIS_Q_PRINTED) -> tuple[float, ...]:
+    """Map per-axis weights ``[x_b, x_b', beta, y_b, y_b', alpha]`` to eq. 21's state order.
+
+    ``q_per_axis((5, 2, 0, 5, 2, 0)) == (5, 2, 5, 2, 0, 0)``.
+    """
+    if len(printed) != 6:
+        raise InputError(f"per-axis weights need 6 numbers; got {len(printed)}")
+    px, vx, ax, py, vy, ay = (float(v) for v in printed)
+    return (px, vx, py, vy, ax, ay)
+
+
+def _tuple(name: str, value: object, size: int) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)  # type: ignore[union-attr]
+    except TypeError as exc:
+        raise InputError(f"MPCSettings.{name} must be a sequence of {size} numbers") from exc
+    if len(out) != size:
+        raise InputError(f"MPCSettings.{name} needs {size} numbers; got {len(out)}")
+    return out
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """MPC settings; the defaults are the thesis's (N = 20, Ts = 5 ms, section IV-A/V).
+
+    Attributes:
+        horizon: N, the prediction horizon [ticks].
+        dt: Ts, the sampling time [s].
+        q: diagonal of Q in eq. 21's state order ``[x_b, x_b', y_b, y_b', beta, alpha]``
+            (default ``q_per_axis(THESIS_Q_PRINTED) = (5, 2, 5, 2, 0, 0)``).
+        r: diagonal of R for ``[beta', alpha']``.
+        state_bound: symmetric bounds ``|x_i| <= state_bound`` (inf: unbounded).
+        input_bound: symmetric bounds ``|u_i| <= input_bound`` [rad/s].
+        terminal: terminal weight: "dare" (the discrete Riccati solution) or "stage" (Q).
+        preview: use the whole reference preview (False: row 0 over the horizon).
+        reference_velocity: "feedforward" (the default: velocities, plate angles and rates
+            consistent with the preview, see the module docstring; for a constant
+            set-point all zero), "finite_difference" (velocity references only) or "zero"
+            (a set-point preview).
+        delay_compensation: the thesis's VI-A delay handling (see the module docstring).
+        state_constraints: impose ``state_bound`` (input bounds are always imposed).
+        soft_state_bounds: soften the ball-state bounds (positions, velocities) with slack
+            variables, as section IV-A does: one slack per ball state, shared over the
+            horizon (the largest violation), with an exact L1 penalty ``slack_linear`` and
+            a quadratic ``slack_quadratic`` on top. The angle bounds stay hard (a rate
+            within its bound can always keep an angle within its own). False: hard bounds
+            (the QP is then infeasible whenever no plan keeps the ball inside, e.g. a
+            fast ball near an edge, or a square under a 0.1 rad offset).
+        slack_linear: [cost per unit of violation] (m or m/s).
+        slack_quadratic: [cost per unit squared].
+        normalise_rows: divide the condensed state-constraint rows by their norms (keep
+            True; False exists to show why).
+        solver: QP backend, "proxsuite", "osqp" or "daqp" (if installed).
+        eps_abs: QP accuracy.
+        max_iter: QP iteration limit per tick (ProxSuite's outer iterations; feasible
+            ticks of the closed loops in ``scripts/mpc_timing.py`` need at most 15).
+        max_iter_in: ProxSuite's inner iterations per outer one. The two limits bound
+            the time of a tick when the problem is infeasible, which ProxSuite does not
+            always detect (it can otherwise iterate for seconds).
+        initial_guess: ProxSuite's start, see :class:`stewart.control.qp.ProxSuiteDense`.
+        unconstrained_first: before calling the QP backend, try the minimiser of the
+            cost without constraints (slacks at zero, one product with precomputed
+            matrices); when it keeps every bound it *is* the QP's solution (the KKT
+            conditions hold with zero multipliers; a slack's own bound ``s >= 0`` takes
+            the multiplier ``slack_linear >= 0``), so the backend is skipped
+            (``QPResult.backend == "unconstrained"``). Exact, not an approximation; the
+            backend solves every tick with an active bound. False: the backend every tick.
+        signs: model sign convention (keep "project", see docs/eq14_discrepancies.md).
+        gravity: g [m/s^2].
+    """
+
+    horizon: int = 20
+    dt: float = 0.005
+    q: tuple[float, ...] = q_per_axis(THESIS_Q_PRINTED)
+    r: tuple[float, ...] = THESIS_R
+    state_bound: tuple[float, ...] = STATE_BOUND
+    input_bound: tuple[float, ...] = INPUT_BOUND
+    terminal: str = "dare"
+    preview: bool = True
+    reference_velocity: str = "feedforward"
+    delay_compensation: bool = False
+    state_constraints: bool = True
+    soft_state_bounds: bool = True
+    slack_linear: float = 1e3
+    slack_quadratic: float = 1e3
+    normalise_rows: bool = True
+    solver: str = "proxsuite"
+    eps_abs: float = 1e-5
+    max_iter: int = 30
+    max_iter_in: int = 30
+    initial_guess: str = "warm_reset_mu"
+    unconstrained_first: bool = True
+    signs: str = "project"
+    gravity: float = G
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool)
+                and self.horizon >= 1):
+            raise InputError(f"MPCSettings.horizon = {plain(self.horizon)}: must be an int >= 1")
+        for name in ("dt", "eps_abs", "gravity", "slack_linear", "slack_quadratic"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"MPCSettings.{name} = {plain(value)}: must be finite and > 0")
+        for name in ("max_iter", "max_iter_in"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise InputError(f"MPCSettings.{name} = {plain(value)}: must be an int >= 1")
+        for name, size in (("q", NX), ("r", NU), ("state_bound", NX), ("input_bound", NU)):
+            object.__setattr__(self, name, _tuple(name, getattr(self, name), size))
+        if not all(math.isfinite(v) and v >= 0 for v in self.q):
+            raise InputError(f"MPCSettings.q = {self.q}: must be finite and >= 0")
+        if not all(math.isfinite(v) and v > 0 for v in self.r):
+            raise InputError(f"MPCSettings.r = {self.r}: must be finite and > 0")
+        if not all(v > 0 and not math.isnan(v) for v in self.state_bound):
+            raise InputError(f"MPCSettings.state_bound = {self.state_bound}: must be > 0 "
+                             "(inf allowed)")
+        if not all(math.isfinite(v) and v > 0 for v in self.input_bound):
+            raise InputError(f"MPCSettings.input_bound = {self.input_bound}: must be finite "
+                             "and > 0")
+        choices = {"terminal": ("dare", "stage"),
+                   "reference_velocity": ("zero", "finite_difference", "feedforward"),
+                   "solver": ("proxsuite", "osqp", "daqp"), "initial_guess": INITIAL_GUESSES,
+                   "signs": SIGNS}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise InputError(f"MPCSettings.{name} must be one of {allowed}; "
+                                 f"got {plain(getattr(self, name))}")
+        for name in ("preview", "delay_compensation", "state_constraints",
+                     "soft_state_bounds", "normalise_rows", "unconstrained_first"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"MPCSettings.{name} must be a bool")
+
+    def replace(self, **changes: object) -> MPCSettings:
+        """A copy with some fields changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = set(changes) - set(values)
+        if unknown:
+            raise InputError(f"MPCSettings has no field(s) {sorted(unknown)}")
+        values.update(changes)
+        return MPCSettings(**values)
+
+
+class DiscreteModel(NamedTuple):
+    """``x+ = A x + B u + E d``, ``y = C x`` (ZOH, sampling time ``dt``)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    E: np.ndarray
+    C: np.ndarray
+    dt: float
+
+
+def discretise(dt: float = 0.005, signs: str = "project", g: float = G) -> DiscreteModel:
+    """Eq. 21 and section IV-C's disturbance, ZOH-discretised together.
+
+    Exact for piecewise-constant rates and a constant angle offset. The model is
+    :func:`stewart.control.models.thesis.rate_input_model`'s, in the MPC's naming (``E`` for
+    ``Bd``).
+    """
+    model = rate_input_model(dt, signs, g)
+    return DiscreteModel(model.A, model.B, model.Bd, model.C, dt)
+
+
+def prediction_matrices(a: np.ndarray, b: np.ndarray, e: np.ndarray, horizon: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Condensed predictions of ``x_1..x_N``: ``X = Sx x_0 + Su U + Sd d``.
+
+    Shapes: Sx (N n, n), Su (N n, N m) (block lower triangular), Sd (N n, n_d).
+    """
+    n, m = b.shape
+    sx = np.zeros((horizon * n, n))
+    su = np.zeros((horizon * n, horizon * m))
+    sd = np.zeros((horizon * n, e.shape[1]))
+    power = np.eye(n)
+    powers = []           # A^0 .. A^{N-1}
+    for i in range(horizon):
+        powers.append(power)
+        power = a @ power
+        sx[i * n:(i + 1) * n] = power
+    acc = np.zeros((n, e.shape[1]))
+    for i in range(horizon):
+        acc = a @ acc + e
+        sd[i * n:(i + 1) * n] = acc
+        for j in range(i + 1):
+            su[i * n:(i + 1) * n, j * m:(j + 1) * m] = powers[i - j] @ b
+    return sx, su, sd
+
+
+def steady_state_maps(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
+    """The target ``[x_s; u_s] = Mr r + Md d`` of the augmented model's steady state.
+
+    Solves ``[[I - A, -B], [C, 0]] [x_s; u_s] = [E d; r]`` (see the module docstring);
+    returns ``Mr`` (n + m, p) and ``Md`` (n + m, n_d). Raises
+    :class:`~stewart.exceptions.InputError` if the target is not unique.
+    """
+    n, m = model.B.shape
+    p = model.C.shape[0]
+    lhs = np.block([[np.eye(n) - model.A, -model.B], [model.C, np.zeros((p, m))]])
+    if np.linalg.matrix_rank(lhs) < n + m:
+        raise InputError("the steady-state target is not unique for this model")
+    rhs = np.block([[np.zeros((n, p)), model.E], [np.eye(p), np.zeros((p, model.E.shape[1]))]])
+    sol = np.linalg.solve(lhs, rhs)
+    return sol[:, :p], sol[:, p:]
+
+
+def lqr_gain(model: DiscreteModel, q: np.ndarray, r: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, P)``: the discrete LQR gain ``u = -K x`` and the Riccati solution P."""
+    p = solve_discrete_are(model.A, model.B, q, r)
+    k = np.linalg.solve(r + model.B.T @ p @ model.B, model.B.T @ p @ model.A)
+    return k, p
+
+
+def _non_finite(x0: np.ndarray, d: np.ndarray, ref: np.ndarray) -> str:
+    """Which of the tick's inputs is not finite ("" if none is: a sum overflowed)."""
+    if not np.all(np.isfinite(x0)):
+        return "non-finite state estimate"
+    if not np.all(np.isfinite(d)):
+        return "non-finite disturbance estimate"
+    if not np.all(np.isfinite(ref)):
+        return "non-finite reference"
+    return ""
+
+
+def _vector(name: str, value: object, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise InputError(f"{name} must have shape ({size},); got {arr.shape}")
+    return arr
+
+
+class MPC(Controller):
+    """Linear MPC on eq. 21 (condensed, ProxSuite dense), see the module docstring.
+
+    Args:
+        settings: :class:`MPCSettings` (the thesis's defaults).
+
+    Attributes (read-only after construction): ``model`` (:class:`DiscreteModel`), ``Q``,
+    ``R``, ``P`` (terminal weight), ``K`` (the LQR gain for ``(Q, R)``), ``Sx``, ``Su``,
+    ``Sd`` (:func:`prediction_matrices`), ``solver`` (the QP backend).
+    """
+
+    #: Whether the estimate's disturbance enters the prediction and the target.
+    uses_disturbance = False
+
+    def __init__(self, settings: MPCSettings | None = None) -> None:
+        s = settings if settings is not None else MPCSettings()
+        if not isinstance(s, MPCSettings):
+            raise InputError(f"settings must be MPCSettings; got {type(s).__name__}")
+        self.settings = s
+        self.N = s.horizon
+        self.model = self._prediction_model(s)
+        #: The prediction model's state size (6: eq. 21; a subclass's model may add states
+        #: after the first six, which then carry no weight and no bound).
+        self._nx = nx = self.model.A.shape[0]
+        self._x0_tail = np.zeros(nx - NX)        # (those states' values this tick)
+        a_cont = eq21(s.signs, s.gravity).A
+        #: x_b'' per beta and y_b'' per alpha [m/s^2/rad] (+5/7 g, -5/7 g, project signs)
+        self._accel_gain = np.array([a_cont[1, 4], a_cont[3, 5]])
+        self.Q = np.diag(np.concatenate([s.q, np.zeros(nx - NX)]))
+        self.R = np.diag(s.r)
+        try:
+            self.K, p_dare = lqr_gain(self.model, self.Q, self.R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise InputError(f"no stabilising Riccati solution for q = {s.q} "
+                             f"(an undetectable state?): {exc}") from exc
+        self.P = p_dare if s.terminal == "dare" else self.Q.copy()
+        self.Sx, self.Su, self.Sd = prediction_matrices(self.model.A, self.model.B,
+                                                        self.model.E, self.N)
+        self._mr, self._md = steady_state_maps(self.model)
+        n_steps = self.N
+        qbar = np.zeros((n_steps * nx, n_steps * nx))
+        for i in range(n_steps):
+            w = self.P if i == n_steps - 1 else self.Q
+            qbar[i * nx:(i + 1) * nx, i * nx:(i + 1) * nx] = w
+        rbar = np.kron(np.eye(n_steps), self.R)
+        h = 2.0 * (self.Su.T @ qbar @ self.Su + rbar)
+        self._H = 0.5 * (h + h.T)
+        # The unconstrained minimiser U = -H^-1 g (H is positive definite: R > 0).
+        self._H_inv = np.linalg.inv(self._H)
+        self._H_uu = self._H.copy()
+        self._F = 2.0 * self.Su.T @ qbar           # g = F (free - Xref) - 2 Rbar Uref
+        self._Gx = self._F @ self.Sx
+        self._Gd = self._F @ self.Sd
+        self._R2 = 2.0 * rbar
+        # State constraints on x_1..x_N: rows of Su with finite bounds, normalised.
+        xmax = np.tile(np.concatenate([s.state_bound, np.full(nx - NX, np.inf)]), n_steps)
+        rows = np.flatnonzero(np.isfinite(xmax)) if s.state_constraints else np.zeros(0, int)
+        self._rows = rows
+        self._rows_all = len(rows) == len(xmax)         # every state bounded: no gather
+        self._xmax_rows = xmax[rows]
+        c = self.Su[rows]
+        scale = np.linalg.norm(c, axis=1) if s.normalise_rows else np.ones(len(rows))
+        scale[scale == 0.0] = 1.0
+        self._row_scale = scale
+        c = c / scale[:, None]
+        self._umax = np.asarray(s.input_bound)
+        n_u = NU * n_steps
+        # Soft ball-state rows: -xmax - s_j <= x_ij <= xmax + s_j, as two one-sided rows
+        # each, with the slack s_j (j = the state) in the same normalised units.
+        component = rows % nx
+        soft = (np.isin(component, BALL_STATES) if s.soft_state_bounds
+                else np.zeros(len(rows), bool))
+        self._soft = soft
+        self.n_slack = len(BALL_STATES) if np.any(soft) else 0
+        n_z = n_u + self.n_slack
+        self.n_z = n_z
+        if self.n_slack:
+            slack_cols = np.zeros((len(rows), self.n_slack))
+            slack_cols[np.flatnonzero(soft), np.searchsorted(BALL_STATES,
+                                                             component[soft])] = (
+                1.0 / scale[soft])
+            hard = ~soft
+            self._C = np.vstack([
+                np.hstack([c[hard], np.zeros((int(hard.sum()), self.n_slack))]),
+                np.hstack([c[soft], -slack_cols[soft]]),      # upper: C U - s <= hi
+                np.hstack([c[soft], slack_cols[soft]]),       # lower: C U + s >= lo
+            ])
+            h_full = np.zeros((n_z, n_z))
+            h_full[:n_u, :n_u] = self._H
+            h_full[n_u:, n_u:] = 2.0 * s.slack_quadratic * np.eye(self.n_slack)
+            self._H = h_full
+            self._g_slack = np.full(self.n_slack, s.slack_linear)
+        else:
+            self._C = c
+            self._g_slack = np.zeros(0)
+        self._lb = np.concatenate([-np.tile(self._umax, n_steps), np.zeros(self.n_slack)])
+        self._ub = np.concatenate([np.tile(self._umax, n_steps),
+                                   np.full(self.n_slack, np.inf)])
+        self._amax = np.asarray(s.state_bound)[list(ANGLES)]
+        self._umax_all = np.tile(self._umax, n_steps)
+        self._umax_list, self._amax_list = self._umax.tolist(), self._amax.tolist()
+        self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
+        self._diff_ops: dict[int, np.ndarray] = {}
+        self._affine: dict[int, tuple[np.ndarray, ...]] = {}
+        self._n_u = n_u
+        x_limit = np.full(nx * n_steps, np.inf)
+        x_limit[rows] = self._xmax_rows
+        self._ux_limit = np.concatenate([self._umax_all, x_limit])
+        self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
+                                            max_iter_in=s.max_iter_in,
+                                            initial_guess=s.initial_guess)
+        if s.unconstrained_first:   # the affine laws of every reference history, built now
+            for k in range(4):        # so that no tick pays for them (2 ms each here)
+                self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
+        # The whole unconstrained tick in one C call (compute, _c_compute): for this
+        # class's own _solve, or a subclass that tests its own rows on the plan there
+        # (_fast_plan_keeps: the obstacle MPC).
+        cls = type(self)
+        self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
+        self._c_tick = (FAST is not None and s.unconstrained_first and nx == NX
+                        and (cls._solve is MPC._solve or self._c_rows))
+        self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
+                              for m in (self.model.A, self.model.B, self.model.E))
+        self._tick_consts = np.array([s.dt, float(s.delay_compensation), *self._umax_list,
+                                      *self._amax_list])
+        self._zero_d = np.zeros(ND)
+        self._zero_d.setflags(write=False)
+        # (_reference_rows: a preview of N + 1 rows is the MPC's reference as it stands)
+        self._ref_direct = s.preview and not s.delay_compensation
+        self._ref_shape = (self.N + 1, NU)
+        self.reset()
+
+    # ---------------------------------------------------------------------------------
+    # Building blocks (public for tests and for the obstacle MPC)
+
+    def _prediction_model(self, s: MPCSettings) -> DiscreteModel:
+        """The model the MPC predicts with: eq. 21 (6 states); a subclass may extend it.
+
+        A subclass's model keeps eq. 21's first six states ``[x_b, x_b', y_b, y_b',
+        beta, alpha]`` (beta, alpha: the commanded angles, integrated from the input) and
+        may add states after them; their values at the tick are ``_x0_tail``.
+        """
+        return discretise(s.dt, s.signs, s.gravity)
+
+    def targets(self, reference: np.ndarray, d: np.ndarray, past: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Steady-state targets per node: ``(xr (N+1, 6), ur (N+1, 2))``.
+
+        For the rows of ``reference`` (N+1, 2) and the disturbance ``d`` (2,). ``past``:
+        the reference of the ticks before (k, 2), oldest first, so that the feed-forward's
+        differences at node 0 are central ones.
+        """
+        both = reference @ self._mr.T + self._md @ d
+        xr, ur = both[:, :self._nx].copy(), both[:, self._nx:].copy()
+        mode = self.settings.reference_velocity
+        dt = self.settings.dt
+        if mode == "feedforward" and len(reference) > 3:
+            # The ticks before make node 0's differences central (the first input is the
+            # one applied); the far end takes second-order one-sided ones.
+            k = 0 if past is None else len(past)
+            full = reference if not k else np.vstack([past, reference])
+            diff = self._gradient_operator(len(full))
+            vel = diff @ full
+            angles = (diff @ vel) / self._accel_gain
+            rates = diff @ angles
+            xr[:, 1], xr[:, 3] = vel[k:, 0], vel[k:, 1]
+            xr[:, 4:6] += angles[k:]                                      # (N+1, 2)
+            ur += rates[k:]
+        elif mode != "zero" and len(reference) > 1:
+            vel = np.gradient(reference, dt, axis=0)
+            xr[:, 1], xr[:, 3] = vel[:, 0], vel[:, 1]
+        return xr, ur
+
+    def _gradient_operator(self, rows: int) -> np.ndarray:
+        """``np.gradient(·, dt, axis=0, edge_order=2)`` on ``rows`` rows as a matrix (cached)."""
+        op = self._diff_ops.get(rows)
+        if op is None:
+            op = np.gradient(np.eye(rows), self.settings.dt, axis=0, edge_order=2)
+            self._diff_ops[rows] = op
+        return op
+
+    def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """States ``x_0..x_N`` (N+1, nx) for the plan ``u`` (N, 2) (nx = 6 for eq. 21)."""
+        xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
+        return np.concatenate([x0, xs]).reshape(self.N + 1, self._nx)
+
+    def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
+                      ) -> QPProblem:
+        """The condensed QP for the initial state ``x0``, disturbance ``d`` and targets."""
+        free = self.Sx @ x0 + self.Sd @ d
+        g = np.concatenate([self._gradient(x0, d, xr, ur), self._g_slack])
+        if len(self._rows):
+            f = free[self._rows]
+            lo = (-self._xmax_rows - f) / self._row_scale
+            hi = (self._xmax_rows - f) / self._row_scale
+            if self.n_slack:
+                soft, hard = self._soft, ~self._soft
+                n_soft = int(soft.sum())
+                inf = np.full(n_soft, np.inf)
+                lo = np.concatenate([lo[hard], -inf, lo[soft]])
+                hi = np.concatenate([hi[hard], hi[soft], inf])
+            return QPProblem(self._H, g, C=self._C, l=lo, u=hi, lb=self._lb, ub=self._ub)
+        return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+
+    def _gradient(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
+                  ) -> np.ndarray:
+        """The QP's linear term in the rates ``U`` (2N,)."""
+        return (self._Gx @ x0 + self._Gd @ d - self._F @ xr[1:].ravel()
+                - self._R2 @ ur[:-1].ravel())
+
+    def unconstrained_plan(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
+                           ur: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The minimiser of the QP's cost without its constraints (slacks at zero).
+
+        Returns the rates ``U`` (2N,), the predicted states ``x_1..x_N`` stacked (6N,) and
+        the objective ``1/2 U'HU + g'U`` (the QP's, at zero slacks).
+        """
+        g = self._gradient(x0, d, xr, ur)
+        u = -(self._H_inv @ g)
+        return u, self.Sx @ x0 + self.Sd @ d + self.Su @ u, 0.5 * float(g @ u)
+
+    def affine_plan(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+                    past: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`unconstrained_plan` as one affine law of the tick's data.
+
+        Without active constraints the MPC is linear in ``(x0, d, past, reference)``
+        (``past``: the reference rows of the last ticks that :meth:`targets` takes), so
+        the rates ``U`` (2N,) and the states ``x_1..x_N`` (6N,) are two matrix products;
+        the matrices are found once per ``len(past)`` by feeding the unit vectors through
+        :meth:`targets` and :meth:`unconstrained_plan` (exact: every step is linear).
+        """
+        maps, v = self._affine_data(x0, d, reference, past)
+        return maps[0] @ v, maps[1] @ v
+
+    def _affine_data(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+                     past: np.ndarray | None) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """The affine law's maps (:meth:`_affine_maps`) for this history and its data."""
+        k = 0 if past is None else len(past)
+        maps = self._affine.get(k)
+        if maps is None:
+            maps = self._affine[k] = self._affine_maps(k, reference.shape)
+        parts = [x0, d, reference.ravel()] if not k else [x0, d, past.ravel(),
+                                                          reference.ravel()]
+        return maps, np.concatenate(parts)
+
+    def _affine_maps(self, k: int, ref_shape: tuple[int, ...]
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(m_u, m_x, m_ux, m_ux^T)``: rates, states, both stacked, transposed.
+
+        (The stacked map gives both in one product; the C fast path reads it transposed.)
+        """
+        n_ref = int(np.prod(ref_shape))
+        nx = self._nx
+        size = nx + ND + 2 * k + n_ref
+        m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((nx * self.N, size))
+        for i in range(size):
+            v = np.zeros(size)
+            v[i] = 1.0
+            x0, d = v[:nx], v[nx:nx + ND]
+            past = v[nx + ND:nx + ND + 2 * k].reshape(k, 2) if k else None
+            xr, ur = self.targets(v[nx + ND + 2 * k:].reshape(ref_shape), d, past)
+            m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
+        m_ux = np.vstack([m_u, m_x])
+        return m_u, m_x, m_ux, np.ascontiguousarray(m_ux.T)
+
+    def needed_rows(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Which state rows (bool per row of the QP's ``C``) some input can violate.
+
+        For the rows' bounds ``lo``, ``hi`` of this tick: a row whose rate part ``c``
+        reaches at most ``|c| . u_max`` over the input box (and whose slack, if it has
+        one, is >= 0) cannot leave ``[lo, hi]`` when ``|c| . u_max`` lies inside; it is
+        redundant.
+        """
+        return (lo > -self._row_reach) | (hi < self._row_reach)
+
+    def within_bounds(self, u: np.ndarray, x: np.ndarray) -> bool:
+        """Whether rates ``u`` (2N,) and states ``x`` (6N,) keep every bound, slacks at 0."""
+        if not (np.abs(u) <= self._umax_all).all():
+            return False
+        return bool((np.abs(x if self._rows_all else x[self._rows]) <= self._xmax_rows).all())
+
+    def _affine_within_bounds(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray,
+                              past: np.ndarray | None) -> np.ndarray | None:
+        """The affine law's rates and states stacked (2N + 6N,), or None off a bound.
+
+        Rates and states in one product, checked against one limit vector (the test of
+        :meth:`within_bounds`, with inf for the states without a bound).
+        """
+        maps = self._affine.get(0 if past is None else len(past))
+        if FAST is not None and maps is not None:   # the same in C (stewart_model/fastpath)
+            ux = np.empty(self._ux_limit.size)
+            parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+            try:
+                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+            except (TypeError, ValueError):      # (a non-contiguous reference: numpy below)
+                pass
+            else:
+                return ux if keep else None
+        maps, v = self._affine_data(x0, d, ref, past)
+        ux = maps[2] @ v
+        return ux if (np.abs(ux) <= self._ux_limit).all() else None   # (None for NaN too)
+
+    def _unconstrained_tick(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray, n: int,
+                            t0: float, c0: float,
+                            keeps: Callable[[np.ndarray], bool] | None = None
+                            ) -> tuple[np.ndarray, str, QPResult] | None:
+        """The tick's plan without the backend, or None when it would leave a bound.
+
+        The affine law's plan, kept when it satisfies every bound and ``keeps(U)`` (a
+        subclass's further rows, slacks at zero); ``n``: the QP's variables.
+        """
+        ux = self._affine_within_bounds(x0, d, ref, self._ref_past)
+        if ux is None:
+            return None
+        u, x = ux[:self._n_u], ux[self._n_u:]
+        if keeps is not None and not keeps(u):
+            return None
+        self._fast_states = x
+        return u.reshape(self.N, NU), "", self._unconstrained_result(
+            u, n, time.perf_counter() - t0, time.thread_time() - c0)
+
+    @property
+    def n_qp(self) -> int:
+        """The QP's variables: the ``2N`` rates and the state slacks (a subclass: more)."""
+        return self.n_z
+
+    def _fast_plan_keeps(self, x0: np.ndarray, d: np.ndarray, u: np.ndarray) -> bool:
+        """A subclass's own rows on the C tick's unconstrained plan (True: it solves the QP).
+
+        ``x0`` (6,) the initial state, ``d`` (2,), ``u`` the rates (2N,). The base MPC
+        has no rows of its own; a subclass that overrides this gets the C tick for its
+        unconstrained ticks (and its ``_solve`` for the others).
+        """
+        return True
+
+    def _unconstrained_result(self, u: np.ndarray, n: int, elapsed: float, cpu: float
+                              ) -> QPResult:
+        """The QP result of an unconstrained minimiser that kept every bound (n values).
+
+        Its objective ``1/2 U'HU + g'U`` is ``-1/2 U'HU`` (``g = -HU`` at the minimiser);
+        ``elapsed``, ``cpu``: its wall and thread CPU time [s].
+        """
+        z = np.zeros(n)
+        z[:u.size] = u
+        objective = -0.5 * float(u @ (self._H_uu @ u))
+        return QPResult(z, "solved", 0, elapsed, objective, backend="unconstrained",
+                        cpu_time=cpu)
+
+    def state_slack(self, z: np.ndarray) -> np.ndarray:
+        """The ball-state slacks ``[s_x, s_x', s_y, s_y']`` in a QP solution ``z`` (4,).
+
+        (Zeros when the bounds are hard.) A positive slack: the plan leaves the bounds.
+        """
+        if not self.n_slack:
+            return np.zeros(len(BALL_STATES))
+        return z[NU * self.N:self.n_z].copy()
+
+    def inputs_of(self, z: np.ndarray) -> np.ndarray:
+        """The plan ``u_0..u_{N-1}`` (N, 2) in a QP solution ``z``."""
+        return z[:NU * self.N].reshape(self.N, NU)
+
+    # ---------------------------------------------------------------------------------
+    # Controller
+
+    def reset(self) -> None:
+        self.solver.reset()
+        self._plan_u: np.ndarray | None = None     # last accepted (or shifted) plan (N, 2)
+        self._u_sent = np.zeros(NU)
+        self._theta_last = np.zeros(NU)
+        self._fallbacks = 0
+        self.last_result = None
+        self._ref_past: np.ndarray | None = None     # reference rows of the last ticks
+
+    @property
+    def last_result(self) -> QPResult | None:
+        """The last tick's QP result, None before the first and after a non-finite input.
+
+        (When the unconstrained plan kept every bound: its result, built on first read.)
+        """
+        if self._last_fast is not None:           # (built when asked for: _c_compute)
+            u, elapsed, cpu = self._last_fast
+            self._last_fast = None
+            self._last_result = self._unconstrained_result(u, self.n_qp, elapsed, cpu)
+        return self._last_result
+
+    @last_result.setter
+    def last_result(self, result: QPResult | None) -> None:
+        self._last_result, self._last_fast = result, None
+
+    @property
+    def plan_inputs(self) -> np.ndarray | None:
+        """The current plan's rates ``u_0..u_{N-1}`` (N, 2), None before the first tick.
+
+        After a fallback, the shifted plan.
+        """
+        return None if self._plan_u is None else self._plan_u.copy()
+
+    def _disturbance(self, estimate: Estimate) -> np.ndarray:
+        if not self.uses_disturbance:
+            return np.zeros(ND)
+        return _vector("estimate.d", estimate.d, ND)
+
+    def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
+        ref = np.asarray(reference, dtype=float)
+        if self._ref_direct and ref.shape == self._ref_shape:
+            return ref                     # (a preview of N + 1 rows is the MPC's rows)
+        if ref.shape == (2,):
+            ref = ref[None, :]
+        if ref.ndim != 2 or ref.shape[1] != 2 or ref.shape[0] < 1:
+            raise InputError(f"reference must have shape (N+1, 2) (or (2,)); got {ref.shape}")
+        if not self.settings.preview:
+            ref = ref[:1]
+        start = 1 if self.settings.delay_compensation else 0
+        need = self.N + 1 + start
+        if len(ref) < need:
+            ref = np.concatenate([ref, np.repeat(ref[-1:], need - len(ref), axis=0)])
+        return ref[start:start + self.N + 1]
+
+    def _check(self, result: QPResult) -> tuple[np.ndarray | None, str]:
+        """The plan of an acceptable solution, or None and the reason."""
+        if result.status != "solved":
+            return None, f"QP {result.status}"
+        if not result.ok:
+            return None, "QP returned a non-finite solution"
+        u = self.inputs_of(result.x)
+        tol = 1e-3 * self._umax + 10 * self.settings.eps_abs
+        if np.any(np.abs(u) > self._umax + tol):
+            return None, "QP solution outside the input bounds"
+        return np.clip(u, -self._umax, self._umax), ""
+
+    def _safe_command(self, rate: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray,
+                                                                          np.ndarray, bool]:
+        """Bounded rate and angle command; True if anything had to be clamped."""
+        # (per axis in Python floats: two numbers, where numpy's calls cost more than the
+        # arithmetic)
+        dt = self.settings.dt
+        rate_out, new, clamped = np.empty(NU), np.empty(NU), False
+        for i, (r, th, umax, amax) in enumerate(zip(rate.tolist(), theta.tolist(),
+                                                    self._umax_list, self._amax_list,
+                                                    strict=True)):
+            if not math.isfinite(r):
+                r = 0.0
+            nxt = min(max(th + dt * min(max(r, -umax), umax), -amax), amax)
+            out = min(max((nxt - th) / dt, -umax), umax)
+            clamped = clamped or abs(out - r) > 1e-3 * umax
+            rate_out[i], new[i] = out, nxt
+        return rate_out, new, clamped
+
+    def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
+               ) -> tuple[np.ndarray | None, str, QPResult]:
+        """One tick's QP(s): the plan (N, 2) or None with the reason."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        if self.settings.unconstrained_first:
+            fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, c0)
+            if fast is not None:
+                return fast
+        xr, ur = self.targets(ref, d, self._ref_past)
+        result = self.solver.solve(self.build_problem(x0, d, xr, ur))
+        u, why = self._check(result)
+        return u, why, result
+
+    def _remember_reference(self, ref: np.ndarray) -> None:
+        """Keep this tick's reference row with the last ones (at most 3, oldest first)."""
+        past = self._ref_past
+        self._ref_past = (ref[:1].copy() if past is None
+                          else np.concatenate([past, ref[:1]])[-3:])
+
+    def _c_compute(self, estimate: Estimate, reference: np.ndarray,
+                   plate_angles: np.ndarray, t0: float) -> ControlOutput | None:
+        """:meth:`compute` in one C call when the affine plan keeps every bound.
+
+        The same arithmetic as the general path of :meth:`compute` (the initial state,
+        :meth:`_unconstrained_tick`, :meth:`_safe_command`; tests/test_fastpath.py). None
+        for any other tick (a bound reached, a non-finite input, an argument that is not a
+        float64 array): the general path then acts and says why.
+        """
+        c0 = time.thread_time()
+        ref = self._reference_rows(reference)
+        past = self._ref_past
+        plan, u, cmd = np.empty((self.N + 1, NX)), np.empty(self._n_u), np.empty(5)
+        d = estimate.d if self.uses_disturbance else self._zero_d
+        try:
+            status = FAST.mpc_tick(
+                self._affine[0 if past is None else len(past)][3], self._ux_limit,
+                *self._model_c, estimate.x, d, plate_angles,
+                self._u_sent, _NONE if past is None else past, ref, self._tick_consts,
+                plan, u, cmd)
+        except (TypeError, ValueError):
+            return None
+        if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):
+            return None
+        self._remember_reference(ref)
+        self._plan_u = u.reshape(self.N, NU)
+        self._fallbacks = 0
+        self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
+        elapsed = time.perf_counter() - t0
+        self._last_result, self._last_fast = None, (u, elapsed, time.thread_time() - c0)
+        return ControlOutput(plate_angles=cmd[2:4], plate_rates=cmd[:2],
+                             status=_CLAMPED if cmd[4] else "ok", iterations=0,
+                             solve_time=elapsed, plan=plan)
+
+    def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
+                ) -> ControlOutput:
+        t0 = time.perf_counter()
+        if self._c_tick:
+            out = self._c_compute(estimate, reference, plate_angles, t0)
+            if out is not None:
+                return out
+        ref = self._reference_rows(reference)
+        theta = _vector("plate_angles", plate_angles, NU)
+        xb = _vector("estimate.x", estimate.x, 4)
+        d = self._disturbance(estimate)
+        notes = []
+        if not math.isfinite(theta[0] + theta[1]):
+            theta = self._theta_last.copy()
+            notes.append("non-finite plate_angles replaced by the last command")
+        dt = self.settings.dt
+        if self.settings.delay_compensation:
+            now = np.concatenate([xb, theta - dt * self._u_sent, self._x0_tail])
+            x0 = self.model.A @ now + self.model.B @ self._u_sent + self.model.E @ d
+        else:
+            x0 = np.concatenate([xb, theta, self._x0_tail])
+        u, result = None, None
+        finite = math.isfinite(x0.sum()) or bool(np.isfinite(x0).all())
+        why = "" if finite and math.isfinite(d.sum() + ref.sum()) else _non_finite(x0, d, ref)
+        if not why:
+            u, why, result = self._solve(x0, d, ref)
+            self._remember_reference(ref)
+        self.last_result = result
+        if u is not None:
+            self._plan_u = u
+            self._fallbacks = 0
+            status = "ok"
+        else:
+            self._fallbacks += 1
+            if self._plan_u is None:
+                self._plan_u = np.zeros((self.N, NU))
+                how = "no previous plan, holding the angles"
+            else:
+                self._plan_u = np.vstack([self._plan_u[1:], np.zeros((1, NU))])
+                how = f"shifted previous plan ({self._fallbacks} tick(s))"
+            status = f"fallback: {why}; {how}"
+        rate, new_theta, clamped = self._safe_command(self._plan_u[0], theta)
+        if clamped:
+            notes.append(_CLAMP_NOTE)
+        if notes:
+            status += " (" + "; ".join(notes) + ")"
+        if result is not None and result.backend == "unconstrained":
+            plan = np.concatenate([x0, self._fast_states]).reshape(self.N + 1, self._nx)
+        else:
+            plan = self.predict(x0, self._plan_u, d) if finite else None
+        self._u_sent = rate
+        self._theta_last = new_theta
+        return ControlOutput(
+            plate_angles=new_theta, plate_rates=rate, status=status,
+            iterations=result.iterations if result is not None else 0,
+            solve_time=result.solve_time if result is not None else time.perf_counter() - t0,
+            plan=plan)
+
+
+class OffsetFreeMPC(MPC):
+    """Offset-free MPC (section IV-C): the estimate's ``d`` shifts prediction and target.
+
+    ``compute`` uses ``estimate.d`` (from a disturbance observer, e.g. a Kalman filter on
+    the augmented model (23)); the target is ``x_s = [x_ref, 0, y_ref, 0, -d_beta,
+    -d_alpha]``, ``u_s = 0`` (:func:`steady_state_maps`).
+    """
+
+    uses_disturbance = True

@@ -1,0 +1,254 @@
+"""Obstacle-avoiding MPC (thesis section V-A3): a circular keep-out zone as a soft constraint.
+
+The keep-out zone is the disc ``|p - c| < r`` (``r = 0.05 m``, centre ``c`` configurable) for
+the ball position ``p = [x_b, y_b]``. The thesis imposes ``x_b^2 + y_b^2 + s >= r^2`` with a
+slack ``s >= 0`` (a soft, nonlinear constraint; Acados). Here it is handled by sequential
+linearisation, one QP per tick (a real-time iteration): at every predicted position
+``p_i`` (``i = 1..N``) the constraint ``h(p) = |p - c|^2 >= r^2`` is linearised around the
+position ``pbar_i`` predicted by the previous plan shifted by one tick (from the current
+state), and divided by ``2 |pbar_i - c|``::
+
+    n_i^T (p_i - c) + s_i >= (r^2 + |pbar_i - c|^2) / (2 |pbar_i - c|),
+    n_i = (pbar_i - c) / |pbar_i - c|,   s_i >= 0,
+
+so that ``s_i`` is in metres and the row has unit norm. Because ``h`` is convex, its
+linearisation lies below it: a plan that satisfies the linearised constraint with
+``s_i = 0`` satisfies the true one (the linearisation is conservative, and exact at
+``pbar_i`` on the circle). The slacks enter the cost with a linear and a quadratic
+penalty, ``slack_linear * s_i + slack_quadratic * s_i^2``: the linear term, larger than the
+constraint's multiplier, makes the relaxation exact when the hard problem is feasible;
+the quadratic one keeps the QP strictly convex. The state and input bounds stay hard, as
+in :mod:`stewart.control.controllers.mpc`.
+
+Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
+every tick (they are rebuilt and passed to ProxSuite's ``update``). As in
+:class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
+it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
+
+Limitations: with the start, the centre and the set point on one line the linearisation is
+symmetric and the ball stops in front of the obstacle (a saddle of the nonconvex problem;
+any asymmetry, noise included, breaks it). The thesis's remark applies too: the horizon
+(0.1 s) is short, so the ball approaches cautiously.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from stewart.control.controllers.mpc import MPC, NU, NX, POSITIONS, MPCSettings
+from stewart.control.qp import HAVE_DAQP, QPProblem, QPResult
+from stewart.exceptions import InputError, plain
+
+#: The obstacle MPC's QP backend by default: DAQP (a project dependency; ProxSuite if it is
+#: missing). On these QPs (64 variables, up to 220 rows, slack penalties 1e4 / 1e6)
+#: ProxSuite 0.8 takes 0.5-1.8 ms at the median and reports a soft-constrained (always
+#: feasible) QP primal infeasible 8-24 times in 10,000 ticks; DAQP solves them in about
+#: 0.25 ms with none (``stewart bench control``).
+OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
+
+
+@dataclass(frozen=True)
+class ObstacleSettings:
+    """The keep-out circle and its slack penalty.
+
+    Attributes:
+        centre: circle centre ``[x, y]`` in the plate frame [m].
+        radius: keep-out radius [m] (thesis: 0.05).
+        slack_linear: linear slack penalty [1/m] (cost units per metre of violation).
+        slack_quadratic: quadratic slack penalty [1/m^2].
+        iterations: linearise-and-solve passes per tick (1: one QP per tick).
+        screen_rows: leave out the state-bound rows that no input within the input bounds
+            can violate this tick (``|row| . u_max`` inside the row's bounds): they are
+            redundant, so the QP's solution is the same, and the QP is smaller (38 of 200
+            rows at the median of the benchmark's QP ticks; DAQP 1.5x faster, ProxSuite
+            1.7x).
+    """
+
+    centre: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.05
+    slack_linear: float = 1e4
+    slack_quadratic: float = 1e6
+    iterations: int = 1
+    screen_rows: bool = True
+
+    def __post_init__(self) -> None:
+        try:
+            centre = tuple(float(v) for v in self.centre)
+        except TypeError as exc:
+            raise InputError("ObstacleSettings.centre must be two numbers") from exc
+        if len(centre) != 2 or not all(math.isfinite(v) for v in centre):
+            raise InputError(f"ObstacleSettings.centre = {plain(self.centre)}: two finite numbers")
+        object.__setattr__(self, "centre", centre)
+        for name in ("radius", "slack_linear", "slack_quadratic"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"ObstacleSettings.{name} = {plain(value)}: must be finite, > 0")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise InputError(f"ObstacleSettings.iterations = {plain(self.iterations)}: "
+                             "must be an int >= 1")
+
+
+class ObstacleMPC(MPC):
+    """MPC with a soft circular keep-out zone (see the module docstring).
+
+    Args:
+        settings: :class:`stewart.control.controllers.mpc.MPCSettings` (default: the thesis's,
+        solved by
+            :data:`OBSTACLE_SOLVER`).
+        obstacle: :class:`ObstacleSettings`.
+        use_disturbance: plan with the estimate's ``d`` as the offset-free MPC does (the
+            thesis's HIL obstacle runs add a previously estimated offset).
+
+    Attributes:
+        last_slack: the largest slack of the last accepted plan [m] (0: the plan keeps out).
+    """
+
+    def __init__(self, settings: MPCSettings | None = None,
+                 obstacle: ObstacleSettings | None = None, use_disturbance: bool = False
+                 ) -> None:
+        self.obstacle = obstacle if obstacle is not None else ObstacleSettings()
+        if not isinstance(self.obstacle, ObstacleSettings):
+            raise InputError("obstacle must be ObstacleSettings")
+        self.uses_disturbance = bool(use_disturbance)
+        super().__init__(settings if settings is not None
+                         else MPCSettings(solver=OBSTACLE_SOLVER))
+        n_z = self.n_z                      # the base MPC's variables: U and state slacks
+        h = np.zeros((n_z + self.N, n_z + self.N))
+        h[:n_z, :n_z] = self._H
+        h[n_z:, n_z:] = 2.0 * self.obstacle.slack_quadratic * np.eye(self.N)
+        self._H_ext = h
+        self._g_obstacle = np.full(self.N, self.obstacle.slack_linear)
+        self._lb_ext = np.concatenate([self._lb, np.zeros(self.N)])
+        self._ub_ext = np.concatenate([self._ub, np.full(self.N, np.inf)])
+        self._C_state_ext = np.hstack([self._C, np.zeros((len(self._C), self.N))])
+        # Position rows of x_1..x_N in the prediction maps, x and y interleaved: (2N, .).
+        pos = np.array([[i * NX + j for j in POSITIONS] for i in range(self.N)]).ravel()
+        self._su_pos = self.Su[pos]
+        self._sx_pos = self.Sx[pos]
+        self._sd_pos = self.Sd[pos]
+        # The x and y rows apart (N, 2N), for the rows' rate part n_x Su_x + n_y Su_y.
+        self._su_x = np.ascontiguousarray(self._su_pos[0::2])
+        self._su_y = np.ascontiguousarray(self._su_pos[1::2])
+        # The keep-out rows with their fixed part (the slack's identity) filled in.
+        self._rows_template = np.zeros((self.N, n_z + self.N))
+        self._rows_template[:, n_z:] = np.eye(self.N)
+        self._centre = np.asarray(self.obstacle.centre)
+
+    def reset(self) -> None:
+        super().reset()
+        self.last_slack = 0.0
+
+    def _guess(self) -> np.ndarray:
+        """The previous plan shifted by one tick (zeros when there is none)."""
+        guess = np.zeros((self.N, NU))
+        if self._plan_u is not None:
+            guess[:-1] = self._plan_u[1:]
+        return guess
+
+    def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """Linearised keep-out rows ``(Crow (N, n_z + N), lower (N,))``.
+
+        ``n_z``: the base MPC's variables (``2N`` rates and its state slacks).
+
+        Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2).
+        """
+        n_u = NU * self.N
+        # (a dozen numpy calls on small arrays: this runs every tick, QP or not)
+        free = (self._sx_pos @ x0 + self._sd_pos @ d).reshape(self.N, 2)     # (N, 2)
+        pbar = free + (self._su_pos @ u_guess.ravel()).reshape(self.N, 2)    # (N, 2)
+        rel = pbar - self._centre
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        r = self.obstacle.radius
+        if dist.min() > 1e-9:
+            normal = rel / dist[:, None]
+            rhs = (r * r + dist * dist) / (2.0 * dist)
+        else:   # a predicted position at the centre: push away from the ball
+            ok = dist > 1e-9
+            normal = np.zeros_like(rel)
+            normal[ok] = rel[ok] / dist[ok, None]
+            away = x0[list(POSITIONS)] - self._centre
+            norm = np.linalg.norm(away)
+            normal[~ok] = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
+            safe = np.maximum(dist, 1e-9)
+            rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
+        rows = self._rows_template.copy()
+        rows[:, :n_u] = normal[:, :1] * self._su_x + normal[:, 1:] * self._su_y
+        lower = rhs - (normal * (free - self._centre)).sum(axis=1)
+        return rows, lower
+
+    def build_obstacle_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
+                               ur: np.ndarray, u_guess: np.ndarray,
+                               rows: tuple[np.ndarray, np.ndarray] | None = None
+                               ) -> QPProblem:
+        """The tick's QP; ``rows``: :meth:`obstacle_rows` for ``u_guess`` if already made."""
+        base = self.build_problem(x0, d, xr, ur)
+        rows, lower = rows if rows is not None else self.obstacle_rows(x0, d, u_guess)
+        g = np.concatenate([base.g, self._g_obstacle])
+        upper = np.full(self.N, np.inf)
+        if base.C is not None:
+            c_state, lo_state, hi_state = self._C_state_ext, base.l, base.u
+            if self.obstacle.screen_rows:
+                keep = self.needed_rows(lo_state, hi_state)
+                c_state, lo_state, hi_state = c_state[keep], lo_state[keep], hi_state[keep]
+            c = np.vstack([c_state, rows])
+            lo = np.concatenate([lo_state, lower])
+            hi = np.concatenate([hi_state, upper])
+        else:
+            c, lo, hi = rows, lower, upper
+        return QPProblem(self._H_ext, g, C=c, l=lo, u=hi, lb=self._lb_ext, ub=self._ub_ext)
+
+    @property
+    def n_qp(self) -> int:
+        return self.n_z + self.N
+
+    @staticmethod
+    def _keeps_out(rows: tuple[np.ndarray, np.ndarray], u: np.ndarray) -> bool:
+        """Whether the rates ``u`` (2N,) keep every keep-out row with zero slacks."""
+        return bool((rows[0][:, :u.size] @ u >= rows[1]).all())
+
+    def _fast_plan_keeps(self, x0: np.ndarray, d: np.ndarray, u: np.ndarray) -> bool:
+        # The unconstrained plan, if it keeps the state bounds and the rows linearised
+        # around the guess with zero slacks, solves this tick's QP; it also keeps out of
+        # the true circle (the linearisation is conservative) and is a fixed point of
+        # further linearise-and-solve passes (the row at the plan itself holds).
+        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess()), u):
+            return False
+        self.last_slack = 0.0
+        return True
+
+    def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
+               ) -> tuple[np.ndarray | None, str, QPResult]:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        guess = self._guess()
+        rows = self.obstacle_rows(x0, d, guess)   # for the check below or the first QP
+        if self.settings.unconstrained_first:
+            # (as in _fast_plan_keeps, for the ticks that the C tick leaves to this path)
+            fast = self._unconstrained_tick(x0, d, ref, self.n_qp, t0, c0,
+                                            keeps=lambda u: self._keeps_out(rows, u))
+            if fast is not None:
+                self.last_slack = 0.0
+                return fast
+        xr, ur = self.targets(ref, d, self._ref_past)
+        u, why, result = None, "", None
+        iterations, elapsed, cpu = 0, 0.0, 0.0
+        for _ in range(self.obstacle.iterations):
+            result = self.solver.solve(self.build_obstacle_problem(x0, d, xr, ur, guess,
+                                                                   rows))
+            rows = None                           # later passes linearise around the plan
+            iterations += result.iterations
+            elapsed += result.solve_time
+            cpu += result.cpu_time
+            u, why = self._check(result)
+            if u is None:
+                break
+            guess = u
+        if u is not None:
+            self.last_slack = float(np.max(result.x[self.n_z:], initial=0.0))
+        result = QPResult(result.x, result.status, iterations, elapsed, result.objective,
+                          result.y, result.z, result.backend, cpu)
+        return u, why, result

@@ -1,0 +1,521 @@
+"""A platform emulator that speaks the firmware's protocol (``stewart emulate``).
+
+It plays the platform on the other end of a serial link: it answers configurations with
+acknowledgements, streams a :class:`~stewart.hil.protocol.BallMeasurement` every period from a
+simulated ball (the exact reduced ball model on the plate the servos put in place, or the
+full Pinocchio model), and moves the plate by the :class:`~stewart.hil.protocol.ServoSetpoints` it
+receives (firmware angles, mapped back through the servo map and the servos' true zero
+offsets). The reduced model's servos follow at most ``max_speed``; the full model has the
+complete servo model.
+
+Its firmware side follows ``hil/PROTOCOL.md`` as a firmware must: configurations are
+applied only within the ranges of section 10 (else ``BAD_VERSION`` / ``BAD_VALUE``, nothing
+applied), and the firmware's own watchdog of section 9.7 (no setpoint for
+``Configuration.watchdog_ms`` while enabled: slew to the safe pose, disable, report FAULT,
+keep streaming; cleared by the next configuration applied). While the servos are off a
+hand holds the ball at rest (``EmulatorSettings.hand``), as a person holds it on the
+real platform until the run starts: on a tilted base it would otherwise roll off before
+the PC has even connected; a ball that fell off is put back at its start position.
+
+Faults on demand (:class:`FaultSettings`): corrupted frames (a flipped byte), dropped
+frames, garbage bytes between frames, send jitter, measurement outliers, blackouts (no
+frames for a while), the ball lifting (no contact) and pushes (the ball given a velocity,
+e.g. knocked off the plate at speed). The emulator also judges every
+setpoint that reaches it (:class:`SafetyMonitor`): outside the firmware's or the cranks'
+limits, faster than the servos, or not assembling (forward kinematics) counts as unsafe;
+and it times the PC: from its measurement written to the setpoint that answers it.
+"""
+
+from __future__ import annotations
+
+import os
+import pty
+import time
+import tty
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from stewart.exceptions import InputError
+from stewart.hil.emulator.physics import FullBall, ReducedBall
+from stewart.hil.errors import LinkLost
+from stewart.hil.protocol import (
+    ANGLE_SCALE,
+    PROTOCOL_VERSION,
+    Acknowledgement,
+    BallMeasurement,
+    Configuration,
+    ServoSetpoints,
+    Status,
+    encode_message,
+    spec_for,
+)
+from stewart.hil.servo_map import ServoMap
+from stewart.hil.transport import Link
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.model import build_model
+from stewart.params import PlatformParams
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    """Faults the emulator injects.
+
+    Attributes:
+        corrupt: probability per frame of one flipped byte inside it.
+        drop: probability per frame that it is not sent.
+        garbage: probability per period of a burst of 1-20 random bytes between frames.
+        jitter: largest extra delay of a frame [s] (uniform in [0, jitter]).
+        outlier: probability per measurement of a bad reading (off by up to
+            ``outlier_size`` per axis) [-]; outlier_size [m].
+        blackouts: ``(start, duration)`` pairs [s] from the start of streaming: no frames.
+        lifts: ``(start, duration)`` pairs [s]: the ball lifts off the film (no contact).
+        pushes: ``(start, vx, vy)`` [s, m/s, m/s]: at ``start`` the ball's velocity on the
+            plate becomes ``(vx, vy)`` (the reduced model only).
+    """
+
+    corrupt: float = 0.0
+    drop: float = 0.0
+    garbage: float = 0.0
+    jitter: float = 0.0
+    outlier: float = 0.0
+    outlier_size: float = 0.03
+    blackouts: tuple[tuple[float, float], ...] = ()
+    lifts: tuple[tuple[float, float], ...] = ()
+    pushes: tuple[tuple[float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("corrupt", "drop", "garbage", "outlier"):
+            if not 0.0 <= getattr(self, name) <= 0.5:
+                raise InputError(f"fault {name} = {getattr(self, name)!r}: allowed [0, 0.5]")
+        if not 0.0 <= self.jitter <= 0.004:
+            raise InputError(f"fault jitter = {self.jitter!r} s: allowed [0, 0.004] s")
+        for name in ("blackouts", "lifts"):
+            for start, length in getattr(self, name):
+                if start < 0 or not 0 < length <= 10:
+                    raise InputError(f"fault {name} ({start!r}, {length!r}): start >= 0 s, "
+                                     "duration in (0, 10] s")
+        for push in self.pushes:
+            if (len(push) != 3 or not np.all(np.isfinite(push)) or push[0] < 0
+                    or max(abs(push[1]), abs(push[2])) > 5.0):
+                raise InputError(f"fault push {push!r}: (start >= 0 s, vx, vy) with |vx|, "
+                                 "|vy| <= 5 m/s")
+
+    @property
+    def any(self) -> bool:
+        return bool(self.corrupt or self.drop or self.garbage or self.jitter or self.outlier
+                    or self.blackouts or self.lifts or self.pushes)
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """Settings of :class:`PlatformEmulator`.
+
+    Attributes:
+        model: ``"reduced"`` (exact reduced ball model, fast) or ``"full"`` (Pinocchio).
+        rate_hz: measurement rate [Hz] (the configuration's rate is checked against it).
+        noise: measurement noise per axis [m].
+        base_tilt: base tilt ``(tilt_x, tilt_y)`` [rad] (a constant disturbance).
+        servo_offsets: the servos' true zero offsets [rad], (6,): a crank sits at
+            ``command + offset``.
+        ball: the ball's start position on the plate [m], (2,).
+        seed: random seed of noise and faults.
+        substeps: RK4 steps per period (reduced model).
+        faults: what to inject.
+        hand: while the servos are off, hold the ball at rest where it is (back at
+            ``ball`` if it is off the film), as a person does before a run starts; False:
+            the ball rolls from the start, whatever the servos do.
+    """
+
+    model: str = "reduced"
+    rate_hz: float = 200.0
+    noise: float = 0.0
+    base_tilt: tuple[float, float] = (0.0, 0.0)
+    servo_offsets: tuple[float, ...] = (0.0,) * 6
+    ball: tuple[float, float] = (0.03, -0.02)
+    seed: int = 0
+    substeps: int = 4
+    faults: FaultSettings = field(default_factory=FaultSettings)
+    hand: bool = True
+
+    def __post_init__(self) -> None:
+        if self.model not in ("reduced", "full"):
+            raise InputError(f"emulator model = {self.model!r}: allowed 'reduced', 'full'")
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise InputError(f"rate_hz = {self.rate_hz!r}: allowed [10, 1000] Hz")
+        if not 0.0 <= self.noise <= 0.01:
+            raise InputError(f"noise = {self.noise!r} m: allowed [0, 0.01] m")
+        if len(self.base_tilt) != 2 or not all(abs(t) < 0.1 for t in self.base_tilt):
+            raise InputError(f"base_tilt = {self.base_tilt!r} rad: allowed |tilt| < 0.1 rad")
+        if len(self.servo_offsets) != 6 or not all(abs(o) < 0.1 for o in self.servo_offsets):
+            raise InputError(f"servo_offsets = {self.servo_offsets!r}: allowed 6 angles in "
+                             "(-0.1, 0.1) rad")
+        if self.faults.pushes and self.model != "reduced":
+            raise InputError("fault pushes: only with the reduced ball model")
+
+
+class SafetyMonitor:
+    """Judges every setpoint that reaches the platform (the tests' independent truth).
+
+    Attributes:
+        checked: setpoints judged; unsafe: counts per reason; worst_speed: the fastest
+            crank step seen, as a fraction of ``max_speed`` (over the nominal period).
+    """
+
+    def __init__(self, params: PlatformParams, servo_map: ServoMap, kinematics: Kinematics,
+                 dt: float) -> None:
+        self.params, self.servo_map, self.kin, self.dt = params, servo_map, kinematics, dt
+        c = servo_map.channels
+        self.fw_min = np.array([x.fw_min for x in c]) - ANGLE_SCALE
+        self.fw_max = np.array([x.fw_max for x in c]) + ANGLE_SCALE
+        self.checked = 0
+        self.unsafe = {"firmware_limit": 0, "crank_limit": 0, "too_fast": 0, "unreachable": 0}
+        self.worst_speed = 0.0
+        self._last: np.ndarray | None = None
+        self._q = None
+
+    def check(self, firmware: np.ndarray, crank: np.ndarray) -> bool:
+        """Judge one setpoint; True if safe."""
+        self.checked += 1
+        ok = True
+        if np.any(firmware < self.fw_min) or np.any(firmware > self.fw_max):
+            self.unsafe["firmware_limit"] += 1
+            ok = False
+        s = self.params.servo
+        if np.any(crank < s.angle_min - 2 * ANGLE_SCALE) or np.any(
+                crank > s.angle_max + 2 * ANGLE_SCALE):
+            self.unsafe["crank_limit"] += 1
+            ok = False
+        if self._last is not None:
+            speed = float(np.max(np.abs(crank - self._last))) / (s.max_speed * self.dt)
+            self.worst_speed = max(self.worst_speed, speed)
+            if speed > 1.0 + 4 * ANGLE_SCALE / (s.max_speed * self.dt):
+                self.unsafe["too_fast"] += 1
+                ok = False
+        fk = self.kin.forward(crank, q_init=self._q)
+        if not fk.found:
+            self.unsafe["unreachable"] += 1
+            ok = False
+        else:
+            self._q = fk.q
+        self._last = crank.copy()
+        return ok
+
+    def restart(self, crank: np.ndarray) -> None:
+        """Servos just enabled at crank angles ``crank`` [rad], (6,): the speed reference."""
+        self._last = np.array(crank, float)
+
+    @property
+    def total_unsafe(self) -> int:
+        return sum(self.unsafe.values())
+
+
+class PlatformEmulator:
+    """The platform's firmware and physics, stepped by :meth:`serve` (see the module).
+
+    Args:
+        params: the platform.
+        servo_map: the firmware's mapping (as the PC's calibration file describes it).
+        settings: emulator settings.
+    """
+
+    def __init__(self, params: PlatformParams, servo_map: ServoMap,
+                 settings: EmulatorSettings | None = None) -> None:
+        self.params, self.servo_map = params, servo_map
+        self.settings = s = settings or EmulatorSettings()
+        self.dt = 1.0 / s.rate_hz
+        self.rng = np.random.default_rng(s.seed)
+        stewart = build_model(params)
+        self.kin = Kinematics(stewart)
+        self.offsets = np.array(s.servo_offsets, float)
+        self.physics = (ReducedBall(params, self.kin, s, self.dt) if s.model == "reduced"
+                        else FullBall(params, stewart, s, self.dt))
+        self.monitor = SafetyMonitor(params, servo_map, Kinematics(stewart), self.dt)
+        self.enabled = False
+        self.streaming = False
+        self.command: np.ndarray | None = None  # the command crank angles (before offsets)
+        self._held: np.ndarray | None = None  # the last setpoint received while disabled
+        self.seq_out = 0
+        self.rx_errors = 0
+        self.boot = time.perf_counter()
+        self.stream_t0: float | None = None
+        self.counts = {"measurements": 0, "dropped": 0, "corrupted": 0, "garbage": 0,
+                       "outliers": 0, "blackout": 0, "lifted": 0, "setpoints": 0,
+                       "setpoints_ignored": 0, "configurations": 0, "refused": 0,
+                       "answered": 0, "unanswered": 0, "overruns": 0, "watchdog": 0,
+                       "pushes": 0}
+        self.rtt: list[float] = []
+        self._sent_seq: int | None = None
+        self._sent_time = 0.0
+        self._answered = True
+        self._sent_enabled = False
+        # The firmware's own watchdog (PROTOCOL.md 9.7).
+        self.watchdog_s = Configuration().watchdog_ms * 1e-3
+        self._last_setpoint = 0.0     # last valid setpoint (or the enable) while enabled [s]
+        self._safe: np.ndarray | None = None  # the safe pose (command crank angles) [rad]
+        self._fired: float | None = None  # when the watchdog fired (slewing to the safe pose)
+        self.fault = False            # the watchdog disabled the servos; cleared by a config
+        self._slew_periods = 0        # periods stepped since the watchdog fired
+        #: each firing: ``quiet_s`` (no setpoint for this long [s]), ``periods`` (stepped
+        #: until disabled), ``deviation_rad`` (largest crank error to the safe pose then)
+        self.watchdog_events: list[dict] = []
+        self._link: Link | None = None
+        self._pushes_done: set[int] = set()
+
+    # -- the firmware's side of the protocol ------------------------------------------------
+    def _now_us(self) -> int:
+        return int((time.perf_counter() - self.boot) * 1e6) & 0xFFFFFFFF
+
+    def _send(self, message) -> tuple[bytes, int]:
+        """The message's frame with the next sequence number, and that number."""
+        seq = self.seq_out
+        self.seq_out = (seq + 1) & 0xFF
+        return encode_message(replace(message, seq=seq)), seq
+
+    #: Time of one film ADC sample in the emulator's timing model [µs] (PROTOCOL.md 10).
+    FILM_SAMPLE_US = 20
+
+    def check_configuration(self, msg: Configuration) -> Status:
+        """The status a firmware answers ``msg`` with (PROTOCOL.md section 10)."""
+        if msg.version != PROTOCOL_VERSION:
+            return Status.BAD_VERSION
+        period_us = 1e6 / self.settings.rate_hz
+        film_read_us = 2 * (msg.film_settle_us + self.FILM_SAMPLE_US * msg.film_oversampling)
+        ok = (abs(msg.measurement_rate_hz - self.settings.rate_hz) <= 0.5
+              and 50 <= msg.servo_rate_hz <= 400
+              and 1 <= msg.film_oversampling <= 16
+              and 1 <= msg.film_contact_threshold <= 65535
+              and 0 <= msg.film_settle_us <= 2000 and film_read_us <= period_us
+              and 20 <= msg.watchdog_ms <= 5000)
+        return Status.OK if ok else Status.BAD_VALUE
+
+    def _status(self, link: Link, acked_type: int, acked_seq: int, status: Status) -> None:
+        # rx_errors: the bad frames received so far, framing and message checks (PROTOCOL.md
+        # section 5; the reference firmware counts the same). A link without a decoder (a
+        # test's fake) has received none.
+        decoder = getattr(link, "decoder", None)
+        if decoder is not None:
+            c, f = decoder.counters, decoder.slip.counters
+            self.rx_errors = (c.crc_errors + c.unknown_type + c.bad_length + c.bad_value
+                              + f.dropped_bad_escape + f.dropped_oversize)
+        ack = Acknowledgement(acked_type=acked_type, acked_seq=acked_seq, status=status,
+                              servos_enabled=self.enabled, streaming=self.streaming,
+                              rx_errors=min(self.rx_errors, 0xFFFF),
+                              timestamp_us=self._now_us())
+        link.write_raw(self._send(ack)[0])
+
+    def handle(self, link: Link, arrival: float, msg) -> None:
+        """React to one message from the PC."""
+        if isinstance(msg, Configuration):
+            self.counts["configurations"] += 1
+            status = self.check_configuration(msg)
+            if status == Status.OK:
+                # An applied configuration clears a watchdog fault (PROTOCOL.md 9.7).
+                self.fault, self._fired = False, None
+                if msg.servos_enabled and not self.enabled:
+                    # On enable the servos go to the last setpoint received while off (the
+                    # PC sends the level pose first), else they stay where they are; that
+                    # pose is also the watchdog's safe pose.
+                    if self._held is not None:
+                        self.command = self._held
+                    self._safe = (self._held if self._held is not None
+                                  else self.physics.crank - self.offsets)
+                    self.monitor.restart(self._safe + self.offsets)
+                if msg.servos_enabled:
+                    self._last_setpoint = arrival
+                self.enabled, self.streaming = msg.servos_enabled, msg.streaming
+                self.watchdog_s = msg.watchdog_ms * 1e-3
+                if self.streaming and self.stream_t0 is None:
+                    self.stream_t0 = time.perf_counter()
+            else:
+                self.counts["refused"] += 1
+            self._status(link, spec_for(Configuration).type_id, msg.seq, status)
+        elif isinstance(msg, ServoSetpoints):
+            self.counts["setpoints"] += 1
+            firmware = np.array(msg.angles)
+            crank = self.servo_map.to_physical(firmware)  # the command, before the horn
+            if self.fault or self._fired is not None:
+                # After the watchdog fired a setpoint is not applied, nor kept.
+                self.counts["setpoints_ignored"] += 1
+                return
+            if not self.enabled:
+                self.counts["setpoints_ignored"] += 1
+                self._held = crank
+                return
+            self.monitor.check(firmware, crank + self.offsets)
+            self.command = crank
+            self._last_setpoint = arrival
+            if msg.reply and msg.reply_to == self._sent_seq and not self._answered:
+                self._answered = True
+                self.counts["answered"] += 1
+                self.rtt.append(arrival - self._sent_time)
+
+    def firmware_watchdog(self, link: Link, now: float) -> None:
+        """The firmware's own watchdog (PROTOCOL.md 9.7), checked once per period.
+
+        With the servos enabled and no valid setpoint for ``watchdog_ms``: the servos slew
+        to the safe pose (at the servos' speed); once there, or 1 s after firing at the
+        latest, they are disabled and an unsolicited FAULT is sent. Streaming goes on.
+        """
+        if not self.enabled:
+            return
+        if self._fired is None:
+            if now - self._last_setpoint < self.watchdog_s:
+                return
+            self._fired, self._slew_periods = now, 0
+            self.counts["watchdog"] += 1
+            self.command = self._safe
+            self.watchdog_events.append({"quiet_s": now - self._last_setpoint})
+        safe = self._safe + self.offsets  # type: ignore[operator]
+        deviation = float(np.max(np.abs(self.physics.crank - safe)))
+        if deviation < 1e-3 or now - self._fired >= 1.0:
+            self.enabled, self.fault, self._fired = False, True, None
+            self.watchdog_events[-1].update(periods=self._slew_periods,
+                                            deviation_rad=deviation)
+            self._status(link, 0, 0, Status.FAULT)
+
+    def _in(self, windows: tuple[tuple[float, float], ...], t: float) -> bool:
+        return any(a <= t < a + d for a, d in windows)
+
+    def sample(self) -> BallMeasurement:
+        """Step the physics one period with the latest command; the film's reading."""
+        f, s = self.settings.faults, self.settings
+        t_stream = time.perf_counter() - (self.stream_t0 or time.perf_counter())
+        if s.hand and not self.enabled:
+            self.physics.hold(s.ball)  # a hand holds the ball while the servos are off
+        else:
+            target = None
+            if self.enabled and self.command is not None:
+                target = self.command if s.model == "full" else self.command + self.offsets
+            for k, (start, vx, vy) in enumerate(f.pushes):
+                if k not in self._pushes_done and t_stream >= start:
+                    self._pushes_done.add(k)
+                    self.physics.push((vx, vy))
+                    self.counts["pushes"] += 1
+            self.physics.step(target)
+            if self._fired is not None:
+                self._slew_periods += 1
+        pos = self.physics.position
+        contact = self.physics.on_plate and bool(
+            np.all(np.abs(pos) <= np.array(self.params.touch_film_half_size)))
+        if contact and self._in(f.lifts, t_stream):
+            contact = False
+            self.counts["lifted"] += 1
+        if contact:
+            if s.noise:
+                pos = pos + self.rng.normal(0.0, s.noise, 2)
+            if f.outlier and self.rng.random() < f.outlier:
+                pos = pos + self.rng.uniform(-f.outlier_size, f.outlier_size, 2)
+                self.counts["outliers"] += 1
+            pos = np.clip(pos, -0.3, 0.3)
+        else:
+            pos = np.zeros(2)
+        return BallMeasurement(timestamp_us=self._now_us(), x=float(pos[0]), y=float(pos[1]),
+                               contact=contact, pressure=900 if contact else 0,
+                               servos_enabled=self.enabled)
+
+    # -- the serving loop -------------------------------------------------------------------
+    def _wait_until(self, link: Link, t: float) -> None:
+        while True:
+            left = t - time.perf_counter()
+            if left > 0:
+                link.poll(left)
+            while link.pending:
+                arrival, msg = link.pending.popleft()
+                self.handle(link, arrival, msg)
+            if left <= 0:
+                return
+
+    def serve(self, link: Link, duration: float | None = None, stop=None) -> dict:
+        """Play the platform on ``link`` until ``duration`` [s], ``stop()`` or a lost link.
+
+        Returns:
+            :meth:`report`.
+        """
+        f = self.settings.faults
+        link.drop_when_full()  # a firmware never stalls on a line nobody reads
+        self._link = link
+        next_t = time.perf_counter() + self.dt
+        end = None if duration is None else time.perf_counter() + duration
+        try:
+            while (end is None or next_t < end) and not (stop is not None and stop()):
+                self._wait_until(link, next_t)
+                self.firmware_watchdog(link, time.perf_counter())
+                m = self.sample()
+                next_t += self.dt
+                if time.perf_counter() > next_t:  # fell a whole period behind
+                    self.counts["overruns"] += 1
+                    next_t = time.perf_counter() + self.dt
+                if not self.streaming:
+                    continue
+                t_stream = time.perf_counter() - (self.stream_t0 or 0.0)
+                if self._in(f.blackouts, t_stream):
+                    self.counts["blackout"] += 1
+                    continue
+                if f.garbage and self.rng.random() < f.garbage:
+                    junk = self.rng.integers(0, 256, int(self.rng.integers(1, 21)), np.uint8)
+                    link.write_raw(junk.tobytes())
+                    self.counts["garbage"] += 1
+                if f.jitter:
+                    self._wait_until(link, time.perf_counter() + self.rng.uniform(0, f.jitter))
+                # The flag is the servos' state when the measurement is sent (a configuration
+                # handled during the jitter may have changed it): PROTOCOL.md 9.4.
+                frame, seq = self._send(replace(m, servos_enabled=self.enabled))
+                if f.drop and self.rng.random() < f.drop:
+                    self.counts["dropped"] += 1
+                    continue
+                if f.corrupt and self.rng.random() < f.corrupt:
+                    b = bytearray(frame)
+                    i = int(self.rng.integers(1, len(b) - 1))
+                    b[i] ^= 1 << int(self.rng.integers(0, 8))
+                    frame = bytes(b)
+                    self.counts["corrupted"] += 1
+                if not self._answered and self.enabled and self._sent_enabled:
+                    self.counts["unanswered"] += 1
+                sent = time.perf_counter()  # before the write: a late clock read after it
+                link.write_raw(frame)       # would make the PC look faster than it is
+                self._sent_time, self._sent_seq = sent, seq
+                self._answered = False
+                self._sent_enabled = self.enabled
+                self.counts["measurements"] += 1
+        except LinkLost:
+            pass
+        return self.report()
+
+    def report(self) -> dict:
+        """What happened: counts, the safety monitor, the PC's answer times."""
+        link_dropped = self._link.bytes_dropped if self._link is not None else 0
+        rtt = np.array(self.rtt) * 1e6
+        stats = ({"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99)),
+                  "max": float(rtt.max()), "n": int(rtt.size)} if rtt.size else {"n": 0})
+        return {"counts": dict(self.counts), "unsafe": dict(self.monitor.unsafe),
+                "unsafe_total": self.monitor.total_unsafe, "checked": self.monitor.checked,
+                "worst_speed_fraction": self.monitor.worst_speed,
+                "answer_time_us": stats, "ball": self.physics.position.tolist(),
+                "on_plate": bool(self.physics.on_plate), "enabled": self.enabled,
+                "fault": self.fault, "streaming": self.streaming,
+                "watchdog": self.watchdog_events, "bytes_dropped": link_dropped}
+
+
+class FdPort:
+    """The minimum of a pyserial port that :class:`~stewart.hil.transport.Link` needs, on an fd."""
+
+    def __init__(self, fd: int, name: str) -> None:
+        self.fd, self.name = fd, name
+
+    def close(self) -> None:
+        try:
+            os.close(self.fd)
+        except OSError:
+            pass
+
+
+def open_pty() -> tuple[FdPort, str, int]:
+    """A raw pseudo-terminal: (the master as a port, the slave's path, the slave fd).
+
+    Keep the slave fd open while serving: the PC side may then close and reopen the path.
+    """
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    return FdPort(master, f"pty master {os.ttyname(slave)}"), os.ttyname(slave), slave

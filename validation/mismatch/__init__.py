@@ -1,0 +1,1 @@
+"""The model-mismatch study: how well each reduced ball model predicts the full model."""

@@ -1,0 +1,1 @@
+"""``stewart study thesis``: the thesis's section V experiments on both plants, reported."""

@@ -1,0 +1,451 @@
+"""Tables, figures and the report of ``stewart study thesis`` (see :mod:`thesis_study`).
+
+Each experiment gets one table with our figures per plant and controller beside the
+thesis's, and one figure like the thesis's. Metrics are computed on the plant's true ball
+state (the touch film's noise is not part of a controller's performance).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from stewart.bench import machine_info, machine_line
+from stewart.validation.metrics import step_metrics
+from stewart.validation.report import Section, Table, write_report
+from stewart.validation.thesis.study import (
+    AGGRESSIVE_POSITION_WEIGHT,
+    OBSTACLE_GOAL,
+    OFFSET_PID,
+    SQUARE_SIDE,
+    SQUARE_SIDE_TIME,
+    THESIS_OFFSET,
+    RunResult,
+)
+
+#: The thesis's figures (section V), for the tables.
+THESIS = {
+    "stabilisation": {"pd": {"PO %": 0.70, "RT s": 0.28, "ST s": 0.46, "NMSE": 0.527},
+                      "mpc": {"PO %": 0.40, "RT s": 0.39, "ST s": 0.70, "NMSE": 0.596},
+                      "ampc": {"PO %": 3.63, "RT s": 0.27, "ST s": 0.59, "NMSE": 1.000}},
+    "square": {"mpc-preview": {"max |e| mm": 0.11, "mean |e| mm": 0.06},
+               "pd": {"max |e| mm": 1.44, "mean |e| mm": 0.73}},
+    "offset_free": {"offset-free-mpc": {"d found s": 1.7}},
+}
+
+LABELS = {"pd": "PD", "pd-thesis": "PD (thesis gains 15.2/4.2)", "mpc": "MPC",
+          "ampc": "aggressive MPC", "mpc-preview": "MPC (preview)", "pid": "PID",
+          "offset-free-mpc": "offset-free MPC", "offset-free-mpc-preview":
+          "offset-free MPC (preview)", "unconstrained": "MPC, no keep-out",
+          "obstacle-mpc": "MPC with keep-out circle"}
+
+
+def _finite(reduce, values) -> float:
+    """``reduce`` (np.mean, np.max, np.std) of the finite values, NaN if there are none.
+
+    (Without numpy's empty-slice warning.)
+    """
+    finite = [v for v in values if np.isfinite(v)]
+    return float(reduce(finite)) if finite else float("nan")
+
+
+def _settle(t: np.ndarray, err: np.ndarray, tol: float) -> float:
+    """The time after which ``err`` stays below ``tol`` (NaN if it never does)."""
+    outside = np.flatnonzero(~(err < tol))
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] >= len(t) - 1:
+        return float("nan")
+    return float(t[outside[-1] + 1])
+
+
+def _times(r: RunResult) -> np.ndarray:
+    return np.arange(len(r.true_state)) * 0.005
+
+
+def _error(r: RunResult, reference: np.ndarray | None = None) -> np.ndarray:
+    """|ball - reference| per tick [m]; the reference defaults to the log's."""
+    ref = r.log["reference"] if reference is None else reference
+    n = min(len(ref), len(r.true_state))
+    return np.linalg.norm(r.true_state[:n, [0, 2]] - ref[:n], axis=1)
+
+
+def _failed(r: RunResult) -> str:
+    return r.failure or ("" if not r.events else f"{len(r.events)} contact events")
+
+
+# -- per-experiment analysis ------------------------------------------------------------
+
+
+def analyse_stabilisation(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    by_plant = defaultdict(list)
+    for r in runs:
+        by_plant[r.spec.plant].append(r)
+    for plant, group in by_plant.items():
+        mses = {}
+        for r in group:
+            x = r.true_state[:, 0]
+            t = _times(r)
+            if r.failure or not np.all(np.isfinite(x)):
+                rows.append({"plant": plant, "controller": r.spec.label, "PO %": np.nan,
+                             "RT s": np.nan, "ST s": np.nan, "NMSE": np.nan,
+                             "note": _failed(r)})
+                continue
+            m = step_metrics(t, x, 0.0, start=r.spec.start[0])
+            mses[r.spec.label] = m.mse
+            rows.append({"plant": plant, "controller": r.spec.label, "PO %": m.overshoot,
+                         "RT s": m.rise_time, "ST s": m.settling_time, "NMSE": m.mse,
+                         "note": _failed(r)})
+        # Table I's NMSE: divided by the worst of PD, MPC and aMPC (the printed-gain PD is
+        # shown on that scale but does not set it).
+        reference = {k: v for k, v in mses.items() if k != "pd-thesis"} or mses
+        worst = max(reference.values(), default=0.0)
+        for row in rows:
+            if row["plant"] == plant and row["controller"] in mses:
+                row["NMSE"] = mses[row["controller"]] / worst if worst > 0 else 0.0
+    return rows
+
+
+def analyse_disturbance(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    for r in runs:
+        e = _error(r)
+        t = _times(r)[:len(e)]
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "peak |e| mm": 1e3 * float(np.nanmax(e)),
+                     "peak at s": float(t[np.nanargmax(e)]),
+                     "back within 1 mm s": _settle(t, e, 1e-3),
+                     "mean |e| mm": 1e3 * float(np.nanmean(e)), "note": _failed(r)})
+    return rows
+
+
+def analyse_obstacle(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    for r in runs:
+        p = r.true_state[:, [0, 2]]
+        dist = np.linalg.norm(p, axis=1)
+        t = _times(r)
+        goal = np.linalg.norm(p - np.array(OBSTACLE_GOAL), axis=1)
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "closest to centre mm": 1e3 * float(np.nanmin(dist)),
+                     "deepest intrusion mm": 1e3 * max(0.0, 0.05 - float(np.nanmin(dist))),
+                     "within 2 mm of goal s": _settle(t, goal, 2e-3),
+                     "final error mm": 1e3 * float(goal[-1]), "note": _failed(r)})
+    return rows
+
+
+def _lap_errors(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    e = _error(r)
+    t = _times(r)[:len(e)]
+    return t, e
+
+
+def analyse_square(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    lap = 4 * SQUARE_SIDE_TIME
+    for r in runs:
+        t, e = _lap_errors(r)
+        after = t >= min(lap, t[-1] / 2)        # after the first lap (the start transient)
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "max |e| mm": 1e3 * float(np.nanmax(e[after])),
+                     "mean |e| mm": 1e3 * float(np.nanmean(e[after])), "note": _failed(r)})
+    return rows
+
+
+def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
+    groups = defaultdict(list)
+    for r in runs:
+        groups[(r.spec.plant, r.spec.label)].append(r)
+    d_true = np.array(THESIS_OFFSET)
+    rows = []
+    for (plant, label), group in groups.items():
+        d_found, settle, final, failures = [], [], [], 0
+        for r in group:
+            t = _times(r)
+            # The estimate, averaged over a trailing 0.2 s (the raw estimate carries the
+            # 2.5 mm film noise: about 0.02 rad rms), against the true offset.
+            d_hat = r.log["disturbance"]
+            window = 40
+            kernel = np.ones(window) / window
+            smooth = np.column_stack([np.convolve(d_hat[:, j], kernel)[:len(d_hat)]
+                                      for j in range(2)])
+            smooth[:window] = d_hat[:window]
+            d_err = np.linalg.norm(smooth - d_true, axis=1)
+            d_found.append(_settle(t[:len(d_err)], d_err, 0.1 * np.linalg.norm(d_true)))
+            e = _error(r)
+            settle.append(_settle(t[:len(e)], e, 2e-3))
+            final.append(1e3 * float(np.sqrt(_finite(np.mean, list(e[-200:] ** 2)))))
+            failures += bool(r.failure)
+        rows.append({"plant": plant, "controller": label, "runs": len(group),
+                     "d found s": _finite(np.mean, d_found) if label != "pid" else np.nan,
+                     "d found s (std)": _finite(np.std, d_found) if label != "pid" else np.nan,
+                     "|e| < 2 mm from s": _finite(np.mean, settle),
+                     "final rms |e| mm": _finite(np.mean, final),
+                     "failed runs": failures,
+                     "note": "; ".join(sorted({_failed(r) for r in group if r.failure}))[:120]})
+    return rows
+
+
+def analyse_offset_free_square(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    lap = 4 * SQUARE_SIDE_TIME
+    for r in runs:
+        t, e = _lap_errors(r)
+        keep = t >= r.spec.reference_start            # laps from the square's start
+        t, e = t[keep] - r.spec.reference_start, e[keep]
+        laps = int(np.floor(t[-1] / lap + 1e-9))
+        per_lap = [1e3 * _finite(np.mean, list(e[(t >= k * lap) & (t < (k + 1) * lap)]))
+                   for k in range(max(laps, 1))]
+        last = t >= t[-1] - lap
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "mean |e| per lap mm": ", ".join(f"{v:.2f}" for v in per_lap),
+                     "last lap max |e| mm": 1e3 * _finite(np.max, list(e[last])),
+                     "last lap mean |e| mm": 1e3 * _finite(np.mean, list(e[last])),
+                     "note": _failed(r)})
+    return rows
+
+
+ANALYSES = {"stabilisation": analyse_stabilisation, "disturbance": analyse_disturbance,
+            "obstacle": analyse_obstacle, "square": analyse_square,
+            "offset_free": analyse_offset_free,
+            "offset_free_square": analyse_offset_free_square}
+
+TITLES = {
+    "stabilisation": "1. Stabilisation (V-A1, Fig. 8, Table I)",
+    "disturbance": "2. Disturbance rejection: 0.1 rad for 0.1 s (V-A2, Fig. 9)",
+    "obstacle": "3. Setpoint across a keep-out circle of 0.05 m (V-A3, Fig. 10)",
+    "square": "4. Square tracking with a 20-sample preview (V-A4, Fig. 11)",
+    "offset_free": "5. Offset-free stabilisation, d = (0.1, -0.1) rad, with noise (V-B1, "
+                   "Fig. 12)",
+    "offset_free_square": "6. Offset-free square tracking, d = (0.1, -0.1) rad (V-B2, "
+                          "Fig. 13)",
+}
+
+NOTES = {
+    "stabilisation": (
+        "Ball from x = 50 mm to the centre, no noise, no preview; the reduced plant gives "
+        "the controllers the true state, the full plant a noise-free Kalman filter. NMSE is "
+        "normalised by the worst of PD, MPC and aMPC per plant (as Table I). Why our figures "
+        "differ: (i) the thesis's standard MPC weights (Q = 5/2/0 per axis, R = 0.2) cannot "
+        "give its rise time of 0.39 s. However cheap the input, the cost 5 x^2 + 2 x'^2 is "
+        "minimised by x' = -sqrt(5/2) x, a first-order decay of time constant "
+        "sqrt(2/5) = 0.63 s, whose 10-90 % rise time is 2.2 x 0.63 = 1.39 s: what we measure, "
+        "and it stays 1.38-1.40 s when Q is scaled up 10^4 times. RT = 0.39 s needs a "
+        "velocity weight about 13 times smaller relative to the position weight; the printed "
+        "Q (or its units) is not what ran. Our aggressive MPC "
+        f"(position weight {AGGRESSIVE_POSITION_WEIGHT:g}, chosen: the thesis gives none) "
+        "lands near the thesis's MPC figures. (ii) The PD gains: the printed P = 15.2, "
+        "D = 4.2 are stable on the reduced plant with the true state, but on the full model "
+        "the first tick's 0.2 rad step (the output limit) throws the ball off the plate "
+        "(lift-off events): they are shown, and our PD uses kp = 1, kd = 0.5."),
+    "disturbance": (
+        "The plate is pushed 0.1 rad about both axes for the first 0.1 s (the disturbed "
+        "pose is what the servos receive, so on the full model the servo lag shapes the "
+        "push). The thesis shows this only as Fig. 9 (no numbers): PID fastest to reject, "
+        "aMPC overcompensates."),
+    "obstacle": (
+        "From (70, 20) mm to (-70, -20) mm across a keep-out circle of radius 50 mm at the "
+        "centre, soft constraint (slack), one linearised QP per tick. Without the circle the "
+        "MPC goes straight through the centre. The slack penalties are (1e3, 1e5), ten "
+        "times below the library's defaults: with those the MPC, which sees the circle only "
+        "0.1 s ahead, brakes so hard on meeting it (the plate swung from -0.04 to +0.2 rad "
+        "in 40 ms) that on the full model the ball lifts off at 0.51 s and leaves the plate; "
+        "the reduced model, without lift-off, does not show it. The full model's final "
+        "error is the plain MPC's static offset (servo compliance under the ball's load, "
+        "which the offset-free MPC removes)."),
+    "square": (
+        f"Square of side {1e3 * SQUARE_SIDE:.0f} mm, {SQUARE_SIDE_TIME:g} s per side, "
+        "fifth-order moves (the thesis gives no size); errors after the first lap. The MPC "
+        "uses the 21-sample preview with the dynamic feed-forward: the velocities, plate "
+        "angles and rates that the preview asks for (control/mpc.py, reference_velocity="
+        "'feedforward'); the PD acts on the current error with the reference's rate. On "
+        "its own linear model (eq. 21) this MPC tracks the square at 0.18 / 0.11 mm max / "
+        "mean (a test), the thesis's 0.11 / 0.06 mm; with velocity references only it "
+        "lags by 31 / 20 mm, because the rate penalty R then pulls the plan towards zero "
+        "rates. What remains here is model mismatch: the reduced model's transport terms "
+        "and, on the full model, the servo lag, compliance and the plate's height."),
+    "offset_free": (
+        "Static offset d = (0.1, -0.1) rad, touch-film noise 2.5 mm and process noise "
+        "0.01 rad per tick (the thesis's levels, see validation/disturbances.py for how "
+        "they are read), Kalman filter as the disturbance observer with the thesis's "
+        "weights, repeated over noise seeds (mean and std). 'd found': the time after which "
+        "the estimate (averaged over a trailing 0.2 s) stays within 10 % of |d| (the "
+        "thesis: about 1.7 s). PID: "
+        f"kp = {OFFSET_PID.kp:g}, ki = {OFFSET_PID.ki:g}, kd = {OFFSET_PID.kd:g} on the "
+        "Kalman filter's state (the printed gains are not usable on this plant, see "
+        "experiment 1)."),
+    "offset_free_square": (
+        "The square under the static offset, no noise; the ball starts at the centre and "
+        "the square 2 s later (started at the first corner, 40 mm from the film's edge "
+        "with d pushing it there, the ball leaves the full model's plate before the filter "
+        "has found d). Laps count from the square's start. The offset-free MPC's last-lap "
+        "error should match experiment 4's MPC (the thesis: equal in magnitude)."),
+}
+
+
+# -- figures ----------------------------------------------------------------------------
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_experiment(name: str, runs: list[RunResult], path: Path) -> Path:
+    """The experiment's figure (like the thesis's), one column per plant."""
+    plt = _plt()
+    plants = sorted({r.spec.plant for r in runs}, key=["reduced", "full"].index)
+    spatial = name in ("obstacle", "square", "offset_free_square")
+    fig, axes = plt.subplots(2 if not spatial else 1, len(plants),
+                             figsize=(6.5 * len(plants), 7 if not spatial else 5.5),
+                             squeeze=False, constrained_layout=True)
+    for col, plant in enumerate(plants):
+        group = [r for r in runs if r.spec.plant == plant and r.spec.seed == 0]
+        if spatial:
+            ax = axes[0, col]
+            if name == "obstacle":
+                ax.add_patch(plt.Circle((0, 0), 50, color="0.85"))
+                for r in group:
+                    p = 1e3 * r.true_state[:, [0, 2]]
+                    v = np.linalg.norm(r.true_state[:, [1, 3]], axis=1)
+                    sc = ax.scatter(p[:, 0], p[:, 1], c=v, s=3, cmap="viridis")
+                    ax.annotate(LABELS.get(r.spec.label, r.spec.label), p[len(p) // 3],
+                                fontsize=8)
+                fig.colorbar(sc, ax=ax, label="speed [m/s]")
+                ax.plot(*(1e3 * np.array(group[0].spec.start)), "ko")
+                ax.plot(*(1e3 * np.array(OBSTACLE_GOAL)), "kx", ms=10)
+            else:
+                ref = 1e3 * group[0].log["reference"]
+                ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
+                for r in group:
+                    p = 1e3 * r.true_state[:, [0, 2]]
+                    ax.plot(p[:, 0], p[:, 1], lw=1, label=LABELS.get(r.spec.label,
+                                                                     r.spec.label))
+                ax.legend(fontsize=8)
+            ax.set_aspect("equal")
+            ax.set_xlabel("x_b [mm]")
+            ax.set_ylabel("y_b [mm]")
+            ax.set_title(f"{plant} plant")
+            continue
+        top, bottom = axes[0, col], axes[1, col]
+        for r in group:
+            t = _times(r)
+            label = LABELS.get(r.spec.label, r.spec.label)
+            if name == "stabilisation":
+                top.plot(t, 1e3 * r.true_state[:, 0], label=label)
+                bottom.semilogy(t, np.maximum(1e3 * np.abs(r.true_state[:, 0]), 1e-4),
+                                label=label)
+                top.set_ylabel("x_b [mm]")
+                bottom.set_ylabel("|x_b| [mm]")
+            elif name == "disturbance":
+                e = _error(r)
+                top.plot(t, 1e3 * r.true_state[:, 0], label=f"{label} x_b")
+                top.plot(t, 1e3 * r.true_state[:, 2], "--", label=f"{label} y_b")
+                bottom.plot(t[:len(e)], 1e3 * e, label=label)
+                top.set_ylabel("ball [mm]")
+                bottom.set_ylabel("|e| [mm]")
+            else:   # offset_free
+                e = _error(r)
+                top.plot(t[:len(e)], 1e3 * e, label=label)
+                top.set_ylabel("|e| (true state) [mm]")
+                if r.spec.label.startswith("offset-free"):
+                    d = r.log["disturbance"]
+                    bottom.plot(t[:len(d)], d[:, 0], label="d_beta estimate")
+                    bottom.plot(t[:len(d)], d[:, 1], label="d_alpha estimate")
+                    for v in THESIS_OFFSET:
+                        bottom.axhline(v, color="k", ls=":", lw=1)
+                    bottom.set_ylabel("disturbance estimate [rad]")
+        top.set_title(f"{plant} plant")
+        bottom.set_xlabel("t [s]")
+        top.legend(fontsize=8)
+        bottom.legend(fontsize=8)
+    fig.suptitle(TITLES[name])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+# -- report -----------------------------------------------------------------------------
+
+
+def _table(name: str, rows: list[dict]) -> Table:
+    keys = [k for k in rows[0] if k not in ("plant", "controller", "note")]
+    header = ["plant", "controller", *keys, "note"]
+    body = [[r["plant"], LABELS.get(r["controller"], r["controller"]),
+             *[r[k] for k in keys], r["note"]] for r in rows]
+    for controller, figures in THESIS.get(name, {}).items():
+        body.append(["thesis (SIL)", LABELS.get(controller, controller),
+                     *[figures.get(k, "") for k in keys], "printed"])
+    return Table(header, body, fmt=".3g")
+
+
+def format_tables(tables: dict[str, list[dict]]) -> str:
+    """Plain-text tables for the terminal."""
+    lines = []
+    for name, rows in tables.items():
+        lines.append(TITLES[name])
+        t = _table(name, rows)
+        for row in [t.header, *t.rows]:
+            cells = [f"{c:.3g}" if isinstance(c, float) else str(c) for c in row[:-1]]
+            lines.append("  " + " | ".join(cells))
+        lines.append("")
+    return "\n".join(lines)
+
+
+def analyse(results: list[RunResult]) -> dict[str, list[dict]]:
+    """Per experiment, the metric rows (see ``ANALYSES``)."""
+    by_experiment = defaultdict(list)
+    for r in results:
+        by_experiment[r.spec.experiment].append(r)
+    return {name: ANALYSES[name](runs) for name, runs in by_experiment.items()}
+
+
+def offset_removed(tables: dict[str, list[dict]], tolerance_mm: float = 3.0) -> bool:
+    """Whether the offset-free MPC held the ball near the centre under the offset.
+
+    True if, in every plant of the ``offset_free`` experiment, it stayed within
+    ``tolerance_mm`` rms over the last 1 s, with no failed run.
+    """
+    rows = [r for r in tables.get("offset_free", []) if r["controller"] == "offset-free-mpc"]
+    return bool(rows) and all(r["failed runs"] == 0 and r["final rms |e| mm"] < tolerance_mm
+                              for r in rows)
+
+
+def thesis_sections(summary: dict, folder: str) -> list[Section]:
+    """The study's tables as sections of another report; figures from ``folder``."""
+    out = []
+    for name, rows in summary["tables"].items():
+        out.append(Section(TITLES[name], [NOTES[name]], [_table(name, rows)],
+                           [f"{folder}/{name}.png"]))
+    return out
+
+
+def write_thesis_report(results: list[RunResult], out: str | Path, wall_time: float
+                        ) -> dict:
+    """Write ``index.html``, ``summary.json`` and the figures into ``out``."""
+    out = Path(out)
+    tables = analyse(results)
+    by_experiment = defaultdict(list)
+    for r in results:
+        by_experiment[r.spec.experiment].append(r)
+    sections = []
+    for name, rows in tables.items():
+        image = plot_experiment(name, by_experiment[name], out / f"{name}.png")
+        sections.append(Section(TITLES[name], [NOTES[name]], [_table(name, rows)],
+                                [image.name]))
+    machine = machine_info()
+    sections.append(Section("Runs", [
+        f"{len(results)} closed-loop runs in {wall_time:.0f} s wall time. "
+        + machine_line(machine)]))
+    summary = {"tables": tables, "runs": len(results), "wall_time_s": wall_time,
+               "machine": machine}
+    write_report(out, "The thesis's section V experiments, reproduced", sections, summary)
+    return summary

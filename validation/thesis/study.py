@@ -1,0 +1,448 @@
+"""``stewart study thesis``: the thesis's section V simulation experiments, rebuilt.
+
+Six experiments, each run on two plants: the exact reduced ball model (``reduced``, the
+analogue of the thesis's nonlinear SIL model) and the full Pinocchio model with the servo
+model, loops and rolling ball (``full``, which the thesis could not run):
+
+1. ``stabilisation`` (V-A1, Fig. 8, Table I): the ball from ``x = 0.05 m`` to the centre,
+   PD vs MPC vs aggressive MPC, no noise, no preview.
+2. ``disturbance`` (V-A2, Fig. 9): the ball held at the centre, the plate angles pushed by
+   0.1 rad for the first 0.1 s.
+3. ``obstacle`` (V-A3, Fig. 10): a setpoint across a keep-out circle of radius 0.05 m,
+   without and with the (soft) constraint.
+4. ``square`` (V-A4, Fig. 11): the square trajectory with a 20-sample preview, MPC vs PID.
+5. ``offset_free`` (V-B1, Fig. 12): stabilisation under a static offset
+   ``d = (0.1, -0.1) rad`` with measurement and process noise, Kalman filter as the
+   disturbance observer, offset-free MPC vs PID with integral action; repeated over noise
+   seeds (Monte-Carlo).
+6. ``offset_free_square`` (V-B2, Fig. 13): the square under the same offset, no noise.
+
+Observers. Section V-A turns "observer effects" off: on the reduced plant the controllers
+get the true ball state (:class:`~stewart.validation.sil.disturbances.TrueStateObserver`). On the
+full plant the true plate-frame ball velocity also carries the fast relative motion that the
+plate's own rotation gives the ball (the surface sits 15 mm above the joints' plane, the
+ball centre 35 mm): a derivative term fed with it through the servo's lag lifts the ball
+off the plate within 40 ms. The full-plant runs of V-A therefore use the noise-free Kalman
+filter, which a real platform needs anyway.
+
+Controllers (the printed values where they are sound, see the report for why not):
+
+* ``pd``: eq. 17-18 with ``kp = 1 rad/m, kd = 0.5 rad s/m`` on the observer's velocity
+  (:data:`stewart.control.factory.STABLE_PID`); ``pd-thesis``: the printed ``P = 15.2, D = 4.2``.
+* ``pid`` (V-B, integral action): ``kp = 2, ki = 0.03`` per sample, ``kd = 0.6``. With
+  ``d = 0.1 rad`` a PD holds the ball ``d / kp`` off centre (100 mm with ``kp = 1``: off
+  the film), so V-B needs a stiffer loop; these are the stiffest gains of a scan
+  (``kp`` 2-8, ``kd/kp`` 0.3-0.5, ``ki`` 0.01-0.03) that kept the ball on the full model.
+* ``mpc``: section V's "standard" weights ``Q = (5, 2, 0)`` per axis, ``R = 0.2``.
+* ``ampc``: "heavy penalty on the position error": ``Q = (50, 2, 0)`` (the thesis gives
+  no values; ten times the position weight).
+
+Each run is a picklable :class:`RunSpec`; :func:`run_specs` runs them in parallel processes
+with joblib, or on a Dask or Ray cluster when one is named.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
+from stewart.control.controllers.pid import PID, PIDSettings
+from stewart.control.factory import STABLE_PID
+from stewart.control.interfaces import Controller, Measurement, Observer, Plant
+from stewart.control.loop import ControlLoop
+from stewart.control.observers.kalman import KalmanFilter, KalmanSettings, OutlierSettings
+from stewart.control.references import Reference, Setpoint, Square
+from stewart.exceptions import InputError, StewartError, plain
+from stewart.model import StewartModel, build_model
+from stewart.params import PlatformParams
+from stewart.validation.sil.disturbances import (
+    THESIS_PROCESS_NOISE,
+    AngleDisturbance,
+    DisturbedPlant,
+    TrueStateObserver,
+)
+from stewart.validation.sil.plants import (
+    THESIS_MEASUREMENT_NOISE,
+    FullModelPlant,
+    ReducedModelPlant,
+    SensorSettings,
+)
+
+PLANTS = ("reduced", "full")
+EXPERIMENTS = ("stabilisation", "disturbance", "obstacle", "square", "offset_free",
+               "offset_free_square")
+
+#: The thesis's static offset of section V-B, ``[d_beta, d_alpha]`` [rad].
+THESIS_OFFSET = (0.1, -0.1)
+#: Aggressive MPC's position weight (the thesis gives none; 10 x the standard 5).
+AGGRESSIVE_POSITION_WEIGHT = 50.0
+#: PID with integral action for section V-B (module docstring).
+OFFSET_PID = PIDSettings(kp=2.0, ki=0.03, kd=0.6, use_estimated_velocity=True)
+#: The square of Figs. 11 and 13 (the thesis gives no size): side [m], time per side [s].
+SQUARE_SIDE, SQUARE_SIDE_TIME = 0.1, 1.0
+#: The keep-out circle of V-A3, with slack penalties ten times below the library's
+#: defaults: with (1e4, 1e6) the MPC brakes so hard on meeting the circle (plate swung
+#: from -0.04 to +0.2 rad in 40 ms) that on the full model the ball lifts off and leaves
+#: the plate; with (1e3, 1e5) it intrudes about 8 mm and stays on (report, experiment 3).
+OBSTACLE = ObstacleSettings(centre=(0.0, 0.0), radius=0.05, slack_linear=1e3,
+                            slack_quadratic=1e5)
+#: Offset-free square: the ball waits at the first corner this long [s] (see the specs).
+SQUARE_WARM_UP = 2.0
+#: Fig. 10's start and setpoint (read off the figure, approximately) [m].
+OBSTACLE_START, OBSTACLE_GOAL = (0.07, 0.02), (-0.07, -0.02)
+
+
+def controller(name: str) -> Controller:
+    """The study's controllers by name (module docstring)."""
+    q_std = MPCSettings().q
+    aggressive = (AGGRESSIVE_POSITION_WEIGHT, q_std[1], AGGRESSIVE_POSITION_WEIGHT,
+                  q_std[3], 0.0, 0.0)
+    no_preview = MPCSettings(preview=False)
+    preview = MPCSettings(preview=True, reference_velocity="feedforward")
+    table: dict[str, Callable[[], Controller]] = {
+        "pd": lambda: PID(STABLE_PID),
+        "pd-thesis": lambda: PID(PIDSettings(kp=15.2, ki=0.0, kd=4.2,
+                                             use_estimated_velocity=True)),
+        "pid": lambda: PID(OFFSET_PID),
+        "mpc": lambda: MPC(no_preview),
+        "ampc": lambda: MPC(no_preview.replace(q=aggressive)),
+        "mpc-preview": lambda: MPC(preview),
+        "offset-free-mpc": lambda: OffsetFreeMPC(no_preview),
+        "offset-free-mpc-preview": lambda: OffsetFreeMPC(preview),
+        "mpc-unconstrained-obstacle": lambda: MPC(no_preview),
+        "obstacle-mpc": lambda: ObstacleMPC(no_preview.replace(solver=OBSTACLE_SOLVER),
+                                            OBSTACLE),
+    }
+    if name not in table:
+        raise InputError(f"study controller {plain(name)}: allowed {sorted(table)}")
+    return table[name]()
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One closed-loop run of an experiment (picklable, so it can run anywhere).
+
+    Attributes:
+        experiment, label: what it belongs to and its name in tables and plots.
+        plant: "reduced" or "full".
+        controller: a name of :func:`controller`.
+        observer: "truth" (the plant's true state) or "kf" (the Kalman filter).
+        reference: "setpoint" (``goal``) or "square".
+        start: the ball's start [m]; goal: the setpoint [m].
+        duration: [s].
+        disturbance: the plate-angle disturbance and process noise.
+        noise: touch-film noise [m] (standard deviation per axis).
+        seed: noise seed (sensor and process noise).
+        reference_start: when the square starts moving [s] (before: its first corner).
+    """
+
+    experiment: str
+    label: str
+    plant: str
+    controller: str
+    observer: str
+    reference: str
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    duration: float
+    disturbance: AngleDisturbance = field(default_factory=AngleDisturbance)
+    noise: float = 0.0
+    seed: int = 0
+    reference_start: float = 0.0
+
+
+@dataclass
+class RunResult:
+    """What a run gives back: the spec and the log's arrays (see stewart.control.loop.CHANNELS).
+
+    ``true_state`` is the plant's ball state per tick (N, 4) (NaN after a failure);
+    ``unreachable`` the ticks the disturbed pose could not be reached; ``events`` the full
+    model's contact events; ``failure`` when and why the run stopped early ("" if not).
+    """
+
+    spec: RunSpec
+    log: dict[str, np.ndarray]
+    true_state: np.ndarray
+    unreachable: int = 0
+    events: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+    failure: str = ""
+
+
+@functools.lru_cache(maxsize=4)
+def _model(params: PlatformParams) -> StewartModel:
+    return build_model(params)
+
+
+class _Recorder(Plant):
+    """Records the plant's true state after every tick (for the metrics).
+
+    A run whose ball leaves the plate (or whose plant cannot go on, e.g. servo angles that
+    do not assemble) is stopped there: :attr:`failure` says when and why, and the plant is
+    frozen for the rest of the run (the last measurement repeats, marked invalid).
+    """
+
+    def __init__(self, plant: Plant, half_size: np.ndarray) -> None:
+        self.plant = plant
+        self.control_dt = plant.control_dt
+        self.half_size = half_size
+        self.states: list[np.ndarray] = []
+        self.failure = ""
+
+    def reset(self, ball: tuple[float, float] = (0.0, 0.0)) -> Measurement:
+        m = self.plant.reset(ball)
+        self.states = [self.plant.true_state()]
+        self.failure = ""
+        self._last = m
+        self._t = 0.0
+        return m
+
+    def apply(self, servo_angles: np.ndarray) -> Measurement:
+        self._t += self.control_dt
+        if not self.failure:
+            try:
+                m = self.plant.apply(servo_angles)
+                state = self.plant.true_state()
+            except StewartError as exc:
+                self.failure = f"{self._t:.3f} s: {exc}"
+            else:
+                if np.any(np.abs(state[[0, 2]]) > self.half_size) or not np.all(
+                        np.isfinite(state)):
+                    self.failure = f"{self._t:.3f} s: the ball left the plate"
+                else:
+                    self.states.append(state)
+                    self._last = m
+                    return m
+        self.states.append(np.full(4, np.nan))
+        return Measurement(t=self._t, ball=self._last.ball, valid=False)
+
+    def true_state(self) -> np.ndarray:
+        return self.plant.true_state()
+
+
+def _reference(spec: RunSpec) -> Reference:
+    if spec.reference == "square":
+        return Square(side=SQUARE_SIDE, side_time=SQUARE_SIDE_TIME,
+                      start=spec.reference_start)
+    return Setpoint(spec.goal)
+
+
+def _observer(spec: RunSpec, plant: Plant) -> Observer:
+    if spec.observer == "truth":
+        return TrueStateObserver(plant)
+    if spec.observer == "kf":
+        # The thesis's weights; outlier gate off (no outliers are simulated here, and a
+        # 3-sigma gate on a noise-free run would reject the first real moves).
+        return KalmanFilter(KalmanSettings(outliers=OutlierSettings(enabled=False)))
+    raise InputError(f"study observer {plain(spec.observer)}: allowed 'truth', 'kf'")
+
+
+def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
+    """Run one :class:`RunSpec`; returns its :class:`RunResult`."""
+    import time
+
+    t0 = time.perf_counter()
+    stewart = _model(params)
+    sensor = SensorSettings(noise=spec.noise, seed=spec.seed)
+    if spec.plant == "reduced":
+        inner: Plant = ReducedModelPlant(stewart, sensor)
+    elif spec.plant == "full":
+        inner = FullModelPlant(stewart, sensor=sensor)
+    else:
+        raise InputError(f"plant {plain(spec.plant)}: allowed {PLANTS}")
+    plant: Plant = inner
+    if spec.disturbance.active:
+        plant = DisturbedPlant(inner, stewart, replace(spec.disturbance,
+                                                       seed=spec.seed + 1000))
+    recorder = _Recorder(plant, np.array(params.plate_size) / 2)
+    loop = ControlLoop(params, recorder, _observer(spec, recorder),
+                       controller(spec.controller), _reference(spec))
+    log = loop.run(spec.duration, ball=spec.start).arrays()
+    states = np.array(recorder.states[: len(log["t"])])
+    events = [f"{e.t:.3f} s {e.kind}: {e.detail}" for e in inner.simulator.events] \
+        if spec.plant == "full" else []
+    return RunResult(spec, log, states, getattr(plant, "unreachable", 0), events,
+                     time.perf_counter() - t0, recorder.failure)
+
+
+# -- experiments ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """What to run.
+
+    Attributes:
+        experiments: a subset of :data:`EXPERIMENTS`.
+        plants: a subset of :data:`PLANTS`.
+        seeds: Monte-Carlo repetitions of the noisy experiment (``offset_free``).
+        quick: shorter runs (for ``stewart validate --quick`` and the tests).
+        laps: laps of the square (square experiments).
+    """
+
+    experiments: tuple[str, ...] = EXPERIMENTS
+    plants: tuple[str, ...] = PLANTS
+    seeds: int = 8
+    quick: bool = False
+    laps: int = 3
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("experiments", EXPERIMENTS), ("plants", PLANTS)):
+            value = tuple(getattr(self, name))
+            bad = [v for v in value if v not in allowed]
+            if bad or not value:
+                raise InputError(f"StudySettings.{name} = {value}: allowed a non-empty "
+                                 f"subset of {allowed}")
+            object.__setattr__(self, name, value)
+        if not (isinstance(self.seeds, int) and 1 <= self.seeds <= 1000):
+            raise InputError(f"seeds = {plain(self.seeds)}: allowed 1..1000")
+        if not (isinstance(self.laps, int) and 1 <= self.laps <= 20):
+            raise InputError(f"laps = {plain(self.laps)}: allowed 1..20")
+
+
+def _observer_for(plant: str, noisy: bool) -> str:
+    return "kf" if (plant == "full" or noisy) else "truth"
+
+
+def experiment_specs(settings: StudySettings) -> list[RunSpec]:
+    """Every run of the chosen experiments and plants."""
+    s = settings
+    out: list[RunSpec] = []
+    lap = 4 * SQUARE_SIDE_TIME
+    for plant in s.plants:
+        obs = _observer_for(plant, noisy=False)
+        if "stabilisation" in s.experiments:
+            for c in ("pd", "pd-thesis", "mpc", "ampc"):
+                out.append(RunSpec("stabilisation", c, plant, c, obs, "setpoint",
+                                   (0.05, 0.0), (0.0, 0.0), 2.0 if s.quick else 4.0))
+        if "disturbance" in s.experiments:
+            pulse = AngleDisturbance(pulse=(0.1, 0.1), pulse_start=0.0, pulse_duration=0.1)
+            for c in ("pd", "mpc", "ampc"):
+                out.append(RunSpec("disturbance", c, plant, c, obs, "setpoint", (0.0, 0.0),
+                                   (0.0, 0.0), 2.0 if s.quick else 3.0, pulse))
+        if "obstacle" in s.experiments:
+            for c in ("mpc-unconstrained-obstacle", "obstacle-mpc"):
+                out.append(RunSpec("obstacle", c.replace("mpc-unconstrained-obstacle",
+                                                         "unconstrained"), plant, c, obs,
+                                   "setpoint", OBSTACLE_START, OBSTACLE_GOAL,
+                                   3.0 if s.quick else 6.0))
+        if "square" in s.experiments:
+            laps = 1.5 if s.quick else s.laps
+            for c in ("mpc-preview", "pd"):
+                out.append(RunSpec("square", c, plant, c, obs, "square",
+                                   (SQUARE_SIDE / 2, -SQUARE_SIDE / 2), (0.0, 0.0),
+                                   laps * lap))
+        if "offset_free" in s.experiments:
+            dist = AngleDisturbance(constant=THESIS_OFFSET,
+                                    process_noise=THESIS_PROCESS_NOISE)
+            for seed in range(s.seeds):
+                for c in ("offset-free-mpc", "pid"):
+                    out.append(RunSpec("offset_free", c, plant, c, "kf", "setpoint",
+                                       (0.0, 0.0), (0.0, 0.0), 5.0 if s.quick else 8.0,
+                                       dist, THESIS_MEASUREMENT_NOISE, seed))
+        if "offset_free_square" in s.experiments:
+            # The ball starts at the centre and the square 2 s later: started at the first
+            # corner, 40 mm from the film's edge, with d pushing it there at 0.7 m/s^2, the
+            # ball leaves the full model's plate before the filter has found d.
+            dist = AngleDisturbance(constant=THESIS_OFFSET)
+            laps = 1.5 if s.quick else max(s.laps, 4)
+            for c in ("offset-free-mpc-preview", "pid"):
+                out.append(RunSpec("offset_free_square", c, plant, c, "kf", "square",
+                                   (0.0, 0.0), (0.0, 0.0), SQUARE_WARM_UP + laps * lap, dist,
+                                   reference_start=SQUARE_WARM_UP))
+    return out
+
+
+def _run_worker(params: PlatformParams, spec: RunSpec) -> RunResult:
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    return run_one(params, spec)
+
+
+def run_specs(params: PlatformParams, specs: Iterable[RunSpec], workers: int = 1,
+              cluster: str | None = None, progress: Callable[[int], None] | None = None
+              ) -> list[RunResult]:
+    """Run the specs; in ``workers`` local processes (joblib), or on a cluster.
+
+    Args:
+        cluster: None (local), ``"dask"`` (a local Dask cluster), ``"dask://HOST:PORT"``
+            or ``"tcp://HOST:PORT"`` (a running Dask scheduler), ``"ray"`` (a local Ray)
+            or ``"ray://HOST:PORT"`` (a running Ray cluster).
+        progress: called with 1 per finished run.
+    """
+    specs = list(specs)
+    if not 1 <= workers <= 64:
+        raise InputError(f"workers = {workers}: allowed 1..64")
+    if cluster is None and workers == 1:
+        results = []
+        for spec in specs:
+            results.append(run_one(params, spec))
+            if progress:
+                progress(1)
+        return results
+    from joblib import Parallel, delayed, parallel_config
+
+    with _backend(cluster, workers) as (backend, n_jobs):
+        with parallel_config(backend=backend, n_jobs=n_jobs):
+            results = []
+            for result in Parallel(return_as="generator")(
+                    delayed(_run_worker)(params, spec) for spec in specs):
+                results.append(result)
+                if progress:
+                    progress(1)
+    return results
+
+
+class _backend:
+    """The joblib backend for a cluster name (a context manager)."""
+
+    def __init__(self, cluster: str | None, workers: int) -> None:
+        self.cluster = cluster
+        self.workers = workers
+        self._close: list[Callable[[], None]] = []
+
+    def __enter__(self) -> tuple[str, int]:
+        c = self.cluster
+        if c is None:
+            return "loky", self.workers
+        if c == "dask" or c.startswith(("dask://", "tcp://")):
+            try:
+                from dask.distributed import Client, LocalCluster
+            except ImportError:
+                raise InputError("--cluster dask needs dask.distributed: pip install "
+                                 "'stewart-platform[cluster]'") from None
+            if c == "dask":
+                local = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                     processes=True, dashboard_address=None)
+                client = Client(local)
+                self._close += [client.close, local.close]
+            else:
+                client = Client(c.replace("dask://", "tcp://"))
+                self._close.append(client.close)
+            return "dask", -1
+        if c == "ray" or c.startswith("ray://"):
+            try:
+                import ray
+                from ray.util.joblib import register_ray
+            except ImportError:
+                raise InputError("--cluster ray needs ray: pip install ray") from None
+            ray.init(address=None if c == "ray" else c, ignore_reinit_error=True,
+                     include_dashboard=False)
+            register_ray()
+            self._close.append(ray.shutdown)
+            return "ray", -1
+        raise InputError(f"cluster {plain(c)}: allowed 'dask', 'dask://HOST:PORT', "
+                         "'tcp://HOST:PORT', 'ray' or 'ray://HOST:PORT'")
+
+    def __exit__(self, *exc: object) -> None:
+        for close in self._close:
+            try:
+                close()
+            except Exception:  # shutting a cluster down must not mask the run's errors
+                pass
