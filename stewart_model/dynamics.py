@@ -97,6 +97,46 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+def _cross3(a: list[float], b: list[float]) -> list[float]:
+    """Cross product of two 3-vectors given as lists of floats."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _mv(m: list[list[float]], x: list[float]) -> list[float]:
+    """3x3 matrix (nested lists) times a 3-vector (list)."""
+    return [m[0][0] * x[0] + m[0][1] * x[1] + m[0][2] * x[2],
+            m[1][0] * x[0] + m[1][1] * x[1] + m[1][2] * x[2],
+            m[2][0] * x[0] + m[2][1] * x[1] + m[2][2] * x[2]]
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _add(a: list[float], b: list[float]) -> list[float]:
+    return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+
+
+def _solve3(m: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``m^-1 b`` for a 3x3 ``m`` by Cramer's rule (``np.linalg.solve`` costs ~10 us)."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = m.tolist()
+    r0, r1, r2 = b.tolist()
+    m0, m1, m2 = b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0
+    det = a0 * m0 + a1 * m1 + a2 * m2
+    return np.array([
+        (r0 * m0 + a1 * (b2 * r2 - r1 * c2) + a2 * (r1 * c1 - b1 * r2)),
+        (a0 * (r1 * c2 - b2 * r2) + r0 * m1 + a2 * (b0 * r2 - r1 * c0)),
+        (a0 * (b1 * r2 - r1 * c1) + a1 * (r1 * c0 - b0 * r2) + r0 * m2)]) / det
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """A contiguous index array as a slice (cheaper to index with)."""
+    index = np.asarray(index)
+    if index.size and np.all(np.diff(index) == 1):
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
@@ -214,8 +254,15 @@ class PlatformDynamics:
         #: exact; more: faster, the response matrix is a function of q only).
         self.contact_refresh = 1
         self._response: np.ndarray | None = None
-        self._rel_gain_inv = np.eye(3)
+        self._rel_gain = np.eye(3)
         self._steps_since_refresh = 0
+        self._slices = (_as_slice(self._ball_qv[0]), _as_slice(self._plate_qv[0]))
+        self._jac = np.zeros((3, model.nv))
+        self._twist_slices = tuple(_as_slice(i) for i in (
+            self._ball_qv[1][:3], self._ball_qv[1][3:], self._plate_qv[1][:3],
+            self._plate_qv[1][3:]))
+        self._n_loop_rows = sum(c.residualSize() for c in self._loops)
+        self._rhs = np.zeros((self._n_loop_rows + model.nv, 3))
 
     # ------------------------------------------------------------------ geometry
     def ball_in_plate(self, q: np.ndarray) -> np.ndarray:
@@ -238,9 +285,11 @@ class PlatformDynamics:
 
         The loops are solved by Pinocchio's ``constraintDynamics``; the rolling contact by
         a Schur complement on top: the accelerations are affine in the contact force
-        ``f`` (on the ball, ``-f`` on the plate, at the contact point), so three more
-        solves with unit forces give the 3x3 system for the ``f`` that makes the material
-        contact points accelerate as rolling requires (see the module docstring).
+        ``f`` (on the ball, ``-f`` on the plate, at the contact point), ``a = a0 + A f``
+        with ``A = M_c^-1 J^T`` the loops' constrained response to the contact's
+        Jacobian ``J`` (3, nv), three more solves with the factorisation that
+        ``constraintDynamics`` just made. ``J A`` (3, 3) then gives the ``f`` that makes
+        the material contact points accelerate as rolling requires (module docstring).
 
         Args:
             q, v: configuration (nq,) and velocity (nv,).
@@ -249,44 +298,51 @@ class PlatformDynamics:
         """
         model, data = self.model, self._data
         a0 = pin.constraintDynamics(model, data, q, v, tau, self._loops, self._loop_datas,
-                                    self.prox).copy()
+                                    self.prox)
         if not contact:
-            return a0, None
-        plate, ball = self._bodies(q, v)
-        normal = plate.rotation[:, 2]
-        height = float(normal @ (ball.origin - plate.origin))
-        s_ball = -self._radius * normal
-        s_plate = ball.origin + s_ball - plate.origin
-        # Material-point maps (3, 6): velocity (and acceleration, linear part) of the point
-        # at offset s from a free-flyer with local twist [v_l, w_l]: [R, -[s]x R].
-        map_ball = ball.point_map(s_ball)
-        map_plate = plate.point_map(s_plate)
-        iv_ball, iv_plate = self._ball_qv[1], self._plate_qv[1]
+            return a0.copy(), None
+        bq, pq = self._slices
+        b_lin, b_ang, p_lin, p_ang = self._twist_slices
+        rot_p = pin.XYZQUATToSE3(q[pq]).rotation
+        rot_b = pin.XYZQUATToSE3(q[bq]).rotation
+        # The 3-vector algebra in floats (numpy costs ~1 us per operation on 3-vectors).
+        rp, rb = rot_p.tolist(), rot_b.tolist()
+        vp_l, wp_l, vb_l, wb_l = (v[i].tolist() for i in (p_lin, p_ang, b_lin, b_ang))
+        wp, wb = _mv(rp, wp_l), _mv(rb, wb_l)
+        normal = [rp[0][2], rp[1][2], rp[2][2]]
+        qb, qp = q[bq].tolist(), q[pq].tolist()
+        offset = [qb[0] - qp[0], qb[1] - qp[1], qb[2] - qp[2]]
+        height = _dot(normal, offset)
+        r = self._radius
+        s_ball = [-r * normal[0], -r * normal[1], -r * normal[2]]
+        s_plate = [offset[0] + s_ball[0], offset[1] + s_ball[1], offset[2] + s_ball[2]]
+        # Contact Jacobian (3, nv): relative velocity of the material contact points (ball
+        # minus plate) from the local twists [v_l, w_l]: [R, -[s]x R] per body.
+        jac = self._jac
+        jac[:, b_lin] = rot_b
+        jac[:, b_ang] = _skew(-np.array(s_ball)) @ rot_b
+        jac[:, p_lin] = -rot_p
+        jac[:, p_ang] = _skew(np.array(s_plate)) @ rot_p
         self._steps_since_refresh += 1
         if self._response is None or self._steps_since_refresh >= self.contact_refresh:
-            # Generalized force of a unit world force pair at the contact (ball +, plate -).
-            jac = self._contact_jacobian(map_ball, map_plate)
-            response = np.empty((model.nv, 3))
-            for k in range(3):
-                response[:, k] = pin.constraintDynamics(
-                    model, data, q, v, tau + jac[k], self._loops, self._loop_datas,
-                    self.prox) - a0
-            self._response = response
-            self._rel_gain_inv = np.linalg.inv(
-                map_ball @ response[iv_ball] - map_plate @ response[iv_plate])
+            rhs = self._rhs
+            rhs[self._n_loop_rows:] = jac.T
+            self._response = data.constraint_chol.solve(rhs)[self._n_loop_rows:]
+            self._rel_gain = jac @ self._response
             self._steps_since_refresh = 0
-        response, rel_gain_inv = self._response, self._rel_gain_inv
-        rel0 = (map_ball @ a0[iv_ball] + ball.velocity_terms(s_ball)
-                - map_plate @ a0[iv_plate] - plate.velocity_terms(s_plate))
-        # Rolling: relative velocity of the material points zero, height r above the surface.
-        w_rel = ball.omega - plate.omega
-        v_rel = map_ball @ v[iv_ball] - map_plate @ v[iv_plate]
-        target = (-self._radius * _cross(w_rel, _cross(w_rel, normal))
-                  - self._kd * v_rel
-                  - self._kp * (height - self._surface - self._radius) * normal)
-        force = rel_gain_inv @ (target - rel0)
-        a = a0 + response @ force
-        force_plate = plate.rotation.T @ force
+        # The points' relative acceleration with f = 0 is J a0 plus each body's velocity
+        # terms R (w_l x v_l) + w x (w x s); rolling wants -r W x (W x n), W = w_b - w_p,
+        # and the Baumgarte terms on the slip velocity J v and on the height.
+        drift_b = _add(_mv(rb, _cross3(wb_l, vb_l)), _cross3(wb, _cross3(wb, s_ball)))
+        drift_p = _add(_mv(rp, _cross3(wp_l, vp_l)), _cross3(wp, _cross3(wp, s_plate)))
+        w_rel = [wb[0] - wp[0], wb[1] - wp[1], wb[2] - wp[2]]
+        roll = _cross3(w_rel, _cross3(w_rel, normal))
+        lift = self._kp * (height - self._surface - r)
+        rhs3 = np.array([-r * roll[i] - lift * normal[i] - drift_b[i] + drift_p[i]
+                         for i in range(3)])
+        force = _solve3(self._rel_gain, rhs3 - jac @ (a0 + self._kd * v))
+        a = a0 + self._response @ force
+        force_plate = rot_p.T @ force
         return a, ContactForce(normal=float(force_plate[2]), tangential=force_plate[:2].copy())
 
     def _contact_jacobian(self, map_ball: np.ndarray, map_plate: np.ndarray) -> np.ndarray:
