@@ -155,21 +155,28 @@ def format_table(figures: dict) -> str:
 
 
 def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
-                             physics_dt: float = 0.001) -> dict:
+                             physics_dt: float | None = None, integrator: str | None = None
+                             ) -> dict:
     """Real-time factor of the full model over ``seconds`` of simulated time.
 
     Two cases on a 1 Hz, 0.1 rad tilt circle with the ball rolling: ``plant`` steps the
     simulator with precomputed servo commands (the plant alone, as a controller or the
     HIL emulator uses it); ``with_ik`` also runs the Pinocchio IK every tick
-    (``Simulator.command_pose``).
+    (``Simulator.command_pose``). ``physics_dt`` [s] and ``integrator``: the simulator's
+    defaults when None. Besides the times, the cost in evaluations of the dynamics per
+    simulated second (which does not depend on the machine's load).
 
     Returns:
-        ``{case: {real_time_factor, tick_median_us, tick_p99_us, ticks}, "settings": ...}``.
+        ``{case: {real_time_factor, tick_median_us, tick_p99_us, ticks, events,
+        evaluations_per_second}, "settings": ..., "machine": ...}``.
     """
     from .simulator import SimulationSettings, Simulator
 
     sm = build_model(params)
-    settings = SimulationSettings(physics_dt=physics_dt)
+    defaults = SimulationSettings()
+    settings = SimulationSettings(
+        physics_dt=defaults.physics_dt if physics_dt is None else physics_dt,
+        integrator=defaults.integrator if integrator is None else integrator)
     ticks = round(seconds / settings.control_dt)
     home = geo.home_pose(params)
     t = np.arange(1, ticks + 1) * settings.control_dt
@@ -200,10 +207,12 @@ def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
         figures[case] = {"real_time_factor": seconds / wall,
                          "tick_median_us": float(np.median(us)),
                          "tick_p99_us": float(np.percentile(us, 99)), "ticks": ticks,
-                         "events": len(sim.events)}
-    figures["settings"] = {"seconds": seconds, "physics_dt_s": physics_dt,
+                         "events": len(sim.events),
+                         "evaluations_per_second": sim.evaluations / seconds}
+    figures["settings"] = {"seconds": seconds, "physics_dt_s": settings.physics_dt,
                            "control_dt_s": settings.control_dt,
-                           "integrator": settings.integrator}
+                           "integrator": settings.integrator,
+                           "integration": settings.describe()}
     figures["machine"] = machine_info()
     return figures
 
@@ -211,13 +220,12 @@ def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
 def format_simulation_table(figures: dict) -> str:
     """A human-readable table of :func:`run_simulation_benchmark`'s figures."""
     s = figures["settings"]
-    lines = [f"{s['seconds']:g} s simulated, physics step {s['physics_dt_s'] * 1e3:g} ms "
-             f"({s['integrator']}), control period {s['control_dt_s'] * 1e3:g} ms",
+    lines = [f"{s['seconds']:g} s simulated; {s['integration']}",
              f"{'case':10s} {'real-time factor':>17s} {'tick median [us]':>17s} "
-             f"{'tick p99 [us]':>14s}"]
+             f"{'tick p99 [us]':>14s} {'evaluations/s':>14s}"]
     for case in ("plant", "with_ik"):
         f = figures[case]
         lines.append(f"{case:10s} {f['real_time_factor']:17.2f} {f['tick_median_us']:17.0f} "
-                     f"{f['tick_p99_us']:14.0f}")
+                     f"{f['tick_p99_us']:14.0f} {f['evaluations_per_second']:14.0f}")
     lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)

@@ -287,8 +287,11 @@ def _run_bench(args: argparse.Namespace) -> int:
 def _configure_bench_sim(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=10.0,
                         help="simulated time (default 10 s)")
-    parser.add_argument("--physics-dt", type=float, default=0.001,
-                        help="integration step [s] (default 0.001)")
+    parser.add_argument("--physics-dt", type=float, default=None,
+                        help="longest integration step [s] (default: the simulator's, "
+                             "0.0025)")
+    parser.add_argument("--integrator", choices=("rk4", "euler"), default=None,
+                        help="integration method (default: the simulator's, rk4)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
@@ -297,8 +300,10 @@ def _run_bench_sim(args: argparse.Namespace) -> int:
 
     if not 0.05 <= args.seconds <= 600:
         raise InputError(f"--seconds = {args.seconds}: allowed [0.05, 600]")
+    if args.physics_dt is not None and not 1e-5 <= args.physics_dt <= 0.005:
+        raise InputError(f"--physics-dt = {args.physics_dt!r} s: allowed [1e-05, 0.005]")
     figures = run_simulation_benchmark(load_params(args.params), args.seconds,
-                                       args.physics_dt)
+                                       args.physics_dt, args.integrator)
     print(json.dumps(figures, indent=2) if args.json else format_simulation_table(figures))
     return 0
 

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import InputError
+from .simulator import INTEGRATORS, SimulationSettings
 
 KEYS = ("x", "y", "z", "alpha", "beta", "gamma")
 
@@ -137,6 +138,7 @@ class SimRun:
         contact: (N,) bool; normal_force: (N,) [N].
         configurations: full configurations (N, nq) for the replay.
         events: the simulator's events as text.
+        integration: the method and step (``SimulationSettings.describe``).
     """
 
     t: np.ndarray
@@ -148,6 +150,7 @@ class SimRun:
     normal_force: np.ndarray
     configurations: np.ndarray
     events: list[str]
+    integration: str = ""
 
 
 def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
@@ -179,14 +182,21 @@ def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
         contact=np.array([r[0].contact for r in rows]),
         normal_force=np.array([r[0].normal_force for r in rows]),
         configurations=np.array([r[2] for r in rows]),
-        events=[f"{e.t:.3f} s {e.kind}: {e.detail}" for e in sim.events])
+        events=[f"{e.t:.3f} s {e.kind}: {e.detail}" for e in sim.events],
+        integration=s.describe())
 
 
 def write_csv(run: SimRun, path: str | Path) -> Path:
-    """The run at the control rate: t, plate pose as simulated, ball, servos, contact."""
+    """The run at the control rate: t, plate pose as simulated, ball, servos, contact.
+
+    The first line is a comment (``#``) naming the integration method and step; the
+    column names follow.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="", encoding="utf-8") as f:
+        if run.integration:
+            f.write(f"# stewart sim: {run.integration}\n")
         writer = csv.writer(f)
         writer.writerow(["t", *KEYS, "ball_x", "ball_y",
                          *[f"servo_{i}" for i in range(1, 7)], "contact", "normal_force"])
@@ -246,7 +256,8 @@ def plot_run(run: SimRun, reduced: dict[str, np.ndarray], path: str | Path,
     axes[2].legend(fontsize=8, ncol=2)
     axes[2].grid(alpha=0.3)
     fig.suptitle("stewart sim: the ball under each model (reduced models driven by the "
-                 "commanded plate motion)", fontsize=10)
+                 "commanded plate motion)" + (f"\nfull model: {run.integration}"
+                                              if run.integration else ""), fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
@@ -263,6 +274,13 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="initial ball position on the plate [m] (default 0,0)")
     parser.add_argument("--base-tilt", default="0,0", metavar="TX,TY",
                         help="base tilt about x and y [rad] (default level)")
+    parser.add_argument("--integrator", choices=INTEGRATORS, default=INTEGRATORS[0],
+                        help="rk4 (fourth order, the default) or euler (semi-implicit, "
+                             "first order)")
+    parser.add_argument("--dt", type=float, default=None, metavar="SECONDS",
+                        help="longest integration step [s] (default "
+                             f"{SimulationSettings.physics_dt:g}); steps also end at every "
+                             "servo command's takeover")
     parser.add_argument("--out", metavar="FILE.csv", help="write the run as CSV")
     parser.add_argument("--plot", metavar="FILE.png", default="reports/sim/ball.png",
                         help="plot of the ball under each model (default reports/sim/)")
@@ -275,7 +293,6 @@ def run(args: argparse.Namespace) -> int:
     from .dynamics import DynamicsSettings
     from .model import build_model
     from .params import load_params
-    from .simulator import SimulationSettings
     from .view import write_html
 
     if not 0.005 <= args.duration <= 600:
@@ -285,7 +302,12 @@ def run(args: argparse.Namespace) -> int:
     tilt = tuple(_floats(args.base_tilt, 2, "--base-tilt"))
     channels = parse_plate_motion(args.plate_motion, deg=args.deg)
     sm = build_model(params)
-    settings = SimulationSettings(dynamics=DynamicsSettings(base_tilt=tilt))
+    physics_dt = SimulationSettings.physics_dt if args.dt is None else args.dt
+    if not 1e-5 <= physics_dt <= 0.005:
+        raise InputError(f"--dt = {physics_dt!r} s: allowed [1e-05, 0.005]")
+    settings = SimulationSettings(integrator=args.integrator, physics_dt=physics_dt,
+                                  dynamics=DynamicsSettings(base_tilt=tilt))
+    print(f"integration: {settings.describe()}")
     result = run_simulation(sm, channels, args.duration, ball, settings, progress=True)
     if args.out:
         print(f"csv: {write_csv(result, args.out)}")

@@ -3,17 +3,38 @@
 :class:`Simulator` owns the state ``(t, q, v)`` of the whole mechanism and the ball, the
 servo bank (:mod:`stewart_model.servo`) and the constrained dynamics
 (:mod:`stewart_model.dynamics`). Each :meth:`Simulator.step` takes one servo command (six
-crank angles, the firmware's job) and integrates ``control_dt`` in ``physics_dt`` steps
-(semi-implicit Euler, or RK4), then returns what the sensors see.
+crank angles, the firmware's job), integrates one control period and returns what the
+sensors see.
+
+Integration (:class:`SimulationSettings`): by default the classical fourth-order
+Runge-Kutta method on the configuration space (:mod:`stewart_model.integrators`: a chart
+for the free-flyers, so that the plate and the ball move to fourth order too), steps of
+at most ``physics_dt`` (2.5 ms). The servo model is not smooth in time: a delayed command
+takes over at a known instant, and a rate-limited reference stops when it reaches its
+command. Steps end at every takeover (with the default 4 ms delay and 5 ms period: steps
+of 2, 2 and 1 ms); the stops inside a step are integrated with references chosen so that
+the step integrates the reference exactly (:meth:`ServoBank.stage_references`), or the
+steps end there too (``servo_events="all"``: the order of the method is kept for a smooth
+motion, at about twice the cost). The deadband and the torque saturation are kinks in the
+state (Lipschitz): with them the full model converges at first to second order (measured),
+not at fourth. The fourth order holds with the servos locked or without those kinks.
+Semi-implicit Euler (``integrator="euler"``, first order) is kept for comparison.
+
+Accuracy, against the exact reduced ball model driven by the plate motion the full model
+produced (:mod:`validation.exact_replay`), over 1 s: below 1.5 um with the default for
+tilts of 0.15 rad at 3 Hz, 10 mm of heave and translation, yaw and their mixes (semi-
+implicit Euler at 1 ms: 0.2 to 1.5 mm).
 
 Lift-off: when the rolling contact would have to pull the ball, the ball is released and
 flies freely; the event is logged (:attr:`Simulator.events`), never hidden. When it comes
 back to the surface, an inelastic impact re-attaches it. A ball that rolls over the
-plate's edge is released for good ("off the plate").
+plate's edge is released for good ("off the plate"). Contact events are detected at the
+ends of the steps.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -22,9 +43,15 @@ import pinocchio as pin
 
 from .dynamics import DynamicsSettings, PlatformDynamics
 from .exceptions import InputError, UnreachablePoseError
+from .integrators import ConfigurationChart, rk4_step
 from .kinematics import Kinematics
 from .model import StewartModel
 from .servo import ServoBank
+
+#: The integration methods of :class:`Simulator` (see :class:`SimulationSettings`).
+INTEGRATORS = ("rk4", "euler")
+#: Where the steps end besides the control ticks (see :class:`SimulationSettings`).
+SERVO_EVENTS = ("switches", "all")
 
 
 @dataclass(frozen=True)
@@ -33,8 +60,16 @@ class SimulationSettings:
 
     Attributes:
         control_dt: period of the servo commands [s] (5 ms: the thesis's 200 Hz).
-        physics_dt: integration step [s]; ``control_dt`` must be a whole multiple.
-        integrator: ``"euler"`` (semi-implicit) or ``"rk4"``.
+        physics_dt: the longest integration step [s]: each control period is cut at the
+            servo events (``servo_events``) and each piece into equal steps no longer
+            than this.
+        integrator: ``"rk4"`` (classical Runge-Kutta on the configuration space, fourth
+            order) or ``"euler"`` (semi-implicit, first order; the servo reference of
+            the step's end held over the step).
+        servo_events: where steps end besides the ticks: ``"switches"`` (where a delayed
+            command takes over; a rate-limited reference reaching its command inside a
+            step is integrated exactly by :meth:`ServoBank.stage_references`) or
+            ``"all"`` (there too: every kink of the servo references ends a step).
         servo_model: ``"servo"`` (the servo model drives the cranks), ``"free"`` (no
             torque: the mechanism is passive) or ``"locked"`` (servo joints keep their
             angle: huge armature, for tests).
@@ -44,59 +79,72 @@ class SimulationSettings:
             :meth:`Simulator.command_pose` adds to every commanded plate pose (the thesis's
             "static offset to the angles of the plate", section V-B).
         dynamics: settings of the constrained dynamics (base tilt, gravity, Baumgarte).
-        contact_refresh: physics steps between updates of the contact's response matrix
-            (three extra constrained solves). 1 (the default) is exact; 0 means once per
-            control period, faster but not accurate: the ball's part of the response is
-            expressed in the ball's own rotating frame and goes stale as it rolls (0.3 mm
-            of drift over 0.1 s against the exact reduced model).
+        contact_refresh: evaluations of the dynamics between updates of the contact's
+            response matrix (three solves with the loops' factorisation). 1 (the default)
+            is exact; 0 means about once per control period, not accurate: the ball's
+            part of the response is expressed in the ball's own rotating frame and goes
+            stale as it rolls (0.3 mm of drift over 0.1 s against the exact reduced model).
         project_every: physics steps between projections of the configuration onto the
             loop closures (a warm FK solve: the ball and servos stay, the passive joints
             and the plate move by the drift); 0: once per control period; -1: never
             (Baumgarte stabilisation only).
+        project_tolerance: a projection happens only where the loop residual exceeds this
+            [m]. Baumgarte stabilisation bounds the drift (RK4 at 5 ms: 0.2 um, at 2.5 ms:
+            10 nm; semi-implicit Euler at 1 ms: 5 um); a projection moves the state and
+            makes the next step evaluate the dynamics afresh.
     """
 
     control_dt: float = 0.005
-    physics_dt: float = 0.001
-    integrator: str = "euler"
+    physics_dt: float = 0.0025
+    integrator: str = "rk4"
+    servo_events: str = "switches"
     servo_model: str = "servo"
     servo_offsets: tuple[float, ...] = (0.0,) * 6
     plate_angle_offset: tuple[float, float] = (0.0, 0.0)
     dynamics: DynamicsSettings = field(default_factory=DynamicsSettings)
     contact_refresh: int = 1
     project_every: int = 0
+    project_tolerance: float = 1e-6
 
     def __post_init__(self) -> None:
-        if not 1e-5 <= self.physics_dt <= self.control_dt <= 0.1:
-            raise InputError(f"physics_dt = {self.physics_dt!r} s and control_dt = "
-                             f"{self.control_dt!r} s: allowed 1e-5 <= physics_dt <= "
-                             "control_dt <= 0.1")
-        ratio = self.control_dt / self.physics_dt
-        if abs(ratio - round(ratio)) > 1e-6:
-            raise InputError(f"control_dt / physics_dt = {ratio:.6g}: must be a whole number")
-        if self.integrator not in ("euler", "rk4"):
-            raise InputError(f"integrator = {self.integrator!r}: allowed 'euler' or 'rk4'")
+        if not 1e-4 <= self.control_dt <= 0.1:
+            raise InputError(f"control_dt = {self.control_dt!r} s: allowed [1e-4, 0.1]")
+        if not 1e-5 <= self.physics_dt <= 0.1:
+            raise InputError(f"physics_dt = {self.physics_dt!r} s: allowed [1e-5, 0.1]")
+        if self.integrator not in INTEGRATORS:
+            raise InputError(f"integrator = {self.integrator!r}: allowed "
+                             f"{', '.join(map(repr, INTEGRATORS))}")
+        if self.servo_events not in SERVO_EVENTS:
+            raise InputError(f"servo_events = {self.servo_events!r}: allowed "
+                             f"{', '.join(map(repr, SERVO_EVENTS))}")
         if self.servo_model not in ("servo", "free", "locked"):
             raise InputError(f"servo_model = {self.servo_model!r}: allowed 'servo', 'free', "
                              "'locked'")
+        if not 0.0 <= self.project_tolerance <= 1e-3:
+            raise InputError(f"project_tolerance = {self.project_tolerance!r} m: allowed "
+                             "[0, 1e-3]")
         if len(self.servo_offsets) != 6 or not all(abs(o) < 0.2 for o in self.servo_offsets):
             raise InputError(f"servo_offsets = {self.servo_offsets!r}: allowed 6 angles in "
                              "(-0.2, 0.2) rad")
 
     @property
     def substeps(self) -> int:
-        return round(self.control_dt / self.physics_dt)
+        """Steps per control period without servo events."""
+        return max(1, math.ceil(self.control_dt / self.physics_dt - 1e-9))
 
     @property
     def contact_refresh_steps(self) -> int:
-        """Physics steps between contact-response updates (default: one control period)."""
+        """Evaluations between contact-response updates (0: about one control period)."""
         return self.contact_refresh or self.substeps
 
-    @property
-    def project_steps(self) -> int:
-        """Physics steps between loop projections (0: never)."""
-        if self.project_every < 0:
-            return 0
-        return self.project_every or self.substeps
+    def describe(self) -> str:
+        """The method and step in words, for CSV headers and reports."""
+        method = ("RK4 (fourth order)" if self.integrator == "rk4"
+                  else "semi-implicit Euler (first order)")
+        events = ("servo reference kink" if self.servo_events == "all"
+                  else "servo command takeover")
+        return (f"{method}, steps of at most {self.physics_dt * 1e3:g} ms ending at every "
+                f"{events}, control period {self.control_dt * 1e3:g} ms")
 
 
 @dataclass(frozen=True)
@@ -162,6 +210,16 @@ class Simulator:
         self.last_force = None
         self.servos = ServoBank(stewart.params, self.q[self.idx.servo_q])
         self._ik_q = self.q.copy()
+        self._chart = ConfigurationChart(stewart)
+        #: Evaluations of the dynamics so far (the cost of the integration).
+        self.evaluations = 0
+        self._ticks = 0
+        self._steps = 0
+        self._start: tuple | None = None
+        #: When a list: every physics step appends ``(t, q (nq,), v (nv,), a (nv,))`` at its
+        #: end (the state after the step and its accelerations), for replays
+        #: (:mod:`validation.exact_replay`).
+        self.step_log: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] | None = None
 
     # ------------------------------------------------------------------ set-up
     def reset(self, pose: np.ndarray | None = None, ball: tuple[float, float] = (0.0, 0.0),
@@ -199,46 +257,60 @@ class Simulator:
         self.servos = ServoBank(p, q[self.idx.servo_q])
         self.last_force = None
         self._ik_q = ik.q
+        self._ticks = self._steps = 0
+        self._start = None
         return self.observe()
 
     # ------------------------------------------------------------------ stepping
-    def _torques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _torques(self, q: np.ndarray, v: np.ndarray, reference: np.ndarray | None
+                 ) -> np.ndarray:
         tau = np.zeros(self.stewart.model.nv)
         if self.settings.servo_model == "servo":
-            tau[self.idx.servo_v] = self.servos.torques(q[self.idx.servo_q],
-                                                        v[self.idx.servo_v])
+            tau[self.idx.servo_v] = self.servos.torques(
+                q[self.idx.servo_q], v[self.idx.servo_v], reference=reference)
         return tau
 
-    def _acceleration(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        a, force = self.dynamics.accelerations(q, v, self._torques(q, v), self.contact)
+    def _acceleration(self, q: np.ndarray, v: np.ndarray,
+                      reference: np.ndarray | None = None) -> np.ndarray:
+        """Accelerations (nv,); the servos follow ``reference`` (default: the current one)."""
+        a, force = self.dynamics.accelerations(q, v, self._torques(q, v, reference),
+                                               self.contact)
         self.last_force = force
+        self.evaluations += 1
         return a
 
     def _physics_step(self, dt: float) -> None:
+        """One step from ``t`` to ``t + dt``."""
         model = self.dynamics.model
-        q, v = self.q, self.v
+        q, v, t = self.q, self.v, self.t
+        servos = self.servos
         if self.settings.integrator == "euler":
+            # Semi-implicit Euler, the servo reference of the step's end held over it.
+            servos.advance_to(t + dt)
             a = self._acceleration(q, v)
             v = v + dt * a
             q = pin.integrate(model, q, dt * v)
+            self._start = None
         else:
-            k1v = self._acceleration(q, v)
-            q2 = pin.integrate(model, q, 0.5 * dt * v)
-            v2 = v + 0.5 * dt * k1v
-            k2v = self._acceleration(q2, v2)
-            q3 = pin.integrate(model, q, 0.5 * dt * v2)
-            v3 = v + 0.5 * dt * k2v
-            k3v = self._acceleration(q3, v3)
-            q4 = pin.integrate(model, q, dt * v3)
-            v4 = v + dt * k3v
-            k4v = self._acceleration(q4, v4)
-            dq = (v + 2 * v2 + 2 * v3 + v4) / 6.0
-            v = v + dt * (k1v + 2 * k2v + 2 * k3v + k4v) / 6.0
-            q = pin.integrate(model, q, dt * dq)
-            self._acceleration(q, v)  # the force at the end of the step, for lift-off
+            start = self._start
+            a0 = start[2] if start is not None and start[0] is q and start[1] is v else None
+            refs = servos.stage_references(dt)
+            stage_refs = (refs[0], refs[1], refs[1], refs[2])
+            q, v = rk4_step(self._chart, lambda q_, v_, i: self._acceleration(
+                q_, v_, stage_refs[i]), q, v, dt, a0)
+            servos.advance_to(t + dt)
+            # The force at the step's end (lift-off) and the next step's first stage.
+            self._start = (q, v, self._acceleration(q, v))
         self.q, self.v = q, v
-        self.t += dt
+        self.t = t + dt
         self._contact_events()
+        if self.step_log is not None:
+            if self._start is not None and self._start[0] is self.q and \
+                    self._start[1] is self.v:
+                a_end = self._start[2]
+            else:       # (Euler, or after an event: one more evaluation)
+                a_end = self.accelerations()
+            self.step_log.append((self.t, self.q.copy(), self.v.copy(), a_end.copy()))
 
     def _contact_events(self) -> None:
         force = self.last_force
@@ -259,11 +331,49 @@ class Simulator:
             self.contact = True
             self.events.append(Event(self.t, "touchdown",
                                      f"at ({rel[0]:.4f}, {rel[1]:.4f}) m"))
+        else:
+            return
+        self._start = None          # the contact changed: the next step evaluates afresh
 
     def _off_plate(self) -> bool:
         rel = self.dynamics.ball_in_plate(self.q)
         half_x, half_y = 0.5 * np.array(self.stewart.params.plate_size)
         return bool(abs(rel[0]) > half_x or abs(rel[1]) > half_y)
+
+    def _step_ends(self, t_end: float) -> list[float]:
+        """The ends of the physics steps from ``t`` to ``t_end`` (no command takes over).
+
+        With ``servo_events="all"`` the interval is split where a reference reaches its
+        command, and each piece into equal steps of at most ``physics_dt``.
+        """
+        marks = [self.t]
+        if self.settings.servo_events == "all" and self.settings.servo_model == "servo":
+            for when in self.servos.arrivals(t_end).tolist():
+                if when - marks[-1] > 1e-7 and t_end - when > 1e-7:  # (no 0.1 us steps)
+                    marks.append(when)
+        marks.append(t_end)
+        ends = []
+        h_max = self.settings.physics_dt
+        for a, b in itertools.pairwise(marks):
+            n = max(1, math.ceil((b - a) / h_max - 1e-9))
+            ends += [a + (b - a) * k / n for k in range(1, n)] + [b]
+        return ends
+
+    def _integrate_to(self, t_end: float) -> None:
+        """Integrate to ``t_end`` [s], stopping where a delayed servo command takes over."""
+        self.servos.advance_to(self.t)
+        split = self.settings.servo_model == "servo"
+        while self.t < t_end - 1e-12:
+            stop = min(t_end, self.servos.next_switch()) if split else t_end
+            if stop <= self.t + 1e-12:
+                stop = t_end
+            for end in self._step_ends(stop):
+                self._physics_step(end - self.t)
+                self.t = end
+                self._steps += 1
+                every = self.settings.project_every
+                if every > 0 and self._steps % every == 0:
+                    self._project()
 
     def step(self, servo_command: np.ndarray | None = None) -> Observation:
         """Apply one servo command and integrate one control period.
@@ -274,13 +384,10 @@ class Simulator:
         if servo_command is not None:
             # A servo with a zero offset puts its crank at command + offset.
             self.servos.command(self.t, np.asarray(servo_command, float) + self.offsets)
-        dt = self.settings.physics_dt
-        project = self.settings.project_steps
-        for k in range(1, self.settings.substeps + 1):
-            self.servos.advance(self.t + dt, dt)
-            self._physics_step(dt)
-            if project and k % project == 0:
-                self._project()
+        self._ticks += 1
+        self._integrate_to(self._ticks * self.settings.control_dt)
+        if self.settings.project_every == 0:
+            self._project()
         return self.observe()
 
     def command_pose(self, pose: np.ndarray) -> Observation:
@@ -299,15 +406,23 @@ class Simulator:
 
     def _project(self) -> None:
         """Close the loops again (warm FK, servos and ball fixed) where they drifted."""
-        if self.loop_residual() < 1e-10:
+        if self.loop_residual() <= self.settings.project_tolerance:
             return
         fk = self.kinematics.forward(self.q[self.idx.servo_q], q_init=self.q)
         if fk.found:
             ball_q = self.q[self.idx.ball_q].copy()
             self.q = fk.q
             self.q[self.idx.ball_q] = ball_q
+            self._start = None
 
     # ------------------------------------------------------------------ outputs
+    def accelerations(self) -> np.ndarray:
+        """Joint accelerations (nv,) in the current state (the last contact force kept)."""
+        force = self.last_force
+        a = self._acceleration(self.q, self.v)
+        self.last_force = force
+        return a
+
     def observe(self) -> Observation:
         q, v = self.q, self.v
         placement_plate = pin.XYZQUATToSE3(q[self.idx.plate_q])

@@ -120,23 +120,61 @@ def test_loop_closure_drift_stays_below_a_micrometre_over_ten_seconds(stewart, h
     assert np.linalg.norm(obs.ball) < 0.005     # balanced near the centre
 
 
-@pytest.mark.parametrize("integrator", ["euler", "rk4"])
-def test_results_converge_as_the_step_shrinks(stewart, home, integrator):
+def _ratios(run, steps):
+    """Error ratios for halved steps: errors of ``run(dt)`` against the finest step."""
+    reference = run(steps[-1])
+    errors = np.array([np.max(np.abs(run(dt) - reference)) for dt in steps[:-1]])
+    return errors, errors[:-1] / errors[1:]
+
+
+@pytest.mark.parametrize(("integrator", "coarsest", "low", "high"),
+                         [("rk4", 0.005, 12.0, 32.0), ("euler", 0.00125, 1.6, 2.6)])
+def test_convergence_order_with_the_servos_locked(stewart, home, integrator, coarsest, low,
+                                                  high):
+    """A ball rolling with spin across a held, tilted plate: halving the step divides the
+    error by 2^p, p the method's order (RK4 on the configuration space: 16; semi-implicit
+    Euler: 2). Pinocchio's integrate() with the stages' twists averaged would give 4."""
+
     def run(dt):
         sim = Simulator(stewart, SimulationSettings(physics_dt=dt, integrator=integrator,
-                                                    contact_refresh=1))
-        sim.reset(home, ball=(0.02, 0.01), ball_velocity=(0.0, 0.05))
-        pose = home + np.array([0, 0, 0, 0.05, -0.08, 0])
-        for _ in range(40):
-            obs = sim.command_pose(pose)
-        return obs.ball
+                                                    servo_model="locked"))
+        sim.reset(home + np.array([0, 0, 0, 0.03, -0.02, 0.02]), ball=(0.02, -0.03),
+                  ball_velocity=(0.1, 0.15))
+        for _ in range(60):
+            obs = sim.step()
+        assert not sim.events
+        return np.concatenate([obs.ball, obs.ball_velocity])
 
-    reference = run(1e-4)
-    errors = [np.linalg.norm(run(dt) - reference) for dt in (1e-3, 5e-4, 2.5e-4)]
-    # First order for both integrators: the servo delay and rate limit act on the physics
-    # step's grid.
-    assert errors[0] > errors[1] > errors[2]
-    assert errors[2] < 5e-5
+    errors, ratios = _ratios(run, [coarsest, coarsest / 2, coarsest / 4, coarsest / 32])
+    assert np.all((low < ratios) & (ratios < high)), (errors, ratios)
+
+
+def test_rk4_keeps_its_order_under_the_servo_model_with_every_kink_a_step_end(stewart, home):
+    """The servo model on a smooth commanded motion (tilt, yaw, heave, translation). With
+    steps ending at every kink of the rate-limited references and no deadband, saturation
+    or quantisation (state kinks), the full model converges at fourth order."""
+    from dataclasses import replace
+
+    from stewart_model.model import build_model
+
+    p = stewart.params
+    smooth = build_model(p.with_changes(servo_model=replace(
+        p.servo_model, deadband=0.0, torque_limit=100.0, quantisation=0.0)))
+
+    def run(dt):
+        sim = Simulator(smooth, SimulationSettings(physics_dt=dt, servo_events="all"))
+        sim.reset(home, ball=(0.01, 0.02), ball_velocity=(0.05, -0.1))
+        for k in range(1, 41):
+            t = 0.005 * k
+            obs = sim.command_pose(home + np.array([0.002 * np.sin(4 * t), 0.0,
+                                                    0.003 * np.sin(5 * t),
+                                                    0.05 * np.sin(6 * t),
+                                                    0.04 * np.sin(9 * t + 1.0),
+                                                    0.03 * np.sin(3 * t)]))
+        return np.concatenate([obs.ball, obs.plate_pose])
+
+    errors, ratios = _ratios(run, [0.005, 0.0025, 0.00125, 0.005 / 32])
+    assert np.all(ratios > 10.0), (errors, ratios)
 
 
 def test_base_tilt_acts_like_a_plate_angle(stewart, home):
@@ -171,14 +209,40 @@ def test_unreachable_command_raises_and_bad_settings(stewart, home):
     sim.reset(home)
     with pytest.raises(UnreachablePoseError):
         sim.command_pose(home + np.array([0, 0, 0.06, 0, 0, 0]))
-    with pytest.raises(InputError, match="whole number"):
-        SimulationSettings(control_dt=0.005, physics_dt=0.0003)
+    with pytest.raises(InputError, match=r"physics_dt = 0\.5 s: allowed"):
+        SimulationSettings(physics_dt=0.5)
     with pytest.raises(InputError, match="servo_model"):
         SimulationSettings(servo_model="magic")
+    with pytest.raises(InputError, match="integrator = 'midpoint': allowed 'rk4', 'euler'"):
+        SimulationSettings(integrator="midpoint")
+    with pytest.raises(InputError, match="servo_events"):
+        SimulationSettings(servo_events="some")
     with pytest.raises(InputError, match="off the plate"):
         sim.reset(home, ball=(0.5, 0.0))
     with pytest.raises(InputError, match="base_tilt"):
         DynamicsSettings(base_tilt=(1.0, 0.0))
+
+
+def test_contact_response_from_the_factorisation_is_the_loops_response(stewart, home):
+    """The accelerations are those of the loops under the returned contact force (plate
+    axes -> world, on the ball at the contact point, minus on the plate): one more
+    constraintDynamics solve with that force as joint torques gives the same result."""
+    import pinocchio as pin
+
+    sim = Simulator(stewart)
+    sim.reset(home, ball=(0.02, -0.01), ball_velocity=(0.1, 0.05))
+    for k in range(1, 30):
+        sim.command_pose(home + np.array([0, 0, 0, 0.08 * np.sin(0.05 * k), 0.05, 0]))
+    dyn, q, v = sim.dynamics, sim.q, sim.v
+    tau = sim._torques(q, v, None)
+    a, force = dyn.accelerations(q, v, tau, True)
+    rot_p = pin.XYZQUATToSE3(q[sim.idx.plate_q]).rotation
+    f_world = rot_p @ np.r_[force.tangential, force.normal]
+    jac = dyn._jac.copy()                       # the contact Jacobian of that evaluation
+    direct = pin.constraintDynamics(dyn.model, dyn._data, q, v, tau + jac.T @ f_world,
+                                    dyn._loops, dyn._loop_datas, dyn.prox)
+    assert np.allclose(a, direct, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+    assert force.normal > 0
 
 
 def test_dynamics_are_fast_enough_to_benchmark(stewart):
@@ -200,14 +264,15 @@ def test_full_model_ball_agrees_with_the_exact_reduced_model(stewart, home):
 
     from stewart_model.ball_models import BallParams, PlateKinematics, exact_rhs
 
-    sim = Simulator(stewart, SimulationSettings(contact_refresh=1, physics_dt=0.0005))
+    sim = Simulator(stewart, SimulationSettings(contact_refresh=1, physics_dt=0.0005,
+                                                integrator="euler"))
     sim.reset(home, ball=(0.01, -0.01))
     idx = sim.idx
     record = []
     evaluate = sim._acceleration
 
-    def recording(q, v):
-        a = evaluate(q, v)
+    def recording(q, v, reference=None):
+        a = evaluate(q, v, reference)
         record.append((q.copy(), v.copy(), a.copy()))
         return a
 

@@ -37,7 +37,11 @@ def test_sim_command_writes_csv_plot_and_replay(tmp_path, capsys):
     code = main(["sim", "--plate-motion", "beta=0.05", "--duration", "0.3", "--out",
                  str(out), "--plot", str(plot), "--html", str(html)])
     assert code == 0
-    rows = list(csv.DictReader(out.open()))
+    with out.open() as f:
+        header = f.readline()
+        rows = list(csv.DictReader(f))
+    # The method and step head the file (a comment line), then the columns.
+    assert header.startswith("# stewart sim: RK4") and "2.5 ms" in header
     assert len(rows) == 61
     for key in ("t", "x", "y", "z", "alpha", "beta", "gamma", "ball_x", "ball_y",
                 "servo_1", "servo_6"):
@@ -47,6 +51,20 @@ def test_sim_command_writes_csv_plot_and_replay(tmp_path, capsys):
     assert x == pytest.approx(0.5 * 5 / 7 * 9.81 * np.sin(0.05) * t**2, rel=0.1)
     assert abs(float(rows[-1]["beta"]) - 0.05) < 0.005       # simulated, not commanded
     assert plot.stat().st_size > 10_000 and html.stat().st_size > 100_000
+
+
+def test_sim_integrator_and_step_options(tmp_path, capsys):
+    out = tmp_path / "euler.csv"
+    args = ["sim", "--plate-motion", "beta=0.05", "--duration", "0.05", "--plot",
+            str(tmp_path / "p.png"), "--html", str(tmp_path / "h.html")]
+    assert main([*args, "--integrator", "euler", "--dt", "0.001", "--out", str(out)]) == 0
+    assert out.read_text().startswith("# stewart sim: semi-implicit Euler (first order), "
+                                      "steps of at most 1 ms")
+    assert "integration: semi-implicit Euler" in capsys.readouterr().out
+    assert main([*args, "--dt", "0.02"]) == 2
+    assert "--dt = 0.02 s: allowed" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*args, "--integrator", "midpoint"])
 
 
 def test_sim_rejects_an_unreachable_motion(tmp_path, capsys):
@@ -69,3 +87,8 @@ def test_bench_sim_reports_a_real_time_factor(capsys):
     figures = json.loads(capsys.readouterr().out)
     assert figures["plant"]["real_time_factor"] > 0
     assert figures["with_ik"]["ticks"] == 40
+    s = figures["settings"]
+    assert (s["integrator"], s["physics_dt_s"]) == ("rk4", 0.0025)
+    # RK4, 4 evaluations per step, 3 steps per 5 ms tick (2, 2 and 1 ms: the commands
+    # take over 4 ms after each tick), the last evaluation of a step reused by the next.
+    assert figures["plant"]["evaluations_per_second"] == pytest.approx(2400, abs=10)
