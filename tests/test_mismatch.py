@@ -81,6 +81,15 @@ def test_angular_acceleration_matters_more_at_high_frequency(quick):
 
 def test_exact_model_is_the_floor_and_commanded_equals_eq14_corrected(quick):
     assert quick.exact_agrees()
+    # The judge's own error: the exact model along the plate motion of every physics step,
+    # within 0.02 mm over every counted 1-s window (and some were counted).
+    assert quick.floor_horizon == 1.0 and quick.floor_tolerance == 2e-5
+    assert 0.0 < quick.floor() <= 2e-5
+    level = [r for r in quick.cases if not r.case.tilted]
+    assert sum(r.errors[mm.FLOOR_KEY][1.0].size for r in level) >= 8
+    # Sampling that motion every 5 ms (the 'actual' drive) costs far more than the judge.
+    square = quick.find("square")
+    assert square.worst("exact@actual", 1.0) > 5 * square.worst(mm.FLOOR_KEY, 1.0)
     # Under the commanded motion (no translation, no yaw) eq. 14 corrected is exact.
     for r in quick.cases:
         if not r.case.tilted:

@@ -39,10 +39,12 @@ Modules: :mod:`~validation.mismatch_runs` (settings, cases, full-model runs),
 :mod:`~validation.mismatch_summary` (:class:`MismatchResult`: maps, envelope, ranking,
 summary), :mod:`~validation.mismatch_plots` and :mod:`~validation.mismatch_report`.
 
-The full model runs with ``contact_refresh=1`` (the rolling contact's response matrix is
-recomputed at every physics step): the simulator's default (once per control period) lets
-the ball drift by about 0.3 mm in 0.1 s from the exact dynamics of the recorded plate
-motion, because the ball's free-flyer velocity is expressed in the rolling ball's frame.
+The judge's own error (the verdict of ``stewart validate``): the exact model replayed along
+the plate motion the full model recorded at every physics step
+(:mod:`validation.exact_replay`, key :data:`~validation.mismatch_models.FLOOR_KEY`), from
+the start of every window over the longest horizon, against the full model's ball. The
+"actual" drive above samples the same motion every 5 ms; its error is the floor of the
+ablations, not of the judge.
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ from stewart_model.model import StewartModel, build_model
 from stewart_model.params import PlatformParams
 
 from . import mismatch_models as mm
+from .exact_replay import Replay
 from .mismatch_runs import (
     CLOSED_LOOP,
     OPEN_LOOP,
@@ -130,8 +133,13 @@ def _windows(run: FullRun, s: MismatchSettings, horizon: float, spacing: float
 
 
 def evaluate_run(run: FullRun, predictors: Sequence[mm.Predictor], s: MismatchSettings,
-                 home: np.ndarray, keep_examples: bool = False) -> CaseResult:
-    """Predict every counted window of ``run`` with every predictor."""
+                 home: np.ndarray, keep_examples: bool = False,
+                 ball: BallParams | None = None) -> CaseResult:
+    """Predict every counted window of ``run`` with every predictor.
+
+    With ``ball`` and the run's track, also the exact model along the plate motion of
+    every physics step (:data:`~validation.mismatch_models.FLOOR_KEY`).
+    """
     h = float(run.t[1] - run.t[0])
     motions = {"commanded": commanded_motion(run, home), "actual": actual_motion(run)}
     windows = {hz: _windows(run, s, hz, sp) for hz, sp in zip(s.horizons, s.window_spacing,
@@ -154,6 +162,16 @@ def evaluate_run(run: FullRun, predictors: Sequence[mm.Predictor], s: MismatchSe
                 if keep_examples and i == 0 and horizon == max(s.horizons):
                     examples[pred.key] = states[:, [0, 2]]
             errors[pred.key][horizon] = errs
+    if ball is not None and run.track is not None:
+        replay = Replay(run.track, ball)
+        ticks = run.track.index(run.t)
+        errors[mm.FLOOR_KEY] = {}
+        for horizon, (starts, _) in windows.items():
+            n = round(horizon / h)
+            errors[mm.FLOOR_KEY][horizon] = np.array([
+                mm.position_error(replay.run(ticks[k], ticks[k + n])[ticks[k:k + n + 1]
+                                                                     - ticks[k]],
+                                  run.ball[k:k + n + 1]) for k in starts])
     return CaseResult(run, {hz: h * w[0] for hz, w in windows.items()},
                       {hz: w[1] for hz, w in windows.items()}, errors, examples)
 
@@ -172,7 +190,7 @@ def run_case(stewart: StewartModel, case: Case, s: MismatchSettings,
     run = run_full_model(stewart, case, s)
     preds = predictors if predictors is not None else predictors_for(case, ball)
     return evaluate_run(run, preds, s, geo.home_pose(stewart.params),
-                        keep_examples=case.closed_loop)
+                        keep_examples=case.closed_loop, ball=None if case.tilted else ball)
 
 
 class _Progress:

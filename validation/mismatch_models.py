@@ -47,6 +47,9 @@ MODEL_LABELS = {"eq16": "linear eq. 16 (project signs)", "eq14_printed": "eq. 14
 DRIVES = ("commanded", "actual")
 #: The simplified model of the verdict: eq. 16 driven by the commanded plate motion.
 LINEAR_KEY = "eq16@commanded"
+#: The exact model along the full model's plate motion recorded at every physics step
+#: (:mod:`validation.exact_replay`): the judge's own integration error.
+FLOOR_KEY = "exact@replay"
 #: Ablations of the exact model (all driven by the actual plate motion) and what each drops.
 ABLATIONS = {
     "small_angle": "assumption 5: sin -> angle, cos -> 1 in the plate kinematics (rotation "

@@ -12,7 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .mismatch_models import ABLATIONS, MODEL_LABELS, MODELS
+from stewart_model.simulator import SimulationSettings
+
+from .mismatch_models import ABLATIONS, FLOOR_KEY, MODEL_LABELS, MODELS
+from .mismatch_runs import MismatchSettings
 from .mismatch_summary import ABLATION_ROWS, LINEAR, MismatchResult
 from .report import Section, Table, write_report
 
@@ -37,6 +40,10 @@ def _verdict_rows(result: MismatchResult) -> list[list]:
                      f"{env['cells_passing']} of {env['cells_covered']} covered cells",
                      ranges, "-" if safe is None else f"{safe:.3g}",
                      "-" if acc is None else f"{acc:.3g}"])
+    rows.append([f"the judge's own error ({FLOOR_KEY}): within "
+                 f"{result.floor_tolerance * 1e3:g} mm over {result.floor_horizon:g} s",
+                 f"worst window {_mm(result.floor()):.2g} mm: "
+                 f"{'yes' if result.exact_agrees() else 'NO'}", "-", "-", "-"])
     return rows
 
 
@@ -90,7 +97,7 @@ def _ablation_table(result: MismatchResult) -> Table:
 def _runs_table(result: MismatchResult) -> Table:
     s = result.settings
     h0 = s.horizons[0]
-    keys = [f"{m}@commanded" for m in MODELS] + ["exact@actual"]
+    keys = [f"{m}@commanded" for m in MODELS] + ["exact@actual", FLOOR_KEY]
     rows = []
     for r in result.cases:
         if r.case.kind == "sine":
@@ -103,17 +110,23 @@ def _runs_table(result: MismatchResult) -> Table:
                  caption="Steps, ramps and closed-loop runs", fmt=".3g")
 
 
+def _judge(s: MismatchSettings) -> SimulationSettings:
+    return SimulationSettings(integrator=s.integrator, physics_dt=s.physics_dt)
+
+
 def _method_paragraphs(result: MismatchResult) -> list[str]:
     s = result.settings
     t = result.timings
     return [
         "Judge: the full Pinocchio model (closed-loop mechanism, servo model with delay, "
         "quantisation, rate and torque limits, deadband and lag, rolling ball), commanded "
-        f"through its IK every 5 ms; {s.integrator} at {s.physics_dt * 1e3:g} ms, "
-        "contact_refresh = 1 (the simulator's default, once per control period, lets the "
-        "ball drift by ~0.3 mm in 0.1 s from the exact dynamics of the same plate motion). "
-        "The exact reduced model driven by the actual plate motion is the floor: the "
-        "judge's own integration error (first order in physics_dt).",
+        f"through its IK every 5 ms; {_judge(s).describe()}, contact_refresh = 1. The "
+        "judge's own error is the floor: the exact reduced model replayed along the plate "
+        "motion the full model recorded at every physics "
+        f"step ({FLOOR_KEY}), worst {result.floor_horizon:g}-s window "
+        f"{_mm(result.floor()):.2g} mm (bound {result.floor_tolerance * 1e3:g} mm). The "
+        "'actual' drive below samples that motion every 5 ms: its error (exact@actual) is "
+        "the floor of the ablations.",
         "Plate motions: circular wobbles alpha = A cos(2 pi f t), beta = A sin(2 pi f t) "
         "on the amplitude x frequency grid (peak rate 2 pi f A); steps and ramps of both "
         "angles; closed-loop-like runs whose command comes from a rate-limited PD on the "

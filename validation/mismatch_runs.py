@@ -25,6 +25,7 @@ from stewart_model.model import StewartModel
 from stewart_model.simulator import SimulationSettings, Simulator
 
 from . import mismatch_models as mm
+from .exact_replay import PlateTrack, plate_track
 
 OPEN_LOOP = ("sine", "step", "ramp", "hold")
 CLOSED_LOOP = ("square", "disturbance")
@@ -63,9 +64,11 @@ class MismatchSettings:
             (0.37 rad); only torque-saturated servos throw the plate there.
         servo_model: the full model's servos (``SimulationSettings.servo_model``):
             ``"servo"`` (the study), ``"locked"`` (the plate held exactly, for tests).
-        physics_dt, integrator: the full model's integration (``SimulationSettings``);
-            the judge's own error is first order in ``physics_dt``: about 0.25 mm over
-            0.1 s at 0.5 ms for a ball rolling at 0.4 m/s (the exact model's floor).
+        physics_dt, integrator: the full model's integration (``SimulationSettings``;
+            the defaults are the simulator's).
+        floor_tolerance: the verdict's bound on the judge's own error [m]: the exact model
+            along the full model's plate motion recorded at every physics step
+            (:data:`~validation.mismatch_models.FLOOR_KEY`), over the longest horizon.
     """
 
     amplitudes: tuple[float, ...] = (0.01, 0.02, 0.05, 0.1, 0.15, 0.2)
@@ -97,8 +100,9 @@ class MismatchSettings:
         (0.02, 0.5), (0.05, 2.0), (0.1, 1.0), (0.2, 0.2), (0.2, 10.0))
     max_plate_tilt: float = 0.35
     servo_model: str = "servo"
-    physics_dt: float = 0.0005
-    integrator: str = "euler"
+    physics_dt: float = SimulationSettings.physics_dt
+    integrator: str = SimulationSettings.integrator
+    floor_tolerance: float = 2e-5
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str) -> InputError:
@@ -126,6 +130,8 @@ class MismatchSettings:
             raise bad("base_tilt_kinds", f"kinds from {OPEN_LOOP + CLOSED_LOOP}")
         if not 0.0 < self.tolerance < 0.1:
             raise bad("tolerance", "(0, 0.1) m")
+        if not 0.0 < self.floor_tolerance < 0.01:
+            raise bad("floor_tolerance", "(0, 0.01) m")
         if self.servo_model not in ("servo", "locked"):
             raise bad("servo_model", "'servo' or 'locked'")
         if not 50.0 <= self.cell_percentile <= 100.0:
@@ -258,6 +264,8 @@ class FullRun:
         stop: why the run ended ("planned", "ball left the film", "plate beyond ...",
             "unreachable: ...").
         wall_time: wall-clock time of the run [s].
+        track: the plate motion and ball at the end of every physics step
+            (:class:`~validation.exact_replay.PlateTrack`, for the floor).
     """
 
     case: Case
@@ -272,6 +280,7 @@ class FullRun:
     events: tuple[str, ...]
     stop: str
     wall_time: float
+    track: PlateTrack | None = None
 
     @property
     def steps(self) -> int:
@@ -318,6 +327,7 @@ def run_full_model(stewart: StewartModel, case: Case, s: MismatchSettings) -> Fu
     ball0 = (-s.square_half_side,) * 2 if case.kind == "square" else (0.0, 0.0)
     t0 = time.perf_counter()
     obs = sim.reset(home + np.array([0, 0, 0, start[0], start[1], 0]), ball=ball0)
+    sim.step_log = [(sim.t, sim.q.copy(), sim.v.copy(), sim.accelerations())]
     targets = case.angles(h * np.arange(1, n + 1), s) if not case.closed_loop else None
     half = np.array(p.touch_film_half_size)
     rows, commands, flags, saturated = [], [home + np.r_[0, 0, 0, start, 0]], [], []
@@ -363,7 +373,7 @@ def run_full_model(stewart: StewartModel, case: Case, s: MismatchSettings) -> Fu
     events = tuple(f"{e.t:.3f} s {e.kind}: {e.detail}" for e in sim.events)
     return FullRun(case, h * np.arange(len(rows)), state, pose, rate, np.array(commands),
                    np.array(flags), np.array(saturated), n, events, stop,
-                   time.perf_counter() - t0)
+                   time.perf_counter() - t0, plate_track(stewart, sim.step_log))
 
 
 def commanded_motion(run: FullRun, home: np.ndarray) -> mm.StageMotion:

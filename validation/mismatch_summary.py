@@ -22,8 +22,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: The ablation table: label -> (predictor key, on the tilted-base runs) and what it drops.
 ABLATION_ROWS: dict[str, tuple[str, bool, str]] = {
-    "none (exact model)": ("exact@actual", False, "the exact model itself: the floor "
-                           "(the judge's own integration error)"),
+    "none (exact model)": ("exact@actual", False, "the exact model itself on the 5-ms "
+                           "samples of the actual motion: the floor of the ablations (the "
+                           "judge's own error is exact@replay)"),
     **{name: (f"{name}@actual", False, text) for name, text in mm.ABLATIONS.items()},
     "servo_dynamics_and_delay": ("exact@commanded", False, "the exact model driven by the "
                                  "commanded instead of the actual plate motion (servo "
@@ -157,23 +158,30 @@ class MismatchResult:
 
     @property
     def floor_tolerance(self) -> float:
-        """Bound on the exact model's error under the actual motion: half the tolerance."""
-        return 0.5 * self.settings.tolerance
+        """Bound on the judge's own error [m] (``settings.floor_tolerance``)."""
+        return self.settings.floor_tolerance
+
+    @property
+    def floor_horizon(self) -> float:
+        """The horizon of the floor's windows [s]: the longest."""
+        return max(self.settings.horizons)
 
     def floor(self) -> float:
-        """The exact model's largest error figure [m] under the actual plate motion.
+        """The judge's own error [m]: the exact model's worst window along the plate.
 
-        Over the first horizon and every level-base run: the judge's own error.
+        The exact model replayed along the plate motion of every physics step
+        (:data:`~validation.mismatch_models.FLOOR_KEY`), over :attr:`floor_horizon`, every
+        level-base run.
         """
-        h = self.settings.horizons[0]
-        return _finite_max([self.figure(r, "exact@actual", h) for r in self.cases
+        h = self.floor_horizon
+        return _finite_max([r.worst(mm.FLOOR_KEY, h) for r in self.cases
                             if not r.case.tilted])
 
     def exact_agrees(self) -> bool:
         """The exact reduced model reproduces the full model (floor within tolerance).
 
         Two independent derivations of the rolling ball agree: :meth:`floor` is at most
-        :attr:`floor_tolerance`.
+        :attr:`floor_tolerance` (and some window was counted).
         """
         return bool(self.floor() <= self.floor_tolerance)
 

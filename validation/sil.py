@@ -73,7 +73,11 @@ class _Sensor:
 
 
 class FullModelPlant(Plant):
-    """The full Pinocchio model as a plant (see :mod:`stewart_model.simulator`)."""
+    """The full Pinocchio model as a plant (see :mod:`stewart_model.simulator`).
+
+    ``simulation``: its settings; the default is the simulator's (RK4, steps of at most
+    2.5 ms ending at the servo events).
+    """
 
     def __init__(self, stewart: StewartModel, simulation: SimulationSettings | None = None,
                  sensor: SensorSettings | None = None) -> None:

@@ -443,10 +443,15 @@ def write_thesis_report(results: list[RunResult], out: str | Path, wall_time: fl
         sections.append(Section(TITLES[name], [NOTES[name]], [_table(name, rows)],
                                 [image.name]))
     machine = machine_info()
+    full = next((r.spec.simulation() for r in results if r.spec.plant == "full"), None)
+    integration = (f"The full plant integrates with {full.describe()}. " if full else "")
     sections.append(Section("Runs", [
-        f"{len(results)} closed-loop runs in {wall_time:.0f} s wall time. "
+        f"{len(results)} closed-loop runs in {wall_time:.0f} s wall time. " + integration
         + machine_line(machine)]))
     summary = {"tables": tables, "runs": len(results), "wall_time_s": wall_time,
                "machine": machine}
+    if full is not None:
+        summary["full_plant_integration"] = {"integrator": full.integrator,
+                                             "physics_dt_s": full.physics_dt}
     write_report(out, "The thesis's section V experiments, reproduced", sections, summary)
     return summary

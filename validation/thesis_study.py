@@ -60,6 +60,7 @@ from control.references import Reference, Setpoint, Square
 from stewart_model.exceptions import InputError, StewartError
 from stewart_model.model import StewartModel, build_model
 from stewart_model.params import PlatformParams
+from stewart_model.simulator import SimulationSettings
 
 from .disturbances import (
     THESIS_PROCESS_NOISE,
@@ -135,6 +136,7 @@ class RunSpec:
         noise: touch-film noise [m] (standard deviation per axis).
         seed: noise seed (sensor and process noise).
         reference_start: when the square starts moving [s] (before: its first corner).
+        integrator, physics_dt: the full plant's integration (``SimulationSettings``).
     """
 
     experiment: str
@@ -150,6 +152,12 @@ class RunSpec:
     noise: float = 0.0
     seed: int = 0
     reference_start: float = 0.0
+    integrator: str = SimulationSettings.integrator
+    physics_dt: float = SimulationSettings.physics_dt
+
+    def simulation(self) -> SimulationSettings:
+        """The full plant's simulation settings (its integrator and step)."""
+        return SimulationSettings(integrator=self.integrator, physics_dt=self.physics_dt)
 
 
 @dataclass
@@ -248,7 +256,7 @@ def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
     if spec.plant == "reduced":
         inner: Plant = ReducedModelPlant(stewart, sensor)
     elif spec.plant == "full":
-        inner = FullModelPlant(stewart, sensor=sensor)
+        inner = FullModelPlant(stewart, spec.simulation(), sensor=sensor)
     else:
         raise InputError(f"plant {spec.plant!r}: allowed {PLANTS}")
     plant: Plant = inner
@@ -279,6 +287,8 @@ class StudySettings:
         seeds: Monte-Carlo repetitions of the noisy experiment (``offset_free``).
         quick: shorter runs (for ``stewart validate --quick`` and the tests).
         laps: laps of the square (square experiments).
+        integrator, physics_dt: the full plant's integration (``SimulationSettings``;
+            the defaults are the simulator's).
     """
 
     experiments: tuple[str, ...] = EXPERIMENTS
@@ -286,6 +296,8 @@ class StudySettings:
     seeds: int = 8
     quick: bool = False
     laps: int = 3
+    integrator: str = SimulationSettings.integrator
+    physics_dt: float = SimulationSettings.physics_dt
 
     def __post_init__(self) -> None:
         for name, allowed in (("experiments", EXPERIMENTS), ("plants", PLANTS)):
@@ -299,6 +311,7 @@ class StudySettings:
             raise InputError(f"seeds = {self.seeds!r}: allowed 1..1000")
         if not (isinstance(self.laps, int) and 1 <= self.laps <= 20):
             raise InputError(f"laps = {self.laps!r}: allowed 1..20")
+        SimulationSettings(integrator=self.integrator, physics_dt=self.physics_dt)  # checks
 
 
 def _observer_for(plant: str, noisy: bool) -> str:
@@ -351,7 +364,7 @@ def experiment_specs(settings: StudySettings) -> list[RunSpec]:
                 out.append(RunSpec("offset_free_square", c, plant, c, "kf", "square",
                                    (0.0, 0.0), (0.0, 0.0), SQUARE_WARM_UP + laps * lap, dist,
                                    reference_start=SQUARE_WARM_UP))
-    return out
+    return [replace(spec, integrator=s.integrator, physics_dt=s.physics_dt) for spec in out]
 
 
 def _run_worker(params: PlatformParams, spec: RunSpec) -> RunResult:

@@ -304,9 +304,9 @@ def run_validate(params: PlatformParams, out_dir: str | Path,
          ["eq. 6 as printed: max error in the operating box [rad]", printed_max],
          ["operating box |alpha|, |beta| <= 0.2 rad reachable at home height",
           verdicts["operating_box_reachable"]],
-         [f"exact reduced ball model, driven by the full model's plate motion, within "
-          f"{mm_result.floor_tolerance * 1e3:g} mm of the full model over "
-          f"{mm_result.settings.horizons[0]:g} s (worst run: "
+         [f"exact reduced ball model, driven by the full model's plate motion (every "
+          f"physics step), within {mm_result.floor_tolerance * 1e3:g} mm of the full model "
+          f"over {mm_result.floor_horizon:g} s (worst window: "
           f"{mm_result.floor() * 1e3:.3g} mm)",
           verdicts["exact_ball_model_agrees_with_full_model"]],
          [f"linear model (eq. 16) within {mm_result.settings.tolerance * 1e3:g} mm over "
