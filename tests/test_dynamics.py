@@ -58,8 +58,9 @@ def test_simulated_ball_follows_the_closed_form_on_a_tilted_plate(stewart, home)
 
 def test_energy_is_conserved_with_locked_actuators(stewart, home):
     """The ball rolls on a tilted plate held still, for 1 s: its energy (about 1e-2 J is
-    exchanged between potential and kinetic) drifts by less than 1e-6 J with RK4 at 1 ms,
-    and the drift converges with the step (it is integration error, not a model error)."""
+    exchanged between potential and kinetic) drifts by less than 1e-8 J with RK4 at 1 ms
+    (9e-10 J measured), and the drift falls at fourth order with the step (integration
+    error, not a model error)."""
     drifts = []
     for dt in (1e-3, 5e-4):
         sim = Simulator(stewart, SimulationSettings(servo_model="locked", integrator="rk4",
@@ -73,13 +74,14 @@ def test_energy_is_conserved_with_locked_actuators(stewart, home):
             energies.append(sim.energy())
         drifts.append(np.max(np.abs(np.array(energies) - e0)))
         assert np.ptp(energies) < 1e-5 + drifts[-1]
-    assert drifts[0] < 1e-6
-    assert drifts[1] < drifts[0] / 2
+    assert drifts[0] < 1e-8
+    assert drifts[1] < drifts[0] / 8
 
 
 def test_energy_is_conserved_by_the_passive_mechanism(stewart, home):
     """Servos unpowered, no friction: the whole mechanism sags under gravity, the ball
-    rolls; kinetic + potential energy stays constant (RK4, the step converges)."""
+    rolls; kinetic + potential energy stays constant (RK4: to 1e-10 J at 1 ms, falling at
+    fourth order with the step)."""
     drifts = []
     for dt in (1e-3, 5e-4):
         sim = Simulator(stewart, SimulationSettings(
@@ -91,8 +93,8 @@ def test_energy_is_conserved_by_the_passive_mechanism(stewart, home):
             sim.step()
         drifts.append(abs(sim.energy() - e0))
         assert sim.observe().plate_pose[2] < home[2] - 5e-4    # it really moved
-    assert drifts[1] < 2e-5                        # [J], of a potential change of ~1e-2 J
-    assert drifts[1] < drifts[0]
+    assert drifts[1] < 1e-9                        # [J], of a potential change of ~1e-2 J
+    assert drifts[1] < drifts[0] / 8
 
 
 def balance_command(obs, previous, gain=0.5, damping=0.25, rate=0.5, dt=0.005):
@@ -115,7 +117,7 @@ def test_loop_closure_drift_stays_below_a_micrometre_over_ten_seconds(stewart, h
         obs = sim.command_pose(home + np.array([0, 0, 0, command[0], command[1], 0]))
         if k % 10 == 0:
             worst = max(worst, sim.loop_residual())
-    assert worst < 1e-6
+    assert worst < 1e-8                 # 6e-10 m measured (RK4 with Baumgarte)
     assert obs.contact and not sim.events
     assert np.linalg.norm(obs.ball) < 0.005     # balanced near the centre
 

@@ -138,7 +138,8 @@ def evaluate_run(run: FullRun, predictors: Sequence[mm.Predictor], s: MismatchSe
     """Predict every counted window of ``run`` with every predictor.
 
     With ``ball`` and the run's track, also the exact model along the plate motion of
-    every physics step (:data:`~validation.mismatch_models.FLOOR_KEY`).
+    every physics step (:data:`~validation.mismatch_models.FLOOR_KEY`), over the longest
+    horizon (the floor's).
     """
     h = float(run.t[1] - run.t[0])
     motions = {"commanded": commanded_motion(run, home), "actual": actual_motion(run)}
@@ -165,13 +166,12 @@ def evaluate_run(run: FullRun, predictors: Sequence[mm.Predictor], s: MismatchSe
     if ball is not None and run.track is not None:
         replay = Replay(run.track, ball)
         ticks = run.track.index(run.t)
-        errors[mm.FLOOR_KEY] = {}
-        for horizon, (starts, _) in windows.items():
-            n = round(horizon / h)
-            errors[mm.FLOOR_KEY][horizon] = np.array([
-                mm.position_error(replay.run(ticks[k], ticks[k + n])[ticks[k:k + n + 1]
-                                                                     - ticks[k]],
-                                  run.ball[k:k + n + 1]) for k in starts])
+        horizon = max(s.horizons)
+        starts, n = windows[horizon][0], round(horizon / h)
+        errors[mm.FLOOR_KEY] = {horizon: np.array([
+            mm.position_error(replay.run(ticks[k], ticks[k + n])[ticks[k:k + n + 1]
+                                                                 - ticks[k]],
+                              run.ball[k:k + n + 1]) for k in starts])}
     return CaseResult(run, {hz: h * w[0] for hz, w in windows.items()},
                       {hz: w[1] for hz, w in windows.items()}, errors, examples)
 

@@ -97,7 +97,7 @@ def _ablation_table(result: MismatchResult) -> Table:
 def _runs_table(result: MismatchResult) -> Table:
     s = result.settings
     h0 = s.horizons[0]
-    keys = [f"{m}@commanded" for m in MODELS] + ["exact@actual", FLOOR_KEY]
+    keys = [f"{m}@commanded" for m in MODELS] + ["exact@actual"]
     rows = []
     for r in result.cases:
         if r.case.kind == "sine":
