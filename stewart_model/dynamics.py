@@ -237,6 +237,8 @@ class PlatformDynamics:
 
         self._loops = pin.StdVec_RigidConstraintModel(loops())
         self._loop_datas = pin.StdVec_RigidConstraintData([c.createData() for c in self._loops])
+        # (Its elements once: iterating the std::vector wrapper costs ~7 us.)
+        self._loop_data_list = list(self._loop_datas)
         self._data = model.createData()
         pin.initConstraintDynamics(model, self._data, self._loops, self._loop_datas)
         self._kin_data = model.createData()
@@ -279,8 +281,13 @@ class PlatformDynamics:
                 _Body.of(q[self._ball_qv[0]], v[self._ball_qv[1]]))
 
     # ------------------------------------------------------------------ dynamics
-    def accelerations(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, contact: bool
-                      ) -> tuple[np.ndarray, ContactForce | None]:
+    def last_loop_residual(self) -> float:
+        """Largest loop-closure residual [m] at the configuration last evaluated."""
+        return float(np.max(np.abs(np.concatenate(
+            [d.contact_placement_error.linear for d in self._loop_data_list]))))
+
+    def accelerations(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, contact: bool,
+                      force: bool = True) -> tuple[np.ndarray, ContactForce | None]:
         """Joint accelerations (nv,) and the contact force (None without contact).
 
         The loops are solved by Pinocchio's ``constraintDynamics``; the rolling contact by
@@ -295,6 +302,7 @@ class PlatformDynamics:
             q, v: configuration (nq,) and velocity (nv,).
             tau: joint torques (nv,) (servo torques at the servo indices, zero elsewhere).
             contact: whether the ball rolls on the plate (else it flies freely).
+            force: also return the contact force (else None: cheaper).
         """
         model, data = self.model, self._data
         a0 = pin.constraintDynamics(model, data, q, v, tau, self._loops, self._loop_datas,
@@ -340,9 +348,11 @@ class PlatformDynamics:
         lift = self._kp * (height - self._surface - r)
         rhs3 = np.array([-r * roll[i] - lift * normal[i] - drift_b[i] + drift_p[i]
                          for i in range(3)])
-        force = _solve3(self._rel_gain, rhs3 - jac @ (a0 + self._kd * v))
-        a = a0 + self._response @ force
-        force_plate = rot_p.T @ force
+        f = _solve3(self._rel_gain, rhs3 - jac @ (a0 + self._kd * v))
+        a = a0 + self._response @ f
+        if not force:
+            return a, None
+        force_plate = rot_p.T @ f
         return a, ContactForce(normal=float(force_plate[2]), tangential=force_plate[:2].copy())
 
     def _contact_jacobian(self, map_ball: np.ndarray, map_plate: np.ndarray) -> np.ndarray:

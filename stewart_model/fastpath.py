@@ -6,8 +6,9 @@ per tick). ``STEWART_PURE_PYTHON=1`` in the environment turns the extension off 
 tests compare both paths; a user can rule the C code out when chasing a discrepancy).
 
 :data:`FAST` is the module (functions ``mhe_fused``, ``affine_check``, ``servo_ik``,
-``kf_predict``, ``kf_correct``, ``window_gate``, ``kf_step``, ``mpc_tick``) or
-None; :func:`status` says which, for reports and the benchmark's machine line.
+``kf_predict``, ``kf_correct``, ``window_gate``, ``kf_step``, ``mpc_tick``, and the full
+model's ``chart_stage``) or None; :func:`status` says which, for reports and the
+benchmark's machine line.
 """
 
 from __future__ import annotations

@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from .fastpath import FAST
 from .model import StewartModel
 
 
@@ -123,9 +124,18 @@ class ConfigurationChart:
         order = np.argsort(lin_v)
         self.lin_q = _as_slice(np.array(lin_q)[order])
         self.lin_v = _as_slice(np.array(lin_v)[order])
-        #: Per free-flyer: slices of its position, quaternion, linear and angular velocity.
-        self.free = [(_as_slice(iq[:3]), _as_slice(iq[3:]), _as_slice(iv[:3]),
-                      _as_slice(iv[3:])) for iq, iv in free]
+        for iq, iv in free:
+            if not (isinstance(_as_slice(iq), slice) and isinstance(_as_slice(iv), slice)):
+                raise NotImplementedError("a free-flyer's entries must be contiguous")
+        #: Per free-flyer: its slice of q (7) and of v (6), and their first indices.
+        self.free = [(_as_slice(iq), _as_slice(iv), int(iq[0]), int(iv[0]))
+                     for iq, iv in free]
+        self._fast = FAST if isinstance(self.lin_q, slice) else None
+        if isinstance(self.lin_q, slice):
+            self._fast_layout = (
+                self.lin_q.start, self.lin_v.start, self.lin_q.stop - self.lin_q.start,
+                np.array([f[2] for f in self.free], dtype=float),
+                np.array([f[3] for f in self.free], dtype=float), len(self.free))
 
     def configuration(self, q0: np.ndarray, x: np.ndarray
                       ) -> tuple[np.ndarray, list[list[list[float]]]]:
@@ -135,14 +145,14 @@ class ConfigurationChart:
         """
         q = q0.copy()
         q[self.lin_q] += x[self.lin_v]
+        q0_list, x_list = q0.tolist(), x.tolist()
         rotations = []
-        for position, quaternion, linear, angular in self.free:
-            q[position] += x[linear]
-            quat = quaternion_multiply(q0[quaternion].tolist(),
-                                       quaternion_exp(x[angular].tolist()))
+        for sq, _, i, j in self.free:
+            quat = quaternion_multiply(q0_list[i + 3:i + 7], quaternion_exp(x_list[j + 3:j + 6]))
             norm = math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
             quat = (quat[0] / norm, quat[1] / norm, quat[2] / norm, quat[3] / norm)
-            q[quaternion] = quat
+            q[sq] = (q0_list[i] + x_list[j], q0_list[i + 1] + x_list[j + 1],
+                     q0_list[i + 2] + x_list[j + 2], *quat)
             rotations.append(quaternion_matrix(quat))
         return q, rotations
 
@@ -150,17 +160,33 @@ class ConfigurationChart:
              ) -> np.ndarray:
         """``dx/dt`` (nv,) for the velocity ``v`` (nv,) at chart coordinates ``x`` (nv,)."""
         u = v.copy()
-        for (_, _, linear, angular), rot in zip(self.free, rotations, strict=True):
-            v0, v1, v2 = v[linear].tolist()
-            u[linear] = [rot[0][0] * v0 + rot[0][1] * v1 + rot[0][2] * v2,
-                         rot[1][0] * v0 + rot[1][1] * v1 + rot[1][2] * v2,
-                         rot[2][0] * v0 + rot[2][1] * v1 + rot[2][2] * v2]
-            u[angular] = right_jacobian_inverse_apply(x[angular].tolist(), v[angular].tolist())
+        v_list, x_list = v.tolist(), x.tolist()
+        for (_, sv, _, j), rot in zip(self.free, rotations, strict=True):
+            v0, v1, v2 = v_list[j:j + 3]
+            u[sv] = (rot[0][0] * v0 + rot[0][1] * v1 + rot[0][2] * v2,
+                     rot[1][0] * v0 + rot[1][1] * v1 + rot[1][2] * v2,
+                     rot[2][0] * v0 + rot[2][1] * v1 + rot[2][2] * v2,
+                     *right_jacobian_inverse_apply(x_list[j + 3:j + 6], v_list[j + 3:j + 6]))
         return u
+
+    def stage(self, q0: np.ndarray, x: np.ndarray, v: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """The configuration (nq,) at ``x`` (nv,) around ``q0`` and ``dx/dt`` (nv,) for ``v``.
+
+        :meth:`configuration` and :meth:`rate` in one (the C fast path's ``chart_stage``
+        when it was built: the same arithmetic).
+        """
+        if self._fast is not None:
+            q, u = np.empty_like(q0), np.empty_like(v)
+            self._fast.chart_stage(q0, x, v, q, u, *self._fast_layout)
+            return q, u
+        q, rotations = self.configuration(q0, x)
+        return q, self.rate(x, rotations, v)
 
     def rotations(self, q: np.ndarray) -> list[list[list[float]]]:
         """The free-flyers' rotation matrices (3, 3) at ``q`` (nq,)."""
-        return [quaternion_matrix(q[quaternion].tolist()) for _, quaternion, _, _ in self.free]
+        q_list = q.tolist()
+        return [quaternion_matrix(q_list[i + 3:i + 7]) for _, _, i, _ in self.free]
 
 
 #: ``(q (nq,), v (nv,), stage) -> a (nv,)``: the accelerations at RK4 stage 0..3 (at the
@@ -179,19 +205,16 @@ def rk4_step(chart: ConfigurationChart, accel: Acceleration, q0: np.ndarray, v0:
     """
     half = 0.5 * h
     a1 = a0 if a0 is not None else accel(q0, v0, 0)
-    u1 = chart.rate(np.zeros(chart.nv), chart.rotations(q0), v0)
+    _, u1 = chart.stage(q0, np.zeros(chart.nv), v0)
     x2, v2 = half * u1, v0 + half * a1
-    q2, rot2 = chart.configuration(q0, x2)
+    q2, u2 = chart.stage(q0, x2, v2)
     a2 = accel(q2, v2, 1)
-    u2 = chart.rate(x2, rot2, v2)
     x3, v3 = half * u2, v0 + half * a2
-    q3, rot3 = chart.configuration(q0, x3)
+    q3, u3 = chart.stage(q0, x3, v3)
     a3 = accel(q3, v3, 2)
-    u3 = chart.rate(x3, rot3, v3)
     x4, v4 = h * u3, v0 + h * a3
-    q4, rot4 = chart.configuration(q0, x4)
+    q4, u4 = chart.stage(q0, x4, v4)
     a4 = accel(q4, v4, 3)
-    u4 = chart.rate(x4, rot4, v4)
     sixth = h / 6.0
-    q_end, _ = chart.configuration(q0, sixth * (u1 + 2.0 * (u2 + u3) + u4))
+    q_end, _ = chart.stage(q0, sixth * (u1 + 2.0 * (u2 + u3) + u4), v0)
     return q_end, v0 + sixth * (a1 + 2.0 * (a2 + a3) + a4)

@@ -158,11 +158,24 @@ class ServoBank:
         ``m0 = 1/h int r``, ``m1 = 1/h^2 int (t0 + h - t) r`` over the step.
         """
         t0 = self.time
-        if self.max_speed > 0 and self.next_switch() >= t0 + h - 1e-12:
-            arrive = np.abs(self.target - self.reference) / self.max_speed
-            if not np.any((arrive > 1e-12) & (arrive < h - 1e-12)):   # no kink: linear
-                return np.array([self.reference, self.reference_at(t0 + 0.5 * h),
-                                 self.reference_at(t0 + h)])
+        speed = self.max_speed
+        if speed > 0 and self.next_switch() >= t0 + h - 1e-12:
+            # No command takes over: each reference moves at rate sigma until tau (its
+            # arrival, capped at h), r(s) = r0 + sigma min(s, tau); moments in closed form
+            # (floats: six values).
+            middles, ends = [], []
+            for r0, target in zip(self.reference.tolist(), self.target.tolist(),
+                                  strict=True):
+                gap = target - r0
+                tau = min(abs(gap) / speed, h)
+                sigma = speed if gap > 0 else -speed
+                m0 = r0 + sigma * (tau - 0.5 * tau * tau / h)
+                m1 = 0.5 * r0 + sigma * (0.5 * h * tau * tau - tau**3 / 3.0
+                                         + 0.5 * tau * (h - tau) ** 2) / (h * h)
+                middle = 3.0 * m1 - 0.5 * r0
+                middles.append(middle)
+                ends.append(6.0 * m0 - r0 - 4.0 * middle)
+            return np.array([self.reference, middles, ends])
         times, refs = self.path(t0 + h)
         s = times - t0
         ds = np.diff(s)[:, None]
@@ -185,9 +198,20 @@ class ServoBank:
         """
         if reference is None:
             reference = self.reference if t is None else self.reference_at(t)
-        error = reference - angles
-        db, limit = self.deadband, self.torque_limit
-        error -= np.minimum(np.maximum(error, -db), db)              # the deadband
-        tau = self.kp * error - self.kd * rates
-        self.saturated = np.abs(tau) > limit
-        return np.minimum(np.maximum(tau, -limit), limit)
+        return np.array(self.torque_list(np.asarray(reference, float).tolist(),
+                                         np.asarray(angles, float).tolist(),
+                                         np.asarray(rates, float).tolist()))
+
+    def torque_list(self, reference: list[float], angles: list[float], rates: list[float]
+                    ) -> list[float]:
+        """:meth:`torques` on lists of six floats (the simulator's inner loop)."""
+        db, limit, kp, kd = self.deadband, self.torque_limit, self.kp, self.kd
+        out, saturated = [], []
+        for r, a, w in zip(reference, angles, rates, strict=True):
+            e = r - a
+            e = e - db if e > db else (e + db if e < -db else 0.0)     # the deadband
+            tau = kp * e - kd * w
+            saturated.append(abs(tau) > limit)
+            out.append(limit if tau > limit else (-limit if tau < -limit else tau))
+        self.saturated = np.array(saturated)
+        return out

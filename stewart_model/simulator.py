@@ -51,7 +51,7 @@ from .servo import ServoBank
 #: The integration methods of :class:`Simulator` (see :class:`SimulationSettings`).
 INTEGRATORS = ("rk4", "euler")
 #: Where the steps end besides the control ticks (see :class:`SimulationSettings`).
-SERVO_EVENTS = ("switches", "all")
+SERVO_EVENTS = ("switches", "all", "ticks")
 
 
 @dataclass(frozen=True)
@@ -211,6 +211,7 @@ class Simulator:
         self.servos = ServoBank(stewart.params, self.q[self.idx.servo_q])
         self._ik_q = self.q.copy()
         self._chart = ConfigurationChart(stewart)
+        self._tau = np.zeros(stewart.model.nv)
         #: Evaluations of the dynamics so far (the cost of the integration).
         self.evaluations = 0
         self._ticks = 0
@@ -264,18 +265,25 @@ class Simulator:
     # ------------------------------------------------------------------ stepping
     def _torques(self, q: np.ndarray, v: np.ndarray, reference: np.ndarray | None
                  ) -> np.ndarray:
-        tau = np.zeros(self.stewart.model.nv)
+        tau = self._tau             # (zero but at the servos; read by the next solve only)
         if self.settings.servo_model == "servo":
-            tau[self.idx.servo_v] = self.servos.torques(
-                q[self.idx.servo_q], v[self.idx.servo_v], reference=reference)
+            servos = self.servos
+            ref = servos.reference if reference is None else reference
+            tau[self.idx.servo_v] = servos.torque_list(
+                ref.tolist(), q[self.idx.servo_q].tolist(), v[self.idx.servo_v].tolist())
         return tau
 
     def _acceleration(self, q: np.ndarray, v: np.ndarray,
-                      reference: np.ndarray | None = None) -> np.ndarray:
-        """Accelerations (nv,); the servos follow ``reference`` (default: the current one)."""
-        a, force = self.dynamics.accelerations(q, v, self._torques(q, v, reference),
-                                               self.contact)
-        self.last_force = force
+                      reference: np.ndarray | None = None, force: bool = True
+                      ) -> np.ndarray:
+        """Accelerations (nv,); the servos follow ``reference`` (default: the current one).
+
+        ``force``: keep the contact force (``last_force``; the stages inside a step skip it).
+        """
+        a, contact_force = self.dynamics.accelerations(
+            q, v, self._torques(q, v, reference), self.contact, force)
+        if force:
+            self.last_force = contact_force
         self.evaluations += 1
         return a
 
@@ -297,7 +305,7 @@ class Simulator:
             refs = servos.stage_references(dt)
             stage_refs = (refs[0], refs[1], refs[1], refs[2])
             q, v = rk4_step(self._chart, lambda q_, v_, i: self._acceleration(
-                q_, v_, stage_refs[i]), q, v, dt, a0)
+                q_, v_, stage_refs[i], force=False), q, v, dt, a0)
             servos.advance_to(t + dt)
             # The force at the step's end (lift-off) and the next step's first stage.
             self._start = (q, v, self._acceleration(q, v))
@@ -362,7 +370,7 @@ class Simulator:
     def _integrate_to(self, t_end: float) -> None:
         """Integrate to ``t_end`` [s], stopping where a delayed servo command takes over."""
         self.servos.advance_to(self.t)
-        split = self.settings.servo_model == "servo"
+        split = self.settings.servo_model == "servo" and self.settings.servo_events != "ticks"
         while self.t < t_end - 1e-12:
             stop = min(t_end, self.servos.next_switch()) if split else t_end
             if stop <= self.t + 1e-12:
@@ -406,7 +414,12 @@ class Simulator:
 
     def _project(self) -> None:
         """Close the loops again (warm FK, servos and ball fixed) where they drifted."""
-        if self.loop_residual() <= self.settings.project_tolerance:
+        start = self._start
+        if start is not None and start[0] is self.q:
+            drift = self.dynamics.last_loop_residual()   # (the last evaluation was here)
+        else:
+            drift = self.loop_residual()
+        if drift <= self.settings.project_tolerance:
             return
         fk = self.kinematics.forward(self.q[self.idx.servo_q], q_init=self.q)
         if fk.found:
@@ -432,7 +445,10 @@ class Simulator:
         # d/dt of the ball centre's plate coordinates: R^T (v_ball - v_plate point).
         ball_rot = pin.XYZQUATToSE3(q[self.idx.ball_q]).rotation
         v_ball = ball_rot @ v[self.idx.ball_v[:3]]
-        v_point = rot @ (v_plate[:3] + np.cross(v_plate[3:], centre))
+        wx, wy, wz = v_plate[3:].tolist()
+        cx, cy, cz = centre.tolist()
+        v_point = rot @ (v_plate[:3] + np.array([wy * cz - wz * cy, wz * cx - wx * cz,
+                                                 wx * cy - wy * cx]))
         rel = rot.T @ (v_ball - v_point)
         force = self.last_force
         return Observation(

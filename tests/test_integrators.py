@@ -2,9 +2,11 @@
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from stewart_model import fastpath
 from stewart_model.integrators import (
     ConfigurationChart,
     quaternion_exp,
@@ -59,3 +61,26 @@ def test_chart_agrees_with_pinocchio_for_rotations_and_joint_angles(stewart):
     x = 0.5 * rng.normal(size=model.nv)
     x[idx.plate_v[:3]] = x[idx.ball_v[:3]] = 0.0
     assert np.allclose(chart.configuration(q0, x)[0], pin.integrate(model, q0, x), atol=1e-12)
+
+
+@pytest.mark.skipif(fastpath.FAST is None, reason=f"C fast path {fastpath.status()}")
+@given(st.integers(0, 2**16), st.sampled_from([1e-9, 1e-4, 0.3, 2.0]))
+def test_chart_stage_in_c_is_the_numpy_arithmetic(stewart, seed, scale):
+    """The C fast path's chart_stage against configuration() and rate() (to rounding),
+    small rotations (the series branches) included; and it checks its arguments."""
+    chart = ConfigurationChart(stewart)
+    model = stewart.model
+    rng = np.random.default_rng(seed)
+    q0 = pin.integrate(model, stewart.q_home, 0.3 * rng.normal(size=model.nv))
+    x, v = scale * rng.normal(size=model.nv), rng.normal(size=model.nv)
+    q_fast, u_fast = chart.stage(q0, x, v)
+    q, rotations = chart.configuration(q0, x)
+    assert np.allclose(q_fast, q, rtol=0, atol=1e-14)
+    assert np.allclose(u_fast, chart.rate(x, rotations, v), rtol=1e-13, atol=1e-13)
+    with pytest.raises(ValueError, match="nv"):
+        fastpath.FAST.chart_stage(q0, x, v[:-1], np.empty_like(q0), np.empty_like(v),
+                                  *chart._fast_layout)
+    with pytest.raises(ValueError, match="free-flyer outside"):
+        fastpath.FAST.chart_stage(q0, x, v, np.empty_like(q0), np.empty_like(v),
+                                  *chart._fast_layout[:3], np.array([40.0, 0.0]),
+                                  np.array([0.0, 6.0]), 2)
