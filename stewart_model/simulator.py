@@ -16,14 +16,16 @@ of 2, 2 and 1 ms); the stops inside a step are integrated with references chosen
 the step integrates the reference exactly (:meth:`ServoBank.stage_references`), or the
 steps end there too (``servo_events="all"``: the order of the method is kept for a smooth
 motion, at about twice the cost). The deadband and the torque saturation are kinks in the
-state (Lipschitz): with them the full model converges at first to second order (measured),
-not at fourth. The fourth order holds with the servos locked or without those kinks.
+state (Lipschitz): with them the full model converges irregularly, at first to second
+order (measured), not at fourth. The fourth order holds with the servos locked, or with
+every kink a step end and neither deadband nor saturation (tests/test_dynamics.py).
 Semi-implicit Euler (``integrator="euler"``, first order) is kept for comparison.
 
-Accuracy, against the exact reduced ball model driven by the plate motion the full model
-produced (:mod:`validation.exact_replay`), over 1 s: below 1.5 um with the default for
-tilts of 0.15 rad at 3 Hz, 10 mm of heave and translation, yaw and their mixes (semi-
-implicit Euler at 1 ms: 0.2 to 1.5 mm).
+Accuracy of the default over 1 s, for tilts of 0.15 rad at 3 Hz, 10 mm of heave and
+translation, yaw and their mixes: the ball within 1.2 um of the exact reduced ball model
+driven by the plate motion the full model produced (:mod:`validation.exact_replay`;
+semi-implicit Euler at 1 ms: 0.07 to 1.5 mm), and within 5 to 42 um of the converged
+solution (every kink a step end, 0.25 ms).
 
 Lift-off: when the rolling contact would have to pull the ball, the ball is released and
 flies freely; the event is logged (:attr:`Simulator.events`), never hidden. When it comes
@@ -68,8 +70,10 @@ class SimulationSettings:
             the step's end held over the step).
         servo_events: where steps end besides the ticks: ``"switches"`` (where a delayed
             command takes over; a rate-limited reference reaching its command inside a
-            step is integrated exactly by :meth:`ServoBank.stage_references`) or
-            ``"all"`` (there too: every kink of the servo references ends a step).
+            step is integrated exactly by :meth:`ServoBank.stage_references`), ``"all"``
+            (there too: every kink of the servo references ends a step; the order of the
+            method is kept, about twice the cost) or ``"ticks"`` (nowhere else: every kink
+            by the stage references; a third cheaper, less accurate).
         servo_model: ``"servo"`` (the servo model drives the cranks), ``"free"`` (no
             torque: the mechanism is passive) or ``"locked"`` (servo joints keep their
             angle: huge armature, for tests).
@@ -141,10 +145,11 @@ class SimulationSettings:
         """The method and step in words, for CSV headers and reports."""
         method = ("RK4 (fourth order)" if self.integrator == "rk4"
                   else "semi-implicit Euler (first order)")
-        events = ("servo reference kink" if self.servo_events == "all"
-                  else "servo command takeover")
-        return (f"{method}, steps of at most {self.physics_dt * 1e3:g} ms ending at every "
-                f"{events}, control period {self.control_dt * 1e3:g} ms")
+        events = {"all": "ending at every servo reference kink",
+                  "switches": "ending at every servo command takeover",
+                  "ticks": "ending at the ticks"}[self.servo_events]
+        return (f"{method}, steps of at most {self.physics_dt * 1e3:g} ms {events}, control "
+                f"period {self.control_dt * 1e3:g} ms")
 
 
 @dataclass(frozen=True)
