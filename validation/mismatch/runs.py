@@ -23,6 +23,7 @@ from stewart.dynamics.platform import DynamicsSettings
 from stewart.dynamics.simulator import SimulationSettings, Simulator
 from stewart.exceptions import InputError, UnreachablePoseError, plain
 from stewart.model import StewartModel
+from stewart.validation.exact_replay import PlateTrack, plate_track
 from stewart.validation.mismatch import models as mm
 
 OPEN_LOOP = ("sine", "step", "ramp", "hold")
@@ -62,9 +63,11 @@ class MismatchSettings:
             (0.37 rad); only torque-saturated servos throw the plate there.
         servo_model: the full model's servos (``SimulationSettings.servo_model``):
             ``"servo"`` (the study), ``"locked"`` (the plate held exactly, for tests).
-        physics_dt, integrator: the full model's integration (``SimulationSettings``);
-            the judge's own error is first order in ``physics_dt``: about 0.25 mm over
-            0.1 s at 0.5 ms for a ball rolling at 0.4 m/s (the exact model's floor).
+        physics_dt, integrator: the full model's integration (``SimulationSettings``;
+            the defaults are the simulator's).
+        floor_tolerance: the verdict's bound on the judge's own error [m]: the exact model
+            along the full model's plate motion recorded at every physics step
+            (:data:`~stewart.validation.mismatch.models.FLOOR_KEY`), over the longest horizon.
     """
 
     amplitudes: tuple[float, ...] = (0.01, 0.02, 0.05, 0.1, 0.15, 0.2)
@@ -96,8 +99,9 @@ class MismatchSettings:
         (0.02, 0.5), (0.05, 2.0), (0.1, 1.0), (0.2, 0.2), (0.2, 10.0))
     max_plate_tilt: float = 0.35
     servo_model: str = "servo"
-    physics_dt: float = 0.0005
-    integrator: str = "euler"
+    physics_dt: float = SimulationSettings.physics_dt
+    integrator: str = SimulationSettings.integrator
+    floor_tolerance: float = 2e-5
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str) -> InputError:
@@ -125,6 +129,8 @@ class MismatchSettings:
             raise bad("base_tilt_kinds", f"kinds from {OPEN_LOOP + CLOSED_LOOP}")
         if not 0.0 < self.tolerance < 0.1:
             raise bad("tolerance", "(0, 0.1) m")
+        if not 0.0 < self.floor_tolerance < 0.01:
+            raise bad("floor_tolerance", "(0, 0.01) m")
         if self.servo_model not in ("servo", "locked"):
             raise bad("servo_model", "'servo' or 'locked'")
         if not 50.0 <= self.cell_percentile <= 100.0:
@@ -257,6 +263,8 @@ class FullRun:
         stop: why the run ended ("planned", "ball left the film", "plate beyond ...",
             "unreachable: ...").
         wall_time: wall-clock time of the run [s].
+        track: the plate motion and ball at the end of every physics step
+            (:class:`~stewart.validation.exact_replay.PlateTrack`, for the floor).
     """
 
     case: Case
@@ -271,6 +279,7 @@ class FullRun:
     events: tuple[str, ...]
     stop: str
     wall_time: float
+    track: PlateTrack | None = None
 
     @property
     def steps(self) -> int:
@@ -317,6 +326,7 @@ def run_full_model(stewart: StewartModel, case: Case, s: MismatchSettings) -> Fu
     ball0 = (-s.square_half_side,) * 2 if case.kind == "square" else (0.0, 0.0)
     t0 = time.perf_counter()
     obs = sim.reset(home + np.array([0, 0, 0, start[0], start[1], 0]), ball=ball0)
+    sim.step_log = [(sim.t, sim.q.copy(), sim.v.copy(), sim.accelerations())]
     targets = case.angles(h * np.arange(1, n + 1), s) if not case.closed_loop else None
     half = np.array(p.touch_film_half_size)
     rows, commands, flags, saturated = [], [home + np.r_[0, 0, 0, start, 0]], [], []
@@ -362,7 +372,7 @@ def run_full_model(stewart: StewartModel, case: Case, s: MismatchSettings) -> Fu
     events = tuple(f"{e.t:.3f} s {e.kind}: {e.detail}" for e in sim.events)
     return FullRun(case, h * np.arange(len(rows)), state, pose, rate, np.array(commands),
                    np.array(flags), np.array(saturated), n, events, stop,
-                   time.perf_counter() - t0)
+                   time.perf_counter() - t0, plate_track(stewart, sim.step_log))
 
 
 def commanded_motion(run: FullRun, home: np.ndarray) -> mm.StageMotion:

@@ -57,6 +57,7 @@ from stewart.control.interfaces import Controller, Measurement, Observer, Plant
 from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter, KalmanSettings, OutlierSettings
 from stewart.control.references import Reference, Setpoint, Square
+from stewart.dynamics.simulator import SimulationSettings
 from stewart.exceptions import InputError, StewartError, plain
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
@@ -139,6 +140,7 @@ class RunSpec:
         noise: touch-film noise [m] (standard deviation per axis).
         seed: noise seed (sensor and process noise).
         reference_start: when the square starts moving [s] (before: its first corner).
+        integrator, physics_dt: the full plant's integration (``SimulationSettings``).
     """
 
     experiment: str
@@ -154,6 +156,12 @@ class RunSpec:
     noise: float = 0.0
     seed: int = 0
     reference_start: float = 0.0
+    integrator: str = SimulationSettings.integrator
+    physics_dt: float = SimulationSettings.physics_dt
+
+    def simulation(self) -> SimulationSettings:
+        """The full plant's simulation settings (its integrator and step)."""
+        return SimulationSettings(integrator=self.integrator, physics_dt=self.physics_dt)
 
 
 @dataclass
@@ -252,7 +260,7 @@ def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
     if spec.plant == "reduced":
         inner: Plant = ReducedModelPlant(stewart, sensor)
     elif spec.plant == "full":
-        inner = FullModelPlant(stewart, sensor=sensor)
+        inner = FullModelPlant(stewart, spec.simulation(), sensor=sensor)
     else:
         raise InputError(f"plant {plain(spec.plant)}: allowed {PLANTS}")
     plant: Plant = inner
@@ -283,6 +291,8 @@ class StudySettings:
         seeds: Monte-Carlo repetitions of the noisy experiment (``offset_free``).
         quick: shorter runs (for ``stewart validate --quick`` and the tests).
         laps: laps of the square (square experiments).
+        integrator, physics_dt: the full plant's integration (``SimulationSettings``;
+            the defaults are the simulator's).
     """
 
     experiments: tuple[str, ...] = EXPERIMENTS
@@ -290,6 +300,8 @@ class StudySettings:
     seeds: int = 8
     quick: bool = False
     laps: int = 3
+    integrator: str = SimulationSettings.integrator
+    physics_dt: float = SimulationSettings.physics_dt
 
     def __post_init__(self) -> None:
         for name, allowed in (("experiments", EXPERIMENTS), ("plants", PLANTS)):
@@ -303,6 +315,7 @@ class StudySettings:
             raise InputError(f"seeds = {plain(self.seeds)}: allowed 1..1000")
         if not (isinstance(self.laps, int) and 1 <= self.laps <= 20):
             raise InputError(f"laps = {plain(self.laps)}: allowed 1..20")
+        SimulationSettings(integrator=self.integrator, physics_dt=self.physics_dt)  # checks
 
 
 def _observer_for(plant: str, noisy: bool) -> str:
@@ -355,7 +368,7 @@ def experiment_specs(settings: StudySettings) -> list[RunSpec]:
                 out.append(RunSpec("offset_free_square", c, plant, c, "kf", "square",
                                    (0.0, 0.0), (0.0, 0.0), SQUARE_WARM_UP + laps * lap, dist,
                                    reference_start=SQUARE_WARM_UP))
-    return out
+    return [replace(spec, integrator=s.integrator, physics_dt=s.physics_dt) for spec in out]
 
 
 def _run_worker(params: PlatformParams, spec: RunSpec) -> RunResult:
