@@ -1,8 +1,10 @@
-"""The README's command lines work as written.
+"""The README's and the manuals' command lines work as written, and the README's command
+table is the command line's.
 
-Every ``stewart ...`` line of the README (code blocks, with ``\\`` continuations, and
-inline code) is extracted. Each must parse with the real argument parser (placeholders such
-as ``DIR`` or ``N`` replaced by sample values, ``[--optional]`` parts included), every
+Every ``stewart ...`` line of the README and of the pages under ``docs/`` (code blocks, with
+``\\`` continuations, and inline code) is extracted. Each must parse with the real argument
+parser (placeholders such as ``DIR`` or ``N`` replaced by sample values, ``[--optional]``
+parts included), every
 subcommand it shows must answer ``--help``, the cheap ones run in-process, and the
 hardware-in-the-loop recipe on a tilted base runs as two processes. The long forms
 (``--quick`` studies) run in the slow job.
@@ -22,13 +24,16 @@ import pytest
 
 from stewart.cli.app import build_parser, main
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+REPO = Path(__file__).resolve().parents[1]
+README = REPO / "README.md"
+#: The documents whose command lines are checked: the README and every manual page.
+DOCUMENTS = [README, *sorted((REPO / "docs").glob("*.md")), REPO / "hil" / "firmware" / "README.md"]
 
 #: Placeholders of the README's command lines and the sample values they parse with.
 PLACEHOLDERS = {"DIR": "out_dir", "N": "2", "FILE": "file.toml", "LOG": "run.npz",
                 "URL": "loop://", "C": "pid", "O": "kf", "S": "1", "X,Y": "0,0",
                 "TX,TY": "0,0", "SPEC": "beta=sin:0.03@1", "tilt|pose": "tilt",
-                "PRIO": "10"}
+                "PRIO": "10", "rk4|euler": "rk4"}
 
 #: Subcommands cheap enough to run in-process on every CI run (a second or two each).
 CHEAP = {("geometry",), ("ik",), ("fk",), ("mjcf",), ("urdf",)}
@@ -40,13 +45,19 @@ def _before_pipe(line: str) -> str:
 
 
 def readme_commands(kinds: bool = False) -> list:
-    """Every ``stewart ...`` command line of the README, in order (see the module).
+    """Every ``stewart ...`` command line of the documents, in order (see the module).
 
     With ``kinds``: ``(kind, line)`` pairs, kind "code" (a code block's command line) or
     "inline" (inline code in the prose, which may name a command or a flag only).
     """
-    text = README.read_text(encoding="utf-8")
-    found: list[str] = []
+    found: list = []
+    for document in DOCUMENTS:
+        found += _commands_of(document.read_text(encoding="utf-8"))
+    return found if kinds else [line for _, line in found]
+
+
+def _commands_of(text: str) -> list[tuple[str, str]]:
+    found: list[tuple[str, str]] = []
     prose: list[str] = []
     in_code, pending = False, ""
     for raw in text.splitlines():
@@ -69,7 +80,7 @@ def readme_commands(kinds: bool = False) -> list:
     joined = " ".join(prose)  # inline code may wrap across lines
     found += [("inline", _before_pipe(m.group(1).strip()))
               for m in re.finditer(r"`(stewart(?: [^`]*)?)`", joined)]
-    return found if kinds else [line for _, line in found]
+    return found
 
 
 def _paths() -> set[tuple[str, ...]]:
@@ -116,6 +127,17 @@ def _command(argv: list[str]) -> tuple[str, ...]:
         if tuple(argv[:n]) in PATHS:
             longest = tuple(argv[:n])
     return longest
+
+
+def test_the_readme_command_table_lists_exactly_the_registered_subcommands():
+    text = README.read_text(encoding="utf-8")
+    section = text[text.index("## Commands"):]
+    section = section[:section.index("\n## ", 1)]
+    rows = re.findall(r"^\| `stewart ([a-z ]+)` \|", section, re.M)
+    assert len(rows) == len(set(rows))
+    groups = {p[:1] for p in PATHS if len(p) > 1}
+    leaves = {p for p in PATHS if p not in groups}
+    assert {tuple(r.split()) for r in rows} == leaves
 
 
 def test_the_readme_shows_commands():
@@ -167,8 +189,7 @@ def test_the_readme_documents_every_exit_code_of_stewart_hil(capsys):
 
     assert main(["hil", "--help"]) == 0
     assert HIL_EXIT_CODES.splitlines()[0] in capsys.readouterr().out
-    text = README.read_text(encoding="utf-8")
-    section = text[text.index("## Hardware in the loop"):text.index("## Commands")]
+    section = (REPO / "docs" / "hil.md").read_text(encoding="utf-8")
     for code in re.findall(r"^\s+(\d+)\s", HIL_EXIT_CODES, re.M):
         assert re.search(rf"\b{code}\b", section), code
     assert "3 the device or the link failed" in section
