@@ -68,7 +68,7 @@ def test_without_options_it_is_the_mpc(c_tick):
     same = PlatformMPC(PREVIEW, PlatformSettings(reference="feedforward"))
     assert same._c_tick == base._c_tick == (FAST is not None)
     same._c_tick = same._c_tick and c_tick
-    assert not PlatformMPC(PREVIEW, PlatformSettings(model=FULL))._c_tick   # 10 states
+    assert not PlatformMPC(PREVIEW, PlatformSettings(model=FULL))._c_tick   # 12 states
     model = platform_model()
     sq = Square(side=0.1, side_time=1.0)
     xs_a, outs_a = _closed_loop(base, model, 300, sq, x0=[0.05, 0, -0.05, 0, 0, 0])
@@ -90,9 +90,10 @@ def test_tracks_the_square_on_its_own_model(model, history, tolerance):
     mpc = PlatformMPC(PREVIEW.replace(q=(500.0, 5.0, 500.0, 5.0, 0.0, 0.0)),
                       PlatformSettings(model=model, history=history))
     plant = mpc.platform_model
-    assert plant.n == 10 and mpc.Sx.shape == (200, 10)
+    # 10 states and the command of the tick before (the identified delay exceeds a tick)
+    assert plant.n == 12 and mpc.Sx.shape == (240, 12)
     sq = Square(side=0.1, side_time=1.0)
-    x0 = np.zeros(10)
+    x0 = np.zeros(12)
     x0[[0, 2]] = (0.05, -0.05)
     xs, outs = _closed_loop(mpc, plant, 1400, sq, x0=x0)
     t = 0.005 * np.arange(1, 1401)
@@ -101,7 +102,7 @@ def test_tracks_the_square_on_its_own_model(model, history, tolerance):
     assert err[800:].max() < tolerance
     assert all(o.status == "ok" for o in outs[800:])
     # the controller's own copy of the servo states is the plant's
-    np.testing.assert_allclose(mpc.servo_state, xs[-2, 6:], atol=1e-12)
+    np.testing.assert_allclose(mpc.servo_state, xs[-2, 6:10], atol=1e-12)
 
 
 def test_offset_free_variant_removes_a_known_offset():
@@ -109,24 +110,24 @@ def test_offset_free_variant_removes_a_known_offset():
     model = mpc.platform_model
     d = np.array([0.05, -0.04])
     xs, _ = _closed_loop(mpc, model, 800, Setpoint((0.0, 0.0)), d=d,
-                         x0=np.r_[0.02, 0, 0.01, 0, np.zeros(6)], estimate_d=True)
+                         x0=np.r_[0.02, 0, 0.01, 0, np.zeros(8)], estimate_d=True)
     np.testing.assert_allclose(xs[-1, [0, 2]], 0.0, atol=2e-4)
     np.testing.assert_allclose(xs[-1, 4:6], -d, atol=2e-4)   # commands cancel the offset
     plain = PlatformMPC(MPCSettings(preview=False), PlatformSettings(model=FULL))
     xp, _ = _closed_loop(plain, model, 800, Setpoint((0.0, 0.0)), d=d,
-                         x0=np.r_[0.02, 0, 0.01, 0, np.zeros(6)])
+                         x0=np.r_[0.02, 0, 0.01, 0, np.zeros(8)])
     assert np.abs(xp[-1, [0, 2]]).max() > 5e-3            # the plain MPC keeps an offset
 
 
 def test_a_bound_sends_the_tick_to_the_qp_and_it_keeps_the_bounds():
     mpc = PlatformMPC(MPCSettings(preview=False), PlatformSettings(model=FULL))
-    x0 = np.zeros(10)
+    x0 = np.zeros(12)
     x0[[0, 1]] = (0.06, 0.6)               # towards the x bound at 0.09 m, fast
     out = mpc.compute(Estimate(x=x0[:4]), np.zeros((21, 2)), np.zeros(2))
     assert mpc.last_result is not None and mpc.last_result.backend != "unconstrained"
     assert out.status.startswith("ok")
     assert np.all(np.abs(out.plate_rates) <= 5.0 + 1e-9)
-    assert out.plan.shape == (21, 10)
+    assert out.plan.shape == (21, 12)
 
 
 def test_delay_compensation_with_the_larger_state():
@@ -144,7 +145,7 @@ def test_inversion_of_a_set_point_is_the_steady_state():
     xr, ur = mpc.targets(np.tile([0.01, -0.02], (21, 1)), d)
     # the plate cancels the offset and the compliance's tilt towards the ball
     angles = -d - 0.07 * np.array([0.01, 0.02])
-    expected = np.r_[0.01, 0, -0.02, 0, angles, angles, 0, 0]
+    expected = np.r_[0.01, 0, -0.02, 0, angles, angles, 0, 0, angles]
     np.testing.assert_allclose(xr, np.tile(expected, (21, 1)), atol=1e-7)
     np.testing.assert_allclose(ur, 0.0, atol=1e-6)
 
@@ -192,8 +193,8 @@ def test_filter_finds_the_offset_and_agrees_with_the_mpc():
 
 def _servo_after(mpc: PlatformMPC, angles: np.ndarray) -> np.ndarray:
     """The MPC's servo copy advanced by the last command (the filter's is one tick on)."""
-    return mpc._servo_A @ mpc._servo + mpc._servo_new @ angles + mpc._servo_old @ \
-        mpc._theta_prev
+    history = np.vstack([angles[None], mpc._theta_prev[:-1]])
+    return mpc._servo_A @ mpc._servo + np.einsum("jnc,jc->n", mpc._servo_B, history)
 
 
 def test_schedule_lowers_the_disturbance_variance_at_its_times():

@@ -69,11 +69,14 @@ def _rk4_truth(lag: ServoLag, h_eff: float, kappa: float, rates: np.ndarray, d: 
         acc = gains[ax] * (th + signs[ax] * kappa * pos + d[ax]) - gains[ax] * h_eff / G * thdd
         return np.array([vel, acc, thd, thdd])
 
-    for u in rates:
+    sent = []                      # commands sent at the ticks 0, 1, ... (before: zero)
+    for k, u in enumerate(rates):
         new = theta_c + TS * u
+        sent.append(new)
         for i in range(substeps):
-            t = (i + 0.5) * h
-            v = theta_c if t < tau else new
+            t = k * TS + (i + 0.5) * h
+            j = math.floor((t - tau) / TS + 1e-12)   # the newest command the servos see
+            v = sent[j] if j >= 0 else np.zeros(2)
             for ax in range(2):
                 y = s[ax]
                 k1 = rhs(y, v[ax], ax)
@@ -104,6 +107,36 @@ def test_second_order_lag_model_matches_the_continuous_equations(h_eff, kappa):
         x = m.step(x, u, d)
         # the delay splits the ticks exactly: RK4 substeps land on 4 ms (200 per tick)
         np.testing.assert_allclose(x, truth[k], atol=1e-9, rtol=1e-7)
+
+
+@pytest.mark.parametrize("delay", [0.005, 0.006, 0.0112])
+def test_delay_of_a_tick_or_more_keeps_past_commands(delay):
+    """tau_d = m Ts + d': the m commands before theta_c are states; still exact."""
+    lag = ServoLag(order=2, delay=delay, natural_frequency=130.0, damping_ratio=0.9)
+    s = PlatformModelSettings(lag=lag, transport_height=DEFAULT_TRANSPORT_HEIGHT)
+    m = platform_model(s)
+    hist = math.floor(delay / TS + 1e-9)
+    assert s.history == hist and m.n == 10 + 2 * hist
+    assert m.state_names[10:] == tuple(f"{a}_c_{j}" for j in range(1, hist + 1)
+                                       for a in ("beta", "alpha"))
+    rng = np.random.default_rng(5)
+    rates = rng.normal(0.0, 1.0, (30, 2))
+    d = np.array([0.01, 0.02])
+    truth = _rk4_truth(lag, DEFAULT_TRANSPORT_HEIGHT, 0.0, rates, d, substeps=500)
+    x = np.zeros(m.n)
+    for k, u in enumerate(rates):
+        x = m.step(x, u, d)
+        np.testing.assert_allclose(x[:10], truth[k], atol=1e-9, rtol=1e-7)
+    # the angle-input form gives the same numbers from the commands themselves
+    f = angle_input_form(m)
+    assert f.history == hist + 1
+    commands = np.vstack([np.zeros((hist + 2, 2)), np.cumsum(TS * rates, axis=0)])
+    y = np.zeros(f.A.shape[0])
+    for k in range(len(rates)):
+        window = commands[k + hist + 2:k:-1][:hist + 2]          # theta_k, theta_{k-1}, ...
+        y = f.step(y, window, d)
+        np.testing.assert_allclose(y, truth[k][[0, 1, 2, 3, 6, 7, 8, 9]], atol=1e-9,
+                                   rtol=1e-7)
 
 
 def test_first_order_lag_and_its_velocity_map():
@@ -184,7 +217,6 @@ def test_angle_input_form_is_the_rate_model(commands):
 
 
 @pytest.mark.parametrize("kwargs", [
-    {"lag": ServoLag(order=2, delay=0.006)},                       # delay beyond a tick
     {"lag": ServoLag(order=0, delay=0.001)},                       # delay without a lag
     {"transport_height": -0.01}, {"compliance": math.nan},
     {"operating_point": (0.7, 0.0)}, {"signs": "thesis", "operating_point": (0.1, 0.0)},

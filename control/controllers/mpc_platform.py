@@ -10,7 +10,9 @@ lag, their rates), which carry no weight and no bound.
 angles come from the controller's own copy of the servo model, driven by the commands it
 was given as ``plate_angles`` (the loop's applied commands, so a command that the IK
 refused is not counted): each tick ``s_k = A_ss s_{k-1} + B_new theta_k + B_old
-theta_{k-1}`` (:func:`stewart.control.models.platform.angle_input_form`), the same numbers as the
+theta_{k-1}`` (and the commands before those for a delay of a tick or more, which also
+enter the prediction's initial state;
+:func:`stewart.control.models.platform.angle_input_form`), the same numbers as the
 platform Kalman filter's (:class:`stewart.control.observers.kalman_platform.PlatformKalmanFilter`),
 so that the estimate and the prediction agree.
 
@@ -115,9 +117,9 @@ class PlatformMPC(MPC):
         form = angle_input_form(self.platform_model)
         ns = self.platform_model.n - 6
         self._servo_A = form.A[4:, 4:]
-        self._servo_new = form.B_new[4:]
-        self._servo_old = form.B_old[4:]
-        self._n_servo = ns
+        self._servo_B = form.B_history[:, 4:]       # (m + 2, n_servo, 2)
+        self._n_past = form.history - 1             # commands kept as states (m)
+        self._n_servo = ns - 2 * self._n_past
         self._inversion: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         super().__init__(s)
         if (s.unconstrained_first and p.reference == "inversion"
@@ -214,7 +216,7 @@ class PlatformMPC(MPC):
     def reset(self) -> None:
         super().reset()
         self._servo = np.zeros(self._n_servo)
-        self._theta_prev: np.ndarray | None = None
+        self._theta_prev: np.ndarray | None = None    # (m + 2, 2): newest first
 
     @property
     def servo_state(self) -> np.ndarray:
@@ -225,12 +227,17 @@ class PlatformMPC(MPC):
                 ) -> ControlOutput:
         theta = np.asarray(plate_angles, dtype=float)
         if theta.shape == (2,) and np.isfinite(theta).all() and self._n_servo:
-            old = theta if self._theta_prev is None else self._theta_prev
-            if self._theta_prev is not None:
-                self._servo = (self._servo_A @ self._servo + self._servo_new @ theta
-                               + self._servo_old @ old)
-            self._theta_prev = theta.copy()
-        self._x0_tail = self._servo
+            if self._theta_prev is None:
+                self._theta_prev = np.repeat(theta[None], len(self._servo_B), axis=0)
+            else:
+                self._theta_prev = np.vstack([theta[None], self._theta_prev[:-1]])
+                self._servo = (self._servo_A @ self._servo
+                               + np.einsum("jnc,jc->n", self._servo_B, self._theta_prev))
+        if self._n_past and self._theta_prev is not None:
+            self._x0_tail = np.concatenate([self._servo,
+                                            self._theta_prev[1:1 + self._n_past].ravel()])
+        else:
+            self._x0_tail = self._servo
         return super().compute(estimate, reference, plate_angles)
 
 

@@ -15,7 +15,10 @@ identified
    take angle set points: the command ``theta_c`` computed at tick k reaches them as a
    step ``tau_d`` later, so over a tick ``v = theta_c,k`` on ``[0, tau_d)`` and
    ``theta_c,k + Ts u_k`` on ``[tau_d, Ts)``. That is discretised exactly (two
-   zero-order-hold pieces; ``0 <= tau_d < Ts``).
+   zero-order-hold pieces). A delay of a tick or more, ``tau_d = m Ts + d'``, keeps the
+   ``m`` commands before ``theta_c`` as states (a shift register): the servos then see the
+   command of ``m`` ticks before on ``[0, d')`` and that of ``m - 1`` ticks before after
+   it.
 2. **pivot height** (``transport_height``, ``h_eff = h + 2/5 r`` [m], 43 mm here; 0: eq.
    21): the exact reduced model's transport terms. Linearised, ``x_b'' = 5/7 g theta -
    5/7 h_eff theta''`` (x with beta; y with alpha and the opposite signs): every plate
@@ -36,8 +39,10 @@ identified
 State (physical coordinates; the first six are eq. 21's, so that the MPC's weights,
 bounds and command handling carry over)::
 
-    x = [x_b, x_b', y_b, y_b', beta_c, alpha_c,  beta_a, alpha_a,  beta_a', alpha_a']
+    x = [x_b, x_b', y_b, y_b', beta_c, alpha_c,  beta_a, alpha_a,  beta_a', alpha_a',
                                                  (lag order >= 1)  (lag order 2)
+         beta_c_1, alpha_c_1, ..., beta_c_m, alpha_c_m]
+         (the commands of 1..m ticks before: a delay of m whole ticks or more)
 
 ``beta_c, alpha_c``: the commanded angles (the integral of the input ``u = [beta_c',
 alpha_c']``); ``beta_a, alpha_a``: the plate's actual angles. Order 0 has no actual-angle
@@ -82,6 +87,11 @@ ACTUAL = ("beta_a", "alpha_a")
 ACTUAL_RATES = ("beta_a_dot", "alpha_a_dot")
 
 
+def history_names(m: int) -> tuple[str, ...]:
+    """Names of the past commands kept for a delay of ``m`` whole ticks (2 m,)."""
+    return tuple(f"{axis}_c_{j}" for j in range(1, m + 1) for axis in ("beta", "alpha"))
+
+
 def transport_height(params: PlatformParams | BallParams) -> float:
     """``h + k r`` [m]: the ball centre's height above the plate's pivot plus ``k r``.
 
@@ -119,9 +129,6 @@ class PlatformModelSettings:
             raise InputError(f"PlatformModelSettings.lag = {self.lag!r}: allowed a ServoLag")
         if not (math.isfinite(self.dt) and 0 < self.dt <= 0.1):
             raise InputError(f"PlatformModelSettings.dt = {self.dt!r} s: allowed (0, 0.1]")
-        if not 0.0 <= self.lag.delay < self.dt:
-            raise InputError(f"servo delay {self.lag.delay!r} s: allowed [0, dt = {self.dt}) "
-                             "(one tick's command history)")
         if self.lag.order == 0 and self.lag.delay > 0:
             raise InputError("a servo delay needs a lag of order 1 or 2 (order 0 takes the "
                              "plate as following the command at once)")
@@ -147,6 +154,16 @@ class PlatformModelSettings:
     def n_servo(self) -> int:
         """States of the servo lag: 0, 2 (actual angles) or 4 (and their rates)."""
         return 2 * self.lag.order
+
+    @property
+    def history(self) -> int:
+        """Whole ticks of the servo delay, ``m = floor(tau_d / Ts)``: past commands kept."""
+        return math.floor(self.lag.delay / self.dt + 1e-9)
+
+    @property
+    def delay_fraction(self) -> float:
+        """The delay's part within a tick, ``tau_d - m Ts`` [s] (``0 <= . < Ts``)."""
+        return max(0.0, self.lag.delay - self.history * self.dt)
 
     def label(self) -> str:
         """A short name of the variant for tables."""
@@ -241,27 +258,38 @@ def platform_model(settings: PlatformModelSettings | None = None) -> DiscreteMod
         phi, gam = _zoh(fa, np.hstack([ba, np.vstack([h, np.zeros((2, 2))])]), ts)
         a_z, b_z, e_z = phi, gam[:, :2], gam[:, 2:]
     else:
-        # The servo input is held: theta_c on [0, tau_d), theta_c + Ts u on [tau_d, Ts).
-        tau = lag.delay
+        # The servo input is held: with tau_d = m Ts + d', over tick k the servos see the
+        # command sent m + 1 ticks before on [0, d') and the one sent m ticks before on
+        # [d', Ts) (m = 0: theta_c, then theta_c + Ts u).
+        hist, tau = s.history, s.delay_fraction
         gh = np.hstack([g, h])
         phi, _ = _zoh(f, gh, ts)
         phi_late, gam_late = _zoh(f, gh, ts - tau)
         _, gam_early = _zoh(f, gh, tau)
-        early = phi_late @ gam_early                 # the old command's effect
-        n = nw + 2
+        early = phi_late @ gam_early                 # the older command's effect
+        n = nw + 2 + 2 * hist
         a_z = np.zeros((n, n))
         a_z[:nw, :nw] = phi
-        a_z[:nw, nw:] = early[:, :2] + gam_late[:, :2]
-        a_z[nw:, nw:] = np.eye(2)
         b_z = np.zeros((n, 2))
-        b_z[:nw] = ts * gam_late[:, :2]
-        b_z[nw:] = ts * np.eye(2)
+        theta = slice(nw, nw + 2)
+        b_z[theta] = ts * np.eye(2)
+        a_z[theta, theta] = np.eye(2)
+        if hist == 0:
+            a_z[:nw, theta] = early[:, :2] + gam_late[:, :2]
+            b_z[:nw] = ts * gam_late[:, :2]
+        else:
+            def slot(j: int) -> slice:             # H_j = the command of j ticks before
+                return slice(nw + 2 * j, nw + 2 * j + 2)
+            a_z[:nw, slot(hist)] = early[:, :2]
+            a_z[:nw, slot(hist - 1)] += gam_late[:, :2]
+            for j in range(1, hist + 1):            # the shift register
+                a_z[slot(j), slot(j - 1)] = np.eye(2)
         e_z = np.zeros((n, 2))
         e_z[:nw] = early[:, 2:] + gam_late[:, 2:]
-    # z-state order: [z (4), servo (ns), theta_c (2)]; physical order: [ball (4),
-    # theta_c (2), servo (ns)]. perm maps physical index -> z index.
+    # z-state order: [z (4), servo (ns), theta_c (2), H_1..H_m (2m)]; physical order:
+    # [ball (4), theta_c (2), servo (ns), H_1..H_m]. perm maps physical index -> z index.
     ns = s.n_servo
-    perm = [0, 1, 2, 3, nw, nw + 1, *range(4, 4 + ns)]
+    perm = [0, 1, 2, 3, nw, nw + 1, *range(4, 4 + ns), *range(nw + 2, n)]
     p = np.zeros((n, n))
     p[np.arange(n), perm] = 1.0                       # x_perm = P x_z
     t = transport_map(s) @ p                          # physical = T x_z
@@ -271,8 +299,9 @@ def platform_model(settings: PlatformModelSettings | None = None) -> DiscreteMod
     e = t @ e_z
     c = np.zeros((2, n))
     c[0, 0] = c[1, 2] = 1.0
-    names = BALL_STATES + COMMANDED + (ACTUAL if ns else ()) + (ACTUAL_RATES if ns == 4
-                                                                else ())
+    names = (BALL_STATES + COMMANDED + (ACTUAL if ns else ()) + (ACTUAL_RATES if ns == 4
+                                                                 else ())
+             + history_names(s.history if lag.order else 0))
     return DiscreteModel(a, b, c, e, np.zeros((2, 2)), ts, names, RATE_INPUTS, BALL_OUTPUTS,
                          DISTURBANCES, f"platform({s.label()})", s.signs)
 
@@ -287,7 +316,8 @@ def transport_map(settings: PlatformModelSettings) -> np.ndarray:
     the tick is still the last command).
     """
     s = settings
-    n = 6 + s.n_servo
+    hist = s.history if s.lag.order else 0
+    n = 6 + s.n_servo + 2 * hist
     m = np.eye(n)
     if not s.transport_height:
         return m
@@ -299,7 +329,8 @@ def transport_map(settings: PlatformModelSettings) -> np.ndarray:
     m[np.ix_(pos, [6, 7])] -= c
     if s.lag.order == 1:
         tau = s.lag.time_constant
-        m[np.ix_(vel, [4, 5])] -= c / tau
+        held = [4, 5] if not hist else [8 + 2 * hist - 2, 8 + 2 * hist - 1]
+        m[np.ix_(vel, held)] -= c / tau
         m[np.ix_(vel, [6, 7])] += c / tau
     else:
         m[np.ix_(vel, [8, 9])] -= c
@@ -310,21 +341,43 @@ def transport_map(settings: PlatformModelSettings) -> np.ndarray:
 class AngleInputForm:
     """The platform model for an observer that is given the commanded angles.
 
-    ``x+ = A x + B_new theta_new + B_old theta_old + E d``, ``y = C x``, with
-    ``x = [x_b, x_b', y_b, y_b', servo states]`` (the commanded angles left out: they are
-    known), ``theta_new`` the command sent at the start of the tick and ``theta_old`` the
-    one before it (which the servos still see for ``tau_d``). The same numbers as the
-    rate-input model with ``u = (theta_new - theta_old) / Ts``.
+    ``x+ = A x + sum_j B_history[j] theta_{k-j} + E d``, ``y = C x``, with ``x = [x_b,
+    x_b', y_b, y_b', servo states]`` (the commanded angles and their history left out:
+    they are known), ``theta_k`` the command sent at the start of the tick,
+    ``theta_{k-1}`` the one before it (which the servos still see for ``tau_d`` when the
+    delay is shorter than a tick) and so on back to ``theta_{k-1-m}`` for a delay of ``m``
+    whole ticks and a fraction. The same numbers as the rate-input model with ``u =
+    (theta_k - theta_{k-1}) / Ts``.
 
-    Attributes: A (n, n), B_new (n, 2), B_old (n, 2), E (n, 2), C (2, n), state_names.
+    Attributes: A (n, n), B_history (m + 2, n, 2), E (n, 2), C (2, n), state_names.
     """
 
     A: np.ndarray
-    B_new: np.ndarray
-    B_old: np.ndarray
+    B_history: np.ndarray
     E: np.ndarray
     C: np.ndarray
     state_names: tuple[str, ...]
+
+    @property
+    def B_new(self) -> np.ndarray:
+        """The coefficient (n, 2) of the command sent at the start of the tick."""
+        return self.B_history[0]
+
+    @property
+    def B_old(self) -> np.ndarray:
+        """The coefficient (n, 2) of the command sent at the tick before."""
+        return self.B_history[1]
+
+    @property
+    def history(self) -> int:
+        """How many commands before the current one the tick needs (``m + 1``)."""
+        return len(self.B_history) - 1
+
+    def step(self, x: np.ndarray, commands: np.ndarray, d: np.ndarray | None = None
+             ) -> np.ndarray:
+        """``x+`` from ``x`` (n,) and ``commands`` (m + 2, 2): ``theta_k, theta_{k-1}, ...``."""
+        out = self.A @ x + np.einsum("jnc,jc->n", self.B_history, commands)
+        return out if d is None else out + self.E @ d
 
 
 def angle_input_form(model: DiscreteModel) -> AngleInputForm:
@@ -332,9 +385,12 @@ def angle_input_form(model: DiscreteModel) -> AngleInputForm:
     if model.state_names[4:6] != COMMANDED and model.state_names[4:6] != ("beta", "alpha"):
         raise InputError(f"angle_input_form: states 4, 5 of {model.source!r} are "
                          f"{model.state_names[4:6]}, not the commanded angles")
-    keep = [i for i in range(model.n) if i not in (4, 5)]
+    past = [i for i, name in enumerate(model.state_names) if name.count("_c_")]
+    known = [4, 5, *past]
+    keep = [i for i in range(model.n) if i not in known]
     a_rr = model.A[np.ix_(keep, keep)]
-    a_rc = model.A[np.ix_(keep, [4, 5])]
     b_r = model.B[keep] / model.Ts
-    return AngleInputForm(a_rr, b_r, a_rc - b_r, model.Bd[keep], model.C[:, keep],
+    coefs = [b_r, model.A[np.ix_(keep, [4, 5])] - b_r]
+    coefs += [model.A[np.ix_(keep, past[j:j + 2])] for j in range(0, len(past), 2)]
+    return AngleInputForm(a_rr, np.array(coefs), model.Bd[keep], model.C[:, keep],
                           tuple(model.state_names[i] for i in keep))

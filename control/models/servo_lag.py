@@ -9,8 +9,11 @@ fresh identification). The controllers' platform model (:mod:`stewart.control.mo
 reads them from here: ``control`` does not import ``validation``.
 
 Identified on the default platform (steps of 0.01-0.03 rad up and down about both axes,
-60 ms after each, sampled at 1 kHz): the second-order fit leaves 5.5 % of the step rms
-(12.8 % at worst), the first-order one 5.8 % (15.2 %). What no linear lag can fit: the
+60 ms after each, sampled at 1 kHz, the full model on its default RK4 integrator): the
+second-order fit leaves 4.9 % of the step rms (11.8 % at worst), the first-order one 5.4 %
+(14.6 %). Both delays exceed the 5 ms tick: the fitted delay holds the servos' own 4 ms
+transport delay and the flat start of the PD loop's response; the platform model keeps the
+command of the tick before as a state for it. What no linear lag can fit: the
 servos' deadband and quantisation (0.01 rad steps end 10 % short or long), the rate limit
 (a 0.03 rad step starts slower than a 0.01 rad one) and a slow creep of a few per cent as
 the ball's weight shifts on the compliant linkage.
@@ -35,7 +38,8 @@ class ServoLag:
             (``tau beta_a' = beta_c - beta_a``) or 2 (``beta_a'' = wn^2 (beta_c - beta_a)
             - 2 zeta wn beta_a'``).
         delay: transport delay ``tau_d`` [s] between a command's arrival and its effect
-            (``0 <= delay < Ts`` for the models of :mod:`stewart.control.models.platform`).
+            (a delay of a tick or more keeps past commands as states in the models of
+            :mod:`stewart.control.models.platform`).
         time_constant: tau [s] (order 1).
         natural_frequency: wn [rad/s] (order 2).
         damping_ratio: zeta (order 2).
@@ -72,7 +76,7 @@ class ServoLag:
 #: No lag: the plate follows the command (the thesis's eq. 21).
 NO_LAG = ServoLag(order=0)
 #: The second-order fit to the default platform's full model (module docstring).
-IDENTIFIED_LAG = ServoLag(order=2, delay=0.00416, natural_frequency=137.5,
-                          damping_ratio=0.952)
+IDENTIFIED_LAG = ServoLag(order=2, delay=0.00602, natural_frequency=130.5,
+                          damping_ratio=0.908)
 #: The first-order fit to the same responses.
-IDENTIFIED_LAG_FIRST_ORDER = ServoLag(order=1, delay=0.00752, time_constant=0.01201)
+IDENTIFIED_LAG_FIRST_ORDER = ServoLag(order=1, delay=0.00959, time_constant=0.01230)

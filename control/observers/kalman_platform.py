@@ -132,13 +132,15 @@ class PlatformKalmanFilter(Observer):
         a[:nb, :nb], a[:nb, nb:] = form.A, form.E
         a[nb:, nb:] = np.eye(2)
         self._A = a
-        self._B_new = np.vstack([form.B_new, np.zeros((2, 2))])
-        self._B_old = np.vstack([form.B_old, np.zeros((2, 2))])
+        # (m + 2, n, 2): the command sent now, the one before, ... (module docstring)
+        self._B_history = np.concatenate([form.B_history,
+                                          np.zeros((len(form.B_history), 2, 2))], axis=1)
         self._C = np.hstack([form.C, np.zeros((2, 2))])
-        augmented = _Model(a, np.hstack([self._B_new, self._B_old]), self._C,
+        inputs = tuple(f"{axis}_{j}" for j in range(len(form.B_history))
+                       for axis in ("beta", "alpha"))
+        augmented = _Model(a, np.hstack(list(self._B_history)), self._C,
                            np.zeros((n, 0)), np.zeros((2, 0)), self.model.Ts,
-                           (*form.state_names, "d_beta", "d_alpha"),
-                           ("beta_new", "alpha_new", "beta_old", "alpha_old"),
+                           (*form.state_names, "d_beta", "d_alpha"), inputs,
                            ("x_b", "y_b"), (), f"eq23({self.model.source})")
         check_detectable(augmented)
         k = s.kalman
@@ -163,7 +165,8 @@ class PlatformKalmanFilter(Observer):
     def _reset_state(self) -> None:
         self._xi = np.zeros(self.n)
         self._P = self._P0.copy()
-        self._theta_old = np.zeros(2)        # (the loop starts with the plate commanded level)
+        # the commands sent before, newest first (the loop starts with the plate level)
+        self._theta_old = np.zeros((len(self._B_history) - 1, 2))
 
     @property
     def xi(self) -> np.ndarray:
@@ -180,10 +183,11 @@ class PlatformKalmanFilter(Observer):
 
     def predict(self, plate_angles: np.ndarray) -> None:
         """One tick with the command sent at its start (2,) [rad] (and the one before)."""
-        self._xi = (self._A @ self._xi + self._B_new @ plate_angles
-                    + self._B_old @ self._theta_old)
+        new = np.asarray(plate_angles, dtype=float)
+        self._xi = (self._A @ self._xi + self._B_history[0] @ new
+                    + np.einsum("jnc,jc->n", self._B_history[1:], self._theta_old))
         self._P = self._A @ self._P @ self._A.T + self._Q
-        self._theta_old = np.array(plate_angles, dtype=float)
+        self._theta_old = np.vstack([new[None], self._theta_old[:-1]])
 
     def _correct(self, y: np.ndarray, valid: bool) -> bool:
         if not valid:
