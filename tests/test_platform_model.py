@@ -207,13 +207,15 @@ def test_angle_input_form_is_the_rate_model(commands):
     d = np.array([0.01, -0.02])
     x = np.zeros(m.n)
     y = np.zeros(f.A.shape[0])
-    old = np.zeros(2)
+    sent = np.zeros((f.history + 1, 2))           # theta_k, theta_{k-1}, ... (newest first)
+    known = [4, 5, *range(10, m.n)]                # the commands and their history
     for c in commands:
         new = np.array(c)
         x = m.step(x, (new - x[4:6]) / TS, d)
-        y = f.A @ y + f.B_new @ new + f.B_old @ old + f.E @ d
-        old = new
-        np.testing.assert_allclose(y, np.delete(x, [4, 5]), atol=1e-12)
+        sent = np.vstack([new[None], sent[:-1]])
+        y = f.step(y, sent, d)
+        np.testing.assert_allclose(y, np.delete(x, known), atol=1e-12)
+        np.testing.assert_allclose(x[known], sent[:-1].ravel(), atol=1e-15)
 
 
 @pytest.mark.parametrize("kwargs", [
