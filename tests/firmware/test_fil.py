@@ -93,8 +93,11 @@ def watchdog_timeline(report: dict, last_setpoint: int) -> dict:
     move = k
     while on[move] and np.array_equal(pulses[move], held):
         move += 1
-    # held for watchdog_ms after the last setpoint, never less (one tick of alignment)
-    assert move - last_setpoint >= WATCHDOG_TICKS - 1, (move, last_setpoint)
+    # held for watchdog_ms after the last setpoint, never less (one tick of alignment). The
+    # watchdog runs on the firmware's clock; a host build that falls a whole period behind
+    # on a loaded machine skips that period (its "overruns"), which then has no log entry.
+    skipped = int(report["firmware"].get("overruns", 0))
+    assert move - last_setpoint >= WATCHDOG_TICKS - 1 - skipped, (move, last_setpoint, skipped)
     assert move - last_setpoint <= WATCHDOG_TICKS + 3
     # then every servo slews to the level pose, at most the slew limit per tick
     at = move
