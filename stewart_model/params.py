@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import numbers
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from stewart.checks import check_range, check_vector, is_number, range_text, type_name
 from stewart.exceptions import ParameterError
 
 #: Path of the bundled default platform's parameter file.
@@ -33,70 +33,8 @@ N_LEGS = 6
 IDENTITY_FILM_MAP = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
 
-def _is_number(value: Any) -> bool:
-    """A real number, not a bool (TOML's ``true`` is no length) and not a string."""
-    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-
-
-def _type_name(value: Any) -> str:
-    """What a value is, in the words of a parameter file."""
-    if isinstance(value, (bool, np.bool_)):
-        return "a boolean"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, (list, tuple)):
-        return f"a list of {len(value)}"
-    if isinstance(value, dict):
-        return "a table"
-    if value is None:
-        return "nothing"
-    if isinstance(value, numbers.Real):
-        return "a number"
-    return f"a {type(value).__name__} value"
-
-
-def _check_range(
-    name: str, value: float, low: float, high: float, *, open_low: bool = True, unit: str = "",
-    open_high: bool = False,
-) -> float:
-    """Return ``value`` as float if ``low < value <= high`` (``<=``/``<`` as not open/open)."""
-    bounds = (low, high, open_low, open_high, unit)
-    if not _is_number(value):
-        raise ParameterError(name, value,
-                             f"a number in {_range_text(low, high, open_low, unit, open_high)}",
-                             detail=f"got {_type_name(value)}", bounds=bounds)
-    v = float(value)
-    lower_ok = v > low if open_low else v >= low
-    upper_ok = v < high if open_high else v <= high
-    if not (math.isfinite(v) and lower_ok and upper_ok):
-        raise ParameterError(name, value, _range_text(low, high, open_low, unit, open_high),
-                             bounds=bounds)
-    return v
-
-
-def _range_text(low: float, high: float, open_low: bool, unit: str,
-                open_high: bool = False) -> str:
-    bracket = "(" if open_low else "["
-    close = ")" if open_high else "]"
-    return f"{bracket}{low:g}, {high:g}{close}{(' ' + unit) if unit else ''}"
-
-
-def _check_vector(
-    name: str, value: Any, length: int, low: float, high: float, *, open_low: bool = True,
-    unit: str = "",
-) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != length:
-        raise ParameterError(name, value, f"a list of {length} numbers in "
-                             f"{_range_text(low, high, open_low, unit)}",
-                             bounds=(low, high, open_low, False, unit))
-    return tuple(
-        _check_range(f"{name}[{i}]", v, low, high, open_low=open_low, unit=unit)
-        for i, v in enumerate(value)
-    )
-
-
 def _check_inertia(name: str, value: Any) -> tuple[float, float, float]:
-    inertia = _check_vector(name, value, 3, 0.0, 10.0, unit="kg m^2")
+    inertia = check_vector(name, value, 3, 0.0, 10.0, unit="kg m^2")
     a, b, c = inertia
     if a + b < c or b + c < a or a + c < b:
         raise ParameterError(name, value, "principal moments that satisfy the triangle "
@@ -121,9 +59,9 @@ class LinkParams:
 
     def validated(self, prefix: str) -> LinkParams:
         return LinkParams(
-            mass=_check_range(f"{prefix}.mass", self.mass, 0.0, 100.0, unit="kg"),
+            mass=check_range(f"{prefix}.mass", self.mass, 0.0, 100.0, unit="kg"),
             inertia=_check_inertia(f"{prefix}.inertia", self.inertia),
-            radius=_check_range(f"{prefix}.radius", self.radius, 0.0, 0.05, unit="m"),
+            radius=check_range(f"{prefix}.radius", self.radius, 0.0, 0.05, unit="m"),
         )
 
 
@@ -173,20 +111,20 @@ class ServoDynamicsParams:
 
     def validated(self) -> ServoDynamicsParams:
         return ServoDynamicsParams(
-            transport_delay=_check_range("servo_model.transport_delay", self.transport_delay,
+            transport_delay=check_range("servo_model.transport_delay", self.transport_delay,
                                          0.0, 0.1, open_low=False, unit="s"),
-            quantisation=_check_range("servo_model.quantisation", self.quantisation, 0.0,
+            quantisation=check_range("servo_model.quantisation", self.quantisation, 0.0,
                                       0.1, open_low=False, unit="rad"),
-            deadband=_check_range("servo_model.deadband", self.deadband, 0.0, 0.1,
+            deadband=check_range("servo_model.deadband", self.deadband, 0.0, 0.1,
                                   open_low=False, unit="rad"),
-            natural_frequency=_check_range("servo_model.natural_frequency",
+            natural_frequency=check_range("servo_model.natural_frequency",
                                            self.natural_frequency, 1.0, 2000.0,
                                            unit="rad/s"),
-            damping_ratio=_check_range("servo_model.damping_ratio", self.damping_ratio, 0.0,
+            damping_ratio=check_range("servo_model.damping_ratio", self.damping_ratio, 0.0,
                                        5.0, unit=""),
-            armature=_check_range("servo_model.armature", self.armature, 0.0, 1.0,
+            armature=check_range("servo_model.armature", self.armature, 0.0, 1.0,
                                   unit="kg m^2"),
-            torque_limit=_check_range("servo_model.torque_limit", self.torque_limit, 0.0,
+            torque_limit=check_range("servo_model.torque_limit", self.torque_limit, 0.0,
                                       100.0, unit="N m"),
         )
 
@@ -365,12 +303,12 @@ def _validate_calibration(p: PlatformParams) -> None:
         value = getattr(p, key)
         if value is not None:
             low, high = _LENGTH_RANGES[uniform]
-            object.__setattr__(p, key, _check_vector(f"calibration.{key}", value, N_LEGS,
+            object.__setattr__(p, key, check_vector(f"calibration.{key}", value, N_LEGS,
                                                      low, high, unit="m"))
-    object.__setattr__(p, "servo_zero_offsets", _check_vector(
+    object.__setattr__(p, "servo_zero_offsets", check_vector(
         "calibration.servo_zero_offsets", p.servo_zero_offsets, N_LEGS, -0.5, 0.5,
         open_low=False, unit="rad"))
-    object.__setattr__(p, "base_tilt", _check_vector(
+    object.__setattr__(p, "base_tilt", check_vector(
         "calibration.base_tilt", p.base_tilt, 2, -0.5, 0.5, unit="rad"))
     film = p.touch_film_map
     if (isinstance(film, (str, bytes)) or not hasattr(film, "__len__") or len(film) != 2):
@@ -378,8 +316,8 @@ def _validate_calibration(p: PlatformParams) -> None:
                              "two rows [a11, a12, b1], [a21, a22, b2]")
     rows = []
     for r, row in enumerate(film):
-        linear = _check_vector(f"calibration.touch_film_map[{r}]", row, 3, -2.0, 2.0)
-        offset = _check_range(f"calibration.touch_film_map[{r}][2]", linear[2], -0.5, 0.5,
+        linear = check_vector(f"calibration.touch_film_map[{r}]", row, 3, -2.0, 2.0)
+        offset = check_range(f"calibration.touch_film_map[{r}][2]", linear[2], -0.5, 0.5,
                               unit="m")
         rows.append((linear[0], linear[1], offset))
     det = rows[0][0] * rows[1][1] - rows[0][1] * rows[1][0]
@@ -396,36 +334,36 @@ def _validate(p: PlatformParams) -> None:
     two_pi = 2.0 * math.pi
     for key in ("servo_position_angles", "plate_joint_angles", "servo_mount_angles"):
         object.__setattr__(
-            p, key, _check_vector(f"layout.{key}", getattr(p, key), N_LEGS, 0.0, two_pi,
+            p, key, check_vector(f"layout.{key}", getattr(p, key), N_LEGS, 0.0, two_pi,
                                   open_low=False, unit="rad")
         )
     object.__setattr__(p, "base_radius",
-                       _check_range("geometry.base_radius", p.base_radius, 0.01, 1.0, unit="m"))
-    object.__setattr__(p, "plate_joint_radius", _check_range(
+                       check_range("geometry.base_radius", p.base_radius, 0.01, 1.0, unit="m"))
+    object.__setattr__(p, "plate_joint_radius", check_range(
         "geometry.plate_joint_radius", p.plate_joint_radius, 0.01, 1.0, unit="m"))
     object.__setattr__(p, "arm_length",
-                       _check_range("geometry.arm_length", p.arm_length, 0.005, 0.5, unit="m"))
+                       check_range("geometry.arm_length", p.arm_length, 0.005, 0.5, unit="m"))
     object.__setattr__(p, "rod_length",
-                       _check_range("geometry.rod_length", p.rod_length, 0.01, 1.0, unit="m"))
+                       check_range("geometry.rod_length", p.rod_length, 0.01, 1.0, unit="m"))
     s = p.servo
-    amin = _check_range("servo.angle_min", s.angle_min, -math.pi, 0.0, open_low=False,
+    amin = check_range("servo.angle_min", s.angle_min, -math.pi, 0.0, open_low=False,
                         open_high=True, unit="rad")
-    amax = _check_range("servo.angle_max", s.angle_max, 0.0, math.pi, unit="rad")
+    amax = check_range("servo.angle_max", s.angle_max, 0.0, math.pi, unit="rad")
     object.__setattr__(p, "servo", ServoParams(
         angle_min=amin, angle_max=amax,
-        max_speed=_check_range("servo.max_speed", s.max_speed, 0.0, 100.0, unit="rad/s"),
-        body_size=_check_vector("servo.body_size", s.body_size, 3, 0.0, 0.2, unit="m"),
+        max_speed=check_range("servo.max_speed", s.max_speed, 0.0, 100.0, unit="rad/s"),
+        body_size=check_vector("servo.body_size", s.body_size, 3, 0.0, 0.2, unit="m"),
     ))
     object.__setattr__(p, "plate_size",
-                       _check_vector("plate.size", p.plate_size, 2, 0.0, 2.0, unit="m"))
-    object.__setattr__(p, "plate_thickness", _check_range(
+                       check_vector("plate.size", p.plate_size, 2, 0.0, 2.0, unit="m"))
+    object.__setattr__(p, "plate_thickness", check_range(
         "plate.thickness", p.plate_thickness, 0.0, 0.1, unit="m"))
     object.__setattr__(p, "plate_mass",
-                       _check_range("plate.mass", p.plate_mass, 0.0, 100.0, unit="kg"))
+                       check_range("plate.mass", p.plate_mass, 0.0, 100.0, unit="kg"))
     object.__setattr__(p, "plate_inertia", _check_inertia("plate.inertia", p.plate_inertia))
-    object.__setattr__(p, "plate_surface_height", _check_range(
+    object.__setattr__(p, "plate_surface_height", check_range(
         "plate.surface_height", p.plate_surface_height, 0.0, 0.2, unit="m"))
-    half_film = _check_vector("plate.touch_film_half_size", p.touch_film_half_size, 2, 0.0,
+    half_film = check_vector("plate.touch_film_half_size", p.touch_film_half_size, 2, 0.0,
                               1.0, unit="m")
     object.__setattr__(p, "touch_film_half_size", half_film)
     for axis, (half, size) in enumerate(zip(half_film, p.plate_size, strict=True)):
@@ -433,20 +371,20 @@ def _validate(p: PlatformParams) -> None:
             raise ParameterError(f"plate.touch_film_half_size[{axis}]", half,
                                  f"(0, {size / 2:g}] m (half the plate size)")
     object.__setattr__(p, "ball_radius",
-                       _check_range("ball.radius", p.ball_radius, 0.001, 0.2, unit="m"))
+                       check_range("ball.radius", p.ball_radius, 0.001, 0.2, unit="m"))
     object.__setattr__(p, "ball_mass",
-                       _check_range("ball.mass", p.ball_mass, 0.0, 50.0, unit="kg"))
+                       check_range("ball.mass", p.ball_mass, 0.0, 50.0, unit="kg"))
     object.__setattr__(p, "crank", p.crank.validated("links.crank"))
     object.__setattr__(p, "rod", p.rod.validated("links.rod"))
     object.__setattr__(p, "cross", p.cross.validated("links.cross"))
-    object.__setattr__(p, "base_thickness", _check_range(
+    object.__setattr__(p, "base_thickness", check_range(
         "base.thickness", p.base_thickness, 0.0, 0.1, unit="m"))
-    object.__setattr__(p, "base_axis_height", _check_range(
+    object.__setattr__(p, "base_axis_height", check_range(
         "base.axis_height", p.base_axis_height, p.servo.body_size[2] / 2, 0.3, unit="m"))
-    object.__setattr__(p, "universal_joint_max_angle", _check_range(
+    object.__setattr__(p, "universal_joint_max_angle", check_range(
         "limits.universal_joint_max_angle", p.universal_joint_max_angle, 0.0, math.pi / 2,
         unit="rad"))
-    object.__setattr__(p, "spherical_joint_max_angle", _check_range(
+    object.__setattr__(p, "spherical_joint_max_angle", check_range(
         "limits.spherical_joint_max_angle", p.spherical_joint_max_angle, 0.0, math.pi / 2,
         unit="rad"))
     object.__setattr__(p, "servo_model", p.servo_model.validated())
@@ -553,21 +491,21 @@ def _check_shape(section: str, key: str, value: Any, shape: Any, unit: str) -> N
 
     def fail(allowed: str, got: Any) -> ParameterError:
         return ParameterError(f"{section}.{key}", value, allowed,
-                              detail=f"got {_type_name(got)}", shown_as=shown)
+                              detail=f"got {type_name(got)}", shown_as=shown)
 
     if shape == "string":
         if not isinstance(value, str):
             raise fail("a string", value)
     elif shape == "number":
-        if not _is_number(value):
+        if not is_number(value):
             raise fail(f"a number{units}", value)
     elif isinstance(shape, int):
         if not isinstance(value, (list, tuple)) or len(value) != shape:
             raise fail(f"a list of {shape} numbers{units}", value)
         for i, v in enumerate(value):
-            if not _is_number(v):
+            if not is_number(v):
                 raise ParameterError(f"{section}.{key}[{i}]", v, f"a number{units}",
-                                     detail=f"got {_type_name(v)}",
+                                     detail=f"got {type_name(v)}",
                                      shown_as=f"{shown}[{i}]")
     else:
         rows, cols = shape
@@ -576,9 +514,9 @@ def _check_shape(section: str, key: str, value: Any, shape: Any, unit: str) -> N
             raise fail(f"{rows} rows of {cols} numbers", value)
         for i, row in enumerate(value):
             for j, v in enumerate(row):
-                if not _is_number(v):
+                if not is_number(v):
                     raise ParameterError(f"{section}.{key}[{i}][{j}]", v, "a number",
-                                         detail=f"got {_type_name(v)}",
+                                         detail=f"got {type_name(v)}",
                                          shown_as=f"{shown}[{i}][{j}]")
 
 
@@ -586,7 +524,7 @@ def _check_keys(where: str, table: Any, schema: dict[str, Any], required: bool) 
     """Unknown, missing and mistyped keys of one section (``where``: its dotted name)."""
     if not isinstance(table, dict):
         raise ParameterError(where, table, f"a [{where}] table", shown_as=f"[{where}]",
-                             detail=f"got {_type_name(table)}")
+                             detail=f"got {type_name(table)}")
     allowed = list(schema)
     for key, value in table.items():
         if key not in schema:
@@ -654,10 +592,10 @@ def _as_file_error(exc: ParameterError, table: dict[str, Any]) -> ParameterError
         allowed = exc.allowed
         if exc.bounds is not None:
             low, high, open_low, open_high, _ = exc.bounds
-            allowed = _range_text(math.degrees(low), math.degrees(high), open_low, "deg",
+            allowed = range_text(math.degrees(low), math.degrees(high), open_low, "deg",
                                   open_high)
         return ParameterError(f"{section}.{key}{index}", value, allowed, detail=exc.detail,
-                              unit="deg" if _is_number(value) else "", bounds=exc.bounds,
+                              unit="deg" if is_number(value) else "", bounds=exc.bounds,
                               shown_as=f"[{section}].{key}{index}")
     section, _, key = field.rpartition(".")
     if not section or section.split(".")[0] not in FILE_SCHEMA:

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from stewart.checks import finite_vector
 from stewart.exceptions import InputError, UnreachablePoseError, plain
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -89,10 +90,7 @@ def configuration_with_ball(sm: StewartModel, q: np.ndarray) -> np.ndarray:
     import pinocchio as pin
 
     model = sm.model
-    q_out = np.array(q, dtype=float, copy=True)
-    if q_out.shape != (model.nq,) or not np.all(np.isfinite(q_out)):
-        raise InputError(f"q must be a finite configuration of shape ({model.nq},); "
-                         f"got shape {q_out.shape}")
+    q_out = finite_vector("q", q, model.nq, "configuration entries").copy()
     data = model.createData()
     pin.framesForwardKinematics(model, data, q_out)
     plate = data.oMf[sm.frame_ids["plate"]]

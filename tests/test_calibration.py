@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from stewart.angles import wrap_angle
 from stewart.calibration import model as cm
 from stewart.calibration.data import (
     CalibrationData,
@@ -29,7 +30,7 @@ COUNTS = {"pose": 30, "tilt": 30, "level": 12, "film": 16}
 def _wrapped(dx: np.ndarray) -> np.ndarray:
     out = dx.copy()
     angles = np.array([cm.is_angle(n) for n in cm.PARAMETER_NAMES])
-    out[angles] = (out[angles] + np.pi) % (2 * np.pi) - np.pi
+    out[angles] = wrap_angle(out[angles])
     return out
 
 

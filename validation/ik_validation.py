@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.angles import wrap_angle
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.analytic import Variant, analytic_ik
 from stewart.kinematics.closed_loop import Kinematics, SolverSettings
@@ -111,16 +112,11 @@ class PoseSet:
 
     def errors(self, variant: str) -> np.ndarray:
         """Per pose, the largest |analytic - Pinocchio| [rad] (NaN where either is missing)."""
-        diff = np.abs(geo_wrap(self.analytic[variant] - self.pinocchio))
+        diff = np.abs(wrap_angle(self.analytic[variant] - self.pinocchio))
         with np.errstate(invalid="ignore"):
             out = np.max(diff, axis=1)
         out[np.any(np.isnan(diff), axis=1)] = np.nan
         return out
-
-
-def geo_wrap(angle: np.ndarray) -> np.ndarray:
-    """Wrap angle differences to [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.angles import wrap_angle
 from stewart.calibration.data import CalibrationData, Kind
 from stewart.calibration.kinematics import (
     cold_forward,
@@ -220,7 +221,7 @@ class MeasurementModel:
         """Predicted minus measured (SI, radians; angles wrapped), shape (M,)."""
         r = self.predict(x) - self.measured()
         angle = self.angle_mask()
-        r[angle] = (r[angle] + np.pi) % (2 * np.pi) - np.pi
+        r[angle] = wrap_angle(r[angle])
         return r
 
     def angle_mask(self) -> np.ndarray:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stewart.angles import wrap_angle
 from stewart.cli.app import Command, Registry
 from stewart.exceptions import InputError
 from stewart.params import load_params
@@ -93,7 +94,7 @@ def _make_example(path: str, params) -> int:
     truth = []
     for name, dx in zip(PARAMETER_NAMES, x, strict=True):
         if name.startswith(("servo_zero_offset", "base_angle", "plate_angle")):
-            dx = (dx + math.pi) % (2 * math.pi) - math.pi
+            dx = wrap_angle(dx)
             truth.append(f"  {name} {math.degrees(dx):+.4f} deg")
         elif name.startswith("base_tilt"):
             truth.append(f"  {name} {dx:+.6f} rad")

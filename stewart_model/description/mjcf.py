@@ -91,6 +91,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.description.numbers import number, numbers
 from stewart.description.urdf import COLORS, servo_frames, universal_joint_frames
 from stewart.dynamics.servo import position_loop_gains
 from stewart.params import PlatformParams
@@ -117,16 +118,6 @@ LOOP_SOLIMP = (0.9999, 0.9999, 0.001)
 FREE_BODY_JOINT_SUFFIXES = ("x", "y", "z", "rot")
 #: Name of the top-level body that holds the whole model.
 ROOT_BODY = "base_link"
-
-
-def _num(value: float) -> str:
-    """Shortest text that reads back as the same double (``-0.0`` written as ``0``)."""
-    v = float(value)
-    return "0" if v == 0.0 else repr(v)
-
-
-def _fmt(values: np.ndarray | tuple | list) -> str:
-    return " ".join(_num(v) for v in values)
 
 
 def quaternion_wxyz(rotation: np.ndarray) -> np.ndarray:
@@ -215,33 +206,33 @@ def ball_home_position(p: PlatformParams) -> np.ndarray:
 # ---------------------------------------------------------------------------- elements
 def _body(parent: ET.Element, name: str, pos: np.ndarray,
           rotation: np.ndarray | None = None) -> ET.Element:
-    attrs = {"name": name, "pos": _fmt(pos)}
+    attrs = {"name": name, "pos": numbers(pos)}
     if rotation is not None:
-        attrs["quat"] = _fmt(quaternion_wxyz(rotation))
+        attrs["quat"] = numbers(quaternion_wxyz(rotation))
     return ET.SubElement(parent, "body", attrs)
 
 
 def _inertial(body: ET.Element, mass: float, inertia: tuple[float, float, float],
               com: np.ndarray) -> None:
-    ET.SubElement(body, "inertial", {"pos": _fmt(com), "mass": _num(mass),
-                                     "diaginertia": _fmt(inertia)})
+    ET.SubElement(body, "inertial", {"pos": numbers(com), "mass": number(mass),
+                                     "diaginertia": numbers(inertia)})
 
 
 def _geom(body: ET.Element, name: str, color: str, kind: str, size: list[float],
           pos: np.ndarray | None = None, rotation: np.ndarray | None = None) -> None:
-    attrs = {"name": name, "type": kind, "size": _fmt(size)}
+    attrs = {"name": name, "type": kind, "size": numbers(size)}
     if pos is not None:
-        attrs["pos"] = _fmt(pos)
+        attrs["pos"] = numbers(pos)
     if rotation is not None:
-        attrs["quat"] = _fmt(quaternion_wxyz(rotation))
-    attrs["rgba"] = _fmt(COLORS[color])
+        attrs["quat"] = numbers(quaternion_wxyz(rotation))
+    attrs["rgba"] = numbers(COLORS[color])
     ET.SubElement(body, "geom", attrs)
 
 
 def _hinge(body: ET.Element, name: str, axis: tuple[float, float, float],
            limits: tuple[float, float], **extra: str) -> None:
-    ET.SubElement(body, "joint", {"name": name, "type": "hinge", "axis": _fmt(axis),
-                                  "range": _fmt(limits), **extra})
+    ET.SubElement(body, "joint", {"name": name, "type": "hinge", "axis": numbers(axis),
+                                  "range": numbers(limits), **extra})
 
 
 def _six_dof(body: ET.Element, name: str, home_position: np.ndarray) -> None:
@@ -249,8 +240,8 @@ def _six_dof(body: ET.Element, name: str, home_position: np.ndarray) -> None:
     x, y, z, rot = free_body_joint_names(name)
     for joint, axis, ref in ((x, (1, 0, 0), home_position[0]), (y, (0, 1, 0), home_position[1]),
                              (z, (0, 0, 1), home_position[2])):
-        ET.SubElement(body, "joint", {"name": joint, "type": "slide", "axis": _fmt(axis),
-                                      "ref": _num(ref)})
+        ET.SubElement(body, "joint", {"name": joint, "type": "slide", "axis": numbers(axis),
+                                      "ref": number(ref)})
     ET.SubElement(body, "joint", {"name": rot, "type": "ball"})
 
 
@@ -299,7 +290,7 @@ def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
         "only at the top level); the six loops are <connect> between sites. "))
     ET.SubElement(root, "compiler", {"angle": "radian", "autolimits": "true",
                                      "inertiafromgeom": "false"})
-    ET.SubElement(root, "option", {"timestep": _num(TIMESTEP), "gravity": "0 0 -9.81",
+    ET.SubElement(root, "option", {"timestep": number(TIMESTEP), "gravity": "0 0 -9.81",
                                    "integrator": "implicitfast"})
 
     base_points = geo.base_points(p)
@@ -336,7 +327,7 @@ def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
         crank = _body(base, f"crank_{n}", base_points[i], r_servo[i])
         # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
         _hinge(crank, f"servo_{n}", (0.0, -1.0, 0.0), (s.angle_min, s.angle_max),
-               armature=_num(sm.armature), actuatorfrcrange=_fmt(torque_range))
+               armature=number(sm.armature), actuatorfrcrange=numbers(torque_range))
         _inertial(crank, p.crank.mass, p.crank.inertia, np.array([arm / 2, 0, 0]))
         _geom(crank, f"crank_{n}", "crank", "cylinder", [p.crank.radius, arm / 2],
               pos=np.array([arm / 2, 0.0, 0.0]), rotation=z_to_x)
@@ -353,7 +344,7 @@ def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
         _geom(rod, f"rod_{n}", "rod", "cylinder", [p.rod.radius, rod_length / 2],
               pos=np.array([0.0, 0.0, rod_length / 2]))
         ET.SubElement(rod, "site", {"name": f"rod_{n}_tip",
-                                    "pos": _fmt([0.0, 0.0, rod_length])})
+                                    "pos": numbers([0.0, 0.0, rod_length])})
 
     plate = _body(base, "plate", home[:3])
     _six_dof(plate, "plate", home[:3])
@@ -363,9 +354,9 @@ def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
           [p.plate_size[0] / 2, p.plate_size[1] / 2, p.plate_thickness / 2], pos=plate_com)
     for i in range(6):
         ET.SubElement(plate, "site", {"name": f"plate_anchor_{i + 1}",
-                                      "pos": _fmt(plate_points[i])})
+                                      "pos": numbers(plate_points[i])})
     ET.SubElement(plate, "site", {"name": "plate_surface",
-                                  "pos": _fmt([0.0, 0.0, p.plate_surface_height])})
+                                  "pos": numbers([0.0, 0.0, p.plate_surface_height])})
 
     ball_centre = ball_home_position(p)
     ball = _body(base, "ball", ball_centre)
@@ -392,8 +383,8 @@ def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
         ET.SubElement(equality, "connect", {"name": f"leg_{i + 1}_closure",
                                             "site1": f"rod_{i + 1}_tip",
                                             "site2": f"plate_anchor_{i + 1}",
-                                            "solref": _fmt(LOOP_SOLREF),
-                                            "solimp": _fmt(LOOP_SOLIMP)})
+                                            "solref": numbers(LOOP_SOLREF),
+                                            "solimp": numbers(LOOP_SOLIMP)})
 
     kp, kv = position_loop_gains(p)
     delayed = servo_delay and sm.transport_delay > 0.0
@@ -407,12 +398,12 @@ def generate_mjcf(params: PlatformParams, servo_delay: bool = True) -> str:
         + "Not expressible in MJCF: " + "; ".join(servo_model_gaps(p)) + ". "))
     actuator = ET.SubElement(root, "actuator")
     for i in range(6):
-        attrs = {"name": f"servo_{i + 1}", "joint": f"servo_{i + 1}", "kp": _num(kp),
-                 "kv": _num(kv), "ctrllimited": "true",
-                 "ctrlrange": _fmt((s.angle_min, s.angle_max)), "forcelimited": "true",
-                 "forcerange": _fmt(torque_range)}
+        attrs = {"name": f"servo_{i + 1}", "joint": f"servo_{i + 1}", "kp": number(kp),
+                 "kv": number(kv), "ctrllimited": "true",
+                 "ctrlrange": numbers((s.angle_min, s.angle_max)), "forcelimited": "true",
+                 "forcerange": numbers(torque_range)}
         if delayed:
-            attrs["delay"] = _num(sm.transport_delay)
+            attrs["delay"] = number(sm.transport_delay)
             attrs["nsample"] = str(delay_samples(sm.transport_delay))
         ET.SubElement(actuator, "position", attrs)
 

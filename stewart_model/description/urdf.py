@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.description.numbers import number, numbers
 from stewart.exceptions import UrdfError
 from stewart.params import PlatformParams
 
@@ -64,13 +65,12 @@ class LoopClosure:
     p_in_link2: tuple[float, float, float]
 
 
-def _num(value: float) -> str:
-    """Shortest text that reads back as the same double."""
-    return repr(float(value))
+#: Below this magnitude a frame's entry is written as 0 (the rounding noise of a rotation).
+FRAME_ZERO = 1e-15
 
 
 def _fmt(values: np.ndarray | tuple | list) -> str:
-    return " ".join(repr(float(v)) if abs(float(v)) > 1e-15 else "0" for v in values)
+    return numbers(values, FRAME_ZERO)
 
 
 def _rpy(rotation: np.ndarray) -> np.ndarray:
@@ -92,10 +92,10 @@ def _inertial(link: ET.Element, mass: float, inertia: tuple[float, float, float]
               com: np.ndarray) -> None:
     inertial = ET.SubElement(link, "inertial")
     _origin(inertial, com)
-    ET.SubElement(inertial, "mass", {"value": _num(mass)})
+    ET.SubElement(inertial, "mass", {"value": number(mass)})
     ixx, iyy, izz = inertia
-    ET.SubElement(inertial, "inertia", {"ixx": _num(ixx), "ixy": "0", "ixz": "0",
-                                        "iyy": _num(iyy), "iyz": "0", "izz": _num(izz)})
+    ET.SubElement(inertial, "inertia", {"ixx": number(ixx), "ixy": "0", "ixz": "0",
+                                        "iyy": number(iyy), "iyz": "0", "izz": number(izz)})
 
 
 def _shape(link: ET.Element, color: str, xyz: np.ndarray, rotation: np.ndarray | None,
@@ -122,9 +122,10 @@ def _joint(robot: ET.Element, name: str, kind: str, parent: str, child: str,
         ET.SubElement(joint, "axis", {"xyz": _fmt(axis)})
     if limits is not None:
         lower, upper, effort, velocity = limits
-        ET.SubElement(joint, "limit", {"lower": _num(lower), "upper": _num(upper),
-                                       "effort": _num(effort),
-                                       "velocity": _num(velocity)})
+        ET.SubElement(joint, "limit", {"lower": number(lower, None),
+                                       "upper": number(upper, None),
+                                       "effort": number(effort, None),
+                                       "velocity": number(velocity, None)})
 
 
 def universal_joint_frames(p: PlatformParams) -> np.ndarray:
@@ -170,7 +171,7 @@ def generate_urdf(p: PlatformParams) -> str:
     base = ET.SubElement(robot, "link", {"name": "base_link"})
     base_radius = p.base_radius + body[0] / 2
     _shape(base, "base", np.array([0, 0, -p.base_axis_height - p.base_thickness / 2]), None,
-           "cylinder", radius=_num(base_radius), length=_num(p.base_thickness))
+           "cylinder", radius=number(base_radius), length=number(p.base_thickness))
     # Servo body and its bracket: from the base plate up to the top of the servo case.
     block = np.array([body[0], body[1], p.base_axis_height + body[2] / 2])
     block_centre = np.array([0.0, 0.0, (body[2] / 2 - p.base_axis_height) / 2])
@@ -188,7 +189,7 @@ def generate_urdf(p: PlatformParams) -> str:
         _inertial(crank, p.crank.mass, p.crank.inertia, np.array([arm / 2, 0, 0]))
         _shape(crank, "crank", np.array([arm / 2, 0, 0]),
                _frame([np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])]),
-               "cylinder", radius=_num(p.crank.radius), length=_num(arm))
+               "cylinder", radius=number(p.crank.radius), length=number(arm))
         # Positive q lifts the tip: the axis is u x z = -(z x u), i.e. -y of the servo frame.
         _joint(robot, f"servo_{n}", "revolute", "base_link", f"crank_{n}", base_points[i],
                r_servo[i], axis=(0.0, -1.0, 0.0),
@@ -196,7 +197,7 @@ def generate_urdf(p: PlatformParams) -> str:
 
         cross = ET.SubElement(robot, "link", {"name": f"cross_{n}"})
         _inertial(cross, p.cross.mass, p.cross.inertia, np.zeros(3))
-        _shape(cross, "cross", np.zeros(3), None, "sphere", radius=_num(p.cross.radius))
+        _shape(cross, "cross", np.zeros(3), None, "sphere", radius=number(p.cross.radius))
         lim = p.universal_joint_max_angle
         _joint(robot, f"ujoint_{n}_a", "revolute", f"crank_{n}", f"cross_{n}",
                np.array([arm, 0, 0]), r_servo[i].T @ r_ujoint[i],
@@ -206,7 +207,7 @@ def generate_urdf(p: PlatformParams) -> str:
         length = float(rod_lengths[i])
         _inertial(rod, p.rod.mass, p.rod.inertia, np.array([0, 0, length / 2]))
         _shape(rod, "rod", np.array([0, 0, length / 2]), None, "cylinder",
-               radius=_num(p.rod.radius), length=_num(length))
+               radius=number(p.rod.radius), length=number(length))
         _joint(robot, f"ujoint_{n}_b", "revolute", f"cross_{n}", f"rod_{n}", np.zeros(3),
                None, axis=(0.0, 1.0, 0.0), limits=(-lim, lim, 0.0, 100.0))
 
@@ -231,7 +232,7 @@ def generate_urdf(p: PlatformParams) -> str:
     ball = ET.SubElement(robot, "link", {"name": "ball"})
     inertia_ball = 0.4 * p.ball_mass * p.ball_radius**2
     _inertial(ball, p.ball_mass, (inertia_ball,) * 3, np.zeros(3))
-    _shape(ball, "ball", np.zeros(3), None, "sphere", radius=_num(p.ball_radius))
+    _shape(ball, "ball", np.zeros(3), None, "sphere", radius=number(p.ball_radius))
     _joint(robot, "ball_free", "floating", "base_link", "ball", np.zeros(3))
 
     for i in range(6):
@@ -275,8 +276,8 @@ def parse_loops(urdf_text: str) -> list[LoopClosure]:
     return loops
 
 
-#: A decimal number in the generated text (what ``_num`` and ``_fmt`` write); the group
-#: makes ``split`` return the numbers between the texts around them.
+#: A decimal number in the generated text (what :mod:`stewart.description.numbers`
+#: writes); the group makes ``split`` return the numbers between the texts around them.
 _NUMBER = re.compile(r"(-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
 #: Largest difference between two numbers of the same URDF text that still counts as the
 #: same file: the generator's numbers come out of trigonometry and linear algebra, whose

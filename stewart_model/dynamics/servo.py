@@ -29,7 +29,8 @@ from collections import deque
 
 import numpy as np
 
-from stewart.exceptions import InputError, plain
+from stewart.checks import finite_vector
+from stewart.exceptions import InputError
 from stewart.params import PlatformParams
 
 
@@ -81,9 +82,7 @@ class ServoBank:
 
     def command(self, t: float, angles: np.ndarray) -> None:
         """A command arriving at time ``t`` [s]: crank angles [rad], (6,)."""
-        a = np.asarray(angles, dtype=float)
-        if a.shape != (6,) or not np.all(np.isfinite(a)):
-            raise InputError(f"a servo command must be 6 finite angles; got {plain(a)}")
+        a = finite_vector("a servo command", angles, 6, "angles")
         low, high = self.params.servo.angle_min, self.params.servo.angle_max
         if np.any(a < low) or np.any(a > high):
             bad = int(np.flatnonzero((a < low) | (a > high))[0])

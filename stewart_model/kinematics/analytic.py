@@ -46,6 +46,7 @@ from enum import StrEnum
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.angles import wrap_angle
 from stewart.fastpath import FAST
 from stewart.params import PlatformParams
 
@@ -98,11 +99,6 @@ class AnalyticIKResult:
         return out
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Wrap to [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
 def analytic_ik(params: PlatformParams, poses: np.ndarray | list,
                 variant: Variant | str = Variant.CORRECTED) -> AnalyticIKResult:
     """Evaluate eq. 6 for many plate poses at once.
@@ -143,7 +139,7 @@ def analytic_ik(params: PlatformParams, poses: np.ndarray | list,
     else:
         q_thesis = np.where(odd, eq6b, eq6a)                        # corrected branches
     # Thesis angle (measured from +u~ for every servo) -> physical crank angle.
-    servo = _wrap(np.where(odd, q_thesis, np.pi - q_thesis))
+    servo = wrap_angle(np.where(odd, q_thesis, np.pi - q_thesis))
     low, high = params.servo.angle_min, params.servo.angle_max
     with np.errstate(invalid="ignore"):
         in_limits = (servo >= low) & (servo <= high)
@@ -208,7 +204,7 @@ class CorrectedIK:
         phi = np.arctan2(b, a)
         # corrected branches: odd servos eq. 6b, even 6a, then the even angle is pi - q
         q = np.pi - asin - self._phi_sign * phi
-        q = (q + np.pi) % (2 * np.pi) - np.pi
+        q = wrap_angle(q)
         if (q < self._low).any() or (q > self._high).any():
             return None
         return q

@@ -34,6 +34,8 @@ import pinocchio as pin
 from scipy.linalg import lapack
 
 from stewart import geometry as geo
+from stewart.angles import wrap_angle
+from stewart.checks import finite_vector
 from stewart.exceptions import InputError, UnreachablePoseError, plain
 from stewart.kinematics.collision import (
     BASE_PAIR_CATEGORIES,
@@ -483,8 +485,8 @@ class Kinematics:
         flip = np.cos(q[ib]) < 0.0
         if np.any(flip):
             q = q.copy()
-            q[ia[flip]] = np.angle(np.exp(1j * (q[ia[flip]] + np.pi)))
-            q[ib[flip]] = np.angle(np.exp(1j * (np.pi - q[ib[flip]])))
+            q[ia[flip]] = wrap_angle(q[ia[flip]] + np.pi)
+            q[ib[flip]] = wrap_angle(np.pi - q[ib[flip]])
         if reason == _FOLDED and not np.any(np.abs(q[idx.ujoint_q]) > np.pi / 2):
             reason = ""
         return q, reason
@@ -682,11 +684,7 @@ class Kinematics:
     def _start(self, q_init: np.ndarray | None) -> np.ndarray:
         if q_init is None:
             return self.stewart.q_home.copy()
-        q = np.asarray(q_init, dtype=float)
-        if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
-            raise InputError(f"q_init must be a finite configuration of shape "
-                             f"({self.model.nq},); got shape {q.shape}")
-        return q.copy()
+        return finite_vector("q_init", q_init, self.model.nq, "configuration entries").copy()
 
     # ------------------------------------------------------------------ reachability
     @property
@@ -781,10 +779,7 @@ class Kinematics:
             A :class:`Reachability`; ``flags`` holds every violated rule (all of 2-5 are
             evaluated when the loops close in the home mode).
         """
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.model.nq,) or not np.isfinite(q).all():
-            raise InputError(f"q must be a finite configuration of shape ({self.model.nq},); "
-                             f"got shape {q.shape}")
+        q = finite_vector("q", q, self.model.nq, "configuration entries")
         pin.computeJointJacobians(self.model, self._ws.data, q)
         residual = float(np.abs(self._read_residual()).max())
         closed = residual <= CLOSURE_TOLERANCE
@@ -893,9 +888,7 @@ class Kinematics:
             Torques [N m] (6,) the servos must exert (positive along their axes) so that
             the plate stays in equilibrium under the wrench.
         """
-        w = np.asarray(wrench_on_plate, dtype=float)
-        if w.shape != (6,) or not np.all(np.isfinite(w)):
-            raise InputError(f"wrench_on_plate must be 6 finite numbers; got shape {w.shape}")
+        w = finite_vector("wrench_on_plate", wrench_on_plate, 6)
         return -self.platform_jacobian(q).T @ w
 
 

@@ -46,6 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from stewart import geometry as geo
+from stewart.angles import wrap_angle
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.analytic import analytic_ik
 from stewart.kinematics.closed_loop import (
@@ -763,7 +764,7 @@ def _analytic_check(params: PlatformParams, maps: Iterable[tuple[np.ndarray, Gri
         both = closed & ana_closed
         if np.any(both):
             d = ana.servo_angles[both] - grid.servo_angles.reshape(-1, 6)[both]
-            d = (d + np.pi) % (2 * np.pi) - np.pi
+            d = wrap_angle(d)
             diff = max(diff, float(np.max(np.abs(d))))
     return disagree, diff
 
