@@ -15,6 +15,10 @@ eq. 34's direction for the odd servos, mirrored for the even ones (the thesis's 
 operating range"). The arm tip is ``m_i(q) = b_i + r_m (cos q u_i + sin q z)`` and the
 servo axis is ``u_i x z`` (right-hand rule: a positive rotation lifts the tip).
 
+``MIRROR_SIGNS`` (``+1`` for the odd servos, ``-1`` for the even ones) and
+:func:`home_leg_heights` are defined with the parameters (their check that the mechanism
+assembles needs them) and are names of this module as well.
+
 Per-leg geometry: every function reads the per-leg arrays of :class:`PlatformParams`
 (``arm_lengths_array``, ``rod_lengths_array``, ``base_radii_array``,
 ``plate_joint_radii_array``), which equal the uniform values unless a calibration set them.
@@ -36,7 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from stewart.exceptions import InputError
-from stewart.params import N_LEGS, PlatformParams
+from stewart.params import MIRROR_SIGNS, N_LEGS, PlatformParams, home_leg_heights
 
 SERVO_ANGLE_CONVENTION = (
     "q_i is the physical crank angle of servo i (thesis numbering 1-6, array index i-1) in "
@@ -46,13 +50,10 @@ SERVO_ANGLE_CONVENTION = (
     "servo axis is that direction crossed with +z."
 )
 
-#: ``+1`` for the odd servos (1, 3, 5) and ``-1`` for the even ones, shape (6,).
 #: Largest plate translation a pose may name [m], per axis: no platform that a parameter
 #: file allows reaches farther (r_b + r_m + d + r_p <= 3.5 m); a larger number is a typo,
 #: and squares of numbers near 1e308 would overflow into warnings and infinities.
 MAX_POSE_TRANSLATION = 5.0
-
-MIRROR_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
 
 def rotation_matrix(alpha: np.ndarray | float, beta: np.ndarray | float,
@@ -225,19 +226,6 @@ def plate_points_in_base(p: PlatformParams, poses: np.ndarray) -> np.ndarray:
     rot_plate_in_base = rotation_matrix(poses[:, 3], poses[:, 4], poses[:, 5])
     p_joint_in_plate = plate_points(p)
     return np.einsum("nij,kj->nki", rot_plate_in_base, p_joint_in_plate) + poses[:, None, :3]
-
-
-def home_leg_heights(p: PlatformParams) -> np.ndarray:
-    """Per leg, the plate height at which a level, centred plate meets arm tips at q = 0.
-
-    Returns:
-        Heights [m], shape (6,); NaN for a leg whose rod is shorter than the horizontal
-        distance from its arm tip to its plate joint.
-    """
-    tip_xy = arm_tips(p, np.zeros(6))[:, :2]
-    horizontal_sq = np.sum((plate_points(p)[:, :2] - tip_xy) ** 2, axis=1)
-    with np.errstate(invalid="ignore"):
-        return np.sqrt(p.rod_lengths_array**2 - horizontal_sq)
 
 
 def home_pose(p: PlatformParams) -> np.ndarray:

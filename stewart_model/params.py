@@ -392,11 +392,34 @@ def _validate(p: PlatformParams) -> None:
     _check_assembly(p)
 
 
+#: ``+1`` for the odd servos (1, 3, 5) and ``-1`` for the even ones, shape (6,): the arm of
+#: an even servo points the mirrored way (:mod:`stewart.geometry`).
+MIRROR_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def home_leg_heights(p: PlatformParams) -> np.ndarray:
+    """Per leg, the plate height at which a level, centred plate meets arm tips at q = 0.
+
+    The arm tip at ``q = 0`` is ``b_i + r_m u_i`` (:func:`stewart.geometry.arm_tips`); the
+    heights decide whether the mechanism assembles, so the parameters' own check needs them.
+
+    Returns:
+        Heights [m], shape (6,); NaN for a leg whose rod is shorter than the horizontal
+        distance from its arm tip to its plate joint.
+    """
+    r, rt, rp = (p.servo_position_angles_array, p.servo_mount_angles_array,
+                 p.plate_joint_angles_array)
+    base_xy = p.base_radii_array[:, None] * np.stack([np.cos(r), np.sin(r)], 1)
+    arm_xy = MIRROR_SIGNS[:, None] * np.stack([-np.sin(rt), np.cos(rt)], 1)
+    tip_xy = base_xy + p.arm_lengths_array[:, None] * arm_xy
+    plate_xy = p.plate_joint_radii_array[:, None] * np.stack([np.cos(rp), np.sin(rp)], 1)
+    horizontal_sq = np.sum((plate_xy - tip_xy) ** 2, axis=1)
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(p.rod_lengths_array**2 - horizontal_sq)
+
+
 def _check_assembly(p: PlatformParams) -> None:
     """The mechanism must assemble at the home pose (arms horizontal, plate level)."""
-    # Imported here: geometry depends on this module for the dataclass.
-    from stewart.geometry import home_leg_heights
-
     heights = home_leg_heights(p)
     min_height = p.servo.body_size[2] / 2 + p.plate_thickness
     rods = p.rod_lengths_array

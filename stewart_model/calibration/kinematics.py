@@ -4,7 +4,9 @@ The leg constraints ``C_i = |R p_i + t - m_i(q_i + o_i)|^2 - d_i^2`` and their d
 with respect to the plate's spatial twist ``xi = (dt, d omega)`` and to the 42 geometric
 parameters give the pose sensitivity by implicit differentiation,
 ``d xi / d theta = -(dC/d xi)^-1 dC/d theta``. A damped Newton on the same constraints
-seeds Pinocchio's forward kinematics when its path from home fails.
+(:func:`leg_length_forward`) seeds Pinocchio's forward kinematics when its path from home
+fails (:class:`stewart.kinematics.closed_loop.Kinematics` uses it): this module is closed
+form and imports no solver.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ import numpy as np
 
 from stewart import geometry as geo
 from stewart.calibration.parameters import LEG_PARAMETERS, N_GEOMETRY
-from stewart.kinematics.closed_loop import FKResult, Kinematics
 from stewart.params import N_LEGS, PlatformParams
 
 
@@ -154,18 +155,3 @@ def _exp(omega: np.ndarray) -> np.ndarray:
         return np.eye(3) + k
     return (np.eye(3) + np.sin(angle) / angle * k
             + (1 - np.cos(angle)) / angle**2 * k @ k)
-
-
-def cold_forward(kin: Kinematics, p: PlatformParams, commanded: np.ndarray,
-                 start: np.ndarray | None = None) -> FKResult:
-    """Pinocchio FK from the configuration that the leg-length Newton's pose gives."""
-    fk = kin.forward(geo.physical_servo_angles(p, commanded))
-    if fk.found:
-        return fk
-    pose = leg_length_forward(p, commanded, start)
-    if pose is None:
-        return fk
-    ik = kin.inverse(pose)
-    if not ik.loops_closed:
-        return fk
-    return kin.forward(geo.physical_servo_angles(p, commanded), q_init=ik.q)

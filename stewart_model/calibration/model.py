@@ -31,7 +31,6 @@ from stewart import geometry as geo
 from stewart.angles import wrap_angle
 from stewart.calibration.data import CalibrationData, Kind
 from stewart.calibration.kinematics import (
-    cold_forward,
     constraint_derivatives,
     euler_rate_matrix,
     leg_length_forward,
@@ -57,12 +56,12 @@ from stewart.calibration.parameters import (
     vector_to_params,
 )
 from stewart.exceptions import InputError, plain
-from stewart.kinematics.closed_loop import Kinematics, SolverSettings
+from stewart.kinematics.closed_loop import FKResult, Kinematics, SolverSettings
 from stewart.model import build_model
 from stewart.params import PlatformParams
 
 #: Re-exported: the parameter definitions and the kinematic helpers live in
-#: :mod:`.calibration_parameters` and :mod:`.calibration_kinematics`.
+#: :mod:`stewart.calibration.parameters` and :mod:`stewart.calibration.kinematics`.
 __all__ = [
     "ANGLE_PARAMETERS", "FILM_INDEX", "FILM_PARAMETERS", "GROUPS", "LEG_PARAMETERS",
     "N_GEOMETRY", "PARAMETER_NAMES", "TILT_INDEX", "UNASSEMBLED", "MeasurementModel",
@@ -71,6 +70,21 @@ __all__ = [
     "tilt_rotation", "tilt_twist_matrix", "typical_scale", "vector_to_params",
     "world_angles",
 ]
+
+
+def cold_forward(kin: Kinematics, p: PlatformParams, commanded: np.ndarray,
+                 start: np.ndarray | None = None) -> FKResult:
+    """Pinocchio FK from the configuration that the leg-length Newton's pose gives."""
+    fk = kin.forward(geo.physical_servo_angles(p, commanded))
+    if fk.found:
+        return fk
+    pose = leg_length_forward(p, commanded, start)
+    if pose is None:
+        return fk
+    ik = kin.inverse(pose)
+    if not ik.loops_closed:
+        return fk
+    return kin.forward(geo.physical_servo_angles(p, commanded), q_init=ik.q)
 
 
 # ------------------------------------------------------------------------ the model

@@ -35,6 +35,7 @@ from scipy.linalg import lapack
 
 from stewart import geometry as geo
 from stewart.angles import wrap_angle
+from stewart.calibration.kinematics import leg_length_forward
 from stewart.checks import finite_vector
 from stewart.exceptions import InputError, UnreachablePoseError, plain
 from stewart.kinematics.collision import (
@@ -580,9 +581,6 @@ class Kinematics:
         (type II) singularity (the FK Jacobian's determinant keeps home's sign), as the
         path in crank space would be: ``None`` otherwise.
         """
-        # Imported here: calibration_kinematics builds on this module.
-        from stewart.calibration.kinematics import leg_length_forward
-
         p = self.stewart.params
         pose = leg_length_forward(p, geo.commanded_servo_angles(p, q_servo))
         if pose is None:
