@@ -32,7 +32,8 @@ from stewart import geometry as geo
 from stewart.exceptions import InputError
 from stewart.hil.servo_map import ServoMap
 from stewart.kinematics.analytic import analytic_ik
-from stewart.kinematics.closed_loop import Kinematics, SolverSettings
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.results import SolverSettings
 from stewart.model import build_model
 from stewart.params import PlatformParams
 

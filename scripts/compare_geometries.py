@@ -16,7 +16,8 @@ import numpy as np
 
 from stewart import geometry as geo
 from stewart.exceptions import ParameterError
-from stewart.kinematics.closed_loop import Kinematics, condition_number
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.loops import condition_number
 from stewart.model import build_model
 from stewart.params import load_params
 

@@ -8,7 +8,10 @@ from hypothesis import strategies as st
 
 from stewart import geometry as geo
 from stewart.exceptions import InputError, UnreachablePoseError
-from stewart.kinematics.closed_loop import Kinematics, SolverSettings, condition_number, leg_reach
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.inverse import leg_reach
+from stewart.kinematics.loops import condition_number
+from stewart.kinematics.results import SolverSettings
 
 tilt = st.floats(-0.2, 0.2)
 shift = st.floats(-0.008, 0.008)

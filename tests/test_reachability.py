@@ -22,7 +22,8 @@ from stewart.hil.emulator.device import SafetyMonitor
 from stewart.hil.failsafe import UNREACHABLE, CommandGuard, FailSafeSettings
 from stewart.hil.servo_map import load_servo_map
 from stewart.kinematics.analytic import analytic_ik
-from stewart.kinematics.closed_loop import Kinematics, Rule, RuleFlag, SolverSettings
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.results import Rule, RuleFlag, SolverSettings
 from stewart.model import build_model
 
 _LIMIT_FLAGS = (RuleFlag.SERVO, RuleFlag.UNIVERSAL, RuleFlag.SPHERICAL, RuleFlag.COLLISION)

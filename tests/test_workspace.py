@@ -9,12 +9,14 @@ import pytest
 from stewart import geometry as geo
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import analytic_ik
-from stewart.kinematics.closed_loop import Kinematics, SolverSettings, leg_reach
+from stewart.kinematics.closed_loop import Kinematics
 from stewart.kinematics.collision import (
     BASE_PAIR_CATEGORIES,
     DEFAULT_PAIR_CATEGORIES,
     CollisionChecker,
 )
+from stewart.kinematics.inverse import leg_reach
+from stewart.kinematics.results import SolverSettings
 from stewart.model import build_model
 from stewart.params import LinkParams
 from stewart.validation.workspace import (

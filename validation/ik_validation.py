@@ -28,7 +28,8 @@ from stewart import geometry as geo
 from stewart.angles import wrap_angle
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.analytic import Variant, analytic_ik
-from stewart.kinematics.closed_loop import Kinematics, SolverSettings
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.results import SolverSettings
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
 

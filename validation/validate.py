@@ -20,7 +20,8 @@ from tqdm import tqdm
 from stewart import geometry as geo
 from stewart.bench import run_kinematics_benchmark
 from stewart.kinematics.analytic import Variant
-from stewart.kinematics.closed_loop import Kinematics, condition_number
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.loops import condition_number
 from stewart.model import build_model
 from stewart.params import PlatformParams
 from stewart.validation import ik_validation, workspace

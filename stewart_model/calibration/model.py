@@ -56,7 +56,8 @@ from stewart.calibration.parameters import (
     vector_to_params,
 )
 from stewart.exceptions import InputError, plain
-from stewart.kinematics.closed_loop import FKResult, Kinematics, SolverSettings
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.results import FKResult, SolverSettings
 from stewart.model import build_model
 from stewart.params import PlatformParams
 

@@ -28,7 +28,8 @@ from stewart.calibration.model import (
 )
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import analytic_ik
-from stewart.kinematics.closed_loop import Kinematics, SolverSettings
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.kinematics.results import SolverSettings
 from stewart.model import build_model
 from stewart.params import N_LEGS, PlatformParams
 

@@ -79,7 +79,8 @@ def _configure_geometry(parser: argparse.ArgumentParser) -> None:
 
 def _run_geometry(args: argparse.Namespace) -> int:
     from stewart.geometry import geometry_summary
-    from stewart.kinematics.closed_loop import Kinematics, condition_number
+    from stewart.kinematics.closed_loop import Kinematics
+    from stewart.kinematics.loops import condition_number
     from stewart.model import build_model
 
     params = load_params(args.params)
@@ -158,7 +159,7 @@ def _configure_ik(parser: argparse.ArgumentParser) -> None:
 def ik_record(kin, params, pose: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
     """The JSON record of ``stewart ik`` for one pose, and the configuration reached."""
     from stewart.kinematics.analytic import Variant, analytic_ik
-    from stewart.kinematics.closed_loop import RULE_NAMES
+    from stewart.kinematics.results import RULE_NAMES
 
     result = kin.inverse(pose, q_init=q_init)
     corrected = analytic_ik(params, pose, Variant.CORRECTED)
@@ -247,7 +248,7 @@ def fk_record(kin, servo: np.ndarray, q_init=None) -> tuple[dict, np.ndarray]:
     (:meth:`~stewart.kinematics.closed_loop.Kinematics.check_configuration`); ``rule`` names the
     first rule violated and ``leg`` its leg; ``pose`` is null unless reachable.
     """
-    from stewart.kinematics.closed_loop import RULE_NAMES
+    from stewart.kinematics.results import RULE_NAMES
 
     result = kin.forward(servo, q_init=q_init)
     return {

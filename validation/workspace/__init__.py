@@ -49,20 +49,20 @@ from stewart import geometry as geo
 from stewart.angles import wrap_angle
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.analytic import analytic_ik
-from stewart.kinematics.closed_loop import (
-    CLOSURE_TOLERANCE,  # noqa: F401 (re-exported: the study's closure threshold)
-    Kinematics,
-    Rule,
-    RuleFlag,
-    SolverSettings,
-    condition_number,
-    leg_reach,
-)
+from stewart.kinematics.closed_loop import Kinematics
 from stewart.kinematics.collision import (
     BASE_PAIR_CATEGORIES,
     DEFAULT_PAIR_CATEGORIES,
     CollisionChecker,
     ExcludedPair,
+)
+from stewart.kinematics.inverse import leg_reach
+from stewart.kinematics.loops import condition_number
+from stewart.kinematics.results import (
+    CLOSURE_TOLERANCE,  # noqa: F401 (re-exported: the study's closure threshold)
+    Rule,
+    RuleFlag,
+    SolverSettings,
 )
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
@@ -72,7 +72,7 @@ from stewart.params import PlatformParams
 
 
 #: Reason codes of a pose: reachable, or the first limit it violates (the kinematics'
-#: :class:`~stewart.kinematics.closed_loop.Rule`: the study classifies with the same function,
+#: :class:`~stewart.kinematics.results.Rule`: the study classifies with the same function,
 #: :meth:`~stewart.kinematics.closed_loop.Kinematics.check_configuration`, as IK and FK).
 Reason = Rule
 #: Bit mask of every failure of one pose (``LOOP`` alone when the loops do not close).
