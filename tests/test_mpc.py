@@ -16,14 +16,12 @@ from scipy.linalg import solve_discrete_are
 
 from stewart.control.controllers.mpc import (
     MPC,
-    THESIS_Q_PRINTED,
-    MPCSettings,
     OffsetFreeMPC,
     discretise,
     prediction_matrices,
-    q_per_axis,
     steady_state_maps,
 )
+from stewart.control.controllers.mpc_settings import THESIS_Q_PRINTED, MPCSettings, q_per_axis
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.qp import HAVE_DAQP, DAQPSolver, ProxSuiteDense, QPResult

@@ -8,7 +8,7 @@ from stewart._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "MPC": "mpc",
-    "MPCSettings": "mpc",
+    "MPCSettings": "mpc_settings",
     "ObstacleMPC": "obstacle",
     "ObstacleSettings": "obstacle",
     "OffsetFreeMPC": "mpc",

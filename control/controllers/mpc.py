@@ -101,177 +101,23 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from stewart.ball.models import SIGNS, G, eq21
+from stewart.ball.models import G, eq21
+from stewart.control.controllers.mpc_qp import CondensedQP
+from stewart.control.controllers.mpc_settings import ND, NU, NX, MPCSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.thesis import rate_input_model
-from stewart.control.qp import INITIAL_GUESSES, QPProblem, QPResult, QPSolver, make_solver
-from stewart.exceptions import InputError, plain
+from stewart.control.qp import QPResult
+from stewart.exceptions import InputError
 from stewart.fastpath import FAST
 
-#: Section V's Q as printed (six numbers; see the module docstring for how they are read).
-THESIS_Q_PRINTED = (5.0, 2.0, 0.0, 5.0, 2.0, 0.0)
-#: Section V's R for ``[beta', alpha']``.
-THESIS_R = (0.2, 0.2)
-#: Section IV-A's symmetric state bounds ``[x_b, x_b', y_b, y_b', beta, alpha]``.
-STATE_BOUND = (0.09, 5.0, 0.11, 5.0, 0.2, 0.2)
-#: Section IV-A's symmetric input bounds ``[beta', alpha']`` [rad/s].
-INPUT_BOUND = (5.0, 5.0)
-NX, NU, ND = 6, 2, 2
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
 _CLAMP_NOTE = "command clamped to the bounds"
 _CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
-POSITIONS = (0, 2)
-ANGLES = (4, 5)
-#: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
-BALL_STATES = np.array([0, 1, 2, 3])
-
-
-def q_per_axis(printed: tuple[float, ...] = THESIS_Q_PRINTED) -> tuple[float, ...]:
-    """Map per-axis weights ``[x_b, x_b', beta, y_b, y_b', alpha]`` to eq. 21's state order.
-
-    ``q_per_axis((5, 2, 0, 5, 2, 0)) == (5, 2, 5, 2, 0, 0)``.
-    """
-    if len(printed) != 6:
-        raise InputError(f"per-axis weights need 6 numbers; got {len(printed)}")
-    px, vx, ax, py, vy, ay = (float(v) for v in printed)
-    return (px, vx, py, vy, ax, ay)
-
-
-def _tuple(name: str, value: object, size: int) -> tuple[float, ...]:
-    try:
-        out = tuple(float(v) for v in value)  # type: ignore[union-attr]
-    except TypeError as exc:
-        raise InputError(f"MPCSettings.{name} must be a sequence of {size} numbers") from exc
-    if len(out) != size:
-        raise InputError(f"MPCSettings.{name} needs {size} numbers; got {len(out)}")
-    return out
-
-
-@dataclass(frozen=True)
-class MPCSettings:
-    """MPC settings; the defaults are the thesis's (N = 20, Ts = 5 ms, section IV-A/V).
-
-    Attributes:
-        horizon: N, the prediction horizon [ticks].
-        dt: Ts, the sampling time [s].
-        q: diagonal of Q in eq. 21's state order ``[x_b, x_b', y_b, y_b', beta, alpha]``
-            (default ``q_per_axis(THESIS_Q_PRINTED) = (5, 2, 5, 2, 0, 0)``).
-        r: diagonal of R for ``[beta', alpha']``.
-        state_bound: symmetric bounds ``|x_i| <= state_bound`` (inf: unbounded).
-        input_bound: symmetric bounds ``|u_i| <= input_bound`` [rad/s].
-        terminal: terminal weight: "dare" (the discrete Riccati solution) or "stage" (Q).
-        preview: use the whole reference preview (False: row 0 over the horizon).
-        reference_velocity: "feedforward" (the default: velocities, plate angles and rates
-            consistent with the preview, see the module docstring; for a constant
-            set-point all zero), "finite_difference" (velocity references only) or "zero"
-            (a set-point preview).
-        delay_compensation: the thesis's VI-A delay handling (see the module docstring).
-        state_constraints: impose ``state_bound`` (input bounds are always imposed).
-        soft_state_bounds: soften the ball-state bounds (positions, velocities) with slack
-            variables, as section IV-A does: one slack per ball state, shared over the
-            horizon (the largest violation), with an exact L1 penalty ``slack_linear`` and
-            a quadratic ``slack_quadratic`` on top. The angle bounds stay hard (a rate
-            within its bound can always keep an angle within its own). False: hard bounds
-            (the QP is then infeasible whenever no plan keeps the ball inside, e.g. a
-            fast ball near an edge, or a square under a 0.1 rad offset).
-        slack_linear: [cost per unit of violation] (m or m/s).
-        slack_quadratic: [cost per unit squared].
-        normalise_rows: divide the condensed state-constraint rows by their norms (keep
-            True; False exists to show why).
-        solver: QP backend, "proxsuite", "osqp" or "daqp" (if installed).
-        eps_abs: QP accuracy.
-        max_iter: QP iteration limit per tick (ProxSuite's outer iterations; feasible
-            ticks of the closed loops in ``scripts/mpc_timing.py`` need at most 15).
-        max_iter_in: ProxSuite's inner iterations per outer one. The two limits bound
-            the time of a tick when the problem is infeasible, which ProxSuite does not
-            always detect (it can otherwise iterate for seconds).
-        initial_guess: ProxSuite's start, see :class:`stewart.control.qp.ProxSuiteDense`.
-        unconstrained_first: before calling the QP backend, try the minimiser of the
-            cost without constraints (slacks at zero, one product with precomputed
-            matrices); when it keeps every bound it *is* the QP's solution (the KKT
-            conditions hold with zero multipliers; a slack's own bound ``s >= 0`` takes
-            the multiplier ``slack_linear >= 0``), so the backend is skipped
-            (``QPResult.backend == "unconstrained"``). Exact, not an approximation; the
-            backend solves every tick with an active bound. False: the backend every tick.
-        signs: model sign convention (keep "project", see docs/eq14_discrepancies.md).
-        gravity: g [m/s^2].
-    """
-
-    horizon: int = 20
-    dt: float = 0.005
-    q: tuple[float, ...] = q_per_axis(THESIS_Q_PRINTED)
-    r: tuple[float, ...] = THESIS_R
-    state_bound: tuple[float, ...] = STATE_BOUND
-    input_bound: tuple[float, ...] = INPUT_BOUND
-    terminal: str = "dare"
-    preview: bool = True
-    reference_velocity: str = "feedforward"
-    delay_compensation: bool = False
-    state_constraints: bool = True
-    soft_state_bounds: bool = True
-    slack_linear: float = 1e3
-    slack_quadratic: float = 1e3
-    normalise_rows: bool = True
-    solver: str = "proxsuite"
-    eps_abs: float = 1e-5
-    max_iter: int = 30
-    max_iter_in: int = 30
-    initial_guess: str = "warm_reset_mu"
-    unconstrained_first: bool = True
-    signs: str = "project"
-    gravity: float = G
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool)
-                and self.horizon >= 1):
-            raise InputError(f"MPCSettings.horizon = {plain(self.horizon)}: must be an int >= 1")
-        for name in ("dt", "eps_abs", "gravity", "slack_linear", "slack_quadratic"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InputError(f"MPCSettings.{name} = {plain(value)}: must be finite and > 0")
-        for name in ("max_iter", "max_iter_in"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise InputError(f"MPCSettings.{name} = {plain(value)}: must be an int >= 1")
-        for name, size in (("q", NX), ("r", NU), ("state_bound", NX), ("input_bound", NU)):
-            object.__setattr__(self, name, _tuple(name, getattr(self, name), size))
-        if not all(math.isfinite(v) and v >= 0 for v in self.q):
-            raise InputError(f"MPCSettings.q = {self.q}: must be finite and >= 0")
-        if not all(math.isfinite(v) and v > 0 for v in self.r):
-            raise InputError(f"MPCSettings.r = {self.r}: must be finite and > 0")
-        if not all(v > 0 and not math.isnan(v) for v in self.state_bound):
-            raise InputError(f"MPCSettings.state_bound = {self.state_bound}: must be > 0 "
-                             "(inf allowed)")
-        if not all(math.isfinite(v) and v > 0 for v in self.input_bound):
-            raise InputError(f"MPCSettings.input_bound = {self.input_bound}: must be finite "
-                             "and > 0")
-        choices = {"terminal": ("dare", "stage"),
-                   "reference_velocity": ("zero", "finite_difference", "feedforward"),
-                   "solver": ("proxsuite", "osqp", "daqp"), "initial_guess": INITIAL_GUESSES,
-                   "signs": SIGNS}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise InputError(f"MPCSettings.{name} must be one of {allowed}; "
-                                 f"got {plain(getattr(self, name))}")
-        for name in ("preview", "delay_compensation", "state_constraints",
-                     "soft_state_bounds", "normalise_rows", "unconstrained_first"):
-            if not isinstance(getattr(self, name), bool):
-                raise InputError(f"MPCSettings.{name} must be a bool")
-
-    def replace(self, **changes: object) -> MPCSettings:
-        """A copy with some fields changed (validated again)."""
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        unknown = set(changes) - set(values)
-        if unknown:
-            raise InputError(f"MPCSettings has no field(s) {sorted(unknown)}")
-        values.update(changes)
-        return MPCSettings(**values)
 
 
 class DiscreteModel(NamedTuple):
@@ -363,7 +209,7 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
     return arr
 
 
-class MPC(Controller):
+class MPC(CondensedQP, Controller):
     """Linear MPC on eq. 21 (condensed, ProxSuite dense), see the module docstring.
 
     Args:
@@ -402,78 +248,9 @@ class MPC(Controller):
         self.Sx, self.Su, self.Sd = prediction_matrices(self.model.A, self.model.B,
                                                         self.model.E, self.N)
         self._mr, self._md = steady_state_maps(self.model)
-        n_steps = self.N
-        qbar = np.zeros((n_steps * nx, n_steps * nx))
-        for i in range(n_steps):
-            w = self.P if i == n_steps - 1 else self.Q
-            qbar[i * nx:(i + 1) * nx, i * nx:(i + 1) * nx] = w
-        rbar = np.kron(np.eye(n_steps), self.R)
-        h = 2.0 * (self.Su.T @ qbar @ self.Su + rbar)
-        self._H = 0.5 * (h + h.T)
-        # The unconstrained minimiser U = -H^-1 g (H is positive definite: R > 0).
-        self._H_inv = np.linalg.inv(self._H)
-        self._H_uu = self._H.copy()
-        self._F = 2.0 * self.Su.T @ qbar           # g = F (free - Xref) - 2 Rbar Uref
-        self._Gx = self._F @ self.Sx
-        self._Gd = self._F @ self.Sd
-        self._R2 = 2.0 * rbar
-        # State constraints on x_1..x_N: rows of Su with finite bounds, normalised.
-        xmax = np.tile(np.concatenate([s.state_bound, np.full(nx - NX, np.inf)]), n_steps)
-        rows = np.flatnonzero(np.isfinite(xmax)) if s.state_constraints else np.zeros(0, int)
-        self._rows = rows
-        self._rows_all = len(rows) == len(xmax)         # every state bounded: no gather
-        self._xmax_rows = xmax[rows]
-        c = self.Su[rows]
-        scale = np.linalg.norm(c, axis=1) if s.normalise_rows else np.ones(len(rows))
-        scale[scale == 0.0] = 1.0
-        self._row_scale = scale
-        c = c / scale[:, None]
-        self._umax = np.asarray(s.input_bound)
-        n_u = NU * n_steps
-        # Soft ball-state rows: -xmax - s_j <= x_ij <= xmax + s_j, as two one-sided rows
-        # each, with the slack s_j (j = the state) in the same normalised units.
-        component = rows % nx
-        soft = (np.isin(component, BALL_STATES) if s.soft_state_bounds
-                else np.zeros(len(rows), bool))
-        self._soft = soft
-        self.n_slack = len(BALL_STATES) if np.any(soft) else 0
-        n_z = n_u + self.n_slack
-        self.n_z = n_z
-        if self.n_slack:
-            slack_cols = np.zeros((len(rows), self.n_slack))
-            slack_cols[np.flatnonzero(soft), np.searchsorted(BALL_STATES,
-                                                             component[soft])] = (
-                1.0 / scale[soft])
-            hard = ~soft
-            self._C = np.vstack([
-                np.hstack([c[hard], np.zeros((int(hard.sum()), self.n_slack))]),
-                np.hstack([c[soft], -slack_cols[soft]]),      # upper: C U - s <= hi
-                np.hstack([c[soft], slack_cols[soft]]),       # lower: C U + s >= lo
-            ])
-            h_full = np.zeros((n_z, n_z))
-            h_full[:n_u, :n_u] = self._H
-            h_full[n_u:, n_u:] = 2.0 * s.slack_quadratic * np.eye(self.n_slack)
-            self._H = h_full
-            self._g_slack = np.full(self.n_slack, s.slack_linear)
-        else:
-            self._C = c
-            self._g_slack = np.zeros(0)
-        self._lb = np.concatenate([-np.tile(self._umax, n_steps), np.zeros(self.n_slack)])
-        self._ub = np.concatenate([np.tile(self._umax, n_steps),
-                                   np.full(self.n_slack, np.inf)])
-        self._amax = np.asarray(s.state_bound)[list(ANGLES)]
-        self._umax_all = np.tile(self._umax, n_steps)
-        self._umax_list, self._amax_list = self._umax.tolist(), self._amax.tolist()
-        self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
+        self._assemble_qp(s, nx)
         self._diff_ops: dict[int, np.ndarray] = {}
         self._affine: dict[int, tuple[np.ndarray, ...]] = {}
-        self._n_u = n_u
-        x_limit = np.full(nx * n_steps, np.inf)
-        x_limit[rows] = self._xmax_rows
-        self._ux_limit = np.concatenate([self._umax_all, x_limit])
-        self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
-                                            max_iter_in=s.max_iter_in,
-                                            initial_guess=s.initial_guess)
         if s.unconstrained_first:   # the affine laws of every reference history, built now
             for k in range(4):        # so that no tick pays for them (2 ms each here)
                 self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
@@ -549,30 +326,6 @@ class MPC(Controller):
         xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
         return np.concatenate([x0, xs]).reshape(self.N + 1, self._nx)
 
-    def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
-                      ) -> QPProblem:
-        """The condensed QP for the initial state ``x0``, disturbance ``d`` and targets."""
-        free = self.Sx @ x0 + self.Sd @ d
-        g = np.concatenate([self._gradient(x0, d, xr, ur), self._g_slack])
-        if len(self._rows):
-            f = free[self._rows]
-            lo = (-self._xmax_rows - f) / self._row_scale
-            hi = (self._xmax_rows - f) / self._row_scale
-            if self.n_slack:
-                soft, hard = self._soft, ~self._soft
-                n_soft = int(soft.sum())
-                inf = np.full(n_soft, np.inf)
-                lo = np.concatenate([lo[hard], -inf, lo[soft]])
-                hi = np.concatenate([hi[hard], hi[soft], inf])
-            return QPProblem(self._H, g, C=self._C, l=lo, u=hi, lb=self._lb, ub=self._ub)
-        return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
-
-    def _gradient(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
-                  ) -> np.ndarray:
-        """The QP's linear term in the rates ``U`` (2N,)."""
-        return (self._Gx @ x0 + self._Gd @ d - self._F @ xr[1:].ravel()
-                - self._R2 @ ur[:-1].ravel())
-
     def unconstrained_plan(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
                            ur: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """The minimiser of the QP's cost without its constraints (slacks at zero).
@@ -627,22 +380,6 @@ class MPC(Controller):
             m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
         m_ux = np.vstack([m_u, m_x])
         return m_u, m_x, m_ux, np.ascontiguousarray(m_ux.T)
-
-    def needed_rows(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Which state rows (bool per row of the QP's ``C``) some input can violate.
-
-        For the rows' bounds ``lo``, ``hi`` of this tick: a row whose rate part ``c``
-        reaches at most ``|c| . u_max`` over the input box (and whose slack, if it has
-        one, is >= 0) cannot leave ``[lo, hi]`` when ``|c| . u_max`` lies inside; it is
-        redundant.
-        """
-        return (lo > -self._row_reach) | (hi < self._row_reach)
-
-    def within_bounds(self, u: np.ndarray, x: np.ndarray) -> bool:
-        """Whether rates ``u`` (2N,) and states ``x`` (6N,) keep every bound, slacks at 0."""
-        if not (np.abs(u) <= self._umax_all).all():
-            return False
-        return bool((np.abs(x if self._rows_all else x[self._rows]) <= self._xmax_rows).all())
 
     def _affine_within_bounds(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray,
                               past: np.ndarray | None) -> np.ndarray | None:
@@ -711,19 +448,6 @@ class MPC(Controller):
         return QPResult(z, "solved", 0, elapsed, objective, backend="unconstrained",
                         cpu_time=cpu)
 
-    def state_slack(self, z: np.ndarray) -> np.ndarray:
-        """The ball-state slacks ``[s_x, s_x', s_y, s_y']`` in a QP solution ``z`` (4,).
-
-        (Zeros when the bounds are hard.) A positive slack: the plan leaves the bounds.
-        """
-        if not self.n_slack:
-            return np.zeros(len(BALL_STATES))
-        return z[NU * self.N:self.n_z].copy()
-
-    def inputs_of(self, z: np.ndarray) -> np.ndarray:
-        """The plan ``u_0..u_{N-1}`` (N, 2) in a QP solution ``z``."""
-        return z[:NU * self.N].reshape(self.N, NU)
-
     # ---------------------------------------------------------------------------------
     # Controller
 
@@ -780,18 +504,6 @@ class MPC(Controller):
         if len(ref) < need:
             ref = np.concatenate([ref, np.repeat(ref[-1:], need - len(ref), axis=0)])
         return ref[start:start + self.N + 1]
-
-    def _check(self, result: QPResult) -> tuple[np.ndarray | None, str]:
-        """The plan of an acceptable solution, or None and the reason."""
-        if result.status != "solved":
-            return None, f"QP {result.status}"
-        if not result.ok:
-            return None, "QP returned a non-finite solution"
-        u = self.inputs_of(result.x)
-        tol = 1e-3 * self._umax + 10 * self.settings.eps_abs
-        if np.any(np.abs(u) > self._umax + tol):
-            return None, "QP solution outside the input bounds"
-        return np.clip(u, -self._umax, self._umax), ""
 
     def _safe_command(self, rate: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray,
                                                                           np.ndarray, bool]:

@@ -39,7 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart.control.controllers.mpc import MPC, NU, NX, POSITIONS, MPCSettings
+from stewart.control.controllers.mpc import MPC
+from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.qp import HAVE_DAQP, QPProblem, QPResult
 from stewart.exceptions import InputError, plain
 
