@@ -11,6 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from stewart.ball import models as bm
+from stewart.control.models import discrete
 from stewart.control.models import thesis as cm
 from stewart.exceptions import InputError
 
@@ -126,10 +127,10 @@ def test_discrete_model_validation():
     with pytest.raises(InputError, match="Ts"):
         cm.angle_input_model(0.0)
     with pytest.raises(InputError, match="Ts"):
-        cm.DiscreteModel(m.A, m.B, m.C, m.Bd, m.Cd, -1.0, m.state_names, m.input_names,
+        discrete.DiscreteModel(m.A, m.B, m.C, m.Bd, m.Cd, -1.0, m.state_names, m.input_names,
                          m.output_names, m.disturbance_names)
     with pytest.raises(InputError, match=r"B has shape \(4, 3\)"):
-        cm.DiscreteModel(m.A, np.zeros((4, 3)), m.C, m.Bd, m.Cd, 0.005, m.state_names,
+        discrete.DiscreteModel(m.A, np.zeros((4, 3)), m.C, m.Bd, m.Cd, 0.005, m.state_names,
                          m.input_names, m.output_names, m.disturbance_names)
     with pytest.raises(InputError, match="signs"):
         cm.angle_input_model(signs="left")

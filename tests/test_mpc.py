@@ -17,13 +17,13 @@ from scipy.linalg import solve_discrete_are
 from stewart.control.controllers.mpc import (
     MPC,
     OffsetFreeMPC,
-    discretise,
     prediction_matrices,
     steady_state_maps,
 )
 from stewart.control.controllers.mpc_settings import THESIS_Q_PRINTED, MPCSettings, q_per_axis
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
+from stewart.control.models.thesis import rate_input_model
 from stewart.control.qp import HAVE_DAQP, DAQPSolver, ProxSuiteDense, QPResult
 from stewart.exceptions import InputError
 
@@ -134,10 +134,10 @@ def test_literal_q_reading_has_no_riccati_solution():
 
 
 def test_discretisation_matches_closed_form():
-    m = discretise(TS)
+    m = rate_input_model(TS)
     np.testing.assert_allclose(m.A, A_TRUE, atol=1e-12)
     np.testing.assert_allclose(m.B, B_TRUE, atol=1e-14)
-    np.testing.assert_allclose(m.E, E_TRUE, atol=1e-13)
+    np.testing.assert_allclose(m.Bd, E_TRUE, atol=1e-13)
     np.testing.assert_allclose(m.C, [[1, 0, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0]])
 
 
@@ -162,7 +162,7 @@ def test_prediction_matrices_reproduce_forward_simulation():
 
 
 def test_steady_state_target():
-    mr, md = steady_state_maps(discretise(TS))
+    mr, md = steady_state_maps(rate_input_model(TS))
     r, d = np.array([0.03, -0.02]), np.array([0.05, -0.04])
     both = mr @ r + md @ d
     xs, us = both[:6], both[6:]

@@ -7,7 +7,7 @@ discretised with a zero-order hold on the rates
 IV-C's disturbance ``d = [d_beta, d_alpha]`` (an offset of the plate angles,
 ``disturbance_matrices("project")``)::
 
-    x_{k+1} = A x_k + B u_k + E d          (E: the ZOH of B_d, exact for constant d)
+    x_{k+1} = A x_k + B u_k + E d          (E = model.Bd: the ZOH of B_d, exact for constant d)
 
 Optimal control problem, solved every tick (eq. 20 with a reference)::
 
@@ -101,15 +101,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from stewart.ball.models import G, eq21
+from stewart.ball.models import eq21
 from stewart.control.controllers.mpc_qp import CondensedQP
 from stewart.control.controllers.mpc_settings import ND, NU, NX, MPCSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
+from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import rate_input_model
 from stewart.control.qp import QPResult
 from stewart.exceptions import InputError
@@ -118,27 +118,6 @@ from stewart.fastpath import FAST
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
 _CLAMP_NOTE = "command clamped to the bounds"
 _CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
-
-
-class DiscreteModel(NamedTuple):
-    """``x+ = A x + B u + E d``, ``y = C x`` (ZOH, sampling time ``dt``)."""
-
-    A: np.ndarray
-    B: np.ndarray
-    E: np.ndarray
-    C: np.ndarray
-    dt: float
-
-
-def discretise(dt: float = 0.005, signs: str = "project", g: float = G) -> DiscreteModel:
-    """Eq. 21 and section IV-C's disturbance, ZOH-discretised together.
-
-    Exact for piecewise-constant rates and a constant angle offset. The model is
-    :func:`stewart.control.models.thesis.rate_input_model`'s, in the MPC's naming (``E`` for
-    ``Bd``).
-    """
-    model = rate_input_model(dt, signs, g)
-    return DiscreteModel(model.A, model.B, model.Bd, model.C, dt)
 
 
 def prediction_matrices(a: np.ndarray, b: np.ndarray, e: np.ndarray, horizon: int
@@ -178,7 +157,7 @@ def steady_state_maps(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
     lhs = np.block([[np.eye(n) - model.A, -model.B], [model.C, np.zeros((p, m))]])
     if np.linalg.matrix_rank(lhs) < n + m:
         raise InputError("the steady-state target is not unique for this model")
-    rhs = np.block([[np.zeros((n, p)), model.E], [np.eye(p), np.zeros((p, model.E.shape[1]))]])
+    rhs = np.block([[np.zeros((n, p)), model.Bd], [np.eye(p), np.zeros((p, model.Bd.shape[1]))]])
     sol = np.linalg.solve(lhs, rhs)
     return sol[:, :p], sol[:, p:]
 
@@ -246,7 +225,7 @@ class MPC(CondensedQP, Controller):
                              f"(an undetectable state?): {exc}") from exc
         self.P = p_dare if s.terminal == "dare" else self.Q.copy()
         self.Sx, self.Su, self.Sd = prediction_matrices(self.model.A, self.model.B,
-                                                        self.model.E, self.N)
+                                                        self.model.Bd, self.N)
         self._mr, self._md = steady_state_maps(self.model)
         self._assemble_qp(s, nx)
         self._diff_ops: dict[int, np.ndarray] = {}
@@ -262,7 +241,7 @@ class MPC(CondensedQP, Controller):
         self._c_tick = (FAST is not None and s.unconstrained_first and nx == NX
                         and (cls._solve is MPC._solve or self._c_rows))
         self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
-                              for m in (self.model.A, self.model.B, self.model.E))
+                              for m in (self.model.A, self.model.B, self.model.Bd))
         self._tick_consts = np.array([s.dt, float(s.delay_compensation), *self._umax_list,
                                       *self._amax_list])
         self._zero_d = np.zeros(ND)
@@ -282,7 +261,7 @@ class MPC(CondensedQP, Controller):
         beta, alpha]`` (beta, alpha: the commanded angles, integrated from the input) and
         may add states after them; their values at the tick are ``_x0_tail``.
         """
-        return discretise(s.dt, s.signs, s.gravity)
+        return rate_input_model(s.dt, s.signs, s.gravity)
 
     def targets(self, reference: np.ndarray, d: np.ndarray, past: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -594,7 +573,7 @@ class MPC(CondensedQP, Controller):
         dt = self.settings.dt
         if self.settings.delay_compensation:
             now = np.concatenate([xb, theta - dt * self._u_sent, self._x0_tail])
-            x0 = self.model.A @ now + self.model.B @ self._u_sent + self.model.E @ d
+            x0 = self.model.A @ now + self.model.B @ self._u_sent + self.model.Bd @ d
         else:
             x0 = np.concatenate([xb, theta, self._x0_tail])
         u, result = None, None

@@ -41,8 +41,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from stewart.control.controllers.mpc import MPC, ND, NU, DiscreteModel, MPCSettings
+from stewart.control.controllers.mpc import MPC, ND, NU, MPCSettings
 from stewart.control.interfaces import ControlOutput, Estimate
+from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.platform import PlatformModelSettings, angle_input_form, platform_model
 from stewart.exceptions import InputError
 
@@ -127,8 +128,7 @@ class PlatformMPC(MPC):
             self._affine[p.history] = self._affine_maps(p.history, (self.N + 1, NU))
 
     def _prediction_model(self, s: MPCSettings) -> DiscreteModel:
-        pm = self.platform_model
-        return DiscreteModel(pm.A, pm.B, pm.Bd, pm.C, s.dt)
+        return self.platform_model
 
     # -- the reference --------------------------------------------------------------------
 
@@ -141,7 +141,7 @@ class PlatformMPC(MPC):
         maps = self._inversion.get(key)
         if maps is not None:
             return maps
-        a, b, e, c = self.model.A, self.model.B, self.model.E, self.model.C
+        a, b, e, c = self.model.A, self.model.B, self.model.Bd, self.model.C
         p = self.platform
         given = rows
         # Beyond the preview the reference goes on at its last velocity (extension rows,
@@ -190,7 +190,7 @@ class PlatformMPC(MPC):
         lr, ld = self._inversion_maps(rows, k)
         sol = lr @ full.ravel() + ld @ d
         n = self._nx
-        a, b, e = self.model.A, self.model.B, self.model.E
+        a, b, e = self.model.A, self.model.B, self.model.Bd
         u = sol[n:].reshape(rows - 1, NU)
         xi = sol[:n]
         xs = [xi]

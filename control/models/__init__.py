@@ -1,5 +1,6 @@
 """Discrete-time prediction models for the estimators and controllers.
 
+- :mod:`~stewart.control.models.discrete`: the discrete model (one class) and the ZOH.
 - :mod:`~stewart.control.models.thesis`: eqs. 16, 21 and 23 (the thesis's models, ZOH).
 - :mod:`~stewart.control.models.platform`: a model that knows the platform (servo lag and
   delay, pivot height, compliance, operating point).
@@ -9,7 +10,8 @@
 from stewart._lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    "DiscreteModel": "thesis",
+    "DiscreteModel": "discrete",
+    "discretise": "discrete",
     "IDENTIFIED_LAG": "servo_lag",
     "NO_LAG": "servo_lag",
     "PlatformModelSettings": "platform",

@@ -67,6 +67,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from stewart.ball.models import SIGNS, BallParams, G, eq21
+from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.servo_lag import NO_LAG, ServoLag
 from stewart.control.models.thesis import (
     BALL_OUTPUTS,
@@ -74,7 +75,6 @@ from stewart.control.models.thesis import (
     DISTURBANCES,
     RATE_INPUTS,
     TS_DEFAULT,
-    DiscreteModel,
 )
 from stewart.exceptions import InputError
 from stewart.params import PlatformParams
@@ -241,8 +241,9 @@ def _zoh(f: np.ndarray, inputs: np.ndarray, s: float) -> tuple[np.ndarray, np.nd
 def platform_model(settings: PlatformModelSettings | None = None) -> DiscreteModel:
     """The discrete platform model (module docstring): rate input, physical coordinates.
 
-    Returns a :class:`stewart.control.models.thesis.DiscreteModel` with ``n = 6 + n_servo`` states,
-    input ``[beta_c', alpha_c']`` [rad/s], output ``[x_b, y_b]`` and the disturbance ``d``.
+    Returns a :class:`stewart.control.models.discrete.DiscreteModel` with ``n = 6 + n_servo``
+    states, input ``[beta_c', alpha_c']`` [rad/s], output ``[x_b, y_b]`` and the disturbance
+    ``d``.
     """
     s = settings or PlatformModelSettings()
     ts, lag = s.dt, s.lag

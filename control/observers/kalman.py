@@ -45,9 +45,9 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from stewart.ball.models import SIGNS, G
 from stewart.control.interfaces import Estimate, Measurement, Observer
+from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import (
     TS_DEFAULT,
-    DiscreteModel,
     angle_input_model,
     augmented,
     check_detectable,

@@ -34,8 +34,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from stewart.control.interfaces import Estimate, Measurement, Observer
+from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.platform import PlatformModelSettings, angle_input_form, platform_model
-from stewart.control.models.thesis import DiscreteModel as _Model
 from stewart.control.models.thesis import check_detectable
 from stewart.control.observers.kalman import (
     KalmanFilter,
@@ -108,7 +108,7 @@ class PlatformKalmanSettings:
         object.__setattr__(self, "disturbance_schedule",
                            _schedule("PlatformKalmanSettings", self.disturbance_schedule))
 
-    def discrete_model(self) -> _Model:
+    def discrete_model(self) -> DiscreteModel:
         """The platform model with the filter's sampling time, signs and gravity."""
         k, m = self.kalman, self.model
         return platform_model(replace(m, dt=k.Ts, signs=k.signs, gravity=k.gravity))
@@ -138,7 +138,7 @@ class PlatformKalmanFilter(Observer):
         self._C = np.hstack([form.C, np.zeros((2, 2))])
         inputs = tuple(f"{axis}_{j}" for j in range(len(form.B_history))
                        for axis in ("beta", "alpha"))
-        augmented = _Model(a, np.hstack(list(self._B_history)), self._C,
+        augmented = DiscreteModel(a, np.hstack(list(self._B_history)), self._C,
                            np.zeros((n, 0)), np.zeros((2, 0)), self.model.Ts,
                            (*form.state_names, "d_beta", "d_alpha"), inputs,
                            ("x_b", "y_b"), (), f"eq23({self.model.source})")
