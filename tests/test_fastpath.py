@@ -16,6 +16,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import stewart.control.controllers.mpc as mpc_module
+import stewart.control.controllers.mpc_affine as mpc_affine_module
 import stewart.control.observers.kalman as kalman_module
 import stewart.control.observers.mhe as mhe_module
 import stewart.kinematics.analytic as ik_module
@@ -165,7 +166,7 @@ def _closed_loop(ticks: int) -> np.ndarray:
 
 def test_closed_loop_is_the_same_with_and_without_the_c_paths(monkeypatch):
     fast = _closed_loop(300)
-    for module in (kalman_module, mhe_module, mpc_module, ik_module):
+    for module in (kalman_module, mhe_module, mpc_module, mpc_affine_module, ik_module):
         monkeypatch.setattr(module, "FAST", None)
     slow = _closed_loop(300)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)

@@ -14,12 +14,8 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_discrete_are
 
-from stewart.control.controllers.mpc import (
-    MPC,
-    OffsetFreeMPC,
-    prediction_matrices,
-    steady_state_maps,
-)
+from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.mpc_prediction import prediction_matrices, steady_state_maps
 from stewart.control.controllers.mpc_settings import THESIS_Q_PRINTED, MPCSettings, q_per_axis
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate

@@ -100,12 +100,16 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from stewart.ball.models import eq21
+from stewart.control.controllers.mpc_affine import AffineLaw
+from stewart.control.controllers.mpc_prediction import (
+    lqr_gain,
+    prediction_matrices,
+    steady_state_maps,
+)
 from stewart.control.controllers.mpc_qp import CondensedQP
 from stewart.control.controllers.mpc_settings import ND, NU, NX, MPCSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
@@ -118,56 +122,6 @@ from stewart.fastpath import FAST
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
 _CLAMP_NOTE = "command clamped to the bounds"
 _CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
-
-
-def prediction_matrices(a: np.ndarray, b: np.ndarray, e: np.ndarray, horizon: int
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Condensed predictions of ``x_1..x_N``: ``X = Sx x_0 + Su U + Sd d``.
-
-    Shapes: Sx (N n, n), Su (N n, N m) (block lower triangular), Sd (N n, n_d).
-    """
-    n, m = b.shape
-    sx = np.zeros((horizon * n, n))
-    su = np.zeros((horizon * n, horizon * m))
-    sd = np.zeros((horizon * n, e.shape[1]))
-    power = np.eye(n)
-    powers = []           # A^0 .. A^{N-1}
-    for i in range(horizon):
-        powers.append(power)
-        power = a @ power
-        sx[i * n:(i + 1) * n] = power
-    acc = np.zeros((n, e.shape[1]))
-    for i in range(horizon):
-        acc = a @ acc + e
-        sd[i * n:(i + 1) * n] = acc
-        for j in range(i + 1):
-            su[i * n:(i + 1) * n, j * m:(j + 1) * m] = powers[i - j] @ b
-    return sx, su, sd
-
-
-def steady_state_maps(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
-    """The target ``[x_s; u_s] = Mr r + Md d`` of the augmented model's steady state.
-
-    Solves ``[[I - A, -B], [C, 0]] [x_s; u_s] = [E d; r]`` (see the module docstring);
-    returns ``Mr`` (n + m, p) and ``Md`` (n + m, n_d). Raises
-    :class:`~stewart.exceptions.InputError` if the target is not unique.
-    """
-    n, m = model.B.shape
-    p = model.C.shape[0]
-    lhs = np.block([[np.eye(n) - model.A, -model.B], [model.C, np.zeros((p, m))]])
-    if np.linalg.matrix_rank(lhs) < n + m:
-        raise InputError("the steady-state target is not unique for this model")
-    rhs = np.block([[np.zeros((n, p)), model.Bd], [np.eye(p), np.zeros((p, model.Bd.shape[1]))]])
-    sol = np.linalg.solve(lhs, rhs)
-    return sol[:, :p], sol[:, p:]
-
-
-def lqr_gain(model: DiscreteModel, q: np.ndarray, r: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """``(K, P)``: the discrete LQR gain ``u = -K x`` and the Riccati solution P."""
-    p = solve_discrete_are(model.A, model.B, q, r)
-    k = np.linalg.solve(r + model.B.T @ p @ model.B, model.B.T @ p @ model.A)
-    return k, p
 
 
 def _non_finite(x0: np.ndarray, d: np.ndarray, ref: np.ndarray) -> str:
@@ -188,7 +142,7 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
     return arr
 
 
-class MPC(CondensedQP, Controller):
+class MPC(AffineLaw, CondensedQP, Controller):
     """Linear MPC on eq. 21 (condensed, ProxSuite dense), see the module docstring.
 
     Args:
@@ -305,101 +259,6 @@ class MPC(CondensedQP, Controller):
         xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
         return np.concatenate([x0, xs]).reshape(self.N + 1, self._nx)
 
-    def unconstrained_plan(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray,
-                           ur: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """The minimiser of the QP's cost without its constraints (slacks at zero).
-
-        Returns the rates ``U`` (2N,), the predicted states ``x_1..x_N`` stacked (6N,) and
-        the objective ``1/2 U'HU + g'U`` (the QP's, at zero slacks).
-        """
-        g = self._gradient(x0, d, xr, ur)
-        u = -(self._H_inv @ g)
-        return u, self.Sx @ x0 + self.Sd @ d + self.Su @ u, 0.5 * float(g @ u)
-
-    def affine_plan(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
-                    past: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`unconstrained_plan` as one affine law of the tick's data.
-
-        Without active constraints the MPC is linear in ``(x0, d, past, reference)``
-        (``past``: the reference rows of the last ticks that :meth:`targets` takes), so
-        the rates ``U`` (2N,) and the states ``x_1..x_N`` (6N,) are two matrix products;
-        the matrices are found once per ``len(past)`` by feeding the unit vectors through
-        :meth:`targets` and :meth:`unconstrained_plan` (exact: every step is linear).
-        """
-        maps, v = self._affine_data(x0, d, reference, past)
-        return maps[0] @ v, maps[1] @ v
-
-    def _affine_data(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
-                     past: np.ndarray | None) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        """The affine law's maps (:meth:`_affine_maps`) for this history and its data."""
-        k = 0 if past is None else len(past)
-        maps = self._affine.get(k)
-        if maps is None:
-            maps = self._affine[k] = self._affine_maps(k, reference.shape)
-        parts = [x0, d, reference.ravel()] if not k else [x0, d, past.ravel(),
-                                                          reference.ravel()]
-        return maps, np.concatenate(parts)
-
-    def _affine_maps(self, k: int, ref_shape: tuple[int, ...]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(m_u, m_x, m_ux, m_ux^T)``: rates, states, both stacked, transposed.
-
-        (The stacked map gives both in one product; the C fast path reads it transposed.)
-        """
-        n_ref = int(np.prod(ref_shape))
-        nx = self._nx
-        size = nx + ND + 2 * k + n_ref
-        m_u, m_x = np.zeros((NU * self.N, size)), np.zeros((nx * self.N, size))
-        for i in range(size):
-            v = np.zeros(size)
-            v[i] = 1.0
-            x0, d = v[:nx], v[nx:nx + ND]
-            past = v[nx + ND:nx + ND + 2 * k].reshape(k, 2) if k else None
-            xr, ur = self.targets(v[nx + ND + 2 * k:].reshape(ref_shape), d, past)
-            m_u[:, i], m_x[:, i], _ = self.unconstrained_plan(x0, d, xr, ur)
-        m_ux = np.vstack([m_u, m_x])
-        return m_u, m_x, m_ux, np.ascontiguousarray(m_ux.T)
-
-    def _affine_within_bounds(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray,
-                              past: np.ndarray | None) -> np.ndarray | None:
-        """The affine law's rates and states stacked (2N + 6N,), or None off a bound.
-
-        Rates and states in one product, checked against one limit vector (the test of
-        :meth:`within_bounds`, with inf for the states without a bound).
-        """
-        maps = self._affine.get(0 if past is None else len(past))
-        if FAST is not None and maps is not None:   # the same in C (stewart_model/fastpath)
-            ux = np.empty(self._ux_limit.size)
-            parts = (x0, d, ref) if past is None else (x0, d, past, ref)
-            try:
-                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
-            except (TypeError, ValueError):      # (a non-contiguous reference: numpy below)
-                pass
-            else:
-                return ux if keep else None
-        maps, v = self._affine_data(x0, d, ref, past)
-        ux = maps[2] @ v
-        return ux if (np.abs(ux) <= self._ux_limit).all() else None   # (None for NaN too)
-
-    def _unconstrained_tick(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray, n: int,
-                            t0: float, c0: float,
-                            keeps: Callable[[np.ndarray], bool] | None = None
-                            ) -> tuple[np.ndarray, str, QPResult] | None:
-        """The tick's plan without the backend, or None when it would leave a bound.
-
-        The affine law's plan, kept when it satisfies every bound and ``keeps(U)`` (a
-        subclass's further rows, slacks at zero); ``n``: the QP's variables.
-        """
-        ux = self._affine_within_bounds(x0, d, ref, self._ref_past)
-        if ux is None:
-            return None
-        u, x = ux[:self._n_u], ux[self._n_u:]
-        if keeps is not None and not keeps(u):
-            return None
-        self._fast_states = x
-        return u.reshape(self.N, NU), "", self._unconstrained_result(
-            u, n, time.perf_counter() - t0, time.thread_time() - c0)
-
     @property
     def n_qp(self) -> int:
         """The QP's variables: the ``2N`` rates and the state slacks (a subclass: more)."""
@@ -413,19 +272,6 @@ class MPC(CondensedQP, Controller):
         unconstrained ticks (and its ``_solve`` for the others).
         """
         return True
-
-    def _unconstrained_result(self, u: np.ndarray, n: int, elapsed: float, cpu: float
-                              ) -> QPResult:
-        """The QP result of an unconstrained minimiser that kept every bound (n values).
-
-        Its objective ``1/2 U'HU + g'U`` is ``-1/2 U'HU`` (``g = -HU`` at the minimiser);
-        ``elapsed``, ``cpu``: its wall and thread CPU time [s].
-        """
-        z = np.zeros(n)
-        z[:u.size] = u
-        objective = -0.5 * float(u @ (self._H_uu @ u))
-        return QPResult(z, "solved", 0, elapsed, objective, backend="unconstrained",
-                        cpu_time=cpu)
 
     # ---------------------------------------------------------------------------------
     # Controller

@@ -26,8 +26,9 @@ preview
 (and the reference rows of the last ticks, which make node 0 an interior point) under the
 model with the tick's ``d``. It is linear in the preview and ``d`` (precomputed matrices),
 so the unconstrained plan stays one affine law of the tick's data. On a constant set point
-it is the steady state of :func:`stewart.control.controllers.mpc.steady_state_maps` (the ball at
-rest on the point, the plate at ``-d``).
+it is the steady state of
+:func:`stewart.control.controllers.mpc_prediction.steady_state_maps` (the ball at rest on
+the point, the plate at ``-d``).
 
 **Tick time.** The prediction matrices, the Hessian, its inverse and the affine laws are
 built at construction; a tick does the servo update (three 4 x 2 products), the affine
