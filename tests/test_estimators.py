@@ -522,7 +522,7 @@ def test_outlier_gate_is_the_two_pass_window_test(seed, scale, bias):
     """The gate's one-pass float sums against section VI-A's test written out with numpy
     (mean and sample spread of the accepted innovations, floor sqrt(S_ii)), over streams
     with outliers, a bias and spreads from 10 um to 10 cm."""
-    from stewart.control.observers.kalman import OutlierGate
+    from stewart.control.observers.outliers import OutlierGate
 
     s = OutlierSettings()
     gate = OutlierGate(s)

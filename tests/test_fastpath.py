@@ -19,13 +19,16 @@ import stewart.control.controllers.mpc as mpc_module
 import stewart.control.controllers.mpc_affine as mpc_affine_module
 import stewart.control.observers.kalman as kalman_module
 import stewart.control.observers.mhe as mhe_module
+import stewart.control.observers.outliers as outliers_module
 import stewart.kinematics.analytic as ik_module
 from stewart import fastpath
 from stewart.control.controllers.mpc import OffsetFreeMPC
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Estimate, Measurement
-from stewart.control.observers.kalman import KalmanFilter, KalmanSettings, OutlierSettings
+from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.mhe import MHESettings, MovingHorizonEstimator
+from stewart.control.observers.outliers import OutlierSettings
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import CorrectedIK
 
@@ -166,7 +169,8 @@ def _closed_loop(ticks: int) -> np.ndarray:
 
 def test_closed_loop_is_the_same_with_and_without_the_c_paths(monkeypatch):
     fast = _closed_loop(300)
-    for module in (kalman_module, mhe_module, mpc_module, mpc_affine_module, ik_module):
+    for module in (kalman_module, outliers_module, mhe_module, mpc_module, mpc_affine_module,
+                   ik_module):
         monkeypatch.setattr(module, "FAST", None)
     slow = _closed_loop(300)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
@@ -213,7 +217,7 @@ def test_kalman_correct_refuses_an_indefinite_S():
        scale=st.floats(1e-5, 1e-1), factor=st.floats(0.5, 4.0))
 def test_window_gate_is_the_python_gate(seed, count, scale, factor):
     """The C window test against the Python one, off a tie; NaN is an outlier."""
-    from stewart.control.observers.kalman import OutlierGate
+    from stewart.control.observers.outliers import OutlierGate
 
     rng = np.random.default_rng(seed)
     window = scale * rng.standard_normal((count, 2))
@@ -223,11 +227,11 @@ def test_window_gate_is_the_python_gate(seed, count, scale, factor):
     gate = OutlierGate(OutlierSettings(factor=factor, min_samples=2))
     gate._buffer[:count] = window
     gate._counters[0] = count
-    kalman_module.FAST, saved = None, kalman_module.FAST
+    outliers_module.FAST, saved = None, outliers_module.FAST
     try:
         want = gate.is_outlier(e, S)
     finally:
-        kalman_module.FAST = saved
+        outliers_module.FAST = saved
     centre = window.mean(axis=0) if count else np.zeros(2)
     sigma = np.sqrt(np.diag(S))
     if count:

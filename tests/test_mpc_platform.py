@@ -24,13 +24,14 @@ from stewart.control.models.platform import (
     platform_model,
 )
 from stewart.control.models.servo_lag import IDENTIFIED_LAG
-from stewart.control.observers.kalman import KalmanSettings, OutlierSettings
 from stewart.control.observers.kalman_platform import (
     VI_C1_SCHEDULE,
     PlatformKalmanFilter,
     PlatformKalmanSettings,
     ScheduledKalmanFilter,
 )
+from stewart.control.observers.kalman_settings import KalmanSettings
+from stewart.control.observers.outliers import OutlierSettings
 from stewart.control.references import Setpoint, Square
 from stewart.exceptions import InputError
 from stewart.fastpath import FAST

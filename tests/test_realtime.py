@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from stewart.control.observers.kalman import spd_solve
+from stewart.control.observers.support import spd_solve
 from stewart.control.realtime import RealtimePriority, frozen_gc
 
 

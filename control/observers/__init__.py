@@ -1,40 +1,23 @@
-"""The observers in one place: the Kalman filters and the moving horizon estimator.
+"""The observers: the Kalman filters, the moving horizon estimator and their outlier gate.
 
-They are :class:`stewart.control.interfaces.Observer` objects, in
-:mod:`stewart.control.observers.kalman` and :mod:`stewart.control.observers.mhe` (one concept per
-module); this module re-exports them.
+They are :class:`stewart.control.interfaces.Observer` objects, one concept per module
+(:mod:`~stewart.control.observers.kalman`, :mod:`~stewart.control.observers.mhe`, their
+settings, :mod:`~stewart.control.observers.outliers`); this package re-exports them lazily.
 """
 
-from __future__ import annotations
+from stewart._lazy import lazy_exports
 
-from stewart.control.observers.kalman import (
-    SIGMA_V_THESIS,
-    THESIS_OUTLIER_FACTOR,
-    KalmanFilter,
-    KalmanSettings,
-    OutlierGate,
-    OutlierSettings,
-    SteadyStateKalmanFilter,
-    steady_state_covariance,
-)
-from stewart.control.observers.mhe import (
-    THESIS_STATE_BOUNDS,
-    MHESettings,
-    MovingHorizonEstimator,
-    SolverInfo,
-)
-
-__all__ = [
-    "SIGMA_V_THESIS",
-    "THESIS_OUTLIER_FACTOR",
-    "THESIS_STATE_BOUNDS",
-    "KalmanFilter",
-    "KalmanSettings",
-    "MHESettings",
-    "MovingHorizonEstimator",
-    "OutlierGate",
-    "OutlierSettings",
-    "SolverInfo",
-    "SteadyStateKalmanFilter",
-    "steady_state_covariance",
-]
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "SIGMA_V_THESIS": "kalman_settings",
+    "THESIS_OUTLIER_FACTOR": "outliers",
+    "THESIS_STATE_BOUNDS": "mhe",
+    "KalmanFilter": "kalman",
+    "KalmanSettings": "kalman_settings",
+    "MHESettings": "mhe",
+    "MovingHorizonEstimator": "mhe",
+    "OutlierGate": "outliers",
+    "OutlierSettings": "outliers",
+    "SolverInfo": "mhe",
+    "SteadyStateKalmanFilter": "kalman",
+    "steady_state_covariance": "kalman",
+})

@@ -23,275 +23,37 @@ squared resolution of the touch screen". Read literally, ``10e-4 = 1e-3``, so
 whiteness of the innovations in this SIL, so R should be close to the noise it met. The
 other reading (``10e-4`` meant as ``10^-4``, ``sigma_v = 0.25 mm``) would make R 80 times
 the simulated noise variance. "Squared resolution" fits the literal reading: a resolution
-of 2.5 mm, squared, is the variance ``6.25e-6 m^2``. :data:`SIGMA_V_THESIS` is therefore
-2.5e-3 m (the value to give a simulated touch film).
+of 2.5 mm, squared, is the variance ``6.25e-6 m^2``.
+:data:`stewart.control.observers.kalman_settings.SIGMA_V_THESIS` is therefore 2.5e-3 m (the
+value to give a simulated touch film).
 
 Outliers (VI-A): a measurement whose innovation lies outside ``factor`` standard deviations
 of a window of the last ``window`` (15) accepted innovations is skipped (prediction only)
-and flagged in :attr:`Estimate.outlier` (see :class:`OutlierGate`; the thesis's factor is 2,
-the default here 3, see :class:`OutlierSettings`).
+and flagged in :attr:`Estimate.outlier` (see
+:class:`stewart.control.observers.outliers.OutlierGate`; the thesis's factor is 2, the
+default here 3, see :class:`stewart.control.observers.outliers.OutlierSettings`).
 Invalid measurements (``valid=False``) are prediction only as well, not flagged.
 """
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
-from scipy.linalg.lapack import dposv as _dposv
 
-from stewart.ball.models import SIGNS, G
 from stewart.control.interfaces import Estimate, Measurement, Observer
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import (
-    TS_DEFAULT,
-    angle_input_model,
-    augmented,
     check_detectable,
 )
-from stewart.exceptions import InputError, plain
+from stewart.control.observers.kalman_settings import KalmanSettings
+from stewart.control.observers.outliers import OutlierGate
+from stewart.control.observers.support import check_angles, check_measurement, spd_solve
+from stewart.exceptions import InputError
 from stewart.fastpath import FAST
 
 _NONE = np.zeros(0)       # (an absent optional buffer of the C tick)
-
-#: The thesis's touch-film noise level sigma_v [m] per axis (section V, see module docstring).
-SIGMA_V_THESIS = 2.5e-3
-#: The thesis's outlier threshold (VI-A) [standard deviations]; the default is 3 (see
-#: :class:`OutlierSettings`).
-THESIS_OUTLIER_FACTOR = 2.0
-
-
-def _positive_tuple(owner: str, name: str, value: object, length: int) -> tuple[float, ...]:
-    arr = np.asarray(value, dtype=float).ravel()
-    if arr.shape != (length,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise InputError(f"{owner}.{name} = {plain(value)}: allowed {length} finite values > 0")
-    return tuple(float(v) for v in arr)
-
-
-@dataclass(frozen=True)
-class OutlierSettings:
-    """Outlier rejection (VI-A).
-
-    Attributes:
-        enabled: reject outliers at all.
-        window: number of accepted innovations the spread is taken over (>= 2; the
-            thesis: 15).
-        factor: a measurement more than ``factor`` standard deviations off is an outlier
-            (> 0). The default is 3, not the thesis's 2 (:data:`THESIS_OUTLIER_FACTOR`): at
-            2 the gate skips 8-13 % of clean measurements and worsens the position error
-            by 15-50 %; at 3 it skips under 1 %, costs about 3 %, and still catches
-            faults from about 1.2 cm (the innovation's spread is about 3 mm).
-        min_samples: the window's spread is used once it holds this many innovations
-            (2 <= min_samples <= window); before, only the filter's predicted spread.
-        max_consecutive: after this many rejections in a row the next measurement is
-            accepted whatever its innovation (>= 1; not in the thesis). Without it the gate
-            can lock out: a few noisy readings tilt the velocity estimate, the prediction
-            runs off, and every reading is rejected while the error grows as fast as the
-            predicted spread. With process noise as large as the thesis's Q this happened
-            for 30 ticks at 3 sigma (78 mm error) and for good at 2 sigma (position RMS
-            20-150 mm instead of 1.4 mm); 5 (25 ms) removes it.
-    """
-
-    enabled: bool = True
-    window: int = 15
-    factor: float = 3.0
-    min_samples: int = 5
-    max_consecutive: int = 5
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.window, int) and self.window >= 2):
-            raise InputError(f"OutlierSettings.window = {plain(self.window)}: allowed an "
-                             "integer >= 2")
-        if not (math.isfinite(self.factor) and self.factor > 0):
-            raise InputError(f"OutlierSettings.factor = {plain(self.factor)}: allowed a finite "
-                             "value > 0 [standard deviations]")
-        if not (isinstance(self.min_samples, int) and 2 <= self.min_samples <= self.window):
-            raise InputError(f"OutlierSettings.min_samples = {plain(self.min_samples)}: allowed an "
-                             f"integer in [2, window = {self.window}]")
-        if not (isinstance(self.max_consecutive, int) and self.max_consecutive >= 1):
-            raise InputError(f"OutlierSettings.max_consecutive = {plain(self.max_consecutive)}: "
-                             "allowed an integer >= 1")
-
-
-class OutlierGate:
-    """The VI-A test on innovations ``e = y - C xi_{k|k-1}`` [m], per axis.
-
-    Axis i is off when ``|e_i - mean_i| > factor * sigma_i``, with ``mean_i`` and the sample
-    standard deviation taken over the window of accepted innovations, and ``sigma_i`` never
-    below the filter's own predicted innovation spread ``sqrt(S_ii)``. The floor matters:
-    rejected innovations stay out of the window, so without it the window's spread shrinks
-    (a normal sample cut at 2 sigma has a 12 % smaller spread), the gate tightens, and it
-    settles at rejecting about 15 % of clean measurements. A measurement is off if either
-    axis is. After ``max_consecutive`` rejections in a row the next one is accepted (see
-    :class:`OutlierSettings`). Innovations rather than raw measurements are windowed, since
-    a moving ball's positions spread by their motion.
-    """
-
-    def __init__(self, settings: OutlierSettings, n_outputs: int = 2) -> None:
-        self.settings = settings
-        self.n_outputs = n_outputs
-        self._buffer = np.zeros((settings.window, n_outputs))   # ring buffer [m]
-        self._ones = np.ones(settings.window)
-        # [count, next, run]: accepted innovations in the window, the next slot to write,
-        # rejections in a row (an array, so that the C tick of the Kalman filter
-        # (KalmanFilter.gated_step) updates them in place)
-        self._counters = np.zeros(3, dtype=np.int64)
-        # (the settings for that C tick: enabled, factor, min_samples, max_consecutive)
-        self._c_settings = np.array([float(settings.enabled), settings.factor,
-                                     settings.min_samples, settings.max_consecutive])
-
-    def reset(self) -> None:
-        self._counters[:] = 0
-
-    @property
-    def window(self) -> np.ndarray:
-        """The accepted innovations in the window, (count, p) [m] (in no particular order)."""
-        return self._buffer[:int(self._counters[0])].copy()
-
-    def is_outlier(self, innovation: np.ndarray, S: np.ndarray) -> bool:
-        """Whether ``innovation`` (p,) with predicted covariance ``S`` (p, p) is an outlier.
-
-        Call it once per measurement: it counts the rejections in a row.
-        """
-        s = self.settings
-        if not s.enabled:
-            return False
-        outlier = self._window_test(innovation, S)
-        outlier = outlier and int(self._counters[2]) < s.max_consecutive
-        self._counters[2] = self._counters[2] + 1 if outlier else 0
-        return outlier
-
-    def _window_test(self, innovation: np.ndarray, S: np.ndarray) -> bool:
-        """The window test of :meth:`is_outlier` without its count of rejections."""
-        s, count = self.settings, int(self._counters[0])
-        if FAST is not None:              # the same test in C (fastpath.py)
-            window = self._buffer[:count] if count >= s.min_samples else self._buffer[:0]
-            try:
-                return FAST.window_gate(window, innovation, S, s.factor)
-            except (TypeError, ValueError):    # (a non-contiguous input: Python below)
-                pass
-        # (in Python floats, per axis: p = 2 numbers, where numpy's calls cost more than
-        # the arithmetic; the window's sums as two products)
-        sigma = [math.sqrt(v) for v in S.diagonal().tolist()]
-        centre = [0.0] * self.n_outputs
-        if count >= s.min_samples:
-            window = self._buffer[:count]
-            ones = self._ones[:count]
-            sums = (ones @ window).tolist()
-            squares = (ones @ (window * window)).tolist()
-            for i in range(self.n_outputs):
-                centre[i] = sums[i] / count
-                variance = max(squares[i] - sums[i] * centre[i], 0.0) / (count - 1)
-                sigma[i] = max(sigma[i], math.sqrt(variance))
-        factor = s.factor
-        return any(not abs(e - c) <= factor * sd     # (an outlier if NaN, as before)
-                   for e, c, sd in zip(innovation.tolist(), centre, sigma, strict=True))
-
-    def accept(self, innovation: np.ndarray) -> None:
-        """Add an accepted innovation (p,) to the window."""
-        count, at, _ = self._counters.tolist()
-        self._buffer[at] = innovation
-        self._counters[:2] = (min(count + 1, len(self._buffer)),
-                              (at + 1) % len(self._buffer))
-
-
-@dataclass(frozen=True)
-class KalmanSettings:
-    """Kalman filter settings (defaults: the thesis's, V-B1).
-
-    Attributes:
-        Ts: sampling time [s].
-        measurement_var: R, touch-film noise variance per axis ``[x_b, y_b]`` [m^2].
-        process_var: Q, per-step process noise variance of ``[x_b, x_b', y_b, y_b']``
-            [m^2, (m/s)^2, m^2, (m/s)^2].
-        disturbance_var: Q_d, per-step random-walk variance of ``[d_beta, d_alpha]``
-            [rad^2].
-        initial_std: prior standard deviation of ``xi`` before the first measurement
-            [m, m/s, m, m/s, rad, rad]; the prior mean is zero (plate centre, at rest, no
-            offset), so the first measurement sets the position.
-        outliers: outlier rejection (VI-A).
-        signs: sign convention of the model ("project" or "thesis").
-        gravity: g [m/s^2].
-    """
-
-    Ts: float = TS_DEFAULT
-    measurement_var: tuple[float, ...] = (5e-6, 5e-6)
-    process_var: tuple[float, ...] = (1e-7, 1e-3, 1e-7, 1e-3)
-    disturbance_var: tuple[float, ...] = (3e-4, 3e-4)
-    initial_std: tuple[float, ...] = (0.1, 0.5, 0.1, 0.5, 0.1, 0.1)
-    outliers: OutlierSettings = field(default_factory=OutlierSettings)
-    signs: str = "project"
-    gravity: float = G
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.Ts) and self.Ts > 0):
-            raise InputError(f"KalmanSettings.Ts = {plain(self.Ts)}: allowed a finite value > 0 s")
-        for name, length in (("measurement_var", 2), ("process_var", 4),
-                             ("disturbance_var", 2), ("initial_std", 6)):
-            object.__setattr__(self, name, _positive_tuple("KalmanSettings", name,
-                                                           getattr(self, name), length))
-        if self.signs not in SIGNS:
-            raise InputError(f"KalmanSettings.signs = {plain(self.signs)}: allowed {SIGNS}")
-        if not (math.isfinite(self.gravity) and self.gravity > 0):
-            raise InputError(f"KalmanSettings.gravity = {plain(self.gravity)}: allowed a finite "
-                             "value > 0 m/s^2")
-        if not isinstance(self.outliers, OutlierSettings):
-            raise InputError(f"KalmanSettings.outliers = {plain(self.outliers)}: allowed an "
-                             "OutlierSettings")
-
-    def model(self) -> DiscreteModel:
-        """The augmented model (6 states, input ``[beta, alpha]``, output ``[x_b, y_b]``)."""
-        return augmented(angle_input_model(self.Ts, self.signs, self.gravity))
-
-    @property
-    def Q(self) -> np.ndarray:
-        """Process noise covariance of ``xi`` per step, (6, 6)."""
-        return np.diag(self.process_var + self.disturbance_var)
-
-    @property
-    def R(self) -> np.ndarray:
-        """Measurement noise covariance, (2, 2) [m^2]."""
-        return np.diag(self.measurement_var)
-
-    @property
-    def P0(self) -> np.ndarray:
-        """Prior covariance of ``xi`` before the first measurement, (6, 6)."""
-        return np.diag(np.square(self.initial_std))
-
-
-def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a^-1 b`` for a small symmetric positive definite ``a`` (n, n), ``b`` (n,) or (n, k).
-
-    LAPACK's Cholesky solver called directly: for the 2 x 2 and 6 x 6 systems of a tick,
-    ``np.linalg.solve`` spends 4 us of its 5 in Python around the same LAPACK call. Raises
-    :class:`numpy.linalg.LinAlgError` if ``a`` is not positive definite.
-    """
-    _, x, info = _dposv(a, b)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"matrix not positive definite (dposv info {info})")
-    return x
-
-
-def check_measurement(measurement: Measurement) -> np.ndarray:
-    """The measurement's ball position as a (2,) array; raises InputError when malformed."""
-    y = np.asarray(measurement.ball, dtype=float)
-    if y.shape != (2,):
-        raise InputError(f"Measurement.ball has shape {y.shape}; allowed (2,) [m]")
-    if measurement.valid and not (math.isfinite(y[0]) and math.isfinite(y[1])):
-        raise InputError(f"Measurement.ball = {y.tolist()} is not finite but valid=True")
-    return y
-
-
-def check_angles(plate_angles: np.ndarray) -> np.ndarray:
-    """``[beta, alpha]`` as a (2,) finite array [rad]; raises InputError otherwise."""
-    u = np.asarray(plate_angles, dtype=float)
-    if u.shape != (2,) or not (math.isfinite(u[0]) and math.isfinite(u[1])):
-        raise InputError(f"plate_angles = {plain(plate_angles)}: allowed 2 finite values "
-                         "[beta, alpha] [rad]")
-    return u
 
 
 class KalmanFilter(Observer):

@@ -37,14 +37,10 @@ from stewart.control.interfaces import Estimate, Measurement, Observer
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.platform import PlatformModelSettings, angle_input_form, platform_model
 from stewart.control.models.thesis import check_detectable
-from stewart.control.observers.kalman import (
-    KalmanFilter,
-    KalmanSettings,
-    OutlierGate,
-    check_angles,
-    check_measurement,
-    spd_solve,
-)
+from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.observers.kalman_settings import KalmanSettings
+from stewart.control.observers.outliers import OutlierGate
+from stewart.control.observers.support import check_angles, check_measurement, spd_solve
 from stewart.exceptions import InputError
 
 #: VI-C1's schedule as this project reads it: ``(t_from [s], factor on Q_d)``.

@@ -56,14 +56,10 @@ import proxsuite
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from stewart.control.interfaces import Estimate, Measurement, Observer
-from stewart.control.observers.kalman import (
-    KalmanFilter,
-    KalmanSettings,
-    OutlierGate,
-    check_measurement,
-    spd_solve,
-    steady_state_covariance,
-)
+from stewart.control.observers.kalman import KalmanFilter, steady_state_covariance
+from stewart.control.observers.kalman_settings import KalmanSettings
+from stewart.control.observers.outliers import OutlierGate
+from stewart.control.observers.support import check_measurement, spd_solve
 from stewart.exceptions import InputError, plain
 from stewart.fastpath import FAST
 

@@ -55,7 +55,9 @@ from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.factory import STABLE_PID
 from stewart.control.interfaces import Controller, Measurement, Observer, Plant
 from stewart.control.loop import ControlLoop
-from stewart.control.observers.kalman import KalmanFilter, KalmanSettings, OutlierSettings
+from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.observers.kalman_settings import KalmanSettings
+from stewart.control.observers.outliers import OutlierSettings
 from stewart.control.references import Reference, Setpoint, Square
 from stewart.dynamics.simulator import SimulationSettings
 from stewart.exceptions import InputError, StewartError, plain
