@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import stewart.control.controllers.mpc as mpc_module
 import stewart.control.controllers.mpc_affine as mpc_affine_module
 import stewart.control.observers.kalman as kalman_module
-import stewart.control.observers.mhe as mhe_module
+import stewart.control.observers.mhe_unconstrained as mhe_module
 import stewart.control.observers.outliers as outliers_module
 import stewart.kinematics.analytic as ik_module
 from stewart import fastpath
@@ -27,7 +27,8 @@ from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Estimate, Measurement
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.observers.kalman_settings import KalmanSettings
-from stewart.control.observers.mhe import MHESettings, MovingHorizonEstimator
+from stewart.control.observers.mhe import MovingHorizonEstimator
+from stewart.control.observers.mhe_settings import MHESettings
 from stewart.control.observers.outliers import OutlierSettings
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import CorrectedIK

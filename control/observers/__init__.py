@@ -10,14 +10,14 @@ from stewart._lazy import lazy_exports
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "SIGMA_V_THESIS": "kalman_settings",
     "THESIS_OUTLIER_FACTOR": "outliers",
-    "THESIS_STATE_BOUNDS": "mhe",
+    "THESIS_STATE_BOUNDS": "mhe_settings",
     "KalmanFilter": "kalman",
     "KalmanSettings": "kalman_settings",
-    "MHESettings": "mhe",
+    "MHESettings": "mhe_settings",
     "MovingHorizonEstimator": "mhe",
     "OutlierGate": "outliers",
     "OutlierSettings": "outliers",
-    "SolverInfo": "mhe",
+    "SolverInfo": "mhe_settings",
     "SteadyStateKalmanFilter": "kalman",
     "steady_state_covariance": "kalman",
 })
