@@ -12,6 +12,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "BallParams": "models",
     "ExactBallModel": "models",
     "PlateMotion": "models",
+    "ReducedBallStepper": "plant",
     "StateSpace": "models",
     "disturbance_matrices": "models",
     "eq14_corrected": "models",

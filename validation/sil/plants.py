@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import BallParams, exact_step_quintic
+from stewart.ball.models import BallParams
+from stewart.ball.plant import ReducedBallStepper
 from stewart.control.interfaces import Measurement, Plant
 from stewart.dynamics.simulator import SimulationSettings, Simulator
 from stewart.exceptions import InputError, plain
@@ -116,11 +117,10 @@ class ReducedModelPlant(Plant):
     """The exact reduced ball model on the plate that the servo angles put in place.
 
     The plate pose comes from the Pinocchio FK of the commanded servo angles; within a
-    tick the plate moves from the last pose to the new one along a fifth-order profile
-    (the servos move and stop within the tick: zero rate and acceleration at the ticks),
-    which gives the ball its exact transport and angular-acceleration terms without the
-    spikes of finite differences. The ball is integrated with RK4 (``substeps`` per tick).
-    Much faster than the full model, but with no servo lag, compliance or lift-off.
+    tick the plate moves from the last pose to the new one along a fifth-order profile,
+    and the ball is integrated with RK4 (``substeps`` per tick):
+    :class:`stewart.ball.plant.ReducedBallStepper`. Much faster than the full model, but
+    with no servo lag, compliance or lift-off.
 
     The servos' speed limit (``params.servo.max_speed``) is kept: each tick a crank moves at
     most ``max_speed * control_dt`` towards its command (``rate_limit=False``: at once).
@@ -142,6 +142,23 @@ class ReducedModelPlant(Plant):
         self.home = geo.home_pose(stewart.params)
         self.base_tilt = np.array(base_tilt, dtype=float)
         self.max_step = stewart.params.servo.max_speed * control_dt if rate_limit else np.inf
+        self.stepper = ReducedBallStepper(self.kinematics, self.ball_params, control_dt,
+                                          substeps, self.max_step, base_tilt)
+
+    @property
+    def servo(self) -> np.ndarray:
+        """The servo angles [rad], (6,)."""
+        return self.stepper.crank
+
+    @property
+    def q(self) -> np.ndarray:
+        """The assembled configuration (nq,)."""
+        return self.stepper.q
+
+    @property
+    def state(self) -> np.ndarray:
+        """The ball's state (5,), layout :data:`stewart.ball.models.STATE_LAYOUT`."""
+        return self.stepper.state
 
     def reset(self, ball: tuple[float, float] = (0.0, 0.0),
               plate_pose: np.ndarray | None = None) -> Measurement:
@@ -150,47 +167,35 @@ class ReducedModelPlant(Plant):
         (A plate already off by a static disturbance starts there.)
         """
         self.t = 0.0
-        self.state = np.array([ball[0], 0.0, ball[1], 0.0, 0.0])
         if plate_pose is None:
-            self.q = self.stewart.q_home.copy()
+            q = self.stewart.q_home.copy()
             pose = self.home.copy()
         else:
             ik = self.kinematics.inverse(np.asarray(plate_pose, float))
             if not ik.found:
                 raise InputError(f"start pose {np.round(plate_pose, 4).tolist()} is not "
                                  f"reachable: {ik.reason}")
-            self.q = ik.q
+            q = ik.q
             pose = np.asarray(plate_pose, float).copy()
-        self.servo = self.q[self.stewart.index.servo_q].copy()
-        self.poses = [self._tilted(pose), self._tilted(pose)]
+        self.stepper.place(q[self.stewart.index.servo_q].copy(), q, pose, ball)
+        self.poses = [self.stepper.pose, self.stepper.pose.copy()]
         return self.sensor.read(self.t, self.state[[0, 2]], True)
-
-    def _tilted(self, pose: np.ndarray) -> np.ndarray:
-        # A base tilted by (tx, ty) about x and y acts, to first order, like plate angles.
-        out = pose.copy()
-        out[3:5] += self.base_tilt
-        return out
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:
         target = geo.check_servo_angles(servo_angles)[0]
-        servo_angles = self.servo + np.clip(target - self.servo, -self.max_step, self.max_step)
-        self.servo = servo_angles
-        # Assembly only, as before the limits were part of FK: this plant has no command
-        # guard, and judging every tick (about 0.1 ms) would slow every SIL run.
-        fk = self.kinematics.forward(servo_angles, q_init=self.q, check_limits=False)
-        if not fk.found:
-            # A large jump of the command: the cold solve follows a path from home.
-            fk = self.kinematics.forward(servo_angles, check_limits=False)
+        stepper = self.stepper
+        servo_angles = stepper.limited(target)
+        start = stepper.pose
+        # Assembly only: this plant has no command guard, and judging every tick (about
+        # 0.1 ms) would slow every SIL run. A large jump of the command that the warm start
+        # misses: the cold solve follows a path from home.
+        fk = stepper.move(servo_angles, cold_retry=True)
         if not fk.found:
             raise InputError(f"servo angles {np.round(servo_angles, 4).tolist()} do not "
                              f"assemble: {fk.reason}")
-        self.q = fk.q
-        p1, p2 = self.poses[-1], self._tilted(fk.pose)
-        dt = self.control_dt
-        x = exact_step_quintic(self.state, p1, p2, dt, self.ball_params, self.substeps)
-        self.state = x
-        self.poses = [p1, p2]
-        self.t += dt
+        x = stepper.roll(start)
+        self.poses = [start, stepper.pose]
+        self.t += self.control_dt
         return self.sensor.read(self.t, x[[0, 2]], True)
 
     def true_state(self) -> np.ndarray:
