@@ -40,7 +40,7 @@ def parse_faults(specs: list[str] | None):
     blackout=START:DURATION and lift=START:DURATION [s] (repeatable); ``all`` is
     :data:`ALL_FAULTS`.
     """
-    from stewart.hil.emulator.device import FaultSettings
+    from stewart.hil.emulator.settings import FaultSettings
 
     values: dict = {"blackouts": [], "lifts": []}
     items = [i for spec in specs or [] for i in spec.split(",") if i.strip()]
@@ -256,7 +256,8 @@ def check_emulate_args(args: argparse.Namespace, params) -> None:
 def _run_emulate(args: argparse.Namespace) -> int:
     import os
 
-    from stewart.hil.emulator.device import EmulatorSettings, PlatformEmulator, open_pty
+    from stewart.hil.emulator.device import PlatformEmulator, open_pty
+    from stewart.hil.emulator.settings import EmulatorSettings
     from stewart.hil.servo_map import load_servo_map
     from stewart.hil.transport import Link, open_port
 

@@ -138,9 +138,7 @@ def test_the_cycle_finder_finds_a_cycle():
 KNOWN_CYCLES = [
     ["stewart.geometry", "stewart.params"],
     ["stewart.calibration.kinematics", "stewart.kinematics.closed_loop"],
-    ["stewart.validation.mismatch.study", "stewart.validation.mismatch.summary"],
     ["stewart.validation.workspace", "stewart.validation.workspace.plots"],
-    ["stewart.hil.emulator.device", "stewart.hil.emulator.physics"],
 ]
 
 

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from stewart import geometry as geo
 from stewart.ball.models import G
 from stewart.exceptions import InputError
-from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator
+from stewart.hil.emulator.device import PlatformEmulator
+from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
 from stewart.hil.protocol import (
     PROTOCOL_VERSION,
     Acknowledgement,

@@ -21,7 +21,8 @@ import pytest
 
 from stewart.control.loop import load_log
 from stewart.hil.commands import parse_faults
-from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
+from stewart.hil.emulator.device import PlatformEmulator, open_pty
+from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
 from stewart.hil.errors import HandshakeFailed
 from stewart.hil.failsafe import State
 from stewart.hil.runner import RunSettings, run_hil

@@ -10,7 +10,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
+from stewart.hil.emulator.device import PlatformEmulator, open_pty
+from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
 from stewart.hil.errors import FirmwareFault, HandshakeFailed
 from stewart.hil.failsafe import (
     CLAMPED,

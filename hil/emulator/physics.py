@@ -25,7 +25,7 @@ from stewart.kinematics.closed_loop import Kinematics
 from stewart.params import PlatformParams
 
 if TYPE_CHECKING:
-    from stewart.hil.emulator.device import EmulatorSettings
+    from stewart.hil.emulator.settings import EmulatorSettings
 
 
 class ReducedBall:

@@ -12,8 +12,9 @@ from pathlib import Path
 from stewart import geometry
 from stewart.control.loop import load_log, read_chunked_log
 from stewart.hil.commands import parse_faults
-from stewart.hil.emulator.device import EmulatorSettings, PlatformEmulator, SafetyMonitor, open_pty
+from stewart.hil.emulator.device import PlatformEmulator, SafetyMonitor, open_pty
 from stewart.hil.emulator.physics import ReducedBall
+from stewart.hil.emulator.settings import EmulatorSettings
 from stewart.hil.failsafe import FailSafeSettings, State
 from stewart.hil.plant import HilSettings
 from stewart.hil.protocol import (

@@ -36,8 +36,9 @@ runs of the full model standing on a tilted base.
 
 Modules: :mod:`~stewart.validation.mismatch.runs` (settings, cases, full-model runs),
 :mod:`~stewart.validation.mismatch.models` (reduced models, ablations, drives, RK4),
-:mod:`~stewart.validation.mismatch.summary` (:class:`MismatchResult`: maps, envelope, ranking,
-summary), :mod:`~stewart.validation.mismatch.plots` and :mod:`~stewart.validation.mismatch.report`.
+:mod:`~stewart.validation.mismatch.summary` (:class:`CaseResult`, :class:`MismatchResult`:
+maps, envelope, ranking, summary), :mod:`~stewart.validation.mismatch.plots` and
+:mod:`~stewart.validation.mismatch.report`.
 
 The judge's own error (the verdict of ``stewart validate``): the exact model replayed along
 the plate motion the full model recorded at every physics step
@@ -52,7 +53,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -74,7 +74,7 @@ from stewart.validation.mismatch.runs import (
     run_full_model,
     study_cases,
 )
-from stewart.validation.mismatch.summary import MismatchResult
+from stewart.validation.mismatch.summary import CaseResult, MismatchResult
 
 __all__ = ["CLOSED_LOOP", "OPEN_LOOP", "Case", "CaseResult", "FullRun", "MismatchResult",
            "MismatchSettings", "evaluate_run", "run_case", "run_full_model",
@@ -83,40 +83,6 @@ __all__ = ["CLOSED_LOOP", "OPEN_LOOP", "Case", "CaseResult", "FullRun", "Mismatc
 
 # ---------------------------------------------------------------------------------------
 # Prediction windows
-
-
-@dataclass(frozen=True)
-class CaseResult:
-    """Prediction errors along one run.
-
-    Attributes:
-        run: the full-model run.
-        starts: per horizon [s], start times of the counted windows [s], (W,).
-        planned: per horizon, the number of windows the planned run would have had.
-        errors: per predictor key (``"model@drive"``) and horizon, the error of each
-            counted window [m], (W,).
-        examples: per predictor key, the positions ``[x, y]`` predicted over the longest
-            horizon from the first counted window, (n + 1, 2) (closed-loop runs only).
-    """
-
-    run: FullRun
-    starts: dict[float, np.ndarray]
-    planned: dict[float, int]
-    errors: dict[str, dict[float, np.ndarray]]
-    examples: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def case(self) -> Case:
-        return self.run.case
-
-    def coverage(self, horizon: float) -> float:
-        planned = self.planned[horizon]
-        return self.starts[horizon].size / planned if planned else math.nan
-
-    def worst(self, key: str, horizon: float, percentile: float = 100.0) -> float:
-        """A percentile (default: the maximum) of the window errors [m]; NaN if none."""
-        e = self.errors.get(key, {}).get(horizon)
-        return float(np.percentile(e, percentile)) if e is not None and e.size else math.nan
 
 
 def _windows(run: FullRun, s: MismatchSettings, horizon: float, spacing: float

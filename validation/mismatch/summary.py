@@ -1,7 +1,7 @@
 """Results of the mismatch study: maps, the verdict envelope, the ablation ranking, summary.
 
-:class:`MismatchResult` holds one :class:`~stewart.validation.mismatch.study.CaseResult` per
-full-model run and derives every figure from their window errors. A cell of a map is one wobble
+:class:`MismatchResult` holds one :class:`CaseResult` (the prediction errors along one run)
+per full-model run and derives every figure from their window errors. A cell of a map is one wobble
 (amplitude x frequency); its value, like every run's figure, is the
 ``settings.cell_percentile`` (95th) percentile of its counted windows' errors: nearly the
 worst window, robust to a single one (NaN when no window counted, see the coverage map).
@@ -10,7 +10,7 @@ worst window, robust to a single one (NaN when no window counted, see the covera
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from stewart.validation.mismatch import models as mm
 
 if TYPE_CHECKING:  # pragma: no cover
-    from stewart.validation.mismatch.study import CaseResult, MismatchSettings
+    from stewart.validation.mismatch.runs import Case, FullRun, MismatchSettings
 
 #: The ablation table: label -> (predictor key, on the tilted-base runs) and what it drops.
 ABLATION_ROWS: dict[str, tuple[str, bool, str]] = {
@@ -49,6 +49,40 @@ def _finite_median(values: np.ndarray) -> float:
 
 def _json_float(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """Prediction errors along one run.
+
+    Attributes:
+        run: the full-model run.
+        starts: per horizon [s], start times of the counted windows [s], (W,).
+        planned: per horizon, the number of windows the planned run would have had.
+        errors: per predictor key (``"model@drive"``) and horizon, the error of each
+            counted window [m], (W,).
+        examples: per predictor key, the positions ``[x, y]`` predicted over the longest
+            horizon from the first counted window, (n + 1, 2) (closed-loop runs only).
+    """
+
+    run: FullRun
+    starts: dict[float, np.ndarray]
+    planned: dict[float, int]
+    errors: dict[str, dict[float, np.ndarray]]
+    examples: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def case(self) -> Case:
+        return self.run.case
+
+    def coverage(self, horizon: float) -> float:
+        planned = self.planned[horizon]
+        return self.starts[horizon].size / planned if planned else math.nan
+
+    def worst(self, key: str, horizon: float, percentile: float = 100.0) -> float:
+        """A percentile (default: the maximum) of the window errors [m]; NaN if none."""
+        e = self.errors.get(key, {}).get(horizon)
+        return float(np.percentile(e, percentile)) if e is not None and e.size else math.nan
 
 
 @dataclass(frozen=True)
