@@ -138,7 +138,6 @@ def test_the_cycle_finder_finds_a_cycle():
 KNOWN_CYCLES = [
     ["stewart.geometry", "stewart.params"],
     ["stewart.calibration.kinematics", "stewart.kinematics.closed_loop"],
-    ["stewart.validation.workspace", "stewart.validation.workspace.plots"],
 ]
 
 

@@ -8,14 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from stewart.validation.workspace import (
-    CRITERIA,
-    REASON_LABELS,
-    Flag,
-    GridMap,
-    Reason,
-    WorkspaceResult,
-)
+from stewart.validation.workspace.reasons import CRITERIA, REASON_LABELS, Flag, Reason
+from stewart.validation.workspace.result import GridMap, WorkspaceResult
 
 # ----------------------------------------------------------------------------------------
 # Plots
