@@ -1,7 +1,7 @@
 """The firmware's codec against the PC's: the same random messages, byte for byte, both ways.
 
 ``fw_codec`` runs the core's encoder and decoder (``hil/firmware/core``) on stdin/stdout;
-hypothesis draws messages and byte streams, ``hil/protocol.py`` is the independent truth.
+hypothesis draws messages and byte streams, ``hil/protocol/`` is the independent truth.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
  *
  * Every message: type (1), seq (1), payload (little-endian, no padding), CRC-16 of the bytes
  * before it, high byte first; inside one SLIP frame. The validation order and the counters are
- * hil/protocol.py's MessageDecoder's: at least 4 bytes (bad_length), CRC (crc_errors), known
+ * hil/protocol/codec.py's MessageDecoder's: at least 4 bytes (bad_length), CRC (crc_errors), known
  * type (unknown_type), exact length (bad_length), reserved flag bits 0 and known status values
  * (bad_value); sequence gaps of 1..127 count as missing, larger jumps as seq_jumps.
  *

@@ -1,4 +1,4 @@
-/* The core's codec on stdin/stdout, for the byte-identity tests against hil/protocol.py.
+/* The core's codec on stdin/stdout, for the byte-identity tests against hil/protocol/.
  *
  * One command per line; every answer ends with a line ".":
  *   E M seq timestamp_us x y pressure flags             encode: "F <hex of the SLIP frame>"
