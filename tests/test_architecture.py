@@ -135,11 +135,7 @@ def test_the_cycle_finder_finds_a_cycle():
 
 
 #: Cycles still being untangled; this list must end empty.
-KNOWN_CYCLES = [
-    ["stewart.validation.mismatch.study", "stewart.validation.mismatch.summary"],
-    ["stewart.validation.workspace", "stewart.validation.workspace.plots"],
-    ["stewart.hil.emulator.device", "stewart.hil.emulator.physics"],
-]
+KNOWN_CYCLES: list[list[str]] = []
 
 
 def test_no_import_cycle():
