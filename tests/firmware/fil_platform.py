@@ -18,7 +18,8 @@ SafetyMonitor judges every set of pulses (limits, speed, assembly) after the run
 log, so that judging costs the run no time.
 
     python tests/firmware/fil_platform.py [--simavr] [--ball X Y] [--faults SPEC]
-        [--seed N] [--firmware-report FILE] [--report FILE]
+        [--seed N] [--firmware-report FILE] [--tick-log FILE] [--profile FILE]
+        [--report FILE]
 
 prints ``PTY /dev/pts/N`` and runs until SIGTERM or SIGINT; prints ``FAULT <tick>`` when the
 firmware reports its watchdog's FAULT, ``SERVOS-OFF <tick>`` once 20 measurements with the
@@ -102,7 +103,8 @@ class Platform:
     """The harness (see the module docstring); :meth:`run` serves until :meth:`stop`."""
 
     def __init__(self, simavr: bool = False, ball=(0.03, -0.02), faults=None, seed: int = 0,
-                 firmware_report: Path | None = None) -> None:
+                 firmware_report: Path | None = None, tick_log: Path | None = None,
+                 profile: Path | None = None) -> None:
         self.params = load_params()
         self.servo_map = load_servo_map()
         stewart = build_model(self.params)
@@ -146,6 +148,10 @@ class Platform:
         cmd += ["--uart-fd", str(uart_theirs.fileno()), "--plant-fd",
                 str(plant_theirs.fileno()), "--seed", str(seed + 1), "--report",
                 str(self.fw_report)]
+        if simavr and tick_log is not None:
+            cmd += ["--tick-log", str(tick_log)]  # mega_sim: busy cycles, bytes in, out per tick
+        if simavr and profile is not None:
+            cmd += ["--profile", str(profile)]  # mega_sim: awake cycles per flash address
         self.child = subprocess.Popen(cmd, pass_fds=(uart_theirs.fileno(), plant_theirs.fileno()),
                                       stdout=subprocess.DEVNULL)
         uart_theirs.close()
@@ -320,10 +326,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--faults", action="append", default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--firmware-report", type=Path, default=None)
+    ap.add_argument("--tick-log", type=Path, default=None,
+                    help="with --simavr: one line per tick (busy cycles, bytes in, bytes out)")
+    ap.add_argument("--profile", type=Path, default=None,
+                    help="with --simavr: the awake cycles per flash address of the image")
     ap.add_argument("--report", type=Path, required=True)
     args = ap.parse_args(argv)
     platform = Platform(args.simavr, args.ball, parse_faults(args.faults), args.seed,
-                        args.firmware_report)
+                        args.firmware_report, args.tick_log, args.profile)
 
     def on_signal(*_: object) -> None:
         platform.stopping = True

@@ -144,17 +144,36 @@ static void on_setpoints(fw_t *f, const msg_t *m, uint32_t now_us)
     }
 }
 
+static uint8_t on_message(fw_t *f, const msg_t *m, uint32_t now_us)
+{
+    if (m->type == MSG_CONFIGURATION)
+        on_configuration(f, m, now_us);
+    else if (m->type == MSG_SETPOINTS)
+        on_setpoints(f, m, now_us);
+    else
+        f->stats.wrong_direction++; /* a platform -> PC message: echo or crossed wires */
+    return m->type;
+}
+
 uint8_t fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us)
 {
     msg_t m;
     if (!msg_decoder_feed(&f->dec, byte, &m)) return 0;
-    if (m.type == MSG_CONFIGURATION)
-        on_configuration(f, &m, now_us);
-    else if (m.type == MSG_SETPOINTS)
-        on_setpoints(f, &m, now_us);
-    else
-        f->stats.wrong_direction++; /* a platform -> PC message: echo or crossed wires */
-    return m.type;
+    return on_message(f, &m, now_us);
+}
+
+uint8_t fw_rx_block(fw_t *f, const uint8_t *p, uint16_t n, uint32_t now_us)
+{
+    uint8_t configured = 0;
+    while (n) {
+        msg_t m;
+        uint16_t used;
+        int got = msg_decoder_feed_block(&f->dec, p, n, &used, &m);
+        p += used;
+        n = (uint16_t)(n - used);
+        if (got && on_message(f, &m, now_us) == MSG_CONFIGURATION) configured = 1;
+    }
+    return configured;
 }
 
 void fw_tick(fw_t *f, const film_seq_t *film, uint32_t now_us)

@@ -5,10 +5,11 @@
  * safe pose) and fault (servos off after the watchdog; cleared by the next valid
  * Configuration). Streaming (one BallMeasurement per tick) is a flag of its own.
  *
- * The board calls fw_rx_byte() for every received byte (from its main loop, not from the
- * UART interrupt), fw_tick() once per 5 ms tick with the completed film reading, and reads
- * the servo outputs with fw_servo_pulses(). The core sends whole frames through the board's
- * tx function. No heap, no floating point, every buffer bounded.
+ * The board calls fw_rx_byte() for every received byte, or fw_rx_block() for the bytes
+ * waiting (from its main loop, not from the UART interrupt), fw_tick() once per 5 ms tick
+ * with the completed film reading, and reads the servo outputs with fw_servo_pulses(). The
+ * core sends whole frames through the board's tx function. No heap, no floating point, every
+ * buffer bounded.
  */
 #ifndef FW_FW_H
 #define FW_FW_H
@@ -67,6 +68,9 @@ typedef struct {
 void fw_init(fw_t *f, const servo_table_t *table, fw_tx_fn tx, void *tx_ctx);
 /* Returns the type of the message the byte completed and handled (MSG_*), or 0. */
 uint8_t fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us);
+/* n received bytes at once, as fw_rx_byte() for each; returns 1 if one of them completed a
+ * Configuration (the board applies its settings), else 0. */
+uint8_t fw_rx_block(fw_t *f, const uint8_t *p, uint16_t n, uint32_t now_us);
 /* One tick: the watchdog, the slew, then the measurement of the completed reading `film`. */
 void fw_tick(fw_t *f, const film_seq_t *film, uint32_t now_us);
 /* The pulses to output [0.5 us counts]; returns 0 when the servos are off (no pulses). */

@@ -177,6 +177,22 @@ int msg_decoder_feed(msg_decoder_t *d, uint8_t byte, msg_t *out)
     return msg_decode_frame(d, d->buf, n, out);
 }
 
+int msg_decoder_feed_block(msg_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *used,
+                           msg_t *out)
+{
+    uint16_t k = 0;
+    while (k < n) {
+        uint16_t len;
+        k = (uint16_t)(k + slip_feed_block(&d->slip, p + k, (uint16_t)(n - k), &len));
+        if (len && msg_decode_frame(d, d->buf, len, out)) {
+            *used = k;
+            return 1;
+        }
+    }
+    *used = k;
+    return 0;
+}
+
 uint32_t msg_decoder_errors(const msg_decoder_t *d)
 {
     return d->slip.c.dropped_bad_escape + d->slip.c.dropped_oversize + d->c.crc_errors +

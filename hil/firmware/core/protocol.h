@@ -121,6 +121,12 @@ void msg_decoder_init(msg_decoder_t *d);
 /* Feed one received byte; 1 when it completed a valid message (in *out), else 0. */
 int msg_decoder_feed(msg_decoder_t *d, uint8_t byte, msg_t *out);
 
+/* Feed up to n received bytes, stopping after the first valid message (in *out): returns 1
+ * then, else 0 (all n consumed). *used: the bytes consumed. Byte for byte the same as
+ * msg_decoder_feed(), counters included. */
+int msg_decoder_feed_block(msg_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *used,
+                           msg_t *out);
+
 /* Validate and decode one SLIP payload (counts a failure in d->c); 1 if valid. */
 int msg_decode_frame(msg_decoder_t *d, const uint8_t *frame, uint16_t n, msg_t *out);
 

@@ -91,6 +91,37 @@ uint16_t slip_feed(slip_decoder_t *d, uint8_t byte)
     return 0;
 }
 
+uint16_t slip_feed_block(slip_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *frame)
+{
+    const uint8_t *const start = p, *const end = p + n;
+    *frame = 0;
+    while (p < end) {
+        if (d->synced && !d->overflow && !d->esc) {
+            /* the common case: data bytes that fit, neither END nor ESC; slip_feed() would
+             * count and store each one the same way (none passes 2 x cap raw bytes) */
+            uint8_t *const buf = d->buf;
+            const uint16_t cap = d->cap;
+            uint16_t len = d->len, raw = d->raw_len;
+            while (p < end && len < cap && raw < 2u * cap) {
+                uint8_t b = *p;
+                if (b == SLIP_END || b == SLIP_ESC) break;
+                buf[len++] = b;
+                raw++;
+                p++;
+            }
+            d->len = len;
+            d->raw_len = raw;
+            if (p == end) break;
+        }
+        uint16_t got = slip_feed(d, *p++);
+        if (got) {
+            *frame = got;
+            break;
+        }
+    }
+    return (uint16_t)(p - start);
+}
+
 size_t slip_encode(const uint8_t *in, size_t n, uint8_t *out)
 {
     size_t k = 0;

@@ -44,6 +44,13 @@ void slip_init(slip_decoder_t *d, uint8_t *buf, uint16_t cap);
  * d->buf until the next call), or 0. */
 uint16_t slip_feed(slip_decoder_t *d, uint8_t byte);
 
+/* Feed up to n received bytes, stopping after the first one that completes a frame. Returns
+ * the bytes consumed; *frame is the completed frame's length (its bytes in d->buf until the
+ * next call), or 0 when all n were consumed without completing one. The same state machine
+ * and counters as slip_feed() byte by byte; plain data bytes of a frame in progress take a
+ * short loop of their own. */
+uint16_t slip_feed_block(slip_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *frame);
+
 /* Frame n bytes as END, escaped bytes, END. out must hold 2 n + 2 bytes; returns the length
  * written. */
 size_t slip_encode(const uint8_t *in, size_t n, uint8_t *out);

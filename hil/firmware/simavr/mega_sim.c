@@ -7,6 +7,8 @@
  *   mega_sim FIRMWARE.elf  --pty | --uart-fd N   [--plant-fd N | --ball U V | --no-ball]
  *            [--seed S] [--duration-ms T] [--stall-after-ms T] [--report FILE]
  *            [--tick-log FILE]    one line per tick: busy cycles, bytes in, bytes out
+ *            [--profile FILE]     per instruction address: the awake cycles spent there
+ *                                 ("byte-address cycles" lines; avr-addr2line names them)
  *
  * It measures what the issue calls the firmware's work: per 5 ms window of simulated time,
  * the cycles the CPU was awake (not in the idle sleep it enters whenever the main loop has
@@ -215,6 +217,19 @@ static avr_cycle_count_t tick_start, slept_at_tick;
 static uint64_t ticks_seen, tick_busy_sum, tick_busy_max, tick_hist[101];
 static FILE *tick_log;
 
+/* The profile: awake cycles per flash word address (sleep excluded), a flat histogram. */
+#define FLASH_WORDS (256u * 1024u / 2u)
+static uint64_t *profile;
+
+static void profile_write(const char *path)
+{
+    FILE *f = fopen(path, "w");
+    if (!f) return;
+    for (uint32_t w = 0; w < FLASH_WORDS; w++)
+        if (profile[w]) fprintf(f, "0x%05x %" PRIu64 "\n", (unsigned)(2u * w), profile[w]);
+    fclose(f);
+}
+
 static void tick_flag(struct avr_irq_t *irq, uint32_t value, void *param)
 {
     (void)irq;
@@ -357,7 +372,7 @@ static void report(FILE *out)
 
 int main(int argc, char **argv)
 {
-    const char *elf = NULL, *report_path = NULL;
+    const char *elf = NULL, *report_path = NULL, *profile_path = NULL;
     int slave = -1, use_pty = 0, plant_fd = -1;
     double stall_ms = 0, duration_ms = 0;
     unsigned long long seed = 1;
@@ -377,6 +392,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--duration-ms") && more) duration_ms = atof(argv[++i]);
         else if (!strcmp(a, "--report") && more) report_path = argv[++i];
         else if (!strcmp(a, "--tick-log") && more) tick_log = fopen(argv[++i], "w");
+        else if (!strcmp(a, "--profile") && more) profile_path = argv[++i];
         else if (a[0] != '-' && !elf) elf = a;
         else {
             fprintf(stderr, "mega_sim: unknown or incomplete option %s\n", a);
@@ -453,9 +469,17 @@ int main(int argc, char **argv)
     stall_after_cycles = (uint64_t)(stall_ms * 16000.0);
     duration_cycles = (uint64_t)(duration_ms * 16000.0);
 
+    if (profile_path) profile = calloc(FLASH_WORDS, sizeof *profile);
     int state = cpu_Running;
     for (uint64_t k = 0; !stop_flag && !line_gone; k++) {
-        state = avr_run(avr);
+        if (profile) {
+            uint32_t pc = avr->pc;
+            avr_cycle_count_t c0 = avr->cycle, s0 = slept;
+            state = avr_run(avr);
+            if (pc / 2u < FLASH_WORDS) profile[pc / 2u] += (avr->cycle - c0) - (slept - s0);
+        } else {
+            state = avr_run(avr);
+        }
         if (state == cpu_Done || state == cpu_Crashed) break;
         if ((k & 1023u) == 0) {
             if (!avr_cycle_timer_status(avr, window, NULL)) start_timers(); /* after a reset */
@@ -471,6 +495,7 @@ int main(int argc, char **argv)
         else fflush(stdout);
     }
     if (tick_log) fclose(tick_log);
+    if (profile) profile_write(profile_path);
     if (slave >= 0) close(slave);
     return state == cpu_Crashed ? 1 : 0;
 }

@@ -396,6 +396,80 @@ static void answers_to_measurements_are_timed(void **state)
     assert_int_equal(r->fw.stats.unanswered, 4);
 }
 
+static void blocks_of_bytes_act_as_the_bytes_one_by_one(void **state)
+{
+    (void)state;
+    /* one session, a line of configurations, setpoints (some out of limits), junk and
+     * ticks: byte by byte into one firmware, in blocks of every length into another */
+    static fw_t one, blocks;
+    static capture_t cap_one, cap_blocks;
+    capture_init(&cap_one);
+    capture_init(&cap_blocks);
+    fw_init(&one, &SERVO_TABLE, capture_tx, &cap_one);
+    fw_init(&blocks, &SERVO_TABLE, capture_tx, &cap_blocks);
+    film_seq_t reading = centre_reading(4);
+    uint32_t now = 1000, seed = 3;
+    uint8_t seq = 0;
+    for (int step = 0; step < 400; step++) {
+        uint8_t line[8 * MSG_MAX_FRAME + 16];
+        uint16_t n = 0;
+        seed = seed * 1103515245u + 12345u;
+        for (uint32_t k = 0; k < 1u + (seed >> 16) % 6u; k++) {
+            seed = seed * 1103515245u + 12345u;
+            uint32_t r = seed >> 8;
+            msg_t m;
+            if (r % 9 == 0) {
+                m = config_msg(0, (uint8_t)((r >> 4) & 3u));
+            } else {
+                int16_t a = (int16_t)((int32_t)(r % 16000u) - 8000);
+                m = setpoint_msg(0, a, (int16_t)-a, 100, 0, (int16_t)(a / 2), 0);
+                m.u.s.flags = (r >> 3) & 1u ? SETP_REPLY : 0;
+                m.u.s.reply_to = (uint8_t)(seq - 1u);
+            }
+            m.seq = seq++;
+            n = (uint16_t)(n + msg_encode_frame(&m, line + n));
+            if (r % 13 == 0) line[n - 3] ^= 0x10; /* a CRC error */
+            if (r % 17 == 0) line[n++] = 0x55;    /* noise before the next frame */
+        }
+        uint32_t configurations = one.stats.configurations;
+        for (uint16_t i = 0; i < n; i++) fw_rx_byte(&one, line[i], now);
+        uint16_t i = 0;
+        int configured = 0;
+        while (i < n) {
+            seed = seed * 1103515245u + 12345u;
+            uint16_t len = (uint16_t)(1u + (seed >> 16) % 40u);
+            if (len > n - i) len = (uint16_t)(n - i);
+            configured |= fw_rx_block(&blocks, line + i, len, now);
+            i = (uint16_t)(i + len);
+        }
+        /* it says when a Configuration came (the board applies the settings then) */
+        assert_int_equal(configured, one.stats.configurations != configurations);
+        now += FW_TICK_US;
+        fw_tick(&one, &reading, now);
+        fw_tick(&blocks, &reading, now);
+        assert_int_equal(one.state, blocks.state);
+        assert_memory_equal(one.current, blocks.current, sizeof one.current);
+    }
+    assert_memory_equal(&one.stats, &blocks.stats, sizeof one.stats);
+    assert_memory_equal(&one.dec.c, &blocks.dec.c, sizeof one.dec.c);
+    assert_int_equal(fw_rx_errors(&one), fw_rx_errors(&blocks));
+    assert_true(one.stats.setpoints > 500 && one.stats.configurations > 50);
+    assert_true(one.dec.c.crc_errors > 10);
+    assert_int_equal(cap_one.n, cap_blocks.n);
+    for (int k = 0; k < cap_one.n; k++) {
+        const msg_t *a = &cap_one.msgs[k], *b = &cap_blocks.msgs[k];
+        assert_int_equal(a->type, b->type);
+        assert_int_equal(a->seq, b->seq);
+        if (a->type == MSG_ACK) {
+            assert_int_equal(a->u.a.status, b->u.a.status);
+            assert_int_equal(a->u.a.flags, b->u.a.flags);
+            assert_int_equal(a->u.a.rx_errors, b->u.a.rx_errors);
+        } else {
+            assert_int_equal(a->u.m.flags, b->u.m.flags);
+        }
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -412,6 +486,7 @@ int main(void)
         cmocka_unit_test(a_configuration_during_the_slew_hands_the_servos_back),
         cmocka_unit_test(rx_errors_count_bad_frames_and_saturate),
         cmocka_unit_test(answers_to_measurements_are_timed),
+        cmocka_unit_test(blocks_of_bytes_act_as_the_bytes_one_by_one),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

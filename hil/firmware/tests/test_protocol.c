@@ -136,12 +136,101 @@ static void sequence_gaps_and_jumps(void **state)
     assert_int_equal(d.c.messages, 7);
 }
 
+/* A random line of valid frames of all four types, with damage: flipped bits, dropped and
+ * inserted bytes (ENDs and ESCs among them), runs of noise longer than twice the cap. */
+static size_t damaged_stream(uint32_t *seed, uint8_t *out, size_t cap)
+{
+    size_t n = 0;
+    while (n + 64 < cap) {
+        *seed = *seed * 1103515245u + 12345u;
+        uint32_t r = *seed >> 8;
+        msg_t m;
+        if (r % 4 == 0) {
+            m = config_msg((uint8_t)r, (uint8_t)(r >> 8) & 3u);
+        } else if (r % 4 == 1) {
+            memset(&m, 0, sizeof m);
+            m.type = MSG_ACK;
+            m.seq = (uint8_t)(r >> 3);
+            m.u.a.timestamp_us = r * 2654435761u;
+        } else {
+            m = setpoint_msg((uint8_t)(r >> 2), (int16_t)r, -0x3FC0, 0x3FDB, (int16_t)(r >> 4),
+                             (int16_t)0xC0DB, (int16_t)(r >> 12));
+        }
+        uint8_t frame[MSG_MAX_FRAME];
+        uint8_t k = msg_encode_frame(&m, frame);
+        for (uint8_t j = 0; j < k; j++) {
+            *seed = *seed * 1103515245u + 12345u;
+            uint32_t d = (*seed >> 16) % 200u;
+            if (d == 0) continue;                      /* dropped */
+            uint8_t b = frame[j];
+            if (d == 1) b ^= (uint8_t)(1u << (*seed >> 28 & 7u)); /* flipped */
+            out[n++] = b;
+            if (d == 2) out[n++] = SLIP_ESC;           /* inserted */
+            if (d == 3) out[n++] = SLIP_END;
+        }
+        if (r % 37 == 0) /* noise */
+            for (uint32_t j = 0; j < 40u + r % 20u; j++) out[n++] = (uint8_t)(r >> (j & 7u)) | 1u;
+    }
+    return n;
+}
+
+static void blocks_decode_as_bytes_do(void **state)
+{
+    (void)state;
+    static uint8_t line[20000];
+    for (uint32_t trial = 0; trial < 40; trial++) {
+        uint32_t seed = 7u + trial;
+        size_t n = damaged_stream(&seed, line, sizeof line);
+        msg_decoder_t a, b;
+        msg_decoder_init(&a);
+        msg_decoder_init(&b);
+        static msg_t got_a[2000], got_b[2000];
+        unsigned na = 0, nb = 0;
+        for (size_t i = 0; i < n; i++) {
+            msg_t m;
+            memset(&m, 0, sizeof m); /* the union's padding too: compared below */
+            if (msg_decoder_feed(&a, line[i], &m) && na < 2000) got_a[na++] = m;
+        }
+        /* the same line in blocks of random length (as a ring buffer delivers it) */
+        size_t i = 0;
+        while (i < n) {
+            seed = seed * 1103515245u + 12345u;
+            uint16_t len = (uint16_t)(1u + (seed >> 16) % 130u);
+            if (len > n - i) len = (uint16_t)(n - i);
+            uint16_t k = 0;
+            while (k < len) {
+                uint16_t used;
+                msg_t m;
+                memset(&m, 0, sizeof m);
+                int ok = msg_decoder_feed_block(&b, line + i + k, (uint16_t)(len - k), &used, &m);
+                assert_true(used >= 1 && used <= len - k);
+                k = (uint16_t)(k + used);
+                if (ok && nb < 2000) got_b[nb++] = m;
+                if (!ok) assert_int_equal(k, len);
+            }
+            i += len;
+        }
+        assert_true(na > 100);
+        assert_int_equal(na, nb);
+        for (unsigned j = 0; j < na; j++) {
+            assert_int_equal(got_a[j].type, got_b[j].type);
+            assert_int_equal(got_a[j].seq, got_b[j].seq);
+            assert_memory_equal(&got_a[j].u, &got_b[j].u, sizeof got_a[j].u);
+        }
+        assert_memory_equal(&a.c, &b.c, sizeof a.c);
+        assert_memory_equal(&a.slip.c, &b.slip.c, sizeof a.slip.c);
+        assert_true(a.c.crc_errors > 0 && a.slip.c.dropped_bad_escape > 0);
+        assert_true(a.slip.c.dropped_oversize > 0);
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(the_example_frames_of_protocol_md),
         cmocka_unit_test(every_rejection_has_its_counter),
         cmocka_unit_test(sequence_gaps_and_jumps),
+        cmocka_unit_test(blocks_decode_as_bytes_do),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -53,13 +53,13 @@
 #define PIN_YM _BV(PF3)
 #define FILM_MASK (PIN_XP | PIN_YP | PIN_XM | PIN_YM)
 
-static uint8_t film_pins(uint8_t bits)
+static inline uint8_t film_pins(uint8_t bits)
 {
     return (uint8_t)(((bits & FILM_XP) ? PIN_XP : 0) | ((bits & FILM_XM) ? PIN_XM : 0) |
                      ((bits & FILM_YP) ? PIN_YP : 0) | ((bits & FILM_YM) ? PIN_YM : 0));
 }
 
-static uint8_t adc_channel(uint8_t sense)
+static inline uint8_t adc_channel(uint8_t sense)
 {
     return sense == FILM_XP ? 0 : sense == FILM_YP ? 1 : 3;
 }
@@ -69,39 +69,60 @@ static volatile uint32_t timer1_base_us; /* the clock at the last Timer1 overflo
 
 ISR(TIMER1_OVF_vect) { timer1_base_us += 32768u; /* 2^16 counts of 0.5 us */ }
 
-/* Microseconds since boot (wraps after 71.6 minutes); safe inside and outside interrupts. */
-static uint32_t now_us(void)
+/* The interrupt handlers' helpers are inlined into them: a call from a handler makes it save
+ * every register a function may clobber, which costs more than the work. */
+#define IRQ_INLINE static inline __attribute__((always_inline))
+
+/* Microseconds since boot (wraps after 71.6 minutes), with the interrupts off. */
+IRQ_INLINE uint32_t clock_us(void)
 {
-    uint32_t base;
-    uint16_t t;
-    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
-    {
-        t = TCNT1;
-        base = timer1_base_us;
-        if ((TIFR1 & _BV(TOV1)) && t < 0x8000u) base += 32768u; /* the overflow is pending */
-    }
+    uint16_t t = TCNT1;
+    uint32_t base = timer1_base_us;
+    if ((TIFR1 & _BV(TOV1)) && t < 0x8000u) base += 32768u; /* the overflow is pending */
     return base + (t >> 1);
 }
+
+/* The same outside the interrupt handlers. */
+static uint32_t now_us(void)
+{
+    uint32_t t;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { t = clock_us(); }
+    return t;
+}
+
+/* ---- what wakes the main loop --------------------------------------------------------------- */
+#define EV_RX 0x01u   /* a frame's END arrived, or the receive ring filled another 64 bytes */
+#define EV_FILM 0x02u /* a film reading is complete: the tick's work */
+static volatile uint8_t events;
+
+/* The compiler keeps memory accesses on their side of this (the rings' bytes and indices). */
+#define BARRIER() __asm__ __volatile__("" ::: "memory")
 
 /* ---- UART rings ------------------------------------------------------------------------------ */
 #define RX_SIZE 128u
 #define TX_SIZE 128u
-static volatile uint8_t rx_buf[RX_SIZE], tx_buf[TX_SIZE];
+static uint8_t rx_buf[RX_SIZE];
+static volatile uint8_t tx_buf[TX_SIZE];
 static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;
 static volatile uint16_t rx_overflows, uart_errors;
 
+/* Every byte into the ring; the main loop is woken only for whole frames (at their END) or
+ * when 64 bytes without one piled up, and then takes all waiting bytes in one pass. */
 ISR(USART0_RX_vect)
 {
     uint8_t status = UCSR0A;
     uint8_t b = UDR0;
     if (status & (_BV(FE0) | _BV(DOR0))) uart_errors++;
-    uint8_t next = (uint8_t)((rx_head + 1u) & (RX_SIZE - 1u));
+    uint8_t head = rx_head;
+    uint8_t next = (uint8_t)((head + 1u) & (RX_SIZE - 1u));
     if (next == rx_tail) {
         rx_overflows++; /* the frame it belonged to fails its CRC: counted there */
         return;
     }
-    rx_buf[rx_head] = b;
+    rx_buf[head] = b;
+    BARRIER(); /* the byte is in the ring before the main loop can see the new head */
     rx_head = next;
+    if (b == SLIP_END || !(next & 63u)) events |= EV_RX;
 }
 
 ISR(USART0_UDRE_vect)
@@ -133,26 +154,26 @@ static uint8_t uart_send(void *ctx, const uint8_t *p, uint8_t n)
 /* ---- the film sequence, driven by Timer1 compare A (tick), compare B (settle), the ADC ----- */
 static film_seq_t film_seq;           /* owned by the interrupts while a reading runs */
 static film_seq_t film_done;          /* the last completed reading */
-static volatile uint8_t film_busy, film_ready;
+static volatile uint8_t film_busy;
 static volatile uint16_t film_overruns;
 static volatile uint8_t film_oversampling = FW_DEFAULT_OVERSAMPLING;
 static volatile uint8_t film_settle_counts =
     (FW_DEFAULT_SETTLE_US + SETTLE_US_PER_COUNT - 1u) / SETTLE_US_PER_COUNT;
 static uint32_t sample_time_us;
 
-static void film_release(void)
+IRQ_INLINE void film_release(void)
 {
     DDRF &= (uint8_t)~FILM_MASK;
     PORTF &= (uint8_t)~FILM_MASK;
 }
 
-static void adc_start(void)
+IRQ_INLINE void adc_start(void)
 {
-    if (film_needs_time(&film_seq)) sample_time_us = now_us();
+    if (film_needs_time(&film_seq)) sample_time_us = clock_us();
     ADCSRA |= _BV(ADSC);
 }
 
-static void film_phase_begin(void)
+IRQ_INLINE void film_phase_begin(void)
 {
     const film_drive_t *d = film_drive(film_seq.phase);
     if (d->settle) {
@@ -200,7 +221,7 @@ ISR(ADC_vect)
         film_release();
         film_done = film_seq;
         film_busy = 0;
-        film_ready = 1;
+        events |= EV_FILM;
     }
 }
 
@@ -299,6 +320,28 @@ static void settings_apply(const fw_t *f)
     film_settle_counts = (uint8_t)((f->settle_us + SETTLE_US_PER_COUNT - 1u) / SETTLE_US_PER_COUNT);
 }
 
+/* All bytes waiting in the receive ring, in at most two runs (before and after its wrap);
+ * one clock reading for them all: they arrived since the last wake-up. */
+static void receive(void)
+{
+    uint8_t head = rx_head, tail = rx_tail;
+    BARRIER(); /* the bytes up to head are in the ring */
+    if (head == tail) return;
+    uint32_t arrival = now_us();
+    uint8_t configured = 0;
+    if (head < tail) {
+        configured |= fw_rx_block(&fw, rx_buf + tail, (uint16_t)(RX_SIZE - tail), arrival);
+        tail = 0;
+    }
+    configured |= fw_rx_block(&fw, rx_buf + tail, (uint16_t)(head - tail), arrival);
+    BARRIER(); /* done with the bytes before giving their room back */
+    rx_tail = head;
+    if (configured) {
+        settings_apply(&fw); /* settings and the servos' on/off: at once */
+        servo_apply(&fw);
+    } /* a setpoint's angles reach the pins at the next tick, through the slew */
+}
+
 int main(void)
 {
     DDRB |= _BV(PB7);
@@ -328,39 +371,33 @@ int main(void)
     settings_apply(&fw);
     wdt_enable(WDTO_60MS);
     set_sleep_mode(SLEEP_MODE_IDLE);
+    sleep_enable(); /* only the loop below sleeps */
     sei();
 
     for (;;) {
-        /* the bytes waiting arrived since the last wake-up: one clock reading for them all */
-        uint32_t arrival = rx_tail != rx_head ? now_us() : 0;
-        while (rx_tail != rx_head) {
-            uint8_t b = rx_buf[rx_tail];
-            rx_tail = (uint8_t)((rx_tail + 1u) & (RX_SIZE - 1u));
-            if (fw_rx_byte(&fw, b, arrival) == MSG_CONFIGURATION) {
-                settings_apply(&fw); /* settings and the servos' on/off: at once */
-                servo_apply(&fw);
-            } /* a setpoint's angles reach the pins at the next tick, through the slew */
+        /* sleep until an event: every interrupt wakes the CPU, most of them (a byte in or
+         * out, a film sample) only to sleep again here (avr-libc's idiom: the instruction
+         * after sei runs before any interrupt, so an event between the test and the sleep
+         * is never lost) */
+        cli();
+        uint8_t ev = events;
+        if (!ev) {
+            sei();
+            sleep_cpu();
+            /* simavr takes an interrupt pending at the sleep one instruction later than the
+             * chip: without this the cli above would keep it pending */
+            __asm__ __volatile__("nop");
+            continue;
         }
-        if (film_ready) {
+        events = 0;
+        sei();
+        if (ev & EV_RX) receive();
+        if (ev & EV_FILM) {
             film_seq_t reading;
-            ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
-            {
-                reading = film_done;
-                film_ready = 0;
-            }
+            ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { reading = film_done; }
             fw_tick(&fw, &reading, now_us());
             servo_apply(&fw);
             wdt_reset(); /* only a tick that ran feeds the watchdog */
         }
-        /* sleep until an interrupt (avr-libc's idiom: the instruction after sei runs before
-         * any interrupt, so a wake-up between the test and the sleep is never lost) */
-        cli();
-        if (rx_tail == rx_head && !film_ready) {
-            sleep_enable();
-            sei();
-            sleep_cpu();
-            sleep_disable();
-        }
-        sei();
     }
 }
