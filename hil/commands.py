@@ -102,6 +102,10 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baud", type=int, default=500000,
                         help="line rate [baud] (default 500000, the reference firmware's; "
                              "checked against the 200 Hz line budget)")
+    parser.add_argument("--boot-wait", type=float, default=0.0, metavar="SECONDS",
+                        help="wait after opening the port, before the handshake [s]: an "
+                             "Arduino Mega resets when its port opens (2 s; default 0, the "
+                             "emulator's)")
     parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
     parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
     parser.add_argument("--reference", choices=REFERENCES, default="center")
@@ -156,7 +160,8 @@ def _run_hil(args: argparse.Namespace) -> int:
         delay_compensation=args.delay_compensation, log=log,
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
         busy_wait=args.busy_wait,
-        hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3)))
+        hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3),
+                        boot_wait=args.boot_wait))
     from stewart.hil.errors import HandshakeFailed
 
     try:

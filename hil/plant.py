@@ -21,11 +21,13 @@ that arrives (a blocking read with a timeout, :meth:`stewart.hil.transport.Link.
   measurement with ``servos_enabled`` = 0 while the PC has them enabled, e.g. its own
   watchdog fired): :class:`~stewart.hil.errors.FirmwareFault` ends the run (PROTOCOL.md 9.5).
 
-Lifecycle (:meth:`HilPlant.start`, called by ``reset``): nothing moves until the
-configuration is acknowledged (matching protocol version), the first ``rearm_ticks``
-measurements are sane and the enable is acknowledged. :meth:`HilPlant.close` (every exit
-path, a failed start-up too) slews to the level pose (unless the firmware said its servos
-are off), disables the servos, stops the streaming and closes the port.
+Lifecycle (:meth:`HilPlant.start`, called by ``reset``): first the ``boot_wait`` (a board
+that resets when its port opens, as the Arduino Mega does, is in its bootloader meanwhile);
+then nothing moves until the configuration is acknowledged (matching protocol version), the
+first ``rearm_ticks`` measurements are sane and the enable is acknowledged.
+:meth:`HilPlant.close` (every exit path, a failed start-up too) slews to the level pose
+(unless the firmware said its servos are off), disables the servos, stops the streaming and
+closes the port.
 
 Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
 :class:`~stewart.control.loop.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
@@ -35,6 +37,7 @@ copies to disk from another process: no I/O but the port's in the tick.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -65,6 +68,10 @@ LINK_CHANNELS = {
 }
 
 
+#: Longest ``boot_wait`` [s].
+MAX_BOOT_WAIT = 30.0
+
+
 @dataclass(frozen=True)
 class HilSettings:
     """Settings of :class:`HilPlant`.
@@ -78,6 +85,10 @@ class HilSettings:
         start_timeout: wait for the first sane measurements [s].
         exit_ramp_time: longest slew to level on exit [s].
         failsafe: watchdog and guard settings.
+        boot_wait: wait after the port was opened, before the handshake [s]. Opening the USB
+            serial port of an Arduino Mega resets the board, whose bootloader then listens
+            for about 1.5-2 s before the firmware runs: 2 s there; 0 for the emulator and for
+            boards that do not reset.
     """
 
     control_dt: float = 0.005
@@ -88,12 +99,16 @@ class HilSettings:
     start_timeout: float = 3.0
     exit_ramp_time: float = 1.0
     failsafe: FailSafeSettings = field(default_factory=FailSafeSettings)
+    boot_wait: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.001 <= self.control_dt <= 0.1:
             raise InputError(f"control_dt = {self.control_dt!r} s: allowed [0.001, 0.1] s")
         if not 1 <= self.ack_attempts <= 20:
             raise InputError(f"ack_attempts = {self.ack_attempts!r}: allowed 1 .. 20")
+        if not 0.0 <= self.boot_wait <= MAX_BOOT_WAIT:
+            raise InputError(f"boot_wait = {self.boot_wait!r} s: allowed "
+                             f"[0, {MAX_BOOT_WAIT:g}] s")
 
 
 class HilPlant(Plant):
@@ -106,12 +121,14 @@ class HilPlant(Plant):
         settings: plant settings.
         ticks: capacity of the telemetry log [rows] (one per measurement or timeout).
         shared_log: put the telemetry log in shared memory (for a writer process).
+        sleep: how the ``boot_wait`` is waited (``time.sleep``; a test passes a fake clock's).
     """
 
     def __init__(self, link: Link, params: PlatformParams, servo_map: ServoMap,
                  settings: HilSettings | None = None, ticks: int = 200 * 60,
-                 shared_log: bool = False) -> None:
+                 shared_log: bool = False, sleep: Callable[[float], None] = time.sleep) -> None:
         self.link = link
+        self._sleep = sleep
         self.params = params
         self.servo_map = servo_map
         self.settings = s = settings or HilSettings()
@@ -176,8 +193,10 @@ class HilPlant(Plant):
         return bool(m.contact and abs(m.x) <= self.half[0] and abs(m.y) <= self.half[1])
 
     def start(self) -> Measurement:
-        """Configure, wait for sane measurements, enable; returns the first measurement."""
-        self.link.drain()
+        """Boot wait, configure, wait for sane measurements, enable; the first measurement."""
+        if self.settings.boot_wait > 0.0:
+            self._sleep(self.settings.boot_wait)
+        self.link.drain()  # what came before (a bootloader's output) is no answer
         self._configure(enabled=False)
         need = self.settings.failsafe.rearm_ticks
         good, deadline = 0, time.perf_counter() + self.settings.start_timeout
