@@ -9,3 +9,17 @@ def test_benchmark_reports_percentiles_without_asserting_times(params):
     assert figures["accuracy"]["all_found"]
     assert figures["accuracy"]["fk_warm_max_pose_error"] < 1e-9
     assert "median [us]" in format_table(figures)
+
+
+def test_qp_replay_benchmark_solves_the_recorded_qps_on_every_backend(params):
+    from stewart.validation.bench_qp import format_table, run_qp_benchmark
+
+    figures = run_qp_benchmark(params, ticks=20, repeats=1)
+    assert figures["qps"] == 20 and figures["n"] == 44 and figures["rows"] == 200
+    for name in figures["backends"]:
+        f = figures[name]
+        assert f["failures"] == 0
+        assert 0 < f["wall"]["median_us"] <= f["wall"]["max_us"]
+        assert f["max_abs_diff"] < 1e-4      # every backend: DAQP's solutions
+    assert min(figures[n]["ratio"] for n in figures["backends"]) == 1.0
+    assert "ratio" in format_table(figures)

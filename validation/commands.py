@@ -180,6 +180,31 @@ def _run_bench_control(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_bench_qp(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ticks", type=int, default=500,
+                        help="closed-loop ticks whose QPs are recorded (default 500)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="replays per backend, interleaved (default 3)")
+    parser.add_argument("--backends", nargs="+", metavar="NAME",
+                        help="replay only these backends (default: all installed)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object: per backend, median, p99, max [us]")
+
+
+def _run_bench_qp(args: argparse.Namespace) -> int:
+    from stewart.exceptions import InputError
+    from stewart.validation.bench_qp import format_table, run_qp_benchmark
+
+    if not 10 <= args.ticks <= 100_000:
+        raise InputError(f"--ticks = {args.ticks}: allowed [10, 100000]")
+    if not 1 <= args.repeats <= 100:
+        raise InputError(f"--repeats = {args.repeats}: allowed [1, 100]")
+    figures = run_qp_benchmark(load_params(args.params), args.ticks, args.repeats,
+                               args.backends)
+    print(json.dumps(figures) if args.json else format_table(figures))
+    return 0
+
+
 def register(registry: Registry) -> None:
     """Register this package's subcommands."""
     registry.add(Command(("validate",), "run every validation on a platform and write a "
@@ -195,3 +220,6 @@ def register(registry: Registry) -> None:
     registry.add(Command(("bench", "control"), "per-part tick times of the estimators and "
                          "controllers (median, p99, max), ProxSuite and OSQP",
                          _configure_bench_control, _run_bench_control))
+    registry.add(Command(("bench", "qp"), "the MPC's QPs recorded in a closed loop and "
+                         "replayed per QP backend (median, p99, max, ratio to the best)",
+                         _configure_bench_qp, _run_bench_qp))
