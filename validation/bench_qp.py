@@ -7,7 +7,11 @@ keeps every QP the MPC hands its backend. The recorded QPs are then solved back 
 one process by each backend of :mod:`stewart.control.qp` (a fresh instance, the QPs in
 their closed-loop order, so that warm starts and updates work as in the loop), and by the
 solvers' own Python interfaces called directly (``*_raw``: the workspace kept, only the
-linear term and the bounds updated; the floor a backend's wrapper can reach).
+linear term and the bounds updated; the floor a backend's wrapper can reach), and the
+ways of calling them that the backends do not use, for the A/B in one run:
+``proxsuite_mu_raw`` (the proximal parameters passed in every update),
+``daqp_solve_raw`` (one-shot ``daqp.solve`` per QP, warm started from the previous
+multipliers), ``osqp_setup_raw`` (a fresh OSQP setup per QP at 1e-7, polished).
 
 Per backend: median, p99 and max of the wall time and the thread's CPU time of a solve
 [us], the ratio of each median to the best, iterations, failures, and the largest
@@ -98,8 +102,48 @@ def _daqp_raw() -> Callable[[QPProblem], tuple[np.ndarray, int, bool]]:
     return solve
 
 
-def _proxsuite_raw() -> Callable[[QPProblem], tuple[np.ndarray, int, bool]]:
-    """ProxSuite's dense QP called directly: ``init`` once, then ``update(g, l, u)``."""
+def _daqp_oneshot_raw() -> Callable[[QPProblem], tuple[np.ndarray, int, bool]]:
+    """``daqp.solve`` per QP (a workspace built and factorised every call), dual start."""
+    import daqp
+
+    state: dict = {}
+
+    def solve(p: QPProblem) -> tuple[np.ndarray, int, bool]:
+        lb, ub = p.box()
+        upper, lower = np.concatenate([ub, p.u]), np.concatenate([lb, p.l])
+        warm = {"dual_start": state["lam"]} if "lam" in state else {}
+        x, _, exitflag, info = daqp.solve(p.H, p.g, np.ascontiguousarray(p.C), upper, lower,
+                                          np.zeros(len(upper), dtype=np.int32), **warm)
+        state["lam"] = np.asarray(info["lam"])
+        return np.asarray(x), int(info["iterations"]), exitflag >= 1
+
+    return solve
+
+
+def _osqp_setup_raw() -> Callable[[QPProblem], tuple[np.ndarray, int, bool]]:
+    """OSQP set up afresh per QP at 1e-7, polished (no warm start)."""
+    import osqp
+    from scipy import sparse
+
+    def solve(p: QPProblem) -> tuple[np.ndarray, int, bool]:
+        lb, ub = p.box()
+        solver = osqp.OSQP()
+        solver.setup(P=sparse.csc_matrix(np.triu(p.H)), q=p.g,
+                     A=sparse.csc_matrix(np.vstack([p.C, np.eye(p.n)])),
+                     l=np.concatenate([p.l, lb]), u=np.concatenate([p.u, ub]), eps_abs=1e-7,
+                     eps_rel=1e-7, verbose=False, polishing=True, max_iter=100000)
+        res = solver.solve(raise_error=False)
+        return np.asarray(res.x), int(res.info.iter), res.info.status == "solved"
+
+    return solve
+
+
+def _proxsuite_raw(reset_mu: bool = False
+                   ) -> Callable[[QPProblem], tuple[np.ndarray, int, bool]]:
+    """ProxSuite's dense QP called directly: ``init`` once, then ``update(g, l, u)``.
+
+    ``reset_mu``: pass the default ``mu_in``/``mu_eq`` in every update (a refactorisation).
+    """
     import proxsuite
 
     state: dict = {}
@@ -116,7 +160,9 @@ def _proxsuite_raw() -> Callable[[QPProblem], tuple[np.ndarray, int, bool]]:
             s.verbose = False
             qp.init(p.H, p.g, None, None, p.C, p.l, p.u, lb, ub)
         else:
-            qp.update(g=p.g, l=p.l, u=p.u, update_preconditioner=False)
+            mu = ({"mu_in": qp.settings.default_mu_in, "mu_eq": qp.settings.default_mu_eq}
+                  if reset_mu else {})
+            qp.update(g=p.g, l=p.l, u=p.u, update_preconditioner=False, **mu)
         qp.solve()
         res = qp.results
         return (np.array(res.x), int(res.info.iter),
@@ -153,8 +199,12 @@ def backends(mpc_settings: object | None = None) -> dict[str, Callable[[], Calla
     if HAVE_OSQP:
         table["osqp"] = make("osqp")
     table["proxsuite_raw"] = _proxsuite_raw
+    table["proxsuite_mu_raw"] = lambda: _proxsuite_raw(reset_mu=True)
     if HAVE_DAQP:
         table["daqp_raw"] = _daqp_raw
+        table["daqp_solve_raw"] = _daqp_oneshot_raw
+    if HAVE_OSQP:
+        table["osqp_setup_raw"] = _osqp_setup_raw
     return table
 
 
@@ -221,12 +271,12 @@ def run_qp_benchmark(params: PlatformParams, ticks: int = 500, repeats: int = 3,
 def format_table(figures: dict) -> str:
     lines = [f"{figures['qps']} QPs of {CASE} ({figures['n']} variables, {figures['rows']} "
              f"rows + the box), replayed back to back x {figures['repeats']}; microseconds",
-             f"{'backend':14s} {'median':>8s} {'p99':>8s} {'max':>8s} {'cpu med':>8s} "
+             f"{'backend':16s} {'median':>8s} {'p99':>8s} {'max':>8s} {'cpu med':>8s} "
              f"{'cpu p99':>8s} {'ratio':>6s} {'iters':>5s} {'fail':>4s} {'|x - daqp|':>10s}"]
     for name in figures["backends"]:
         f = figures[name]
         w, c = f["wall"], f["cpu"]
-        lines.append(f"{name:14s} {w['median_us']:8.1f} {w['p99_us']:8.1f} {w['max_us']:8.0f} "
+        lines.append(f"{name:16s} {w['median_us']:8.1f} {w['p99_us']:8.1f} {w['max_us']:8.0f} "
                      f"{c['median_us']:8.1f} {c['p99_us']:8.1f} {f['ratio']:6.1f} "
                      f"{w['median_iterations']:5.0f} {f['failures']:4d} "
                      f"{f['max_abs_diff']:10.1e}")

@@ -1,0 +1,143 @@
+"""DAQP as a backend: a dense dual active-set solver, its workspace kept across calls.
+
+DAQP's ``Model`` is set up once (the Hessian's Cholesky factor and the rows scaled by it)
+and each later call passes only what changed through ``update()``: the linear term and
+the bounds, and ``H`` or the rows when they are not the very same objects as last time.
+The model keeps its working set between solves, so each call starts from the previous
+active set (a hot start: one or two active-set iterations per MPC tick). A call with other
+dimensions, or after a failure, sets the model up afresh. Only when ``import daqp`` works
+(:data:`HAVE_DAQP`).
+
+The box ``lb <= x <= ub`` is DAQP's simple bounds, ``l <= C x <= u`` its general rows
+and ``A x = b`` equality rows (``sense = 5``). DAQP needs a positive definite Hessian (it
+regularises a semidefinite one itself, ``eps_prox``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from stewart.control.qp.problem import QPProblem, QPResult, QPSolver, failed_result
+from stewart.exceptions import InputError, plain
+
+try:  # an optional backend
+    import daqp as _daqp
+
+    HAVE_DAQP = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _daqp = None
+    HAVE_DAQP = False
+
+#: DAQP's bound for "none" (its ``DAQP_INF``); infinite bounds are clipped to it.
+_BIG = 1e30
+_EXITFLAGS = {-1: "primal_infeasible", -2: "cycling", -3: "unbounded", -4: "max_iter",
+              -5: "nonconvex", -6: "overdetermined"}
+
+
+class DAQPSolver(QPSolver):
+    """DAQP (only when ``import daqp`` works): dense dual active set, hot started.
+
+    Args:
+        primal_tol: DAQP's primal feasibility tolerance.
+        iter_limit: active-set iteration limit.
+    """
+
+    name = "daqp"
+
+    def __init__(self, primal_tol: float = 1e-6, iter_limit: int = 1000) -> None:
+        if not HAVE_DAQP:
+            raise InputError("DAQP is not installed (`import daqp` failed)")
+        if not (math.isfinite(primal_tol) and primal_tol > 0):
+            raise InputError(f"primal_tol = {plain(primal_tol)}: must be finite and > 0")
+        if not (isinstance(iter_limit, int) and iter_limit >= 1):
+            raise InputError(f"iter_limit = {plain(iter_limit)}: must be an int >= 1")
+        self.primal_tol = primal_tol
+        self.iter_limit = iter_limit
+        self.reset()
+
+    def reset(self) -> None:
+        self._model = None
+        self._last: QPProblem | None = None   # the last problem set up or updated
+        self._dims: tuple[int, int, int] | None = None
+
+    def _bounds(self, p: QPProblem, last: QPProblem | None) -> None:
+        """Write the problem's bounds into the kept ``[box; A rows; C rows]`` buffers.
+
+        The box only when it is not ``last``'s (the same objects: already there).
+        """
+        n, n_eq = p.n, p.n_eq
+        upper, lower = self._upper, self._lower
+        if last is None or p.lb is not last.lb or p.ub is not last.ub:
+            lb, ub = p.box() if p.has_box else (None, None)
+            upper[:n] = _BIG if ub is None else ub
+            lower[:n] = -_BIG if lb is None else lb
+            np.clip(upper[:n], -_BIG, _BIG, out=upper[:n])
+            np.clip(lower[:n], -_BIG, _BIG, out=lower[:n])
+        if n_eq:
+            upper[n:n + n_eq] = p.b
+            lower[n:n + n_eq] = p.b
+        if p.n_in:
+            rows = slice(n + n_eq, None)
+            np.clip(p.u, -_BIG, _BIG, out=upper[rows])
+            np.clip(p.l, -_BIG, _BIG, out=lower[rows])
+
+    def _setup(self, p: QPProblem) -> None:
+        n, n_eq, n_in = p.n, p.n_eq, p.n_in
+        m = n + n_eq + n_in
+        self._upper, self._lower = np.empty(m), np.empty(m)
+        self._bounds(p, None)
+        sense = np.zeros(m, dtype=np.int32)
+        sense[n:n + n_eq] = 5                                  # 5: equality
+        model = _daqp.Model()
+        model.settings = {"primal_tol": self.primal_tol, "iter_limit": self.iter_limit}
+        exitflag, _ = model.setup(np.ascontiguousarray(p.H), np.ascontiguousarray(p.g),
+                                  self._rows(p), self._upper, self._lower, sense)
+        if exitflag < 0:
+            raise RuntimeError(f"DAQP setup failed (exitflag {exitflag})")
+        self._model, self._dims = model, (n, n_eq, n_in)
+
+    @staticmethod
+    def _rows(p: QPProblem) -> np.ndarray:
+        parts = [m for m in (p.A, p.C) if m is not None]
+        if not parts:
+            return np.zeros((0, p.n))
+        return np.ascontiguousarray(parts[0] if len(parts) == 1 else np.vstack(parts))
+
+    def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs daqp
+        t0, c0 = time.perf_counter(), time.thread_time()
+        last = self._last
+        bad = problem.data_error(last)     # (the same Hessian and rows: not rescanned)
+        if bad is not None:
+            return failed_result(problem.n, f"invalid: {bad}", self.name, t0)
+        n = problem.n
+        try:
+            if self._model is None or (n, problem.n_eq, problem.n_in) != self._dims:
+                self._setup(problem)
+            else:
+                self._bounds(problem, last)
+                args = {"f": problem.g, "bupper": self._upper, "blower": self._lower}
+                if problem.H is not last.H:
+                    args["H"] = np.ascontiguousarray(problem.H)
+                if problem.A is not last.A or problem.C is not last.C:
+                    args["A"] = self._rows(problem)
+                exitflag = self._model.update(**args)
+                if exitflag is not None and exitflag < 0:
+                    raise RuntimeError(f"DAQP update failed (exitflag {exitflag})")
+            self._last = problem
+            x, _, exitflag, info = self._model.solve()
+        except Exception as exc:
+            self.reset()
+            return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+        x = np.array(x, dtype=float)
+        if exitflag >= 1:
+            status = "solved"
+        else:
+            status = _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}")
+            self.reset()                  # the working set is no start for the next call
+        objective = problem.objective(x) if np.all(np.isfinite(x)) else math.nan
+        return QPResult(x, status, int(info.get("iterations", 0)),
+                        time.perf_counter() - t0, objective, backend=self.name,
+                        cpu_time=time.thread_time() - c0)
