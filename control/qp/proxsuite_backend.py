@@ -75,7 +75,7 @@ class ProxSuiteDense(QPSolver):
             does not test complementarity: started from multipliers of a previous problem,
             it can stop at once at a point whose "active" bound is not touched, off the
             optimum by far more than ``eps_abs`` (3e-5 at ``eps_abs = 1e-9`` on a 3-variable
-            problem in ``tests/test_qp.py``).
+            problem in ``tests/control/test_qp.py``).
 
     A call with the same dimensions as the previous successful one is an ``update()``
     that passes only the arrays that are not the very same objects as last time (the

@@ -18,7 +18,7 @@ steps end there too (``servo_events="all"``: the order of the method is kept for
 motion, at about twice the cost). The deadband and the torque saturation are kinks in the
 state (Lipschitz): with them the full model converges irregularly, at first to second
 order (measured), not at fourth. The fourth order holds with the servos locked, or with
-every kink a step end and neither deadband nor saturation (tests/test_dynamics.py).
+every kink a step end and neither deadband nor saturation (tests/stewart_model/test_dynamics.py).
 Semi-implicit Euler (``integrator="euler"``, first order) is kept for comparison.
 
 Accuracy of the default over 1 s, for tilts of 0.15 rad at 3 Hz, 10 mm of heave and

@@ -9,7 +9,7 @@
  * the firmware's limit only bites on its own moves (the watchdog's slew to the safe pose) and
  * on setpoints that arrive bunched together.
  *
- * tests/firmware checks these numbers against hil/firmware_default.toml, the level pose of
+ * tests/hil/firmware checks these numbers against hil/firmware_default.toml, the level pose of
  * the default platform and its servo speed. */
 #include "servo.h"
 

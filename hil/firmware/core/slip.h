@@ -5,7 +5,7 @@
  * is ignored; a bad escape (ESC followed by anything but ESC_END / ESC_ESC, or ESC right before
  * the END) drops the frame; a frame whose decoded length exceeds the cap is dropped, and the
  * decoder stops buffering it once its escaped length passes twice the cap. The counters are
- * the Python decoder's, with the same meaning (tests/firmware compares them byte stream by
+ * the Python decoder's, with the same meaning (tests/hil/firmware compares them byte stream by
  * byte stream). Memory: the caller's buffer of `cap` bytes, nothing else.
  */
 #ifndef FW_SLIP_H

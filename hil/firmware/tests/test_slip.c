@@ -1,6 +1,6 @@
 /* SLIP framing: the encoder, and the decoder's rules of hil/PROTOCOL.md section 1 at their
  * edges (sync, empty frames, bad escapes, the length cap and its 2 x cap buffering limit,
- * what counts as discarded). tests/firmware compares the counters with hil/slip.py on random
+ * what counts as discarded). tests/hil/firmware compares the counters with hil/slip.py on random
  * streams; these are the edges written out. */
 #include "helpers.h"
 

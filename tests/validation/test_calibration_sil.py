@@ -30,7 +30,7 @@ from stewart.dynamics.simulator import SimulationSettings
 from stewart.kinematics.analytic import analytic_ik
 from stewart.validation.sil.plants import FullModelPlant, SensorSettings
 
-TILT = (0.02, 0.0)     # rad about the base x axis, as tests/test_closed_loop.py
+TILT = (0.02, 0.0)     # rad about the base x axis, as tests/validation/test_closed_loop.py
 OFFSETS = np.radians([0.4, -0.3, 0.2, 0.5, -0.2, 0.1])
 
 

@@ -42,7 +42,7 @@ from stewart.params import load_params
 #: ``python -m CLI_MODULE ...`` runs the ``stewart`` command.
 CLI_MODULE = "stewart"
 #: The hil package's folder (PROTOCOL.md, the default servo map, the firmware).
-HIL_DIR = Path(__file__).resolve().parents[2] / "hil"
+HIL_DIR = Path(__file__).resolve().parents[3] / "hil"
 FIRMWARE_DIR = HIL_DIR / "firmware"
 HOST_DIR = FIRMWARE_DIR / "build" / "host"
 BOARD_ELF = FIRMWARE_DIR / "build" / "mega2560" / "firmware.elf"

@@ -38,7 +38,7 @@ from stewart.hil.protocol import (
 )
 from stewart.hil.protocol.slip import SlipDecoder, encode
 
-PROTOCOL_MD = Path(__file__).resolve().parents[1] / "hil" / "PROTOCOL.md"
+PROTOCOL_MD = Path(__file__).resolve().parents[2] / "hil" / "PROTOCOL.md"
 
 u8 = st.integers(0, 0xFF)
 u16 = st.integers(0, 0xFFFF)

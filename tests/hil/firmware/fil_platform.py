@@ -17,7 +17,7 @@ sent (before them) are known independently of the firmware's counters. The emula
 SafetyMonitor judges every set of pulses (limits, speed, assembly) after the run, from the
 log, so that judging costs the run no time.
 
-    python tests/firmware/fil_platform.py [--simavr] [--ball X Y] [--faults SPEC]
+    python tests/hil/firmware/fil_platform.py [--simavr] [--ball X Y] [--faults SPEC]
         [--seed N] [--firmware-report FILE] [--tick-log FILE] [--profile FILE]
         [--report FILE]
 

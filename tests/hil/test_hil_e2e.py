@@ -83,7 +83,7 @@ def test_delay_compensation_balances_and_writes_on_arrival(params, tmp_path):
     assert np.linalg.norm(np.array(report["ball"])) < 3e-3
     # The command computed after measurement k is the one written when k + 1 arrives
     # (row k + 1 of the link's log; where the guard passed it unchanged). Behaviour, not a
-    # speed: tests/test_hil_plant.py checks that the write comes before the computation.
+    # speed: tests/hil/test_hil_plant.py checks that the write comes before the computation.
     link, loop = result.link, result.loop
     n = len(loop["t"]) - 1
     same = (link["guard_flags"][1:n + 1] == 0) & (link["state"][1:n + 1] == State.ARMED)
