@@ -1,4 +1,11 @@
-"""Shared fixtures: the default platform's parameters, model and kinematics (built once)."""
+"""Shared fixtures (the default platform's parameters, model and kinematics, built once) and
+the list of end-to-end tests.
+
+End-to-end tests (the ``e2e`` marker: subprocesses of ``stewart``, pseudo-terminals, the
+firmware in the loop, closed loops and studies on the full model) are named here, by module
+or by test, rather than marked in each file: one list to read when the fast suite (``-m
+"not slow and not e2e"``) grows past its three minutes.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +29,43 @@ settings.register_profile("default", max_examples=60, **_COMMON)
 settings.register_profile("ci", max_examples=60, derandomize=True, **_COMMON)
 settings.register_profile("thorough", max_examples=600, **_COMMON)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+#: Test modules that are end-to-end as a whole (paths under tests/).
+E2E_MODULES = (
+    "hil/test_hil_e2e.py",
+    "hil/firmware/test_fil.py",
+    "hil/firmware/test_emulator_agreement.py",
+    "hil/firmware/test_simavr.py",
+    "validation/test_closed_loop.py",
+    "validation/test_calibration_sil.py",
+    "validation/test_mismatch.py",
+    "validation/test_thesis_study.py",
+)
+#: Single end-to-end tests in otherwise quick modules: (path under tests/, test name).
+E2E_TESTS = (
+    ("validation/test_identification.py", "test_identified_defaults_match_a_fresh_identification"),
+    ("validation/test_ik_validation.py",
+     "test_quick_validation_finds_the_thesis_errors_and_the_fix"),
+    ("test_readme.py", "test_the_readme_hil_recipe_on_a_tilted_base"),
+    ("stewart_model/test_calibration_cli.py",
+     "test_calibrate_the_example_writes_a_usable_parameter_file"),
+    ("stewart_model/test_dynamics.py",
+     "test_loop_closure_drift_stays_below_a_micrometre_over_ten_seconds"),
+    ("stewart_model/test_cli_input.py", "test_a_closed_pipe_ends_quietly"),
+    ("stewart_model/test_cli_input.py", "test_head_of_a_pipeline_ends_quietly"),
+)
+_TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of :data:`E2E_MODULES` and :data:`E2E_TESTS` with ``e2e``."""
+    singles = set(E2E_TESTS)
+    for item in items:
+        path = os.path.relpath(str(item.path), _TESTS_DIR).replace(os.sep, "/")
+        name = item.name.split("[", 1)[0]
+        if path in E2E_MODULES or (path, name) in singles:
+            item.add_marker(pytest.mark.e2e)
 
 
 @pytest.fixture(scope="session")

@@ -69,8 +69,8 @@ command by at most ``max_speed * dt`` per step) and the deadband (errors below i
 torque; MuJoCo's servo always pushes). The file repeats this in a comment. With these
 gains the MuJoCo plate is as stiff as the project's model (0.022 rad per N m in tilt at
 home and 0.056 in yaw, the plate's weight on the linkage included, to 0.2 %; tests in
-``tests/stewart_model/test_mjcf.py`` drive the file in MuJoCo against :class:`~stewart.dynamics.simulator.
-Simulator`).
+``tests/stewart_model/test_mjcf.py`` drive the file in MuJoCo against
+:class:`~stewart.dynamics.simulator.Simulator`).
 
 Pinocchio reads geoms with the default ``contype``/``conaffinity`` as both visual and
 collision geometry, and the servo hinges' ``armature`` and ``actuatorfrcrange`` as the
