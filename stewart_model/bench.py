@@ -182,7 +182,8 @@ def run_simulation_benchmark(params: PlatformParams, seconds: float = 10.0,
         ``{case: {real_time_factor, tick_median_us, tick_p99_us, ticks, events,
         evaluations_per_second}, "settings": ..., "machine": ...}``.
     """
-    from stewart.dynamics.simulator import SimulationSettings, Simulator
+    from stewart.dynamics.simulation_settings import SimulationSettings
+    from stewart.dynamics.simulator import Simulator
 
     sm = build_model(params)
     defaults = SimulationSettings()

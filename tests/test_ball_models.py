@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from stewart.ball import models as bm
+from stewart import ball as bm
 from stewart.ball.derivation import eq14_coefficients, exact_function
 from stewart.exceptions import InputError
 from stewart.geometry import rotation_matrix

@@ -26,7 +26,7 @@ from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.references import Setpoint
 from stewart.dynamics.platform import DynamicsSettings, base_gravity
-from stewart.dynamics.simulator import SimulationSettings
+from stewart.dynamics.simulation_settings import SimulationSettings
 from stewart.kinematics.analytic import analytic_ik
 from stewart.validation.sil.plants import FullModelPlant, SensorSettings
 

@@ -12,7 +12,7 @@ from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.references import Setpoint
 from stewart.dynamics.platform import DynamicsSettings
-from stewart.dynamics.simulator import SimulationSettings
+from stewart.dynamics.simulation_settings import SimulationSettings
 from stewart.validation.sil.plants import FullModelPlant, ReducedModelPlant, SensorSettings
 
 NOISE = SensorSettings(noise=2.5e-4, seed=1)

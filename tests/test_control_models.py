@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from stewart.ball import models as bm
+from stewart import ball as bm
 from stewart.control.models import thesis as cm
 from stewart.exceptions import InputError
 

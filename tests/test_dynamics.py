@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from stewart.dynamics.platform import GRAVITY, DynamicsSettings, PlatformDynamics, _Body
-from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.dynamics.simulation_settings import SimulationSettings
+from stewart.dynamics.simulator import Simulator
 from stewart.exceptions import InputError, UnreachablePoseError
 
 
@@ -261,7 +262,8 @@ def test_full_model_ball_agrees_with_the_exact_reduced_model(stewart, home):
     plate motion: agreement to integration accuracy."""
     import pinocchio as pin
 
-    from stewart.ball.models import BallParams, PlateKinematics, exact_rhs
+    from stewart.ball.base import BallParams
+    from stewart.ball.exact import PlateKinematics, exact_rhs
 
     sim = Simulator(stewart, SimulationSettings(contact_refresh=1, physics_dt=0.0005,
                                                 integrator="euler"))

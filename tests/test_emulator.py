@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from stewart import geometry as geo
-from stewart.ball.models import G
+from stewart.ball.base import G
 from stewart.exceptions import InputError
 from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator
 from stewart.hil.protocol import (

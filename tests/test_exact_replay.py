@@ -9,9 +9,11 @@ is the full model's integration error.
 import numpy as np
 import pytest
 
-from stewart.ball.models import BallParams, PlateMotion, exact_rhs
+from stewart.ball.base import BallParams, PlateMotion
+from stewart.ball.exact import exact_rhs
 from stewart.cli.sim import motion_function, parse_plate_motion
-from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.dynamics.simulation_settings import SimulationSettings
+from stewart.dynamics.simulator import Simulator
 from stewart.validation.exact_replay import PlateTrack, Replay, ball_error, plate_track
 
 #: Plate motions of the accuracy requirement: tilts to 0.15 rad at 3 Hz, 10 mm of heave

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from stewart.ball.models import G, PlateMotion, plate_kinematics
+from stewart.ball.base import G, PlateMotion
+from stewart.ball.exact import plate_kinematics
 from stewart.cli import main
 from stewart.exceptions import InputError
 from stewart.validation.mismatch import models as mm

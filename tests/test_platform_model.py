@@ -16,7 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stewart.ball.models import BallParams, G, exact_step_quintic
+from stewart.ball.base import BallParams, G
+from stewart.ball.exact import exact_step_quintic
 from stewart.control.models import thesis as cm
 from stewart.control.models.platform import (
     DEFAULT_TRANSPORT_HEIGHT,

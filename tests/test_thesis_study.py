@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stewart import geometry as geo
-from stewart.ball.models import G
+from stewart.ball.base import G
 from stewart.control.controllers.mpc import MPC, MPCSettings
 from stewart.control.loop import ControlLoop
 from stewart.control.references import Setpoint

@@ -4,7 +4,7 @@ The judge of the full model's integration: :class:`stewart.dynamics.simulator.Si
 records its state and accelerations at the end of every physics step
 (``Simulator.step_log``); :func:`plate_track` turns the plate's part into pose, pose rate and
 pose acceleration samples, and :class:`Replay` integrates the independently derived exact
-rolling model (:func:`stewart.ball.models.exact_rhs`) along that motion, joined
+rolling model (:func:`stewart.ball.exact.exact_rhs`) along that motion, joined
 between the samples by quintic Hermite polynomials (pose, rate and acceleration match at
 both ends, so each interval hands the ball exactly the change of pose and of rate the full
 model had), with RK4 and ``substeps`` steps per interval. The difference to the full
@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from stewart.ball.models import BallParams, PlateMotion, exact_rhs, plate_kinematics
+from stewart.ball.base import BallParams, PlateMotion
+from stewart.ball.exact import exact_rhs, plate_kinematics
 from stewart.exceptions import InputError
 from stewart.model import StewartModel
 
@@ -58,7 +59,7 @@ def _euler_rates_and_accelerations(pose: np.ndarray, omega: np.ndarray,
     """Euler-angle rates and accelerations (3,) from body ``omega``, ``omega'`` (3,).
 
     ``omega = E e'`` and ``omega' = E e'' + p(e, e')`` for eq. 3's angles (the product
-    terms ``p`` as in :func:`stewart.ball.models.plate_kinematics`).
+    terms ``p`` as in :func:`stewart.ball.exact.plate_kinematics`).
     """
     a, b = pose[3], pose[4]
     sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)

@@ -36,7 +36,8 @@ from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from stewart import geometry as geo
-from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.dynamics.simulation_settings import SimulationSettings
+from stewart.dynamics.simulator import Simulator
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import CorrectedIK
 from stewart.model import StewartModel

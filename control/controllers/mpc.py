@@ -1,6 +1,6 @@
 """Linear MPC (thesis eq. 20) and offset-free MPC (section IV-C) on the rate-input model.
 
-Model: eq. 21 with the project's signs (``stewart.ball.models.eq21("project")``),
+Model: eq. 21 with the project's signs (``stewart.ball.linear.eq21("project")``),
 state ``x = [x_b, x_b', y_b, y_b', beta, alpha]``, input ``u = [beta', alpha']``,
 discretised with a zero-order hold on the rates
 (:func:`stewart.control.models.thesis.rate_input_model`, ``Ts = 5 ms``), together with section
@@ -107,7 +107,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from stewart.ball.models import SIGNS, G, eq21
+from stewart.ball.base import SIGNS, G
+from stewart.ball.linear import eq21
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.thesis import rate_input_model
 from stewart.control.qp import INITIAL_GUESSES, QPProblem, QPResult, QPSolver, make_solver

@@ -66,7 +66,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from stewart.ball.models import SIGNS, BallParams, G, eq21
+from stewart.ball.base import SIGNS, BallParams, G
+from stewart.ball.linear import eq21
 from stewart.control.models.servo_lag import NO_LAG, ServoLag
 from stewart.control.models.thesis import (
     BALL_OUTPUTS,
@@ -96,7 +97,7 @@ def transport_height(params: PlatformParams | BallParams) -> float:
     """``h + k r`` [m]: the ball centre's height above the plate's pivot plus ``k r``.
 
     ``k`` = 2/5 (solid ball): the rolling ball's own inertia adds ``k r`` to the lever of
-    the plate's angular acceleration (:func:`stewart.ball.models.exact_rhs`).
+    the plate's angular acceleration (:func:`stewart.ball.exact.exact_rhs`).
     """
     ball = params if isinstance(params, BallParams) else BallParams.from_platform(params)
     return ball.height + ball.inertia_factor * ball.radius

@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import cont2discrete
 
-from stewart.ball.models import G, disturbance_matrices, eq16, eq21
+from stewart.ball.base import G
+from stewart.ball.linear import disturbance_matrices, eq16, eq21
 from stewart.exceptions import InputError, plain
 
 #: The thesis's sampling time [s] (200 Hz).

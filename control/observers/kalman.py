@@ -43,7 +43,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.linalg.lapack import dposv as _dposv
 
-from stewart.ball.models import SIGNS, G
+from stewart.ball.base import SIGNS, G
 from stewart.control.interfaces import Estimate, Measurement, Observer
 from stewart.control.models.thesis import (
     TS_DEFAULT,

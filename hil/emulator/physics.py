@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import BallParams, exact_step_quintic
+from stewart.ball.base import BallParams
+from stewart.ball.exact import exact_step_quintic
 from stewart.kinematics.analytic import analytic_ik
 from stewart.kinematics.closed_loop import Kinematics
 from stewart.params import PlatformParams
@@ -84,7 +85,8 @@ class FullBall:
 
     def __init__(self, params: PlatformParams, stewart, s: EmulatorSettings, dt: float) -> None:
         from stewart.dynamics.platform import DynamicsSettings
-        from stewart.dynamics.simulator import SimulationSettings, Simulator
+        from stewart.dynamics.simulation_settings import SimulationSettings
+        from stewart.dynamics.simulator import Simulator
 
         self.sim = Simulator(stewart, SimulationSettings(
             control_dt=dt, servo_offsets=tuple(s.servo_offsets),

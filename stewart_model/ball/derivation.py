@@ -1,6 +1,6 @@
 """Symbolic derivation of the ball's rolling dynamics on a moving plate (CasADi).
 
-This is the derivation behind :func:`stewart.ball.models.exact_rhs`, kept apart so
+This is the derivation behind :func:`stewart.ball.exact.exact_rhs`, kept apart so
 that the closed form there is checked against equations that a machine assembled and
 solved, not against a second copy of the same hand algebra.
 

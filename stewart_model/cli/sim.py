@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from stewart.cli.options import add_vector_option
-from stewart.dynamics.simulator import INTEGRATORS, SimulationSettings
+from stewart.dynamics.simulation_settings import INTEGRATORS, SimulationSettings
 from stewart.exceptions import InputError
 
 KEYS = ("x", "y", "z", "alpha", "beta", "gamma")
@@ -161,7 +161,8 @@ def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
     from tqdm import tqdm
 
     from stewart import geometry as geo
-    from stewart.dynamics.simulator import SimulationSettings, Simulator
+    from stewart.dynamics.simulation_settings import SimulationSettings
+    from stewart.dynamics.simulator import Simulator
 
     s = settings or SimulationSettings()
     sim = Simulator(stewart, s)
@@ -213,7 +214,8 @@ def reduced_model_trajectories(params, channels: dict[str, list[Term]], run: Sim
                                ) -> dict[str, np.ndarray]:
     """Each reduced ball model driven by the commanded plate motion: ball (N, 2) per name."""
     from stewart import geometry as geo
-    from stewart.ball.models import PlateMotion, simulate, standard_models
+    from stewart.ball.base import PlateMotion
+    from stewart.ball.models import simulate, standard_models
 
     motion = motion_function(channels, geo.home_pose(params))
 

@@ -13,7 +13,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "Observation": "simulator",
     "PlatformDynamics": "platform",
     "ServoBank": "servo",
-    "SimulationSettings": "simulator",
+    "SimulationSettings": "simulation_settings",
     "Simulator": "simulator",
     "position_loop_gains": "servo",
 })

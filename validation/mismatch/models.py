@@ -17,7 +17,7 @@ of a reduced model along a plate motion given on the RK4 stages: for step ``j`` 
   model exactly the rate change the full model had.
 
 Ablations of the exact model (:func:`ablation_predictors`) remove one thing each by feeding
-:func:`stewart.ball.models.exact_rhs` modified plate kinematics (or ball geometry);
+:func:`stewart.ball.exact.exact_rhs` modified plate kinematics (or ball geometry);
 ``ball_models`` itself is not changed.
 """
 
@@ -30,14 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from stewart.ball.models import (
-    BallParams,
-    PlateKinematics,
-    PlateMotion,
-    exact_rhs,
-    plate_kinematics,
-    standard_models,
-)
+from stewart.ball.base import BallParams, PlateMotion
+from stewart.ball.exact import PlateKinematics, exact_rhs, plate_kinematics
+from stewart.ball.models import standard_models
 
 #: The reduced models of the comparison (``ball_models.standard_models`` keys).
 MODELS = ("eq16", "eq14_printed", "eq14_corrected", "exact")
@@ -141,7 +136,7 @@ def euler_rates(pose: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
 def small_angle_kinematics(motion: PlateMotion) -> PlateKinematics:
     """Plate kinematics with ``sin x -> x`` and ``cos x -> 1`` (assumption 5).
 
-    The same formulas as :func:`stewart.ball.models.plate_kinematics` (rotation
+    The same formulas as :func:`stewart.ball.exact.plate_kinematics` (rotation
     ``Rz Ry Rx``, body angular velocity and its derivative, origin acceleration in plate
     axes) with every sine replaced by its angle and every cosine by 1.
     """

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart.dynamics.simulator import SimulationSettings
+from stewart.dynamics.simulation_settings import SimulationSettings
 from stewart.validation.mismatch.models import ABLATIONS, FLOOR_KEY, MODEL_LABELS, MODELS
 from stewart.validation.mismatch.runs import MismatchSettings
 from stewart.validation.mismatch.summary import ABLATION_ROWS, LINEAR, MismatchResult

@@ -20,7 +20,8 @@ import pinocchio as pin
 
 from stewart import geometry as geo
 from stewart.dynamics.platform import DynamicsSettings
-from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.dynamics.simulation_settings import SimulationSettings
+from stewart.dynamics.simulator import Simulator
 from stewart.exceptions import InputError, UnreachablePoseError, plain
 from stewart.model import StewartModel
 from stewart.validation.exact_replay import PlateTrack, plate_track

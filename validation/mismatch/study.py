@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import BallParams
+from stewart.ball.base import BallParams
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
 from stewart.validation.exact_replay import Replay

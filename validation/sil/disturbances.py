@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import G
+from stewart.ball.base import G
 from stewart.control.interfaces import Estimate, Measurement, Observer, Plant
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.analytic import analytic_ik

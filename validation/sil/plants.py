@@ -21,9 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import BallParams, exact_step_quintic
+from stewart.ball.base import BallParams
+from stewart.ball.exact import exact_step_quintic
 from stewart.control.interfaces import Measurement, Plant
-from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.dynamics.simulation_settings import SimulationSettings
+from stewart.dynamics.simulator import Simulator
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.closed_loop import Kinematics
 from stewart.model import StewartModel

@@ -57,7 +57,7 @@ from stewart.control.interfaces import Controller, Measurement, Observer, Plant
 from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter, KalmanSettings, OutlierSettings
 from stewart.control.references import Reference, Setpoint, Square
-from stewart.dynamics.simulator import SimulationSettings
+from stewart.dynamics.simulation_settings import SimulationSettings
 from stewart.exceptions import InputError, StewartError, plain
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
