@@ -1,4 +1,8 @@
-"""Subcommands owned by :mod:`stewart_model`: geometry, urdf, ik, fk, view, bench kinematics."""
+"""Subcommands owned by the physics (``stewart``): geometry, urdf, ik, fk, sim, mjcf, view, bench.
+
+Each is a ``_configure_*`` / ``_run_*`` pair that imports its work lazily; kept in one
+module (about 400 lines) so that :func:`register` lists every physics command in one place.
+"""
 
 from __future__ import annotations
 

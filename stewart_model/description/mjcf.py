@@ -78,6 +78,11 @@ model's ``armature`` and ``effortLimit``. The actuators, the loops' ``solref``/`
 (:data:`LOOP_SOLREF`) and the simulation options are for MuJoCo users (checked with MuJoCo
 4.2); Pinocchio ignores ``<actuator>``, ``<contact>``, ``<option>`` and the constraints'
 softness.
+
+One module, longer than most: the structure, the workarounds and the servo model above are
+what the code below writes element by element, and the Pinocchio-to-MuJoCo state helpers
+(:func:`mujoco_qpos`, :func:`pinocchio_joint_names`) follow that structure; apart, each
+reason would sit away from the element it explains.
 """
 
 from __future__ import annotations
