@@ -52,7 +52,8 @@ class Kinematics(ForwardSolver, InverseSolver, ReachabilityRules):
         stewart: the platform model.
         settings: solver settings.
         collision_checker: the collision checker :meth:`check_configuration` uses (default:
-            one built on first use with :data:`REACHABILITY_PAIR_CATEGORIES`).
+            one built on first use with
+            :data:`~stewart.kinematics.results.REACHABILITY_PAIR_CATEGORIES`).
     """
 
     def __init__(self, stewart: StewartModel, settings: SolverSettings | None = None,
@@ -62,7 +63,7 @@ class Kinematics(ForwardSolver, InverseSolver, ReachabilityRules):
         self.model = stewart.model
         data, cds = stewart.create_data()
         self._ws = Workspace(data=data, constraint_datas=cds, dv=np.zeros(self.model.nv),
-                              jacobian=np.zeros((18, self.model.nv)))
+                             jacobian=np.zeros((18, self.model.nv)))
         legs = np.arange(6)
         self._ik_block_rows = (3 * legs[:, None, None] + np.arange(3)[None, :, None])
         self._ik_block_cols = np.stack([legs, 6 + 2 * legs, 7 + 2 * legs], 1)[:, None, :]

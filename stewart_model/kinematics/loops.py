@@ -29,6 +29,8 @@ FOLDED = "converged with a universal joint folded over"
 
 @dataclass
 class Workspace:
+    """The Pinocchio data and the buffers of one solver (one per thread)."""
+
     data: pin.Data
     constraint_datas: list
     dv: np.ndarray
