@@ -1,6 +1,6 @@
 """Linear MPC (thesis eq. 20) and offset-free MPC (section IV-C) on the rate-input model.
 
-Model: eq. 21 with the project's signs (``stewart.ball.models.eq21("project")``),
+Model: eq. 21 with the project's signs (``stewart.ball.linear.eq21("project")``),
 state ``x = [x_b, x_b', y_b, y_b', beta, alpha]``, input ``u = [beta', alpha']``,
 discretised with a zero-order hold on the rates
 (:func:`stewart.control.models.thesis.rate_input_model`, ``Ts = 5 ms``), together with section
@@ -103,7 +103,7 @@ import time
 
 import numpy as np
 
-from stewart.ball.models import eq21
+from stewart.ball.linear import eq21
 from stewart.control.controllers.mpc_affine import AffineLaw
 from stewart.control.controllers.mpc_prediction import (
     lqr_gain,

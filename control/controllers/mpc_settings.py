@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from stewart.ball.models import SIGNS, G
+from stewart.ball.base import SIGNS, G
 from stewart.control.qp import INITIAL_GUESSES
 from stewart.exceptions import InputError, plain
 

@@ -1,6 +1,6 @@
 """Discrete-time ball models for the estimators and controllers (thesis eqs. 16, 19, 21, 23).
 
-The continuous models come from :mod:`stewart.ball.models` (eq. 16: input the plate
+The continuous models come from :mod:`stewart.ball.linear` (eq. 16: input the plate
 angles ``[beta, alpha]``; eq. 21: the angles are states and their rates
 ``[beta', alpha']`` the input), with the project's signs by default
 (``x_b'' = +5/7 g beta``, ``y_b'' = -5/7 g alpha``, ``docs/eq14_discrepancies.md``);
@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from stewart.ball.models import G, disturbance_matrices, eq16, eq21
+from stewart.ball.base import G
+from stewart.ball.linear import disturbance_matrices, eq16, eq21
 from stewart.control.models.discrete import DiscreteModel, discretise
 from stewart.exceptions import InputError, plain
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stewart.ball.models import SIGNS, G
+from stewart.ball.base import SIGNS, G
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import TS_DEFAULT, angle_input_model, augmented
 from stewart.control.observers.outliers import OutlierSettings

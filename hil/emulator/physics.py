@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import BallParams
+from stewart.ball.base import BallParams
 from stewart.ball.plant import ReducedBallStepper
 from stewart.kinematics.analytic import analytic_ik
 from stewart.kinematics.closed_loop import Kinematics
@@ -90,7 +90,8 @@ class FullBall:
 
     def __init__(self, params: PlatformParams, stewart, s: EmulatorSettings, dt: float) -> None:
         from stewart.dynamics.platform import DynamicsSettings
-        from stewart.dynamics.simulator import SimulationSettings, Simulator
+        from stewart.dynamics.simulation_settings import SimulationSettings
+        from stewart.dynamics.simulator import Simulator
 
         self.sim = Simulator(stewart, SimulationSettings(
             control_dt=dt, servo_offsets=tuple(s.servo_offsets),

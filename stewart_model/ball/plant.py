@@ -6,7 +6,7 @@ tilt adds to the plate angles, to first order), and within the period the plate 
 the last pose to the new one along a fifth-order profile (the servos move and stop within
 the period: zero rate and acceleration at its ends), which gives the ball its exact transport
 and angular-acceleration terms without the spikes of finite differences. The ball is
-integrated with RK4 (``substeps`` per period, :func:`stewart.ball.models.exact_step_quintic`).
+integrated with RK4 (``substeps`` per period, :func:`stewart.ball.exact.exact_step_quintic`).
 The SIL's reduced plant and the emulator's reduced physics both step this one model.
 """
 
@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stewart.ball.models import BallParams, exact_step_quintic
+from stewart.ball.base import BallParams
+from stewart.ball.exact import exact_step_quintic
 
 if TYPE_CHECKING:
     from stewart.kinematics.closed_loop import Kinematics
@@ -40,7 +41,7 @@ class ReducedBallStepper:
         crank: the crank angles [rad], (6,).
         q: the assembled configuration (nq,).
         pose: the plate pose with the base tilt added, (6,).
-        state: the ball's state (5,), layout :data:`stewart.ball.models.STATE_LAYOUT`.
+        state: the ball's state (5,), layout :data:`stewart.ball.base.STATE_LAYOUT`.
     """
 
     def __init__(self, kinematics: Kinematics, ball: BallParams, dt: float, substeps: int = 5,

@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stewart import geometry as geo
-from stewart.ball.models import BallParams
+from stewart.ball.base import BallParams
 from stewart.ball.plant import ReducedBallStepper
 from stewart.control.interfaces import Measurement, Plant
-from stewart.dynamics.simulator import SimulationSettings, Simulator
+from stewart.dynamics.simulation_settings import SimulationSettings
+from stewart.dynamics.simulator import Simulator
 from stewart.exceptions import InputError, plain
 from stewart.kinematics.closed_loop import Kinematics
 from stewart.model import StewartModel
@@ -157,7 +158,7 @@ class ReducedModelPlant(Plant):
 
     @property
     def state(self) -> np.ndarray:
-        """The ball's state (5,), layout :data:`stewart.ball.models.STATE_LAYOUT`."""
+        """The ball's state (5,), layout :data:`stewart.ball.base.STATE_LAYOUT`."""
         return self.stepper.state
 
     def reset(self, ball: tuple[float, float] = (0.0, 0.0),

@@ -59,7 +59,7 @@ from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.outliers import OutlierSettings
 from stewart.control.references import Reference, Setpoint, Square
-from stewart.dynamics.simulator import SimulationSettings
+from stewart.dynamics.simulation_settings import SimulationSettings
 from stewart.exceptions import InputError, StewartError, plain
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
