@@ -1,7 +1,8 @@
 """Estimators, controllers and the control loop (``stewart.control``, folder ``control/``).
 
 - :mod:`~stewart.control.interfaces`: the Plant / Observer / Controller interfaces.
-- :mod:`~stewart.control.loop`: the one loop for simulation and hardware, and its log.
+- :mod:`~stewart.control.loop`: the one loop for simulation and hardware.
+- :mod:`~stewart.control.ticklog`: its log (NPZ, shared memory, the chunked ``.tlog``).
 - :mod:`~stewart.control.models`: discrete prediction models (the thesis's and the platform's).
 - :mod:`~stewart.control.observers`: Kalman filters, the MHE, the direct observer.
 - :mod:`~stewart.control.controllers`: PID, MPC, offset-free and obstacle MPC.

@@ -15,8 +15,8 @@ def _configure_plot(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_plot(args: argparse.Namespace) -> int:
-    from stewart.control.loop import load_log
     from stewart.control.plotting import plot_log
+    from stewart.control.ticklog import load_log
 
     log = load_log(args.log)
     out = Path(args.out) if args.out else Path(args.log).with_suffix(".png")

@@ -357,7 +357,7 @@ def _configure_replay(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from stewart.control.loop import load_log
+    from stewart.control.ticklog import load_log
     from stewart.hil.replay import write_replay
     from stewart.model import build_model
 

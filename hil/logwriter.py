@@ -1,8 +1,8 @@
 """The crash-surviving log of a run: a writer outside the control loop's thread.
 
-The loop and the plant record into preallocated :class:`~stewart.control.loop.TickLog` arrays (no
+The loop and the plant record into preallocated :class:`~stewart.control.ticklog.TickLog` arrays (no
 I/O in the tick). :class:`ChunkedLogWriter` appends the rows recorded since its last chunk
-to a ``.tlog`` file (format: :func:`stewart.control.loop.read_chunked_log`) every ``interval``:
+to a ``.tlog`` file (format: :func:`stewart.control.ticklog.read_chunked_log`) every ``interval``:
 
 - **process mode** (all sources in shared memory, ``TickLog(shared=True)``, as ``stewart
   hil`` uses): the writer is another process (``python -m stewart.hil.logwriter``). It never
@@ -32,7 +32,7 @@ from typing import TextIO
 
 import numpy as np
 
-from stewart.control.loop import CHUNKED_MAGIC, TickLog, rows_block, write_block
+from stewart.control.ticklog import CHUNKED_MAGIC, TickLog, rows_block, write_block
 
 
 class StatusLine:

@@ -28,7 +28,7 @@ path, a failed start-up too) slews to the level pose (unless the firmware said i
 are off), disables the servos, stops the streaming and closes the port.
 
 Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
-:class:`~stewart.control.loop.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
+:class:`~stewart.control.ticklog.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
 copies to disk from another process: no I/O but the port's in the tick.
 """
 
@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from stewart.control.interfaces import Measurement, Plant
-from stewart.control.loop import TickLog
+from stewart.control.ticklog import TickLog
 from stewart.exceptions import InputError
 from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
 from stewart.hil.failsafe import CommandGuard, FailSafeSettings, State, Watchdog

@@ -24,8 +24,9 @@ from typing import TextIO
 import numpy as np
 
 from stewart.control.factory import make_controller, make_observer, make_reference
-from stewart.control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
+from stewart.control.loop import ControlLoop, LoopSettings
 from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
+from stewart.control.ticklog import TickLog, read_chunked_log
 from stewart.exceptions import InputError, plain
 from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
 from stewart.hil.logwriter import ChunkedLogWriter, StatusLine
@@ -106,7 +107,7 @@ class RunResult:
             "firmware fault: ...", "exception: ...").
         ok: the run ended normally (end of run or a stop request); False: the link was
             lost or the firmware took the servos away (``stewart hil`` exits 3).
-        loop: the loop's channels (:meth:`stewart.control.loop.TickLog.arrays`).
+        loop: the loop's channels (:meth:`stewart.control.ticklog.TickLog.arrays`).
         link: the link's channels (:data:`stewart.hil.plant.LINK_CHANNELS`).
         summary: counters and timing figures (JSON-ready).
         log_paths: files written.

@@ -4,9 +4,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from stewart.control.controllers.pid import PID, PIDSettings
-from stewart.control.loop import ControlLoop, load_log
+from stewart.control.loop import ControlLoop
 from stewart.control.observers.direct import DirectObserver
 from stewart.control.references import QuinticMove, Setpoint, Square, quintic
+from stewart.control.ticklog import load_log
 from stewart.exceptions import InputError
 from stewart.validation.sil.plants import FullModelPlant, ReducedModelPlant, SensorSettings
 

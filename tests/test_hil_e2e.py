@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from stewart.control.loop import load_log
+from stewart.control.ticklog import load_log
 from stewart.hil.commands import parse_faults
 from stewart.hil.emulator.device import EmulatorSettings, FaultSettings, PlatformEmulator, open_pty
 from stewart.hil.errors import HandshakeFailed
@@ -316,7 +316,7 @@ def test_stewart_emulate_and_stewart_hil_processes(tmp_path):
 
 def _wait_for_rows(path, rows: int = 200, timeout: float = 60.0) -> None:
     """Until the run's log holds ``rows`` ticks (the loop is running): no fixed sleeps."""
-    from stewart.control.loop import read_chunked_log
+    from stewart.control.ticklog import read_chunked_log
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from stewart.control.loop import CHANNELS, TickLog, load_log, read_chunked_log
+from stewart.control.ticklog import CHANNELS, TickLog, load_log, read_chunked_log
 from stewart.exceptions import InputError
 from stewart.hil.emulator.device import open_pty
 from stewart.hil.errors import LinkLost
@@ -249,7 +249,7 @@ def test_chunked_log_round_trip_and_a_cut_tail(tmp_path):
 
 _KILLED_RUN = """
 import sys, time
-from stewart.control.loop import TickLog
+from stewart.control.ticklog import TickLog
 from stewart.hil.logwriter import ChunkedLogWriter
 log = TickLog(100000, shared=True)
 w = ChunkedLogWriter(sys.argv[1], {"loop": log}, interval=0.05)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from stewart import geometry
-from stewart.control.loop import load_log, read_chunked_log
+from stewart.control.ticklog import load_log, read_chunked_log
 from stewart.hil.commands import parse_faults
 from stewart.hil.emulator.device import EmulatorSettings, PlatformEmulator, SafetyMonitor, open_pty
 from stewart.hil.emulator.physics import ReducedBall

@@ -168,7 +168,7 @@ class RunSpec:
 
 @dataclass
 class RunResult:
-    """What a run gives back: the spec and the log's arrays (see stewart.control.loop.CHANNELS).
+    """What a run gives back: the spec and the log's arrays (see stewart.control.ticklog.CHANNELS).
 
     ``true_state`` is the plant's ball state per tick (N, 4) (NaN after a failure);
     ``unreachable`` the ticks the disturbed pose could not be reached; ``events`` the full
