@@ -1,9 +1,10 @@
-"""The C fast paths (stewart_model/_fastpath.c) against the numpy code they replace.
+"""The C fast paths (stewart_model/_fastpath.c, control/_fastpath.c) against their numpy code.
 
 Each C function is checked against the numpy lines it stands for (the module-level FAST
 switched off with monkeypatch), on random data, at the edges (a bound just kept or just
 broken, NaN, an unreachable pose), for its argument checks, and in a closed loop. Where
-the extension was not built these tests skip, unless STEWART_REQUIRE_FASTPATH=1 (CI).
+an extension was not built these tests skip, unless STEWART_REQUIRE_FASTPATH=1 (CI), which
+requires both.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import stewart.control.observers.mhe_unconstrained as mhe_module
 import stewart.control.observers.outliers as outliers_module
 import stewart.kinematics.analytic as ik_module
 from stewart import fastpath
+from stewart.control import fastpath as control_fastpath
 from stewart.control.controllers.mpc import OffsetFreeMPC
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Estimate, Measurement
@@ -33,10 +35,13 @@ from stewart.control.observers.outliers import OutlierSettings
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import CorrectedIK
 
-FAST = fastpath.FAST
-if FAST is None and os.environ.get("STEWART_REQUIRE_FASTPATH") == "1":
-    raise RuntimeError(f"STEWART_REQUIRE_FASTPATH=1 but the C fast path is {fastpath.status()}")
-pytestmark = pytest.mark.skipif(FAST is None, reason=f"C fast path {fastpath.status()}")
+FAST = control_fastpath.FAST                 # the control kernels (control/_fastpath.c)
+_OFF = [f"{name}: {mod.status()}" for name, mod in (("physics", fastpath),
+                                                    ("control", control_fastpath))
+        if mod.FAST is None]
+if _OFF and os.environ.get("STEWART_REQUIRE_FASTPATH") == "1":
+    raise RuntimeError(f"STEWART_REQUIRE_FASTPATH=1 but a C fast path is off: {_OFF}")
+pytestmark = pytest.mark.skipif(bool(_OFF), reason=f"C fast path off: {_OFF}")
 
 
 def _filled_mhe(seed: int, zeros: int) -> MovingHorizonEstimator:

@@ -17,6 +17,7 @@ from stewart.control.controllers.mpc_platform import (
     PlatformOffsetFreeMPC,
     PlatformSettings,
 )
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import Estimate, Measurement
 from stewart.control.models.platform import (
     DEFAULT_TRANSPORT_HEIGHT,
@@ -34,7 +35,6 @@ from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.outliers import OutlierSettings
 from stewart.control.references import Setpoint, Square
 from stewart.exceptions import InputError
-from stewart.fastpath import FAST
 
 FULL = PlatformModelSettings(lag=IDENTIFIED_LAG, transport_height=DEFAULT_TRANSPORT_HEIGHT,
                              compliance=0.07)

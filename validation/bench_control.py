@@ -43,6 +43,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stewart.bench import machine_info, machine_line, timing_stats
+from stewart.control import fastpath as control_fastpath
 from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Measurement, Plant
@@ -250,7 +251,9 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry["host_steal_ms"] = steal_ms(steal, after)
         figures[name] = entry
     figures["goals"] = goal_verdicts(figures)
-    figures["machine"] = machine_info()
+    figures["machine"] = machine = machine_info()
+    machine["c_fast_paths"] = (f"physics {machine['c_fast_paths']}, "
+                               f"control {control_fastpath.status()}")
     figures["_logs"] = logs
     return figures
 

@@ -112,12 +112,12 @@ from stewart.control.controllers.mpc_prediction import (
 )
 from stewart.control.controllers.mpc_qp import CondensedQP
 from stewart.control.controllers.mpc_settings import ND, NU, NX, MPCSettings
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import rate_input_model
 from stewart.control.qp import QPResult
 from stewart.exceptions import InputError
-from stewart.fastpath import FAST
 
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
 _CLAMP_NOTE = "command clamped to the bounds"

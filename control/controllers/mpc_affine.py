@@ -18,8 +18,8 @@ from collections.abc import Callable
 import numpy as np
 
 from stewart.control.controllers.mpc_settings import ND, NU
+from stewart.control.fastpath import FAST
 from stewart.control.qp import QPResult
-from stewart.fastpath import FAST
 
 
 class AffineLaw:
@@ -93,7 +93,7 @@ class AffineLaw:
         :meth:`within_bounds`, with inf for the states without a bound).
         """
         maps = self._affine.get(0 if past is None else len(past))
-        if FAST is not None and maps is not None:   # the same in C (stewart_model/fastpath)
+        if FAST is not None and maps is not None:   # the same in C (control/_fastpath.c)
             ux = np.empty(self._ux_limit.size)
             parts = (x0, d, ref) if past is None else (x0, d, past, ref)
             try:

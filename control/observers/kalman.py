@@ -42,6 +42,7 @@ import time
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import Estimate, Measurement, Observer
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import (
@@ -51,7 +52,6 @@ from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.outliers import OutlierGate
 from stewart.control.observers.support import check_angles, check_measurement, spd_solve
 from stewart.exceptions import InputError
-from stewart.fastpath import FAST
 
 _NONE = np.zeros(0)       # (an absent optional buffer of the C tick)
 
@@ -104,7 +104,7 @@ class KalmanFilter(Observer):
 
     def predict(self, plate_angles: np.ndarray) -> None:
         """Step 1: ``xi = A xi + B u``, ``P = A P A^T + Q`` (u = angles held, (2,) [rad])."""
-        if FAST is not None:              # the same arithmetic in C (fastpath.py)
+        if FAST is not None:              # the same arithmetic in C (control/_fastpath.c)
             xi, P = np.empty(6), np.empty((6, 6))
             try:
                 FAST.kf_predict(self._A, self._B, self._Q, self._xi, self._P, plate_angles,
@@ -127,7 +127,7 @@ class KalmanFilter(Observer):
 
     def correct(self, e: np.ndarray, S: np.ndarray) -> None:
         """Step 2 with the innovation ``e`` and its covariance ``S`` (Joseph form)."""
-        if FAST is not None:              # the same arithmetic in C (fastpath.py)
+        if FAST is not None:              # the same arithmetic in C (control/_fastpath.c)
             gain, xi, P = np.empty((6, 2)), np.empty(6), np.empty((6, 6))
             try:
                 status = FAST.kf_correct(self._C, self._R, self._xi, self._P, e, S, gain,

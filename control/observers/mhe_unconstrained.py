@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 
+from stewart.control.fastpath import FAST
 from stewart.control.observers.support import spd_solve
-from stewart.fastpath import FAST
 
 
 class UnconstrainedWindow:
@@ -97,7 +97,7 @@ class UnconstrainedWindow:
         (Or when a (6, 6) system is singular.) ``f``: :meth:`_fused_maps`.
         """
         L, at = self._L, self._ring_at
-        if FAST is not None:               # the same arithmetic in C (stewart_model/fastpath.py)
+        if FAST is not None:               # the same arithmetic in C (control/_fastpath.c)
             traj, data = np.empty(self._n * L), np.empty(self._n + 4 * L)
             try:
                 ok = FAST.mhe_fused(P, xi_bar, self._ring[at:at + L], f["W6t"], f["Tvt"],

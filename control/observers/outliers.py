@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stewart.control.fastpath import FAST
 from stewart.exceptions import InputError, plain
-from stewart.fastpath import FAST
 
 #: The thesis's outlier threshold (VI-A) [standard deviations]; the default is 3 (see
 #: :class:`OutlierSettings`).
@@ -118,7 +118,7 @@ class OutlierGate:
     def _window_test(self, innovation: np.ndarray, S: np.ndarray) -> bool:
         """The window test of :meth:`is_outlier` without its count of rejections."""
         s, count = self.settings, int(self._counters[0])
-        if FAST is not None:              # the same test in C (fastpath.py)
+        if FAST is not None:              # the same test in C (control/_fastpath.c)
             window = self._buffer[:count] if count >= s.min_samples else self._buffer[:0]
             try:
                 return FAST.window_gate(window, innovation, S, s.factor)

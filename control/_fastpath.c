@@ -1,0 +1,683 @@
+/* The 200 Hz control tick's numeric fast paths in C (optional; control/fastpath.py).
+ *
+ * Each function is the same arithmetic as lines of numpy in control/observers/kalman.py,
+ * control/observers/outliers.py, control/observers/mhe_unconstrained.py,
+ * control/controllers/mpc_affine.py or control/controllers/mpc.py (kf_step: a whole Kalman
+ * tick with its outlier gate; mpc_tick: the MPC's whole tick when no bound is active), in
+ * one call instead of ten to forty numpy calls: on this project's target (CPython, small
+ * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
+ * arithmetic, and about twice that in a tick after a sleep. Results agree with the
+ * numpy code to rounding (a different summation order); tests/test_fastpath.py checks
+ * every function against it. The buffer helpers are shared with the physics' fast paths
+ * (stewart_model/_fastpath.h).
+ */
+#include "_fastpath.h"
+
+#define MAX_N 16      /* the largest SPD system (the MHE's is 6 x 6) */
+#define MAX_V 512     /* the largest stacked data vector of affine_check */
+
+/* Solve a x = b for a symmetric positive definite a (n x n, row-major; only its lower
+ * triangle is read) by Cholesky. Returns 0, or -1 if a is not positive definite. */
+static int spd_solve(const double *a, const double *b, double *x, int n) {
+    double l[MAX_N * MAX_N];
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            double s = a[i * n + j];
+            for (int k = 0; k < j; ++k) s -= l[i * n + k] * l[j * n + k];
+            if (i == j) {
+                if (!(s > 0.0)) return -1;          /* (NaN too) */
+                l[i * n + i] = sqrt(s);
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    double y[MAX_N];
+    for (int i = 0; i < n; ++i) {
+        double s = b[i];
+        for (int k = 0; k < i; ++k) s -= l[i * n + k] * y[k];
+        y[i] = s / l[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; --i) {
+        double s = y[i];
+        for (int k = i + 1; k < n; ++k) s -= l[k * n + i] * x[k];
+        x[i] = s / l[i * n + i];
+    }
+    return 0;
+}
+
+/* out (rows) = M @ v (cols) [+ out if accumulate], from mt = M^T (cols x rows,
+ * row-major): the inner loop runs over independent outputs, so the compiler vectorises
+ * it without reordering any sum (each output still adds its terms in column order). */
+static void matvec_t(const double *mt, const double *v, double *out, Py_ssize_t rows,
+                     Py_ssize_t cols, int accumulate) {
+    if (!accumulate) {
+        for (Py_ssize_t i = 0; i < rows; ++i) out[i] = 0.0;
+    }
+    for (Py_ssize_t j = 0; j < cols; ++j) {
+        const double *col = mt + j * rows;
+        const double vj = v[j];
+        for (Py_ssize_t i = 0; i < rows; ++i) out[i] += col[i] * vj;
+    }
+}
+
+/* all(|x| <= limit), False for NaN */
+static int within(const double *x, const double *limit, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        if (!(fabs(x[i]) <= limit[i])) return 0;
+    }
+    return 1;
+}
+
+PyDoc_STRVAR(mhe_fused_doc,
+"mhe_fused(P, xi_bar, rows, W6t, Tvt, Tst, B00, neg_d0, inv_d0d0, bounds, traj, data)"
+" -> int\n"
+"\n"
+"The MHE's fused full-window step (MovingHorizonEstimator._fused_tick; the maps given\n"
+"transposed, C-contiguous): writes the\n"
+"window's states into traj (6L,) and the step's data [g0, rows] into data (6 + 4L,).\n"
+"Returns 1 if every state keeps its bound, 0 if one does not (or is NaN), -1 if a\n"
+"(6, 6) system is not positive definite.");
+
+static PyObject *mhe_fused(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 12) {
+        PyErr_Format(PyExc_TypeError, "mhe_fused takes 12 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buf b[12] = {0};
+    static const char *names[12] = {"P", "xi_bar", "rows", "W6t", "Tvt", "Tst", "B00",
+                                    "neg_d0", "inv_d0d0", "bounds", "traj", "data"};
+    PyObject *result = NULL;
+    if (get(args[1], &b[1], -1, 0, names[1]) || get(args[2], &b[2], -1, 0, names[2])
+            || get(args[10], &b[10], -1, 1, names[10])) goto done;
+    Py_ssize_t n = length(&b[1]), m = n + length(&b[2]), t = length(&b[10]);
+    if (n < 1 || n > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "xi_bar: %zd values, allowed 1 to %d", n, MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], n * n, 0, names[0]) || get(args[3], &b[3], n * m, 0, names[3])
+            || get(args[4], &b[4], t * n, 0, names[4])
+            || get(args[5], &b[5], t * m, 0, names[5])
+            || get(args[6], &b[6], n * n, 0, names[6])
+            || get(args[7], &b[7], n, 0, names[7])
+            || get(args[8], &b[8], n * n, 0, names[8])
+            || get(args[9], &b[9], t, 0, names[9])
+            || get(args[11], &b[11], m, 1, names[11])) goto done;
+    const double *P = data(&b[0]), *neg_d0 = data(&b[7]), *inv_d0d0 = data(&b[8]);
+    double *d = data(&b[11]), *traj = data(&b[10]);
+    double x[MAX_N], w6[MAX_N], v[MAX_N], cap[MAX_N * MAX_N];
+    long status;
+    if (spd_solve(P, data(&b[1]), x, (int)n) != 0) {
+        status = -1;
+    } else {
+        for (Py_ssize_t i = 0; i < n; ++i) d[i] = x[i] * neg_d0[i];
+        memcpy(d + n, data(&b[2]), (size_t)(m - n) * sizeof(double));
+        matvec_t(data(&b[3]), d, w6, n, m, 0);
+        const double *b00 = data(&b[6]);
+        for (Py_ssize_t i = 0; i < n * n; ++i) cap[i] = P[i] * inv_d0d0[i] + b00[i];
+        if (spd_solve(cap, w6, v, (int)n) != 0) {
+            status = -1;
+        } else {
+            matvec_t(data(&b[4]), v, traj, t, n, 0);
+            matvec_t(data(&b[5]), d, traj, t, m, 1);
+            status = within(traj, data(&b[9]), t);
+        }
+    }
+    result = PyLong_FromLong(status);
+done:
+    release(b, 12);
+    return result;
+}
+
+PyDoc_STRVAR(affine_check_doc,
+"affine_check(Mt, limit, out, *parts) -> bool\n"
+"\n"
+"out = M @ concatenate(parts), and whether |out| <= limit everywhere (False for NaN).\n"
+"The MPC's unconstrained tick (MPC._unconstrained_tick): Mt = M^T (cols, rows),\n"
+"C-contiguous.");
+
+static PyObject *affine_check(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs < 4 || nargs > 12) {
+        PyErr_Format(PyExc_TypeError, "affine_check takes 4 to 12 arguments (%zd given)",
+                     nargs);
+        return NULL;
+    }
+    Buf b[12] = {0};
+    PyObject *result = NULL;
+    double v[MAX_V];
+    Py_ssize_t cols = 0;
+    for (Py_ssize_t p = 3; p < nargs; ++p) {
+        if (get(args[p], &b[p], -1, 0, "part")) goto done;
+        Py_ssize_t len = length(&b[p]);
+        if (cols + len > MAX_V) {
+            PyErr_Format(PyExc_ValueError, "parts: more than %d values", MAX_V);
+            goto done;
+        }
+        memcpy(v + cols, data(&b[p]), (size_t)len * sizeof(double));
+        cols += len;
+    }
+    if (get(args[2], &b[2], -1, 1, "out")) goto done;
+    Py_ssize_t rows = length(&b[2]);
+    if (get(args[0], &b[0], rows * cols, 0, "Mt") || get(args[1], &b[1], rows, 0, "limit"))
+        goto done;
+    matvec_t(data(&b[0]), v, data(&b[2]), rows, cols, 0);
+    result = PyBool_FromLong(within(data(&b[2]), data(&b[1]), rows));
+done:
+    release(b, 12);
+    return result;
+}
+
+/* The model's step xo = A x + B u (n states, p inputs). */
+static void state_step(const double *A, const double *B, const double *x, const double *u,
+                       double *xo, Py_ssize_t n, Py_ssize_t p) {
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        double s = 0.0, t = 0.0;
+        for (Py_ssize_t k = 0; k < n; ++k) s += A[i * n + k] * x[k];
+        for (Py_ssize_t k = 0; k < p; ++k) t += B[i * p + k] * u[k];
+        xo[i] = s + t;
+    }
+}
+
+/* The output error e = y - C x (p outputs, n states). */
+static void output_error(const double *C, const double *y, const double *x, double *e,
+                         Py_ssize_t p, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < p; ++i) {
+        double s = 0.0;
+        for (Py_ssize_t k = 0; k < n; ++k) s += C[i * n + k] * x[k];
+        e[i] = y[i] - s;
+    }
+}
+
+/* The Kalman filter's step 1: xo = A xi + B u, Po = A P A^T + Q (n states, p inputs). */
+static void predict_core(const double *A, const double *B, const double *Q, const double *xi,
+                         const double *P, const double *u, double *xo, double *Po,
+                         Py_ssize_t n, Py_ssize_t p) {
+    double ap[MAX_N * MAX_N];
+    state_step(A, B, xi, u, xo, n, p);
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += A[i * n + k] * P[k * n + j];
+            ap[i * n + j] = c;
+        }
+    }
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += ap[i * n + k] * A[j * n + k];
+            Po[i * n + j] = c + Q[i * n + j];
+        }
+    }
+}
+
+PyDoc_STRVAR(kf_predict_doc,
+"kf_predict(A, B, Q, xi, P, u, xi_out, P_out)\n"
+"\n"
+"The Kalman filter's step 1 (KalmanFilter.predict): xi_out = A xi + B u,\n"
+"P_out = A P A^T + Q. A, Q, P (n, n), B (n, p), row-major.");
+
+static PyObject *kf_predict(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError, "kf_predict takes 8 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buf b[8] = {0};
+    PyObject *result = NULL;
+    if (get(args[3], &b[3], -1, 0, "xi") || get(args[5], &b[5], -1, 0, "u")) goto done;
+    Py_ssize_t n = length(&b[3]), p = length(&b[5]);
+    if (n < 1 || n > MAX_N || p < 1 || p > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "xi, u: %zd and %zd values, allowed 1 to %d", n, p,
+                     MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], n * n, 0, "A") || get(args[1], &b[1], n * p, 0, "B")
+            || get(args[2], &b[2], n * n, 0, "Q") || get(args[4], &b[4], n * n, 0, "P")
+            || get(args[6], &b[6], n, 1, "xi_out") || get(args[7], &b[7], n * n, 1, "P_out"))
+        goto done;
+    predict_core(data(&b[0]), data(&b[1]), data(&b[2]), data(&b[3]), data(&b[4]),
+                 data(&b[5]), data(&b[6]), data(&b[7]), n, p);
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    release(b, 8);
+    return result;
+}
+
+/* The Kalman filter's step 2 in Joseph form (n states, p outputs): K = P C^T S^-1,
+ * xo = xi + K e, Po = (I - K C) P (I - K C)^T + K R K^T. 0, or -1 if S is not positive
+ * definite (K partly written, xo and Po not). */
+static int correct_core(const double *C, const double *R, const double *xi, const double *P,
+                        const double *e, const double *S, double *K, double *xo, double *Po,
+                        Py_ssize_t n, Py_ssize_t p) {
+    double cp[MAX_N * MAX_N], col[MAX_N], sol[MAX_N], ikc[MAX_N * MAX_N];
+    double t[MAX_N * MAX_N], kr[MAX_N * MAX_N];
+    int status = 0;
+    for (Py_ssize_t i = 0; i < p; ++i) {            /* cp = C P (p, n) */
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += C[i * n + k] * P[k * n + j];
+            cp[i * n + j] = c;
+        }
+    }
+    for (Py_ssize_t j = 0; j < n; ++j) {            /* K^T = S^-1 C P, column by column */
+        for (Py_ssize_t i = 0; i < p; ++i) col[i] = cp[i * n + j];
+        if (spd_solve(S, col, sol, (int)p) != 0) {
+            status = -1;
+            break;
+        }
+        for (Py_ssize_t i = 0; i < p; ++i) K[j * p + i] = sol[i];
+    }
+    if (status == 0) {
+        for (Py_ssize_t i = 0; i < n; ++i) {
+            double s = 0.0;
+            for (Py_ssize_t k = 0; k < p; ++k) s += K[i * p + k] * e[k];
+            xo[i] = xi[i] + s;
+            for (Py_ssize_t j = 0; j < n; ++j) {      /* ikc = I - K C */
+                double c = 0.0;
+                for (Py_ssize_t k = 0; k < p; ++k) c += K[i * p + k] * C[k * n + j];
+                ikc[i * n + j] = (i == j ? 1.0 : 0.0) - c;
+            }
+            for (Py_ssize_t j = 0; j < p; ++j) {      /* kr = K R */
+                double c = 0.0;
+                for (Py_ssize_t k = 0; k < p; ++k) c += K[i * p + k] * R[k * p + j];
+                kr[i * p + j] = c;
+            }
+        }
+        for (Py_ssize_t i = 0; i < n; ++i) {          /* t = ikc P */
+            for (Py_ssize_t j = 0; j < n; ++j) {
+                double c = 0.0;
+                for (Py_ssize_t k = 0; k < n; ++k) c += ikc[i * n + k] * P[k * n + j];
+                t[i * n + j] = c;
+            }
+        }
+        for (Py_ssize_t i = 0; i < n; ++i) {          /* P_out = t ikc^T + kr K^T */
+            for (Py_ssize_t j = 0; j < n; ++j) {
+                double c = 0.0, d = 0.0;
+                for (Py_ssize_t k = 0; k < n; ++k) c += t[i * n + k] * ikc[j * n + k];
+                for (Py_ssize_t k = 0; k < p; ++k) d += kr[i * p + k] * K[j * p + k];
+                Po[i * n + j] = c + d;
+            }
+        }
+    }
+    return status;
+}
+
+PyDoc_STRVAR(kf_correct_doc,
+"kf_correct(C, R, xi, P, e, S, gain_out, xi_out, P_out) -> int\n"
+"\n"
+"The Kalman filter's step 2 in Joseph form (KalmanFilter.correct): K = P C^T S^-1,\n"
+"xi_out = xi + K e, P_out = (I - K C) P (I - K C)^T + K R K^T. C (p, n), R and S\n"
+"(p, p), gain_out (n, p). Returns 0, or -1 if S is not positive definite.");
+
+static PyObject *kf_correct(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 9) {
+        PyErr_Format(PyExc_TypeError, "kf_correct takes 9 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buf b[9] = {0};
+    PyObject *result = NULL;
+    if (get(args[2], &b[2], -1, 0, "xi") || get(args[4], &b[4], -1, 0, "e")) goto done;
+    Py_ssize_t n = length(&b[2]), p = length(&b[4]);
+    if (n < 1 || n > MAX_N || p < 1 || p > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "xi, e: %zd and %zd values, allowed 1 to %d", n, p,
+                     MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], p * n, 0, "C") || get(args[1], &b[1], p * p, 0, "R")
+            || get(args[3], &b[3], n * n, 0, "P") || get(args[5], &b[5], p * p, 0, "S")
+            || get(args[6], &b[6], n * p, 1, "gain_out")
+            || get(args[7], &b[7], n, 1, "xi_out") || get(args[8], &b[8], n * n, 1, "P_out"))
+        goto done;
+    long status = correct_core(data(&b[0]), data(&b[1]), data(&b[2]), data(&b[3]),
+                               data(&b[4]), data(&b[5]), data(&b[6]), data(&b[7]),
+                               data(&b[8]), n, p);
+    result = PyLong_FromLong(status);
+done:
+    release(b, 9);
+    return result;
+}
+
+/* Section VI-A's window test: whether |e_i - c_i| > factor max(sqrt(S_ii), s_i) on some
+ * axis (1 for NaN), c and s the mean and sample spread of the count rows of w (count, p);
+ * count < 2: c = 0 and no spread. */
+static int window_core(const double *w, Py_ssize_t count, const double *e, const double *S,
+                       double factor, Py_ssize_t p) {
+    int outlier = 0;
+    for (Py_ssize_t i = 0; i < p && !outlier; ++i) {
+        double sigma = sqrt(S[i * p + i]), centre = 0.0;
+        if (count >= 2) {
+            double sum = 0.0, sq = 0.0;
+            for (Py_ssize_t k = 0; k < count; ++k) sum += w[k * p + i];
+            centre = sum / (double)count;
+            for (Py_ssize_t k = 0; k < count; ++k) {
+                double dev = w[k * p + i] - centre;
+                sq += dev * dev;
+            }
+            sigma = fmax(sigma, sqrt(sq / (double)(count - 1)));
+        }
+        if (!(fabs(e[i] - centre) <= factor * sigma)) outlier = 1;
+    }
+    return outlier;
+}
+
+PyDoc_STRVAR(window_gate_doc,
+"window_gate(window, e, S, factor) -> bool\n"
+"\n"
+"Section VI-A's outlier test (OutlierGate.is_outlier, without its run counter): with the\n"
+"mean c and sample spread s of the accepted innovations in window (count, p) (count\n"
+">= 2; count 0: c = 0 and no spread), whether |e_i - c_i| > factor max(sqrt(S_ii), s_i)\n"
+"on some axis (True for NaN).");
+
+static PyObject *window_gate(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "window_gate takes 4 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    double factor = PyFloat_AsDouble(args[3]);
+    if (factor == -1.0 && PyErr_Occurred()) return NULL;
+    Buf b[3] = {0};
+    PyObject *result = NULL;
+    if (get(args[1], &b[1], -1, 0, "e")) goto done;
+    Py_ssize_t p = length(&b[1]);
+    if (p < 1 || p > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "e: %zd values, allowed 1 to %d", p, MAX_N);
+        goto done;
+    }
+    if (get(args[0], &b[0], -1, 0, "window") || get(args[2], &b[2], p * p, 0, "S"))
+        goto done;
+    Py_ssize_t values = length(&b[0]), count = values / p;
+    if (values % p != 0 || count == 1) {
+        PyErr_Format(PyExc_ValueError, "window: %zd values, allowed 0 or a multiple of %zd"
+                     " for at least 2 rows", values, p);
+        goto done;
+    }
+    int outlier = window_core(data(&b[0]), count, data(&b[1]), data(&b[2]), factor, p);
+    result = PyBool_FromLong(outlier);
+done:
+    release(b, 3);
+    return result;
+}
+
+/* A C-contiguous int64 buffer of `n` values (the outlier gate's counters). */
+static int get_i64(PyObject *obj, Buf *buf, Py_ssize_t n, const char *name) {
+    if (PyObject_GetBuffer(obj, &buf->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT
+                           | PyBUF_WRITABLE) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: a writable C-contiguous int64 array is required",
+                     name);
+        return -1;
+    }
+    buf->held = 1;
+    const char *f = buf->view.format;
+    if (buf->view.itemsize != 8 || f == NULL || (strcmp(f, "l") != 0 && strcmp(f, "q") != 0
+                                                 && strcmp(f, "=q") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: int64 required (format %s)", name, f ? f : "?");
+        return -1;
+    }
+    if (buf->view.len / 8 != n) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd values, expected %zd", name,
+                     buf->view.len / 8, n);
+        return -1;
+    }
+    return 0;
+}
+
+static int all_finite(const double *x, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        if (!isfinite(x[i])) return 0;
+    }
+    return 1;
+}
+
+PyDoc_STRVAR(kf_step_doc,
+"kf_step(A, B, C, Q, R, xi, P, u, y, valid, pred, gate, counters, gate_settings,\n"
+"        xi_out, P_out, gain_out, pred_out, P_pred_out) -> int\n"
+"\n"
+"One Kalman filter tick with section VI-A's outlier gate (KalmanFilter.gated_step):\n"
+"predict (xi_out, P_out = A xi + B u, A P A^T + Q); the gate's prediction is xi_out, or,\n"
+"when pred has n values, pred_out = A pred + B u (the MHE's own); for a valid reading y\n"
+"the innovation e = y - C (gate prediction) and S = C P_out C^T + R go through the\n"
+"window test on the gate's accepted innovations (gate (window, p), counters [count,\n"
+"next, run] int64, gate_settings [enabled, factor, min_samples, max_consecutive]); if\n"
+"accepted, the Joseph-form correction with y - C xi_out overwrites xi_out and P_out,\n"
+"gain_out is written and e joins the window. P_pred_out (n x n, or empty) receives the\n"
+"predicted covariance (the MHE's arrival cost). Returns 0 corrected, 1 outlier (predicted\n"
+"only), 2 not valid (predicted only), -1 S not positive definite (predicted only),\n"
+"-2 u or a valid y not finite (nothing written).");
+
+static PyObject *kf_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 19) {
+        PyErr_Format(PyExc_TypeError, "kf_step takes 19 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    int valid = PyObject_IsTrue(args[9]);
+    if (valid < 0) return NULL;
+    Buf b[19] = {0};
+    PyObject *result = NULL;
+    if (get(args[5], &b[5], -1, 0, "xi") || get(args[7], &b[7], -1, 0, "u")
+            || get(args[8], &b[8], -1, 0, "y") || get(args[10], &b[10], -1, 0, "pred")
+            || get(args[11], &b[11], -1, 1, "gate")) goto done;
+    Py_ssize_t n = length(&b[5]), m = length(&b[7]), p = length(&b[8]);
+    Py_ssize_t np_ = length(&b[10]), window = p > 0 ? length(&b[11]) / p : 0;
+    if (n < 1 || n > MAX_N || m < 1 || m > MAX_N || p < 1 || p > MAX_N
+            || (np_ != 0 && np_ != n) || window < 1 || window * p != length(&b[11])) {
+        PyErr_Format(PyExc_ValueError, "kf_step: sizes xi %zd, u %zd, y %zd, pred %zd, gate "
+                     "%zd not allowed", n, m, p, np_, length(&b[11]));
+        goto done;
+    }
+    if (get(args[0], &b[0], n * n, 0, "A") || get(args[1], &b[1], n * m, 0, "B")
+            || get(args[2], &b[2], p * n, 0, "C") || get(args[3], &b[3], n * n, 0, "Q")
+            || get(args[4], &b[4], p * p, 0, "R") || get(args[6], &b[6], n * n, 0, "P")
+            || get_i64(args[12], &b[12], 3, "counters")
+            || get(args[13], &b[13], 4, 0, "gate_settings")
+            || get(args[14], &b[14], n, 1, "xi_out") || get(args[15], &b[15], n * n, 1, "P_out")
+            || get(args[16], &b[16], n * p, 1, "gain_out")
+            || get(args[17], &b[17], np_, 1, "pred_out")
+            || get(args[18], &b[18], -1, 1, "P_pred_out")) goto done;
+    if (length(&b[18]) != 0 && length(&b[18]) != n * n) {
+        PyErr_Format(PyExc_ValueError, "P_pred_out: %zd values, allowed 0 or %zd",
+                     length(&b[18]), n * n);
+        goto done;
+    }
+    const double *A = data(&b[0]), *B = data(&b[1]), *C = data(&b[2]), *R = data(&b[4]);
+    const double *u = data(&b[7]), *y = data(&b[8]), *gs = data(&b[13]);
+    double *xo = data(&b[14]), *Po = data(&b[15]), *gate = data(&b[11]);
+    long long *counters = (long long *)b[12].view.buf;     /* count, next, run */
+    long status;
+    if (!all_finite(u, m) || (valid && !all_finite(y, p))) {
+        status = -2;
+        goto finish;
+    }
+    predict_core(A, B, data(&b[3]), data(&b[5]), data(&b[6]), u, xo, Po, n, m);
+    if (length(&b[18])) memcpy(data(&b[18]), Po, (size_t)(n * n) * sizeof(double));
+    const double *at = xo;
+    if (np_) {
+        state_step(A, B, data(&b[10]), u, data(&b[17]), n, m);
+        at = data(&b[17]);
+    }
+    if (!valid) {
+        status = 2;
+        goto finish;
+    }
+    double e[MAX_N], S[MAX_N * MAX_N], cp[MAX_N * MAX_N];
+    output_error(C, y, at, e, p, n);
+    for (Py_ssize_t i = 0; i < p; ++i) {
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += C[i * n + k] * Po[k * n + j];
+            cp[i * n + j] = c;
+        }
+    }
+    for (Py_ssize_t i = 0; i < p; ++i) {
+        for (Py_ssize_t j = 0; j < p; ++j) {
+            double c = 0.0;
+            for (Py_ssize_t k = 0; k < n; ++k) c += cp[i * n + k] * C[j * n + k];
+            S[i * p + j] = c + R[i * p + j];
+        }
+    }
+    if (gs[0] != 0.0) {                                     /* the gate is enabled */
+        long long count = counters[0];
+        int outlier = window_core(gate, count >= (long long)gs[2] ? count : 0, e, S, gs[1],
+                                  p);
+        outlier = outlier && counters[2] < (long long)gs[3];
+        counters[2] = outlier ? counters[2] + 1 : 0;
+        if (outlier) {
+            status = 1;
+            goto finish;
+        }
+    }
+    double ek[MAX_N], xp[MAX_N], Pp[MAX_N * MAX_N];
+    memcpy(xp, xo, (size_t)n * sizeof(double));
+    memcpy(Pp, Po, (size_t)(n * n) * sizeof(double));
+    if (np_) {
+        output_error(C, y, xp, ek, p, n);        /* (the filter's own innovation) */
+    } else {
+        memcpy(ek, e, (size_t)p * sizeof(double));   /* (gated on it already) */
+    }
+    double gain[MAX_N * MAX_N];
+    if (correct_core(C, R, xp, Pp, ek, S, gain, xo, Po, n, p) != 0) {
+        status = -1;                        /* (xo and Po still hold the prediction) */
+        goto finish;
+    }
+    memcpy(data(&b[16]), gain, (size_t)(n * p) * sizeof(double));
+    long long next = counters[1];
+    memcpy(gate + next * p, e, (size_t)p * sizeof(double));
+    counters[1] = (next + 1) % window;
+    counters[0] = counters[0] + 1 < window ? counters[0] + 1 : window;
+    status = 0;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 19);
+    return result;
+}
+
+#define MAX_UX 2048   /* the largest stacked plan (rates and states) of mpc_tick */
+
+PyDoc_STRVAR(mpc_tick_doc,
+"mpc_tick(Mt, limit, A, B, E, x, d, theta, u_sent, past, ref, consts, plan, u, cmd)\n"
+"    -> int\n"
+"\n"
+"The MPC's tick when its unconstrained plan keeps every bound (MPC.compute): the\n"
+"initial state x0 = [x, theta] (consts[1] != 0, the delay handling: A [x, theta -\n"
+"dt u_sent] + B u_sent + E d), the affine law's rates and states M [x0, d, past, ref]\n"
+"(Mt = M^T, C-contiguous) tested against limit, and the bounded command of its first\n"
+"rate. consts = [dt, delay, umax (2), amax (2)]. Writes plan ((N+1) x 6: x0, then the\n"
+"states), u (2N: the rates) and cmd [rate (2), angles (2), clamped] and returns 1; 0 if\n"
+"the plan leaves a bound, -1 if an input is not finite (plan, u, cmd then undefined).");
+
+static PyObject *mpc_tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 15) {
+        PyErr_Format(PyExc_TypeError, "mpc_tick takes 15 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { NX_ = 6, NU_ = 2, ND_ = 2 };
+    Buf b[15] = {0};
+    static const char *names[15] = {"Mt", "limit", "A", "B", "E", "x", "d", "theta",
+                                    "u_sent", "past", "ref", "consts", "plan", "u", "cmd"};
+    PyObject *result = NULL;
+    if (get(args[9], &b[9], -1, 0, names[9]) || get(args[10], &b[10], -1, 0, names[10])
+            || get(args[13], &b[13], -1, 1, names[13])) goto done;
+    Py_ssize_t k2 = length(&b[9]), r2 = length(&b[10]), nu = length(&b[13]);
+    Py_ssize_t horizon = nu / NU_, rows = (NU_ + NX_) * horizon;
+    Py_ssize_t cols = NX_ + ND_ + k2 + r2;
+    if (nu < NU_ || nu % NU_ != 0 || rows > MAX_UX || cols > MAX_V) {
+        PyErr_Format(PyExc_ValueError, "mpc_tick: u %zd values, data %zd: allowed a horizon"
+                     " of 1 to %d and at most %d data values", nu, cols, MAX_UX / 8, MAX_V);
+        goto done;
+    }
+    static const Py_ssize_t fixed[12] = {0, 0, NX_ * NX_, NX_ * NU_, NX_ * ND_, NX_ - NU_,
+                                         ND_, NU_, NU_, 0, 0, 6};
+    if (get(args[0], &b[0], rows * cols, 0, names[0])
+            || get(args[1], &b[1], rows, 0, names[1])) goto done;
+    for (int i = 2; i < 9; ++i) {
+        if (get(args[i], &b[i], fixed[i], 0, names[i])) goto done;
+    }
+    if (get(args[11], &b[11], 6, 0, names[11])
+            || get(args[12], &b[12], NX_ * (horizon + 1), 1, names[12])
+            || get(args[14], &b[14], 5, 1, names[14])) goto done;
+    const double *x = data(&b[5]), *d = data(&b[6]), *theta = data(&b[7]);
+    const double *u_sent = data(&b[8]), *c = data(&b[11]);
+    long status;
+    if (!all_finite(x, NX_ - NU_) || !all_finite(d, ND_) || !all_finite(theta, NU_)
+            || !all_finite(data(&b[9]), k2) || !all_finite(data(&b[10]), r2)) {
+        status = -1;
+        goto finish;
+    }
+    double dt = c[0], v[MAX_V], ux[MAX_UX];
+    double *x0 = v;                              /* v = [x0, d, past, ref] */
+    if (c[1] != 0.0) {
+        const double *E = data(&b[4]);
+        double now[NX_];
+        for (int i = 0; i < NX_ - NU_; ++i) now[i] = x[i];
+        for (int i = 0; i < NU_; ++i) now[NX_ - NU_ + i] = theta[i] - dt * u_sent[i];
+        state_step(data(&b[2]), data(&b[3]), now, u_sent, x0, NX_, NU_);   /* + E d: */
+        for (int i = 0; i < NX_; ++i) {
+            double w = 0.0;
+            for (int j = 0; j < ND_; ++j) w += E[i * ND_ + j] * d[j];
+            x0[i] += w;
+        }
+        if (!all_finite(x0, NX_)) {
+            status = -1;
+            goto finish;
+        }
+    } else {
+        memcpy(x0, x, (NX_ - NU_) * sizeof(double));
+        memcpy(x0 + NX_ - NU_, theta, NU_ * sizeof(double));
+    }
+    memcpy(v + NX_, d, ND_ * sizeof(double));
+    memcpy(v + NX_ + ND_, data(&b[9]), (size_t)k2 * sizeof(double));
+    memcpy(v + NX_ + ND_ + k2, data(&b[10]), (size_t)r2 * sizeof(double));
+    matvec_t(data(&b[0]), v, ux, rows, cols, 0);
+    if (!within(ux, data(&b[1]), rows)) {
+        status = 0;
+        goto finish;
+    }
+    double *plan = data(&b[12]), *cmd = data(&b[14]);
+    memcpy(data(&b[13]), ux, (size_t)nu * sizeof(double));
+    memcpy(plan, x0, NX_ * sizeof(double));
+    memcpy(plan + NX_, ux + nu, (size_t)(rows - nu) * sizeof(double));
+    int clamped = 0;
+    for (int i = 0; i < NU_; ++i) {              /* as MPC._safe_command */
+        double umax = c[2 + i], amax = c[4 + i], r = ux[i], th = theta[i];
+        double nxt = fmin(fmax(th + dt * fmin(fmax(r, -umax), umax), -amax), amax);
+        double out = fmin(fmax((nxt - th) / dt, -umax), umax);
+        clamped = clamped || fabs(out - r) > 1e-3 * umax;
+        cmd[i] = out;
+        cmd[NU_ + i] = nxt;
+    }
+    cmd[4] = clamped;
+    status = 1;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 15);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"mhe_fused", (PyCFunction)(void (*)(void))mhe_fused, METH_FASTCALL, mhe_fused_doc},
+    {"affine_check", (PyCFunction)(void (*)(void))affine_check, METH_FASTCALL,
+     affine_check_doc},
+    {"kf_predict", (PyCFunction)(void (*)(void))kf_predict, METH_FASTCALL, kf_predict_doc},
+    {"kf_correct", (PyCFunction)(void (*)(void))kf_correct, METH_FASTCALL, kf_correct_doc},
+    {"window_gate", (PyCFunction)(void (*)(void))window_gate, METH_FASTCALL,
+     window_gate_doc},
+    {"kf_step", (PyCFunction)(void (*)(void))kf_step, METH_FASTCALL, kf_step_doc},
+    {"mpc_tick", (PyCFunction)(void (*)(void))mpc_tick, METH_FASTCALL, mpc_tick_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "stewart.control._fastpath",
+    "The control tick's numeric fast paths in C (see control/fastpath.py).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__fastpath(void) { return PyModule_Create(&module); }
