@@ -30,7 +30,7 @@ first ``rearm_ticks`` measurements are sane and the enable is acknowledged.
 closes the port.
 
 Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
-:class:`~stewart.control.loop.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
+:class:`~stewart.control.ticklog.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
 copies to disk from another process: no I/O but the port's in the tick.
 """
 
@@ -43,7 +43,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from stewart.control.interfaces import Measurement, Plant
-from stewart.control.loop import TickLog
+from stewart.control.ticklog import TickLog
 from stewart.exceptions import InputError
 from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
 from stewart.hil.failsafe import CommandGuard, FailSafeSettings, State, Watchdog
