@@ -256,8 +256,9 @@ def check_emulate_args(args: argparse.Namespace, params) -> None:
 def _run_emulate(args: argparse.Namespace) -> int:
     import os
 
-    from stewart.hil.emulator.device import PlatformEmulator, open_pty
+    from stewart.hil.emulator.device import PlatformEmulator
     from stewart.hil.emulator.settings import EmulatorSettings
+    from stewart.hil.emulator.terminal import open_pty
     from stewart.hil.servo_map import load_servo_map
     from stewart.hil.transport import Link, open_port
 

@@ -2,8 +2,8 @@
 
 Most runs put the emulator in a thread of this process (fast to start); one pair of tests
 runs the real commands as subprocesses (``stewart emulate --pty`` and ``stewart hil``).
-The emulator's :class:`~stewart.hil.emulator.device.SafetyMonitor` is the independent judge of what
-reached the wire: limits, servo speed and assembly by its own forward kinematics.
+The emulator's :class:`~stewart.hil.emulator.safety.SafetyMonitor` is the independent judge
+of what reached the wire: limits, servo speed and assembly by its own forward kinematics.
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ import pytest
 
 from stewart.control.loop import load_log
 from stewart.hil.commands import parse_faults
-from stewart.hil.emulator.device import PlatformEmulator, open_pty
+from stewart.hil.emulator.device import PlatformEmulator
 from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
+from stewart.hil.emulator.terminal import open_pty
 from stewart.hil.errors import HandshakeFailed
 from stewart.hil.failsafe import State
 from stewart.hil.runner import RunSettings, run_hil

@@ -10,8 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stewart.hil.emulator.device import PlatformEmulator, open_pty
+from stewart.hil.emulator.device import PlatformEmulator
 from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
+from stewart.hil.emulator.terminal import open_pty
 from stewart.hil.errors import FirmwareFault, HandshakeFailed
 from stewart.hil.failsafe import (
     CLAMPED,

@@ -16,7 +16,7 @@ import pytest
 
 from stewart.control.loop import CHANNELS, TickLog, load_log, read_chunked_log
 from stewart.exceptions import InputError
-from stewart.hil.emulator.device import open_pty
+from stewart.hil.emulator.terminal import open_pty
 from stewart.hil.errors import LinkLost
 from stewart.hil.failsafe import (
     CLAMPED,

@@ -18,7 +18,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from stewart import geometry as geo
-from stewart.hil.emulator.device import SafetyMonitor
+from stewart.hil.emulator.safety import SafetyMonitor
 from stewart.hil.failsafe import UNREACHABLE, CommandGuard, FailSafeSettings
 from stewart.hil.servo_map import load_servo_map
 from stewart.kinematics.analytic import analytic_ik

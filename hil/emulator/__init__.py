@@ -9,6 +9,6 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "EmulatorSettings": "settings",
     "FaultSettings": "settings",
     "PlatformEmulator": "device",
-    "SafetyMonitor": "device",
-    "open_pty": "device",
+    "SafetyMonitor": "safety",
+    "open_pty": "terminal",
 })

@@ -28,19 +28,16 @@ and it times the PC: from its measurement written to the setpoint that answers i
 
 from __future__ import annotations
 
-import os
-import pty
 import time
-import tty
 from dataclasses import replace
 
 import numpy as np
 
 from stewart.hil.emulator.physics import FullBall, ReducedBall
+from stewart.hil.emulator.safety import SafetyMonitor
 from stewart.hil.emulator.settings import EmulatorSettings
 from stewart.hil.errors import LinkLost
 from stewart.hil.protocol import (
-    ANGLE_SCALE,
     PROTOCOL_VERSION,
     Acknowledgement,
     BallMeasurement,
@@ -55,62 +52,6 @@ from stewart.hil.transport import Link
 from stewart.kinematics.closed_loop import Kinematics
 from stewart.model import build_model
 from stewart.params import PlatformParams
-
-
-class SafetyMonitor:
-    """Judges every setpoint that reaches the platform (the tests' independent truth).
-
-    Attributes:
-        checked: setpoints judged; unsafe: counts per reason; worst_speed: the fastest
-            crank step seen, as a fraction of ``max_speed`` (over the nominal period).
-    """
-
-    def __init__(self, params: PlatformParams, servo_map: ServoMap, kinematics: Kinematics,
-                 dt: float) -> None:
-        self.params, self.servo_map, self.kin, self.dt = params, servo_map, kinematics, dt
-        c = servo_map.channels
-        self.fw_min = np.array([x.fw_min for x in c]) - ANGLE_SCALE
-        self.fw_max = np.array([x.fw_max for x in c]) + ANGLE_SCALE
-        self.checked = 0
-        self.unsafe = {"firmware_limit": 0, "crank_limit": 0, "too_fast": 0, "unreachable": 0}
-        self.worst_speed = 0.0
-        self._last: np.ndarray | None = None
-        self._q = None
-
-    def check(self, firmware: np.ndarray, crank: np.ndarray) -> bool:
-        """Judge one setpoint; True if safe."""
-        self.checked += 1
-        ok = True
-        if np.any(firmware < self.fw_min) or np.any(firmware > self.fw_max):
-            self.unsafe["firmware_limit"] += 1
-            ok = False
-        s = self.params.servo
-        if np.any(crank < s.angle_min - 2 * ANGLE_SCALE) or np.any(
-                crank > s.angle_max + 2 * ANGLE_SCALE):
-            self.unsafe["crank_limit"] += 1
-            ok = False
-        if self._last is not None:
-            speed = float(np.max(np.abs(crank - self._last))) / (s.max_speed * self.dt)
-            self.worst_speed = max(self.worst_speed, speed)
-            if speed > 1.0 + 4 * ANGLE_SCALE / (s.max_speed * self.dt):
-                self.unsafe["too_fast"] += 1
-                ok = False
-        fk = self.kin.forward(crank, q_init=self._q)
-        if not fk.found:
-            self.unsafe["unreachable"] += 1
-            ok = False
-        else:
-            self._q = fk.q
-        self._last = crank.copy()
-        return ok
-
-    def restart(self, crank: np.ndarray) -> None:
-        """Servos just enabled at crank angles ``crank`` [rad], (6,): the speed reference."""
-        self._last = np.array(crank, float)
-
-    @property
-    def total_unsafe(self) -> int:
-        return sum(self.unsafe.values())
 
 
 class PlatformEmulator:
@@ -398,27 +339,3 @@ class PlatformEmulator:
                 "on_plate": bool(self.physics.on_plate), "enabled": self.enabled,
                 "fault": self.fault, "streaming": self.streaming,
                 "watchdog": self.watchdog_events, "bytes_dropped": link_dropped}
-
-
-class FdPort:
-    """The minimum of a pyserial port that :class:`~stewart.hil.transport.Link` needs, on an fd."""
-
-    def __init__(self, fd: int, name: str) -> None:
-        self.fd, self.name = fd, name
-
-    def close(self) -> None:
-        try:
-            os.close(self.fd)
-        except OSError:
-            pass
-
-
-def open_pty() -> tuple[FdPort, str, int]:
-    """A raw pseudo-terminal: (the master as a port, the slave's path, the slave fd).
-
-    Keep the slave fd open while serving: the PC side may then close and reopen the path.
-    """
-    master, slave = pty.openpty()
-    tty.setraw(master)
-    tty.setraw(slave)
-    return FdPort(master, f"pty master {os.ttyname(slave)}"), os.ttyname(slave), slave

@@ -12,9 +12,11 @@ from pathlib import Path
 from stewart import geometry
 from stewart.control.loop import load_log, read_chunked_log
 from stewart.hil.commands import parse_faults
-from stewart.hil.emulator.device import PlatformEmulator, SafetyMonitor, open_pty
+from stewart.hil.emulator.device import PlatformEmulator
 from stewart.hil.emulator.physics import ReducedBall
+from stewart.hil.emulator.safety import SafetyMonitor
 from stewart.hil.emulator.settings import EmulatorSettings
+from stewart.hil.emulator.terminal import open_pty
 from stewart.hil.failsafe import FailSafeSettings, State
 from stewart.hil.plant import HilSettings
 from stewart.hil.protocol import (
