@@ -14,14 +14,14 @@ from stewart.exceptions import InputError
 from stewart.kinematics.analytic import analytic_ik
 from stewart.validation.sil.disturbances import AngleDisturbance, DisturbedPlant, TrueStateObserver
 from stewart.validation.sil.plants import ReducedModelPlant
-from stewart.validation.thesis.report import analyse, offset_removed
+from stewart.validation.thesis.analysis import analyse, offset_removed
+from stewart.validation.thesis.parallel import run_specs
 from stewart.validation.thesis.study import (
     THESIS_OFFSET,
     RunSpec,
     StudySettings,
     experiment_specs,
     run_one,
-    run_specs,
 )
 
 

@@ -94,8 +94,9 @@ def _run_thesis(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from stewart.validation.thesis.parallel import run_specs
     from stewart.validation.thesis.report import format_tables, write_thesis_report
-    from stewart.validation.thesis.study import StudySettings, experiment_specs, run_specs
+    from stewart.validation.thesis.study import StudySettings, experiment_specs
 
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else 8)
     settings = StudySettings(

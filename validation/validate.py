@@ -29,8 +29,10 @@ from stewart.validation.mismatch import study as mismatch
 from stewart.validation.mismatch.plots import write_plots as write_mismatch_plots
 from stewart.validation.mismatch.report import report_sections as mismatch_sections
 from stewart.validation.report import Section, Table, write_report
-from stewart.validation.thesis.report import offset_removed, thesis_sections, write_thesis_report
-from stewart.validation.thesis.study import StudySettings, experiment_specs, run_specs
+from stewart.validation.thesis.analysis import offset_removed
+from stewart.validation.thesis.parallel import run_specs
+from stewart.validation.thesis.report import thesis_sections, write_thesis_report
+from stewart.validation.thesis.study import StudySettings, experiment_specs
 
 
 @dataclass(frozen=True)

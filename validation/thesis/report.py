@@ -1,8 +1,9 @@
-"""Tables, figures and the report of ``stewart study thesis`` (see :mod:`thesis_study`).
+"""Tables, figures and the report of ``stewart study thesis``.
 
-Each experiment gets one table with our figures per plant and controller beside the
-thesis's, and one figure like the thesis's. Metrics are computed on the plant's true ball
-state (the touch film's noise is not part of a controller's performance).
+Each experiment of :mod:`stewart.validation.thesis.study` gets one table with our figures
+per plant and controller beside the thesis's, and one figure like the thesis's. The figures
+are the metrics of :mod:`stewart.validation.thesis.analysis`, computed on the plant's true
+ball state (the touch film's noise is not part of a controller's performance).
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from stewart.bench import machine_info, machine_line
-from stewart.validation.metrics import step_metrics
 from stewart.validation.report import Section, Table, write_report
+from stewart.validation.thesis.analysis import analyse, run_times, tracking_error
 from stewart.validation.thesis.study import (
     AGGRESSIVE_POSITION_WEIGHT,
     OBSTACLE_GOAL,
@@ -41,177 +42,6 @@ LABELS = {"pd": "PD", "pd-thesis": "PD (thesis gains 15.2/4.2)", "mpc": "MPC",
           "offset-free MPC (preview)", "unconstrained": "MPC, no keep-out",
           "obstacle-mpc": "MPC with keep-out circle"}
 
-
-def _finite(reduce, values) -> float:
-    """``reduce`` (np.mean, np.max, np.std) of the finite values, NaN if there are none.
-
-    (Without numpy's empty-slice warning.)
-    """
-    finite = [v for v in values if np.isfinite(v)]
-    return float(reduce(finite)) if finite else float("nan")
-
-
-def _settle(t: np.ndarray, err: np.ndarray, tol: float) -> float:
-    """The time after which ``err`` stays below ``tol`` (NaN if it never does)."""
-    outside = np.flatnonzero(~(err < tol))
-    if outside.size == 0:
-        return float(t[0])
-    if outside[-1] >= len(t) - 1:
-        return float("nan")
-    return float(t[outside[-1] + 1])
-
-
-def _times(r: RunResult) -> np.ndarray:
-    return np.arange(len(r.true_state)) * 0.005
-
-
-def _error(r: RunResult, reference: np.ndarray | None = None) -> np.ndarray:
-    """|ball - reference| per tick [m]; the reference defaults to the log's."""
-    ref = r.log["reference"] if reference is None else reference
-    n = min(len(ref), len(r.true_state))
-    return np.linalg.norm(r.true_state[:n, [0, 2]] - ref[:n], axis=1)
-
-
-def _failed(r: RunResult) -> str:
-    return r.failure or ("" if not r.events else f"{len(r.events)} contact events")
-
-
-# -- per-experiment analysis ------------------------------------------------------------
-
-
-def analyse_stabilisation(runs: list[RunResult]) -> list[dict]:
-    rows = []
-    by_plant = defaultdict(list)
-    for r in runs:
-        by_plant[r.spec.plant].append(r)
-    for plant, group in by_plant.items():
-        mses = {}
-        for r in group:
-            x = r.true_state[:, 0]
-            t = _times(r)
-            if r.failure or not np.all(np.isfinite(x)):
-                rows.append({"plant": plant, "controller": r.spec.label, "PO %": np.nan,
-                             "RT s": np.nan, "ST s": np.nan, "NMSE": np.nan,
-                             "note": _failed(r)})
-                continue
-            m = step_metrics(t, x, 0.0, start=r.spec.start[0])
-            mses[r.spec.label] = m.mse
-            rows.append({"plant": plant, "controller": r.spec.label, "PO %": m.overshoot,
-                         "RT s": m.rise_time, "ST s": m.settling_time, "NMSE": m.mse,
-                         "note": _failed(r)})
-        # Table I's NMSE: divided by the worst of PD, MPC and aMPC (the printed-gain PD is
-        # shown on that scale but does not set it).
-        reference = {k: v for k, v in mses.items() if k != "pd-thesis"} or mses
-        worst = max(reference.values(), default=0.0)
-        for row in rows:
-            if row["plant"] == plant and row["controller"] in mses:
-                row["NMSE"] = mses[row["controller"]] / worst if worst > 0 else 0.0
-    return rows
-
-
-def analyse_disturbance(runs: list[RunResult]) -> list[dict]:
-    rows = []
-    for r in runs:
-        e = _error(r)
-        t = _times(r)[:len(e)]
-        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
-                     "peak |e| mm": 1e3 * float(np.nanmax(e)),
-                     "peak at s": float(t[np.nanargmax(e)]),
-                     "back within 1 mm s": _settle(t, e, 1e-3),
-                     "mean |e| mm": 1e3 * float(np.nanmean(e)), "note": _failed(r)})
-    return rows
-
-
-def analyse_obstacle(runs: list[RunResult]) -> list[dict]:
-    rows = []
-    for r in runs:
-        p = r.true_state[:, [0, 2]]
-        dist = np.linalg.norm(p, axis=1)
-        t = _times(r)
-        goal = np.linalg.norm(p - np.array(OBSTACLE_GOAL), axis=1)
-        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
-                     "closest to centre mm": 1e3 * float(np.nanmin(dist)),
-                     "deepest intrusion mm": 1e3 * max(0.0, 0.05 - float(np.nanmin(dist))),
-                     "within 2 mm of goal s": _settle(t, goal, 2e-3),
-                     "final error mm": 1e3 * float(goal[-1]), "note": _failed(r)})
-    return rows
-
-
-def _lap_errors(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
-    e = _error(r)
-    t = _times(r)[:len(e)]
-    return t, e
-
-
-def analyse_square(runs: list[RunResult]) -> list[dict]:
-    rows = []
-    lap = 4 * SQUARE_SIDE_TIME
-    for r in runs:
-        t, e = _lap_errors(r)
-        after = t >= min(lap, t[-1] / 2)        # after the first lap (the start transient)
-        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
-                     "max |e| mm": 1e3 * float(np.nanmax(e[after])),
-                     "mean |e| mm": 1e3 * float(np.nanmean(e[after])), "note": _failed(r)})
-    return rows
-
-
-def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
-    groups = defaultdict(list)
-    for r in runs:
-        groups[(r.spec.plant, r.spec.label)].append(r)
-    d_true = np.array(THESIS_OFFSET)
-    rows = []
-    for (plant, label), group in groups.items():
-        d_found, settle, final, failures = [], [], [], 0
-        for r in group:
-            t = _times(r)
-            # The estimate, averaged over a trailing 0.2 s (the raw estimate carries the
-            # 2.5 mm film noise: about 0.02 rad rms), against the true offset.
-            d_hat = r.log["disturbance"]
-            window = 40
-            kernel = np.ones(window) / window
-            smooth = np.column_stack([np.convolve(d_hat[:, j], kernel)[:len(d_hat)]
-                                      for j in range(2)])
-            smooth[:window] = d_hat[:window]
-            d_err = np.linalg.norm(smooth - d_true, axis=1)
-            d_found.append(_settle(t[:len(d_err)], d_err, 0.1 * np.linalg.norm(d_true)))
-            e = _error(r)
-            settle.append(_settle(t[:len(e)], e, 2e-3))
-            final.append(1e3 * float(np.sqrt(_finite(np.mean, list(e[-200:] ** 2)))))
-            failures += bool(r.failure)
-        rows.append({"plant": plant, "controller": label, "runs": len(group),
-                     "d found s": _finite(np.mean, d_found) if label != "pid" else np.nan,
-                     "d found s (std)": _finite(np.std, d_found) if label != "pid" else np.nan,
-                     "|e| < 2 mm from s": _finite(np.mean, settle),
-                     "final rms |e| mm": _finite(np.mean, final),
-                     "failed runs": failures,
-                     "note": "; ".join(sorted({_failed(r) for r in group if r.failure}))[:120]})
-    return rows
-
-
-def analyse_offset_free_square(runs: list[RunResult]) -> list[dict]:
-    rows = []
-    lap = 4 * SQUARE_SIDE_TIME
-    for r in runs:
-        t, e = _lap_errors(r)
-        keep = t >= r.spec.reference_start            # laps from the square's start
-        t, e = t[keep] - r.spec.reference_start, e[keep]
-        laps = int(np.floor(t[-1] / lap + 1e-9))
-        per_lap = [1e3 * _finite(np.mean, list(e[(t >= k * lap) & (t < (k + 1) * lap)]))
-                   for k in range(max(laps, 1))]
-        last = t >= t[-1] - lap
-        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
-                     "mean |e| per lap mm": ", ".join(f"{v:.2f}" for v in per_lap),
-                     "last lap max |e| mm": 1e3 * _finite(np.max, list(e[last])),
-                     "last lap mean |e| mm": 1e3 * _finite(np.mean, list(e[last])),
-                     "note": _failed(r)})
-    return rows
-
-
-ANALYSES = {"stabilisation": analyse_stabilisation, "disturbance": analyse_disturbance,
-            "obstacle": analyse_obstacle, "square": analyse_square,
-            "offset_free": analyse_offset_free,
-            "offset_free_square": analyse_offset_free_square}
 
 TITLES = {
     "stabilisation": "1. Stabilisation (V-A1, Fig. 8, Table I)",
@@ -336,7 +166,7 @@ def plot_experiment(name: str, runs: list[RunResult], path: Path) -> Path:
             continue
         top, bottom = axes[0, col], axes[1, col]
         for r in group:
-            t = _times(r)
+            t = run_times(r)
             label = LABELS.get(r.spec.label, r.spec.label)
             if name == "stabilisation":
                 top.plot(t, 1e3 * r.true_state[:, 0], label=label)
@@ -345,14 +175,14 @@ def plot_experiment(name: str, runs: list[RunResult], path: Path) -> Path:
                 top.set_ylabel("x_b [mm]")
                 bottom.set_ylabel("|x_b| [mm]")
             elif name == "disturbance":
-                e = _error(r)
+                e = tracking_error(r)
                 top.plot(t, 1e3 * r.true_state[:, 0], label=f"{label} x_b")
                 top.plot(t, 1e3 * r.true_state[:, 2], "--", label=f"{label} y_b")
                 bottom.plot(t[:len(e)], 1e3 * e, label=label)
                 top.set_ylabel("ball [mm]")
                 bottom.set_ylabel("|e| [mm]")
             else:   # offset_free
-                e = _error(r)
+                e = tracking_error(r)
                 top.plot(t[:len(e)], 1e3 * e, label=label)
                 top.set_ylabel("|e| (true state) [mm]")
                 if r.spec.label.startswith("offset-free"):
@@ -398,25 +228,6 @@ def format_tables(tables: dict[str, list[dict]]) -> str:
             lines.append("  " + " | ".join(cells))
         lines.append("")
     return "\n".join(lines)
-
-
-def analyse(results: list[RunResult]) -> dict[str, list[dict]]:
-    """Per experiment, the metric rows (see ``ANALYSES``)."""
-    by_experiment = defaultdict(list)
-    for r in results:
-        by_experiment[r.spec.experiment].append(r)
-    return {name: ANALYSES[name](runs) for name, runs in by_experiment.items()}
-
-
-def offset_removed(tables: dict[str, list[dict]], tolerance_mm: float = 3.0) -> bool:
-    """Whether the offset-free MPC held the ball near the centre under the offset.
-
-    True if, in every plant of the ``offset_free`` experiment, it stayed within
-    ``tolerance_mm`` rms over the last 1 s, with no failed run.
-    """
-    rows = [r for r in tables.get("offset_free", []) if r["controller"] == "offset-free-mpc"]
-    return bool(rows) and all(r["failed runs"] == 0 and r["final rms |e| mm"] < tolerance_mm
-                              for r in rows)
 
 
 def thesis_sections(summary: dict, folder: str) -> list[Section]:

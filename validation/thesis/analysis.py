@@ -1,0 +1,214 @@
+"""The metrics of ``stewart study thesis``: one row of figures per run and experiment.
+
+Each experiment's analysis reads its runs' true ball states (the touch film's noise is not
+part of a controller's performance) and gives the figures of the thesis's tables and
+figures: overshoot, rise and settling times and NMSE, the rejection of a push, the
+intrusion into the keep-out circle, the tracking error per lap, the time the offset-free
+MPC's estimate finds the offset.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+
+from stewart.validation.metrics import step_metrics
+from stewart.validation.thesis.study import (
+    OBSTACLE_GOAL,
+    SQUARE_SIDE_TIME,
+    THESIS_OFFSET,
+    RunResult,
+)
+
+
+def _finite(reduce, values) -> float:
+    """``reduce`` (np.mean, np.max, np.std) of the finite values, NaN if there are none.
+
+    (Without numpy's empty-slice warning.)
+    """
+    finite = [v for v in values if np.isfinite(v)]
+    return float(reduce(finite)) if finite else float("nan")
+
+
+def _settle(t: np.ndarray, err: np.ndarray, tol: float) -> float:
+    """The time after which ``err`` stays below ``tol`` (NaN if it never does)."""
+    outside = np.flatnonzero(~(err < tol))
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] >= len(t) - 1:
+        return float("nan")
+    return float(t[outside[-1] + 1])
+
+
+def run_times(r: RunResult) -> np.ndarray:
+    """The time of each tick of a run [s], (N,)."""
+    return np.arange(len(r.true_state)) * 0.005
+
+
+def tracking_error(r: RunResult, reference: np.ndarray | None = None) -> np.ndarray:
+    """|ball - reference| per tick [m]; the reference defaults to the log's."""
+    ref = r.log["reference"] if reference is None else reference
+    n = min(len(ref), len(r.true_state))
+    return np.linalg.norm(r.true_state[:n, [0, 2]] - ref[:n], axis=1)
+
+
+def _failed(r: RunResult) -> str:
+    return r.failure or ("" if not r.events else f"{len(r.events)} contact events")
+
+
+# -- per-experiment analysis ------------------------------------------------------------
+
+
+def analyse_stabilisation(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    by_plant = defaultdict(list)
+    for r in runs:
+        by_plant[r.spec.plant].append(r)
+    for plant, group in by_plant.items():
+        mses = {}
+        for r in group:
+            x = r.true_state[:, 0]
+            t = run_times(r)
+            if r.failure or not np.all(np.isfinite(x)):
+                rows.append({"plant": plant, "controller": r.spec.label, "PO %": np.nan,
+                             "RT s": np.nan, "ST s": np.nan, "NMSE": np.nan,
+                             "note": _failed(r)})
+                continue
+            m = step_metrics(t, x, 0.0, start=r.spec.start[0])
+            mses[r.spec.label] = m.mse
+            rows.append({"plant": plant, "controller": r.spec.label, "PO %": m.overshoot,
+                         "RT s": m.rise_time, "ST s": m.settling_time, "NMSE": m.mse,
+                         "note": _failed(r)})
+        # Table I's NMSE: divided by the worst of PD, MPC and aMPC (the printed-gain PD is
+        # shown on that scale but does not set it).
+        reference = {k: v for k, v in mses.items() if k != "pd-thesis"} or mses
+        worst = max(reference.values(), default=0.0)
+        for row in rows:
+            if row["plant"] == plant and row["controller"] in mses:
+                row["NMSE"] = mses[row["controller"]] / worst if worst > 0 else 0.0
+    return rows
+
+
+def analyse_disturbance(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    for r in runs:
+        e = tracking_error(r)
+        t = run_times(r)[:len(e)]
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "peak |e| mm": 1e3 * float(np.nanmax(e)),
+                     "peak at s": float(t[np.nanargmax(e)]),
+                     "back within 1 mm s": _settle(t, e, 1e-3),
+                     "mean |e| mm": 1e3 * float(np.nanmean(e)), "note": _failed(r)})
+    return rows
+
+
+def analyse_obstacle(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    for r in runs:
+        p = r.true_state[:, [0, 2]]
+        dist = np.linalg.norm(p, axis=1)
+        t = run_times(r)
+        goal = np.linalg.norm(p - np.array(OBSTACLE_GOAL), axis=1)
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "closest to centre mm": 1e3 * float(np.nanmin(dist)),
+                     "deepest intrusion mm": 1e3 * max(0.0, 0.05 - float(np.nanmin(dist))),
+                     "within 2 mm of goal s": _settle(t, goal, 2e-3),
+                     "final error mm": 1e3 * float(goal[-1]), "note": _failed(r)})
+    return rows
+
+
+def _lap_errors(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    e = tracking_error(r)
+    t = run_times(r)[:len(e)]
+    return t, e
+
+
+def analyse_square(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    lap = 4 * SQUARE_SIDE_TIME
+    for r in runs:
+        t, e = _lap_errors(r)
+        after = t >= min(lap, t[-1] / 2)        # after the first lap (the start transient)
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "max |e| mm": 1e3 * float(np.nanmax(e[after])),
+                     "mean |e| mm": 1e3 * float(np.nanmean(e[after])), "note": _failed(r)})
+    return rows
+
+
+def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
+    groups = defaultdict(list)
+    for r in runs:
+        groups[(r.spec.plant, r.spec.label)].append(r)
+    d_true = np.array(THESIS_OFFSET)
+    rows = []
+    for (plant, label), group in groups.items():
+        d_found, settle, final, failures = [], [], [], 0
+        for r in group:
+            t = run_times(r)
+            # The estimate, averaged over a trailing 0.2 s (the raw estimate carries the
+            # 2.5 mm film noise: about 0.02 rad rms), against the true offset.
+            d_hat = r.log["disturbance"]
+            window = 40
+            kernel = np.ones(window) / window
+            smooth = np.column_stack([np.convolve(d_hat[:, j], kernel)[:len(d_hat)]
+                                      for j in range(2)])
+            smooth[:window] = d_hat[:window]
+            d_err = np.linalg.norm(smooth - d_true, axis=1)
+            d_found.append(_settle(t[:len(d_err)], d_err, 0.1 * np.linalg.norm(d_true)))
+            e = tracking_error(r)
+            settle.append(_settle(t[:len(e)], e, 2e-3))
+            final.append(1e3 * float(np.sqrt(_finite(np.mean, list(e[-200:] ** 2)))))
+            failures += bool(r.failure)
+        rows.append({"plant": plant, "controller": label, "runs": len(group),
+                     "d found s": _finite(np.mean, d_found) if label != "pid" else np.nan,
+                     "d found s (std)": _finite(np.std, d_found) if label != "pid" else np.nan,
+                     "|e| < 2 mm from s": _finite(np.mean, settle),
+                     "final rms |e| mm": _finite(np.mean, final),
+                     "failed runs": failures,
+                     "note": "; ".join(sorted({_failed(r) for r in group if r.failure}))[:120]})
+    return rows
+
+
+def analyse_offset_free_square(runs: list[RunResult]) -> list[dict]:
+    rows = []
+    lap = 4 * SQUARE_SIDE_TIME
+    for r in runs:
+        t, e = _lap_errors(r)
+        keep = t >= r.spec.reference_start            # laps from the square's start
+        t, e = t[keep] - r.spec.reference_start, e[keep]
+        laps = int(np.floor(t[-1] / lap + 1e-9))
+        per_lap = [1e3 * _finite(np.mean, list(e[(t >= k * lap) & (t < (k + 1) * lap)]))
+                   for k in range(max(laps, 1))]
+        last = t >= t[-1] - lap
+        rows.append({"plant": r.spec.plant, "controller": r.spec.label,
+                     "mean |e| per lap mm": ", ".join(f"{v:.2f}" for v in per_lap),
+                     "last lap max |e| mm": 1e3 * _finite(np.max, list(e[last])),
+                     "last lap mean |e| mm": 1e3 * _finite(np.mean, list(e[last])),
+                     "note": _failed(r)})
+    return rows
+
+
+ANALYSES = {"stabilisation": analyse_stabilisation, "disturbance": analyse_disturbance,
+            "obstacle": analyse_obstacle, "square": analyse_square,
+            "offset_free": analyse_offset_free,
+            "offset_free_square": analyse_offset_free_square}
+
+
+def analyse(results: list[RunResult]) -> dict[str, list[dict]]:
+    """Per experiment, the metric rows (see ``ANALYSES``)."""
+    by_experiment = defaultdict(list)
+    for r in results:
+        by_experiment[r.spec.experiment].append(r)
+    return {name: ANALYSES[name](runs) for name, runs in by_experiment.items()}
+
+
+def offset_removed(tables: dict[str, list[dict]], tolerance_mm: float = 3.0) -> bool:
+    """Whether the offset-free MPC held the ball near the centre under the offset.
+
+    True if, in every plant of the ``offset_free`` experiment, it stayed within
+    ``tolerance_mm`` rms over the last 1 s, with no failed run.
+    """
+    rows = [r for r in tables.get("offset_free", []) if r["controller"] == "offset-free-mpc"]
+    return bool(rows) and all(r["failed runs"] == 0 and r["final rms |e| mm"] < tolerance_mm
+                              for r in rows)
