@@ -13,14 +13,14 @@ is evaluated on the same poses:
 
 For each variant: the largest servo-angle error where both it and Pinocchio give an angle,
 how often it gives no angle where the loops do close (and the reverse), and what the error
-is.
+is (:mod:`stewart.validation.ik_validation.result`; the error maps:
+:mod:`stewart.validation.ik_validation.plots`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,18 +30,13 @@ from stewart.kinematics.analytic import Variant, analytic_ik
 from stewart.kinematics.closed_loop import Kinematics, SolverSettings
 from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
-
-DESCRIPTIONS = {
-    Variant.CORRECTED: "eq. 6 with |l|^2 = l^T l and the odd/even branches swapped back: the "
-                       "project's reference formula.",
-    Variant.AS_PRINTED: "eq. 6 exactly as printed: ||l|| defined as l^T l (a squared length, "
-                        "so |l|^4 enters c_i) and branch 6a for odd servos, 6b for even.",
-    Variant.LENGTH_FIXED: "printed branches with |l|^2 fixed: isolates the branch error (each "
-                          "servo gets the other intersection of its arm circle with the rod "
-                          "sphere, the arm folded back).",
-    Variant.BRANCH_FIXED: "branches fixed but ||l|| = l^T l kept: isolates the squared-length "
-                          "error (dimensionally wrong c_i, |c/R| > 1 for most poses).",
-}
+from stewart.validation.ik_validation.result import (
+    DESCRIPTIONS,
+    IKValidationResult,
+    PoseSet,
+    ReachableComparison,
+    VariantStats,
+)
 
 
 @dataclass(frozen=True)
@@ -85,146 +80,6 @@ class IKValidationSettings:
     def quick(cls) -> IKValidationSettings:
         """A coarse preset for tests and ``stewart validate --quick``."""
         return cls(box_grid=9, random_poses=60, wide_grid=17)
-
-
-@dataclass(frozen=True)
-class PoseSet:
-    """Poses and what Pinocchio and each eq. 6 variant say about them.
-
-    Attributes:
-        name: ``"box_grid"``, ``"box_random"`` or ``"wide_grid"``.
-        poses: (N, 6) plate poses.
-        pinocchio: (N, 6) servo angles from Pinocchio (NaN where the loops do not close).
-        closed: (N,) the loops close (Pinocchio).
-        within_servo_limits: (N,) closed and every servo within its limits.
-        analytic: variant name -> (N, 6) servo angles (NaN where eq. 36 has no solution).
-        grid_shape: (n_alpha, n_beta) for grids, else ``None``.
-    """
-
-    name: str
-    poses: np.ndarray
-    pinocchio: np.ndarray
-    closed: np.ndarray
-    within_servo_limits: np.ndarray
-    analytic: dict[str, np.ndarray]
-    grid_shape: tuple[int, int] | None = None
-
-    def errors(self, variant: str) -> np.ndarray:
-        """Per pose, the largest |analytic - Pinocchio| [rad] (NaN where either is missing)."""
-        diff = np.abs(geo_wrap(self.analytic[variant] - self.pinocchio))
-        with np.errstate(invalid="ignore"):
-            out = np.max(diff, axis=1)
-        out[np.any(np.isnan(diff), axis=1)] = np.nan
-        return out
-
-
-def geo_wrap(angle: np.ndarray) -> np.ndarray:
-    """Wrap angle differences to [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-@dataclass(frozen=True)
-class VariantStats:
-    """How one variant of eq. 6 compares with Pinocchio over all pose sets.
-
-    Attributes:
-        variant: the variant's name.
-        description: what the variant is and what its error is.
-        max_error: largest servo-angle error where both give angles [rad] (NaN if none),
-            including poses beyond the servo limits near the legs' singular boundary, where
-            the angle is ill-conditioned (d q / d c ~ 1 / sqrt(1 - (c/R)^2)).
-        median_error: median of the per-pose largest error [rad].
-        max_error_box: the same, over the operating box only (grid and random) [rad].
-        compared: poses where both gave angles.
-        missing: poses where the loops close but the variant gives no angle.
-        spurious: poses where the variant gives angles but the loops do not close.
-        reachability_agrees: the variant's "has a solution" equals Pinocchio's "loops close"
-            at every pose (eq. 6 knows no universal joint: where a rod would have to swing
-            more than 90 degrees from its home direction, the loops cannot close but eq. 6
-            still has a solution; such poses are far beyond the servo limits).
-    """
-
-    variant: str
-    description: str
-    max_error: float
-    median_error: float
-    max_error_box: float
-    compared: int
-    missing: int
-    spurious: int
-    reachability_agrees: bool
-
-
-@dataclass(frozen=True)
-class ReachableComparison:
-    """The corrected eq. 6 against Pinocchio where the platform can reach the pose.
-
-    Reachable means: the loops close and every servo is within its limits.
-
-    Attributes:
-        poses: reachable poses compared.
-        max_error: largest servo-angle error over them [rad].
-        reachability_agrees: eq. 6's ``found`` (every leg solvable, within servo limits)
-            equals Pinocchio's reachability at every pose, reachable or not.
-        disagreements: poses where they differ.
-        closed_beyond_servo_limits: poses where the loops close only with a servo beyond
-            its limits (near the legs' singular boundary; compared in ``VariantStats``).
-    """
-
-    poses: int
-    max_error: float
-    reachability_agrees: bool
-    disagreements: int
-    closed_beyond_servo_limits: int
-
-
-@dataclass(frozen=True)
-class IKValidationResult:
-    """Everything the IK validation found.
-
-    Attributes:
-        params_name: the platform's name.
-        pose_sets: the three :class:`PoseSet` objects.
-        stats: one :class:`VariantStats` per variant.
-        pinocchio_time_median: median Pinocchio IK solve time [s].
-        analytic_time_per_pose: corrected eq. 6, vectorised, time per pose [s].
-    """
-
-    params_name: str
-    pose_sets: list[PoseSet]
-    stats: list[VariantStats]
-    reachable: ReachableComparison
-    pinocchio_time_median: float
-    analytic_time_per_pose: float
-    notes: list[str] = field(default_factory=list)
-
-    def stat(self, variant: Variant | str) -> VariantStats:
-        return next(s for s in self.stats if s.variant == Variant(variant).value)
-
-    def summary(self) -> dict:
-        """JSON-serialisable key figures."""
-
-        def num(x: float) -> float | None:
-            return None if not np.isfinite(x) else float(x)
-
-        reach = self.reachable
-        return {
-            "corrected_on_reachable_poses": {
-                "poses": reach.poses, "max_error_rad": num(reach.max_error),
-                "reachability_agrees": reach.reachability_agrees,
-                "disagreements": reach.disagreements,
-                "agrees_to_1e-9": bool(reach.max_error <= 1e-9 and reach.reachability_agrees),
-            },
-            "poses_closing_beyond_servo_limits": reach.closed_beyond_servo_limits,
-            "max_error_rad": {s.variant: num(s.max_error) for s in self.stats},
-            "max_error_box_rad": {s.variant: num(s.max_error_box) for s in self.stats},
-            "missing_angles": {s.variant: s.missing for s in self.stats},
-            "spurious_angles": {s.variant: s.spurious for s in self.stats},
-            "poses_compared": self.stat(Variant.CORRECTED).compared,
-            "poses_total": int(sum(ps.poses.shape[0] for ps in self.pose_sets)),
-            "pinocchio_ik_median_time_us": self.pinocchio_time_median * 1e6,
-            "analytic_ik_time_per_pose_us": self.analytic_time_per_pose * 1e6,
-        }
 
 
 def _grid_poses(home: np.ndarray, tilt: float, n: int) -> np.ndarray:
@@ -353,58 +208,3 @@ def run_ik_validation(params: PlatformParams, settings: IKValidationSettings | N
                               reachable=reachable,
                               pinocchio_time_median=float(np.median(all_times)),
                               analytic_time_per_pose=per_pose)
-
-
-def write_plots(result: IKValidationResult, folder: str | Path) -> list[Path]:
-    """Error maps of every variant over the box and the wide grid, as PNG files."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for ps in result.pose_sets:
-        if ps.grid_shape is None:
-            continue
-        n_a, n_b = ps.grid_shape
-        extent_deg = np.degrees([ps.poses[:, 4].min(), ps.poses[:, 4].max(),
-                                 ps.poses[:, 3].min(), ps.poses[:, 3].max()])
-        fig, axes = plt.subplots(1, len(Variant), figsize=(4.2 * len(Variant), 4.0),
-                                 constrained_layout=True)
-        for ax, variant in zip(axes, Variant, strict=True):
-            err = ps.errors(variant.value).reshape(n_a, n_b)
-            with np.errstate(divide="ignore"):
-                image = np.log10(np.maximum(err, 1e-16))
-            ax.set_facecolor("0.85")  # grey: the loops do not close
-            shown = ax.imshow(image, origin="lower", extent=extent_deg, vmin=-16, vmax=1,
-                              cmap="viridis", aspect="auto")
-            closed = ps.closed.reshape(n_a, n_b)
-            missing = closed & ~np.isfinite(err)
-            if missing.any():
-                ax.contourf(np.linspace(*extent_deg[:2], n_b), np.linspace(*extent_deg[2:], n_a),
-                            missing.astype(float), levels=[0.5, 1.5], colors=["red"],
-                            alpha=0.35)
-            ax.contour(np.linspace(*extent_deg[:2], n_b), np.linspace(*extent_deg[2:], n_a),
-                       closed.astype(float), levels=[0.5], colors="white", linewidths=1.5)
-            if ps.name == "wide_grid":
-                box = np.degrees(0.2)
-                ax.plot([-box, box, box, -box, -box], [-box, -box, box, box, -box], "w--",
-                        lw=1)
-            ax.set_title(f"{variant.value}\nmax err {_fmt_err(err)}")
-            ax.set_xlabel("beta [deg]")
-            ax.set_ylabel("alpha [deg]")
-        fig.colorbar(shown, ax=axes, label="log10 max |q - q_pinocchio| [rad]")
-        fig.suptitle(f"Eq. 6 vs Pinocchio IK, {ps.name} (grey: the loops do not close; red: "
-                     "they close but the variant gives no angle; dashed: operating box)")
-        path = folder / f"ik_errors_{ps.name}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        paths.append(path)
-    return paths
-
-
-def _fmt_err(err: np.ndarray) -> str:
-    finite = err[np.isfinite(err)]
-    return f"{finite.max():.2e} rad" if finite.size else "n/a"
