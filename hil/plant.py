@@ -30,6 +30,10 @@ are off), disables the servos, stops the streaming and closes the port.
 Per-measurement telemetry goes into preallocated arrays (:data:`LINK_CHANNELS`, a
 :class:`~stewart.control.loop.TickLog`), which :class:`~stewart.hil.logwriter.ChunkedLogWriter`
 copies to disk from another process: no I/O but the port's in the tick.
+
+One module, a little over 400 lines: the start-up, the tick and the exit are the one state
+machine of :class:`HilPlant` (the watchdog's state, the guard's last command, the log row
+of the tick, what the firmware said), and each reads only beside the others.
 """
 
 from __future__ import annotations
