@@ -11,6 +11,7 @@ from stewart import geometry as geo
 from stewart.ball.models import G
 from stewart.exceptions import InputError
 from stewart.hil.emulator.device import PlatformEmulator
+from stewart.hil.emulator.physics import ReducedBall
 from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
 from stewart.hil.protocol import (
     PROTOCOL_VERSION,
@@ -23,6 +24,8 @@ from stewart.hil.protocol import (
 )
 from stewart.hil.servo_map import load_servo_map
 from stewart.kinematics.analytic import analytic_ik
+from stewart.kinematics.closed_loop import Kinematics
+from stewart.validation.sil.plants import ReducedModelPlant
 
 
 class FakeLink:
@@ -99,6 +102,25 @@ def test_the_ball_falls_off_and_contact_is_lost(params):
                                             hand=False))
     seen = [emu.sample().contact for _ in range(200)]
     assert seen[0] and not seen[-1]
+
+
+def test_the_reduced_physics_is_the_sil_reduced_plant(params, stewart):
+    # One model (stewart.ball.plant.ReducedBallStepper) behind both: the same commands give
+    # the same cranks and ball, rate limit and base tilt included.
+    s = EmulatorSettings(ball=(0.02, -0.01), base_tilt=(0.01, -0.005))
+    emu = ReducedBall(params, Kinematics(stewart), s, 1.0 / s.rate_hz)
+    sil = ReducedModelPlant(stewart, control_dt=1.0 / s.rate_hz, substeps=s.substeps,
+                            base_tilt=s.base_tilt)
+    sil.reset(s.ball)
+    for k in range(60):
+        pose = geo.home_pose(params)
+        pose[3], pose[4] = 0.08 * np.sin(0.2 * k), 0.05
+        command = analytic_ik(params, pose).servo_angles[0]
+        emu.step(command)
+        sil.apply(command)
+        np.testing.assert_allclose(emu.crank, sil.servo, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(emu.position, sil.true_state()[[0, 2]], rtol=0, atol=1e-12)
+    assert np.max(np.abs(emu.position - s.ball)) > 0.01  # the ball did roll
 
 
 def test_full_model_emulator_steps(params):
