@@ -1,10 +1,8 @@
 #include "crc16.h"
 
-#include "fw_port.h"
-
 /* CRC16_TABLE[i]: the register for i << 8 after 8 shifts (crc = crc & 0x8000 ?
  * (crc << 1) ^ 0x1021 : crc << 1); generated from hil.protocol.CRC16_TABLE. */
-static const uint16_t CRC16_TABLE[256] FW_ROM = {
+const uint16_t CRC16_TABLE[256] FW_ROM = {
     0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50A5, 0x60C6, 0x70E7,
     0x8108, 0x9129, 0xA14A, 0xB16B, 0xC18C, 0xD1AD, 0xE1CE, 0xF1EF,
     0x1231, 0x0210, 0x3273, 0x2252, 0x52B5, 0x4294, 0x72F7, 0x62D6,
@@ -40,11 +38,6 @@ static const uint16_t CRC16_TABLE[256] FW_ROM = {
 };
 
 uint16_t crc16_table_entry(uint8_t i) { return FW_ROM_U16(&CRC16_TABLE[i]); }
-
-uint16_t crc16_update(uint16_t crc, uint8_t byte)
-{
-    return (uint16_t)(crc << 8) ^ FW_ROM_U16(&CRC16_TABLE[(uint8_t)(crc >> 8) ^ byte]);
-}
 
 uint16_t crc16_ccitt_false(const uint8_t *p, size_t n)
 {

@@ -7,11 +7,19 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "fw_port.h"
+
 #define CRC16_INIT 0xFFFFu
 #define CRC16_CHECK 0x29B1u
 
-/* CRC register after one more byte. */
-uint16_t crc16_update(uint16_t crc, uint8_t byte);
+/* CRC16_TABLE[i]: the register for i << 8 after 8 shifts. */
+extern const uint16_t CRC16_TABLE[256] FW_ROM;
+
+/* CRC register after one more byte (inline: the receiver's inner loop runs it per byte). */
+static inline uint16_t crc16_update(uint16_t crc, uint8_t byte)
+{
+    return (uint16_t)(crc << 8) ^ FW_ROM_U16(&CRC16_TABLE[(uint8_t)(crc >> 8) ^ byte]);
+}
 
 /* CRC of n bytes from the initial value. Over a whole message with its CRC appended high
  * byte first, the result is 0 (how a receiver checks it). */

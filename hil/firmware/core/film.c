@@ -37,11 +37,24 @@ film_next_t film_sample(film_seq_t *s, uint16_t adc, uint32_t now_us)
     return s->phase == FILM_DONE ? FILM_NEXT_DONE : FILM_NEXT_PHASE;
 }
 
-/* The average of n codes in quarter codes, rounded: one 16-bit division (4 x 16 x 1023 fits),
- * a resolution of 1/4 code (22 um on y) against the ADC's code of 88 / 107 um. */
+/* ceil(2^20 / n) for n = 1 .. 16: x / n = (x * RECIP[n]) >> 20 exactly for every x up to
+ * 4 x 1023 n + n / 2, and the product fits 32 bits (tests/test_film.c checks every x). */
+static const uint32_t RECIP[FW_OVERSAMPLING_MAX + 1] FW_ROM = {
+    0, 1048576, 524288, 349526, 262144, 209716, 174763, 149797, 131072,
+    116509, 104858, 95326, 87382, 80660, 74899, 69906, 65536,
+};
+
+uint16_t film_div(uint16_t x, uint8_t n)
+{
+    if (n > FW_OVERSAMPLING_MAX) return (uint16_t)(x / n); /* never configured: kept exact */
+    return (uint16_t)(((uint32_t)x * FW_ROM_U32(&RECIP[n])) >> 20);
+}
+
+/* The average of n codes in quarter codes, rounded (4 x 16 x 1023 fits 16 bits), a
+ * resolution of 1/4 code (22 um on y) against the ADC's code of 88 / 107 um. */
 static uint16_t average_q2(uint16_t sum, uint8_t n)
 {
-    return (uint16_t)(((uint16_t)(sum << 2) + (uint16_t)(n >> 1)) / n);
+    return film_div((uint16_t)((uint16_t)(sum << 2) + (uint16_t)(n >> 1)), n);
 }
 
 /* Position from an average of codes in quarter codes, a: each code c stands for the middle
@@ -59,7 +72,7 @@ void film_convert(const film_seq_t *s, uint16_t threshold, film_reading_t *out)
     /* pressure = 1023 - (Z2 - Z1) on the averages; the sums' form stays in 0 .. 2046 n */
     int32_t p = (int32_t)(FW_ADC_CODES - 1u) * n - ((int32_t)s->sum[FILM_Z2] - s->sum[FILM_Z1]);
     if (p < 0) p = 0;
-    p = (uint16_t)(((uint16_t)p + (uint16_t)(n >> 1)) / n);
+    p = film_div((uint16_t)((uint16_t)p + (uint16_t)(n >> 1)), n);
     if (p > (int32_t)(FW_ADC_CODES - 1u)) p = FW_ADC_CODES - 1u;
     out->pressure = (uint16_t)p;
     out->contact = out->pressure >= threshold;

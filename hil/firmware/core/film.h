@@ -68,6 +68,10 @@ static inline uint8_t film_needs_time(const film_seq_t *s)
 }
 /* One ADC sample (0 .. 1023) of the current phase's sense pin, taken at now_us. */
 film_next_t film_sample(film_seq_t *s, uint16_t adc, uint32_t now_us);
+/* x / n, rounded down, for n >= 1 and x up to 4 x 1023 n + n / 2 (a sum of n codes in
+ * quarter codes, rounding included); for the configurable n (1 .. 16) by a multiplication:
+ * the AVR has no divider. */
+uint16_t film_div(uint16_t x, uint8_t n);
 /* The reading of a completed sequence. */
 void film_convert(const film_seq_t *s, uint16_t threshold, film_reading_t *out);
 /* Duration of the read sequence on the board [us] (section 10's "fits in the period"). */

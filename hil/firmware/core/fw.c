@@ -162,18 +162,12 @@ uint8_t fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us)
     return on_message(f, &m, now_us);
 }
 
-uint8_t fw_rx_block(fw_t *f, const uint8_t *p, uint16_t n, uint32_t now_us)
+uint16_t fw_rx_block(fw_t *f, const uint8_t *p, uint16_t n, uint32_t now_us, uint8_t *handled)
 {
-    uint8_t configured = 0;
-    while (n) {
-        msg_t m;
-        uint16_t used;
-        int got = msg_decoder_feed_block(&f->dec, p, n, &used, &m);
-        p += used;
-        n = (uint16_t)(n - used);
-        if (got && on_message(f, &m, now_us) == MSG_CONFIGURATION) configured = 1;
-    }
-    return configured;
+    msg_t m;
+    uint16_t used;
+    *handled = msg_decoder_feed_block(&f->dec, p, n, &used, &m) ? on_message(f, &m, now_us) : 0;
+    return used;
 }
 
 void fw_tick(fw_t *f, const film_seq_t *film, uint32_t now_us)

@@ -68,9 +68,11 @@ typedef struct {
 void fw_init(fw_t *f, const servo_table_t *table, fw_tx_fn tx, void *tx_ctx);
 /* Returns the type of the message the byte completed and handled (MSG_*), or 0. */
 uint8_t fw_rx_byte(fw_t *f, uint8_t byte, uint32_t now_us);
-/* n received bytes at once, as fw_rx_byte() for each; returns 1 if one of them completed a
- * Configuration (the board applies its settings), else 0. */
-uint8_t fw_rx_block(fw_t *f, const uint8_t *p, uint16_t n, uint32_t now_us);
+/* Up to n received bytes at once, as fw_rx_byte() for each, up to the first one that
+ * completes a message: returns the bytes taken, *handled the message's type (the board
+ * applies a Configuration's settings), or all n and 0. The board bounds the messages it
+ * handles per tick this way. */
+uint16_t fw_rx_block(fw_t *f, const uint8_t *p, uint16_t n, uint32_t now_us, uint8_t *handled);
 /* One tick: the watchdog, the slew, then the measurement of the completed reading `film`. */
 void fw_tick(fw_t *f, const film_seq_t *film, uint32_t now_us);
 /* The pulses to output [0.5 us counts]; returns 0 when the servos are off (no pulses). */

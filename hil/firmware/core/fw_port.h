@@ -12,10 +12,12 @@
 #define FW_ROM PROGMEM
 #define FW_ROM_U16(addr) pgm_read_word(addr)
 #define FW_ROM_U8(addr) pgm_read_byte(addr)
+#define FW_ROM_U32(addr) pgm_read_dword(addr)
 #else
 #define FW_ROM
 #define FW_ROM_U16(addr) (*(addr))
 #define FW_ROM_U8(addr) (*(addr))
+#define FW_ROM_U32(addr) (*(addr))
 #endif
 
 #endif

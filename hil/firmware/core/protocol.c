@@ -93,13 +93,15 @@ void msg_decoder_init(msg_decoder_t *d)
     d->last_seq = 0;
 }
 
-int msg_decode_frame(msg_decoder_t *d, const uint8_t *f, uint16_t n, msg_t *out)
+/* msg_decode_frame() with the frame's CRC register already known (the SLIP decoder's). */
+static int decode_checked(msg_decoder_t *d, const uint8_t *f, uint16_t n, uint16_t crc,
+                          msg_t *out)
 {
     if (n < 4) {
         d->c.bad_length++;
         return 0;
     }
-    if (crc16_ccitt_false(f, n) != 0) { /* data and its own high-byte-first CRC: 0 */
+    if (crc != 0) { /* data and its own high-byte-first CRC: 0 */
         d->c.crc_errors++;
         return 0;
     }
@@ -170,11 +172,16 @@ int msg_decode_frame(msg_decoder_t *d, const uint8_t *f, uint16_t n, msg_t *out)
     return 1;
 }
 
+int msg_decode_frame(msg_decoder_t *d, const uint8_t *f, uint16_t n, msg_t *out)
+{
+    return decode_checked(d, f, n, crc16_ccitt_false(f, n), out);
+}
+
 int msg_decoder_feed(msg_decoder_t *d, uint8_t byte, msg_t *out)
 {
     uint16_t n = slip_feed(&d->slip, byte);
     if (!n) return 0;
-    return msg_decode_frame(d, d->buf, n, out);
+    return decode_checked(d, d->buf, n, d->slip.check, out);
 }
 
 int msg_decoder_feed_block(msg_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *used,
@@ -184,7 +191,7 @@ int msg_decoder_feed_block(msg_decoder_t *d, const uint8_t *p, uint16_t n, uint1
     while (k < n) {
         uint16_t len;
         k = (uint16_t)(k + slip_feed_block(&d->slip, p + k, (uint16_t)(n - k), &len));
-        if (len && msg_decode_frame(d, d->buf, len, out)) {
+        if (len && decode_checked(d, d->buf, len, d->slip.check, out)) {
             *used = k;
             return 1;
         }

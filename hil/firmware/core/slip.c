@@ -1,11 +1,14 @@
 #include "slip.h"
 
+#include "crc16.h"
+
 static void start_frame(slip_decoder_t *d)
 {
     d->len = 0;
     d->raw_len = 0;
     d->esc = 0;
     d->bad = 0;
+    d->crc = CRC16_INIT;
 }
 
 void slip_init(slip_decoder_t *d, uint8_t *buf, uint16_t cap)
@@ -14,6 +17,7 @@ void slip_init(slip_decoder_t *d, uint8_t *buf, uint16_t cap)
     d->cap = cap;
     d->synced = 0;
     d->overflow = 0;
+    d->check = CRC16_INIT;
     d->c.frames = 0;
     d->c.dropped_bad_escape = 0;
     d->c.dropped_oversize = 0;
@@ -23,7 +27,10 @@ void slip_init(slip_decoder_t *d, uint8_t *buf, uint16_t cap)
 
 static void put(slip_decoder_t *d, uint8_t b)
 {
-    if (d->len < d->cap) d->buf[d->len] = b;
+    if (d->len < d->cap) {
+        d->buf[d->len] = b;
+        d->crc = crc16_update(d->crc, b);
+    }
     if (d->len < 0xFFFFu) d->len++;
 }
 
@@ -50,6 +57,7 @@ uint16_t slip_feed(slip_decoder_t *d, uint8_t byte)
     if (byte == SLIP_END) {
         uint16_t raw = d->raw_len, len = d->len;
         uint8_t bad = d->bad || d->esc;
+        d->check = d->crc;
         start_frame(d);
         if (raw == 0) return 0; /* empty frame: two ENDs in a row */
         if (bad) {
@@ -96,21 +104,28 @@ uint16_t slip_feed_block(slip_decoder_t *d, const uint8_t *p, uint16_t n, uint16
     const uint8_t *const start = p, *const end = p + n;
     *frame = 0;
     while (p < end) {
-        if (d->synced && !d->overflow && !d->esc) {
+        if (d->synced && !d->overflow && !d->esc && d->len < d->cap &&
+            d->raw_len < 2u * d->cap) {
             /* the common case: data bytes that fit, neither END nor ESC; slip_feed() would
-             * count and store each one the same way (none passes 2 x cap raw bytes) */
-            uint8_t *const buf = d->buf;
-            const uint16_t cap = d->cap;
-            uint16_t len = d->len, raw = d->raw_len;
-            while (p < end && len < cap && raw < 2u * cap) {
+             * count, store and check each one the same way (none passes 2 x cap raw bytes) */
+            uint16_t room = (uint16_t)(d->cap - d->len), left = (uint16_t)(end - p);
+            if ((uint16_t)(2u * d->cap - d->raw_len) < room)
+                room = (uint16_t)(2u * d->cap - d->raw_len);
+            if (left > room) left = room;
+            uint8_t *q = d->buf + d->len;
+            uint16_t crc = d->crc;
+            const uint8_t *const stop = p + left;
+            while (p < stop) {
                 uint8_t b = *p;
                 if (b == SLIP_END || b == SLIP_ESC) break;
-                buf[len++] = b;
-                raw++;
+                *q++ = b;
+                crc = crc16_update(crc, b);
                 p++;
             }
-            d->len = len;
-            d->raw_len = raw;
+            uint16_t k = (uint16_t)(q - (d->buf + d->len));
+            d->len = (uint16_t)(d->len + k);
+            d->raw_len = (uint16_t)(d->raw_len + k);
+            d->crc = crc;
             if (p == end) break;
         }
         uint16_t got = slip_feed(d, *p++);

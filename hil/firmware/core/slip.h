@@ -35,13 +35,16 @@ typedef struct {
     uint8_t esc;       /* the previous byte was ESC */
     uint8_t bad;       /* a bad escape was seen in this frame */
     uint8_t overflow;  /* discarding an oversize frame until the next END */
+    uint16_t crc;      /* CRC-16 (crc16.h) of the bytes in buf so far: the frame's check
+                          comes with its decoding, in the same pass */
+    uint16_t check;    /* the CRC register of the frame last completed */
     slip_counters_t c;
 } slip_decoder_t;
 
 void slip_init(slip_decoder_t *d, uint8_t *buf, uint16_t cap);
 
 /* Feed one received byte. Returns the length of the frame it completed (its bytes are in
- * d->buf until the next call), or 0. */
+ * d->buf and their CRC register in d->check until the next call), or 0. */
 uint16_t slip_feed(slip_decoder_t *d, uint8_t byte);
 
 /* Feed up to n received bytes, stopping after the first one that completes a frame. Returns

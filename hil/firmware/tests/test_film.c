@@ -145,6 +145,14 @@ static void time_stamp_is_midway_through_the_position_samples(void **state)
     assert_int_equal(r.timestamp_us, (100 + 400) / 2); /* first X sample, last Y sample */
 }
 
+static void the_division_by_the_sample_count_is_exact(void **state)
+{
+    (void)state;
+    for (uint8_t n = 1; n <= 20; n++)
+        for (uint32_t x = 0; x <= 4u * 1023u * n + n / 2u && x <= 0xFFFFu; x++)
+            assert_int_equal(film_div((uint16_t)x, n), x / n);
+}
+
 static void sequence_duration(void **state)
 {
     (void)state;
@@ -161,6 +169,7 @@ int main(void)
         cmocka_unit_test(pressure_falls_with_the_contact_resistance_against_the_threshold),
         cmocka_unit_test(oversampling_averages_the_noise_down),
         cmocka_unit_test(time_stamp_is_midway_through_the_position_samples),
+        cmocka_unit_test(the_division_by_the_sample_count_is_exact),
         cmocka_unit_test(sequence_duration),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

@@ -439,7 +439,16 @@ static void blocks_of_bytes_act_as_the_bytes_one_by_one(void **state)
             seed = seed * 1103515245u + 12345u;
             uint16_t len = (uint16_t)(1u + (seed >> 16) % 40u);
             if (len > n - i) len = (uint16_t)(n - i);
-            configured |= fw_rx_block(&blocks, line + i, len, now);
+            uint16_t k = 0;
+            while (k < len) {
+                uint8_t handled;
+                uint16_t used = fw_rx_block(&blocks, line + i + k, (uint16_t)(len - k), now,
+                                            &handled);
+                assert_true(used >= 1 && used <= len - k);
+                k = (uint16_t)(k + used);
+                if (!handled) assert_int_equal(k, len); /* it stops only after a message */
+                if (handled == MSG_CONFIGURATION) configured = 1;
+            }
             i = (uint16_t)(i + len);
         }
         /* it says when a Configuration came (the board applies the settings then) */

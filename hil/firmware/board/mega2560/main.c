@@ -95,11 +95,14 @@ static uint32_t now_us(void)
 #define EV_FILM 0x02u /* a film reading is complete: the tick's work */
 static volatile uint8_t events;
 
+#define RX_MESSAGES_PER_TICK 2u     /* messages handled per tick at most (receive()) */
+static volatile uint8_t tick_count; /* Timer5 compare matches, wrapping */
+
 /* The compiler keeps memory accesses on their side of this (the rings' bytes and indices). */
 #define BARRIER() __asm__ __volatile__("" ::: "memory")
 
 /* ---- UART rings ------------------------------------------------------------------------------ */
-#define RX_SIZE 128u
+#define RX_SIZE 256u /* twelve frames: the bursts wait here (receive()) */
 #define TX_SIZE 128u
 static uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t tx_buf[TX_SIZE];
@@ -195,6 +198,8 @@ IRQ_INLINE void film_phase_begin(void)
 
 ISR(TIMER5_COMPA_vect)
 {
+    tick_count++;
+    if (rx_head != rx_tail) events |= EV_RX; /* bytes left over from the last tick */
     if (film_busy) {
         film_overruns++;
         return;
@@ -320,22 +325,35 @@ static void settings_apply(const fw_t *f)
     film_settle_counts = (uint8_t)((f->settle_us + SETTLE_US_PER_COUNT - 1u) / SETTLE_US_PER_COUNT);
 }
 
-/* All bytes waiting in the receive ring, in at most two runs (before and after its wrap);
- * one clock reading for them all: they arrived since the last wake-up. */
+/* The bytes waiting in the receive ring, in runs up to its wrap; one clock reading for them
+ * all: they arrived since the last wake-up. At most RX_MESSAGES_PER_TICK messages are
+ * handled per 5 ms tick: the rest of a burst (a PC that fell behind sends several setpoints
+ * at once) waits in the ring for the next tick, whose interrupt wakes the loop for it. Every
+ * message still reaches the core, in order; the bound keeps each tick's work within its
+ * budget. */
 static void receive(void)
 {
+    static uint8_t budget, budget_tick;
+    uint8_t t = tick_count;
+    if (t != budget_tick) {
+        budget_tick = t;
+        budget = RX_MESSAGES_PER_TICK;
+    }
     uint8_t head = rx_head, tail = rx_tail;
     BARRIER(); /* the bytes up to head are in the ring */
-    if (head == tail) return;
+    if (head == tail || !budget) return;
     uint32_t arrival = now_us();
     uint8_t configured = 0;
-    if (head < tail) {
-        configured |= fw_rx_block(&fw, rx_buf + tail, (uint16_t)(RX_SIZE - tail), arrival);
-        tail = 0;
+    while (tail != head && budget) {
+        uint16_t run = head > tail ? (uint16_t)(head - tail) : (uint16_t)(RX_SIZE - tail);
+        uint8_t handled;
+        uint16_t used = fw_rx_block(&fw, rx_buf + tail, run, arrival, &handled);
+        tail = (uint8_t)((tail + used) & (RX_SIZE - 1u));
+        if (handled) budget--;
+        if (handled == MSG_CONFIGURATION) configured = 1;
     }
-    configured |= fw_rx_block(&fw, rx_buf + tail, (uint16_t)(head - tail), arrival);
     BARRIER(); /* done with the bytes before giving their room back */
-    rx_tail = head;
+    rx_tail = tail;
     if (configured) {
         settings_apply(&fw); /* settings and the servos' on/off: at once */
         servo_apply(&fw);
