@@ -47,7 +47,9 @@ static const uint32_t RECIP[FW_OVERSAMPLING_MAX + 1] FW_ROM = {
 uint16_t film_div(uint16_t x, uint8_t n)
 {
     if (n > FW_OVERSAMPLING_MAX) return (uint16_t)(x / n); /* never configured: kept exact */
-    return (uint16_t)(((uint32_t)x * FW_ROM_U32(&RECIP[n])) >> 20);
+    uint32_t product = (uint32_t)x * FW_ROM_U32(&RECIP[n]);
+    return (uint16_t)((uint16_t)(product >> 16) >> 4); /* >> 20: the high word, then 4 bits
+                                                         (the AVR shifts by one bit a cycle) */
 }
 
 /* The average of n codes in quarter codes, rounded (4 x 16 x 1023 fits 16 bits), a
@@ -63,7 +65,11 @@ static uint16_t average_q2(uint16_t sum, uint8_t n)
 static int16_t position(uint16_t a, int32_t half)
 {
     int32_t num = half * ((int32_t)2 * a + 4 - 4 * (int32_t)FW_ADC_CODES);
-    return (int16_t)(num >= 0 ? (num + 2048) >> 12 : -((-num + 2048) >> 12));
+    /* mag >> 12 from its two words (mag < 2^28): the AVR shifts by one bit a cycle, a
+     * 32-bit shift by 12 would take 60 */
+    uint32_t mag = (uint32_t)(num >= 0 ? num : -num) + 2048u;
+    int16_t counts = (int16_t)(((uint16_t)(mag >> 16) << 4) | ((uint16_t)mag >> 12));
+    return num >= 0 ? counts : (int16_t)-counts;
 }
 
 void film_convert(const film_seq_t *s, uint16_t threshold, film_reading_t *out)

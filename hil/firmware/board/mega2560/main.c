@@ -102,53 +102,144 @@ static volatile uint8_t tick_count; /* Timer5 compare matches, wrapping */
 #define BARRIER() __asm__ __volatile__("" ::: "memory")
 
 /* ---- UART rings ------------------------------------------------------------------------------ */
-#define RX_SIZE 256u /* twelve frames: the bursts wait here (receive()) */
-#define TX_SIZE 128u
+/* 256 bytes each: the uint8_t indices wrap by themselves. The receive ring holds twelve
+ * frames (a burst waits there, receive()). */
+#define RX_SIZE 256u
+#define TX_SIZE 256u
 static uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t tx_buf[TX_SIZE];
 static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;
 static volatile uint16_t rx_overflows, uart_errors;
 
-/* Every byte into the ring; the main loop is woken only for whole frames (at their END) or
- * when 64 bytes without one piled up, and then takes all waiting bytes in one pass. */
-ISR(USART0_RX_vect)
+/* The two UART handlers run once per byte, up to one every 20 us, and are written in
+ * assembly: four registers saved instead of the compiler's eleven (r0, r1, RAMPZ and the
+ * rest), a third of the cycles. */
+
+/* Every byte into the ring (a frame error or a data overrun counted in uart_errors; a full
+ * ring drops the byte and counts it in rx_overflows: the frame fails its CRC, counted there).
+ * The main loop is woken only for whole frames (at their END) or when 64 bytes without one
+ * piled up, and then takes the waiting bytes in one pass. In C:
+ *
+ *     uint8_t status = UCSR0A, b = UDR0;
+ *     if (status & (_BV(FE0) | _BV(DOR0))) uart_errors++;
+ *     uint8_t next = rx_head + 1;
+ *     if (next == rx_tail) { rx_overflows++; return; }
+ *     rx_buf[rx_head] = b;
+ *     rx_head = next;                 (after the byte: the main loop reads head first)
+ *     if (b == SLIP_END || !(next & 63)) events |= EV_RX;
+ */
+ISR(USART0_RX_vect, ISR_NAKED)
 {
-    uint8_t status = UCSR0A;
-    uint8_t b = UDR0;
-    if (status & (_BV(FE0) | _BV(DOR0))) uart_errors++;
-    uint8_t head = rx_head;
-    uint8_t next = (uint8_t)((head + 1u) & (RX_SIZE - 1u));
-    if (next == rx_tail) {
-        rx_overflows++; /* the frame it belonged to fails its CRC: counted there */
-        return;
-    }
-    rx_buf[head] = b;
-    BARRIER(); /* the byte is in the ring before the main loop can see the new head */
-    rx_head = next;
-    if (b == SLIP_END || !(next & 63u)) events |= EV_RX;
+    __asm__ __volatile__(
+        "push r24\n\t"
+        "in r24, __SREG__\n\t"
+        "push r24\n\t"
+        "push r25\n\t"
+        "push r30\n\t"
+        "push r31\n\t"
+        "lds r24, %[ucsra]\n\t"
+        "lds r25, %[udr]\n\t"
+        "andi r24, %[errors]\n\t"
+        "breq 1f\n\t"
+        "lds r30, %[uerr]\n\t"
+        "lds r31, %[uerr]+1\n\t"
+        "adiw r30, 1\n\t"
+        "sts %[uerr]+1, r31\n\t"
+        "sts %[uerr], r30\n\t"
+        "1:\n\t"
+        "lds r30, %[head]\n\t"
+        "mov r24, r30\n\t"
+        "inc r24\n\t"
+        "lds r31, %[tail]\n\t"
+        "cp r24, r31\n\t"
+        "breq 3f\n\t"
+        "ldi r31, 0\n\t"
+        "subi r30, lo8(-(%[buf]))\n\t"
+        "sbci r31, hi8(-(%[buf]))\n\t"
+        "st Z, r25\n\t"
+        "sts %[head], r24\n\t"
+        "cpi r25, %[end]\n\t"
+        "breq 2f\n\t"
+        "andi r24, 63\n\t"
+        "brne 4f\n\t"
+        "2:\n\t"
+        "lds r24, %[events]\n\t"
+        "ori r24, %[ev_rx]\n\t"
+        "sts %[events], r24\n\t"
+        "4:\n\t"
+        "pop r31\n\t"
+        "pop r30\n\t"
+        "pop r25\n\t"
+        "pop r24\n\t"
+        "out __SREG__, r24\n\t"
+        "pop r24\n\t"
+        "reti\n\t"
+        "3:\n\t"
+        "lds r30, %[ovf]\n\t"
+        "lds r31, %[ovf]+1\n\t"
+        "adiw r30, 1\n\t"
+        "sts %[ovf]+1, r31\n\t"
+        "sts %[ovf], r30\n\t"
+        "rjmp 4b\n\t"
+        :
+        : [ucsra] "n"(_SFR_MEM_ADDR(UCSR0A)), [udr] "n"(_SFR_MEM_ADDR(UDR0)),
+          [errors] "n"(_BV(FE0) | _BV(DOR0)), [uerr] "i"(&uart_errors), [head] "i"(&rx_head),
+          [tail] "i"(&rx_tail), [buf] "i"(rx_buf), [end] "n"(SLIP_END),
+          [events] "i"(&events), [ev_rx] "n"(EV_RX), [ovf] "i"(&rx_overflows));
 }
 
-ISR(USART0_UDRE_vect)
+/* The next byte out, or the interrupt off when the ring is empty. In C:
+ *
+ *     if (tx_tail == tx_head) { UCSR0B &= ~_BV(UDRIE0); return; }
+ *     UDR0 = tx_buf[tx_tail++];
+ */
+ISR(USART0_UDRE_vect, ISR_NAKED)
 {
-    if (tx_tail == tx_head) {
-        UCSR0B &= (uint8_t)~_BV(UDRIE0);
-        return;
-    }
-    UDR0 = tx_buf[tx_tail];
-    tx_tail = (uint8_t)((tx_tail + 1u) & (TX_SIZE - 1u));
+    __asm__ __volatile__(
+        "push r24\n\t"
+        "in r24, __SREG__\n\t"
+        "push r24\n\t"
+        "push r30\n\t"
+        "push r31\n\t"
+        "lds r30, %[tail]\n\t"
+        "lds r24, %[head]\n\t"
+        "cp r30, r24\n\t"
+        "breq 1f\n\t"
+        "mov r24, r30\n\t"
+        "inc r24\n\t"
+        "sts %[tail], r24\n\t"
+        "ldi r31, 0\n\t"
+        "subi r30, lo8(-(%[buf]))\n\t"
+        "sbci r31, hi8(-(%[buf]))\n\t"
+        "ld r24, Z\n\t"
+        "sts %[udr], r24\n\t"
+        "2:\n\t"
+        "pop r31\n\t"
+        "pop r30\n\t"
+        "pop r24\n\t"
+        "out __SREG__, r24\n\t"
+        "pop r24\n\t"
+        "reti\n\t"
+        "1:\n\t"
+        "lds r24, %[ucsrb]\n\t"
+        "andi r24, %[not_udrie]\n\t"
+        "sts %[ucsrb], r24\n\t"
+        "rjmp 2b\n\t"
+        :
+        : [tail] "i"(&tx_tail), [head] "i"(&tx_head), [buf] "i"(tx_buf),
+          [udr] "n"(_SFR_MEM_ADDR(UDR0)), [ucsrb] "n"(_SFR_MEM_ADDR(UCSR0B)),
+          [not_udrie] "n"((uint8_t)~_BV(UDRIE0)));
 }
 
 /* The core's tx function: a whole frame into the ring, or nothing. */
 static uint8_t uart_send(void *ctx, const uint8_t *p, uint8_t n)
 {
     (void)ctx;
-    uint8_t used = (uint8_t)((tx_head - tx_tail) & (TX_SIZE - 1u));
-    if ((uint8_t)(TX_SIZE - 1u - used) < n) return 0;
+    uint8_t used = (uint8_t)(tx_head - tx_tail);
+    uint8_t room = (uint8_t)(TX_SIZE - 1u - used);
+    if (room < n) return 0;
     uint8_t h = tx_head;
-    for (uint8_t i = 0; i < n; i++) {
-        tx_buf[h] = p[i];
-        h = (uint8_t)((h + 1u) & (TX_SIZE - 1u));
-    }
+    for (uint8_t i = 0; i < n; i++) tx_buf[h++] = p[i];
     tx_head = h;
     UCSR0B |= _BV(UDRIE0);
     return 1;
@@ -348,7 +439,7 @@ static void receive(void)
         uint16_t run = head > tail ? (uint16_t)(head - tail) : (uint16_t)(RX_SIZE - tail);
         uint8_t handled;
         uint16_t used = fw_rx_block(&fw, rx_buf + tail, run, arrival, &handled);
-        tail = (uint8_t)((tail + used) & (RX_SIZE - 1u));
+        tail = (uint8_t)(tail + used);
         if (handled) budget--;
         if (handled == MSG_CONFIGURATION) configured = 1;
     }
