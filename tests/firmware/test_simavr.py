@@ -23,13 +23,16 @@ from fw_project import (
     Link,
     RunSettings,
     ServoSetpoints,
+    Status,
     load_params,
     open_port,
     run_hil,
 )
 
 TICK_CYCLES = 80_000  # 5 ms at 16 MHz
-STATIC_RAM = 651  # data + bss of the image (make size); the test reads it again below
+STATIC_RAM = 914  # data + bss of the image (make size); the test reads it again below
+#: The firmware's budget: at most a quarter of the MCU in every 5 ms tick, interrupts included.
+TICK_BUDGET = 0.25
 
 
 def static_ram(elf) -> int:
@@ -88,6 +91,53 @@ def test_ten_seconds_at_200_hz_on_the_simulated_board(simavr, board_image, tmp_p
     result, report = stream(tmp_path, 10.0)
     check_stream(result, report, 10.0, board_image)
     assert np.linalg.norm(report["ball"]) < 3e-3
+    # every tick within the budget, the worst one included (simulated cycles: the same on a
+    # loaded host, up to how the PC's setpoints bunch; the firmware handles two per tick)
+    tick = report["firmware"]["tick"]
+    assert tick["busy_max_cycles"] < TICK_BUDGET * TICK_CYCLES, tick
+    assert tick["busy_p99_percent"] < 100 * TICK_BUDGET, tick
+    assert tick["busy_mean_cycles"] < 0.15 * TICK_CYCLES, tick
+
+
+def test_a_burst_of_setpoints_is_taken_whole_over_the_next_ticks(simavr, board_image, tmp_path):
+    """Twelve setpoints at once (a PC 60 ms behind): the firmware handles two per tick, the
+    rest waits in its receive ring; none is lost or damaged, and the last one is where the
+    servos go."""
+    rep = tmp_path / "burst.json"
+    sim = subprocess.Popen([str(simavr), str(board_image), "--pty", "--ball", "0.03", "-0.02",
+                            "--report", str(rep)], stdout=subprocess.PIPE, text=True)
+    try:
+        link = Link(open_port(sim.stdout.readline().split()[1]))
+        # the firmware's watchdog at 2 s: the pauses below are no silence to it
+        link.send(Configuration(streaming=True, watchdog_ms=2000))
+        link.send(ServoSetpoints(angles=(0.0,) * 6))
+        link.send(Configuration(streaming=True, servos_enabled=True, watchdog_ms=2000))
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            got = link.receive(0.05)
+            if got and isinstance(got[1], Acknowledgement) and got[1].servos_enabled:
+                break
+        step = np.radians(0.25)
+        last = tuple(12 * step * s for s in (1, -1, 1, -1, 1, -1))
+        link.write_raw(b"".join(link.encoder.encode(ServoSetpoints(
+            angles=tuple(k * step * s for s in (1, -1, 1, -1, 1, -1))))
+            for k in range(1, 13)))
+        time.sleep(0.3)
+        link.send(Configuration(streaming=True, servos_enabled=True, watchdog_ms=2000))
+        ack = None
+        deadline = time.monotonic() + 10.0
+        while ack is None and time.monotonic() < deadline:
+            got = link.receive(0.05)
+            if got and isinstance(got[1], Acknowledgement) and got[1].acked_type:
+                ack = got[1]
+        assert ack is not None and ack.status == Status.OK and ack.rx_errors == 0
+    finally:
+        sim.terminate()
+        sim.wait(10)
+    report = __import__("json").loads(rep.read_text())
+    assert report["wdt_resets"] == 0 and report["pulses_on"] == 1
+    for ch, angle in zip(report["pulses"], last, strict=True):
+        assert ch["width_us"] == pytest.approx(1500.0 + 10.0 * np.degrees(angle), abs=0.6)
 
 
 def test_the_hardware_watchdog_resets_a_stalled_firmware(simavr, board_image, tmp_path):
