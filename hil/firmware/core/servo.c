@@ -14,13 +14,29 @@ uint16_t servo_pulse(const servo_table_t *t, uint8_t i, int16_t angle_cdeg)
 
 int servo_in_limits(const servo_table_t *t, const int16_t angles[SERVO_COUNT])
 {
-    for (uint8_t i = 0; i < SERVO_COUNT; i++)
-        if (angles[i] < t->ch[i].min_cdeg || angles[i] > t->ch[i].max_cdeg) return 0;
+    const servo_channel_t *c = t->ch;
+    for (uint8_t i = 0; i < SERVO_COUNT; i++, c++) {
+        int16_t a = angles[i];
+        if (a < c->min_cdeg || a > c->max_cdeg) return 0;
+    }
     return 1;
 }
 
 int servo_slew(int16_t cur[SERVO_COUNT], const int16_t target[SERVO_COUNT], int16_t max_step)
 {
+    /* the common case first, in 16 bits: every servo within a step of its target (the
+     * difference of two int16_t always fits a uint16_t magnitude) */
+    uint8_t near = 1;
+    for (uint8_t i = 0; i < SERVO_COUNT; i++) {
+        int16_t t = target[i], c = cur[i];
+        uint16_t a = t >= c ? (uint16_t)((uint16_t)t - (uint16_t)c)
+                            : (uint16_t)((uint16_t)c - (uint16_t)t);
+        if ((int32_t)a > max_step) near = 0;
+    }
+    if (near) {
+        for (uint8_t i = 0; i < SERVO_COUNT; i++) cur[i] = target[i];
+        return 1;
+    }
     int32_t delta[SERVO_COUNT];
     int32_t biggest = 0;
     for (uint8_t i = 0; i < SERVO_COUNT; i++) {
