@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.mpc import MPC, MPC_SOLVER, MPCSettings, OffsetFreeMPC
 from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
 from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.interfaces import Controller, Observer
@@ -48,7 +48,7 @@ QP_SOLVERS = ("proxsuite", "daqp", "osqp")
 
 def _controllers(delay_compensation: bool, solver: str | None = None
                  ) -> dict[str, Callable[[], Controller]]:
-    mpc = MPCSettings(delay_compensation=delay_compensation, solver=solver or "proxsuite")
+    mpc = MPCSettings(delay_compensation=delay_compensation, solver=solver or MPC_SOLVER)
     obstacle = mpc.replace(solver=solver or OBSTACLE_SOLVER)
     return {
         "pid": lambda: PID(STABLE_PID),
@@ -74,7 +74,8 @@ def make_controller(name: str, delay_compensation: bool = False,
                     solver: str | None = None) -> Controller:
     """A fresh controller by name (see :data:`CONTROLLERS`).
 
-    ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`); None: ProxSuite for ``mpc`` and
+    ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`); None:
+    :data:`stewart.control.controllers.mpc.MPC_SOLVER` (DAQP) for ``mpc`` and
     ``offset-free-mpc``, :data:`stewart.control.controllers.obstacle.OBSTACLE_SOLVER` (DAQP) for
     ``obstacle-mpc``.
     """

@@ -36,9 +36,10 @@ def test_unknown_names_are_refused_with_the_choices(maker):
 
 
 def test_the_mpcs_take_the_named_qp_solver():
+    from stewart.control.controllers.mpc import MPC_SOLVER
     from stewart.control.qp import HAVE_DAQP
 
-    assert make_controller("mpc").solver.name == "proxsuite"
+    assert make_controller("mpc").solver.name == MPC_SOLVER
     assert make_controller("obstacle-mpc").solver.name == ("daqp" if HAVE_DAQP else "proxsuite")
     assert make_controller("obstacle-mpc", solver="proxsuite").solver.name == "proxsuite"
     if HAVE_DAQP:

@@ -365,7 +365,7 @@ def test_mpc_tick_in_c_is_the_general_path(seed, offset_free, delay):
         backends.add(a[7])
         for got, want in zip(a[:6], b[:6], strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9)
-    assert backends == {"unconstrained", "proxsuite"}
+    assert backends == {"unconstrained", mpc_module.MPC_SOLVER}
 
 
 #: The verdicts of _NearObstacle's rows on the C tick's plans, in order.

@@ -16,6 +16,7 @@ from scipy.linalg import solve_discrete_are
 
 from stewart.control.controllers.mpc import (
     MPC,
+    MPC_SOLVER,
     THESIS_Q_PRINTED,
     MPCSettings,
     OffsetFreeMPC,
@@ -604,9 +605,9 @@ def test_unconstrained_first_changes_no_closed_loop():
             xs.append(A_TRUE @ x + B_TRUE @ out.plate_rates)
         runs[fast] = np.array(xs), backends
     (fast_x, fast_b), (slow_x, slow_b) = runs[True], runs[False]
-    assert set(slow_b) == {"proxsuite"}
-    assert "unconstrained" in fast_b and "proxsuite" in fast_b
-    assert fast_b[0] == "proxsuite"               # the start leaves the bounds unplanned
+    assert set(slow_b) == {MPC_SOLVER}
+    assert "unconstrained" in fast_b and MPC_SOLVER in fast_b
+    assert fast_b[0] == MPC_SOLVER                # the start leaves the bounds unplanned
     np.testing.assert_allclose(fast_x, slow_x, atol=1e-5)
 
 
@@ -621,7 +622,7 @@ def test_obstacle_mpc_solves_the_qp_only_near_the_circle():
         fast.compute(Estimate(xs[k, :4].copy()), np.array([0.07, -0.01]), xs[k, 4:].copy())
         backends.append(fast.last_result.backend)
     dist = np.hypot(xs[:400, 0], xs[:400, 2])
-    assert "unconstrained" in backends and "proxsuite" in backends
+    assert "unconstrained" in backends and MPC_SOLVER in backends
     xs_slow, _ = simulate(slow, x0, constant((0.07, -0.01)), 400)
     np.testing.assert_allclose(xs, xs_slow, atol=2e-4)
     assert np.min(dist) > 0.05 - 2e-4

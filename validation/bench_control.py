@@ -8,11 +8,13 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC (DAQP, its default
   backend), setpoints across the keep-out circle; ``kf_obstacle_mpc_proxsuite``: the same
   with ProxSuite solving its QPs;
-* ``kf_mpc_jumps``, ``kf_mpc_jumps_daqp``: Kalman filter + MPC (ProxSuite, DAQP) with
-  the obstacle cases' setpoints, 14 cm apart: the QP-heavy transients after each jump;
-* ``kf_mpc_qp_every_tick``: the first case with the QP solved every tick (ProxSuite, no
-  unconstrained shortcut), and ``kf_mpc_osqp``, ``kf_mpc_daqp``: the same with OSQP or
-  DAQP solving the same QPs (if installed): the solver comparison.
+* ``kf_mpc_jumps``, ``kf_mpc_jumps_<backend>``: Kalman filter + MPC (its default backend,
+  DAQP, and ProxSuite) with the obstacle cases' setpoints, 14 cm apart: the QP-heavy
+  transients after each jump;
+* ``kf_mpc_qp_every_tick``: the first case with the QP solved every tick (the default
+  backend, no unconstrained shortcut), and ``kf_mpc_<backend>`` (``kf_mpc_proxsuite``,
+  ``kf_mpc_osqp`` if installed): the same QPs on the other backends, the solver comparison
+  (``stewart bench qp`` replays them without the loop).
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -180,24 +182,25 @@ def _cases() -> dict:
             MPCSettings(solver="proxsuite"), ObstacleSettings(centre=(0.0, 0.0),
                                                               radius=0.05)), _Hopping()),
     }
+    from stewart.control.controllers.mpc import MPC_SOLVER
     from stewart.control.qp import HAVE_DAQP, HAVE_OSQP
 
+    others = [name for name, have in (("proxsuite", True), ("daqp", HAVE_DAQP),
+                                      ("osqp", HAVE_OSQP)) if have and name != MPC_SOLVER]
     # QP-heavy transients: setpoints 14 cm apart, every 2 s (rate bounds active for tens
-    # of ticks after each jump), ProxSuite (the MPC's default) and DAQP.
+    # of ticks after each jump), on the MPC's default backend and on ProxSuite or DAQP.
     cases["kf_mpc_jumps"] = (KalmanFilter, lambda: MPC(), _Hopping())
-    if HAVE_DAQP:
-        cases["kf_mpc_jumps_daqp"] = (KalmanFilter, lambda: MPC(MPCSettings(solver="daqp")),
-                                      _Hopping())
+    for name in others:
+        if name != "osqp":
+            cases[f"kf_mpc_jumps_{name}"] = (
+                KalmanFilter, lambda name=name: MPC(MPCSettings(solver=name)), _Hopping())
     # The solver comparison: the QP every tick (no unconstrained shortcut), so that each
-    # backend solves the same 10,000 QPs.
+    # backend solves the same 10,000 QPs (the default backend, then the others).
     every = MPCSettings(unconstrained_first=False)
     cases["kf_mpc_qp_every_tick"] = (KalmanFilter, lambda: MPC(every), square)
-    if HAVE_OSQP:
-        cases["kf_mpc_osqp"] = (KalmanFilter, lambda: MPC(every.replace(solver="osqp")),
-                                square)
-    if HAVE_DAQP:
-        cases["kf_mpc_daqp"] = (KalmanFilter, lambda: MPC(every.replace(solver="daqp")),
-                                square)
+    for name in others:
+        cases[f"kf_mpc_{name}"] = (
+            KalmanFilter, lambda name=name: MPC(every.replace(solver=name)), square)
     return cases
 
 
@@ -248,6 +251,11 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry["ticks_over_us"] = {str(int(limit)): int(np.sum(log["tick_time"] * 1e6 > limit))
                                   for limit in OVER_US}
         entry["host_steal_ms"] = steal_ms(steal, after)
+        if "floor" in figures:     # (each statistic over the floor's: the machine's share)
+            fl = figures["floor"]["tick"]
+            entry["over_floor"] = {part: {stat: entry[part][stat] / fl[stat]
+                                          for stat in ("median_us", "p99_us", "max_us")}
+                                   for part in ("controller", "tick")}
         figures[name] = entry
     figures["goals"] = goal_verdicts(figures)
     figures["machine"] = machine_info()
@@ -305,14 +313,19 @@ def format_table(figures: dict) -> str:
     if figures.get("realtime"):
         how += f", SCHED_FIFO {figures['realtime']}"
     lines[0] += f"; ticks {how}"
-    lines.append(f"{'case':22s} {'part':11s} {'median':>8s} {'p99':>8s} {'max':>9s}")
+    lines.append(f"{'case':22s} {'part':11s} {'median':>8s} {'p99':>8s} {'max':>9s}"
+                 + ("   / the machine floor's (median, p99, max)" if "floor" in figures
+                    else ""))
     for name, entry in figures.items():
         if not isinstance(entry, dict) or "observer" not in entry:   # (not a case)
             continue
         for part in ("observer", "controller", "ik", "tick", "tick_cpu"):
             f = entry[part]
+            ratio = entry.get("over_floor", {}).get(part)
             lines.append(f"{name:22s} {part:11s} {f['median_us']:8.0f} {f['p99_us']:8.0f} "
-                         f"{f['max_us']:9.0f}")
+                         f"{f['max_us']:9.0f}" + ("" if ratio is None else
+                                                  "   x " + " / ".join(
+                                                      f"{ratio[k]:.2f}" for k in ratio)))
         lines.append(f"{'':22s} QP solved in {entry['qp_ticks']} ticks (the others: the "
                      f"unconstrained plan), controller fallbacks: "
                      f"{entry['controller_failures']}, IK refusals: {entry['ik_failures']}")

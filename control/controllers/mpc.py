@@ -32,11 +32,15 @@ states are ``X = Sx x_0 + Su U + Sd d`` (:func:`prediction_matrices`). The input
 box constraints; the state bounds are the rows of ``Su`` with their bounds, every row
 divided by its norm (the norms span about 1e-7, the position rows of the first steps, to
 1e-2, and unnormalised rows make ProxSuite report false infeasibility). The Hessian is
-fixed; each tick updates the linear term and the bounds of the ProxSuite dense QP
-(:class:`stewart.control.qp.ProxSuiteDense`), warm started from the previous solution with the
-proximal parameter reset, stopped at ``eps_abs = 1e-5`` with the duality-gap test on
-(without it a warm start can stop at once with stale multipliers) and at most 30 outer x 30
-inner iterations (ProxSuite does not always detect an infeasible problem).
+fixed; each tick updates the linear term and the bounds of the backend's kept workspace.
+The default backend (:data:`MPC_SOLVER`) is DAQP (:class:`stewart.control.qp.DAQPSolver`,
+a dual active set hot started from the previous tick's working set: exact to its
+tolerance, infeasibility detected, 2x faster than ProxSuite on these QPs, ``docs/qp.md``).
+On ProxSuite (:class:`stewart.control.qp.ProxSuiteDense`) the QP is warm started from the
+previous solution with the proximal parameter reset, stopped at ``eps_abs = 1e-5`` with
+the duality-gap test on (without it a warm start can stop at once with stale multipliers)
+and at most 30 outer x 30 inner iterations (ProxSuite does not always detect an infeasible
+problem).
 
 Unconstrained first (``MPCSettings.unconstrained_first``, the default): without active
 constraints the minimiser ``U = -H^-1 g`` is linear in the tick's data (``x0``, ``d``, the
@@ -110,7 +114,14 @@ from scipy.linalg import solve_discrete_are
 from stewart.ball.models import SIGNS, G, eq21
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.thesis import rate_input_model
-from stewart.control.qp import INITIAL_GUESSES, QPProblem, QPResult, QPSolver, make_solver
+from stewart.control.qp import (
+    HAVE_DAQP,
+    INITIAL_GUESSES,
+    QPProblem,
+    QPResult,
+    QPSolver,
+    make_solver,
+)
 from stewart.exceptions import InputError, plain
 from stewart.fastpath import FAST
 
@@ -128,6 +139,9 @@ _CLAMP_NOTE = "command clamped to the bounds"
 _CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
 POSITIONS = (0, 2)
 ANGLES = (4, 5)
+#: The MPC's QP backend by default: DAQP (a project dependency; ProxSuite if it is missing):
+#: on the MPC's QPs exact to its tolerance and 2x faster than ProxSuite (``docs/qp.md``).
+MPC_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
 #: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
 BALL_STATES = np.array([0, 1, 2, 3])
 
@@ -184,7 +198,8 @@ class MPCSettings:
         slack_quadratic: [cost per unit squared].
         normalise_rows: divide the condensed state-constraint rows by their norms (keep
             True; False exists to show why).
-        solver: QP backend, "proxsuite", "osqp" or "daqp" (if installed).
+        solver: QP backend, "daqp" (the default, :data:`MPC_SOLVER`), "proxsuite" or
+            "osqp" (if installed).
         eps_abs: QP accuracy.
         max_iter: QP iteration limit per tick (ProxSuite's outer iterations; feasible
             ticks of the closed loops in ``scripts/mpc_timing.py`` need at most 15).
@@ -218,7 +233,7 @@ class MPCSettings:
     slack_linear: float = 1e3
     slack_quadratic: float = 1e3
     normalise_rows: bool = True
-    solver: str = "proxsuite"
+    solver: str = MPC_SOLVER
     eps_abs: float = 1e-5
     max_iter: int = 30
     max_iter_in: int = 30
@@ -364,7 +379,7 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
 
 
 class MPC(Controller):
-    """Linear MPC on eq. 21 (condensed, ProxSuite dense), see the module docstring.
+    """Linear MPC on eq. 21 (condensed, a dense QP per tick), see the module docstring.
 
     Args:
         settings: :class:`MPCSettings` (the thesis's defaults).

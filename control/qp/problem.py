@@ -42,6 +42,9 @@ def _as_vector(name: str, value: object, size: int) -> np.ndarray:
     return arr
 
 
+_F8 = np.dtype(float)
+
+
 def _finite(v: np.ndarray) -> bool:
     """Whether every entry is finite (one sum first: a float; the full test if it is not)."""
     return math.isfinite(v.sum()) or bool(np.isfinite(v).all())
@@ -74,24 +77,39 @@ class QPProblem:
     ub: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        h = np.asarray(self.H, dtype=float)
+        h = self.H
+        if type(h) is not np.ndarray or h.dtype != _F8:
+            h = np.asarray(h, dtype=float)
+            object.__setattr__(self, "H", h)
         if h.ndim != 2 or h.shape[0] != h.shape[1] or h.shape[0] == 0:
             raise InputError(f"QPProblem.H must be square (n, n), n >= 1; got {h.shape}")
         n = h.shape[0]
-        object.__setattr__(self, "H", h)
-        object.__setattr__(self, "g", _as_vector("g", self.g, n))
+        self._vector("g", n)
         for mat, vecs in (("A", ("b",)), ("C", ("l", "u"))):
             given = [getattr(self, k) is not None for k in (mat, *vecs)]
             if any(given) and not all(given):
                 raise InputError(f"QPProblem: {mat} and {', '.join(vecs)} go together")
-            if all(given):
-                m = _as_matrix(mat, getattr(self, mat), n)
-                object.__setattr__(self, mat, m)
+            if given[0]:
+                m = getattr(self, mat)
+                if type(m) is not np.ndarray or m.dtype != _F8 or m.ndim != 2:
+                    m = _as_matrix(mat, m, n)
+                    object.__setattr__(self, mat, m)
+                elif m.shape[1] != n:
+                    raise InputError(f"QPProblem.{mat} must have shape (m, {n}); "
+                                     f"got {m.shape}")
                 for k in vecs:
-                    object.__setattr__(self, k, _as_vector(k, getattr(self, k), m.shape[0]))
+                    self._vector(k, m.shape[0])
         for k in ("lb", "ub"):
             if getattr(self, k) is not None:
-                object.__setattr__(self, k, _as_vector(k, getattr(self, k), n))
+                self._vector(k, n)
+
+    def _vector(self, name: str, size: int) -> None:
+        """Check (and convert, only if it is not a float array) the vector ``name``."""
+        v = getattr(self, name)
+        if type(v) is not np.ndarray or v.dtype != _F8:
+            object.__setattr__(self, name, _as_vector(name, v, size))
+        elif v.shape != (size,):
+            raise InputError(f"QPProblem.{name} must have shape ({size},); got {v.shape}")
 
     @property
     def n(self) -> int:
@@ -158,7 +176,8 @@ class QPProblem:
         return None
 
     def objective(self, x: np.ndarray) -> float:
-        return float(0.5 * x @ self.H @ x + self.g @ x)
+        """``1/2 x'Hx + g'x`` (one product with ``H``)."""
+        return float(x @ (0.5 * (self.H @ x) + self.g))
 
     def violation(self, x: np.ndarray) -> float:
         """Largest constraint violation of ``x`` (0 when feasible)."""
