@@ -353,3 +353,42 @@ def test_general_rows_stack_equalities_then_inequalities():
     assert eq.tolist() == [True] * p.n_eq + [False] * p.n_in
     m, lo, hi, eq = QPProblem(np.eye(2), np.zeros(2)).general_rows()
     assert m.shape == (0, 2) and lo.size == hi.size == eq.size == 0
+
+
+# ---------------------------------------------------------------------------------------
+# The MPC's own QPs, recorded in a closed loop: kept workspaces against cold solves
+
+
+@pytest.fixture(scope="module")
+def recorded_qps():
+    from stewart.params import load_params
+    from stewart.validation.bench_qp import record_qps
+
+    return record_qps(load_params(), ticks=60)
+
+
+def test_recorded_mpc_qps_share_their_fixed_arrays(recorded_qps):
+    first = recorded_qps[0]
+    assert first.n == 44 and first.n_in == 200
+    assert all(p.H is first.H and p.C is first.C and p.lb is first.lb for p in recorded_qps)
+
+
+def test_kept_workspaces_solve_the_recorded_qps_as_cold_solves_do(recorded_qps):
+    """Every backend, its workspace kept over the closed loop's QPs in order, against a
+    fresh instance per QP (no workspace, no warm start) and against DAQP cold."""
+    names = ["proxsuite"] + (["daqp"] if cq.HAVE_DAQP else []) + (
+        ["osqp"] if cq.HAVE_OSQP else [])
+    kept = {name: make_solver(name, eps_abs=1e-5, max_iter=30, max_iter_in=30)
+            for name in names}
+    tol = {"proxsuite": 2e-5, "daqp": 1e-9, "osqp": 1e-6}
+    for p in recorded_qps:
+        truth = (make_solver("daqp") if cq.HAVE_DAQP else ProxSuiteDense(eps_abs=1e-9)).solve(p)
+        assert truth.ok
+        for name in names:
+            warm = kept[name].solve(p)
+            cold = make_solver(name, eps_abs=1e-5, max_iter=30, max_iter_in=30).solve(p)
+            assert warm.ok and cold.ok, (name, warm.status, cold.status)
+            np.testing.assert_allclose(warm.x, truth.x, atol=tol[name])
+            np.testing.assert_allclose(cold.x, truth.x, atol=tol[name])
+            assert p.violation(warm.x) < 1e-5
+            assert warm.objective == pytest.approx(p.objective(warm.x), rel=1e-12)
