@@ -20,7 +20,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from stewart.control.controllers.mpc import MPC, MPC_SOLVER, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.mpc_settings import MPC_SOLVER, MPCSettings
 from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
 from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.interfaces import Controller, Observer

@@ -182,7 +182,7 @@ def _cases() -> dict:
             MPCSettings(solver="proxsuite"), ObstacleSettings(centre=(0.0, 0.0),
                                                               radius=0.05)), _Hopping()),
     }
-    from stewart.control.controllers.mpc import MPC_SOLVER
+    from stewart.control.controllers.mpc_settings import MPC_SOLVER
     from stewart.control.qp import HAVE_DAQP, HAVE_OSQP
 
     others = [name for name, have in (("proxsuite", True), ("daqp", HAVE_DAQP),

@@ -2,7 +2,7 @@
  *
  * Every message: type (1), seq (1), payload (little-endian, no padding), CRC-16 of the bytes
  * before it, high byte first; inside one SLIP frame. The validation order and the counters are
- * hil/protocol.py's MessageDecoder's: at least 4 bytes (bad_length), CRC (crc_errors), known
+ * hil/protocol/codec.py's MessageDecoder's: at least 4 bytes (bad_length), CRC (crc_errors), known
  * type (unknown_type), exact length (bad_length), reserved flag bits 0 and known status values
  * (bad_value); sequence gaps of 1..127 count as missing, larger jumps as seq_jumps.
  *
@@ -120,6 +120,12 @@ void msg_decoder_init(msg_decoder_t *d);
 
 /* Feed one received byte; 1 when it completed a valid message (in *out), else 0. */
 int msg_decoder_feed(msg_decoder_t *d, uint8_t byte, msg_t *out);
+
+/* Feed up to n received bytes, stopping after the first valid message (in *out): returns 1
+ * then, else 0 (all n consumed). *used: the bytes consumed. Byte for byte the same as
+ * msg_decoder_feed(), counters included. */
+int msg_decoder_feed_block(msg_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *used,
+                           msg_t *out);
 
 /* Validate and decode one SLIP payload (counts a failure in d->c); 1 if valid. */
 int msg_decode_frame(msg_decoder_t *d, const uint8_t *frame, uint16_t n, msg_t *out);

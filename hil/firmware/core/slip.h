@@ -5,7 +5,7 @@
  * is ignored; a bad escape (ESC followed by anything but ESC_END / ESC_ESC, or ESC right before
  * the END) drops the frame; a frame whose decoded length exceeds the cap is dropped, and the
  * decoder stops buffering it once its escaped length passes twice the cap. The counters are
- * the Python decoder's, with the same meaning (tests/firmware compares them byte stream by
+ * the Python decoder's, with the same meaning (tests/hil/firmware compares them byte stream by
  * byte stream). Memory: the caller's buffer of `cap` bytes, nothing else.
  */
 #ifndef FW_SLIP_H
@@ -43,6 +43,13 @@ void slip_init(slip_decoder_t *d, uint8_t *buf, uint16_t cap);
 /* Feed one received byte. Returns the length of the frame it completed (its bytes are in
  * d->buf until the next call), or 0. */
 uint16_t slip_feed(slip_decoder_t *d, uint8_t byte);
+
+/* Feed up to n received bytes, stopping after the first one that completes a frame. Returns
+ * the bytes consumed; *frame is the completed frame's length (its bytes in d->buf until the
+ * next call), or 0 when all n were consumed without completing one. The same state machine
+ * and counters as slip_feed() byte by byte; plain data bytes of a frame in progress take a
+ * short loop of their own. */
+uint16_t slip_feed_block(slip_decoder_t *d, const uint8_t *p, uint16_t n, uint16_t *frame);
 
 /* Frame n bytes as END, escaped bytes, END. out must hold 2 n + 2 bytes; returns the length
  * written. */
