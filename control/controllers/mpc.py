@@ -192,10 +192,13 @@ class MPC(AffineLaw, CondensedQP, Controller):
         if s.unconstrained_first:   # the affine laws of every reference history, built now
             for k in range(4):        # so that no tick pays for them (2 ms each here)
                 self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
+        cls = type(self)
+        if cls._solve is MPC._solve:  # the QP's linear term per history (tick_problem), too
+            for k in range(4):
+                self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
         # The whole unconstrained tick in one C call (compute, _c_compute): for this
         # class's own _solve, or a subclass that tests its own rows on the plan there
         # (_fast_plan_keeps: the obstacle MPC).
-        cls = type(self)
         self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
         self._c_tick = (FAST is not None and s.unconstrained_first and nx == NX
                         and (cls._solve is MPC._solve or self._c_rows))
@@ -361,8 +364,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
             fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, c0)
             if fast is not None:
                 return fast
-        xr, ur = self.targets(ref, d, self._ref_past)
-        result = self.solver.solve(self.build_problem(x0, d, xr, ur))
+        result = self.solver.solve(self.tick_problem(x0, d, ref, self._ref_past))
         u, why = self._check(result)
         return u, why, result
 

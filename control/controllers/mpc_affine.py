@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from stewart.control.controllers.mpc_qp import tick_data
 from stewart.control.controllers.mpc_settings import ND, NU
 from stewart.control.qp import QPResult
 from stewart.fastpath import FAST
@@ -61,9 +62,7 @@ class AffineLaw:
         maps = self._affine.get(k)
         if maps is None:
             maps = self._affine[k] = self._affine_maps(k, reference.shape)
-        parts = [x0, d, reference.ravel()] if not k else [x0, d, past.ravel(),
-                                                          reference.ravel()]
-        return maps, np.concatenate(parts)
+        return maps, tick_data(x0, d, reference, past)
 
     def _affine_maps(self, k: int, ref_shape: tuple[int, ...]
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -13,8 +13,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from stewart.control.controllers.mpc_settings import ANGLES, BALL_STATES, NU, NX, MPCSettings
+from stewart.control.controllers.mpc_settings import ANGLES, BALL_STATES, ND, NU, NX, MPCSettings
 from stewart.control.qp import QPProblem, QPResult, QPSolver, make_solver
+
+
+def tick_data(x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+              past: np.ndarray | None) -> np.ndarray:
+    """The tick's data as one vector ``[x0, d, past, reference]`` (the linear maps' input)."""
+    if past is None or not len(past):
+        return np.concatenate([x0, d, reference.ravel()])
+    return np.concatenate([x0, d, past.ravel(), reference.ravel()])
 
 
 class CondensedQP:
@@ -89,6 +97,8 @@ class CondensedQP:
         self._amax = np.asarray(s.state_bound)[list(ANGLES)]
         self._umax_all = np.tile(self._umax, n_steps)
         self._umax_list, self._amax_list = self._umax.tolist(), self._amax.tolist()
+        # (_check: a solution's rates within the bounds to the backend's accuracy)
+        self._u_accept = self._umax_all * (1.0 + 1e-3) + 10 * s.eps_abs
         self._row_reach = np.abs(self._C[:, :n_u]) @ self._umax_all   # see needed_rows
         self._n_u = n_u
         x_limit = np.full(nx * n_steps, np.inf)
@@ -97,6 +107,19 @@ class CondensedQP:
         self.solver: QPSolver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
                                             max_iter_in=s.max_iter_in,
                                             initial_guess=s.initial_guess)
+        # The general rows' bounds as constants minus one product with [x0; d]:
+        # lo = lo_c - W [x0; d], hi = hi_c - W [x0; d] (W: the rows of [Sx Sd] divided by
+        # their scale, in the order of _C; inf where a soft row has one side only).
+        lo_c, hi_c = -self._xmax_rows / scale, self._xmax_rows / scale
+        w = np.hstack([self.Sx, self.Sd])[rows] / scale[:, None]
+        if self.n_slack:
+            soft, hard = self._soft, ~self._soft
+            inf = np.full(int(soft.sum()), np.inf)
+            lo_c = np.concatenate([lo_c[hard], -inf, lo_c[soft]])
+            hi_c = np.concatenate([hi_c[hard], hi_c[soft], inf])
+            w = np.vstack([w[hard], w[soft], w[soft]])
+        self._row_bounds = (lo_c, hi_c, w)
+        self._gradient_maps: dict[int, np.ndarray] = {}
 
     def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
                       ) -> QPProblem:
@@ -115,6 +138,45 @@ class CondensedQP:
                 hi = np.concatenate([hi[hard], hi[soft], inf])
             return QPProblem(self._H, g, C=self._C, l=lo, u=hi, lb=self._lb, ub=self._ub)
         return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+
+    def tick_problem(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+                     past: np.ndarray | None) -> QPProblem:
+        """:meth:`build_problem` for the targets of ``reference`` (N+1, 2) and ``past``.
+
+        The same QP in two products: the linear term is linear in the tick's data
+        ``v = [x0, d, past, reference]`` (the affine law's, :meth:`_affine_data`), so
+        ``g = G v`` with ``G`` found once per ``len(past)`` by feeding the unit vectors
+        through :meth:`targets` and :meth:`_gradient` (exact: every step is linear); the
+        rows' bounds are constants minus one product with ``[x0, d]``.
+        """
+        k = 0 if past is None else len(past)
+        gmap = self._gradient_maps.get(k)
+        if gmap is None:
+            gmap = self._gradient_maps[k] = self._gradient_map(k, reference.shape)
+        v = tick_data(x0, d, reference, past)
+        n_u = self._n_u
+        g = np.empty(self.n_z)
+        np.matmul(gmap, v, out=g[:n_u])
+        g[n_u:] = self._g_slack
+        if not len(self._rows):
+            return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+        lo_c, hi_c, w = self._row_bounds
+        f = w @ v[:self._nx + ND]
+        return QPProblem(self._H, g, C=self._C, l=lo_c - f, u=hi_c - f, lb=self._lb,
+                         ub=self._ub)
+
+    def _gradient_map(self, k: int, ref_shape: tuple[int, ...]) -> np.ndarray:
+        """``G`` (2N, size) with ``g = G [x0, d, past, reference]`` (see :meth:`tick_problem`)."""
+        nx, nd = self._nx, ND
+        size = nx + nd + 2 * k + int(np.prod(ref_shape))
+        gmap = np.zeros((self._n_u, size))
+        for i in range(size):
+            v = np.zeros(size)
+            v[i] = 1.0
+            past = v[nx + nd:nx + nd + 2 * k].reshape(k, 2) if k else None
+            xr, ur = self.targets(v[nx + nd + 2 * k:].reshape(ref_shape), v[nx:nx + nd], past)
+            gmap[:, i] = self._gradient(v[:nx], v[nx:nx + nd], xr, ur)
+        return gmap
 
     def _gradient(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
                   ) -> np.ndarray:
@@ -157,8 +219,7 @@ class CondensedQP:
             return None, f"QP {result.status}"
         if not result.ok:
             return None, "QP returned a non-finite solution"
-        u = self.inputs_of(result.x)
-        tol = 1e-3 * self._umax + 10 * self.settings.eps_abs
-        if np.any(np.abs(u) > self._umax + tol):
+        u = result.x[:self._n_u]
+        if not (np.abs(u) <= self._u_accept).all():
             return None, "QP solution outside the input bounds"
-        return np.clip(u, -self._umax, self._umax), ""
+        return u.clip(-self._umax_all, self._umax_all).reshape(self.N, NU), ""

@@ -107,7 +107,7 @@ class DAQPSolver(QPSolver):
         return np.ascontiguousarray(parts[0] if len(parts) == 1 else np.vstack(parts))
 
     def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs daqp
-        t0, c0 = time.perf_counter(), time.thread_time()
+        t0 = time.perf_counter()
         last = self._last
         bad = problem.data_error(last)     # (the same Hessian and rows: not rescanned)
         if bad is not None:
@@ -139,5 +139,4 @@ class DAQPSolver(QPSolver):
             self.reset()                  # the working set is no start for the next call
         objective = problem.objective(x) if np.all(np.isfinite(x)) else math.nan
         return QPResult(x, status, int(info.get("iterations", 0)),
-                        time.perf_counter() - t0, objective, backend=self.name,
-                        cpu_time=time.thread_time() - c0)
+                        time.perf_counter() - t0, objective, backend=self.name)

@@ -94,7 +94,7 @@ class OSQPSolver(QPSolver):
             return solver.solve()
 
     def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs osqp
-        t0, c0 = time.perf_counter(), time.thread_time()
+        t0 = time.perf_counter()
         last = self._last
         bad = problem.data_error(last)
         if bad is not None:
@@ -141,4 +141,4 @@ class OSQPSolver(QPSolver):
         x = np.array(res.x, dtype=float) if res.x is not None else np.full(n, np.nan)
         objective = problem.objective(x) if np.all(np.isfinite(x)) else math.nan
         return QPResult(x, status, iterations, time.perf_counter() - t0, objective,
-                        backend=self.name, cpu_time=time.thread_time() - c0)
+                        backend=self.name)

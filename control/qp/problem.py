@@ -206,7 +206,9 @@ class QPResult:
         iterations: solver iterations.
         solve_time: wall-clock time of the call (update + solve) [s].
         cpu_time: CPU time of the calling thread during the call [s] (insensitive to
-            preemption by other processes; for timing studies).
+            preemption by other processes; for timing studies). ProxSuite's calls only
+            (0 for the others: reading the thread's clock is a system call, 2 us here,
+            a tenth of a DAQP solve).
         objective: ``1/2 x'Hx + g'x`` at x (NaN when there is no x).
         y, z: dual variables of the equalities and of the inequalities (ProxSuite: the
             box multipliers follow the ``C`` rows in ``z``), possibly empty.

@@ -658,3 +658,25 @@ def test_screened_rows_are_redundant_and_change_no_solution(state, seed):
     assert ra.ok and rb.ok
     np.testing.assert_allclose(rb.x[:umax.size], ra.x[:umax.size], atol=1e-6)
     assert abs(ra.objective - rb.objective) <= 1e-8 * (1 + abs(ra.objective))
+
+
+@pytest.mark.parametrize("settings", [MPCSettings(), MPCSettings(delay_compensation=True),
+                                      MPCSettings(soft_state_bounds=False),
+                                      MPCSettings(reference_velocity="zero")])
+@pytest.mark.parametrize("cls", [MPC, OffsetFreeMPC])
+def test_tick_problem_is_build_problem_of_the_targets(cls, settings):
+    """The tick's QP in two products equals the one assembled from the targets."""
+    mpc = cls(settings)
+    rng = np.random.default_rng(3)
+    for k in range(4):
+        x0, d = 0.05 * rng.normal(size=6), 0.01 * rng.normal(size=2)
+        ref = 0.05 * rng.normal(size=(mpc.N + 1, 2))
+        past = 0.05 * rng.normal(size=(k, 2)) if k else None
+        want = mpc.build_problem(x0, d, *mpc.targets(ref, d, past))
+        got = mpc.tick_problem(x0, d, ref, past)
+        assert got.H is want.H and got.C is want.C and got.lb is want.lb
+        np.testing.assert_allclose(got.g, want.g, rtol=1e-12, atol=1e-12 * np.abs(want.g).max())
+        for a, b in ((got.l, want.l), (got.u, want.u)):
+            np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+            finite = np.isfinite(b)
+            np.testing.assert_allclose(a[finite], b[finite], rtol=1e-12, atol=1e-9)
