@@ -12,9 +12,9 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
   DAQP, and ProxSuite) with the obstacle cases' setpoints, 14 cm apart: the QP-heavy
   transients after each jump;
 * ``kf_mpc_qp_every_tick``: the first case with the QP solved every tick (the default
-  backend, no unconstrained shortcut), and ``kf_mpc_<backend>`` (``kf_mpc_proxsuite``,
-  ``kf_mpc_osqp`` if installed): the same QPs on the other backends, the solver comparison
-  (``stewart bench qp`` replays them without the loop).
+  backend, no unconstrained shortcut), and ``kf_mpc_<backend>`` (``kf_mpc_proxsuite``):
+  the same QPs on the other backend, the solver comparison (``stewart bench qp`` replays
+  them without the loop, OSQP too).
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -69,6 +69,14 @@ GOALS = {
     "mhe_offset_free_mpc": (("tick", "p99_us", 500.0), ("tick", "max_us", 2000.0)),
     "kf_obstacle_mpc": (("tick", "max_us", 4000.0),),
     "kf_obstacle_mpc_proxsuite": (("tick", "max_us", 4000.0),),
+}
+
+#: The constrained MPC's goals back to back (``paced=False``; ``docs/qp.md``): the QP every
+#: tick on the default backend, and the QP-heavy transients never over 1 ms.
+BACK_TO_BACK_GOALS = {
+    "kf_mpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
+    "kf_mpc_jumps": (("tick", "max_us", 1000.0),),
+    "kf_obstacle_mpc": (("tick", "max_us", 1000.0),),
 }
 
 
@@ -183,17 +191,18 @@ def _cases() -> dict:
                                                               radius=0.05)), _Hopping()),
     }
     from stewart.control.controllers.mpc_settings import MPC_SOLVER
-    from stewart.control.qp import HAVE_DAQP, HAVE_OSQP
+    from stewart.control.qp import HAVE_DAQP
 
-    others = [name for name, have in (("proxsuite", True), ("daqp", HAVE_DAQP),
-                                      ("osqp", HAVE_OSQP)) if have and name != MPC_SOLVER]
+    # (OSQP is not among them: 6x DAQP's time on these QPs, its polish alone costs more
+    # than DAQP's whole solve; ``stewart bench qp`` still replays it, docs/qp.md)
+    others = [name for name, have in (("proxsuite", True), ("daqp", HAVE_DAQP))
+              if have and name != MPC_SOLVER]
     # QP-heavy transients: setpoints 14 cm apart, every 2 s (rate bounds active for tens
     # of ticks after each jump), on the MPC's default backend and on ProxSuite or DAQP.
     cases["kf_mpc_jumps"] = (KalmanFilter, lambda: MPC(), _Hopping())
     for name in others:
-        if name != "osqp":
-            cases[f"kf_mpc_jumps_{name}"] = (
-                KalmanFilter, lambda name=name: MPC(MPCSettings(solver=name)), _Hopping())
+        cases[f"kf_mpc_jumps_{name}"] = (
+            KalmanFilter, lambda name=name: MPC(MPCSettings(solver=name)), _Hopping())
     # The solver comparison: the QP every tick (no unconstrained shortcut), so that each
     # backend solves the same 10,000 QPs (the default backend, then the others).
     every = MPCSettings(unconstrained_first=False)
@@ -286,12 +295,18 @@ def steal_ms(before: float | None, after: float | None) -> float | None:
 def goal_verdicts(figures: dict) -> list[dict]:
     """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran.
 
+    Back to back (``figures["paced"]`` False) also :data:`BACK_TO_BACK_GOALS`.
+
     With the machine floor in ``figures``, each verdict carries the floor's value of the
     same statistic (``floor_us``): a max over its limit where the floor's max is too is
     the machine's, not the case's.
     """
     verdicts = []
-    for name, goals in GOALS.items():
+    table = dict(GOALS)
+    if figures.get("paced") is False:
+        for name, goals in BACK_TO_BACK_GOALS.items():
+            table[name] = table.get(name, ()) + goals
+    for name, goals in table.items():
         if name not in figures:
             continue
         for part, stat, limit in goals:

@@ -51,11 +51,14 @@ class RecordingSolver(QPSolver):
         self.inner.reset()
 
 
-def record_qps(params: PlatformParams, ticks: int = 500, case: str = CASE) -> list[QPProblem]:
+def record_qps(params: PlatformParams, ticks: int = 500, case: str = CASE,
+               ticks_data: list | None = None) -> list[QPProblem]:
     """The QPs that ``case``'s controller solves in ``ticks`` unpaced closed-loop ticks.
 
     The problems keep the MPC's own arrays: the fixed Hessian, rows and box are the same
     objects in every problem, as in the loop (backends skip unchanged arrays by identity).
+    ``ticks_data``: a list that receives each QP's ``(x0, d, reference, past)`` (the
+    arguments of the MPC's ``tick_problem``), for :func:`assembly_ab`.
     """
     from stewart.control.loop import ControlLoop
     from stewart.model import build_model
@@ -73,6 +76,14 @@ def record_qps(params: PlatformParams, ticks: int = 500, case: str = CASE) -> li
     controller = make_controller()
     recorder = RecordingSolver(controller.solver)
     controller.solver = recorder
+    if ticks_data is not None:
+        assemble = controller.tick_problem
+
+        def tick_problem(*args: object) -> QPProblem:
+            ticks_data.append(args)
+            return assemble(*args)
+
+        controller.tick_problem = tick_problem
     plant = ReducedModelPlant(build_model(params),
                               SensorSettings(noise=THESIS_MEASUREMENT_NOISE, seed=0))
     loop = ControlLoop(params, plant, observer_cls(), controller, reference)
@@ -264,8 +275,39 @@ def run_qp_benchmark(params: PlatformParams, ticks: int = 500, repeats: int = 3,
         figures[name]["ratio"] = figures[name]["wall"]["median_us"] / best
         figures[name]["cpu_ratio"] = figures[name]["cpu"]["median_us"] / best_cpu
     figures["backends"] = names
+    figures["assembly_us"] = assembly_ab(params, min(ticks, 500))
     figures["machine"] = machine_info()
     return figures
+
+
+def assembly_ab(params: PlatformParams, ticks: int = 500, repeats: int = 3) -> dict:
+    """The MPC's QP assembly per tick, two ways on the same recorded ticks [us].
+
+    ``targets``: the steady-state targets, then :meth:`build_problem` (the linear term and
+    the rows' bounds from the prediction matrices); ``tick_problem``: the same QP from the
+    tick's data in two products. Back to back, the best of ``repeats`` medians.
+    """
+    from stewart.control.controllers.mpc import MPC
+    from stewart.control.controllers.mpc_settings import MPCSettings
+
+    data: list = []
+    record_qps(params, ticks, ticks_data=data)
+    mpc = MPC(MPCSettings(unconstrained_first=False))
+    ways = {"targets + build_problem": lambda x0, d, ref, past: mpc.build_problem(
+                x0, d, *mpc.targets(ref, d, past)),
+            "tick_problem": mpc.tick_problem}
+    out = {}
+    for name, build in ways.items():
+        medians = []
+        for _ in range(repeats):
+            times = np.empty(len(data))
+            for k, args in enumerate(data):
+                t0 = time.perf_counter()
+                build(*args)
+                times[k] = time.perf_counter() - t0
+            medians.append(float(np.median(times)) * 1e6)
+        out[name] = min(medians)
+    return out
 
 
 def format_table(figures: dict) -> str:
@@ -282,5 +324,7 @@ def format_table(figures: dict) -> str:
                      f"{f['max_abs_diff']:10.1e}")
     lines.append("ratio: median wall time / the best backend's; *_raw: the solver's own "
                  "Python interface called directly (the floor of a wrapper)")
+    lines.append("the MPC's QP assembly per tick (median, best of 3): " + ", ".join(
+        f"{name} {us:.1f} us" for name, us in figures["assembly_us"].items()))
     lines.append(machine_line(figures["machine"]))
     return "\n".join(lines)

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from stewart.cli.app import Command, Registry
@@ -115,6 +119,23 @@ def _run_thesis(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """File descriptor 1 sent to stderr meanwhile (so that a JSON result is alone on stdout).
+
+    OSQP's C library prints notes on stdout (fd 1) whatever its verbosity.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=10_000,
                         help="closed-loop ticks per case (default 10000)")
@@ -154,20 +175,8 @@ def _run_bench_control(args: argparse.Namespace) -> int:
     options = {"paced": not args.unpaced, "realtime": args.realtime, "cases": args.cases,
                "busy_wait": args.busy_wait, "floor": not args.no_floor}
     if args.json:
-        # OSQP's C library prints notes on stdout (fd 1) whatever its verbosity: keep the
-        # JSON alone on stdout by sending fd 1 to stderr while the benchmark runs.
-        import os
-        import sys
-
-        sys.stdout.flush()
-        saved = os.dup(1)
-        os.dup2(2, 1)
-        try:
+        with _stdout_to_stderr():
             figures = run_control_benchmark(params, args.ticks, progress=False, **options)
-        finally:
-            sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
     else:
         figures = run_control_benchmark(params, args.ticks, progress=True, **options)
     path = plot_distributions(figures, args.plot)
@@ -199,8 +208,9 @@ def _run_bench_qp(args: argparse.Namespace) -> int:
         raise InputError(f"--ticks = {args.ticks}: allowed [10, 100000]")
     if not 1 <= args.repeats <= 100:
         raise InputError(f"--repeats = {args.repeats}: allowed [1, 100]")
-    figures = run_qp_benchmark(load_params(args.params), args.ticks, args.repeats,
-                               args.backends)
+    with _stdout_to_stderr():
+        figures = run_qp_benchmark(load_params(args.params), args.ticks, args.repeats,
+                                   args.backends)
     print(json.dumps(figures) if args.json else format_table(figures))
     return 0
 
@@ -218,7 +228,7 @@ def register(registry: Registry) -> None:
                          "model, beside the thesis's figures", _configure_thesis,
                          _run_thesis))
     registry.add(Command(("bench", "control"), "per-part tick times of the estimators and "
-                         "controllers (median, p99, max), ProxSuite and OSQP",
+                         "controllers (median, p99, max), the QP backends compared",
                          _configure_bench_control, _run_bench_control))
     registry.add(Command(("bench", "qp"), "the MPC's QPs recorded in a closed loop and "
                          "replayed per QP backend (median, p99, max, ratio to the best)",
