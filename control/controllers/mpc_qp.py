@@ -159,11 +159,12 @@ class CondensedQP:
         np.matmul(gmap, v, out=g[:n_u])
         g[n_u:] = self._g_slack
         if not len(self._rows):
-            return QPProblem(self._H, g, lb=self._lb, ub=self._ub)
+            return QPProblem.unchecked(self._H, g, lb=self._lb, ub=self._ub)
         lo_c, hi_c, w = self._row_bounds
         f = w @ v[:self._nx + ND]
-        return QPProblem(self._H, g, C=self._C, l=lo_c - f, u=hi_c - f, lb=self._lb,
-                         ub=self._ub)
+        # (the MPC's own arrays, shapes fixed at construction: no checks but the numbers')
+        return QPProblem.unchecked(self._H, g, self._C, lo_c - f, hi_c - f, self._lb,
+                                   self._ub)
 
     def _gradient_map(self, k: int, ref_shape: tuple[int, ...]) -> np.ndarray:
         """``G`` (2N, size) with ``g = G [x0, d, past, reference]`` (see :meth:`tick_problem`)."""

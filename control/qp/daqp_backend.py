@@ -33,6 +33,8 @@ except ImportError:  # pragma: no cover - depends on the environment
 
 #: DAQP's bound for "none" (its ``DAQP_INF``); infinite bounds are clipped to it.
 _BIG = 1e30
+_EMPTY = np.zeros(0)
+_EMPTY.setflags(write=False)
 _EXITFLAGS = {-1: "primal_infeasible", -2: "cycling", -3: "unbounded", -4: "max_iter",
               -5: "nonconvex", -6: "overdetermined"}
 
@@ -79,10 +81,10 @@ class DAQPSolver(QPSolver):
         if n_eq:
             upper[n:n + n_eq] = p.b
             lower[n:n + n_eq] = p.b
-        if p.n_in:
-            rows = slice(n + n_eq, None)
-            np.clip(p.u, -_BIG, _BIG, out=upper[rows])
-            np.clip(p.l, -_BIG, _BIG, out=lower[rows])
+        if p.n_in:       # (clipped to +-_BIG by two ufuncs: np.clip costs more here)
+            up, low = upper[n + n_eq:], lower[n + n_eq:]
+            np.minimum(np.maximum(p.u, -_BIG, out=up), _BIG, out=up)
+            np.minimum(np.maximum(p.l, -_BIG, out=low), _BIG, out=low)
 
     def _setup(self, p: QPProblem) -> None:
         n, n_eq, n_in = p.n, p.n_eq, p.n_in
@@ -137,6 +139,6 @@ class DAQPSolver(QPSolver):
         else:
             status = _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}")
             self.reset()                  # the working set is no start for the next call
-        objective = problem.objective(x) if np.all(np.isfinite(x)) else math.nan
-        return QPResult(x, status, int(info.get("iterations", 0)),
-                        time.perf_counter() - t0, objective, backend=self.name)
+        objective = problem.objective(x) if np.isfinite(x).all() else math.nan
+        return QPResult(x, status, int(info["iterations"]), time.perf_counter() - t0,
+                        objective, _EMPTY, _EMPTY, self.name)

@@ -103,6 +103,22 @@ class QPProblem:
             if getattr(self, k) is not None:
                 self._vector(k, n)
 
+    @classmethod
+    def unchecked(cls, H: np.ndarray, g: np.ndarray, C: np.ndarray | None = None,
+                  l: np.ndarray | None = None, u: np.ndarray | None = None,  # noqa: E741
+                  lb: np.ndarray | None = None, ub: np.ndarray | None = None) -> QPProblem:
+        """A problem without the shape checks and conversions of the constructor.
+
+        For a caller whose arrays are float arrays of consistent shapes by construction
+        (the MPC's tick: its own fixed matrices and the vectors it has just computed);
+        the backends still check the numbers (:meth:`data_error`).
+        """
+        problem = object.__new__(cls)
+        for name, value in (("H", H), ("g", g), ("A", None), ("b", None), ("C", C),
+                            ("l", l), ("u", u), ("lb", lb), ("ub", ub)):
+            object.__setattr__(problem, name, value)
+        return problem
+
     def _vector(self, name: str, size: int) -> None:
         """Check (and convert, only if it is not a float array) the vector ``name``."""
         v = getattr(self, name)

@@ -392,3 +392,13 @@ def test_kept_workspaces_solve_the_recorded_qps_as_cold_solves_do(recorded_qps):
             np.testing.assert_allclose(cold.x, truth.x, atol=tol[name])
             assert p.violation(warm.x) < 1e-5
             assert warm.objective == pytest.approx(p.objective(warm.x), rel=1e-12)
+
+
+def test_unchecked_problem_is_the_checked_one_without_conversions():
+    p = mpc_reference_problem(soft=True)
+    q = QPProblem.unchecked(p.H, p.g, p.C, p.l, p.u, p.lb, p.ub)
+    assert all(getattr(q, k) is getattr(p, k) for k in ("H", "g", "C", "l", "u", "lb", "ub"))
+    assert q.A is None and q.b is None and q.n_in == p.n_in and q.data_error() is None
+    for name in ("proxsuite", "daqp") if cq.HAVE_DAQP else ("proxsuite",):
+        np.testing.assert_array_equal(make_solver(name).solve(q).x,
+                                      make_solver(name).solve(p).x)
