@@ -25,6 +25,7 @@ import stewart.kinematics.analytic as ik_module
 from stewart import fastpath
 from stewart.control import fastpath as control_fastpath
 from stewart.control.controllers.mpc import OffsetFreeMPC
+from stewart.control.controllers.mpc_settings import MPC_SOLVER
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Estimate, Measurement
 from stewart.control.observers.kalman import KalmanFilter
@@ -376,7 +377,7 @@ def test_mpc_tick_in_c_is_the_general_path(seed, offset_free, delay):
         backends.add(a[7])
         for got, want in zip(a[:6], b[:6], strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9)
-    assert backends == {"unconstrained", "proxsuite"}
+    assert backends == {"unconstrained", MPC_SOLVER}
 
 
 #: The verdicts of _NearObstacle's rows on the C tick's plans, in order.

@@ -32,11 +32,16 @@ states are ``X = Sx x_0 + Su U + Sd d`` (:func:`prediction_matrices`). The input
 box constraints; the state bounds are the rows of ``Su`` with their bounds, every row
 divided by its norm (the norms span about 1e-7, the position rows of the first steps, to
 1e-2, and unnormalised rows make ProxSuite report false infeasibility). The Hessian is
-fixed; each tick updates the linear term and the bounds of the ProxSuite dense QP
-(:class:`stewart.control.qp.ProxSuiteDense`), warm started from the previous solution with the
-proximal parameter reset, stopped at ``eps_abs = 1e-5`` with the duality-gap test on
-(without it a warm start can stop at once with stale multipliers) and at most 30 outer x 30
-inner iterations (ProxSuite does not always detect an infeasible problem).
+fixed; each tick updates the linear term and the bounds of the backend's kept workspace.
+The default backend (:data:`~stewart.control.controllers.mpc_settings.MPC_SOLVER`) is DAQP
+(:class:`stewart.control.qp.DAQPSolver`, a dual active set hot started from the previous
+tick's working set: exact to its tolerance, infeasibility detected, 2x faster than
+ProxSuite on these QPs, ``docs/qp.md``). On ProxSuite
+(:class:`stewart.control.qp.ProxSuiteDense`) the QP is warm started from the previous
+solution with the proximal parameter reset, stopped at ``eps_abs = 1e-5`` with the
+duality-gap test on (without it a warm start can stop at once with stale multipliers) and
+at most 30 outer x 30 inner iterations (ProxSuite does not always detect an infeasible
+problem).
 
 Unconstrained first (``MPCSettings.unconstrained_first``, the default): without active
 constraints the minimiser ``U = -H^-1 g`` is linear in the tick's data (``x0``, ``d``, the
@@ -143,7 +148,7 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
 
 
 class MPC(AffineLaw, CondensedQP, Controller):
-    """Linear MPC on eq. 21 (condensed, ProxSuite dense), see the module docstring.
+    """Linear MPC on eq. 21 (condensed, a dense QP per tick), see the module docstring.
 
     Args:
         settings: :class:`MPCSettings` (the thesis's defaults).
@@ -187,10 +192,13 @@ class MPC(AffineLaw, CondensedQP, Controller):
         if s.unconstrained_first:   # the affine laws of every reference history, built now
             for k in range(4):        # so that no tick pays for them (2 ms each here)
                 self._affine[k] = self._affine_maps(k, (self.N + 1, 2))
+        cls = type(self)
+        if cls._solve is MPC._solve:  # the QP's linear term per history (tick_problem), too
+            for k in range(4):
+                self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
         # The whole unconstrained tick in one C call (compute, _c_compute): for this
         # class's own _solve, or a subclass that tests its own rows on the plan there
         # (_fast_plan_keeps: the obstacle MPC).
-        cls = type(self)
         self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
         self._c_tick = (FAST is not None and s.unconstrained_first and nx == NX
                         and (cls._solve is MPC._solve or self._c_rows))
@@ -356,8 +364,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
             fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, c0)
             if fast is not None:
                 return fast
-        xr, ur = self.targets(ref, d, self._ref_past)
-        result = self.solver.solve(self.build_problem(x0, d, xr, ur))
+        result = self.solver.solve(self.tick_problem(x0, d, ref, self._ref_past))
         u, why = self._check(result)
         return u, why, result
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from stewart.ball.base import SIGNS, G
-from stewart.control.qp import INITIAL_GUESSES
+from stewart.control.qp import HAVE_DAQP, INITIAL_GUESSES
 from stewart.exceptions import InputError, plain
 
 #: Section V's Q as printed (six numbers; see the module docstring for how they are read).
@@ -28,6 +28,9 @@ INPUT_BOUND = (5.0, 5.0)
 NX, NU, ND = 6, 2, 2
 POSITIONS = (0, 2)
 ANGLES = (4, 5)
+#: The MPC's QP backend by default: DAQP (a project dependency; ProxSuite if it is missing):
+#: on the MPC's QPs exact to its tolerance and 2x faster than ProxSuite (``docs/qp.md``).
+MPC_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
 #: The ball states ``x_b, x_b', y_b, y_b'`` (their bounds are soft by default).
 BALL_STATES = np.array([0, 1, 2, 3])
 
@@ -84,7 +87,8 @@ class MPCSettings:
         slack_quadratic: [cost per unit squared].
         normalise_rows: divide the condensed state-constraint rows by their norms (keep
             True; False exists to show why).
-        solver: QP backend, "proxsuite", "osqp" or "daqp" (if installed).
+        solver: QP backend, "daqp" (the default, :data:`MPC_SOLVER`), "proxsuite" or
+            "osqp" (if installed).
         eps_abs: QP accuracy.
         max_iter: QP iteration limit per tick (ProxSuite's outer iterations; feasible
             ticks of the closed loops in ``scripts/mpc_timing.py`` need at most 15).
@@ -118,7 +122,7 @@ class MPCSettings:
     slack_linear: float = 1e3
     slack_quadratic: float = 1e3
     normalise_rows: bool = True
-    solver: str = "proxsuite"
+    solver: str = MPC_SOLVER
     eps_abs: float = 1e-5
     max_iter: int = 30
     max_iter_in: int = 30

@@ -16,7 +16,12 @@ from scipy.linalg import solve_discrete_are
 
 from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
 from stewart.control.controllers.mpc_prediction import prediction_matrices, steady_state_maps
-from stewart.control.controllers.mpc_settings import THESIS_Q_PRINTED, MPCSettings, q_per_axis
+from stewart.control.controllers.mpc_settings import (
+    MPC_SOLVER,
+    THESIS_Q_PRINTED,
+    MPCSettings,
+    q_per_axis,
+)
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.thesis import rate_input_model
@@ -598,9 +603,9 @@ def test_unconstrained_first_changes_no_closed_loop():
             xs.append(A_TRUE @ x + B_TRUE @ out.plate_rates)
         runs[fast] = np.array(xs), backends
     (fast_x, fast_b), (slow_x, slow_b) = runs[True], runs[False]
-    assert set(slow_b) == {"proxsuite"}
-    assert "unconstrained" in fast_b and "proxsuite" in fast_b
-    assert fast_b[0] == "proxsuite"               # the start leaves the bounds unplanned
+    assert set(slow_b) == {MPC_SOLVER}
+    assert "unconstrained" in fast_b and MPC_SOLVER in fast_b
+    assert fast_b[0] == MPC_SOLVER                # the start leaves the bounds unplanned
     np.testing.assert_allclose(fast_x, slow_x, atol=1e-5)
 
 
@@ -615,7 +620,7 @@ def test_obstacle_mpc_solves_the_qp_only_near_the_circle():
         fast.compute(Estimate(xs[k, :4].copy()), np.array([0.07, -0.01]), xs[k, 4:].copy())
         backends.append(fast.last_result.backend)
     dist = np.hypot(xs[:400, 0], xs[:400, 2])
-    assert "unconstrained" in backends and "proxsuite" in backends
+    assert "unconstrained" in backends and MPC_SOLVER in backends
     xs_slow, _ = simulate(slow, x0, constant((0.07, -0.01)), 400)
     np.testing.assert_allclose(xs, xs_slow, atol=2e-4)
     assert np.min(dist) > 0.05 - 2e-4
@@ -653,3 +658,25 @@ def test_screened_rows_are_redundant_and_change_no_solution(state, seed):
     assert ra.ok and rb.ok
     np.testing.assert_allclose(rb.x[:umax.size], ra.x[:umax.size], atol=1e-6)
     assert abs(ra.objective - rb.objective) <= 1e-8 * (1 + abs(ra.objective))
+
+
+@pytest.mark.parametrize("settings", [MPCSettings(), MPCSettings(delay_compensation=True),
+                                      MPCSettings(soft_state_bounds=False),
+                                      MPCSettings(reference_velocity="zero")])
+@pytest.mark.parametrize("cls", [MPC, OffsetFreeMPC])
+def test_tick_problem_is_build_problem_of_the_targets(cls, settings):
+    """The tick's QP in two products equals the one assembled from the targets."""
+    mpc = cls(settings)
+    rng = np.random.default_rng(3)
+    for k in range(4):
+        x0, d = 0.05 * rng.normal(size=6), 0.01 * rng.normal(size=2)
+        ref = 0.05 * rng.normal(size=(mpc.N + 1, 2))
+        past = 0.05 * rng.normal(size=(k, 2)) if k else None
+        want = mpc.build_problem(x0, d, *mpc.targets(ref, d, past))
+        got = mpc.tick_problem(x0, d, ref, past)
+        assert got.H is want.H and got.C is want.C and got.lb is want.lb
+        np.testing.assert_allclose(got.g, want.g, rtol=1e-12, atol=1e-12 * np.abs(want.g).max())
+        for a, b in ((got.l, want.l), (got.u, want.u)):
+            np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+            finite = np.isfinite(b)
+            np.testing.assert_allclose(a[finite], b[finite], rtol=1e-12, atol=1e-9)
