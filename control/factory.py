@@ -14,31 +14,39 @@ centre).
 
 References: ``center``, ``setpoint`` (a point), ``square`` (Fig. 11), ``move`` (a quintic
 move from the start to the point).
+
+Every number comes from a :class:`~stewart.control.settings_file.ControlSettings` (a
+settings file, :mod:`stewart.control.settings_file`); without one, from its defaults.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
-from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
+from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.obstacle import ObstacleMPC
 from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.interfaces import Controller, Observer
 from stewart.control.observers.direct import DirectObserver
 from stewart.control.observers.kalman import KalmanFilter, SteadyStateKalmanFilter
 from stewart.control.observers.mhe import MovingHorizonEstimator
-from stewart.control.references import QuinticMove, Reference, Setpoint, Square
+from stewart.control.references import Reference
+from stewart.control.settings_file import (
+    DEFAULT_SETTINGS,
+    STABLE_PID,
+    ControlSettings,
+    ReferenceSettings,
+)
 from stewart.exceptions import InputError
 
-#: PID gains that stabilise the default platform's full model (kp [rad/m], ki, kd
-#: [rad/(m/s)]), with the observer's velocity (the printed gains give growing oscillation).
-STABLE_PID = PIDSettings(kp=1.0, ki=0.0, kd=0.5, use_estimated_velocity=True)
+__all__ = ["CONTROLLERS", "OBSERVERS", "QP_SOLVERS", "REFERENCES", "STABLE_PID",
+           "make_controller", "make_observer", "make_reference"]
 
-OBSERVERS: dict[str, Callable[[], Observer]] = {
-    "kf": KalmanFilter,
-    "ss-kf": SteadyStateKalmanFilter,
-    "mhe": MovingHorizonEstimator,
-    "direct": DirectObserver,
+OBSERVERS: dict[str, Callable[[ControlSettings], Observer]] = {
+    "kf": lambda s: KalmanFilter(s.kalman),
+    "ss-kf": lambda s: SteadyStateKalmanFilter(s.kalman),
+    "mhe": lambda s: MovingHorizonEstimator(s.mhe),
+    "direct": lambda s: DirectObserver(),
 }
 
 
@@ -46,16 +54,19 @@ OBSERVERS: dict[str, Callable[[], Observer]] = {
 QP_SOLVERS = ("proxsuite", "daqp", "osqp")
 
 
-def _controllers(delay_compensation: bool, solver: str | None = None
+def _controllers(delay_compensation: bool, solver: str | None = None,
+                 settings: ControlSettings = DEFAULT_SETTINGS
                  ) -> dict[str, Callable[[], Controller]]:
-    mpc = MPCSettings(delay_compensation=delay_compensation, solver=solver or "proxsuite")
-    obstacle = mpc.replace(solver=solver or OBSTACLE_SOLVER)
+    s = settings
+    mpc = s.mpc.replace(delay_compensation=delay_compensation or s.mpc.delay_compensation,
+                        solver=solver or s.mpc.solver)
+    obstacle = mpc.replace(solver=solver or s.obstacle_solver)
     return {
-        "pid": lambda: PID(STABLE_PID),
+        "pid": lambda: PID(s.pid),
         "pid-thesis": lambda: PID(PIDSettings()),
         "mpc": lambda: MPC(mpc),
         "offset-free-mpc": lambda: OffsetFreeMPC(mpc),
-        "obstacle-mpc": lambda: ObstacleMPC(obstacle, ObstacleSettings()),
+        "obstacle-mpc": lambda: ObstacleMPC(obstacle, s.obstacle),
     }
 
 
@@ -63,39 +74,45 @@ CONTROLLERS = tuple(_controllers(False))
 REFERENCES = ("center", "setpoint", "square", "move")
 
 
-def make_observer(name: str) -> Observer:
-    """A fresh observer by name (see :data:`OBSERVERS`)."""
+def make_observer(name: str, settings: ControlSettings | None = None) -> Observer:
+    """A fresh observer by name (see :data:`OBSERVERS`), weighted as ``settings`` say."""
     if name not in OBSERVERS:
         raise InputError(f"observer {name!r}: allowed {sorted(OBSERVERS)}")
-    return OBSERVERS[name]()
+    return OBSERVERS[name](settings or DEFAULT_SETTINGS)
 
 
 def make_controller(name: str, delay_compensation: bool = False,
-                    solver: str | None = None) -> Controller:
-    """A fresh controller by name (see :data:`CONTROLLERS`).
+                    solver: str | None = None, settings: ControlSettings | None = None
+                    ) -> Controller:
+    """A fresh controller by name (see :data:`CONTROLLERS`), tuned as ``settings`` say.
 
-    ``solver``: the MPCs' QP backend (:data:`QP_SOLVERS`); None: ProxSuite for ``mpc`` and
-    ``offset-free-mpc``, :data:`stewart.control.controllers.obstacle.OBSTACLE_SOLVER` (DAQP) for
-    ``obstacle-mpc``.
+    ``delay_compensation``: True turns it on whatever the settings say. ``solver``: the
+    MPCs' QP backend (:data:`QP_SOLVERS`); None: the settings' (by default ProxSuite for
+    ``mpc`` and ``offset-free-mpc``,
+    :data:`stewart.control.controllers.obstacle.OBSTACLE_SOLVER` (DAQP) for ``obstacle-mpc``).
     """
     if solver is not None and solver not in QP_SOLVERS:
         raise InputError(f"QP solver {solver!r}: allowed {list(QP_SOLVERS)}")
-    table = _controllers(delay_compensation, solver)
+    table = _controllers(delay_compensation, solver, settings or DEFAULT_SETTINGS)
     if name not in table:
         raise InputError(f"controller {name!r}: allowed {list(table)}")
     return table[name]()
 
 
-def make_reference(name: str, point: tuple[float, float] = (0.03, 0.03),
-                   start: tuple[float, float] = (0.0, 0.0), side: float = 0.1,
-                   side_time: float = 1.0, move_time: float = 1.0) -> Reference:
-    """A reference by name (see :data:`REFERENCES`); positions in metres, times in s."""
-    if name == "center":
-        return Setpoint((0.0, 0.0))
-    if name == "setpoint":
-        return Setpoint(point)
-    if name == "square":
-        return Square(side=side, side_time=side_time)
-    if name == "move":
-        return QuinticMove(start_point=start, end_point=point, duration=move_time)
-    raise InputError(f"reference {name!r}: allowed {list(REFERENCES)}")
+def make_reference(name: str | None = None, point: tuple[float, float] | None = None,
+                   start: tuple[float, float] | None = None, side: float | None = None,
+                   side_time: float | None = None, move_time: float | None = None,
+                   settings: ControlSettings | None = None) -> Reference:
+    """A reference by name (see :data:`REFERENCES`); positions in metres, times in s.
+
+    Every argument left None is the settings' ``[reference]`` value (by default
+    ``center``, point (0.03, 0.03), start (0, 0), side 0.1 m, 1 s per side, 1 s move).
+    """
+    base = (settings or DEFAULT_SETTINGS).reference
+    given = {"kind": name, "point": point, "start": start, "side": side,
+             "side_time": side_time, "move_time": move_time}
+    chosen = ReferenceSettings(**{k: getattr(base, k) if v is None else v
+                                  for k, v in given.items()})
+    if chosen.kind not in REFERENCES:
+        raise InputError(f"reference {chosen.kind!r}: allowed {list(REFERENCES)}")
+    return chosen.build()
