@@ -1,4 +1,4 @@
-"""Subcommands owned by :mod:`control`: ``stewart plot LOG``."""
+"""Subcommands owned by :mod:`control`: ``stewart plot LOG``, ``stewart settings``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from stewart.cli.app import Command, Registry
+from stewart.control.settings_command import SETTINGS_COMMAND
 
 
 def _configure_plot(parser: argparse.ArgumentParser) -> None:
@@ -28,3 +29,4 @@ def register(registry: Registry) -> None:
     """Register this package's subcommands."""
     registry.add(Command(("plot",), "turn a control-loop log into figures", _configure_plot,
                          _run_plot, params_option=False))
+    registry.add(SETTINGS_COMMAND)

@@ -108,11 +108,20 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
                              "emulator's)")
     parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
     parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
-    parser.add_argument("--reference", choices=REFERENCES, default="center")
-    add_vector_option(parser, "--point", count=2, default=(0.03, 0.03), metavar="X,Y",
-                      help="setpoint / move target [m]")
-    parser.add_argument("--side", type=float, default=0.1, help="square side [m]")
-    parser.add_argument("--side-time", type=float, default=1.0, help="time per side [s]")
+    parser.add_argument("--reference", choices=REFERENCES, default=None,
+                        help="the reference (default: the settings file's [reference].kind, "
+                             "center without a file)")
+    add_vector_option(parser, "--point", count=2, default=None, metavar="X,Y",
+                      help="setpoint / move target [m] (default: the settings file's, "
+                           "0.03,0.03)")
+    parser.add_argument("--side", type=float, default=None,
+                        help="square side [m] (default: the settings file's, 0.1)")
+    parser.add_argument("--side-time", type=float, default=None,
+                        help="time per side [s] (default: the settings file's, 1)")
+    parser.add_argument("--settings", default=None, metavar="FILE",
+                        help="control settings file (TOML, docs/settings.md): gains, weights, "
+                             "horizons, bounds, the keep-out circle, the reference; flags "
+                             "given here win over it")
     parser.add_argument("--duration", type=float, default=30.0, help="run length [s]")
     parser.add_argument("--delay-compensation", action="store_true",
                         help="thesis VI-A: plan for the next state, send on the next "
@@ -143,20 +152,25 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
 def _run_hil(args: argparse.Namespace) -> int:
     import datetime as dt
 
+    from stewart.control.settings_file import load_settings
     from stewart.hil.failsafe import FailSafeSettings
     from stewart.hil.plant import HilSettings
     from stewart.hil.runner import RunSettings, run_hil
     from stewart.hil.servo_map import load_servo_map
 
     params = _params(args)
+    control = load_settings(args.settings)
+    ref = control.reference
     log = None
     if not args.no_log:
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
         log = Path(args.log) if args.log else Path("hil_logs") / f"run-{stamp}.tlog"
     settings = RunSettings(
         port=args.port, baud=args.baud, controller=args.controller, observer=args.observer,
-        reference=args.reference, point=tuple(args.point), side=args.side,
-        side_time=args.side_time, duration=args.duration,
+        reference=args.reference or ref.kind, point=tuple(args.point or ref.point),
+        side=ref.side if args.side is None else args.side,
+        side_time=ref.side_time if args.side_time is None else args.side_time,
+        duration=args.duration, control=control,
         delay_compensation=args.delay_compensation, log=log,
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
         busy_wait=args.busy_wait,

@@ -26,6 +26,12 @@ import numpy as np
 from stewart.control.factory import make_controller, make_observer, make_reference
 from stewart.control.loop import ControlLoop, LoopSettings, TickLog, read_chunked_log
 from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
+from stewart.control.settings_file import (
+    DEFAULT_SETTINGS,
+    ControlSettings,
+    check_keep_out,
+    settings_to_dict,
+)
 from stewart.exceptions import InputError, plain
 from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
 from stewart.hil.logwriter import ChunkedLogWriter, StatusLine
@@ -67,6 +73,9 @@ class RunSettings:
         qp_solver: the MPCs' QP backend (``stewart.control.factory.QP_SOLVERS``); None: each
             controller's own (ProxSuite; DAQP for the obstacle MPC).
         hil: plant settings (fail-safe, lifecycle).
+        control: the observers', controllers' and references' settings (a settings file,
+            :mod:`stewart.control.settings_file`); the reference's name, point, side and
+            side time above win over its ``[reference]``.
     """
 
     port: str
@@ -85,6 +94,7 @@ class RunSettings:
     qp_solver: str | None = None
     busy_wait: bool = False
     hil: HilSettings = field(default_factory=HilSettings)
+    control: ControlSettings = DEFAULT_SETTINGS
 
     def __post_init__(self) -> None:
         if not 0.0 < self.duration <= MAX_DURATION:
@@ -174,7 +184,7 @@ def _meta(params: PlatformParams, s: RunSettings, servo_map: ServoMap) -> dict:
             "baud": s.baud, "duration": s.duration,
             "delay_compensation": s.delay_compensation, "qp_solver": s.qp_solver,
             "busy_wait": s.busy_wait,
-            "servo_map": servo_map.name,
+            "servo_map": servo_map.name, "settings": settings_to_dict(s.control),
             "failsafe": asdict(s.hil.failsafe),
             "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
 
@@ -199,9 +209,12 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
     """
     check_line_budget(s.baud)
     servo_map = servo_map or load_servo_map()
-    observer = make_observer(s.observer)
-    controller = make_controller(s.controller, s.delay_compensation, s.qp_solver)
-    reference = make_reference(s.reference, point=s.point, side=s.side, side_time=s.side_time)
+    observer = make_observer(s.observer, s.control)
+    controller = make_controller(s.controller, s.delay_compensation, s.qp_solver, s.control)
+    reference = make_reference(s.reference, point=s.point, side=s.side, side_time=s.side_time,
+                               settings=s.control)
+    if s.controller == "obstacle-mpc":
+        check_keep_out(reference, s.control.obstacle, s.duration)
     hil = s.hil
     if s.delay_compensation and not hil.send_on_arrival:
         hil = replace(hil, send_on_arrival=True)
