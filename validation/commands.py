@@ -86,6 +86,9 @@ def _configure_thesis(parser: argparse.ArgumentParser) -> None:
                         help="run on a cluster instead: 'dask' (a local Dask cluster), "
                              "'tcp://HOST:PORT' (a Dask scheduler), 'ray' or "
                              "'ray://HOST:PORT'")
+    parser.add_argument("--settings", default=None, metavar="FILE",
+                        help="control settings file (docs/settings.md): its [pid], [mpc], "
+                             "[obstacle] and [kalman] retune the runs where they apply")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -94,6 +97,7 @@ def _run_thesis(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from stewart.control.settings_file import load_settings
     from stewart.validation.thesis.report import format_tables, write_thesis_report
     from stewart.validation.thesis.study import StudySettings, experiment_specs, run_specs
 
@@ -101,7 +105,7 @@ def _run_thesis(args: argparse.Namespace) -> int:
     settings = StudySettings(
         experiments=tuple(e.strip() for e in args.experiments.split(",") if e.strip()),
         plants=tuple(p.strip() for p in args.plants.split(",") if p.strip()),
-        seeds=seeds, quick=args.quick)
+        seeds=seeds, quick=args.quick, control=load_settings(args.settings))
     params = load_params(args.params)
     specs = experiment_specs(settings)
     t0 = time.perf_counter()

@@ -65,12 +65,12 @@ def test_no_file_is_the_factorys_previous_defaults():
     assert make_observer("mhe").settings == s.mhe
 
 
-def test_the_obstacle_defaults_are_the_study_s_full_model_ones():
-    from stewart.validation.thesis.study import OBSTACLE
-
-    assert DEFAULT_SETTINGS.obstacle == OBSTACLE
-    assert (OBSTACLE.slack_linear, OBSTACLE.slack_quadratic) == OBSTACLE_SLACK
-    assert make_controller("obstacle-mpc").obstacle == OBSTACLE
+def test_the_obstacle_defaults_keep_the_library_s_circle_with_the_smaller_slacks():
+    obstacle = make_controller("obstacle-mpc").obstacle
+    assert obstacle == DEFAULT_SETTINGS.obstacle
+    assert (obstacle.slack_linear, obstacle.slack_quadratic) == OBSTACLE_SLACK == (1e3, 1e5)
+    assert (obstacle.centre, obstacle.radius) == (ObstacleSettings().centre,
+                                                  ObstacleSettings().radius)
 
 
 BAD = [

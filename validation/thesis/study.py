@@ -37,6 +37,13 @@ Controllers (the printed values where they are sound, see the report for why not
 * ``ampc``: "heavy penalty on the position error": ``Q = (50, 2, 0)`` (the thesis gives
   no values; ten times the position weight).
 
+A settings file (``--settings``, :mod:`stewart.control.settings_file`) retunes the runs
+where it applies: ``[pid]`` the ``pd`` runs, ``[mpc]`` every MPC (except ``preview``, which
+each experiment sets), ``[obstacle]`` the obstacle experiment, ``[kalman]`` the Kalman
+filter's weights (its outlier gate stays off); the printed gains (``pd-thesis``) and V-B's
+``pid`` stay as they are. Without a file (or with the printed defaults) the runs are the
+ones above.
+
 Each run is a picklable :class:`RunSpec`; :func:`run_specs` runs them in parallel processes
 with joblib, or on a Dask or Ray cluster when one is named.
 """
@@ -49,16 +56,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
-from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleMPC, ObstacleSettings
+from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.controllers.pid import PID, PIDSettings
-from stewart.control.factory import STABLE_PID
 from stewart.control.interfaces import Controller, Measurement, Observer, Plant
 from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter
-from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.outliers import OutlierSettings
 from stewart.control.references import Reference, Setpoint, Square
+from stewart.control.settings_file import DEFAULT_SETTINGS, ControlSettings
 from stewart.dynamics.simulator import SimulationSettings
 from stewart.exceptions import InputError, StewartError, plain
 from stewart.model import StewartModel, build_model
@@ -100,15 +106,15 @@ SQUARE_WARM_UP = 2.0
 OBSTACLE_START, OBSTACLE_GOAL = (0.07, 0.02), (-0.07, -0.02)
 
 
-def controller(name: str) -> Controller:
-    """The study's controllers by name (module docstring)."""
-    q_std = MPCSettings().q
+def controller(name: str, control: ControlSettings = DEFAULT_SETTINGS) -> Controller:
+    """The study's controllers by name (module docstring), tuned by ``control``."""
+    q_std = control.mpc.q
     aggressive = (AGGRESSIVE_POSITION_WEIGHT, q_std[1], AGGRESSIVE_POSITION_WEIGHT,
-                  q_std[3], 0.0, 0.0)
-    no_preview = MPCSettings(preview=False)
-    preview = MPCSettings(preview=True, reference_velocity="feedforward")
+                  q_std[3], q_std[4], q_std[5])
+    no_preview = control.mpc.replace(preview=False)
+    preview = control.mpc.replace(preview=True)
     table: dict[str, Callable[[], Controller]] = {
-        "pd": lambda: PID(STABLE_PID),
+        "pd": lambda: PID(control.pid),
         "pd-thesis": lambda: PID(PIDSettings(kp=15.2, ki=0.0, kd=4.2,
                                              use_estimated_velocity=True)),
         "pid": lambda: PID(OFFSET_PID),
@@ -118,8 +124,8 @@ def controller(name: str) -> Controller:
         "offset-free-mpc": lambda: OffsetFreeMPC(no_preview),
         "offset-free-mpc-preview": lambda: OffsetFreeMPC(preview),
         "mpc-unconstrained-obstacle": lambda: MPC(no_preview),
-        "obstacle-mpc": lambda: ObstacleMPC(no_preview.replace(solver=OBSTACLE_SOLVER),
-                                            OBSTACLE),
+        "obstacle-mpc": lambda: ObstacleMPC(no_preview.replace(solver=control.obstacle_solver),
+                                            control.obstacle),
     }
     if name not in table:
         raise InputError(f"study controller {plain(name)}: allowed {sorted(table)}")
@@ -143,6 +149,7 @@ class RunSpec:
         seed: noise seed (sensor and process noise).
         reference_start: when the square starts moving [s] (before: its first corner).
         integrator, physics_dt: the full plant's integration (``SimulationSettings``).
+        control: the settings file's observers and controllers (module docstring).
     """
 
     experiment: str
@@ -160,6 +167,7 @@ class RunSpec:
     reference_start: float = 0.0
     integrator: str = SimulationSettings.integrator
     physics_dt: float = SimulationSettings.physics_dt
+    control: ControlSettings = DEFAULT_SETTINGS
 
     def simulation(self) -> SimulationSettings:
         """The full plant's simulation settings (its integrator and step)."""
@@ -248,7 +256,8 @@ def _observer(spec: RunSpec, plant: Plant) -> Observer:
     if spec.observer == "kf":
         # The thesis's weights; outlier gate off (no outliers are simulated here, and a
         # 3-sigma gate on a noise-free run would reject the first real moves).
-        return KalmanFilter(KalmanSettings(outliers=OutlierSettings(enabled=False)))
+        return KalmanFilter(replace(spec.control.kalman,
+                                    outliers=OutlierSettings(enabled=False)))
     raise InputError(f"study observer {plain(spec.observer)}: allowed 'truth', 'kf'")
 
 
@@ -271,7 +280,7 @@ def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
                                                        seed=spec.seed + 1000))
     recorder = _Recorder(plant, np.array(params.plate_size) / 2)
     loop = ControlLoop(params, recorder, _observer(spec, recorder),
-                       controller(spec.controller), _reference(spec))
+                       controller(spec.controller, spec.control), _reference(spec))
     log = loop.run(spec.duration, ball=spec.start).arrays()
     states = np.array(recorder.states[: len(log["t"])])
     events = [f"{e.t:.3f} s {e.kind}: {e.detail}" for e in inner.simulator.events] \
@@ -295,6 +304,7 @@ class StudySettings:
         laps: laps of the square (square experiments).
         integrator, physics_dt: the full plant's integration (``SimulationSettings``;
             the defaults are the simulator's).
+        control: a settings file's observers and controllers (module docstring).
     """
 
     experiments: tuple[str, ...] = EXPERIMENTS
@@ -304,6 +314,7 @@ class StudySettings:
     laps: int = 3
     integrator: str = SimulationSettings.integrator
     physics_dt: float = SimulationSettings.physics_dt
+    control: ControlSettings = DEFAULT_SETTINGS
 
     def __post_init__(self) -> None:
         for name, allowed in (("experiments", EXPERIMENTS), ("plants", PLANTS)):
@@ -370,7 +381,8 @@ def experiment_specs(settings: StudySettings) -> list[RunSpec]:
                 out.append(RunSpec("offset_free_square", c, plant, c, "kf", "square",
                                    (0.0, 0.0), (0.0, 0.0), SQUARE_WARM_UP + laps * lap, dist,
                                    reference_start=SQUARE_WARM_UP))
-    return [replace(spec, integrator=s.integrator, physics_dt=s.physics_dt) for spec in out]
+    return [replace(spec, integrator=s.integrator, physics_dt=s.physics_dt, control=s.control)
+            for spec in out]
 
 
 def _run_worker(params: PlatformParams, spec: RunSpec) -> RunResult:
