@@ -252,8 +252,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "mpc": {
         "horizon": _int("N: prediction horizon [ticks]", ("mpc", "horizon"), 1, 200),
-        "q": _vec(6, "per unit^2", "Q: state weights [x_b, x_b', y_b, y_b', beta, alpha]",
-                  ("mpc", "q"), 0, 1e6),
+        "q": _vec(6, "1/m^2, s^2/m^2, 1/rad^2",
+                  "Q: state weights [x_b, x_b', y_b, y_b', beta, alpha]", ("mpc", "q"), 0, 1e6),
         "r": _vec(2, "s^2/rad^2", "R: input weights [beta', alpha']", ("mpc", "r"), 0, 1e6,
                   open_low=True),
         "terminal": _choice("P: the terminal weight, the discrete Riccati solution or Q",
