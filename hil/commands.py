@@ -214,6 +214,12 @@ def _configure_emulate(parser: argparse.ArgumentParser) -> None:
                         help="stop after this long [s] (default: until SIGINT/SIGTERM)")
     parser.add_argument("--servo-map", default=None, metavar="FILE",
                         help="the firmware's servo mapping (TOML)")
+    add_vector_option(parser, "--hidden-sign", count=6, default=None, metavar="S1,...,S6",
+                      help="the servos' true signs, +1 or -1, replacing the map's (a platform "
+                           "not set up yet: docs/servo_setup.md)")
+    add_vector_option(parser, "--hidden-zero-deg", count=6, default=None,
+                      metavar="D1,...,D6", help="the servos' true zeros: the firmware angle "
+                      "with each arm horizontal [deg], replacing the map's")
     parser.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                         help="SCHED_FIFO priority of the emulator (needs root or "
                              "CAP_SYS_NICE; default 0: off)")
@@ -274,7 +280,11 @@ def _run_emulate(args: argparse.Namespace) -> int:
         base_tilt=tuple(math.radians(v) for v in args.base_tilt_deg),
         servo_offsets=offsets, ball=tuple(args.ball), seed=args.seed,
         faults=parse_faults(args.faults))
-    emulator = PlatformEmulator(params, load_servo_map(args.servo_map), settings)
+    from stewart.hil.emulator.truth import hidden_map
+
+    servo_map = hidden_map(load_servo_map(args.servo_map), args.hidden_sign,
+                           args.hidden_zero_deg)
+    emulator = PlatformEmulator(params, servo_map, settings)
     if args.realtime:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))

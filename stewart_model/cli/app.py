@@ -24,6 +24,7 @@ from stewart.exceptions import StewartError
 #: ``PYTHONPATH`` without ``pip install``). Same content as the entry points.
 _FALLBACK_PROVIDERS = ("stewart.cli.commands:register", "stewart.control.commands:register",
                        "stewart.validation.commands:register", "stewart.hil.commands:register",
+                       "stewart.hil.servo_setup.commands:register",
                        "stewart.cli.calibrate:register")
 
 
