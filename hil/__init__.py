@@ -7,5 +7,6 @@ Modules: :mod:`stewart.hil.protocol.slip` and :mod:`stewart.hil.protocol` (the b
 :class:`stewart.control.interfaces.Plant`), :mod:`stewart.hil.logwriter` (the crash-surviving log),
 :mod:`stewart.hil.runner` (``stewart hil``), :mod:`stewart.hil.emulator.device` and
 :mod:`stewart.hil.emulator.physics` (``stewart emulate``), :mod:`stewart.hil.bench` (``stewart bench
-hil``), :mod:`stewart.hil.replay` (``stewart replay``), :mod:`stewart.hil.commands` (the CLI).
+hil``), :mod:`stewart.hil.replay` (``stewart replay``), :mod:`stewart.hil.commands` (the CLI),
+:mod:`stewart.hil.servo_setup` (``stewart servo``: the servos' signs and zeros).
 """
