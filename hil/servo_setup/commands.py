@@ -71,8 +71,8 @@ def _configure(parser: argparse.ArgumentParser) -> None:
                           help="keep the last pose this long before levelling (default 0; "
                                "with --angle-deg: until Ctrl-C)")
     parser.add_argument("--write", default=None, metavar="FILE",
-                        help="write the servo map found (scripted: at the end; interactive: "
-                             f"the w key, default {DEFAULT_WRITE})")
+                        help="write the servo map found (scripted: at the end, and a script's "
+                             f"bare 'write'; interactive: the w key, default {DEFAULT_WRITE})")
     parser.add_argument("--settle-ms", type=float, default=100.0,
                         help="hold after each scripted move before the next action [ms]")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -92,7 +92,7 @@ def _run(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     scripted = any(v is not None for v in (args.script, args.servo, args.angle_deg,
                                             args.sign, args.zero, args.hold))
-    if args.hold is not None and not (0.0 <= args.hold <= 3600.0 or math.isinf(args.hold)):
+    if args.hold is not None and not (0.0 <= args.hold <= 3600.0 or args.hold == math.inf):
         raise InputError(f"--hold = {args.hold:g} s: allowed [0, 3600] s or inf")
     settings = SetupSettings(
         port=args.port, baud=args.baud, settle=args.settle_ms * 1e-3,
@@ -108,17 +108,23 @@ def _run(args: argparse.Namespace) -> int:
             math.inf if args.angle_deg is not None else 0.0)
         drive = run_actions(actions, hold)
     else:
-        keys = KeyReader(sys.stdin.fileno())
-        drive = None
+        try:
+            stdin = sys.stdin.fileno()
+        except (OSError, ValueError):  # no file behind standard input
+            stdin = -1
+        keys = KeyReader(stdin)
+        drive = interactive(keys, sys.stdout)
+
+    def prepared(session, stop):
+        session.setup.write_path = Path(args.write or DEFAULT_WRITE)
+        return drive(session, stop)
+
     try:
         if keys is not None:
             with keys:
-                def keyed(session, stop):
-                    session.setup.write_path = Path(args.write or DEFAULT_WRITE)
-                    return interactive(keys, sys.stdout)(session, stop)
-                result = run_servo_setup(params, settings, keyed, servo_map)
+                result = run_servo_setup(params, settings, prepared, servo_map)
         else:
-            result = run_servo_setup(params, settings, drive, servo_map)
+            result = run_servo_setup(params, settings, prepared, servo_map)
     except HandshakeFailed as exc:
         print(f"stewart servo: start-up failed ({exc.stage}): {exc}; the servos were not "
               "enabled", file=sys.stderr)

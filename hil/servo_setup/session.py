@@ -35,7 +35,7 @@ from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
 from stewart.hil.failsafe import FailSafeSettings
 from stewart.hil.plant import HilPlant, HilSettings
 from stewart.hil.protocol import BallMeasurement, check_line_budget
-from stewart.hil.runner import _Signals
+from stewart.hil.runner import _Signals, latency_stats
 from stewart.hil.servo_map import ServoMap, load_servo_map
 from stewart.hil.servo_setup.steps import Action, ServoSetup
 from stewart.hil.transport import Link, open_port
@@ -198,7 +198,9 @@ class SetupResult:
         ok: it ended as asked; False: the link or the firmware failed.
         servos: per servo ``servo``, ``sign``, ``zero_deg``, ``zeroed``.
         written: the map files written.
-        summary: the plant's counters (link, guard, watchdog).
+        summary: the plant's counters (link, guard, watchdog) and ``latency``, measurement
+            received -> setpoint written (:func:`stewart.hil.runner.latency_stats`, over the
+            first rows of the link's log).
     """
 
     reason: str
@@ -261,7 +263,8 @@ def run_servo_setup(params: PlatformParams, settings: SetupSettings, drive: Driv
     setup = session.setup
     return SetupResult(reason, ok, setup.table() if setup is not None else [],
                        list(setup.written) if setup is not None else [],
-                       session.plant.summary())
+                       {**session.plant.summary(),
+                        "latency": latency_stats(session.plant.log.arrays(), 0.004)})
 
 
 def run_actions(actions: list[Action], final_hold: float = 0.0) -> Driver:

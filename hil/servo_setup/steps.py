@@ -81,8 +81,8 @@ class Action:
 
 
 #: The interactive form's keys and their actions (arrows arrive as escape sequences).
-KEYS = {"\x1b[A": Action("up"), "+": Action("up"), "=": Action("up"),
-        "\x1b[B": Action("down"), "-": Action("down"),
+KEYS = {"\x1b[A": Action("up"), "\x1bOA": Action("up"), "+": Action("up"), "=": Action("up"),
+        "\x1b[B": Action("down"), "\x1bOB": Action("down"), "-": Action("down"),
         "[": Action("finer"), "]": Action("coarser"), "s": Action("flip"),
         "z": Action("zero"), "w": Action("write"), "q": Action("quit"),
         **{str(n): Action("select", n) for n in range(1, 7)}}

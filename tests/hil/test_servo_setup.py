@@ -142,6 +142,14 @@ def test_bad_script_line_is_bad_input_before_the_port_opens(tmp_path, capsys):
     assert "line 2" in capsys.readouterr().err
 
 
+def test_no_terminal_and_a_bad_hidden_sign_are_bad_input(capsys):
+    # pytest's standard input is no terminal: the interactive form refuses before the port
+    assert main(["servo", "--port", "/nonexistent/port"]) == 2
+    assert "needs a terminal" in capsys.readouterr().err
+    assert main(["emulate", "--pty", "--hidden-sign", "1,1,1,1,1,2"]) == 2
+    assert "servo 6" in capsys.readouterr().err
+
+
 # -- against the emulator -----------------------------------------------------------------------
 @pytest.mark.e2e
 def test_the_eye_finds_every_hidden_sign_and_zero(params, tmp_path):
