@@ -205,6 +205,37 @@ def test_scripted_move_sign_zero_and_write(params, tmp_path, capsys):
 
 
 @pytest.mark.e2e
+def test_a_move_holds_until_sigterm_then_levels_and_disables(params):
+    with HiddenEmulator(params) as emu:
+        truth = emu.truth
+        there = truth.to_physical(np.radians([0, 0, 5.0, 0, 0, 0]))[2]
+        proc = subprocess.Popen([sys.executable, "-m", "stewart", "servo", "--port", emu.path,
+                                 "--servo", "3", "--angle-deg", "5"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60.0
+            while abs(emu.crank()[2] - there) > 1e-4:
+                assert time.monotonic() < deadline and proc.poll() is None, "no move"
+                time.sleep(0.05)
+            time.sleep(0.3)
+            assert proc.poll() is None  # it holds
+            assert abs(emu.crank()[2] - there) < 1e-4
+            proc.send_signal(signal.SIGTERM)
+            out, err = proc.communicate(timeout=20.0)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        time.sleep(0.05)
+        crank_after = emu.crank()
+    assert proc.returncode == 0, err
+    assert "stopped by SIGTERM" in out
+    # levelled in the map it started from (the bundled one), then disabled
+    level = truth.to_physical(load_servo_map().to_firmware(np.zeros(6)))
+    assert np.allclose(crank_after, level, atol=1e-4)
+    assert emu.report["enabled"] is False
+
+
+@pytest.mark.e2e
 def test_the_watchdog_keeps_running_during_the_set_up(params):
     faults = FaultSettings(blackouts=((0.4, 0.15),))
     with HiddenEmulator(params, faults) as emu:
