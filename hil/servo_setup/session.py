@@ -140,6 +140,17 @@ class SetupSession:
         """Whether the command has reached the target (the guard slews toward it)."""
         return bool(np.max(np.abs(self.commanded() - self._setup.target)) < 1e-6)
 
+    def controlling(self) -> bool:
+        """Whether the set-up drives the servos (the watchdog is ARMED)."""
+        return self.plant.controlling()
+
+    def pull_back(self) -> int:
+        """Make the command the target (after the guard held it); the servo furthest off."""
+        setup = self._setup
+        i = int(np.argmax(np.abs(self.commanded() - setup.target)))
+        setup.target = np.clip(self.commanded(), setup.low, setup.high)
+        return i
+
     def tick(self) -> None:
         """One period: the target's command is sent, the next measurement awaited."""
         plant = self.plant

@@ -6,7 +6,8 @@ session keeps ticking at 200 Hz between key presses; the arrows' escape sequence
 one key each. :func:`interactive` is the driver: each key is an action of
 :data:`~stewart.hil.servo_setup.steps.KEYS`, applied without waiting (the next ticks move
 the servo), and the status line shows the selected servo, its angle, sign, zero and the
-step size.
+step size. When the fail-safe holds a command (a pose that does not assemble), the target
+is pulled back to where the servos are, so that the next key moves them at once.
 """
 
 from __future__ import annotations
@@ -92,8 +93,17 @@ def interactive(keys: KeyReader, out: TextIO) -> Driver:
     def drive(session: SetupSession, stop: threading.Event) -> str:
         print(HELP, file=out, flush=True)
         shown = 0.0
+        guard = session.plant.guard
         while not stop.is_set():
+            held = guard.count["unreachable"]
             session.tick()
+            if guard.count["unreachable"] > held and session.controlling():
+                # The fail-safe held the command: the target stops where the servos are,
+                # so that the next key moves them at once.
+                i = session.pull_back()
+                print(f"\r\x1b[Kservo {i + 1} held by the fail-safe at "
+                      f"{math.degrees(session.commanded()[i]):+.2f} deg (a joint of the "
+                      "plate at its limit)", file=out, flush=True)
             for key in keys.keys():
                 action = KEYS.get(key)
                 if action is None:

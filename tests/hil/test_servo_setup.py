@@ -32,7 +32,8 @@ from stewart.hil.servo_map import load_servo_map
 from stewart.hil.servo_setup.script import flag_actions, parse_script
 from stewart.hil.servo_setup.search import level_by_eye
 from stewart.hil.servo_setup.session import SetupSettings, run_actions, run_servo_setup
-from stewart.hil.servo_setup.steps import Action, ServoSetup, write_servo_map
+from stewart.hil.servo_setup.steps import KEYS, Action, ServoSetup, write_servo_map
+from stewart.hil.servo_setup.terminal import KeyReader
 
 #: The hidden mounting: signs unlike the default map's on servos 2 and 3, zeros off the
 #: step sizes' grid.
@@ -140,6 +141,22 @@ def test_bad_script_line_is_bad_input_before_the_port_opens(tmp_path, capsys):
     script.write_text("servo 2\nlevel\n")
     assert main(["servo", "--port", "/nonexistent/port", "--script", str(script)]) == 2
     assert "line 2" in capsys.readouterr().err
+
+
+def test_keys_arrive_whole_even_when_an_arrow_is_split():
+    master, slave = os.openpty()
+    try:
+        with KeyReader(slave) as reader:
+            os.write(master, b"3+\x1b[")
+            time.sleep(0.05)
+            assert reader.keys() == ["3", "+"]
+            os.write(master, b"Az\x1bOB")
+            time.sleep(0.05)
+            assert reader.keys() == ["\x1b[A", "z", "\x1bOB"]
+            assert [KEYS[k].name for k in ("\x1b[A", "z", "\x1bOB")] == ["up", "zero", "down"]
+    finally:
+        os.close(master)
+        os.close(slave)
 
 
 def test_no_terminal_and_a_bad_hidden_sign_are_bad_input(capsys):
@@ -283,8 +300,11 @@ def test_keys_in_a_terminal_set_sign_and_zero(tmp_path):
         for key, echo in (("3", "servo 3 selected"), ("]", "step 2 deg"),
                           ("\x1b[A", "servo 3 up: +2.00"), ("+", "servo 3 up: +4.00"),
                           ("-", "servo 3 down: +2.00"), ("s", "servo 3 sign -1"),
-                          ("z", "servo 3 zero +2.00"), ("w", "servo map written"),
-                          ("q", "servos off")):
+                          ("z", "servo 3 zero +2.00"),
+                          # servo 1 10 deg up alone: the plate's joints stop it short
+                          ("1", "servo 1 selected"), ("]", "step 5 deg"),
+                          ("+", "servo 1 up: +5.00"), ("+", "held by the fail-safe"),
+                          ("w", "servo map written"), ("q", "servos off")):
             os.write(master, key.encode())
             _read_until(master, echo, 10.0, seen)
         assert servo.wait(20.0) == 0
