@@ -25,6 +25,7 @@ from test_hil_e2e import EmulatorThread  # the same helper as stewart hil's end-
 
 from stewart.cli.app import main
 from stewart.exceptions import InputError
+from stewart.hil.bench import start_emulator, stop_emulator
 from stewart.hil.emulator.device import PlatformEmulator
 from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
 from stewart.hil.emulator.truth import HIGHER, LEVEL, LOWER, hidden_map, look
@@ -281,17 +282,13 @@ def _read_until(fd: int, text: str, timeout: float, seen: bytearray) -> None:
 @pytest.mark.e2e
 def test_keys_in_a_terminal_set_sign_and_zero(tmp_path):
     out = tmp_path / "keys.toml"
-    stewart = [sys.executable, "-m", "stewart"]
-    emulate = subprocess.Popen(
-        [*stewart, "emulate", "--pty", "--hidden-sign", ",".join(map(str, SIGNS)),
-         "--hidden-zero-deg", ",".join(map(str, ZEROS_DEG))],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    emulate, path, report_path = start_emulator(extra=[
+        "--hidden-sign", ",".join(map(str, SIGNS)),
+        "--hidden-zero-deg", ",".join(map(str, ZEROS_DEG))])
     master, slave = os.openpty()
     servo = None
     try:
-        line = emulate.stdout.readline()  # type: ignore[union-attr]
-        assert line.startswith("PTY "), line
-        servo = subprocess.Popen([*stewart, "servo", "--port", line.split()[1],
+        servo = subprocess.Popen([sys.executable, "-m", "stewart", "servo", "--port", path,
                                   "--write", str(out)],
                                  stdin=slave, stdout=slave, stderr=slave, close_fds=True)
         os.close(slave)
@@ -311,13 +308,11 @@ def test_keys_in_a_terminal_set_sign_and_zero(tmp_path):
     finally:
         if servo is not None and servo.poll() is None:
             servo.kill()
-        emulate.send_signal(signal.SIGINT)
-        report_out, _ = emulate.communicate(timeout=20.0)
+        report = stop_emulator(emulate, report_path)
         os.close(master)
     m = load_servo_map(out)
     assert m.channels[2].sign == -1 and math.isclose(math.degrees(m.channels[2].zero), 2.0)
     default = load_servo_map()
     for i in (0, 1, 3, 4, 5):
         assert m.channels[i] == default.channels[i]
-    report = json.loads(report_out.split("REPORT ", 1)[1])
     assert report["enabled"] is False and report["unsafe"]["firmware_limit"] == 0
