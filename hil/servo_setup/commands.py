@@ -84,8 +84,8 @@ def _run(args: argparse.Namespace) -> int:
     from stewart.hil.failsafe import FailSafeSettings
     from stewart.hil.plant import HilSettings
     from stewart.hil.servo_map import load_servo_map
+    from stewart.hil.servo_setup.runner import SetupSettings, run_actions, run_servo_setup
     from stewart.hil.servo_setup.script import flag_actions, read_script
-    from stewart.hil.servo_setup.session import SetupSettings, run_actions, run_servo_setup
     from stewart.hil.servo_setup.terminal import KeyReader, interactive
     from stewart.params import load_params
 
@@ -115,9 +115,9 @@ def _run(args: argparse.Namespace) -> int:
         keys = KeyReader(stdin)
         drive = interactive(keys, sys.stdout)
 
-    def prepared(session, stop):
-        session.setup.write_path = Path(args.write or DEFAULT_WRITE)
-        return drive(session, stop)
+    def prepared(run, stop):
+        run.setup.write_path = Path(args.write or DEFAULT_WRITE)
+        return drive(run, stop)
 
     try:
         if keys is not None:

@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 from stewart.exceptions import InputError
 from stewart.hil.emulator.truth import HIGHER, LEVEL, LOWER
-from stewart.hil.servo_setup.session import SetupSession
+from stewart.hil.servo_setup.runner import SetupRun
 from stewart.hil.servo_setup.steps import STEPS_DEG, Action
 
 #: Most moves :func:`level_by_eye` makes for one servo.
@@ -30,12 +30,12 @@ MAX_MOVES = 500
 Eye = Callable[[int], str]
 
 
-def level_by_eye(session: SetupSession, servo: int, eye: Eye, travel_deg: float = 6.0,
+def level_by_eye(run: SetupRun, servo: int, eye: Eye, travel_deg: float = 6.0,
                  coarse_deg: float = 1.0) -> dict:
     """Find servo ``servo``'s sign and zero with ``eye`` (see the module docstring).
 
     Args:
-        session: a started :class:`~stewart.hil.servo_setup.session.SetupSession`.
+        run: a started :class:`~stewart.hil.servo_setup.runner.SetupRun`.
         servo: 1-6.
         eye: what the person sees of that servo's arm.
         travel_deg: how far an arm may move away from level before the sign counts as
@@ -50,7 +50,7 @@ def level_by_eye(session: SetupSession, servo: int, eye: Eye, travel_deg: float 
     Raises:
         InputError: no horizontal found within ``travel_deg`` either way.
     """
-    act = session.act
+    act = run.act
     act(Action("select", servo))
     act(Action("step", coarse_deg))
     moves, flipped = 0, False
@@ -75,7 +75,7 @@ def level_by_eye(session: SetupSession, servo: int, eye: Eye, travel_deg: float 
         moves += 1
         steps += 1
     while now != LEVEL:
-        finest = math.degrees(session.setup.step) <= STEPS_DEG[0] + 1e-9  # type: ignore[union-attr]
+        finest = math.degrees(run.setup.step) <= STEPS_DEG[0] + 1e-9  # type: ignore[union-attr]
         if finest:
             break  # the finest step crossed the horizontal: within a step of it
         act(Action("finer"))
@@ -87,7 +87,7 @@ def level_by_eye(session: SetupSession, servo: int, eye: Eye, travel_deg: float 
                 raise InputError(f"servo {servo}: no level after {MAX_MOVES} moves (does "
                                  "the eye answer consistently?)")
     act(Action("zero"))
-    setup = session.setup
+    setup = run.setup
     i = servo - 1
     return {"servo": servo, "sign": setup.signs[i],  # type: ignore[union-attr]
             "zero_deg": math.degrees(setup.zero(i)), "moves": moves,  # type: ignore[union-attr]

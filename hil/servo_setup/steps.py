@@ -185,7 +185,7 @@ class ServoSetup:
             written = write_servo_map(self.servo_map(), path)
             self.written.append(written)
             return f"servo map written: {written}"
-        return name  # hold and quit: the session acts on them
+        return name  # hold and quit: the run acts on them
 
     def _move(self, i: int, firmware: float) -> None:
         self.target[i] = float(np.clip(firmware, self.low[i], self.high[i]))

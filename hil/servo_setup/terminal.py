@@ -2,7 +2,7 @@
 
 :class:`KeyReader` puts a terminal in cbreak mode (keys arrive one by one, unechoed;
 Ctrl-C still sends SIGINT) and reads whatever was typed without waiting, so that the
-session keeps ticking at 200 Hz between key presses; the arrows' escape sequences become
+set-up keeps ticking at 200 Hz between key presses; the arrows' escape sequences become
 one key each. :func:`interactive` is the driver: each key is an action of
 :data:`~stewart.hil.servo_setup.steps.KEYS`, applied without waiting (the next ticks move
 the servo), and the status line shows the selected servo, its angle, sign, zero and the
@@ -22,7 +22,7 @@ import tty
 from typing import TextIO
 
 from stewart.exceptions import InputError
-from stewart.hil.servo_setup.session import Driver, SetupSession
+from stewart.hil.servo_setup.runner import Driver, SetupRun
 from stewart.hil.servo_setup.steps import KEYS
 
 #: The help line shown at the start.
@@ -74,35 +74,35 @@ class KeyReader:
         return out
 
 
-def status_line(session: SetupSession) -> str:
+def status_line(run: SetupRun) -> str:
     """The selected servo, its angle (commanded, target), sign, zero, step, watchdog."""
-    setup = session.setup
+    setup = run.setup
     assert setup is not None
     i = setup.selected
-    sent = math.degrees(session.commanded()[i])
+    sent = math.degrees(run.commanded()[i])
     zero = math.degrees(setup.zero(i))
     return (f"servo {i + 1}  angle {sent:+7.2f} deg (asked {setup.angle_deg(i):+7.2f})  "
             f"sign {setup.signs[i]:+d}  zero {zero:+6.2f} deg"
             f"{' (taken)' if setup.zeroed[i] else ''}  step {math.degrees(setup.step):g} deg"
-            f"  {session.plant.watchdog.state.name}")
+            f"  {run.plant.watchdog.state.name}")
 
 
 def interactive(keys: KeyReader, out: TextIO) -> Driver:
     """A driver that applies typed keys until ``q`` (or a stop); see the module docstring."""
 
-    def drive(session: SetupSession, stop: threading.Event) -> str:
+    def drive(run: SetupRun, stop: threading.Event) -> str:
         print(HELP, file=out, flush=True)
         shown = 0.0
-        guard = session.plant.guard
+        guard = run.plant.guard
         while not stop.is_set():
             held = guard.count["unreachable"]
-            session.tick()
-            if guard.count["unreachable"] > held and session.controlling():
+            run.tick()
+            if guard.count["unreachable"] > held and run.controlling():
                 # The fail-safe held the command: the target stops where the servos are,
                 # so that the next key moves them at once.
-                i = session.pull_back()
+                i = run.pull_back()
                 print(f"\r\x1b[Kservo {i + 1} held by the fail-safe at "
-                      f"{math.degrees(session.commanded()[i]):+.2f} deg (a joint of the "
+                      f"{math.degrees(run.commanded()[i]):+.2f} deg (a joint of the "
                       "plate at its limit)", file=out, flush=True)
             for key in keys.keys():
                 action = KEYS.get(key)
@@ -112,14 +112,14 @@ def interactive(keys: KeyReader, out: TextIO) -> Driver:
                     print("\nquit: levelling, servos off", file=out, flush=True)
                     return "quit"
                 try:
-                    message = session.act(action, wait=False)
+                    message = run.act(action, wait=False)
                 except InputError as exc:
                     message = f"not done: {exc}"
                 print(f"\r\x1b[K{message}", file=out, flush=True)
                 shown = 0.0
             now = time.perf_counter()
             if now - shown >= STATUS_PERIOD:
-                out.write(f"\r\x1b[K{status_line(session)}")
+                out.write(f"\r\x1b[K{status_line(run)}")
                 out.flush()
                 shown = now
         return "stopped"

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 import pytest
-from test_hil_e2e import EmulatorThread  # the same helper as stewart hil's end-to-end tests
+from test_hil_e2e import EmulatorThread  # the emulator thread of stewart hil's end-to-end tests
 
 from stewart.cli.app import main
 from stewart.exceptions import InputError
@@ -30,9 +30,9 @@ from stewart.hil.emulator.device import PlatformEmulator
 from stewart.hil.emulator.settings import EmulatorSettings, FaultSettings
 from stewart.hil.emulator.truth import HIGHER, LEVEL, LOWER, hidden_map, look
 from stewart.hil.servo_map import load_servo_map
+from stewart.hil.servo_setup.runner import SetupSettings, run_actions, run_servo_setup
 from stewart.hil.servo_setup.script import flag_actions, parse_script
 from stewart.hil.servo_setup.search import level_by_eye
-from stewart.hil.servo_setup.session import SetupSettings, run_actions, run_servo_setup
 from stewart.hil.servo_setup.steps import KEYS, Action, ServoSetup, write_servo_map
 from stewart.hil.servo_setup.terminal import KeyReader
 
@@ -173,10 +173,10 @@ def test_no_terminal_and_a_bad_hidden_sign_are_bad_input(capsys):
 def test_the_eye_finds_every_hidden_sign_and_zero(params, tmp_path):
     found: list[dict] = []
     with HiddenEmulator(params) as emu:
-        def drive(session, stop):
+        def drive(run, stop):
             for servo in range(1, 7):
-                found.append(level_by_eye(session, servo, emu.eye))
-            session.act(Action("write", str(tmp_path / "found.toml")))
+                found.append(level_by_eye(run, servo, emu.eye))
+            run.act(Action("write", str(tmp_path / "found.toml")))
             return "done"
 
         result = run_servo_setup(params, SetupSettings(port=emu.path, settle=0.03), drive)

@@ -9,12 +9,12 @@ enable), the :class:`~stewart.hil.failsafe.Watchdog` watches the link (no measur
 command passes the :class:`~stewart.hil.failsafe.CommandGuard` (crank and firmware limits,
 the slew limit, forward kinematics: here on every command, not only on changed ones).
 
-:class:`SetupSession` ticks the plant once per measurement (200 Hz) with the firmware
+:class:`SetupRun` ticks the plant once per measurement (200 Hz) with the firmware
 angles that :class:`~stewart.hil.servo_setup.steps.ServoSetup` asks for, expressed as crank
 angles in the map found so far; when that map changes (a sign flipped, a zero taken) the
 guard is moved to the new map with the same firmware angles, so nothing jumps.
 
-:func:`run_servo_setup` opens the port, starts the session, lets a driver (a list of
+:func:`run_servo_setup` opens the port, starts the run, lets a driver (a list of
 actions, the terminal, a test's eye) act on it, and on *every* exit path (the end,
 ``quit``, Ctrl-C, SIGTERM, an error, the link lost) slews to level in the map found so
 far, disables the servos and closes the port, as ``stewart hil`` does.
@@ -87,14 +87,14 @@ class SetupSettings:
                              "[0.1, 60] s")
 
 
-class SetupSession:
+class SetupRun:
     """The set-up on a started link (see the module docstring).
 
     Args:
         link: the open link.
         params: the platform (limits, geometry, ``servo_zero_offsets``).
         servo_map: the map to start from.
-        settings: session settings.
+        settings: port and movement settings.
 
     Attributes:
         plant: the :class:`SetupPlant`.
@@ -221,8 +221,8 @@ class SetupResult:
     summary: dict
 
 
-#: What drives a session: it acts on the session until done, or until the event is set.
-Driver = Callable[[SetupSession, threading.Event], str]
+#: What drives a run: it acts on the run until done, or until the event is set.
+Driver = Callable[[SetupRun, threading.Event], str]
 
 
 def run_servo_setup(params: PlatformParams, settings: SetupSettings, drive: Driver,
@@ -232,8 +232,8 @@ def run_servo_setup(params: PlatformParams, settings: SetupSettings, drive: Driv
 
     Args:
         params: the platform.
-        settings: port and session settings.
-        drive: acts on the started session; returns the reason it ended.
+        settings: port and movement settings.
+        drive: acts on the started run; returns the reason it ended.
         servo_map: the map to start from (default: the bundled one).
         stop: set it to end early (SIGINT and SIGTERM set it too).
 
@@ -247,15 +247,15 @@ def run_servo_setup(params: PlatformParams, settings: SetupSettings, drive: Driv
     stop = stop or threading.Event()
     link = Link(open_port(settings.port, settings.baud))
     try:
-        session = SetupSession(link, params, servo_map, settings)
+        run = SetupRun(link, params, servo_map, settings)
     except BaseException:
         link.close()
         raise
     reason, ok, error = "done", True, None
     with _Signals(stop) as signals:
         try:
-            session.start()
-            reason = drive(session, stop)
+            run.start()
+            reason = drive(run, stop)
             if stop.is_set() and signals.which:
                 reason = f"stopped by {signals.which}"
         except LinkLost as exc:
@@ -268,14 +268,14 @@ def run_servo_setup(params: PlatformParams, settings: SetupSettings, drive: Driv
             reason, ok, error = f"exception: {plain(exc)}", False, exc
         finally:
             signals.exiting = True
-            session.close()
+            run.close()
     if error is not None:
         raise error
-    setup = session.setup
+    setup = run.setup
     return SetupResult(reason, ok, setup.table() if setup is not None else [],
                        list(setup.written) if setup is not None else [],
-                       {**session.plant.summary(),
-                        "latency": latency_stats(session.plant.log.arrays(), 0.004)})
+                       {**run.plant.summary(),
+                        "latency": latency_stats(run.plant.log.arrays(), 0.004)})
 
 
 def run_actions(actions: list[Action], final_hold: float = 0.0) -> Driver:
@@ -284,14 +284,14 @@ def run_actions(actions: list[Action], final_hold: float = 0.0) -> Driver:
     ``final_hold`` [s] (``inf``: until stopped) keeps the last pose before the exit.
     """
 
-    def drive(session: SetupSession, stop: threading.Event) -> str:
+    def drive(run: SetupRun, stop: threading.Event) -> str:
         for action in actions:
             if stop.is_set():
                 return "stopped"
             if action.name == "quit":
                 return "quit"
-            session.act(action)
-        session.hold(final_hold, stop.is_set)
+            run.act(action)
+        run.hold(final_hold, stop.is_set)
         return "done"
 
     return drive
