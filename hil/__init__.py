@@ -8,5 +8,6 @@ Modules: :mod:`stewart.hil.protocol.slip` and :mod:`stewart.hil.protocol` (the b
 :mod:`stewart.hil.runner` (``stewart hil``), :mod:`stewart.hil.emulator` (``stewart
 emulate``: the device, its physics, settings, safety monitor and pseudo-terminal),
 :mod:`stewart.hil.bench` (``stewart bench hil``), :mod:`stewart.hil.replay` (``stewart
-replay``), :mod:`stewart.hil.commands` (the CLI).
+replay``), :mod:`stewart.hil.commands` (the CLI), :mod:`stewart.hil.servo_setup` (``stewart
+servo``: the servos' signs and zeros).
 """
