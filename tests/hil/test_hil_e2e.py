@@ -257,7 +257,10 @@ def test_an_exception_in_the_loop_still_levels_and_disables(params, tmp_path, mo
                                         log=tmp_path / "boom.tlog"))
     assert emu.report["enabled"] is False and emu.report["unsafe_total"] == 0
     log = load_log(tmp_path / "boom.tlog")
-    assert log["complete"] == 1 and len(log["t"]) == 299
+    # 299 ticks with the controller and the one that raised; on a loaded machine the
+    # fail-safe may also have held the plate for some ticks, logged without a controller
+    ran = int(np.count_nonzero(log["controller_time"] > 0))
+    assert log["complete"] == 1 and ran == 299 and len(log["t"]) >= 299
     assert "controller bug" in str(log["meta"])
 
 
