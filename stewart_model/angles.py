@@ -1,4 +1,4 @@
-"""Angle helpers shared by every layer: the one wrap of an angle to [-pi, pi)."""
+"""Angles shared by every layer: the one wrap of an angle to [-pi, pi)."""
 
 from __future__ import annotations
 

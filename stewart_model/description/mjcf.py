@@ -80,7 +80,7 @@ model's ``armature`` and ``effortLimit``. The actuators, the loops' ``solref``/`
 softness.
 
 One module, longer than most: the structure, the workarounds and the servo model above are
-what the code below writes element by element, and the Pinocchio-to-MuJoCo state helpers
+what the code below writes element by element, and the Pinocchio-to-MuJoCo state functions
 (:func:`mujoco_qpos`, :func:`pinocchio_joint_names`) follow that structure; apart, each
 reason would sit away from the element it explains.
 """

@@ -23,7 +23,7 @@ inelastic impact when it touches down.
 Gravity is ``-g`` along the world's vertical; the base may stand tilted (``base_tilt``), so
 in the base frame gravity is ``R_tilt^T [0, 0, -g]``.
 
-One concept, kept whole (about 400 lines): the small list-arithmetic helpers are the inner
+One concept, kept whole (about 400 lines): the small list-arithmetic functions are the inner
 loop's plain-float 3-vector algebra (cheaper than numpy on three numbers) and serve only it.
 """
 

@@ -14,6 +14,7 @@ from stewart.exceptions import ParameterError
 
 
 def check_inertia(name: str, value: Any) -> tuple[float, float, float]:
+    """Principal moments [kg m^2], (3,): each in (0, 10], together a triangle (a real body)."""
     inertia = check_vector(name, value, 3, 0.0, 10.0, unit="kg m^2")
     a, b, c = inertia
     if a + b < c or b + c < a or a + c < b:
