@@ -94,6 +94,11 @@ non-finite numbers, a solution outside the bounds) or the inputs are not finite,
 controller applies the next input of its previous plan (the shifted plan; zeros once it
 runs out or when there is none) and says so in ``ControlOutput.status``
 ("fallback: ..."). Rates are clipped to the input bounds and angles to the angle bounds.
+
+The parts, one concept per module: the settings (:mod:`~stewart.control.controllers.mpc_settings`),
+the predictions, targets and LQR (:mod:`~stewart.control.controllers.mpc_prediction`), the
+condensed QP (:mod:`~stewart.control.controllers.mpc_qp`) and the unconstrained-first affine
+law (:mod:`~stewart.control.controllers.mpc_affine`); this module holds the tick.
 """
 
 from __future__ import annotations
