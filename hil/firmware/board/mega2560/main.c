@@ -96,7 +96,9 @@ static uint32_t now_us(void)
 static volatile uint8_t events;
 
 #define RX_MESSAGES_PER_TICK 2u     /* messages handled per tick at most (receive()) */
+#define RX_BURST_BYTES 32u          /* more received in one tick: a burst, one message */
 static volatile uint8_t tick_count; /* Timer5 compare matches, wrapping */
+static volatile uint8_t tick_head;  /* rx_head when the tick began */
 
 /* The compiler keeps memory accesses on their side of this (the rings' bytes and indices). */
 #define BARRIER() __asm__ __volatile__("" ::: "memory")
@@ -290,6 +292,7 @@ IRQ_INLINE void film_phase_begin(void)
 ISR(TIMER5_COMPA_vect)
 {
     tick_count++;
+    tick_head = rx_head;
     if (rx_head != rx_tail) events |= EV_RX; /* bytes left over from the last tick */
     if (film_busy) {
         film_overruns++;
@@ -418,29 +421,37 @@ static void settings_apply(const fw_t *f)
 
 /* The bytes waiting in the receive ring, in runs up to its wrap; one clock reading for them
  * all: they arrived since the last wake-up. At most RX_MESSAGES_PER_TICK messages are
- * handled per 5 ms tick: the rest of a burst (a PC that fell behind sends several setpoints
- * at once) waits in the ring for the next tick, whose interrupt wakes the loop for it. Every
- * message still reaches the core, in order; the bound keeps each tick's work within its
- * budget. */
+ * handled per 5 ms tick, one once more than RX_BURST_BYTES arrived in it: the rest of a
+ * burst (a PC, or a USB link, that fell behind delivers several setpoints at once) waits in
+ * the ring for the next ticks, whose interrupt wakes the loop for it. Every message still
+ * reaches the core, in order; the bound keeps each tick's work within its budget. */
 static void receive(void)
 {
-    static uint8_t budget, budget_tick;
-    uint8_t t = tick_count;
-    if (t != budget_tick) {
-        budget_tick = t;
-        budget = RX_MESSAGES_PER_TICK;
+    static uint8_t done, done_tick; /* messages handled in the tick done_tick */
+    uint8_t t, head, tail, since;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+    {
+        t = tick_count;
+        head = rx_head;
+        since = (uint8_t)(head - tick_head); /* bytes received in this tick so far */
     }
-    uint8_t head = rx_head, tail = rx_tail;
+    tail = rx_tail;
     BARRIER(); /* the bytes up to head are in the ring */
-    if (head == tail || !budget) return;
+    if (t != done_tick) {
+        done_tick = t;
+        done = 0;
+    }
+    /* a tick that receives a burst spends its time on the bytes' interrupts: one message */
+    uint8_t limit = since > RX_BURST_BYTES ? 1u : RX_MESSAGES_PER_TICK;
+    if (head == tail || done >= limit) return;
     uint32_t arrival = now_us();
     uint8_t configured = 0;
-    while (tail != head && budget) {
+    while (tail != head && done < limit) {
         uint16_t run = head > tail ? (uint16_t)(head - tail) : (uint16_t)(RX_SIZE - tail);
         uint8_t handled;
         uint16_t used = fw_rx_block(&fw, rx_buf + tail, run, arrival, &handled);
         tail = (uint8_t)(tail + used);
-        if (handled) budget--;
+        if (handled) done++;
         if (handled == MSG_CONFIGURATION) configured = 1;
     }
     BARRIER(); /* done with the bytes before giving their room back */
