@@ -30,7 +30,7 @@ from fw_project import (
 )
 
 TICK_CYCLES = 80_000  # 5 ms at 16 MHz
-STATIC_RAM = 914  # data + bss of the image (make size); the test reads it again below
+STATIC_RAM = 915  # data + bss of the image (make size); the test reads it again below
 #: The firmware's budget: at most a quarter of the MCU in every 5 ms tick, interrupts included.
 TICK_BUDGET = 0.25
 
