@@ -6,7 +6,10 @@
  * the END) drops the frame; a frame whose decoded length exceeds the cap is dropped, and the
  * decoder stops buffering it once its escaped length passes twice the cap. The counters are
  * the Python decoder's, with the same meaning (tests/firmware compares them byte stream by
- * byte stream). Memory: the caller's buffer of `cap` bytes, nothing else.
+ * byte stream). slip_feed_block() runs the same machine over a block, with a short loop for
+ * the plain data bytes of a frame. The decoder also keeps the CRC-16 (crc16.h) of the bytes
+ * it stores, the message layer's check, so that a frame is unescaped and checked in one
+ * pass. Memory: the caller's buffer of `cap` bytes, nothing else.
  */
 #ifndef FW_SLIP_H
 #define FW_SLIP_H

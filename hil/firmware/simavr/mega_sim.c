@@ -10,8 +10,8 @@
  *            [--profile FILE]     per instruction address: the awake cycles spent there
  *                                 ("byte-address cycles" lines; avr-addr2line names them)
  *
- * It measures what the issue calls the firmware's work: per 5 ms window of simulated time,
- * the cycles the CPU was awake (not in the idle sleep it enters whenever the main loop has
+ * It measures the firmware's work: per 5 ms window of simulated time and per tick, the
+ * cycles the CPU was awake (not in the idle sleep it enters whenever the main loop has
  * nothing to do), interrupts included; the deepest stack (the RAM above the static data is
  * painted before boot and scanned at the end); watchdog resets (MCUSR's WDRF at boot).
  * --stall-after-ms T stops Timer5, the tick source, through its register (a hung peripheral
