@@ -17,7 +17,7 @@ import pytest
 from stewart.control.loop import CHANNELS, TickLog, load_log, read_chunked_log
 from stewart.exceptions import InputError
 from stewart.hil.emulator.device import open_pty
-from stewart.hil.errors import HandshakeFailed, LinkLost
+from stewart.hil.errors import LinkLost
 from stewart.hil.failsafe import (
     CLAMPED,
     NONFINITE,
@@ -29,8 +29,7 @@ from stewart.hil.failsafe import (
     Watchdog,
 )
 from stewart.hil.logwriter import ChunkedLogWriter
-from stewart.hil.plant import HilPlant, HilSettings
-from stewart.hil.protocol import BallMeasurement, MessageEncoder, ServoSetpoints
+from stewart.hil.protocol import BallMeasurement, ServoSetpoints
 from stewart.hil.runner import RunSettings
 from stewart.hil.servo_map import ServoChannel, ServoMap, load_servo_map
 from stewart.hil.transport import Link, open_port
@@ -129,57 +128,6 @@ def test_watchdog_state_machine():
     assert w.state == State.LEVEL and w.trips == 2
     with pytest.raises(InputError, match="watchdog_timeout"):
         FailSafeSettings(watchdog_timeout=0.001)
-
-
-# -- start-up -------------------------------------------------------------------------------
-class _SilentBoard:
-    """A link to a board that never answers, recording what the plant does and when (on a
-    fake clock that only a sleep moves)."""
-
-    def __init__(self, clock: list[float], events: list) -> None:
-        self.clock, self.events = clock, events
-        self.encoder = MessageEncoder()
-
-    def drain(self) -> None:
-        self.events.append(("drain", self.clock[0]))
-
-    def send(self, message) -> int:
-        self.events.append(("send", self.clock[0], type(message).__name__))
-        return len(self.encoder.encode(message))
-
-    def receive(self, timeout: float):
-        self.events.append(("receive", self.clock[0]))
-        return None
-
-
-@pytest.mark.parametrize("boot_wait", [2.0, 0.0])
-def test_the_boot_wait_comes_before_the_first_write(params, boot_wait):
-    clock, events = [0.0], []
-
-    def sleep(seconds: float) -> None:
-        events.append(("sleep", clock[0], seconds))
-        clock[0] += seconds
-
-    settings = HilSettings(boot_wait=boot_wait, ack_timeout=0.01, ack_attempts=2)
-    plant = HilPlant(_SilentBoard(clock, events), params, load_servo_map(), settings,
-                     ticks=16, sleep=sleep)
-    with pytest.raises(HandshakeFailed, match="no acknowledgement"):
-        plant.start()
-    sends = [e for e in events if e[0] == "send"]
-    assert [e[2] for e in sends] == ["Configuration", "Configuration"]
-    if boot_wait:
-        # the whole wait, once, before anything is read or written; then what the
-        # bootloader said is drained, and the first configuration goes out after the wait
-        assert events[0] == ("sleep", 0.0, 2.0)
-        assert events[1] == ("drain", 2.0)
-        assert sends[0][1] == 2.0
-    else:
-        assert not [e for e in events if e[0] == "sleep"]
-    assert sum(e[0] == "sleep" for e in events) == (1 if boot_wait else 0)
-    with pytest.raises(InputError, match="boot_wait"):
-        HilSettings(boot_wait=-1.0)
-    with pytest.raises(InputError, match="boot_wait"):
-        HilSettings(boot_wait=float("nan"))
 
 
 # -- transport ------------------------------------------------------------------------------
@@ -388,5 +336,3 @@ def test_cli_bad_input_names_the_value(tmp_path, capsys):
     assert "cannot open serial port" in capsys.readouterr().err
     assert main(["hil", "--port", "x", "--baud", "9600", "--no-log"]) == 2
     assert "cannot keep 200 Hz" in capsys.readouterr().err
-    assert main(["hil", "--port", "x", "--boot-wait", "-1", "--no-log"]) == 2
-    assert "boot_wait" in capsys.readouterr().err

@@ -10,12 +10,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from stewart import geometry
+from stewart.cli import main as cli_main
 from stewart.control.loop import load_log, read_chunked_log
+from stewart.exceptions import InputError
 from stewart.hil.commands import parse_faults
 from stewart.hil.emulator.device import EmulatorSettings, PlatformEmulator, SafetyMonitor, open_pty
 from stewart.hil.emulator.physics import ReducedBall
+from stewart.hil.errors import HandshakeFailed
 from stewart.hil.failsafe import FailSafeSettings, State
-from stewart.hil.plant import HilSettings
+from stewart.hil.plant import HilPlant, HilSettings
 from stewart.hil.protocol import (
     ANGLE_SCALE,
     POSITION_SCALE,
@@ -24,6 +27,7 @@ from stewart.hil.protocol import (
     BallMeasurement,
     Configuration,
     MessageDecoder,
+    MessageEncoder,
     ServoSetpoints,
     Status,
     check_line_budget,
@@ -61,9 +65,10 @@ def stewart_hil_parser():
 __all__ = [
     "ANGLE_SCALE", "BOARD_ELF", "CLI_MODULE", "FIRMWARE_DIR", "HIL_DIR", "HOST_DIR",
     "POSITION_SCALE", "PROTOCOL_VERSION", "Acknowledgement", "BallMeasurement",
-    "Configuration", "EmulatorSettings", "FailSafeSettings", "HilSettings", "Kinematics", "Link",
-    "MessageDecoder", "PlatformEmulator", "ReducedBall", "RunSettings", "SafetyMonitor",
-    "ServoSetpoints", "State", "Status", "analytic_ik", "build_model", "check_line_budget",
+    "Configuration", "EmulatorSettings", "FailSafeSettings", "HandshakeFailed", "HilPlant",
+    "HilSettings", "InputError", "Kinematics", "Link", "MessageDecoder", "MessageEncoder",
+    "PlatformEmulator", "ReducedBall", "RunSettings", "SafetyMonitor", "ServoSetpoints",
+    "State", "Status", "analytic_ik", "build_model", "check_line_budget", "cli_main",
     "encode_body", "encode_message", "geometry", "load_log", "load_params", "load_servo_map",
     "open_port", "open_pty", "parse_faults", "read_chunked_log", "run_hil",
     "stewart_hil_parser",
