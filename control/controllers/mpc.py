@@ -185,6 +185,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
         self.P = p_dare if s.terminal == "dare" else self.Q.copy()
         self.Sx, self.Su, self.Sd = prediction_matrices(self.model.A, self.model.B,
                                                         self.model.Bd, self.N)
+        self._S_all = np.hstack([self.Sx, self.Su, self.Sd])   # (predict)
         self._mr, self._md = steady_state_maps(self.model)
         self._assemble_qp(s, nx)
         self._diff_ops: dict[int, np.ndarray] = {}
@@ -264,7 +265,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
 
     def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         """States ``x_0..x_N`` (N+1, nx) for the plan ``u`` (N, 2) (nx = 6 for eq. 21)."""
-        xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
+        xs = self._S_all @ np.concatenate([x0, u.ravel(), d])    # (one product)
         return np.concatenate([x0, xs]).reshape(self.N + 1, self._nx)
 
     @property

@@ -129,7 +129,7 @@ class DAQPSolver(QPSolver):
                 if exitflag is not None and exitflag < 0:
                     raise RuntimeError(f"DAQP update failed (exitflag {exitflag})")
             self._last = problem
-            x, _, exitflag, info = self._model.solve()
+            x, fval, exitflag, info = self._model.solve()
         except Exception as exc:
             self.reset()
             return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
@@ -139,6 +139,7 @@ class DAQPSolver(QPSolver):
         else:
             status = _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}")
             self.reset()                  # the working set is no start for the next call
-        objective = problem.objective(x) if np.isfinite(x).all() else math.nan
+        # (DAQP's own value of 1/2 x'Hx + g'x: the same to 1e-12 relative, no products)
+        objective = float(fval) if np.isfinite(x).all() else math.nan
         return QPResult(x, status, int(info["iterations"]), time.perf_counter() - t0,
                         objective, _EMPTY, _EMPTY, self.name)

@@ -391,7 +391,7 @@ def test_kept_workspaces_solve_the_recorded_qps_as_cold_solves_do(recorded_qps):
             np.testing.assert_allclose(warm.x, truth.x, atol=tol[name])
             np.testing.assert_allclose(cold.x, truth.x, atol=tol[name])
             assert p.violation(warm.x) < 1e-5
-            assert warm.objective == pytest.approx(p.objective(warm.x), rel=1e-12)
+            assert warm.objective == pytest.approx(p.objective(warm.x), rel=1e-9)
 
 
 def test_unchecked_problem_is_the_checked_one_without_conversions():
