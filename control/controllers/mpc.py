@@ -360,9 +360,9 @@ class MPC(AffineLaw, CondensedQP, Controller):
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
-        t0, c0 = time.perf_counter(), time.thread_time()
-        if self.settings.unconstrained_first:
-            fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, c0)
+        t0 = time.perf_counter()
+        if self.settings.unconstrained_first:   # (the thread's clock: a system call)
+            fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, time.thread_time())
             if fast is not None:
                 return fast
         result = self.solver.solve(self.tick_problem(x0, d, ref, self._ref_past))

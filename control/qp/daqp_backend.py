@@ -140,6 +140,7 @@ class DAQPSolver(QPSolver):
             status = _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}")
             self.reset()                  # the working set is no start for the next call
         # (DAQP's own value of 1/2 x'Hx + g'x: the same to 1e-12 relative, no products)
-        objective = float(fval) if np.isfinite(x).all() else math.nan
+        finite = math.isfinite(x.sum()) or bool(np.isfinite(x).all())
+        objective = float(fval) if finite else math.nan
         return QPResult(x, status, int(info["iterations"]), time.perf_counter() - t0,
                         objective, _EMPTY, _EMPTY, self.name)

@@ -244,7 +244,7 @@ class QPResult:
     @property
     def ok(self) -> bool:
         """Solved, with a finite primal solution."""
-        return self.status == "solved" and bool(np.all(np.isfinite(self.x)))
+        return self.status == "solved" and _finite(self.x)
 
 
 def failed_result(n: int, status: str, backend: str, t0: float, iterations: int = 0
