@@ -190,6 +190,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
         self.P = p_dare if s.terminal == "dare" else self.Q.copy()
         self.Sx, self.Su, self.Sd = prediction_matrices(self.model.A, self.model.B,
                                                         self.model.Bd, self.N)
+        self._S_all = np.hstack([self.Sx, self.Su, self.Sd])   # (predict)
         self._mr, self._md = steady_state_maps(self.model)
         self._assemble_qp(s, nx)
         self._diff_ops: dict[int, np.ndarray] = {}
@@ -269,7 +270,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
 
     def predict(self, x0: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         """States ``x_0..x_N`` (N+1, nx) for the plan ``u`` (N, 2) (nx = 6 for eq. 21)."""
-        xs = self.Sx @ x0 + self.Su @ u.ravel() + self.Sd @ d
+        xs = self._S_all @ np.concatenate([x0, u.ravel(), d])    # (one product)
         return np.concatenate([x0, xs]).reshape(self.N + 1, self._nx)
 
     @property
@@ -364,9 +365,9 @@ class MPC(AffineLaw, CondensedQP, Controller):
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
-        t0, c0 = time.perf_counter(), time.thread_time()
-        if self.settings.unconstrained_first:
-            fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, c0)
+        t0 = time.perf_counter()
+        if self.settings.unconstrained_first:   # (the thread's clock: a system call)
+            fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, time.thread_time())
             if fast is not None:
                 return fast
         result = self.solver.solve(self.tick_problem(x0, d, ref, self._ref_past))
