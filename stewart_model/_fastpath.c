@@ -6,7 +6,7 @@
  * simulated time). Each is the same arithmetic as lines of numpy, in one call instead of
  * ten to forty numpy calls: on this project's target (CPython, small matrices) each numpy
  * call costs 1-3 us of interpreter and dispatch, more than its arithmetic. Results agree
- * with the numpy code to rounding; tests/test_fastpath.py and tests/test_integrators.py
+ * with the numpy code to rounding; tests/test_fastpath.py and tests/stewart_model/test_integrators.py
  * check them against it. The control kernels are in control/_fastpath.c.
  */
 #include "_fastpath.h"
