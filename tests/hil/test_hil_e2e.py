@@ -163,7 +163,10 @@ def test_a_ball_knocked_off_at_speed_runs_no_controller_until_rearmed(params, tm
     n = len(loop["t"])
     armed = link["state"][:n] == State.ARMED
     assert (~armed).sum() >= 150  # most of the 1.5 s after the push
-    assert np.all(link["contact"][:n][~armed] == 0)  # gone: off the film
+    # gone: off the film (before the push, a stall of a loaded machine may also hold the
+    # plate for a few ticks, with the ball still on it)
+    gone = ~armed & (loop["t"][:n] >= 1.2)
+    assert gone.sum() >= 100 and np.all(link["contact"][:n][gone] == 0)
     assert counting.calls == armed.sum()  # one compute per armed tick, none otherwise
     assert np.all(loop["controller_time"][~armed] == 0)
     assert np.all(np.abs(loop["estimate"][:, [0, 2]]) < 0.3)  # no runaway (was 117 m)

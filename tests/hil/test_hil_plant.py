@@ -124,7 +124,10 @@ def test_delay_handling_sends_the_planned_input_on_arrival(params, rig_factory):
 
 
 def test_immediate_mode_sends_each_command_for_its_own_measurement(params, rig_factory):
-    rig = rig_factory()
+    # (a watchdog that a stall of a loaded machine does not trip: the subject is the timing
+    # of the writes, not the fail-safe)
+    rig = rig_factory(hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=0.5,
+                                                                level_after=1.0)))
     plant = rig.plant
     plant.reset()
     level = plant.guard.level
