@@ -109,7 +109,7 @@ def test_mpc_rise_time_is_set_by_the_velocity_weight(params, stewart):
                        MPC(MPCSettings(preview=False, q=(5e3, 2e3, 5e3, 2e3, 0, 0))),
                        Setpoint((0.0, 0.0)))
     data = loop.run(3.0, ball=(0.05, 0.0)).arrays()
-    from stewart.validation.metrics import step_metrics
+    from stewart.control.metrics import step_metrics
 
     m = step_metrics(data["t"], data["estimate"][:, 0], 0.0, start=0.05)
     assert m.rise_time == pytest.approx(math.log(9) * math.sqrt(2 / 5), rel=0.03)

@@ -13,32 +13,15 @@ from collections import defaultdict
 
 import numpy as np
 
-from stewart.validation.metrics import step_metrics
+from stewart.control.metrics import finite_stat as _finite
+from stewart.control.metrics import settle_time as _settle
+from stewart.control.metrics import step_metrics
 from stewart.validation.thesis.study import (
     OBSTACLE_GOAL,
     SQUARE_SIDE_TIME,
     THESIS_OFFSET,
     RunResult,
 )
-
-
-def _finite(reduce, values) -> float:
-    """``reduce`` (np.mean, np.max, np.std) of the finite values, NaN if there are none.
-
-    (Without numpy's empty-slice warning.)
-    """
-    finite = [v for v in values if np.isfinite(v)]
-    return float(reduce(finite)) if finite else float("nan")
-
-
-def _settle(t: np.ndarray, err: np.ndarray, tol: float) -> float:
-    """The time after which ``err`` stays below ``tol`` (NaN if it never does)."""
-    outside = np.flatnonzero(~(err < tol))
-    if outside.size == 0:
-        return float(t[0])
-    if outside[-1] >= len(t) - 1:
-        return float("nan")
-    return float(t[outside[-1] + 1])
 
 
 def run_times(r: RunResult) -> np.ndarray:

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from stewart.control.metrics import normalised_mse, step_metrics
 from stewart.exceptions import InputError
-from stewart.validation.metrics import normalised_mse, step_metrics
 
 
 def test_first_order_step_has_the_textbook_figures():

@@ -11,6 +11,10 @@ For a response ``y(t)`` that moves from ``y0`` to a final value ``yf`` (a step o
   around ``yf``;
 * NMSE: the mean squared tracking error over the run, normalised so that the worst of the
   compared controllers is 1 (as Table I does: aMPC 1.000).
+
+They sit in :mod:`stewart.control` (below both) so that ``stewart study thesis``
+(:mod:`stewart.validation.thesis.analysis`) and ``stewart hil --experiment``
+(:mod:`stewart.control.log_metrics` on the run's log) measure with the same functions.
 """
 
 from __future__ import annotations
@@ -77,3 +81,22 @@ def normalised_mse(mses: dict[str, float]) -> dict[str, float]:
     if not worst > 0:
         return {k: 0.0 for k in mses}
     return {k: v / worst for k, v in mses.items()}
+
+
+def finite_stat(reduce, values) -> float:
+    """``reduce`` (np.mean, np.max, np.std) of the finite values, NaN if there are none.
+
+    (Without numpy's empty-slice warning.)
+    """
+    finite = [v for v in values if np.isfinite(v)]
+    return float(reduce(finite)) if finite else float("nan")
+
+
+def settle_time(t: np.ndarray, err: np.ndarray, tol: float) -> float:
+    """The time after which ``err`` stays below ``tol`` (NaN if it never does)."""
+    outside = np.flatnonzero(~(err < tol))
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] >= len(t) - 1:
+        return float("nan")
+    return float(t[outside[-1] + 1])
