@@ -106,11 +106,20 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
                         help="wait after opening the port, before the handshake [s]: an "
                              "Arduino Mega resets when its port opens (2 s; default 0, the "
                              "emulator's)")
-    parser.add_argument("--controller", choices=CONTROLLERS, default="offset-free-mpc")
-    parser.add_argument("--observer", choices=sorted(OBSERVERS), default="kf")
+    from stewart.hil.experiments import EXPERIMENTS
+
+    parser.add_argument("--experiment", choices=list(EXPERIMENTS), default=None,
+                        help="one of the thesis's hardware experiments (docs/hil.md): sets "
+                             "the controller, observer, reference and duration (flags given "
+                             "here win), prints its metrics beside the thesis's and writes "
+                             "them beside the log (.metrics.json)")
+    parser.add_argument("--controller", choices=CONTROLLERS, default=None,
+                        help="default: the experiment's, offset-free-mpc without one")
+    parser.add_argument("--observer", choices=sorted(OBSERVERS), default=None,
+                        help="default: the experiment's, kf without one")
     parser.add_argument("--reference", choices=REFERENCES, default=None,
-                        help="the reference (default: the settings file's [reference].kind, "
-                             "center without a file)")
+                        help="the reference (default: the experiment's, else the settings "
+                             "file's [reference].kind, center without a file)")
     add_vector_option(parser, "--point", count=2, default=None, metavar="X,Y",
                       help="setpoint / move target [m] (default: the settings file's, "
                            "0.03,0.03)")
@@ -122,7 +131,8 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
                         help="control settings file (TOML, docs/settings.md): gains, weights, "
                              "horizons, bounds, the keep-out circle, the reference; flags "
                              "given here win over it")
-    parser.add_argument("--duration", type=float, default=30.0, help="run length [s]")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="run length [s] (default: the experiment's, 30 without one)")
     parser.add_argument("--delay-compensation", action="store_true",
                         help="thesis VI-A: plan for the next state, send on the next "
                              "measurement's arrival")
@@ -153,6 +163,7 @@ def _run_hil(args: argparse.Namespace) -> int:
     import datetime as dt
 
     from stewart.control.settings_file import load_settings
+    from stewart.hil.experiments import experiment, jsonable, run_experiment
     from stewart.hil.failsafe import FailSafeSettings
     from stewart.hil.plant import HilSettings
     from stewart.hil.runner import RunSettings, run_hil
@@ -161,16 +172,21 @@ def _run_hil(args: argparse.Namespace) -> int:
     params = _params(args)
     control = load_settings(args.settings)
     ref = control.reference
+    exp = experiment(args.experiment) if args.experiment else None
+    reference = args.reference or (exp.reference if exp else None) or ref.kind
     log = None
     if not args.no_log:
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S")
         log = Path(args.log) if args.log else Path("hil_logs") / f"run-{stamp}.tlog"
     settings = RunSettings(
-        port=args.port, baud=args.baud, controller=args.controller, observer=args.observer,
-        reference=args.reference or ref.kind, point=tuple(args.point or ref.point),
+        port=args.port, baud=args.baud,
+        controller=args.controller or (exp.controller if exp else "offset-free-mpc"),
+        observer=args.observer or (exp.observer if exp else "kf"),
+        reference=reference, point=tuple(args.point or ref.point),
         side=ref.side if args.side is None else args.side,
         side_time=ref.side_time if args.side_time is None else args.side_time,
-        duration=args.duration, control=control,
+        duration=(exp.duration if exp else 30.0) if args.duration is None else args.duration,
+        control=control,
         delay_compensation=args.delay_compensation, log=log,
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
         busy_wait=args.busy_wait,
@@ -178,15 +194,24 @@ def _run_hil(args: argparse.Namespace) -> int:
                         boot_wait=args.boot_wait))
     from stewart.hil.errors import HandshakeFailed
 
+    status = None if args.quiet else sys.stderr
+    done = None
     try:
-        result = run_hil(params, settings, load_servo_map(args.servo_map),
-                         status=None if args.quiet else sys.stderr)
+        if exp is None:
+            result = run_hil(params, settings, load_servo_map(args.servo_map), status=status)
+        else:
+            done = run_experiment(params, settings, exp, load_servo_map(args.servo_map),
+                                  own_observer=args.observer is None,
+                                  own_reference=args.reference is None, status=status)
+            result = done.run
     except HandshakeFailed as exc:  # the device's failure, not the user's input
         print(f"stewart hil: start-up failed ({exc.stage}): {exc}; the servos were not "
               "enabled", file=sys.stderr)
         return EXIT_DEVICE
     if args.json:
-        print(json.dumps({**result.summary, "logs": [str(p) for p in result.log_paths]}))
+        extra = {} if done is None else {"experiment": exp.name, "metrics": jsonable(done.metrics)}
+        print(json.dumps({**result.summary, "logs": [str(p) for p in result.log_paths],
+                          **extra}))
     else:
         lat = result.summary["latency"]
         print(f"{result.reason}: {result.summary['loop_ticks']} ticks, latency median "
@@ -196,6 +221,10 @@ def _run_hil(args: argparse.Namespace) -> int:
               f"{result.summary['watchdog']['trips']}")
         for p in result.log_paths:
             print(f"log: {p}")
+        if done is not None:
+            print(done.table, end="")
+            if done.metrics_path is not None:
+                print(f"metrics: {done.metrics_path}")
     if not result.ok:
         print(f"stewart hil: {result.reason}", file=sys.stderr)
     return 0 if result.ok else EXIT_DEVICE

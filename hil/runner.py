@@ -24,8 +24,10 @@ from typing import TextIO
 import numpy as np
 
 from stewart.control.factory import make_controller, make_observer, make_reference
+from stewart.control.interfaces import Observer
 from stewart.control.loop import ControlLoop, LoopSettings
 from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
+from stewart.control.references import Reference
 from stewart.control.settings_file import (
     DEFAULT_SETTINGS,
     ControlSettings,
@@ -77,6 +79,8 @@ class RunSettings:
         control: the observers', controllers' and references' settings (a settings file,
             :mod:`stewart.control.settings_file`); the reference's name, point, side and
             side time above win over its ``[reference]``.
+        experiment: the thesis experiment this run is (:mod:`stewart.hil.experiments`),
+            recorded in the log; None: none.
     """
 
     port: str
@@ -96,6 +100,7 @@ class RunSettings:
     busy_wait: bool = False
     hil: HilSettings = field(default_factory=HilSettings)
     control: ControlSettings = DEFAULT_SETTINGS
+    experiment: str | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 < self.duration <= MAX_DURATION:
@@ -184,7 +189,7 @@ def _meta(params: PlatformParams, s: RunSettings, servo_map: ServoMap) -> dict:
             "observer": s.observer, "reference": s.reference, "port": s.port,
             "baud": s.baud, "duration": s.duration,
             "delay_compensation": s.delay_compensation, "qp_solver": s.qp_solver,
-            "busy_wait": s.busy_wait,
+            "busy_wait": s.busy_wait, "experiment": s.experiment,
             "servo_map": servo_map.name, "settings": settings_to_dict(s.control),
             "failsafe": asdict(s.hil.failsafe),
             "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
@@ -192,7 +197,8 @@ def _meta(params: PlatformParams, s: RunSettings, servo_map: ServoMap) -> dict:
 
 def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None = None,
             stop: threading.Event | None = None, status: TextIO | None = None,
-            progress: bool = False) -> RunResult:
+            progress: bool = False, observer: Observer | None = None,
+            reference: Reference | None = None) -> RunResult:
     """Run the loop on the link (see the module docstring); never leaves the servos on.
 
     Args:
@@ -202,6 +208,8 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
         stop: set it to end the run early (SIGINT and SIGTERM set it too).
         status: stream for the live status line (None: no status).
         progress: show a tqdm bar of the run's ticks (from the writer process).
+        observer, reference: use these instead of the ones ``s`` names (an experiment's
+            own, :mod:`stewart.hil.experiments`).
 
     Raises:
         InputError: bad settings or a port that cannot be opened.
@@ -210,10 +218,10 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
     """
     check_line_budget(s.baud)
     servo_map = servo_map or load_servo_map()
-    observer = make_observer(s.observer, s.control)
+    observer = observer or make_observer(s.observer, s.control)
     controller = make_controller(s.controller, s.delay_compensation, s.qp_solver, s.control)
-    reference = make_reference(s.reference, point=s.point, side=s.side, side_time=s.side_time,
-                               settings=s.control)
+    reference = reference or make_reference(s.reference, point=s.point, side=s.side,
+                                            side_time=s.side_time, settings=s.control)
     if s.controller == "obstacle-mpc":
         check_keep_out(reference, s.control.obstacle, s.duration)
     hil = s.hil
