@@ -414,6 +414,14 @@ def _configure_replay(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--html", default=None, metavar="FILE.html",
                         help="file to write (default: LOG with .html)")
     parser.add_argument("--fps", type=int, default=25, help="frames per second of the replay")
+    from stewart.hil.experiments import EXPERIMENTS
+
+    parser.add_argument("--metrics", nargs="?", const="", default=None, metavar="EXPERIMENT",
+                        help="print the thesis experiment's metrics of the log instead (the "
+                             "experiment the log records, or "
+                             f"{', '.join(EXPERIMENTS)}); with --html the replay too")
+    parser.add_argument("--settings", default=None, metavar="FILE",
+                        help="with --metrics: the control settings (default: the log's)")
 
 
 def _run_replay(args: argparse.Namespace) -> int:
@@ -422,6 +430,14 @@ def _run_replay(args: argparse.Namespace) -> int:
     from stewart.model import build_model
 
     log = load_log(args.log)
+    if args.metrics is not None:
+        from stewart.control.settings_file import load_settings
+        from stewart.hil.experiments import measure_log
+
+        settings = load_settings(args.settings) if args.settings else None
+        print(measure_log(log, args.metrics or None, settings)[2], end="")
+        if not args.html:
+            return 0
     out = Path(args.html) if args.html else Path(args.log).with_suffix(".html")
     print(f"html: {write_replay(build_model(_params(args)), log, out, args.fps)}")
     return 0

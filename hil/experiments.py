@@ -36,7 +36,7 @@ from stewart.control.log_metrics import (
 from stewart.control.observers.kalman_platform import VI_C1_SCHEDULE, ScheduledKalmanFilter
 from stewart.control.references import Reference
 from stewart.control.setpoint_hops import SetpointHops
-from stewart.control.settings_file import ControlSettings
+from stewart.control.settings_file import DEFAULT_SETTINGS, ControlSettings, settings_from_dict
 from stewart.control.ticklog import load_log
 from stewart.exceptions import InputError
 from stewart.hil.runner import RunResult, RunSettings, run_hil
@@ -238,3 +238,27 @@ def run_experiment(params: PlatformParams, s: RunSettings, exp: Experiment,
                "log": str(result.log_paths[0])}
         path = write_metrics(metrics_path(result.log_paths[0]), exp, row, run)
     return ExperimentResult(result, row, format_metrics(exp, row, label), path)
+
+
+def measure_log(log: dict, name: str | None = None,
+                settings: ControlSettings | None = None) -> tuple[Experiment, dict, str]:
+    """The figures of a saved log (``stewart replay LOG --metrics``).
+
+    ``name``: the experiment (None: the one the log's metadata records). ``settings``:
+    the control settings (None: the ones the log recorded, the defaults if it has none).
+
+    Returns:
+        ``(experiment, figures, table text)``.
+    """
+    meta = json.loads(str(log["meta"])) if "meta" in log else {}
+    name = name or meta.get("experiment")
+    if not name:
+        raise InputError("the log records no experiment: name one (--metrics "
+                         f"{'|'.join(EXPERIMENTS)})")
+    exp = experiment(name)
+    if settings is None:
+        settings = (settings_from_dict(meta["settings"], "the log's settings")
+                    if meta.get("settings") else DEFAULT_SETTINGS)
+    row = exp.measure(log, settings)
+    label = f"{meta.get('controller', '?')} ({meta.get('observer', '?')})"
+    return exp, row, format_metrics(exp, row, label)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import pytest
 
@@ -19,7 +21,7 @@ from stewart.control.ticklog import load_log
 from stewart.hil.emulator.settings import EmulatorSettings
 from stewart.hil.experiments import EXPERIMENTS, experiment, jsonable, run_experiment
 from stewart.hil.runner import RunSettings
-from tests.hil.test_hil_e2e import EmulatorThread
+from tests.hil.test_hil_e2e import EmulatorThread, _emulate, _finish, _stewart
 
 
 def _run(params, tmp_path, name, emulator=None, **kw):
@@ -88,3 +90,25 @@ def test_obstacle_hops_across_the_keep_out_circle(params, tmp_path):
     assert m["deepest intrusion mm"] == pytest.approx(max(0.0, 50.0 - m["closest to centre mm"]))
     _same_as_saved(done, EXPERIMENTS["obstacle"])
     assert m == obstacle_row(load_log(done.run.log_paths[0]), (0.0, 0.0), 0.05)
+
+
+def test_stewart_hil_experiment_and_replay_metrics_processes(tmp_path):
+    emu, path = _emulate(tmp_path, "--ball", "0.04", "0.03")
+    log = tmp_path / "cli.tlog"
+    try:
+        hil = _stewart("hil", "--port", path, "--experiment", "stabilise", "--controller",
+                       "pid", "--duration", "3", "--log", str(log), "--quiet")
+        out, err = hil.communicate(timeout=60)
+    finally:
+        report = _finish(emu, tmp_path)
+    assert hil.returncode == 0, err
+    assert report["unsafe_total"] == 0
+    saved = json.loads((tmp_path / "cli.metrics.json").read_text())
+    assert saved["run"]["controller"] == "pid" and saved["run"]["duration"] == 3.0
+    assert saved["metrics"] == jsonable(stabilisation_row(load_log(log)))
+    table = out[out.index(EXPERIMENTS["stabilise"].title):]
+    assert "this run | pid (kf)" in table and "thesis (HIL) | mpc" in table
+    replay = subprocess.run([sys.executable, "-m", "stewart", "replay", str(log), "--metrics"],
+                            capture_output=True, text=True, timeout=60)
+    assert replay.returncode == 0, replay.stderr
+    assert replay.stdout == table.split("metrics: ")[0]
