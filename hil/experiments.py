@@ -228,7 +228,10 @@ def run_experiment(params: PlatformParams, s: RunSettings, exp: Experiment,
     result = run_hil(params, replace(s, experiment=exp.name), servo_map, observer=observer,
                      reference=reference, **run_kw)  # type: ignore[arg-type]
     log = load_log(result.log_paths[0]) if result.log_paths else result.loop
-    row = exp.measure(log, s.control)
+    try:
+        row = exp.measure(log, s.control)
+    except InputError as exc:  # a run cut short (a lost link): the run's result stands
+        row = {"note": f"not measured: {exc}"}
     label = f"{s.controller} ({s.observer}{', VI-C1 weights' if observer else ''})"
     path = None
     if result.log_paths:

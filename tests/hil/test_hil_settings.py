@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from stewart.cli import main
-from stewart.control.loop import load_log
-from stewart.hil.emulator.device import PlatformEmulator, open_pty
+from stewart.control.ticklog import load_log
+from stewart.hil.emulator.device import PlatformEmulator
 from stewart.hil.emulator.settings import EmulatorSettings
+from stewart.hil.emulator.terminal import open_pty
 from stewart.hil.servo_map import load_servo_map
 from stewart.hil.transport import Link
 
