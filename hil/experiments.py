@@ -47,8 +47,9 @@ from stewart.params import PlatformParams
 class RunClock(Observer):
     """An observer that sees time from the run's first measurement.
 
-    A platform time-stamps its readings from its own boot; a schedule in run time
-    (VI-C1's 1.5 s and 3 s) needs them from the start of the run.
+    A plant's time stamps need not start with the loop (the serial-link plant counts from
+    the first reading of its start-up checks); a schedule in run time (VI-C1's 1.5 s and
+    3 s) needs them from the loop's first measurement.
     """
 
     def __init__(self, inner: Observer) -> None:
@@ -134,8 +135,9 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
         "The Kalman filter's disturbance weight is a tenth from 1.5 s and a hundredth "
         "from 3 s of the run (VI_C1_SCHEDULE; the thesis gives the times, not the "
         "factors). 'd settled': the offset estimate (0.2 s average) stays within 10 % of "
-        "its final value (mean of the last 1 s). The thesis reads its figures off Fig. 17 "
-        "(estimate ~2 s, settling 2.5 s; PID ~5 s) and gives the mean absolute errors."),
+        "its final value (mean of the last 1 s), at least 2 mrad. The thesis's times are "
+        "read off Fig. 17 (estimate ~2 s, settling 2.5 s; PID ~5 s); it gives the mean "
+        "absolute errors."),
     Experiment(
         "obstacle", "Setpoints hopping across the keep-out circle (VI-C3, Fig. 19)",
         "obstacle-mpc", "kf", None, 18.0, {},
@@ -170,6 +172,7 @@ def format_metrics(exp: Experiment, row: dict, label: str) -> str:
         lines.append("  " + " | ".join(["thesis (HIL)", controller,
                                         *[_cell(figures.get(k, "")) for k in keys],
                                         "printed"]))
+    lines.append(f"  ({exp.note})")
     return "\n".join(lines) + "\n"
 
 
@@ -190,9 +193,9 @@ def metrics_path(log: Path) -> Path:
 
 def write_metrics(path: Path, exp: Experiment, row: dict, run: dict) -> Path:
     """Write the figures (NaN as null), the thesis's and the run's settings as JSON."""
-    path.write_text(json.dumps(jsonable({"experiment": exp.name, "title": exp.title,
-                                          "run": run, "metrics": row,
-                                          "thesis_hil": exp.thesis}), indent=2) + "\n")
+    body = {"experiment": exp.name, "title": exp.title, "run": run, "metrics": row,
+            "thesis_hil": exp.thesis, "note": exp.note}
+    path.write_text(json.dumps(jsonable(body), indent=2) + "\n")
     return path
 
 
