@@ -7,6 +7,11 @@ preview, the corrected analytic IK (eq. 6, validated against Pinocchio to 1e-12 
 them into servo angles, and the plant applies them. A pose the IK cannot reach is never
 sent: the loop keeps the last servo command and logs it.
 
+The parameter file's calibration acts here (:mod:`stewart.control.calibrated`): every
+measurement goes through the touch film's map before the observer (and the log) sees it,
+and the plate angles that level the plate on a tilted base are added to every commanded
+plate angle (the controllers' zero is level in the world). Uncalibrated: no change.
+
 Every tick is recorded in a :class:`stewart.control.ticklog.TickLog` (preallocated arrays,
 no I/O in the tick), with the wall time of each part (``observer_time``,
 ``controller_time``, ``ik_time``, ``tick_time``) and the thread's CPU time of the whole
@@ -35,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.control.calibrated import FilmCorrection, level_plate_angles
 from stewart.control.interfaces import Controller, Estimate, Observer, Plant
 from stewart.control.references import Reference
 from stewart.control.ticklog import TickLog
@@ -70,10 +76,16 @@ class ControlLoop:
         self.settings = settings or LoopSettings()
         self.home = geo.home_pose(params)
         self._ik = CorrectedIK(params)
+        self.film = FilmCorrection(params)
+        self.level = level_plate_angles(params)
 
     def servo_angles(self, plate_angles: np.ndarray) -> tuple[np.ndarray | None, str]:
-        """Servo angles for plate angles ``[beta, alpha]`` at the home height, or None."""
-        beta, alpha = float(plate_angles[0]), float(plate_angles[1])
+        """Servo angles for plate angles ``[beta, alpha]`` at the home height, or None.
+
+        The angles are relative to the plate level in the world (:attr:`level` added).
+        """
+        beta = float(plate_angles[0]) + float(self.level[0])
+        alpha = float(plate_angles[1]) + float(self.level[1])
         pose = self.home.copy()
         pose[3], pose[4] = alpha, beta
         if math.isfinite(alpha) and math.isfinite(beta):   # (not finite: analytic_ik says)
@@ -106,7 +118,7 @@ class ControlLoop:
         restart = getattr(self.plant, "take_restart", None)
         controlling = getattr(self.plant, "controlling", None)
         paused = False
-        measurement = self.plant.reset(ball)
+        measurement = self.film.measurement(self.plant.reset(ball))
         estimate: Estimate = self.observer.reset(measurement)
         self.controller.reset()
         angles = np.zeros(2)
@@ -138,7 +150,7 @@ class ControlLoop:
                            ik_ok=True, controller_ok=False, iterations=0,
                            observer_time=0.0, controller_time=0.0, ik_time=0.0,
                            tick_time=t3 - t0, tick_cpu_time=c3 - c0)
-                measurement = self.plant.apply(servo)
+                measurement = self.film.measurement(self.plant.apply(servo))
                 continue
             elif k > 0:
                 estimate = self.observer.update(measurement, angles, rates)
@@ -163,5 +175,5 @@ class ControlLoop:
                        controller_ok=out.status == "ok", iterations=out.iterations,
                        observer_time=t1 - t0, controller_time=t2 - t1, ik_time=t3 - t2,
                        tick_time=t3 - t0, tick_cpu_time=c3 - c0)
-            measurement = self.plant.apply(servo)
+            measurement = self.film.measurement(self.plant.apply(servo))
         return log

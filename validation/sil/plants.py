@@ -44,12 +44,17 @@ class SensorSettings:
         outlier_probability: probability that a reading is a bad one (VI-A).
         outlier_size: how far a bad reading is off [m] (uniform in +- this, per axis).
         seed: random seed.
+        film_map: the film's own affine map, rows ``[a11, a12, b1]``, ``[a21, a22, b2]``:
+            it reads ``A [x, y] + b`` (the error a calibration's ``touch_film_map``
+            finds; the loop corrects it with the parameter file's map). Default: exact.
     """
 
     noise: float = 0.0
     outlier_probability: float = 0.0
     outlier_size: float = 0.03
     seed: int = 0
+    film_map: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.noise <= 0.01:
@@ -63,10 +68,17 @@ class _Sensor:
     def __init__(self, settings: SensorSettings) -> None:
         self.settings = settings
         self.rng = np.random.default_rng(settings.seed)
+        film = np.array(settings.film_map, dtype=float)
+        if film.shape != (2, 3) or not np.all(np.isfinite(film)):
+            raise InputError(f"film_map = {plain(settings.film_map)}: allowed two rows of "
+                             "three numbers")
+        self.film = None if np.array_equal(film, np.eye(2, 3)) else film
 
     def read(self, t: float, ball: np.ndarray, valid: bool) -> Measurement:
         s = self.settings
         reading = np.array(ball, dtype=float)
+        if self.film is not None:
+            reading = self.film[:, :2] @ reading + self.film[:, 2]
         if s.noise:
             reading = reading + self.rng.normal(0.0, s.noise, 2)
         if s.outlier_probability and self.rng.random() < s.outlier_probability:
