@@ -1,4 +1,4 @@
-"""Subcommands owned by :mod:`hil`: ``stewart hil``, ``stewart emulate``, ``stewart bench hil``.
+"""Subcommands owned by :mod:`hil`: ``stewart hil``, ``emulate``, ``collect``, ``bench hil``.
 
 Two terminals::
 
@@ -21,6 +21,7 @@ from pathlib import Path
 from stewart.cli.app import Command, Registry
 from stewart.cli.options import add_vector_option
 from stewart.exceptions import InputError
+from stewart.hil import collect_command
 
 #: ``--faults all``: every fault at once, the mix the end-to-end test uses.
 ALL_FAULTS = ("corrupt=0.02,drop=0.02,garbage=0.02,jitter=0.0005,outlier=0.01,"
@@ -406,5 +407,8 @@ def register(registry: Registry) -> None:
                          "physics, faults)", _configure_emulate, _run_emulate))
     registry.add(Command(("replay",), "meshcat replay of a control-loop log (one HTML file)",
                          _configure_replay, _run_replay))
+    registry.add(Command(("collect",), "collect calibration data over the serial "
+                         "link: level rows by the ball, film marks, designed poses",
+                         collect_command.configure, collect_command.run))
     registry.add(Command(("bench", "hil"), "latency of stewart hil against the emulator over "
                          "a pty (median, p99, max, misses)", _configure_bench, _run_bench))
