@@ -172,6 +172,8 @@ class CollectSettings:
         move_timeout: a slew that has not arrived after this is an error [s].
         level: number of ``level`` rows (0: none).
         level_spot: where the ball is held during the level search [m], (2,).
+        level_yaw: the level rows' yaws are random within +- this [rad] (their positions
+            within +- 8 mm, their heights within +- 8 mm of home).
         still_time: how long the ball must stay put [s]; still_tolerance: how far its
             readings may spread meanwhile [m].
         level_timeout: the longest search per row [s].
@@ -187,6 +189,7 @@ class CollectSettings:
     move_timeout: float = 5.0
     level: int = 0
     level_spot: tuple[float, float] = (0.0, 0.0)
+    level_yaw: float = math.radians(5.0)
     still_time: float = 2.0
     still_tolerance: float = 1e-3
     level_timeout: float = 20.0
@@ -197,7 +200,8 @@ class CollectSettings:
     def __post_init__(self) -> None:
         for name, low, high in (("settle", 0.0, 10.0), ("move_timeout", 0.1, 60.0),
                                 ("still_time", 0.2, 30.0), ("still_tolerance", 1e-5, 0.01),
-                                ("level_timeout", 1.0, 600.0), ("film_time", 0.0, 10.0)):
+                                ("level_timeout", 1.0, 600.0), ("film_time", 0.0, 10.0),
+                                ("level_yaw", 0.0, 0.2)):
             value = getattr(self, name)
             if not low <= value <= high:
                 raise InputError(f"{name} = {plain(value)}: allowed [{low:g}, {high:g}]")
@@ -276,7 +280,8 @@ class Collector:
         # firmware's watchdog allows between setpoints.
         self.held = _Held(plant)
         poses = workspace_poses(params, settings.level, np.random.default_rng(settings.seed),
-                                tilt=0.0) if settings.level else np.zeros((0, 6))
+                                tilt=0.0, yaw=settings.level_yaw
+                                ) if settings.level else np.zeros((0, 6))
         self.loops = []
         observer, controller = make_observer("kf"), make_controller("offset-free-mpc")
         for pose in poses:

@@ -44,6 +44,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="the data file to write (stewart calibrate reads it)")
     parser.add_argument("--level", type=int, default=0, metavar="N",
                         help="N level rows: the ball's own equilibrium search")
+    parser.add_argument("--level-yaw-deg", type=float, default=5.0, metavar="DEG",
+                        help="the level rows' yaws are random within +- this [deg]")
     parser.add_argument("--still-time", type=float, default=2.0, metavar="SECONDS",
                         help="how long the ball must stay put for a level row [s]")
     parser.add_argument("--film-mark", type=_mark, action="append", default=[],
@@ -77,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     readings = read_readings(args.readings) if args.readings else {}
     settings = CollectSettings(port=args.port, baud=args.baud, settle=args.settle,
                                level=args.level, still_time=args.still_time,
+                               level_yaw=math.radians(args.level_yaw_deg),
                                film_marks=tuple(args.film_mark))
     settings = replace(settings, hil=replace(settings.hil, boot_wait=args.boot_wait))
 

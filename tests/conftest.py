@@ -34,6 +34,7 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 #: Test modules that are end-to-end as a whole (paths under tests/).
 E2E_MODULES = (
     "hil/test_hil_e2e.py",
+    "hil/test_collect_e2e.py",
     "hil/firmware/test_fil.py",
     "hil/firmware/test_emulator_agreement.py",
     "hil/firmware/test_simavr.py",
