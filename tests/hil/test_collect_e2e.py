@@ -85,6 +85,8 @@ def test_calibration_recovers_the_hidden_offsets_and_tilt(calibrated):
     cal = load_params(calibrated[0])
     offsets = np.degrees(cal.servo_zero_offsets) - OFFSETS_DEG
     tilt = np.degrees(cal.base_tilt) - TILT_DEG
+    print(f"offset errors {np.round(offsets, 4).tolist()} deg, tilt errors "
+          f"{np.round(tilt, 4).tolist()} deg")
     assert np.abs(offsets).max() < 0.3, offsets
     assert np.abs(tilt).max() < 0.05, tilt
 
@@ -93,5 +95,7 @@ def test_the_calibrated_file_centres_the_ball_with_the_plain_mpc(calibrated):
     path, tmp = calibrated
     nominal = _settle(None, tmp, "nominal")
     centred = _settle(path, tmp, "calibrated")
+    print(f"ball settled {nominal * 1e3:.1f} mm off the centre (nominal file), "
+          f"{centred * 1e3:.2f} mm (calibrated)")
     assert nominal > 0.01, nominal
     assert centred < 2e-3, centred
