@@ -1,8 +1,9 @@
 """Every value of a calibrated parameter file acts in the closed loop.
 
-One SIL plant per error (a touch-film map, a base tilt, servo zero offsets), run with the
-plain MPC and the Kalman filter: with the nominal file the ball settles off the centre, with
-the file that holds the error (what ``stewart calibrate`` writes) it settles on it."""
+One SIL plant per error (a touch-film map, a base tilt, servo zero offsets, per-leg
+geometry), run with the plain MPC and the Kalman filter: with the nominal file the ball
+settles off the centre, with the file that holds the error (what ``stewart calibrate``
+writes) it settles on it."""
 
 from dataclasses import replace
 
@@ -16,6 +17,7 @@ from stewart.control.interfaces import Measurement, Plant
 from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.references import Setpoint
+from stewart.model import build_model
 from stewart.validation.sil.plants import ReducedModelPlant, SensorSettings
 
 FILM = ((1.02, 0.01, 0.004), (-0.015, 0.98, -0.003))
@@ -70,6 +72,8 @@ def test_film_map_of_the_file_removes_the_film_error(params, stewart):
         return ReducedModelPlant(stewart, SensorSettings(film_map=FILM))
     nominal = _settle(params, plant())
     calibrated = _settle(replace(params, touch_film_map=FILM), plant())
+    print(f"film: {np.linalg.norm(nominal) * 1e3:.2f} mm -> "
+          f"{np.linalg.norm(calibrated) * 1e3:.3f} mm")
     assert np.linalg.norm(nominal) > 4e-3
     assert np.linalg.norm(calibrated) < 2e-4
 
@@ -79,6 +83,8 @@ def test_base_tilt_of_the_file_removes_the_offset(params, stewart):
         return ReducedModelPlant(stewart, base_tilt=TILT)
     nominal = _settle(params, plant())
     calibrated = _settle(replace(params, base_tilt=TILT), plant())
+    print(f"base tilt: {np.linalg.norm(nominal) * 1e3:.2f} mm -> "
+          f"{np.linalg.norm(calibrated) * 1e3:.3f} mm")
     assert np.linalg.norm(nominal) > 5e-3
     # (the reduced plant adds the tilt to the plate angles, a first-order base rotation)
     assert np.linalg.norm(calibrated) < 5e-4
@@ -89,5 +95,22 @@ def test_servo_offsets_of_the_file_remove_the_offset(params, stewart):
     nominal = _settle(params, OffsetServos(ReducedModelPlant(stewart), params, OFFSETS))
     calibrated = _settle(calibrated_params, OffsetServos(ReducedModelPlant(stewart),
                                                          calibrated_params, OFFSETS))
+    print(f"servo offsets: {np.linalg.norm(nominal) * 1e3:.2f} mm -> "
+          f"{np.linalg.norm(calibrated) * 1e3:.3f} mm")
+    assert np.linalg.norm(nominal) > 5e-3
+    assert np.linalg.norm(calibrated) < 2e-4
+
+
+def test_per_leg_geometry_of_the_file_removes_the_offset(params):
+    # The true platform: rods and arms off by up to a millimetre, leg by leg.
+    true = replace(params, rod_lengths=tuple(np.array(params.rod_lengths_array)
+                                             + [1e-3, -0.8e-3, 0.6e-3, -1e-3, 0.9e-3, -0.5e-3]),
+                   arm_lengths=tuple(np.array(params.arm_lengths_array)
+                                     + [-0.5e-3, 0.7e-3, 0.0, 0.4e-3, -0.6e-3, 0.8e-3]))
+    model = build_model(true)
+    nominal = _settle(params, ReducedModelPlant(model))
+    calibrated = _settle(true, ReducedModelPlant(model))
+    print(f"per-leg geometry: {np.linalg.norm(nominal) * 1e3:.2f} mm -> "
+          f"{np.linalg.norm(calibrated) * 1e3:.3f} mm")
     assert np.linalg.norm(nominal) > 5e-3
     assert np.linalg.norm(calibrated) < 2e-4
