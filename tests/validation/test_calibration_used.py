@@ -103,10 +103,10 @@ def test_servo_offsets_of_the_file_remove_the_offset(params, stewart):
 
 def test_per_leg_geometry_of_the_file_removes_the_offset(params):
     # The true platform: rods and arms off by up to a millimetre, leg by leg.
-    true = replace(params, rod_lengths=tuple(np.array(params.rod_lengths_array)
-                                             + [1e-3, -0.8e-3, 0.6e-3, -1e-3, 0.9e-3, -0.5e-3]),
-                   arm_lengths=tuple(np.array(params.arm_lengths_array)
-                                     + [-0.5e-3, 0.7e-3, 0.0, 0.4e-3, -0.6e-3, 0.8e-3]))
+    rods = np.array([1e-3, -0.8e-3, 0.6e-3, -1e-3, 0.9e-3, -0.5e-3])
+    arms = np.array([-0.5e-3, 0.7e-3, 0.0, 0.4e-3, -0.6e-3, 0.8e-3])
+    true = replace(params, rod_lengths=tuple(params.rod_lengths_array + rods),
+                   arm_lengths=tuple(params.arm_lengths_array + arms))
     model = build_model(true)
     nominal = _settle(params, ReducedModelPlant(model))
     calibrated = _settle(true, ReducedModelPlant(model))
