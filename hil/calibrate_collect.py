@@ -296,7 +296,7 @@ class Collector:
         """``fn()`` (a prompt, an instrument) in a thread, the plate held meanwhile.
 
         (The firmware's watchdog wants a setpoint every period.) Returns its result or
-        raises its exception.
+        raises its exception; None at once when the stop is requested.
         """
         out: dict = {}
 
@@ -310,8 +310,8 @@ class Collector:
         thread.start()
         hold = self.plant.guard.last.copy()
         while thread.is_alive():
-            if self.stop():
-                raise InputError("stopped while waiting for an answer")
+            if self.stop():   # (the prompt's thread is left to the process's end)
+                return None
             self.plant.apply(hold)
         if "error" in out:
             raise out["error"]
@@ -366,6 +366,8 @@ class Collector:
             self.waiting(lambda mark=mark: self.ask(
                 f"put the ball on the mark ({mark[0] * 1e3:+.1f}, {mark[1] * 1e3:+.1f}) mm "
                 "and press Enter "))
+            if self.stop():
+                return
             readings = []
             for _ in range(self._ticks(s.film_time)):
                 m = self.plant.apply(self.level_crank)
@@ -412,6 +414,8 @@ class Collector:
             self.move(crank)
             crank_now = self.plant.guard.last.copy()
             got = self.waiting(lambda row=row, c=crank_now: instrument.read(row, c))
+            if got is None:
+                return
             pose = np.full(6, np.nan)
             for j, c in enumerate(POSE_COLUMNS):
                 if c in got:

@@ -5,6 +5,7 @@ The independent truth is the emulator's physics: its true crank angles (command 
 offsets) through the closed-loop FK, and its hidden base tilt."""
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -118,4 +119,20 @@ def test_stop_ends_the_collection_safely(params, tmp_path):
                          Instrument(), tmp_path / "data.csv", ask=lambda _: "",
                          stop=stop, say=lambda _: None)
     assert result.reason == "stopped" and len(result.data) == 0 and result.written is None
+    assert emu.report["enabled"] is False
+
+
+def test_a_stop_during_a_prompt_ends_the_collection_safely(params, tmp_path):
+    stop = threading.Event()
+
+    def ask(_):
+        stop.set()           # Ctrl-C while the prompt waits for Enter
+        time.sleep(0.3)
+        return ""
+
+    with EmulatorThread(params) as emu:
+        result = collect(params, CollectSettings(port=emu.path, film_marks=((0.0, 0.0),)),
+                         [], Instrument(), tmp_path / "data.csv", ask=ask, stop=stop,
+                         say=lambda _: None)
+    assert result.ok and result.reason == "stopped" and len(result.data) == 0
     assert emu.report["enabled"] is False
