@@ -35,6 +35,7 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 E2E_MODULES = (
     "hil/test_hil_e2e.py",
     "hil/test_experiments.py",
+    "hil/test_collect_e2e.py",
     "hil/firmware/test_fil.py",
     "hil/firmware/test_emulator_agreement.py",
     "hil/firmware/test_simavr.py",
