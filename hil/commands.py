@@ -145,6 +145,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--qp-solver", choices=QP_SOLVERS, default=None,
                         help="the MPCs' QP backend (default: proxsuite for mpc and "
                              "offset-free-mpc, daqp for obstacle-mpc)")
+    parser.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
+                        help="serve a live view (scene and plots) in the browser, on PORT "
+                             "(default: any free port); docs/live_view.md")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -173,7 +176,7 @@ def _run_hil(args: argparse.Namespace) -> int:
         duration=args.duration, control=control,
         delay_compensation=args.delay_compensation, log=log,
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
-        busy_wait=args.busy_wait,
+        busy_wait=args.busy_wait, view=args.view,
         hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3),
                         boot_wait=args.boot_wait))
     from stewart.hil.errors import HandshakeFailed

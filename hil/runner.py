@@ -8,7 +8,8 @@ disables the servos and closes the log. The log is written while the loop runs b
 :class:`~stewart.hil.logwriter.ChunkedLogWriter`, a separate process (``.tlog``; it outlives a
 killed run and keeps every row recorded); a clean exit also writes the same content as
 NPZ. A status line (rate, tick time, misses, ball, estimated offset, watchdog state) is
-refreshed twice a second.
+refreshed twice a second. ``RunSettings.view`` adds the live view in the browser
+(:mod:`stewart.hil.liveview`, another process reading the same shared logs).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from stewart.control.settings_file import (
 from stewart.control.ticklog import TickLog, read_chunked_log
 from stewart.exceptions import InputError, plain
 from stewart.hil.errors import FirmwareFault, HandshakeFailed, LinkLost
+from stewart.hil.liveview import LiveView
 from stewart.hil.logwriter import ChunkedLogWriter, StatusLine
 from stewart.hil.plant import HilPlant, HilSettings
 from stewart.hil.protocol import check_line_budget
@@ -73,6 +75,8 @@ class RunSettings:
             :class:`stewart.hil.transport.Link`); not together with ``realtime``.
         qp_solver: the MPCs' QP backend (``stewart.control.factory.QP_SOLVERS``); None: each
             controller's own (ProxSuite; DAQP for the obstacle MPC).
+        view: serve the live view (:mod:`stewart.hil.liveview`) on this HTTP port (0: any
+            free port); None: no view.
         hil: plant settings (fail-safe, lifecycle).
         control: the observers', controllers' and references' settings (a settings file,
             :mod:`stewart.control.settings_file`); the reference's name, point, side and
@@ -94,6 +98,7 @@ class RunSettings:
     realtime: int = 0
     qp_solver: str | None = None
     busy_wait: bool = False
+    view: int | None = None
     hil: HilSettings = field(default_factory=HilSettings)
     control: ControlSettings = DEFAULT_SETTINGS
 
@@ -106,6 +111,8 @@ class RunSettings:
         if not 0 <= self.realtime <= 99:
             raise InputError(f"realtime = {plain(self.realtime)}: allowed 0 (off) or 1 .. 99")
         check_sleeps(self.realtime, not self.busy_wait, "a busy-waiting loop")
+        if self.view is not None and not 0 <= self.view <= 65535:
+            raise InputError(f"view = {plain(self.view)}: allowed an HTTP port 0 (any) .. 65535")
 
 
 @dataclass
@@ -190,6 +197,19 @@ def _meta(params: PlatformParams, s: RunSettings, servo_map: ServoMap) -> dict:
             "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
 
 
+def _start_view(params: PlatformParams, s: RunSettings, loop_log: TickLog,
+                status: TextIO | None) -> LiveView | None:
+    """The live view of the run (``s.view``), its address printed; None without one."""
+    if s.view is None:
+        return None
+    obstacle = s.control.obstacle
+    keep_out = ((*obstacle.centre, obstacle.radius) if s.controller == "obstacle-mpc"
+                else None)
+    view = LiveView(params, loop_log, port=s.view, keep_out=keep_out)
+    print(f"live view: {view.url}", file=status or sys.stderr, flush=True)
+    return view
+
+
 def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None = None,
             stop: threading.Event | None = None, status: TextIO | None = None,
             progress: bool = False) -> RunResult:
@@ -226,7 +246,7 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
         # The log writer, the status line and the progress bar run in another process:
         # nothing else in this one competes with the loop for the GIL.
         status_to_stderr = status is sys.stderr
-        shared = s.log is not None or status_to_stderr or progress
+        shared = s.log is not None or status_to_stderr or progress or s.view is not None
         plant = HilPlant(link, params, servo_map, hil, ticks=ticks + 16, shared_log=shared)
         loop_log = TickLog(ticks, shared=shared)
         writer = (ChunkedLogWriter(s.log, {"loop": loop_log, "link": plant.log},
@@ -236,6 +256,7 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
                   if shared else None)
         line = (StatusLine(loop_log, plant.log, s.deadline, status).start()
                 if status is not None and not status_to_stderr else None)
+        view = _start_view(params, s, loop_log, status)
     except BaseException:
         link.close()
         raise
@@ -268,6 +289,8 @@ def run_hil(params: PlatformParams, s: RunSettings, servo_map: ServoMap | None =
             sys.setswitchinterval(switch)
             if line is not None:
                 line.stop()
+            if view is not None:
+                view.close()
             summary = {"reason": reason, **plant.summary(),
                        "latency": latency_stats(plant.log.arrays(), s.deadline),
                        "loop_ticks": loop_log.n, "realtime": rt.active}

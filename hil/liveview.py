@@ -1,0 +1,320 @@
+"""The live view of a run: a browser page with the meshcat scene and live plots.
+
+:class:`LiveView` starts ``python -m stewart.hil.liveview``, a separate process that
+attaches to the run's logs in shared memory (:meth:`stewart.control.ticklog.TickLog.attach`,
+the memory the log writer reads) and serves one page over HTTP (tornado, which meshcat
+brings): meshcat's viewer beside canvas plots (:mod:`stewart.hil.liveview_page`). The loop
+never waits on it: the view only reads the shared arrays, runs at a lowered priority in
+its own interpreter (no shared GIL) and nothing flows back to the loop.
+
+Every ``1/fps`` the view process takes the newest row of the loop's log and draws it:
+
+- the plate from the commanded servo angles (closed-loop forward kinematics, warm-started
+  from the previous frame), the measured ball (the model's ball) where the film saw it;
+- the estimated ball (translucent blue), the reference (a small green marker) and the
+  obstacle MPC's keep-out circle (translucent red disc) on the plate;
+- and sends the rows since the previous frame to the plots (ball x and y with estimate and
+  reference, plate angles, tick time).
+
+The scene is kept as meshcat's server keeps it (:class:`~stewart.view.SceneRecorder`), so
+a page opened mid-run gets the whole scene first; then each command is broadcast to all
+open pages.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stewart.control.ticklog import TickLog
+from stewart.exceptions import InputError, plain
+from stewart.params import PlatformParams
+
+#: Frames per second of the view (scene and plots).
+DEFAULT_FPS = 25
+#: Niceness added to the view process: it yields the CPU to the loop.
+VIEW_NICENESS = 10
+#: Colours (RGB hex) and opacity of the drawn markers.
+ESTIMATE_COLOR, REFERENCE_COLOR, KEEP_OUT_COLOR = 0x1F77B4, 0x2CA02C, 0xD62728
+#: Width of the plot rows sent per frame: a frame sends at most this many rows (the
+#: newest), so that a page that falls behind never receives an unbounded packet.
+MAX_ROWS_PER_FRAME = 400
+
+
+class LiveView:
+    """The view process of a run (see the module docstring).
+
+    Args:
+        params: the platform (the view builds its own model of it).
+        loop_log: the loop's log, in shared memory (``TickLog(shared=True)``).
+        port: HTTP port of the page (0: any free port).
+        fps: frames per second, 1 to 60.
+        keep_out: the keep-out circle ``(x, y, radius)`` in the plate frame [m], or None.
+        host: the address the page is served on.
+        timeout: seconds to wait for the view process to be ready.
+
+    Raises:
+        InputError: a log not in shared memory, a bad ``fps`` or ``port``.
+        OSError: the view process did not start.
+    """
+
+    def __init__(self, params: PlatformParams, loop_log: TickLog, port: int = 0,
+                 fps: int = DEFAULT_FPS, keep_out: tuple[float, float, float] | None = None,
+                 host: str = "127.0.0.1", timeout: float = 120.0) -> None:
+        from stewart.params.writer import dump_params
+
+        if not (isinstance(fps, int) and 1 <= fps <= 60):
+            raise InputError(f"fps = {plain(fps)}: allowed an integer in [1, 60]")
+        if not (isinstance(port, int) and 0 <= port <= 65535):
+            raise InputError(f"port = {plain(port)}: allowed 0 (any) or 1 .. 65535")
+        cfg = {"params": dump_params(params), "loop": loop_log.layout(), "port": port,
+               "fps": fps, "host": host,
+               "keep_out": None if keep_out is None else [float(v) for v in keep_out]}
+        self._proc = subprocess.Popen([sys.executable, "-m", "stewart.hil.liveview"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._proc.stdin.write(json.dumps(cfg).encode() + b"\n")  # type: ignore[union-attr]
+        self._proc.stdin.flush()  # type: ignore[union-attr]
+        ready, _, _ = select.select([self._proc.stdout], [], [], timeout)
+        line = self._proc.stdout.readline().decode().split() if ready else []  # type: ignore[union-attr]
+        if len(line) != 2 or line[0] != "ready":
+            self.close()
+            raise OSError("the live view process did not start")
+        self.url: str = line[1]
+
+    def close(self) -> None:
+        """End the view process (idempotent): its page stops updating."""
+        proc = self._proc
+        if proc.poll() is None:
+            try:
+                proc.stdin.close()  # type: ignore[union-attr]
+                proc.wait(10.0)
+            except (OSError, subprocess.TimeoutExpired):
+                proc.kill()
+                proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+# -- the view process ---------------------------------------------------------------------
+def _finite(values: np.ndarray) -> list:
+    """A JSON-ready list: NaN and infinities become None."""
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, float)]
+
+
+class LiveScene:
+    """The scene and the plot packets of the view process, from the loop's log.
+
+    Args:
+        sm: the platform model.
+        log: the loop's log (attached).
+        window: the meshcat window the scene is drawn into (records and broadcasts).
+        keep_out: ``(x, y, radius)`` in the plate frame [m], or None.
+    """
+
+    def __init__(self, sm: Any, log: TickLog, window: Any,
+                 keep_out: tuple[float, float, float] | None = None) -> None:
+        import meshcat.geometry as g
+        import pinocchio as pin
+
+        from stewart.kinematics.closed_loop import Kinematics
+        from stewart.view.scene import create_visualizer, import_meshcat
+
+        meshcat = import_meshcat()
+        self.sm, self.log, self.pin = sm, log, pin
+        self.kin = Kinematics(sm)
+        self.viewer = meshcat.Visualizer(window=window)
+        self.viz = create_visualizer(sm, self.viewer)
+        self.data = sm.model.createData()
+        self.q = sm.q_home.copy()
+        self.ball = np.zeros(2)
+        self.keep_out = keep_out
+        self.seen, self.shown = 0, -1
+        r = sm.params.ball_radius
+        self.viewer["/meshcat/live/estimate"].set_object(
+            g.Sphere(r), g.MeshLambertMaterial(color=ESTIMATE_COLOR, opacity=0.45,
+                                               transparent=True))
+        self.viewer["/meshcat/live/reference"].set_object(
+            g.Sphere(0.25 * r), g.MeshLambertMaterial(color=REFERENCE_COLOR))
+        if keep_out is not None:
+            # meshcat's cylinders stand along y: the disc's axis is turned onto the normal.
+            self.viewer["/meshcat/live/keep_out/disc"].set_object(
+                g.Cylinder(0.001, keep_out[2]),
+                g.MeshLambertMaterial(color=KEEP_OUT_COLOR, opacity=0.35, transparent=True))
+            turn = np.eye(4)
+            turn[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]
+            self.viewer["/meshcat/live/keep_out/disc"].set_transform(turn)
+        self.viz.display(self.q)
+
+    def _on_plate(self, plate: Any, xy: np.ndarray, lift: float) -> np.ndarray:
+        """The homogeneous placement of a point ``xy`` on the plate, ``lift`` above it."""
+        p = self.sm.params
+        out = plate.homogeneous.copy()
+        out[:3, 3] = plate.act(np.array([xy[0], xy[1], p.plate_surface_height + lift]))
+        return out
+
+    def frame(self) -> dict | None:
+        """Draw the newest row; returns the plot packet of the rows since the last call.
+
+        None when no row is new.
+        """
+        from stewart.hil.replay import ball_configuration
+
+        log, n = self.log, self.log.n
+        if n <= self.seen:
+            return None
+        k = n - 1
+        d = log.data
+        servo = d["servo_angles"][k]
+        if np.all(np.isfinite(servo)):
+            fk = self.kin.forward(servo, q_init=self.q, check_limits=False)
+            if fk.found:
+                self.q = fk.q
+        if np.all(np.isfinite(d["measurement"][k])):
+            self.ball = d["measurement"][k].copy()
+        q = ball_configuration(self.sm, self.q, self.ball)
+        self.viz.display(q)
+        self.pin.framesForwardKinematics(self.sm.model, self.data, q)
+        plate = self.data.oMf[self.sm.frame_ids["plate"]]
+        r = self.sm.params.ball_radius
+        estimate = d["estimate"][k]
+        if np.all(np.isfinite(estimate[[0, 2]])):
+            self.viewer["/meshcat/live/estimate"].set_transform(
+                self._on_plate(plate, estimate[[0, 2]], r))
+        if np.all(np.isfinite(d["reference"][k])):
+            self.viewer["/meshcat/live/reference"].set_transform(
+                self._on_plate(plate, d["reference"][k], 0.25 * r))
+        if self.keep_out is not None:
+            self.viewer["/meshcat/live/keep_out"].set_transform(
+                self._on_plate(plate, np.array(self.keep_out[:2]), 0.0005))
+        rows = slice(max(self.seen, n - MAX_ROWS_PER_FRAME), n)
+        self.seen, self.shown = n, k
+        est = d["estimate"][rows]
+        packet = {"k": k, "ball": _finite(self.ball), "rows": {
+            "t": _finite(d["t"][rows, 0]),
+            "mx": _finite(d["measurement"][rows, 0]), "my": _finite(d["measurement"][rows, 1]),
+            "ex": _finite(est[:, 0]), "ey": _finite(est[:, 2]),
+            "rx": _finite(d["reference"][rows, 0]), "ry": _finite(d["reference"][rows, 1]),
+            "alpha": _finite(d["plate_angles"][rows, 0]),
+            "beta": _finite(d["plate_angles"][rows, 1]),
+            "tick": _finite(d["tick_time"][rows, 0])}}
+        return packet
+
+
+def _serve(cfg: dict) -> None:
+    """Run the view process's server until its stdin closes."""
+    import tempfile
+
+    import tornado.ioloop
+    import tornado.web
+    import tornado.websocket
+
+    from stewart.hil.liveview_page import page_html
+    from stewart.model import build_model
+    from stewart.params import load_params
+    from stewart.view.recording import SceneRecorder
+    from stewart.view.scene import import_meshcat
+
+    meshcat = import_meshcat()
+    from meshcat.servers.tree import walk
+
+    clients: set = set()
+
+    class Window(SceneRecorder):
+        """The scene kept for new pages; every command also goes to the open ones."""
+
+        def send(self, command: Any) -> None:
+            import umsgpack
+
+            super().send(command)
+            if clients:
+                data = umsgpack.packb(command.lower())
+                for client in list(clients):
+                    client.write_message(data, binary=True)
+
+    class Socket(tornado.websocket.WebSocketHandler):
+        def open(self) -> None:
+            for node in walk(window.tree):
+                for blob in (node.object, *node.properties, node.transform, node.animation):
+                    if blob is not None:
+                        self.write_message(blob, binary=True)
+            clients.add(self)
+            scene.seen = 0  # the next frame redraws and sends the recent rows
+
+        def on_close(self) -> None:
+            clients.discard(self)
+
+        def on_message(self, message: Any) -> None:  # the page sends nothing
+            pass
+
+    class Page(tornado.web.RequestHandler):
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.write(page_html())
+
+    with tempfile.TemporaryDirectory(prefix="stewart-view-") as tmp:
+        path = Path(tmp) / "params.toml"
+        path.write_text(cfg["params"], encoding="utf-8")
+        sm = build_model(load_params(path))
+    log = TickLog.attach(cfg["loop"])
+    window = Window()
+    keep_out = tuple(cfg["keep_out"]) if cfg["keep_out"] else None
+    scene = LiveScene(sm, log, window, keep_out)
+
+    dist = Path(meshcat.__file__).parent / "viewer" / "dist"
+    app = tornado.web.Application([
+        (r"/", Page), (r"/ws", Socket),
+        (r"/(main\.min\.js)", tornado.web.StaticFileHandler, {"path": str(dist)}),
+    ])
+    server = app.listen(cfg["port"], address=cfg["host"])
+    port = next(iter(server._sockets.values())).getsockname()[1]
+    loop = tornado.ioloop.IOLoop.current()
+
+    def tick() -> None:
+        packet = scene.frame()
+        if packet is not None and clients:
+            text = json.dumps(packet)
+            for client in list(clients):
+                client.write_message(text)
+
+    timer = tornado.ioloop.PeriodicCallback(tick, 1000.0 / cfg["fps"])
+    timer.start()
+    stdin = sys.stdin.buffer.raw  # type: ignore[attr-defined]
+
+    def on_stdin(fd: int, events: int) -> None:
+        if not os.read(fd, 1 << 16):
+            loop.stop()
+
+    loop.add_handler(stdin.fileno(), on_stdin, tornado.ioloop.IOLoop.READ)
+    sys.stdout.write(f"ready http://{cfg['host']}:{port}/\n")
+    sys.stdout.flush()
+    loop.start()
+    timer.stop()
+    log.release(unlink=False)
+
+
+def _child_main() -> None:
+    """The view process: one JSON configuration line on stdin; ends when stdin closes."""
+    import signal
+
+    # Ctrl-C reaches the process group: the run ends this process by closing its stdin.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(VIEW_NICENESS)
+    except OSError:
+        pass
+    line = sys.stdin.buffer.readline()
+    if not line:
+        return
+    _serve(json.loads(line))
+
+
+if __name__ == "__main__":
+    _child_main()
