@@ -89,8 +89,12 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
               controller: str = "offset-free-mpc", reference: str = "square",
               delay_compensation: bool = False, model: str = "reduced",
               out: Path = Path("reports/bench_hil"), deadline: float = 0.004,
-              realtime: int = 0, busy_wait: bool = False, observer: str = "kf") -> dict:
-    """Run the benchmark (see the module docstring); returns the summary (also written)."""
+              realtime: int = 0, busy_wait: bool = False, observer: str = "kf",
+              view: int | None = None) -> dict:
+    """Run the benchmark (see the module docstring); returns the summary (also written).
+
+    ``view``: serve the live view on this port during the run (0: any free port).
+    """
     if not 1.0 <= duration <= 3600.0:
         raise InputError(f"duration = {plain(duration)} s: allowed [1, 3600] s")
     load_before = list(os.getloadavg())  # a busy machine shows in the tail latencies
@@ -101,7 +105,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
             port=path, controller=controller, observer=observer, reference=reference,
             duration=duration,
             delay_compensation=delay_compensation, log=out / "bench.tlog", deadline=deadline,
-            realtime=realtime, busy_wait=busy_wait),
+            realtime=realtime, busy_wait=busy_wait, view=view),
             progress=True)
     finally:
         emu = stop_emulator(proc, report_path)
@@ -116,7 +120,7 @@ def bench_hil(params: PlatformParams, params_path: str | None = None, duration: 
         "ticks": int(ok.sum()), "deadline_ms": deadline * 1e3,
         "latency": result.summary["latency"], "stale": result.summary["stale"],
         "reason": result.reason, "realtime": result.summary["realtime"],
-        "busy_wait": busy_wait,
+        "busy_wait": busy_wait, "view": view is not None,
         "arrival_period_ms": {"median": float(np.median(period)),
                               "p99": float(np.percentile(period, 99)),
                               "max": float(period.max())} if period.size else {},

@@ -11,8 +11,9 @@ Every ``1/fps`` the view process takes the newest row of the loop's log and draw
 
 - the plate from the commanded servo angles (closed-loop forward kinematics, warm-started
   from the previous frame), the measured ball (the model's ball) where the film saw it;
-- the estimated ball (translucent blue), the reference (a small green marker) and the
-  obstacle MPC's keep-out circle (translucent red disc) on the plate;
+- the estimated ball (a small blue sphere floating just above the ball's top), the
+  reference (a small green marker) and the obstacle MPC's keep-out circle (translucent
+  red disc) on the plate;
 - and sends the rows since the previous frame to the plots (ball x and y with estimate and
   reference, plate angles, tick time).
 
@@ -44,6 +45,9 @@ DEFAULT_FPS = 25
 VIEW_NICENESS = 10
 #: Colours (RGB hex) and opacity of the drawn markers.
 ESTIMATE_COLOR, REFERENCE_COLOR, KEEP_OUT_COLOR = 0x1F77B4, 0x2CA02C, 0xD62728
+#: Radius of the estimate's marker, in ball radii (it floats on top of the ball's place, so
+#: that it never hides the measured ball).
+ESTIMATE_SIZE = 0.4
 #: Width of the plot rows sent per frame: a frame sends at most this many rows (the
 #: newest), so that a page that falls behind never receives an unbounded packet.
 MAX_ROWS_PER_FRAME = 400
@@ -139,8 +143,7 @@ class LiveScene:
         self.seen, self.shown = 0, -1
         r = sm.params.ball_radius
         self.viewer["/meshcat/live/estimate"].set_object(
-            g.Sphere(r), g.MeshLambertMaterial(color=ESTIMATE_COLOR, opacity=0.45,
-                                               transparent=True))
+            g.Sphere(ESTIMATE_SIZE * r), g.MeshLambertMaterial(color=ESTIMATE_COLOR))
         self.viewer["/meshcat/live/reference"].set_object(
             g.Sphere(0.25 * r), g.MeshLambertMaterial(color=REFERENCE_COLOR))
         if keep_out is not None:
@@ -187,7 +190,7 @@ class LiveScene:
         estimate = d["estimate"][k]
         if np.all(np.isfinite(estimate[[0, 2]])):
             self.viewer["/meshcat/live/estimate"].set_transform(
-                self._on_plate(plate, estimate[[0, 2]], r))
+                self._on_plate(plate, estimate[[0, 2]], (2.0 + ESTIMATE_SIZE) * r))
         if np.all(np.isfinite(d["reference"][k])):
             self.viewer["/meshcat/live/reference"].set_transform(
                 self._on_plate(plate, d["reference"][k], 0.25 * r))

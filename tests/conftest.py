@@ -10,6 +10,7 @@ or by test, rather than marked in each file: one list to read when the fast suit
 from __future__ import annotations
 
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -54,6 +55,7 @@ E2E_TESTS = (
      "test_loop_closure_drift_stays_below_a_micrometre_over_ten_seconds"),
     ("stewart_model/test_cli_input.py", "test_a_closed_pipe_ends_quietly"),
     ("stewart_model/test_cli_input.py", "test_head_of_a_pipeline_ends_quietly"),
+    ("hil/test_liveview.py", "test_browser_shows_the_ball_where_the_log_says"),
 )
 _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
 
@@ -66,6 +68,19 @@ def pytest_collection_modifyitems(config, items):
         name = item.name.split("[", 1)[0]
         if path in E2E_MODULES or (path, name) in singles:
             item.add_marker(pytest.mark.e2e)
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The headless Chromium of the ``browser`` tests: skips without one, fails instead when
+    ``STEWART_REQUIRE_BROWSER=1`` (CI)."""
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        found = shutil.which(name)
+        if found:
+            return found
+    if os.environ.get("STEWART_REQUIRE_BROWSER") == "1":
+        pytest.fail("headless Chromium is required (STEWART_REQUIRE_BROWSER=1) but missing")
+    pytest.skip("chromium is not installed")
 
 
 @pytest.fixture(scope="session")

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import base64
-import os
 import re
-import shutil
 import subprocess
 import sys
 
@@ -168,20 +166,10 @@ def test_cli_view_live_hold_zero(capsys):
 
 
 # ---------------------------------------------------------------------------- browser
-def _chromium() -> str:
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        found = shutil.which(name)
-        if found:
-            return found
-    if os.environ.get("STEWART_REQUIRE_BROWSER") == "1":
-        pytest.fail("headless Chromium is required (STEWART_REQUIRE_BROWSER=1) but missing")
-    pytest.skip("chromium is not installed")
-
-
-def _screenshot(html, png, profile, budget_ms: int = 5000) -> np.ndarray:
+def _screenshot(chromium, html, png, profile, budget_ms: int = 5000) -> np.ndarray:
     from PIL import Image
 
-    command = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+    command = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                f"--virtual-time-budget={budget_ms}", f"--screenshot={png}",
                html.resolve().as_uri()]
     result = subprocess.run(command, capture_output=True, text=True, timeout=120)
@@ -204,9 +192,9 @@ def _colour_counts(rgb: np.ndarray) -> dict[str, int]:
 
 
 @pytest.mark.browser
-def test_html_renders_in_headless_chromium(sm, tmp_path):
+def test_html_renders_in_headless_chromium(sm, tmp_path, chromium):
     html = write_html(sm, tmp_path / "home.html")
-    rgb = _screenshot(html, tmp_path / "home.png", tmp_path / "profile")
+    rgb = _screenshot(chromium, html, tmp_path / "home.png", tmp_path / "profile")
     assert rgb.shape == (600, 800, 3)
     counts = _colour_counts(rgb)
     pixels = rgb.shape[0] * rgb.shape[1]
@@ -217,16 +205,17 @@ def test_html_renders_in_headless_chromium(sm, tmp_path):
 
 
 @pytest.mark.browser
-def test_sweep_html_plays_in_headless_chromium(sm, kin, tmp_path):
+def test_sweep_html_plays_in_headless_chromium(sm, kin, tmp_path, chromium):
     html = write_html(sm, tmp_path / "sweep.html", sweep=True, kin=kin)
-    _assert_plays(html, tmp_path, (700, 2000), min_red=1000)
+    _assert_plays(chromium, html, tmp_path, (700, 2000), min_red=1000)
 
 
-def _assert_plays(html, tmp_path, instants_ms: tuple[int, int], min_red: int) -> None:
+def _assert_plays(chromium, html, tmp_path, instants_ms: tuple[int, int], min_red: int) -> None:
     """Two screenshots of an animation: the platform drawn in both, and moved between."""
-    early = _screenshot(html, tmp_path / "early.png", tmp_path / "p1",
+    early = _screenshot(chromium, html, tmp_path / "early.png", tmp_path / "p1",
                         budget_ms=instants_ms[0])
-    late = _screenshot(html, tmp_path / "late.png", tmp_path / "p2", budget_ms=instants_ms[1])
+    late = _screenshot(chromium, html, tmp_path / "late.png", tmp_path / "p2",
+                       budget_ms=instants_ms[1])
     for rgb in (early, late):
         counts = _colour_counts(rgb)
         assert counts["green"] > 0.04 * rgb.shape[0] * rgb.shape[1], counts
@@ -236,7 +225,8 @@ def _assert_plays(html, tmp_path, instants_ms: tuple[int, int], min_red: int) ->
 
 
 @pytest.mark.browser
-def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path):
+def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path,
+                                                           chromium):
     """`stewart replay`'s HTML (stewart.hil.replay) shows the platform, plays the motion."""
     from stewart.hil.replay import write_replay
     from stewart.kinematics.analytic import analytic_ik
@@ -248,4 +238,4 @@ def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path)
     ball = np.column_stack([np.linspace(-0.06, 0.06, ticks), np.zeros(ticks)])
     html = write_replay(sm, {"servo_angles": servo, "measurement": ball},
                         tmp_path / "replay.html", fps=25)
-    _assert_plays(html, tmp_path, (300, 1300), min_red=500)
+    _assert_plays(chromium, html, tmp_path, (300, 1300), min_red=500)

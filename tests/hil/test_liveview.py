@@ -1,0 +1,215 @@
+"""Tests of the live view (stewart.hil.liveview): its process, its page, and what a browser shows.
+
+The browser test drives headless Chromium over the DevTools protocol (a websocket, with
+tornado's client): it opens the page, reads the scene's ball node back through the page's
+JavaScript and compares it with the ball the log describes, then moves the ball in the log
+and checks that the scene follows.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import io
+import json
+import re
+import subprocess
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from stewart import geometry as geo
+from stewart.control.ticklog import TickLog
+from stewart.exceptions import InputError
+from stewart.hil.liveview import LiveView
+from stewart.hil.replay import ball_configuration
+from stewart.kinematics.analytic import analytic_ik
+
+CHROMIUM_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run",
+    "--window-size=1000,600",
+]
+BALL_NODE = ["meshcat", "pinocchio", "visuals", "ball_0"]
+
+
+def _record(log: TickLog, servo: np.ndarray, ball: tuple[float, float], rows: int) -> None:
+    for _ in range(rows):
+        k = log.n
+        log.record(t=k * 0.005, measurement=ball, valid=1.0,
+                   estimate=[ball[0] + 0.002, 0.0, ball[1], 0.0], reference=[0.0, 0.0],
+                   plate_angles=[0.1, 0.0], servo_angles=servo, tick_time=3e-4)
+
+
+@pytest.fixture
+def tilted(params):
+    pose = geo.home_pose(params).copy()
+    pose[3] = 0.1
+    return analytic_ik(params, pose[None]).servo_angles[0]
+
+
+@pytest.fixture
+def view(params, tilted):
+    log = TickLog(4000, shared=True)
+    _record(log, tilted, (0.03, -0.02), 50)
+    live = LiveView(params, log, keep_out=(0.0, 0.0, 0.05))
+    yield live, log
+    live.close()
+    log.release()
+
+
+def _expected_ball(sm, kin, servo: np.ndarray, ball: tuple[float, float]) -> np.ndarray:
+    """Where the scene's ball node should be: its visual placement in the base frame."""
+    import pinocchio as pin
+
+    fk = kin.forward(servo, check_limits=False)
+    q = ball_configuration(sm, fk.q, np.array(ball))
+    data, gdata = sm.model.createData(), sm.visual_model.createData()
+    pin.forwardKinematics(sm.model, data, q)
+    pin.updateGeometryPlacements(sm.model, data, sm.visual_model, gdata)
+    gid = sm.visual_model.getGeometryId("ball_0")
+    return gdata.oMg[gid].translation.copy()
+
+
+# ---------------------------------------------------------------------------- no browser
+def test_bad_settings_are_refused(params):
+    log = TickLog(10, shared=True)
+    try:
+        with pytest.raises(InputError, match="fps"):
+            LiveView(params, log, fps=0)
+        with pytest.raises(InputError, match="port"):
+            LiveView(params, log, port=70000)
+    finally:
+        log.release()
+    with pytest.raises(InputError, match="shared memory"):
+        LiveView(params, TickLog(10))
+
+
+def test_view_serves_the_page_the_script_and_the_scene(view):
+    live, _ = view
+    html = urllib.request.urlopen(live.url, timeout=10).read().decode()
+    assert "new MeshCat.Viewer" in html and 'src="main.min.js"' in html
+    js = urllib.request.urlopen(live.url + "main.min.js", timeout=10).read()
+    assert len(js) > 500_000
+
+    async def read() -> tuple[int, dict]:
+        from tornado.websocket import websocket_connect
+
+        ws = await asyncio.wait_for(websocket_connect(live.url.replace("http", "ws") + "ws"),
+                                    10)
+        binary, deadline = 0, time.monotonic() + 20
+        while time.monotonic() < deadline:
+            message = await asyncio.wait_for(ws.read_message(), 10)
+            if isinstance(message, bytes):
+                binary += 1
+            else:
+                ws.close()
+                return binary, json.loads(message)
+        raise AssertionError("no plot packet")
+
+    binary, packet = asyncio.run(read())
+    assert binary > 20  # the whole scene first, then the frame
+    assert packet["k"] == 49
+    assert packet["ball"] == [0.03, -0.02]
+    assert len(packet["rows"]["t"]) == 50
+    assert packet["rows"]["ex"][0] == pytest.approx(0.032)
+
+
+# ---------------------------------------------------------------------------- browser
+class DevTools:
+    """A minimal DevTools-protocol client of one Chromium page."""
+
+    def __init__(self, ws) -> None:
+        self.ws, self.next_id = ws, 0
+
+    async def call(self, method: str, **params) -> dict:
+        self.next_id += 1
+        await self.ws.write_message(json.dumps({"id": self.next_id, "method": method,
+                                                "params": params}))
+        while True:
+            reply = json.loads(await asyncio.wait_for(self.ws.read_message(), 60))
+            if reply.get("id") == self.next_id:
+                if "error" in reply:
+                    raise AssertionError(f"{method}: {reply['error']}")
+                return reply["result"]
+
+    async def evaluate(self, expression: str):
+        result = await self.call("Runtime.evaluate", expression=expression,
+                                 returnByValue=True)
+        return result["result"].get("value")
+
+    async def wait_for(self, expression: str, timeout: float = 60.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = await self.evaluate(expression)
+            if value:
+                return value
+            await asyncio.sleep(0.2)
+        raise AssertionError(f"timed out waiting for {expression}")
+
+
+def _start_chromium(chromium, profile) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                             "--remote-debugging-port=0", "about:blank"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        found = re.search(r"DevTools listening on ws://([^/]+)/", line)
+        if found:
+            return proc, found.group(1)
+        if not line and proc.poll() is not None:
+            break
+    proc.kill()
+    raise AssertionError("chromium did not start its DevTools server")
+
+
+@pytest.mark.browser
+def test_browser_shows_the_ball_where_the_log_says(view, stewart, kin, tilted, tmp_path,
+                                                   chromium):
+    from PIL import Image
+
+    live, log = view
+    browser, address = _start_chromium(chromium, tmp_path / "profile")
+    try:
+        pages = json.loads(urllib.request.urlopen(f"http://{address}/json/list",
+                                                  timeout=10).read())
+        target = next(p for p in pages if p["type"] == "page")
+
+        async def drive() -> tuple[list, list, bytes]:
+            from tornado.websocket import websocket_connect
+
+            tools = DevTools(await websocket_connect(target["webSocketDebuggerUrl"],
+                                                     max_message_size=1 << 26))
+            await tools.call("Page.enable")
+            await tools.call("Page.navigate", url=live.url)
+            await tools.wait_for("window.liveView && window.liveView.packets > 0")
+            node = json.dumps(BALL_NODE)
+            first = await tools.wait_for(f"window.liveView.node({node})")
+            _record(log, tilted, (-0.04, 0.035), 20)   # the ball moves in the log
+            await tools.wait_for("window.liveView.last.k >= 69")
+            await asyncio.sleep(0.5)
+            second = await tools.evaluate(f"window.liveView.node({node})")
+            shot = await tools.call("Page.captureScreenshot", format="png")
+            return first, second, base64.b64decode(shot["data"])
+
+        first, second, png = asyncio.run(drive())
+    finally:
+        browser.kill()
+        browser.wait()
+    # three.js matrices are column-major: the translation is entries 12..14.
+    np.testing.assert_allclose(first[12:15], _expected_ball(stewart, kin, tilted, (0.03, -0.02)),
+                               atol=1e-5)
+    np.testing.assert_allclose(second[12:15],
+                               _expected_ball(stewart, kin, tilted, (-0.04, 0.035)), atol=1e-5)
+    (tmp_path / "live.png").write_bytes(png)
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float) / 255.0
+    from matplotlib.colors import rgb_to_hsv
+
+    hsv = rgb_to_hsv(rgb[:, : rgb.shape[1] // 2])          # the scene's half of the page
+    hue, strong = hsv[..., 0] * 360.0, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25)
+    assert np.sum(strong & (hue > 110) & (hue < 165)) > 5000  # the plate is drawn
+    assert np.sum(strong & ((hue < 12) | (hue > 348))) > 300   # and the ball
