@@ -56,6 +56,7 @@ E2E_TESTS = (
     ("stewart_model/test_cli_input.py", "test_a_closed_pipe_ends_quietly"),
     ("stewart_model/test_cli_input.py", "test_head_of_a_pipeline_ends_quietly"),
     ("hil/test_liveview.py", "test_browser_shows_the_ball_where_the_log_says"),
+    ("hil/test_liveview.py", "test_hil_run_with_the_view_on_the_emulator"),
 )
 _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
 

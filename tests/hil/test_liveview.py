@@ -213,3 +213,46 @@ def test_browser_shows_the_ball_where_the_log_says(view, stewart, kin, tilted, t
     hue, strong = hsv[..., 0] * 360.0, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25)
     assert np.sum(strong & (hue > 110) & (hue < 165)) > 5000  # the plate is drawn
     assert np.sum(strong & ((hue < 12) | (hue > 348))) > 300   # and the ball
+
+
+def test_run_settings_and_cli_check_the_view_port(capsys):
+    from stewart.cli import main
+    from stewart.hil.runner import RunSettings
+
+    with pytest.raises(InputError, match="view"):
+        RunSettings(port="x", view=70000)
+    assert RunSettings(port="x", view=0).view == 0
+    assert main(["hil", "--port", "loop://", "--view", "70000", "--no-log"]) == 2
+    assert "view = 70000" in capsys.readouterr().err
+
+
+def test_hil_run_with_the_view_on_the_emulator(params, capsys):
+    """A short `stewart hil` run with the view: the page is served during the run."""
+    import threading
+
+    from stewart.hil.bench import start_emulator, stop_emulator
+    from stewart.hil.runner import RunSettings, run_hil
+
+    proc, path, report = start_emulator()
+    pages: list[str] = []
+
+    def fetch() -> None:  # reads the URL the run prints, then the page, while it runs
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not pages:
+            found = re.search(r"live view: (http://\S+)", capsys.readouterr().err)
+            if found:
+                pages.append(urllib.request.urlopen(found.group(1), timeout=10).read().decode())
+            time.sleep(0.1)
+
+    try:
+        import sys
+
+        reader = threading.Thread(target=fetch, daemon=True)
+        reader.start()
+        result = run_hil(params, RunSettings(port=path, duration=3.0, log=None, view=0),
+                         status=sys.stderr)
+        reader.join(10)
+    finally:
+        stop_emulator(proc, report)
+    assert result.ok, result.reason
+    assert pages and "new MeshCat.Viewer" in pages[0]
