@@ -350,6 +350,8 @@ def _configure_bench(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--busy-wait", action="store_true",
                         help="the loop polls the port instead of sleeping between "
                              "measurements (not with --realtime)")
+    parser.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
+                        help="serve the live view during the run (docs/live_view.md)")
     parser.add_argument("--out", default="reports/bench_hil", metavar="DIR",
                         help="folder for latency.png and summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -362,7 +364,8 @@ def _run_bench(args: argparse.Namespace) -> int:
                         controller=args.controller, reference=args.reference,
                         delay_compensation=args.delay_compensation, model=args.model,
                         out=Path(args.out), realtime=args.realtime,
-                        busy_wait=args.busy_wait, observer=args.observer)
+                        busy_wait=args.busy_wait, observer=args.observer,
+                        view=args.view)
     if args.json:
         print(json.dumps(summary))
     else:

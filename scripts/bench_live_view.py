@@ -6,7 +6,7 @@ Three variants, run in turns in one invocation (so that each meets the same mach
 - ``view``: the view process serves its page, no browser attached (it still reads the log,
   computes the plate's forward kinematics and records the scene 25 times a second);
 - ``view+browser``: the same with headless Chromium showing the page (it renders the scene
-  with swiftshader on the CPU, as a browser on the same machine would).
+  with swiftshader on the CPU, as a browser on the same machine would), at niceness 19.
 
 Each round is one ``bench_hil`` run (the emulator over a pty, the loop here). The script
 prints, per variant, the loop's tick time (observer + controller + IK: the ``tick_time``
@@ -58,7 +58,7 @@ class _Browser(threading.Thread):
                                       f"--user-data-dir={profile}",
                                       "--remote-debugging-port=0", "about:blank"],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     text=True)
+                                     text=True, preexec_fn=lambda: os.nice(19))
         self.devtools = ""
         while not self.devtools:
             line = self.proc.stderr.readline()  # type: ignore[union-attr]
