@@ -5,6 +5,8 @@ Three variants, run in turns in one invocation (so that each meets the same mach
 - ``off``: no view;
 - ``view``: the view process serves its page, no browser attached (it still reads the log,
   computes the plate's forward kinematics and records the scene 25 times a second);
+- ``view+page``: the view with a page open that renders nothing (a websocket client that
+  reads every message): the view computes and sends every frame;
 - ``view+browser``: the same with headless Chromium showing the page (it renders the scene
   with swiftshader on the CPU, as a browser on the same machine would), at niceness 19.
 
@@ -25,6 +27,7 @@ import re
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -86,6 +89,40 @@ class _Browser(threading.Thread):
         self.proc.wait()
 
 
+#: A page without a browser: reads every message of the view's websocket (the view then
+#: draws and sends every frame, as for a browser, but nothing renders them).
+_CLIENT = """
+import asyncio, socket, sys, time
+from tornado.websocket import websocket_connect
+port = int(sys.argv[1])
+while True:
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+        break
+    except OSError:
+        time.sleep(0.2)
+async def read():
+    ws = await websocket_connect(f"ws://127.0.0.1:{port}/ws")
+    while await ws.read_message() is not None:
+        pass
+asyncio.run(read())
+"""
+
+
+class _Client:
+    """:data:`_CLIENT` in a process of its own."""
+
+    def __init__(self, port: int) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", _CLIENT, str(port)])
+
+    def start(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+
+
 def main() -> None:
     from stewart.hil.bench import bench_hil
     from stewart.params import load_params
@@ -96,14 +133,16 @@ def main() -> None:
     parser.add_argument("--out", default="reports/bench_live_view")
     args = parser.parse_args()
     params = load_params()
-    variants = ["off", "view"] + (["view+browser"] if shutil.which("chromium") else [])
+    variants = ["off", "view", "view+page"] + (["view+browser"] if shutil.which("chromium")
+                                                else [])
     tick = {v: [] for v in variants}
     latency = {v: [] for v in variants}
     load_before = os.getloadavg()
     for r in range(args.rounds):
         for v in variants:
             port = _free_port() if v != "off" else None
-            browser = _Browser(port) if v == "view+browser" else None
+            browser = (_Browser(port) if v == "view+browser" else _Client(port)
+                       if v == "view+page" else None)
             if browser is not None:
                 browser.start()
             try:
