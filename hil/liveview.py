@@ -44,13 +44,13 @@ from stewart.view.recording import SceneRecorder
 DEFAULT_FPS = 25
 #: Niceness added to the view process: it yields the CPU to the loop.
 VIEW_NICENESS = 10
-#: Colours (RGB hex) and opacity of the drawn markers.
+#: Colours (RGB hex) of the estimate, the reference and the keep-out disc.
 ESTIMATE_COLOR, REFERENCE_COLOR, KEEP_OUT_COLOR = 0x1F77B4, 0x2CA02C, 0xD62728
 #: Radius of the estimate's marker, in ball radii (it floats on top of the ball's place, so
 #: that it never hides the measured ball).
 ESTIMATE_SIZE = 0.4
-#: Width of the plot rows sent per frame: a frame sends at most this many rows (the
-#: newest), so that a page that falls behind never receives an unbounded packet.
+#: Most rows one frame sends to the plots (the newest), so that a packet stays small even
+#: when a page has just opened on a long run (it then gets the last 2 s).
 MAX_ROWS_PER_FRAME = 400
 
 
