@@ -156,6 +156,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--qp-solver", choices=QP_SOLVERS, default=None,
                         help="the MPCs' QP backend (default: proxsuite for mpc and "
                              "offset-free-mpc, daqp for obstacle-mpc)")
+    parser.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
+                        help="serve a live view (scene and plots) in the browser, on PORT "
+                             "(default: any free port); docs/live_view.md")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -190,7 +193,7 @@ def _run_hil(args: argparse.Namespace) -> int:
         control=control,
         delay_compensation=args.delay_compensation, log=log,
         deadline=args.deadline_ms * 1e-3, realtime=args.realtime, qp_solver=args.qp_solver,
-        busy_wait=args.busy_wait,
+        busy_wait=args.busy_wait, view=args.view,
         hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=args.watchdog_ms * 1e-3),
                         boot_wait=args.boot_wait))
     from stewart.hil.errors import HandshakeFailed
@@ -377,6 +380,8 @@ def _configure_bench(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--busy-wait", action="store_true",
                         help="the loop polls the port instead of sleeping between "
                              "measurements (not with --realtime)")
+    parser.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
+                        help="serve the live view during the run (docs/live_view.md)")
     parser.add_argument("--out", default="reports/bench_hil", metavar="DIR",
                         help="folder for latency.png and summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -389,7 +394,8 @@ def _run_bench(args: argparse.Namespace) -> int:
                         controller=args.controller, reference=args.reference,
                         delay_compensation=args.delay_compensation, model=args.model,
                         out=Path(args.out), realtime=args.realtime,
-                        busy_wait=args.busy_wait, observer=args.observer)
+                        busy_wait=args.busy_wait, observer=args.observer,
+                        view=args.view)
     if args.json:
         print(json.dumps(summary))
     else:
