@@ -220,10 +220,22 @@ class Platform:
                     print(f"FAULT {self.tick}", flush=True)
         out = self.to_pc.apply(data, self._in(self.faults.blackouts, self.tick))
         if out:
+            self._to_pc(out)
+
+    def _to_pc(self, out: bytes) -> None:
+        """Write every byte to the PC's pty: a non-blocking write may take only part of
+        them, and the rest waits (up to 50 ms) for room. What still finds none is lost and
+        counted, as a line that nobody reads loses it."""
+        view = memoryview(out)
+        while view:
             try:
-                os.write(self.pc_port.fd, out)
-            except (BlockingIOError, OSError):  # nobody reads the pty: the bytes are lost
-                self.counts["pc_bytes_dropped"] += len(out)
+                view = view[os.write(self.pc_port.fd, view):]
+            except BlockingIOError:
+                if not select.select([], [self.pc_port.fd], [], 0.05)[1]:
+                    break
+            except OSError:
+                break
+        self.counts["pc_bytes_dropped"] += len(view)
 
     def _from_pc(self, data: bytes) -> None:
         out = self.to_fw.apply(data, self._in(self.faults.blackouts, self.tick))
