@@ -304,6 +304,10 @@ static void mcusr_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *pa
     if (v == 0) { /* the firmware's boot code reads the reset cause and clears it */
         boots++;
         if (a->data[addr] & WDRF_BIT) wdt_resets++;
+        /* A reset tri-states the servo pins: the pulse record starts again with each boot,
+         * so that "pulses on" never counts the pulses of the run before the reset (the
+         * 40 ms look-back of pulses_on() would otherwise still see them just after it). */
+        memset(ch, 0, sizeof ch);
     }
     avr_core_watch_write(a, addr, v);
 }

@@ -178,6 +178,10 @@ def test_the_hardware_watchdog_resets_a_stalled_firmware(simavr, board_image, tm
         assert answered >= 40  # it ran with the servos on before the stall
         # it came back quiet: the first thing it said was the answer to a configuration
         assert isinstance(rebooted, Acknowledgement) and rebooted.seq == 0
+        # let the rebooted firmware run for ten servo periods: its pins must stay quiet
+        settle = time.monotonic() + 0.2
+        while time.monotonic() < settle:
+            link.receive(0.02)
     finally:
         sim.terminate()
         sim.wait(10)
