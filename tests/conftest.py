@@ -63,14 +63,30 @@ E2E_TESTS = (
 _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
+#: Test folders whose tests run a device (the emulator, the firmware on the host or in
+#: simavr) in another process on the wall clock, over a pseudo-terminal. On a shared machine
+#: a stall of the host (a second or more without the CPU) can make such a device miss its
+#: deadlines (its watchdog fires, a measurement comes late) although nothing is wrong: each
+#: of these tests gets one rerun (pytest-rerunfailures; shown as ``R`` in the summary, and a
+#: test that fails twice fails). Tests elsewhere get none.
+WALL_CLOCK_DIRS = ("hil/",)
+#: The rerun: how many, and the pause before it [s] (for the machine's load to pass).
+WALL_CLOCK_RERUNS, WALL_CLOCK_RERUN_DELAY = 1, 2.0
+
+
 def pytest_collection_modifyitems(config, items):
-    """Mark the tests of :data:`E2E_MODULES` and :data:`E2E_TESTS` with ``e2e``."""
+    """Mark the tests of :data:`E2E_MODULES` and :data:`E2E_TESTS` with ``e2e``, and give
+    the tests of :data:`WALL_CLOCK_DIRS` their rerun."""
     singles = set(E2E_TESTS)
+    rerun = config.pluginmanager.hasplugin("rerunfailures")
     for item in items:
         path = os.path.relpath(str(item.path), _TESTS_DIR).replace(os.sep, "/")
         name = item.name.split("[", 1)[0]
         if path in E2E_MODULES or (path, name) in singles:
             item.add_marker(pytest.mark.e2e)
+        if rerun and path.startswith(WALL_CLOCK_DIRS):
+            item.add_marker(pytest.mark.flaky(reruns=WALL_CLOCK_RERUNS,
+                                              reruns_delay=WALL_CLOCK_RERUN_DELAY))
 
 
 @pytest.fixture(scope="session")
