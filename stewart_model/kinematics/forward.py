@@ -68,23 +68,11 @@ class ForwardSolver(LoopSolver):
         q = self.stewart.q_home.copy()
         start = q[idx.servo_q].copy()
         span = float(np.max(np.abs(q_servo - start)))
-        t, h, iterations = 0.0, min(1.0, 0.05 / max(span, 1e-12)), 0
-        err, reason = float("inf"), "no continuation step"
-        while t < 1.0:
-            t_next = min(1.0, t + h)
-            trial = q.copy()
-            trial[idx.servo_q] = start + (q_servo - start) * t_next
-            q_new, err, it, reason = self._solve(trial, idx.fk_unknowns_v, q)
-            iterations += it
-            if reason:
-                h /= 2.0
-                if h * span < 1e-4:
-                    return q_new, err, iterations, (
-                        f"no assembly in the home mode along the path from home ({reason} at "
-                        f"{100 * t_next:.0f}% of the way)")
-                continue
-            q, t, h = q_new, t_next, min(1.0, 1.5 * h)
-        return q, err, iterations, ""
+
+        def place(trial: np.ndarray, t: float) -> None:
+            trial[idx.servo_q] = start + (q_servo - start) * t
+
+        return self._follow_path(q, span, place, idx.fk_unknowns_v)
 
     def _forward_from_leg_lengths(self, q_servo: np.ndarray
                                   ) -> tuple[np.ndarray, float, int, str] | None:

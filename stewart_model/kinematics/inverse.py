@@ -77,24 +77,12 @@ class InverseSolver(LoopSolver):
         delta = pose - start
         scale = np.r_[np.full(3, 1.0 / self.stewart.params.plate_joint_radius), np.ones(3)]
         span = float(np.max(np.abs(delta * scale)))
-        t, h, iterations = 0.0, min(1.0, 0.05 / max(span, 1e-12)), 0
-        err, reason = float("inf"), "no continuation step"
-        unknowns = self.stewart.index.ik_unknowns_v
-        while t < 1.0:
-            t_next = min(1.0, t + h)
-            trial = q.copy()
-            self.stewart.set_plate_pose(trial, start + delta * t_next)
-            q_new, err, it, reason = self._solve(trial, unknowns, q)
-            iterations += it
-            if reason and reason != FOLDED:
-                h /= 2.0
-                if h * span < 1e-4:
-                    return q_new, err, iterations, (
-                        f"no assembly in the home mode along the path from home ({reason} at "
-                        f"{100 * t_next:.0f}% of the way)")
-                continue
-            q, t, h = q_new, t_next, min(1.0, 1.5 * h)
-        return q, err, iterations, reason
+
+        def place(trial: np.ndarray, t: float) -> None:
+            self.stewart.set_plate_pose(trial, start + delta * t)
+
+        return self._follow_path(q, span, place, self.stewart.index.ik_unknowns_v,
+                                 tolerated=(FOLDED,))
 
 
 def leg_reach(params, pose: np.ndarray) -> np.ndarray:

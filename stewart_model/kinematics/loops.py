@@ -13,6 +13,7 @@ attributes it reads (``stewart``, ``model``, ``settings``, ``_ws``, the leg inde
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -276,6 +277,47 @@ class LoopSolver:
         twist_local = d_unknown[-6:]  # plate free-flyer: linear and angular, local frame
         rot = pin.Quaternion(*np.roll(q[idx.plate_q][3:], 1)).toRotationMatrix()
         return np.vstack([rot @ twist_local[:3], rot @ twist_local[3:]])
+
+    def _follow_path(self, q: np.ndarray, span: float,
+                     place: Callable[[np.ndarray, float], None], unknowns_v: np.ndarray,
+                     tolerated: tuple[str, ...] = ()) -> tuple[np.ndarray, float, int, str]:
+        """Path following from an assembled ``q`` to a target, in adaptive steps.
+
+        The fraction ``t`` of the way runs from 0 to 1, in steps of at first ``0.05 / span``
+        of it; each step writes its targets into a copy of the current configuration
+        (``place(trial, t)``) and solves the loops warm-started from there, checked against
+        the configuration it starts from, so the path keeps its assembly mode. A failed step
+        is halved (down to ``1e-4`` of ``span``), a good one lengthened by half.
+
+        Args:
+            q: an assembled configuration (nq,) at the path's start.
+            span: the path's length in the units of its largest coordinate [rad] or [r_p].
+            place: writes the targets at fraction ``t`` into a configuration, in place.
+            unknowns_v: the v-indices solved for.
+            tolerated: reasons of :meth:`_solve` that do not fail a step.
+
+        Returns:
+            ``(q, residual, iterations, reason)``: the end of the path and the last step's
+            reason (empty, or one of ``tolerated``); or, where a step cannot be made, where
+            it stopped and why.
+        """
+        t, h, iterations = 0.0, min(1.0, 0.05 / max(span, 1e-12)), 0
+        err, reason = float("inf"), "no continuation step"
+        while t < 1.0:
+            t_next = min(1.0, t + h)
+            trial = q.copy()
+            place(trial, t_next)
+            q_new, err, it, reason = self._solve(trial, unknowns_v, q)
+            iterations += it
+            if reason and reason not in tolerated:
+                h /= 2.0
+                if h * span < 1e-4:
+                    return q_new, err, iterations, (
+                        f"no assembly in the home mode along the path from home ({reason} at "
+                        f"{100 * t_next:.0f}% of the way)")
+                continue
+            q, t, h = q_new, t_next, min(1.0, 1.5 * h)
+        return q, err, iterations, reason
 
     def servo_torques(self, q: np.ndarray, wrench_on_plate: np.ndarray) -> np.ndarray:
         """Servo torques that balance a wrench applied to the plate (massless legs).
