@@ -97,13 +97,16 @@ class SceneRecorder:
 
 def _js_command(data: bytes) -> str:
     """One recorded command as the JavaScript meshcat's server writes into its page."""
-    return ('\nfetch("data:application/octet-binary;base64,{}")\n'
+    return ('\npending.push(fetch("data:application/octet-binary;base64,{}")\n'
             "    .then(res => res.arrayBuffer())\n"
-            "    .then(buffer => viewer.handle_command_bytearray(new Uint8Array(buffer)));\n"
+            "    .then(buffer => viewer.handle_command_bytearray(new Uint8Array(buffer))));\n"
             ).format(base64.b64encode(data).decode("ascii"))
 
 
-# The page meshcat 0.3.2's server returns for "get_scene".
+# The page meshcat 0.3.2's server returns for "get_scene", and one addition: the page's
+# address may end in ``#t=SECONDS`` (``replay.html#t=1.5``), which opens an animation paused
+# at that time once every command has been handled (to look at one instant, or to take a
+# screenshot of it that does not depend on how fast the browser loaded the page).
 _PAGE = """<!DOCTYPE html>
 <html>
     <head> <meta charset=utf-8> <title>MeshCat</title> </head>
@@ -115,7 +118,15 @@ _PAGE = """<!DOCTYPE html>
         </script>
         <script>
             var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+            var pending = [];
             {commands}
+            Promise.all(pending).then(() => {{
+                const at = /(?:^#|&)t=([0-9]*\.?[0-9]+)/.exec(window.location.hash);
+                if (at) {{
+                    viewer.animator.pause();
+                    viewer.animator.seek(parseFloat(at[1]));
+                }}
+            }});
         </script>
         <style>
             body {{margin: 0; }}

@@ -166,12 +166,14 @@ def test_cli_view_live_hold_zero(capsys):
 
 
 # ---------------------------------------------------------------------------- browser
-def _screenshot(chromium, html, png, profile, budget_ms: int = 5000) -> np.ndarray:
+def _screenshot(chromium, html, png, profile, budget_ms: int = 5000,
+                at: float | None = None) -> np.ndarray:
+    """A screenshot of ``html``; with ``at`` [s], of its animation paused at that time."""
     from PIL import Image
 
+    address = html.resolve().as_uri() + ("" if at is None else f"#t={at}")
     command = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-               f"--virtual-time-budget={budget_ms}", f"--screenshot={png}",
-               html.resolve().as_uri()]
+               f"--virtual-time-budget={budget_ms}", f"--screenshot={png}", address]
     result = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert png.is_file(), f"no screenshot (exit {result.returncode}): {result.stderr[-2000:]}"
     return np.asarray(Image.open(png).convert("RGB"), dtype=float) / 255.0
@@ -207,15 +209,16 @@ def test_html_renders_in_headless_chromium(sm, tmp_path, chromium):
 @pytest.mark.browser
 def test_sweep_html_plays_in_headless_chromium(sm, kin, tmp_path, chromium):
     html = write_html(sm, tmp_path / "sweep.html", sweep=True, kin=kin)
-    _assert_plays(chromium, html, tmp_path, (700, 2000), min_red=1000)
+    _assert_plays(chromium, html, tmp_path, (0.7, 2.0), min_red=1000)
 
 
-def _assert_plays(chromium, html, tmp_path, instants_ms: tuple[int, int], min_red: int) -> None:
-    """Two screenshots of an animation: the platform drawn in both, and moved between."""
+def _assert_plays(chromium, html, tmp_path, instants: tuple[float, float], min_red: int) -> None:
+    """Two screenshots of an animation, each paused at one of ``instants`` [s] by the page's
+    ``#t=`` address: the platform drawn in both, and moved between."""
     early = _screenshot(chromium, html, tmp_path / "early.png", tmp_path / "p1",
-                        budget_ms=instants_ms[0])
+                        at=instants[0])
     late = _screenshot(chromium, html, tmp_path / "late.png", tmp_path / "p2",
-                       budget_ms=instants_ms[1])
+                       at=instants[1])
     for rgb in (early, late):
         counts = _colour_counts(rgb)
         assert counts["green"] > 0.04 * rgb.shape[0] * rgb.shape[1], counts
@@ -238,4 +241,4 @@ def test_log_replay_renders_and_moves_in_headless_chromium(sm, params, tmp_path,
     ball = np.column_stack([np.linspace(-0.06, 0.06, ticks), np.zeros(ticks)])
     html = write_replay(sm, {"servo_angles": servo, "measurement": ball},
                         tmp_path / "replay.html", fps=25)
-    _assert_plays(chromium, html, tmp_path, (300, 1300), min_red=500)
+    _assert_plays(chromium, html, tmp_path, (0.3, 1.3), min_red=500)
