@@ -121,7 +121,7 @@ _PAGE = """<!DOCTYPE html>
             var pending = [];
             {commands}
             Promise.all(pending).then(() => {{
-                const at = /(?:^#|&)t=([0-9]*\.?[0-9]+)/.exec(window.location.hash);
+                const at = /(?:^#|&)t=([0-9]*[.]?[0-9]+)/.exec(window.location.hash);
                 if (at) {{
                     viewer.animator.pause();
                     viewer.animator.seek(parseFloat(at[1]));
