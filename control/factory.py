@@ -5,12 +5,16 @@ the same names, so a controller that passed SIL is the one that drives the hardw
 
 Observers: ``kf`` (Kalman filter on the disturbance-augmented model, the thesis's weights),
 ``ss-kf`` (its steady-state gain), ``mhe`` (moving horizon estimator, L = 10), ``direct``
-(the measurement itself, finite-difference velocity).
+(the measurement itself, finite-difference velocity), ``pkf`` (the Kalman filter on the
+platform model, :mod:`stewart.control.observers.kalman_platform`), ``pkf-vi-c1`` (the same
+with VI-C1's time-varying disturbance weight).
 
 Controllers: ``pid`` (eq. 17-18 with gains that stabilise this platform: the thesis's
 15.2 / 1 / 4.2 do not, see :mod:`stewart.control.controllers.pid`), ``pid-thesis`` (the printed
 gains), ``mpc``, ``offset-free-mpc``, ``obstacle-mpc`` (keep-out circle of radius 0.05 m at the
-centre).
+centre), ``pmpc`` and ``pmpc-of`` (the MPC and the offset-free MPC on the platform model:
+servo lag and delay, pivot height, compliance; :mod:`stewart.control.controllers.mpc_platform`,
+docs/platform_mpc.md).
 
 References: ``center``, ``setpoint`` (a point), ``square`` (Fig. 11), ``move`` (a quintic
 move from the start to the point).
@@ -24,11 +28,21 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.mpc_platform import (
+    PlatformMPC,
+    PlatformOffsetFreeMPC,
+    PlatformSettings,
+)
 from stewart.control.controllers.obstacle import ObstacleMPC
 from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.interfaces import Controller, Observer
 from stewart.control.observers.direct import DirectObserver
 from stewart.control.observers.kalman import KalmanFilter, SteadyStateKalmanFilter
+from stewart.control.observers.kalman_platform import (
+    VI_C1_SCHEDULE,
+    PlatformKalmanFilter,
+    PlatformKalmanSettings,
+)
 from stewart.control.observers.mhe import MovingHorizonEstimator
 from stewart.control.references import Reference
 from stewart.control.settings_file import (
@@ -47,6 +61,9 @@ OBSERVERS: dict[str, Callable[[ControlSettings], Observer]] = {
     "ss-kf": lambda s: SteadyStateKalmanFilter(s.kalman),
     "mhe": lambda s: MovingHorizonEstimator(s.mhe),
     "direct": lambda s: DirectObserver(),
+    "pkf": lambda s: PlatformKalmanFilter(PlatformKalmanSettings(s.kalman, s.platform_model)),
+    "pkf-vi-c1": lambda s: PlatformKalmanFilter(PlatformKalmanSettings(
+        s.kalman, s.platform_model, disturbance_schedule=VI_C1_SCHEDULE)),
 }
 
 
@@ -61,12 +78,16 @@ def _controllers(delay_compensation: bool, solver: str | None = None,
     mpc = s.mpc.replace(delay_compensation=delay_compensation or s.mpc.delay_compensation,
                         solver=solver or s.mpc.solver)
     obstacle = mpc.replace(solver=solver or s.obstacle_solver)
+    platform = PlatformSettings(model=s.platform_model)
+    pmpc = mpc.replace(q=s.platform_q)
     return {
         "pid": lambda: PID(s.pid),
         "pid-thesis": lambda: PID(PIDSettings()),
         "mpc": lambda: MPC(mpc),
         "offset-free-mpc": lambda: OffsetFreeMPC(mpc),
         "obstacle-mpc": lambda: ObstacleMPC(obstacle, s.obstacle),
+        "pmpc": lambda: PlatformMPC(pmpc, platform),
+        "pmpc-of": lambda: PlatformOffsetFreeMPC(pmpc, platform),
     }
 
 

@@ -1,7 +1,8 @@
 """The control settings file: every tunable number of the observers, controllers and references.
 
-One TOML file with the sections ``[pid]``, ``[kalman]``, ``[mhe]``, ``[mpc]``, ``[obstacle]``
-and ``[reference]`` (docs/settings.md lists every key with its unit and range).
+One TOML file with the sections ``[pid]``, ``[kalman]``, ``[mhe]``, ``[mpc]``, ``[obstacle]``,
+``[platform_model]``, ``[platform_mpc]`` and ``[reference]`` (docs/settings.md lists every
+key with its unit and range).
 :func:`load_settings` checks a file against :data:`SCHEMA` before any value is used: an
 unknown section or key, a wrong type or a value out of its range is refused with a
 :class:`SettingsError` naming the key as the file spells it, the value and what is allowed
@@ -33,9 +34,11 @@ from typing import Any
 import numpy as np
 
 from stewart.checks import is_number, range_text, type_name
-from stewart.control.controllers.mpc_settings import MPCSettings
+from stewart.control.controllers.mpc_settings import MPCSettings, q_per_axis
 from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleSettings
 from stewart.control.controllers.pid import PIDSettings
+from stewart.control.models.platform import DEFAULT_TRANSPORT_HEIGHT, PlatformModelSettings
+from stewart.control.models.servo_lag import IDENTIFIED_LAG
 from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.mhe_settings import MHESettings
 from stewart.control.references import QuinticMove, Reference, Setpoint, Square
@@ -108,6 +111,18 @@ class ReferenceSettings:
 STABLE_PID = PIDSettings(kp=1.0, ki=0.0, kd=0.5, use_estimated_velocity=True)
 #: The obstacle MPC's keep-out circle: radius 0.05 m at the centre, :data:`OBSTACLE_SLACK`.
 KEEP_OUT = ObstacleSettings(slack_linear=OBSTACLE_SLACK[0], slack_quadratic=OBSTACLE_SLACK[1])
+#: The platform controllers' prediction model (docs/platform_mpc.md): the identified
+#: second-order servo lag with its 6 ms delay, the pivot 43 mm below the ball's contact
+#: lever, the plate's compliance of 0.07 rad/m; linearised at the level plate.
+PLATFORM_MODEL = PlatformModelSettings(lag=IDENTIFIED_LAG,
+                                       transport_height=DEFAULT_TRANSPORT_HEIGHT,
+                                       compliance=0.07)
+#: The platform MPCs' state weights, per axis (position, velocity): 100 and 2.5 times the
+#: thesis's 5 and 2. With the thesis's weights the loop's time constant is sqrt(2/5) =
+#: 0.63 s whatever the model, and the feed-forward, not the model, carries the tracking;
+#: a model that knows the platform pays off once the feedback is stiff
+#: (docs/platform_mpc.md).
+PLATFORM_Q = q_per_axis((500.0, 5.0, 0.0, 500.0, 5.0, 0.0))
 
 
 @dataclass(frozen=True)
@@ -121,6 +136,10 @@ class ControlSettings:
         mpc: the MPCs' settings (``mpc``, ``offset-free-mpc``, and ``obstacle-mpc``'s base).
         obstacle: the obstacle MPC's keep-out circle and slack penalties.
         obstacle_solver: the obstacle MPC's QP backend.
+        platform_model: the prediction model of ``pmpc``, ``pmpc-of`` and the platform
+            Kalman filters ``pkf``, ``pkf-vi-c1``.
+        platform_q: the platform MPCs' state weights (the rest of their settings are
+            :attr:`mpc`'s).
         reference: the reference.
     """
 
@@ -130,6 +149,8 @@ class ControlSettings:
     mpc: MPCSettings = field(default_factory=MPCSettings)
     obstacle: ObstacleSettings = KEEP_OUT
     obstacle_solver: str = OBSTACLE_SOLVER
+    platform_model: PlatformModelSettings = PLATFORM_MODEL
+    platform_q: tuple[float, ...] = PLATFORM_Q
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
 
 
@@ -293,6 +314,33 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            1, 10),
         "solver": _choice("QP backend of obstacle-mpc", ("obstacle_solver", ""), SOLVERS),
     },
+    "platform_model": {
+        # (delay before lag_order: the keys are applied in this order, and an order-0 lag
+        # takes no delay)
+        "delay": _num("s", "the servos' transport delay (0 with lag_order = 0)",
+                      ("platform_model", "lag.delay"), 0, 0.1),
+        "lag_order": _int("the servo lag's order: 0 (the plate follows the command at "
+                          "once, eq. 21), 1 or 2", ("platform_model", "lag.order"), 0, 2),
+        "time_constant": _num("s", "the first-order lag's time constant",
+                              ("platform_model", "lag.time_constant"), 1e-4, 1.0),
+        "natural_frequency": _num("rad/s", "the second-order lag's natural frequency",
+                                  ("platform_model", "lag.natural_frequency"), 1.0, 1e4),
+        "damping_ratio": _num("", "the second-order lag's damping ratio",
+                              ("platform_model", "lag.damping_ratio"), 0.01, 10.0),
+        "transport_height": _num("m", "h + 2/5 r: the pivot's depth below the ball "
+                                 "centre plus the rolling lever (0: eq. 21)",
+                                 ("platform_model", "transport_height"), 0, 0.5),
+        "compliance": _num("rad/m", "the plate's tilt towards the ball per metre of "
+                           "ball position (0: rigid)", ("platform_model", "compliance"),
+                           0, 1.0),
+        "operating_point": _vec(2, "rad", "[beta_0, alpha_0] the gravity terms are "
+                                "linearised at", ("platform_model", "operating_point"),
+                                -0.5, 0.5),
+    },
+    "platform_mpc": {
+        "q": _vec(6, "1/m^2, s^2/m^2, 1/rad^2", "Q of pmpc and pmpc-of: state weights "
+                  "[x_b, x_b', y_b, y_b', beta, alpha]", ("platform_q", ""), 0, 1e6),
+    },
     "reference": {
         "kind": _choice("the reference", ("reference", "kind"), REFERENCE_KINDS),
         "point": _vec(2, "m", "set point / move target [x, y]", ("reference", "point"),
@@ -313,6 +361,9 @@ SECTION_DOCS = {
     "mhe": "the moving horizon estimator mhe",
     "mpc": "mpc, offset-free-mpc, and the base of obstacle-mpc",
     "obstacle": "obstacle-mpc's keep-out circle",
+    "platform_model": "the prediction model of pmpc, pmpc-of, pkf and pkf-vi-c1 (servo lag "
+                      "and delay, pivot height, compliance, operating point)",
+    "platform_mpc": "pmpc and pmpc-of (every other setting is [mpc]'s)",
     "reference": "the reference (stewart hil: the flags --reference, --point, --side, "
                  "--side-time override it)",
 }
@@ -416,6 +467,8 @@ def settings_from_dict(table: dict[str, Any], source: str = "<memory>") -> Contr
 def _resolve(changes: dict[str, dict[str, Any]], source: str) -> ControlSettings:
     values = {f.name: getattr(DEFAULT_SETTINGS, f.name) for f in fields(ControlSettings)}
     for section, body in changes.items():
+        if section == "platform_model":        # schema order (its comment)
+            body = {name: body[name] for name in SCHEMA[section] if name in body}
         for name, value in body.items():
             attribute, dotted = SCHEMA[section][name].target
             try:

@@ -47,3 +47,28 @@ def test_the_mpcs_take_the_named_qp_solver():
             assert make_controller(name, solver="daqp").solver.name == "daqp"
     with pytest.raises(InputError, match="allowed"):
         make_controller("mpc", solver="gurobi")
+
+
+def test_the_platform_controllers_and_filters_take_the_settings_file():
+    from stewart.control.controllers.mpc_platform import PlatformMPC, PlatformOffsetFreeMPC
+    from stewart.control.observers.kalman_platform import VI_C1_SCHEDULE, PlatformKalmanFilter
+    from stewart.control.settings_file import DEFAULT_SETTINGS, settings_from_dict
+
+    pmpc = make_controller("pmpc")
+    assert type(pmpc) is PlatformMPC and not pmpc.uses_disturbance
+    assert isinstance(make_controller("pmpc-of"), PlatformOffsetFreeMPC)
+    assert pmpc.platform.model == DEFAULT_SETTINGS.platform_model
+    assert pmpc.settings.q == DEFAULT_SETTINGS.platform_q
+    assert pmpc.platform_model.n == 12                 # 6 + lag 2 (4) + one past command
+    assert make_observer("pkf").settings.disturbance_schedule == ()
+    assert make_observer("pkf-vi-c1").settings.disturbance_schedule == VI_C1_SCHEDULE
+    s = settings_from_dict({"platform_model": {"delay": 0.0, "lag_order": 1,
+                                               "time_constant": 0.02, "compliance": 0.0},
+                            "platform_mpc": {"q": [50, 2, 50, 2, 0, 0]},
+                            "mpc": {"horizon": 12}})
+    c = make_controller("pmpc-of", settings=s)
+    assert c.platform.model.lag.order == 1 and c.platform.model.lag.time_constant == 0.02
+    assert c.platform.model.compliance == 0.0 and c.platform_model.n == 8
+    assert c.settings.q == (50, 2, 50, 2, 0, 0) and c.N == 12
+    kf = make_observer("pkf", s)
+    assert isinstance(kf, PlatformKalmanFilter) and kf.n == 4 + 2 + 2

@@ -102,6 +102,20 @@ BAD = [
     ({"reference": {"kind": "circle"}}, "[reference].kind = 'circle'", '"square"'),
     ({"reference": {"side_time": 0.0}}, "[reference].side_time = 0.0", "[0.05, 100] s"),
     ({"reference": {"point_deg": [1, 2]}}, "[reference].point_deg", "an unknown key"),
+    ({"platform_model": {"lag_order": 3}}, "[platform_model].lag_order = 3", "[0, 2]"),
+    ({"platform_model": {"lag_order": 0}}, "[platform_model].lag_order = 0",
+     "a servo delay needs a lag of order 1 or 2"),
+    ({"platform_model": {"delay": 0.2}}, "[platform_model].delay = 0.2", "[0, 0.1] s"),
+    ({"platform_model": {"natural_frequency": 0.5}},
+     "[platform_model].natural_frequency = 0.5", "[1, 10000] rad/s"),
+    ({"platform_model": {"transport_height": -0.01}},
+     "[platform_model].transport_height = -0.01", "[0, 0.5] m"),
+    ({"platform_model": {"compliance": 2.0}}, "[platform_model].compliance = 2.0",
+     "[0, 1] rad/m"),
+    ({"platform_model": {"operating_point": [0.0, 0.6]}},
+     "[platform_model].operating_point[1] = 0.6", "[-0.5, 0.5] rad"),
+    ({"platform_model": {"lag": 2}}, "[platform_model].lag", "an unknown key"),
+    ({"platform_mpc": {"q": [1, 2]}}, "[platform_mpc].q", "a list of 6 numbers"),
 ]
 
 
@@ -123,6 +137,13 @@ def test_an_unreadable_or_broken_file_is_refused(tmp_path):
     broken.write_text("[mpc\nhorizon = 3\n")
     with pytest.raises(SettingsError, match="valid TOML"):
         load_settings(broken)
+
+
+def test_an_order_0_lag_takes_no_delay_whichever_order_the_file_gives():
+    for body in ({"lag_order": 0, "delay": 0.0}, {"delay": 0.0, "lag_order": 0}):
+        model = settings_from_dict({"platform_model": body}).platform_model
+        assert model.lag.order == 0 and model.lag.delay == 0.0
+        assert model.transport_height == DEFAULT_SETTINGS.platform_model.transport_height
 
 
 def test_every_key_is_documented_with_its_unit_and_range():
