@@ -93,6 +93,9 @@ def _configure_thesis(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--settings", default=None, metavar="FILE",
                         help="control settings file (docs/settings.md): its [pid], [mpc], "
                              "[obstacle] and [kalman] retune the runs where they apply")
+    parser.add_argument("--no-variants", action="store_true",
+                        help="skip the model-variant runs (the platform MPC with each "
+                             "model option alone on the full plant)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -103,14 +106,19 @@ def _run_thesis(args: argparse.Namespace) -> int:
 
     from stewart.control.settings_file import load_settings
     from stewart.validation.thesis.parallel import run_specs
-    from stewart.validation.thesis.report import format_tables, write_thesis_report
+    from stewart.validation.thesis.report import (
+        format_goals,
+        format_tables,
+        write_thesis_report,
+    )
     from stewart.validation.thesis.study import StudySettings, experiment_specs
 
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else 8)
     settings = StudySettings(
         experiments=tuple(e.strip() for e in args.experiments.split(",") if e.strip()),
         plants=tuple(p.strip() for p in args.plants.split(",") if p.strip()),
-        seeds=seeds, quick=args.quick, control=load_settings(args.settings))
+        seeds=seeds, quick=args.quick, control=load_settings(args.settings),
+        variants=not args.no_variants)
     params = load_params(args.params)
     specs = experiment_specs(settings)
     t0 = time.perf_counter()
@@ -120,6 +128,7 @@ def _run_thesis(args: argparse.Namespace) -> int:
                             progress=bar.update)
     summary = write_thesis_report(results, args.out, time.perf_counter() - t0)
     print(format_tables(summary["tables"]))
+    print(format_goals(summary["goals"], summary["variants"]))
     print(f"report: {Path(args.out) / 'index.html'}")
     return 0
 

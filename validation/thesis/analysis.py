@@ -10,6 +10,7 @@ MPC's estimate finds the offset.
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -63,9 +64,9 @@ def analyse_stabilisation(runs: list[RunResult]) -> list[dict]:
             rows.append({"plant": plant, "controller": r.spec.label, "PO %": m.overshoot,
                          "RT s": m.rise_time, "ST s": m.settling_time, "NMSE": m.mse,
                          "note": _failed(r)})
-        # Table I's NMSE: divided by the worst of PD, MPC and aMPC (the printed-gain PD is
-        # shown on that scale but does not set it).
-        reference = {k: v for k, v in mses.items() if k != "pd-thesis"} or mses
+        # Table I's NMSE: divided by the worst of PD, MPC and aMPC (the printed-gain PD and
+        # the platform MPC are shown on that scale but do not set it).
+        reference = {k: v for k, v in mses.items() if k in ("pd", "mpc", "ampc")} or mses
         worst = max(reference.values(), default=0.0)
         for row in rows:
             if row["plant"] == plant and row["controller"] in mses:
@@ -126,7 +127,7 @@ def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
     d_true = np.array(THESIS_OFFSET)
     rows = []
     for (plant, label), group in groups.items():
-        d_found, settle, final, failures = [], [], [], 0
+        d_found, settle, final, peak, failures = [], [], [], [], 0
         for r in group:
             t = run_times(r)
             # The estimate, averaged over a trailing 0.2 s (the raw estimate carries the
@@ -142,12 +143,15 @@ def analyse_offset_free(runs: list[RunResult]) -> list[dict]:
             e = tracking_error(r)
             settle.append(_settle(t[:len(e)], e, 2e-3))
             final.append(1e3 * float(np.sqrt(_finite(np.mean, list(e[-200:] ** 2)))))
+            peak.append(1e3 * _finite(np.max, list(e)))
             failures += bool(r.failure)
         rows.append({"plant": plant, "controller": label, "runs": len(group),
                      "d found s": _finite(np.mean, d_found) if label != "pid" else np.nan,
                      "d found s (std)": _finite(np.std, d_found) if label != "pid" else np.nan,
                      "|e| < 2 mm from s": _finite(np.mean, settle),
                      "final rms |e| mm": _finite(np.mean, final),
+                     "max |e| mm (lowest)": _finite(np.min, peak),
+                     "max |e| mm (highest)": _finite(np.max, peak),
                      "failed runs": failures,
                      "note": "; ".join(sorted({_failed(r) for r in group if r.failure}))[:120]})
     return rows
@@ -178,11 +182,17 @@ ANALYSES = {"stabilisation": analyse_stabilisation, "disturbance": analyse_distu
             "offset_free_square": analyse_offset_free_square}
 
 
+def is_variant_run(r: RunResult) -> bool:
+    """Whether a run is one of the model-variant table's (label ``<controller>@<variant>``)."""
+    return "@" in r.spec.label
+
+
 def analyse(results: list[RunResult]) -> dict[str, list[dict]]:
-    """Per experiment, the metric rows (see ``ANALYSES``)."""
+    """Per experiment, the metric rows (see ``ANALYSES``); the model-variant runs apart."""
     by_experiment = defaultdict(list)
     for r in results:
-        by_experiment[r.spec.experiment].append(r)
+        if not is_variant_run(r):
+            by_experiment[r.spec.experiment].append(r)
     return {name: ANALYSES[name](runs) for name, runs in by_experiment.items()}
 
 
@@ -195,3 +205,156 @@ def offset_removed(tables: dict[str, list[dict]], tolerance_mm: float = 3.0) -> 
     rows = [r for r in tables.get("offset_free", []) if r["controller"] == "offset-free-mpc"]
     return bool(rows) and all(r["failed runs"] == 0 and r["final rms |e| mm"] < tolerance_mm
                               for r in rows)
+
+
+# -- the goals of the platform controllers, and the model-variant table --------------------
+
+#: Per experiment, the figures the goals and the model-variant table show: (what, format
+#: of an analysis row).
+METRICS = {
+    "stabilisation": ("rise / settling time", "{RT s:.2f} / {ST s:.2f} s"),
+    "disturbance": ("back within 1 mm", "{back within 1 mm s:.2f} s"),
+    "obstacle": ("intrusion into the 50 mm circle / within 2 mm of the goal",
+                 "{deepest intrusion mm:.1f} mm / {within 2 mm of goal s:.2f} s"),
+    "square": ("max / mean error", "{max |e| mm:.2f} / {mean |e| mm:.2f} mm"),
+    "offset_free": ("d within 10 % / the ball's largest excursion",
+                    "{d found s:.2f} +- {d found s (std):.2f} s / "
+                    "{max |e| mm (lowest):.0f}-{max |e| mm (highest):.0f} mm"),
+    "offset_free_square": ("last lap max / mean error",
+                           "{last lap max |e| mm:.2f} / {last lap mean |e| mm:.2f} mm"),
+    "pid_v_b": ("runs that lost the ball (V-B1 and V-B2)", "{failed runs:.0f} of {runs:.0f}"),
+}
+
+
+@dataclass(frozen=True)
+class Goal:
+    """A goal of the platform controllers on one experiment.
+
+    Attributes:
+        experiment: a key of :data:`METRICS` (``pid_v_b``: V-B's PID over both V-B
+            experiments).
+        keys, limits: the analysis row's figures and their upper limits (all must hold).
+        today, new: the labels of today's controllers and of the new ones.
+        goal: the goal as the table says it.
+    """
+
+    experiment: str
+    keys: tuple[str, ...]
+    limits: tuple[float, ...]
+    today: tuple[str, ...]
+    new: tuple[str, ...]
+    goal: str
+
+
+#: The goals table's rows (docs/platform_mpc.md). The obstacle row measures the obstacle
+#: MPC (its planning is its own work); the PID row measures V-B's PID (its gains are
+#: :data:`stewart.validation.thesis.study.OFFSET_PID`).
+GOALS = (
+    Goal("square", ("max |e| mm", "mean |e| mm"), (2.0, 1.0), ("mpc-preview",),
+         ("pmpc-preview",), "<= 2 / <= 1 mm"),
+    Goal("obstacle", ("deepest intrusion mm", "within 2 mm of goal s"), (2.0, 4.0),
+         ("obstacle-mpc",), ("obstacle-mpc",), "<= 2 mm / within 4 s"),
+    Goal("offset_free", ("d found s", "max |e| mm (highest)"), (2.0, 20.0),
+         ("offset-free-mpc",), ("pmpc-of", "pmpc-of-vi-c1"), "<= 2 s / <= 20 mm"),
+    Goal("disturbance", ("back within 1 mm s",), (0.8,), ("ampc", "mpc", "pd"), ("pmpc",),
+         "MPC <= 0.8 s"),
+    Goal("stabilisation", ("RT s", "ST s"), (0.27, 0.59), ("ampc",), ("pmpc",),
+         "the thesis's aMPC: 0.27 / 0.59 s"),
+    Goal("pid_v_b", ("failed runs",), (0.0,), ("pid",), ("pid",), "holds the ball in every run"),
+)
+
+
+def _pid_rows(tables: dict[str, list[dict]]) -> list[dict]:
+    """V-B's PID over both V-B experiments: runs and runs that lost the ball, per plant."""
+    out: dict[str, dict] = {}
+    for row in tables.get("offset_free", []):
+        if row["controller"] == "pid":
+            entry = out.setdefault(row["plant"], {"plant": row["plant"], "controller": "pid",
+                                                  "runs": 0, "failed runs": 0})
+            entry["runs"] += row["runs"]
+            entry["failed runs"] += row["failed runs"]
+    for row in tables.get("offset_free_square", []):
+        if row["controller"] == "pid":
+            entry = out.setdefault(row["plant"], {"plant": row["plant"], "controller": "pid",
+                                                  "runs": 0, "failed runs": 0})
+            entry["runs"] += 1
+            entry["failed runs"] += int("s: " in row["note"])   # "<t> s: <why>"
+    return list(out.values())
+
+
+def _show(experiment: str, row: dict) -> str:
+    try:
+        return METRICS[experiment][1].format_map(row)
+    except (KeyError, ValueError, TypeError):
+        return "n/a"
+
+
+def goals_table(tables: dict[str, list[dict]]) -> dict[str, list[dict]]:
+    """The goals (:data:`GOALS`) against the analysed tables, per plant.
+
+    Returns ``{plant: [row, ...]}``, a row per goal and new controller: ``experiment``,
+    ``metric``, ``today`` (today's controllers' figures), ``new`` (the new one's),
+    ``goal`` and ``met`` ("yes", "no", or "not run" when the new controller's row is
+    missing). A figure that is NaN (the ball left, or never settled) misses its goal.
+    """
+    tables = {**tables, "pid_v_b": _pid_rows(tables)}
+    plants = [p for p in ("reduced", "full")
+              if any(r["plant"] == p for rows in tables.values() for r in rows)]
+    out: dict[str, list[dict]] = {}
+    for plant in plants:
+        rows = []
+        for goal in GOALS:
+            found = {r["controller"]: r for r in tables.get(goal.experiment, [])
+                     if r["plant"] == plant}
+            if not found:
+                continue
+            today = ", ".join(f"{c}: {_show(goal.experiment, found[c])}"
+                              for c in goal.today if c in found) or "not run"
+            for new in goal.new:
+                row = found.get(new)
+                if row is None:
+                    met = "not run"
+                else:
+                    values = [row.get(k, np.nan) for k in goal.keys]
+                    ok = all(np.isfinite(v) and v <= lim + 1e-12
+                             for v, lim in zip(values, goal.limits, strict=True))
+                    met = "yes" if ok else "no"
+                rows.append({"experiment": goal.experiment,
+                             "metric": METRICS[goal.experiment][0], "today": today,
+                             "new": f"{new}: " + (_show(goal.experiment, row) if row
+                                                  else "not run"),
+                             "goal": goal.goal, "met": met})
+        out[plant] = rows
+    return out
+
+
+def variant_table(results: list[RunResult]) -> list[dict]:
+    """The model-variant table: the full plant's platform controllers per model variant.
+
+    One row per experiment and variant (the main runs are ``all``; ``today``: the
+    experiment's eq. 21 MPC with the thesis's weights), with the experiment's figures
+    (:data:`METRICS`) and the controller's median tick time [us] over the runs.
+    """
+    from stewart.validation.thesis.study import MODEL_VARIANTS, PLATFORM_RUNS, TODAY
+
+    full = [r for r in results if r.spec.plant == "full"]
+    if not any(is_variant_run(r) for r in full):
+        return []
+    rows = []
+    for experiment, runs in PLATFORM_RUNS.items():
+        label = next(name for name, observer in runs if observer == "pkf")
+        groups = [("today", TODAY[experiment])] + [
+            (v, label if v == "all" else f"{label}@{v}") for v in MODEL_VARIANTS]
+        for variant, name in groups:
+            group = [r for r in full if r.spec.experiment == experiment and r.spec.label == name
+                     and r.spec.seed == 0]          # (the variant runs have the first seed)
+            if not group:
+                continue
+            analysed = ANALYSES[experiment]([replace(r, spec=replace(r.spec, label=name))
+                                             for r in group])
+            ticks = np.concatenate([r.log["controller_time"] for r in group])
+            rows.append({"experiment": experiment, "variant": variant, "controller": name,
+                         "figures": _show(experiment, analysed[0]),
+                         "controller tick median us": 1e6 * float(np.median(ticks)),
+                         "failed runs": sum(bool(r.failure) for r in group)})
+    return rows

@@ -15,7 +15,14 @@ import numpy as np
 
 from stewart.bench import machine_info, machine_line
 from stewart.validation.report import Section, Table, write_report
-from stewart.validation.thesis.analysis import analyse, run_times, tracking_error
+from stewart.validation.thesis.analysis import (
+    analyse,
+    goals_table,
+    is_variant_run,
+    run_times,
+    tracking_error,
+    variant_table,
+)
 from stewart.validation.thesis.study import (
     AGGRESSIVE_POSITION_WEIGHT,
     OBSTACLE_GOAL,
@@ -40,7 +47,11 @@ LABELS = {"pd": "PD", "pd-thesis": "PD (thesis gains 15.2/4.2)", "mpc": "MPC",
           "ampc": "aggressive MPC", "mpc-preview": "MPC (preview)", "pid": "PID",
           "offset-free-mpc": "offset-free MPC", "offset-free-mpc-preview":
           "offset-free MPC (preview)", "unconstrained": "MPC, no keep-out",
-          "obstacle-mpc": "MPC with keep-out circle"}
+          "obstacle-mpc": "MPC with keep-out circle", "pmpc": "platform MPC",
+          "pmpc-preview": "platform MPC (preview)", "pmpc-of": "platform offset-free MPC",
+          "pmpc-of-vi-c1": "platform offset-free MPC, VI-C1 schedule",
+          "pmpc-of-preview": "platform offset-free MPC (preview)",
+          "pmpc-of-preview-vi-c1": "platform offset-free MPC (preview), VI-C1 schedule"}
 
 
 TITLES = {
@@ -203,6 +214,114 @@ def plot_experiment(name: str, runs: list[RunResult], path: Path) -> Path:
     return path
 
 
+def plot_goals(results: list[RunResult], path: Path) -> Path | None:
+    """Today's and the platform controllers on the full plant: the square, the offset."""
+    full = [r for r in results if r.spec.plant == "full" and r.spec.seed == 0
+            and not is_variant_run(r)]
+    square = [r for r in full if r.spec.experiment == "square"
+              and r.spec.label in ("mpc-preview", "pmpc-preview")]
+    offset = [r for r in full if r.spec.experiment == "offset_free"
+              and r.spec.label in ("offset-free-mpc", "pmpc-of", "pmpc-of-vi-c1")]
+    if not square and not offset:
+        return None
+    plt = _plt()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(13, 5.5), constrained_layout=True)
+    if square:
+        ref = 1e3 * square[0].log["reference"]
+        left.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
+        for r in square:
+            p = 1e3 * r.true_state[:, [0, 2]]
+            left.plot(p[:, 0], p[:, 1], lw=1, label=LABELS.get(r.spec.label, r.spec.label))
+        left.set_aspect("equal")
+        left.set_xlabel("x_b [mm]")
+        left.set_ylabel("y_b [mm]")
+        left.legend(fontsize=8)
+    left.set_title("square with preview (V-A4), full plant")
+    for r in offset:
+        e = tracking_error(r)
+        right.plot(run_times(r)[:len(e)], 1e3 * e, lw=1,
+                   label=LABELS.get(r.spec.label, r.spec.label))
+    right.axhline(20, color="k", ls=":", lw=1, label="goal: 20 mm")
+    right.set_xlabel("t [s]")
+    right.set_ylabel("|e| (true state) [mm]")
+    right.set_title("offset-free, d = (0.1, -0.1) rad, noise (V-B1), full plant, seed 0")
+    right.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+GOALS_NOTE = (
+    "Today's controllers (the eq. 21 MPCs with the thesis's weights, the PD) beside the "
+    "platform controllers (the MPC on the platform model, control/controllers/"
+    "mpc_platform.py, with Q = (500, 5) per axis, its offset-free variant on the platform "
+    "Kalman filter, with and without VI-C1's schedule), measured in the same runs, and the "
+    "goals (docs/platform_mpc.md explains each miss). The reduced plant's platform model "
+    "has the pivot only (its plate follows the command: no lag, no compliance); the full "
+    "plant's has the servo lag and delay, the pivot and the compliance.")
+VARIANTS_NOTE = (
+    "The full plant's platform controllers with each option of the platform model alone "
+    "(lag: the servo lag and delay; pivot: the plate's rotation about a point below the "
+    "ball; compliance: the plate's tilt under the ball's weight), all of them, none "
+    "(eq. 21 with the platform MPC's weights and reference), and today's eq. 21 MPC with "
+    "the thesis's weights; the first noise seed; the controller's median tick time.")
+
+
+def _goals_tables(goals: dict[str, list[dict]]) -> list[Table]:
+    return [Table(["plant", "experiment", "metric", "today", "new", "goal", "met?"],
+                  [[plant, g["experiment"], g["metric"], g["today"], g["new"], g["goal"],
+                    g["met"]] for g in rows]) for plant, rows in goals.items()]
+
+
+def _variants_table(rows: list[dict]) -> Table:
+    return Table(["experiment", "model variant", "controller", "figures",
+                  "controller tick median us", "failed runs"],
+                 [[r["experiment"], r["variant"], r["controller"], r["figures"],
+                   r["controller tick median us"], r["failed runs"]] for r in rows], fmt=".3g")
+
+
+def format_goals(goals: dict[str, list[dict]], variants: list[dict] | None = None) -> str:
+    """The goals table per plant (and the model-variant table) as plain text."""
+    lines = []
+    for plant, rows in goals.items():
+        lines.append(f"Goals of the platform controllers, {plant} plant")
+        lines.append("  experiment | metric | today | new | goal | met?")
+        for g in rows:
+            lines.append(f"  {g['experiment']} | {g['metric']} | {g['today']} | {g['new']} | "
+                         f"{g['goal']} | {g['met']}")
+        lines.append("")
+    if variants:
+        lines.append("Model variants (full plant): experiment | variant | figures | "
+                     "controller tick median us")
+        for r in variants:
+            lines.append(f"  {r['experiment']} | {r['variant']} | {r['figures']} | "
+                         f"{r['controller tick median us']:.0f}"
+                         + (f" | {r['failed runs']} failed" if r["failed runs"] else ""))
+        lines.append("")
+    return "\n".join(lines)
+
+
+def goals_markdown(goals: dict[str, list[dict]], variants: list[dict]) -> str:
+    """The goals tables and the model-variant table as Markdown (``goals.md``)."""
+    lines = ["# Goals of the platform controllers", "", GOALS_NOTE, ""]
+    for plant, rows in goals.items():
+        lines += [f"## {plant} plant", "", "| experiment | metric | today | new | goal | met? |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {g['experiment']} | {g['metric']} | {g['today']} | {g['new']} | "
+                  f"{g['goal']} | {g['met']} |" for g in rows]
+        lines.append("")
+    if variants:
+        lines += ["## Model variants (full plant)", "", VARIANTS_NOTE, "",
+                  "| experiment | model variant | controller | figures | controller tick "
+                  "median us | failed runs |", "|---|---|---|---|---|---|"]
+        lines += [f"| {r['experiment']} | {r['variant']} | {r['controller']} | {r['figures']} "
+                  f"| {r['controller tick median us']:.0f} | {r['failed runs']} |"
+                  for r in variants]
+        lines.append("")
+    return "\n".join(lines)
+
+
 # -- report -----------------------------------------------------------------------------
 
 
@@ -246,8 +365,18 @@ def write_thesis_report(results: list[RunResult], out: str | Path, wall_time: fl
     tables = analyse(results)
     by_experiment = defaultdict(list)
     for r in results:
-        by_experiment[r.spec.experiment].append(r)
+        if not is_variant_run(r):
+            by_experiment[r.spec.experiment].append(r)
     sections = []
+    goals = goals_table(tables)
+    variants = variant_table(results)
+    if goals:
+        image = plot_goals(results, out / "goals.png")
+        sections.append(Section("Goals of the platform controllers", [GOALS_NOTE],
+                                _goals_tables(goals), [image.name] if image else []))
+    if variants:
+        sections.append(Section("Model variants (full plant)", [VARIANTS_NOTE],
+                                [_variants_table(variants)]))
     for name, rows in tables.items():
         image = plot_experiment(name, by_experiment[name], out / f"{name}.png")
         sections.append(Section(TITLES[name], [NOTES[name]], [_table(name, rows)],
@@ -258,10 +387,12 @@ def write_thesis_report(results: list[RunResult], out: str | Path, wall_time: fl
     sections.append(Section("Runs", [
         f"{len(results)} closed-loop runs in {wall_time:.0f} s wall time. " + integration
         + machine_line(machine)]))
-    summary = {"tables": tables, "runs": len(results), "wall_time_s": wall_time,
-               "machine": machine}
+    summary = {"tables": tables, "goals": goals, "variants": variants, "runs": len(results),
+               "wall_time_s": wall_time, "machine": machine}
     if full is not None:
         summary["full_plant_integration"] = {"integrator": full.integrator,
                                              "physics_dt_s": full.physics_dt}
     write_report(out, "The thesis's section V experiments, reproduced", sections, summary)
+    if goals:
+        (out / "goals.md").write_text(goals_markdown(goals, variants))
     return summary

@@ -36,6 +36,17 @@ Controllers (the printed values where they are sound, see the report for why not
 * ``mpc``: section V's "standard" weights ``Q = (5, 2, 0)`` per axis, ``R = 0.2``.
 * ``ampc``: "heavy penalty on the position error": ``Q = (50, 2, 0)`` (the thesis gives
   no values; ten times the position weight).
+* ``pmpc``, ``pmpc-preview``, ``pmpc-of``, ``pmpc-of-preview``: the MPC and the offset-free
+  MPC on the platform model (:mod:`stewart.control.controllers.mpc_platform`) with the
+  settings file's ``[platform_model]`` and ``[platform_mpc]`` (by default the identified
+  servo lag and delay, the pivot height, the compliance, ``Q = (500, 5, 0)`` per axis;
+  docs/platform_mpc.md says why the weights are stiffer than the thesis's). Each run names
+  a model variant (:data:`MODEL_VARIANTS`): on each plant by default the effects that plant
+  has (:data:`PLANT_VARIANT`: the reduced plant's pivot, the full plant's all); with
+  ``StudySettings.variants`` the full plant also runs each option alone (the
+  model-variant table). Their observer is the platform Kalman filter on the same model
+  (``pkf``; ``pkf-vi-c1`` with VI-C1's time-varying disturbance weight), except where V-A
+  gives the reduced plant's controllers the true state.
 
 A settings file (``--settings``, :mod:`stewart.control.settings_file`) retunes the runs
 where it applies: ``[pid]`` the ``pd`` runs, ``[mpc]`` every MPC (except ``preview``, which
@@ -58,10 +69,18 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.mpc_platform import (
+    PlatformMPC,
+    PlatformOffsetFreeMPC,
+    PlatformSettings,
+)
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.interfaces import Controller, Measurement, Observer, Plant
 from stewart.control.loop import ControlLoop
+from stewart.control.models.platform import PlatformModelSettings
+from stewart.control.models.servo_lag import NO_LAG
+from stewart.control.observers import kalman_platform
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.observers.outliers import OutlierSettings
 from stewart.control.references import Reference, Setpoint, Square
@@ -107,8 +126,41 @@ SQUARE_WARM_UP = 2.0
 OBSTACLE_START, OBSTACLE_GOAL = (0.07, 0.02), (-0.07, -0.02)
 
 
-def controller(name: str, control: ControlSettings = DEFAULT_SETTINGS) -> Controller:
-    """The study's controllers by name (module docstring), tuned by ``control``."""
+#: The platform model's variants (the settings file's options, each alone, or all, or
+#: none: eq. 21 with the platform MPC's weights and reference).
+MODEL_VARIANTS = ("all", "lag", "pivot", "compliance", "eq21")
+#: The variant whose effects each plant has: the reduced plant's plate follows the command
+#: (no lag, no compliance) and turns about the pivot; the full plant has them all.
+PLANT_VARIANT = {"reduced": "pivot", "full": "all"}
+#: The platform controllers of each experiment and the observer of their full-plant runs.
+PLATFORM_RUNS = {
+    "stabilisation": (("pmpc", "pkf"),),
+    "disturbance": (("pmpc", "pkf"),),
+    "square": (("pmpc-preview", "pkf"),),
+    "offset_free": (("pmpc-of", "pkf"), ("pmpc-of", "pkf-vi-c1")),
+    "offset_free_square": (("pmpc-of-preview", "pkf"), ("pmpc-of-preview", "pkf-vi-c1")),
+}
+
+
+def model_variant(variant: str, model: PlatformModelSettings) -> PlatformModelSettings:
+    """``model`` with only the options of ``variant`` (one of :data:`MODEL_VARIANTS`)."""
+    keep = {"all": ("lag", "pivot", "compliance", "op"), "lag": ("lag",),
+            "pivot": ("pivot",), "compliance": ("compliance",), "eq21": ()}
+    if variant not in keep:
+        raise InputError(f"model variant {plain(variant)}: allowed {MODEL_VARIANTS}")
+    k = keep[variant]
+    return replace(model, lag=model.lag if "lag" in k else NO_LAG,
+                   transport_height=model.transport_height if "pivot" in k else 0.0,
+                   compliance=model.compliance if "compliance" in k else 0.0,
+                   operating_point=model.operating_point if "op" in k else (0.0, 0.0))
+
+
+def controller(name: str, control: ControlSettings = DEFAULT_SETTINGS,
+               variant: str = "all") -> Controller:
+    """The study's controllers by name (module docstring), tuned by ``control``.
+
+    ``variant``: the platform controllers' model variant (:data:`MODEL_VARIANTS`).
+    """
     q_std = control.mpc.q
     aggressive = (AGGRESSIVE_POSITION_WEIGHT, q_std[1], AGGRESSIVE_POSITION_WEIGHT,
                   q_std[3], q_std[4], q_std[5])
@@ -128,6 +180,11 @@ def controller(name: str, control: ControlSettings = DEFAULT_SETTINGS) -> Contro
         "obstacle-mpc": lambda: ObstacleMPC(no_preview.replace(solver=control.obstacle_solver),
                                             control.obstacle),
     }
+    platform = PlatformSettings(model=model_variant(variant, control.platform_model))
+    for base, cls in (("pmpc", PlatformMPC), ("pmpc-of", PlatformOffsetFreeMPC)):
+        for suffix, mpc in (("", no_preview), ("-preview", preview)):
+            table[base + suffix] = functools.partial(cls, mpc.replace(q=control.platform_q),
+                                                     platform)
     if name not in table:
         raise InputError(f"study controller {plain(name)}: allowed {sorted(table)}")
     return table[name]()
@@ -151,6 +208,8 @@ class RunSpec:
         reference_start: when the square starts moving [s] (before: its first corner).
         integrator, physics_dt: the full plant's integration (``SimulationSettings``).
         control: the settings file's observers and controllers (module docstring).
+        variant: the platform controllers' and filters' model variant
+            (:data:`MODEL_VARIANTS`; ignored by the others).
     """
 
     experiment: str
@@ -169,6 +228,7 @@ class RunSpec:
     integrator: str = SimulationSettings.integrator
     physics_dt: float = SimulationSettings.physics_dt
     control: ControlSettings = DEFAULT_SETTINGS
+    variant: str = "all"
 
     def simulation(self) -> SimulationSettings:
         """The full plant's simulation settings (its integrator and step)."""
@@ -259,7 +319,14 @@ def _observer(spec: RunSpec, plant: Plant) -> Observer:
         # 3-sigma gate on a noise-free run would reject the first real moves).
         return KalmanFilter(replace(spec.control.kalman,
                                     outliers=OutlierSettings(enabled=False)))
-    raise InputError(f"study observer {plain(spec.observer)}: allowed 'truth', 'kf'")
+    if spec.observer in ("pkf", "pkf-vi-c1"):
+        schedule = kalman_platform.VI_C1_SCHEDULE if spec.observer == "pkf-vi-c1" else ()
+        return kalman_platform.PlatformKalmanFilter(kalman_platform.PlatformKalmanSettings(
+            replace(spec.control.kalman, outliers=OutlierSettings(enabled=False)),
+            model_variant(spec.variant, spec.control.platform_model),
+            disturbance_schedule=schedule))
+    raise InputError(f"study observer {plain(spec.observer)}: allowed 'truth', 'kf', "
+                     "'pkf', 'pkf-vi-c1'")
 
 
 def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
@@ -281,7 +348,8 @@ def run_one(params: PlatformParams, spec: RunSpec) -> RunResult:
                                                        seed=spec.seed + 1000))
     recorder = _Recorder(plant, np.array(params.plate_size) / 2)
     loop = ControlLoop(params, recorder, _observer(spec, recorder),
-                       controller(spec.controller, spec.control), _reference(spec))
+                       controller(spec.controller, spec.control, spec.variant),
+                       _reference(spec))
     log = loop.run(spec.duration, ball=spec.start).arrays()
     states = np.array(recorder.states[: len(log["t"])])
     events = [f"{e.t:.3f} s {e.kind}: {e.detail}" for e in inner.simulator.events] \
@@ -306,6 +374,8 @@ class StudySettings:
         integrator, physics_dt: the full plant's integration (``SimulationSettings``;
             the defaults are the simulator's).
         control: a settings file's observers and controllers (module docstring).
+        variants: also run the platform controllers with each model variant alone on the
+            full plant (the model-variant table; labels ``<controller>@<variant>``).
     """
 
     experiments: tuple[str, ...] = EXPERIMENTS
@@ -316,6 +386,7 @@ class StudySettings:
     integrator: str = SimulationSettings.integrator
     physics_dt: float = SimulationSettings.physics_dt
     control: ControlSettings = DEFAULT_SETTINGS
+    variants: bool = True
 
     def __post_init__(self) -> None:
         for name, allowed in (("experiments", EXPERIMENTS), ("plants", PLANTS)):
@@ -382,5 +453,33 @@ def experiment_specs(settings: StudySettings) -> list[RunSpec]:
                 out.append(RunSpec("offset_free_square", c, plant, c, "kf", "square",
                                    (0.0, 0.0), (0.0, 0.0), SQUARE_WARM_UP + laps * lap, dist,
                                    reference_start=SQUARE_WARM_UP))
+    out = [new for spec in out for new in (spec, *_platform_specs(spec, s.variants))]
     return [replace(spec, integrator=s.integrator, physics_dt=s.physics_dt, control=s.control)
             for spec in out]
+
+
+#: The controller of each experiment that the platform controllers run beside (same start,
+#: reference, disturbance and seed).
+TODAY = {"stabilisation": "mpc", "disturbance": "mpc", "square": "mpc-preview",
+         "offset_free": "offset-free-mpc", "offset_free_square": "offset-free-mpc-preview"}
+
+
+def _platform_specs(spec: RunSpec, variants: bool) -> list[RunSpec]:
+    """The platform controllers' runs beside ``spec`` (none unless it is :data:`TODAY`'s).
+
+    Labels: the controller, ``-vi-c1`` with the scheduled filter, ``@<variant>`` for the
+    model-variant runs (the full plant, the first seed, the filter without schedule).
+    """
+    if TODAY.get(spec.experiment) != spec.controller:
+        return []
+    out = []
+    for name, observer in PLATFORM_RUNS[spec.experiment]:
+        obs = "truth" if spec.observer == "truth" else observer
+        label = name + ("-vi-c1" if obs == "pkf-vi-c1" else "")
+        base = replace(spec, controller=name, observer=obs, label=label,
+                       variant=PLANT_VARIANT[spec.plant])
+        out.append(base)
+        if variants and spec.plant == "full" and spec.seed == 0 and obs == "pkf":
+            out += [replace(base, label=f"{label}@{v}", variant=v)
+                    for v in MODEL_VARIANTS if v != "all"]
+    return out
