@@ -105,20 +105,17 @@ def _run(params, experiment, label, plant="reduced"):
     return run_one(params, spec)
 
 
-def test_platform_mpc_tracks_the_square_closer_on_the_reduced_plant(params):
-    tables = analyse([_run(params, "square", "mpc-preview"),
-                      _run(params, "square", "pmpc-preview")])
-    rows = {r["controller"]: r for r in tables["square"]}
-    assert rows["pmpc-preview"]["mean |e| mm"] < 0.6 * rows["mpc-preview"]["mean |e| mm"]
-    assert rows["pmpc-preview"]["max |e| mm"] < 2.0
-
-
-def test_platform_mpc_stabilises_faster_than_the_thesis_weights(params):
-    tables = analyse([_run(params, "stabilisation", "ampc"),
-                      _run(params, "stabilisation", "pmpc")])
-    rows = {r["controller"]: r for r in tables["stabilisation"]}
-    assert rows["pmpc"]["RT s"] < 0.8 * rows["ampc"]["RT s"]
-    assert rows["pmpc"]["PO %"] < 5.0
+@pytest.mark.parametrize("experiment, today, new, key, ratio, limit", [
+    ("square", "mpc-preview", "pmpc-preview", "mean |e| mm", 0.6, ("max |e| mm", 2.0)),
+    ("stabilisation", "ampc", "pmpc", "RT s", 0.8, ("PO %", 5.0)),
+])
+def test_platform_mpc_beats_the_thesis_weights_on_the_reduced_plant(
+        params, experiment, today, new, key, ratio, limit):
+    """The square tracked closer, the ball stabilised faster (with little overshoot)."""
+    tables = analyse([_run(params, experiment, today), _run(params, experiment, new)])
+    rows = {r["controller"]: r for r in tables[experiment]}
+    assert rows[new][key] < ratio * rows[today][key]
+    assert rows[new][limit[0]] < limit[1]
 
 
 def test_platform_offset_free_mpc_finds_the_offset_on_its_filter(params):
