@@ -15,6 +15,10 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
   backend, no unconstrained shortcut), and ``kf_mpc_<backend>`` (``kf_mpc_proxsuite``):
   the same QPs on the other backend, the solver comparison (``stewart bench qp`` replays
   them without the loop, OSQP too).
+* ``pkf_pmpc``: the platform Kalman filter + the platform MPC (``pkf``, ``pmpc``: the
+  default settings' platform model, servo lag and delay, pivot and compliance, twelve
+  states, the numpy tick); ``pkf_pmpc_qp_every_tick``: the same with the QP every tick.
+  (The reduced plant has no lag: the timing, not the tracking, is the point.)
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -39,6 +43,7 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -211,6 +216,15 @@ def _cases() -> dict:
     for name in others:
         cases[f"kf_mpc_{name}"] = (
             KalmanFilter, lambda name=name: MPC(every.replace(solver=name)), square)
+    from stewart.control.factory import make_controller, make_observer
+    from stewart.control.settings_file import DEFAULT_SETTINGS
+
+    qp_every_tick = replace(DEFAULT_SETTINGS,
+                            mpc=DEFAULT_SETTINGS.mpc.replace(unconstrained_first=False))
+    cases["pkf_pmpc"] = (lambda: make_observer("pkf"), lambda: make_controller("pmpc"), square)
+    cases["pkf_pmpc_qp_every_tick"] = (lambda: make_observer("pkf", qp_every_tick),
+                                       lambda: make_controller("pmpc", settings=qp_every_tick),
+                                       square)
     return cases
 
 

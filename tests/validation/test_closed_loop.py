@@ -90,6 +90,9 @@ def test_bench_control_reports_every_part(capsys, tmp_path):
         f = figures[case]["tick_cpu"]
         assert 0 < f["median_us"] <= f["max_us"]
     assert figures["kf_mpc_qp_every_tick"]["qp_ticks"] == 100      # the solver comparison
+    assert figures["pkf_pmpc_qp_every_tick"]["qp_ticks"] == 100     # the platform MPC's QP
+    assert 0 <= figures["pkf_pmpc"]["qp_ticks"] <= 100
+    assert figures["pkf_pmpc"]["controller_failures"] == 0
     floor = figures["floor"]["tick"]                  # the machine's own fixed-work tick
     assert 0 < floor["median_us"] <= floor["p99_us"] <= floor["max_us"]
     from stewart.validation.bench_control import format_table
