@@ -214,6 +214,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "use_estimated_velocity": _bool("derivative on the observer's velocity (false: "
                                         "eq. 18's difference quotient)",
                                         ("pid", "use_estimated_velocity")),
+        "derivative_filter": _num("s", "time constant of the derivative's low-pass (0: none)",
+                                  ("pid", "derivative_filter"), 0, 1),
     },
     "kalman": {
         "measurement_var": _vec(2, "m^2", "R: touch-film noise variance [x_b, y_b]",

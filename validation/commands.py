@@ -124,6 +124,66 @@ def _run_thesis(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_pid_search(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="reports/pid_search", metavar="DIR",
+                        help="folder of pid_search.csv, .md and .png (default "
+                             "reports/pid_search)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a 2 x 1 x 2 grid, one seed, short runs (about 1 min)")
+    for name, unit in (("kp", "rad/m"), ("ki", "rad/m per sample"), ("kd", "rad s/m")):
+        parser.add_argument(f"--{name}", default=None, metavar="LIST",
+                            help=f"comma-separated {name} values [{unit}] (default: the "
+                                 "grid of docs/pid_search.md)")
+    parser.add_argument("--derivative-filter", type=float, default=None, metavar="S",
+                        help="every candidate's derivative low-pass [s] (default 0.05)")
+    parser.add_argument("--seeds", type=int, default=None, metavar="N",
+                        help="Monte-Carlo seeds of V-B1 (default 8, with --quick 1)")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="local processes (joblib; default 2)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_pid_search(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from stewart.validation.pid_search import (
+        SearchSettings,
+        format_table,
+        run_search,
+        runs_needed,
+        write_outputs,
+    )
+
+    settings = SearchSettings.quick_grid() if args.quick else SearchSettings()
+    changes: dict = {}
+    for name in ("kp", "ki", "kd"):
+        text = getattr(args, name)
+        if text is not None:
+            changes[name] = tuple(float(v) for v in text.split(",") if v.strip())
+    if args.derivative_filter is not None:
+        changes["derivative_filter"] = args.derivative_filter
+    if args.seeds is not None:
+        changes["seeds"] = args.seeds
+    settings = replace(settings, **changes)
+    params = load_params(args.params)
+    with tqdm(total=runs_needed(settings), desc="pid search", unit="run",
+              disable=args.no_progress) as bar:
+        result = run_search(params, settings, workers=args.workers, progress=bar.update)
+        bar.total = bar.n
+        bar.refresh()
+    paths = write_outputs(result, args.out)
+    print(format_table(result.rows))
+    top = result.best()
+    print("best: " + (f"kp = {top['kp']:g}, ki = {top['ki']:g}, kd = {top['kd']:g}, "
+                      f"derivative_filter = {top['derivative_filter_s']:g} s" if top else
+                      "none held the ball in every run"))
+    print(f"results: {paths['csv']}, {paths['table']}, {paths['plot']} "
+          f"({result.wall_time:.0f} s)")
+    return 0 if top else 1
+
+
 @contextlib.contextmanager
 def _stdout_to_stderr() -> Iterator[None]:
     """File descriptor 1 sent to stderr meanwhile (so that a JSON result is alone on stdout).
@@ -232,6 +292,9 @@ def register(registry: Registry) -> None:
                          "offset-free MPC, obstacle, square) on the reduced and the full "
                          "model, beside the thesis's figures", _configure_thesis,
                          _run_thesis))
+    registry.add(Command(("study", "pid-search"), "section V-B's PID: a grid of (kp, ki, kd) "
+                         "scored on the full model over the V-B runs; CSV, table, heat map",
+                         _configure_pid_search, _run_pid_search))
     registry.add(Command(("bench", "control"), "per-part tick times of the estimators and "
                          "controllers (median, p99, max), the QP backends compared",
                          _configure_bench_control, _run_bench_control))

@@ -10,10 +10,18 @@ project's sign of the axis: ``x_b'' = +5/7 g beta`` (s = +1) and ``y_b'' = -5/7 
 (s = -1). The thesis writes ``u = K_p e + ...`` with its own (opposite) signs; the minus
 sign here is what stabilises the full model (docs/eq14_discrepancies.md).
 
-Eq. 17 sums the errors without the sample time; so does this controller (with the thesis's
-``K_i = 1`` that is an integral gain of 200 per second at 200 Hz). The output is clamped to
+Eq. 17 sums the errors from the first sample up to and including the current one, without
+the sample time; so does this controller: a constant error ``e`` held for ``n`` ticks gives
+an integral term of ``n K_i e``, i.e. ``K_i / T_s`` per second (with the thesis's ``K_i = 1``
+that is an integral gain of 200 per second at 200 Hz). The output is clamped to
 ``output_limit`` and the integrator does not wind up: it stops integrating while the output
-is saturated in the direction of the error (conditional integration).
+is saturated in the direction of the error (conditional integration), and ``|K_i sum(e)|``
+never exceeds ``integrator_limit``.
+
+``derivative_filter`` (a time constant ``T_f``, default 0: off) low-passes the velocity error
+before ``K_d`` (first order, backward Euler: ``e_f += T_s / (T_f + T_s) (e_v - e_f)``). On the
+full model the unfiltered derivative passes the touch film's noise and the plate's jitter
+straight to the servos; the gain search of section V-B (docs/pid_search.md) needs it.
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ class PIDSettings:
         integrator_limit: largest |K_i sum(e)| [rad].
         use_estimated_velocity: use the observer's velocity instead of eq. 18's quotient.
         sample_time: Ts [s].
+        derivative_filter: time constant of the velocity error's low-pass [s] (0: none).
     """
 
     kp: float = 15.2
@@ -50,6 +59,7 @@ class PIDSettings:
     integrator_limit: float = 0.2
     use_estimated_velocity: bool = False
     sample_time: float = 0.005
+    derivative_filter: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
@@ -62,6 +72,9 @@ class PIDSettings:
                 raise InputError(f"PID {name} = {plain(value)} rad: allowed (0, 1]")
         if not 1e-4 <= self.sample_time <= 0.1:
             raise InputError(f"PID sample_time = {plain(self.sample_time)} s: allowed [1e-4, 0.1]")
+        if not (np.isfinite(self.derivative_filter) and 0 <= self.derivative_filter <= 1.0):
+            raise InputError(f"PID derivative_filter = {plain(self.derivative_filter)} s: "
+                             "allowed [0, 1]")
 
 
 class PID(Controller):
@@ -74,6 +87,7 @@ class PID(Controller):
     def reset(self) -> None:
         self._sum = np.zeros(2)
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._rate: np.ndarray | None = None
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
@@ -92,17 +106,24 @@ class PID(Controller):
             error_rate = ((position - previous_position) - (ref_now - previous_ref)) \
                 / s.sample_time
         self._previous = (position.copy(), ref_now.copy())
-        integral = s.ki * self._sum
-        unclamped = -AXIS_SIGNS * (s.kp * error + integral + s.kd * error_rate)
-        output = np.clip(unclamped, -s.output_limit, s.output_limit)
+        if s.derivative_filter > 0 and self._rate is not None:
+            weight = s.sample_time / (s.derivative_filter + s.sample_time)
+            error_rate = self._rate + weight * (error_rate - self._rate)
+        self._rate = error_rate
+        # Eq. 17's sum includes the current error, unless that would deepen a saturation.
+        rest = s.kp * error + s.kd * error_rate
+        candidate = self._sum + error
+        if s.ki > 0:
+            limit = s.integrator_limit / s.ki
+            candidate = np.clip(candidate, -limit, limit)
+        unclamped = -AXIS_SIGNS * (rest + s.ki * candidate)
         # Conditional integration: not while saturated in the direction the error pushes.
         pushing = -AXIS_SIGNS * error
         saturated = (np.abs(unclamped) > s.output_limit) & (np.sign(pushing) == np.sign(
             unclamped))
-        self._sum = np.where(saturated, self._sum, self._sum + error)
-        if s.ki > 0:
-            limit = s.integrator_limit / s.ki
-            self._sum = np.clip(self._sum, -limit, limit)
+        self._sum = np.where(saturated, self._sum, candidate)
+        unclamped = -AXIS_SIGNS * (rest + s.ki * self._sum)
+        output = np.clip(unclamped, -s.output_limit, s.output_limit)
         if not np.all(np.isfinite(output)):
             return ControlOutput(plate_angles=np.zeros(2), status="fallback: non-finite PID "
                                  "output, level plate commanded")
