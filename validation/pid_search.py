@@ -19,9 +19,9 @@ process noise jitters the ball by about a millimetre) stays below 2 mm, the inte
 absolute error (IAE) of V-B1 and of V-B2. :func:`best` picks, among the candidates that held
 every run, the one with the smallest V-B1 IAE (ties: the smaller excursion).
 
-:func:`loop_margins` gives the crossover and the phase margin of a PID on the thesis's
-linear model (eq. 16) with the servo's delay and lag, the measurements docs/pid_search.md
-uses to say why the printed gains cannot hold the ball.
+:func:`loop_margins` gives the crossover and the phase margin of a PID on a linear model
+of the ball on the tilting plate (with the plate's height) with the servo's delay and lag,
+the measurements docs/pid_search.md uses to say why the printed gains cannot hold the ball.
 """
 
 from __future__ import annotations
@@ -245,43 +245,66 @@ def runs_needed(settings: SearchSettings) -> int:
 # -- the linear loop --------------------------------------------------------------------
 
 
-def loop_margins(pid: PIDSettings, params: PlatformParams, extra_delay: float | None = None
-                 ) -> dict:
-    """Crossover and phase margin of ``pid`` on the thesis's linear model with the servos.
+def rolling_height(params: PlatformParams) -> float:
+    """The plate-height term's length ``h + 2 r / 5`` [m] (:func:`loop_margins`).
 
-    The loop per axis: eq. 16's ``x'' = 5/7 g u``, the PID in continuous form
-    (``ki / Ts`` per second, the derivative through its filter), the servo's second-order
-    lag (``[servo_model]`` natural frequency and damping) and a pure delay of the servo's
+    ``h`` is the ball centre's height above the plate's rotation axis (the joints' plane):
+    the surface height plus the ball's radius.
+    """
+    return params.plate_surface_height + params.ball_radius + 0.4 * params.ball_radius
+
+
+def loop_margins(pid: PIDSettings, params: PlatformParams, extra_delay: float | None = None,
+                 plate_height: bool = True) -> dict:
+    """Crossover and phase margin of ``pid``'s loop on a linear model with the servos.
+
+    The loop per axis: the ball on the tilting plate, linearised: with the plate angle
+    ``u``, ``x'' = 5/7 (g u - h_r u'')`` (Lagrange, rolling without slip, the ball centre
+    ``h`` above the rotation axis, ``h_r = h + 2 r / 5``, :func:`rolling_height`; without
+    ``plate_height`` it is eq. 16's ``x'' = 5/7 g u``); the PID in continuous form
+    (``ki / Ts`` per second, the derivative through its filter); the servo's second-order
+    lag (``[servo_model]`` natural frequency and damping) and a pure delay: the servo's
     transport delay plus ``extra_delay`` (default 1.5 ticks: the tick's latency and the
-    zero-order hold). Neither the Kalman filter nor the plate's height is in it: both only
-    take phase away, so a margin this loop lacks the full model lacks too.
+    zero-order hold). The Kalman filter is not in it.
+
+    The plate-height term makes the plant's gain ``5/7 (g / w^2 + h_r)``: it no longer
+    falls below ``5/7 h_r``, so ``kd`` keeps the loop's gain above 1 up to where the servo's
+    lag or the derivative filter cuts it.
+
+    Up to the Nyquist frequency ``pi / Ts`` only (above it the sampled loop has no
+    meaning).
 
     Returns:
-        ``crossover_rad_s`` (the highest frequency with ``|L| = 1``), ``phase_margin_deg``
-        (at it), ``delay_s`` (the pure delay used), ``delay_phase_deg`` (what the delay
-        alone takes at the crossover).
+        ``crossover_rad_s``: the highest frequency below Nyquist where ``|L|`` falls through
+        1 (NaN if ``|L| > 1`` at Nyquist: the loop never rolls off); ``phase_margin_deg``
+        at it; ``gain_at_nyquist``; ``modulus_margin``: ``min |1 + L|`` below Nyquist (the
+        distance of the Nyquist curve to -1); ``delay_s`` (the pure delay used) and
+        ``delay_phase_deg`` (what the delay alone takes at the crossover).
     """
     sm = params.servo_model
     ts = pid.sample_time
     delay = sm.transport_delay + (1.5 * ts if extra_delay is None else extra_delay)
-    w = np.logspace(-1, 3.5, 20000)
+    w = np.logspace(-1, math.log10(math.pi / ts), 20000)
     s = 1j * w
-    gain = 5.0 / 7.0 * 9.81
+    h = rolling_height(params) if plate_height else 0.0
+    plant = 5.0 / 7.0 * (9.81 - h * s ** 2) / s ** 2
     c = pid.kp + pid.ki / ts / s + pid.kd * s / (1 + pid.derivative_filter * s)
     wn, zeta = sm.natural_frequency, sm.damping_ratio
     servo = wn ** 2 / (s ** 2 + 2 * zeta * wn * s + wn ** 2)
-    loop = gain / s ** 2 * c * servo * np.exp(-s * delay)
-    above = np.flatnonzero(np.abs(loop) >= 1.0)
-    if above.size == 0:
-        return {"crossover_rad_s": math.nan, "phase_margin_deg": math.nan,
-                "delay_s": delay, "delay_phase_deg": math.nan}
-    k = min(above[-1], len(w) - 1)
-    phase = np.unwrap(np.angle(loop))
-    margin = 180.0 + math.degrees(phase[k])
-    # The unwrapped phase starts near -180 deg (double integrator); fold to (-180, 180].
-    margin = (margin + 180.0) % 360.0 - 180.0
-    return {"crossover_rad_s": float(w[k]), "phase_margin_deg": float(margin),
-            "delay_s": delay, "delay_phase_deg": float(math.degrees(w[k] * delay))}
+    loop = plant * c * servo * np.exp(-s * delay)
+    gain = np.abs(loop)
+    out = {"crossover_rad_s": math.nan, "phase_margin_deg": math.nan,
+           "gain_at_nyquist": float(gain[-1]),
+           "modulus_margin": float(np.min(np.abs(1.0 + loop))), "delay_s": delay,
+           "delay_phase_deg": math.nan}
+    falls = np.flatnonzero((gain[:-1] >= 1.0) & (gain[1:] < 1.0))
+    if gain[-1] < 1.0 and falls.size:
+        k = falls[-1]
+        margin = 180.0 + math.degrees(float(np.angle(loop[k])))
+        out.update(crossover_rad_s=float(w[k]),
+                   phase_margin_deg=(margin + 180.0) % 360.0 - 180.0,
+                   delay_phase_deg=float(math.degrees(w[k] * delay)))
+    return out
 
 
 # -- outputs ----------------------------------------------------------------------------

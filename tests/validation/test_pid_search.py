@@ -16,6 +16,7 @@ from stewart.validation.pid_search import (
     candidate_specs,
     format_table,
     loop_margins,
+    rolling_height,
     run_search,
     score_candidate,
     write_outputs,
@@ -136,22 +137,34 @@ def test_outputs_and_bad_grids(tmp_path):
         SearchSettings(seeds=0)
 
 
-def test_loop_margins_of_a_pd_on_the_linear_model():
-    """Without the servo's lag and delay a PD on x'' = g' u crosses over where
-    g' |kp + j w kd| = w^2; the delay takes w tau of phase there."""
+def test_loop_margins_of_a_pd_on_eq_16():
+    """Without the servo's lag and delay and the plate's height a PD on x'' = g' u crosses
+    over where g' |kp + j w kd| = w^2, with the PD's phase lead as its margin."""
     params = load_params()
     pd = PIDSettings(kp=1.0, ki=0.0, kd=0.5)
     fast = replace(params, servo_model=replace(params.servo_model, natural_frequency=2000.0,
                                                transport_delay=0.0))
-    m = loop_margins(pd, fast, extra_delay=0.0)
+    m = loop_margins(pd, fast, extra_delay=0.0, plate_height=False)
     g = 5.0 / 7.0 * 9.81
     w = m["crossover_rad_s"]
     assert g * abs(1.0 + 0.5j * w) == pytest.approx(w ** 2, rel=0.01)
     assert m["phase_margin_deg"] == pytest.approx(math.degrees(math.atan(0.5 * w)), abs=1.0)
-    printed = loop_margins(PIDSettings(kp=15.2, ki=1.0, kd=4.2), params)
-    ours = loop_margins(pd, params)
-    assert printed["crossover_rad_s"] > 3 * ours["crossover_rad_s"]
-    assert printed["delay_phase_deg"] > 3 * ours["delay_phase_deg"]
+    assert m["delay_phase_deg"] == 0.0
+
+
+def test_the_plate_height_keeps_the_printed_gains_loop_above_1_up_to_nyquist():
+    """The printed P = 15.2, I = 1, D = 4.2 have a margin on eq. 16 but, with the ball
+    centre above the plate's axis, |L| > 1 at the Nyquist frequency; the filtered gains of
+    the search cross over below 15 rad/s with a margin."""
+    params = load_params()
+    assert rolling_height(params) == pytest.approx(0.015 + 0.020 * 1.4)
+    printed = PIDSettings(kp=15.2, ki=1.0, kd=4.2)
+    on_eq16 = loop_margins(printed, params, plate_height=False)
+    assert on_eq16["phase_margin_deg"] > 40
+    full = loop_margins(printed, params)
+    assert full["gain_at_nyquist"] > 2 and math.isnan(full["crossover_rad_s"])
+    ours = loop_margins(PIDSettings(kp=2.0, ki=0.02, kd=1.0, derivative_filter=0.05), params)
+    assert ours["crossover_rad_s"] < 15 and ours["phase_margin_deg"] > 30
 
 
 @pytest.mark.slow
