@@ -14,11 +14,13 @@ back to the same settings (``stewart settings --print``).
 SI units and radians throughout; a key would carry degrees only if its name ended in
 ``_deg`` (none does: every angle here is in rad).
 
-The defaults are the library's, except the obstacle MPC's slack penalties: 1e3 and 1e5
-instead of :class:`~stewart.control.controllers.obstacle.ObstacleSettings`'s 1e4 and 1e6,
-the values with which the thesis study's obstacle experiment keeps the ball on the full
-model (with the larger ones the MPC brakes so hard at the circle that the ball lifts off;
-docs/control.md, experiment 3).
+The defaults are the library's, except the obstacle MPC's: slack penalties 1e3 and 1e5
+instead of :class:`~stewart.control.controllers.obstacle.ObstacleSettings`'s 1e4 and 1e6
+(with the larger ones an MPC that brakes at the circle brakes so hard that the ball lifts
+off the full model), the reference round the circle (``planner = "detour"``) and the
+observer's offset estimate (``offset_free``): with these the thesis study's obstacle
+experiment goes round the circle and reaches its set point on the full model
+(docs/obstacle.md).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import numpy as np
 
 from stewart.checks import is_number, range_text, type_name
 from stewart.control.controllers.mpc_settings import MPCSettings
-from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, ObstacleSettings
+from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, PLANNERS, ObstacleSettings
 from stewart.control.controllers.pid import PIDSettings
 from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.mhe_settings import MHESettings
@@ -106,8 +108,10 @@ class ReferenceSettings:
 #: observer's velocity and no integral term (the printed gains oscillate; see
 #: :mod:`stewart.control.controllers.pid`).
 STABLE_PID = PIDSettings(kp=1.0, ki=0.0, kd=0.5, use_estimated_velocity=True)
-#: The obstacle MPC's keep-out circle: radius 0.05 m at the centre, :data:`OBSTACLE_SLACK`.
-KEEP_OUT = ObstacleSettings(slack_linear=OBSTACLE_SLACK[0], slack_quadratic=OBSTACLE_SLACK[1])
+#: The obstacle MPC's keep-out circle: radius 0.05 m at the centre, :data:`OBSTACLE_SLACK`,
+#: a reference round the circle and the observer's offset estimate (module docstring).
+KEEP_OUT = ObstacleSettings(slack_linear=OBSTACLE_SLACK[0], slack_quadratic=OBSTACLE_SLACK[1],
+                            planner="detour", offset_free=True)
 
 
 @dataclass(frozen=True)
@@ -291,6 +295,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 ("obstacle", "slack_quadratic"), 0, 1e9, open_low=True),
         "iterations": _int("linearise-and-solve passes per tick", ("obstacle", "iterations"),
                            1, 10),
+        "planner": _choice("how to meet the circle: brake at its edge, or a reference "
+                           "round it", ("obstacle", "planner"), PLANNERS),
+        "margin": _num("m", "the detour circle's radius beyond the keep-out radius",
+                       ("obstacle", "margin"), 0, 0.1),
+        "path_speed": _num("m/s", "the detour's highest speed", ("obstacle", "path_speed"),
+                           0, 2, open_low=True),
+        "path_acceleration": _num("m/s^2", "the detour's acceleration",
+                                  ("obstacle", "path_acceleration"), 0, 5, open_low=True),
+        "path_smoothing": _num("s", "moving average over the timed detour",
+                               ("obstacle", "path_smoothing"), 0, 1),
+        "offset_free": _bool("plan with the observer's offset estimate d",
+                             ("obstacle", "offset_free")),
         "solver": _choice("QP backend of obstacle-mpc", ("obstacle_solver", ""), SOLVERS),
     },
     "reference": {

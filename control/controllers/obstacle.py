@@ -25,10 +25,16 @@ every tick (they are rebuilt and passed to ProxSuite's ``update``). As in
 :class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
 it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
-Limitations: with the start, the centre and the set point on one line the linearisation is
-symmetric and the ball stops in front of the obstacle (a saddle of the nonconvex problem;
-any asymmetry, noise included, breaks it). The thesis's remark applies too: the horizon
-(0.1 s) is short, so the ball approaches cautiously.
+Planning round the circle (``ObstacleSettings.planner``). The horizon (0.1 s) sees the
+circle only a few centimetres ahead, so the keep-out rows alone (``"direct"``) can only
+brake at the circle's edge: the ball stops in front of it, or intrudes and swings wide, and
+with the start, the centre and the set point on one line the linearisation is symmetric
+and the ball stops there (a saddle of the nonconvex problem). ``"detour"`` gives the MPC a
+reference round the circle instead (:mod:`stewart.control.controllers.obstacle_path`:
+tangent, arc of radius ``radius + margin``, tangent, timed and smoothed, the shorter way
+round, a tie counter-clockwise): the keep-out rows stay, as the guard they are, and are
+rarely active. ``offset_free`` plans with the estimate's ``d`` (as the offset-free MPC),
+which the full model's servos need to reach a set point off the centre.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ import numpy as np
 
 from stewart.control.controllers.mpc import MPC
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
+from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
+from stewart.control.interfaces import ControlOutput, Estimate
 from stewart.control.qp import HAVE_DAQP, QPProblem, QPResult
 from stewart.exceptions import InputError, plain
 
@@ -50,6 +58,8 @@ from stewart.exceptions import InputError, plain
 #: feasible) QP primal infeasible 8-24 times in 10,000 ticks; DAQP solves them in about
 #: 0.25 ms with none (``stewart bench control``).
 OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
+#: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
+PLANNERS = ("direct", "detour")
 
 
 @dataclass(frozen=True)
@@ -67,6 +77,15 @@ class ObstacleSettings:
             redundant, so the QP's solution is the same, and the QP is smaller (38 of 200
             rows at the median of the benchmark's QP ticks; DAQP 1.5x faster, ProxSuite
             1.7x).
+        planner: "direct" (the keep-out rows alone: the MPC brakes at the circle) or
+            "detour" (a reference round the circle, module docstring).
+        margin: the detour circle's radius beyond ``radius`` [m].
+        path_speed: the detour's highest speed [m/s].
+        path_acceleration: the detour's acceleration [m/s^2] (its arc's speed is at most
+            ``sqrt(path_acceleration * (radius + margin))``).
+        path_smoothing: the width of the moving average over the timed detour [s].
+        offset_free: plan with the estimate's ``d`` (an ``ObstacleMPC`` given
+            ``use_disturbance`` uses that instead).
     """
 
     centre: tuple[float, float] = (0.0, 0.0)
@@ -75,6 +94,12 @@ class ObstacleSettings:
     slack_quadratic: float = 1e6
     iterations: int = 1
     screen_rows: bool = True
+    planner: str = "direct"
+    margin: float = 0.01
+    path_speed: float = 0.15
+    path_acceleration: float = 0.4
+    path_smoothing: float = 0.1
+    offset_free: bool = False
 
     def __post_init__(self) -> None:
         try:
@@ -84,13 +109,25 @@ class ObstacleSettings:
         if len(centre) != 2 or not all(math.isfinite(v) for v in centre):
             raise InputError(f"ObstacleSettings.centre = {plain(self.centre)}: two finite numbers")
         object.__setattr__(self, "centre", centre)
-        for name in ("radius", "slack_linear", "slack_quadratic"):
+        for name in ("radius", "slack_linear", "slack_quadratic", "path_speed",
+                     "path_acceleration"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InputError(f"ObstacleSettings.{name} = {plain(value)}: must be finite, > 0")
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise InputError(f"ObstacleSettings.iterations = {plain(self.iterations)}: "
                              "must be an int >= 1")
+        if self.planner not in PLANNERS:
+            raise InputError(f"ObstacleSettings.planner = {plain(self.planner)}: allowed "
+                             f"{PLANNERS}")
+        for name in ("margin", "path_smoothing"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise InputError(f"ObstacleSettings.{name} = {plain(value)}: must be finite, "
+                                 ">= 0")
+        for name in ("screen_rows", "offset_free"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"ObstacleSettings.{name} must be a bool")
 
 
 class ObstacleMPC(MPC):
@@ -102,21 +139,29 @@ class ObstacleMPC(MPC):
             :data:`OBSTACLE_SOLVER`).
         obstacle: :class:`ObstacleSettings`.
         use_disturbance: plan with the estimate's ``d`` as the offset-free MPC does (the
-            thesis's HIL obstacle runs add a previously estimated offset).
+            thesis's HIL obstacle runs add a previously estimated offset); None:
+            ``obstacle.offset_free``.
 
     Attributes:
         last_slack: the largest slack of the last accepted plan [m] (0: the plan keeps out).
+        planner: the :class:`~stewart.control.controllers.obstacle_path.DetourPlanner`
+            (``planner="detour"``), else None.
     """
 
     def __init__(self, settings: MPCSettings | None = None,
-                 obstacle: ObstacleSettings | None = None, use_disturbance: bool = False
-                 ) -> None:
+                 obstacle: ObstacleSettings | None = None,
+                 use_disturbance: bool | None = None) -> None:
         self.obstacle = obstacle if obstacle is not None else ObstacleSettings()
         if not isinstance(self.obstacle, ObstacleSettings):
             raise InputError("obstacle must be ObstacleSettings")
-        self.uses_disturbance = bool(use_disturbance)
-        super().__init__(settings if settings is not None
-                         else MPCSettings(solver=OBSTACLE_SOLVER))
+        self.uses_disturbance = bool(self.obstacle.offset_free if use_disturbance is None
+                                     else use_disturbance)
+        settings = settings if settings is not None else MPCSettings(solver=OBSTACLE_SOLVER)
+        o = self.obstacle
+        self.planner = DetourPlanner(DetourSettings(
+            o.centre, o.radius, o.margin, o.path_speed, o.path_acceleration,
+            o.path_smoothing, dt=settings.dt)) if o.planner == "detour" else None
+        super().__init__(settings)
         n_z = self.n_z                      # the base MPC's variables: U and state slacks
         h = np.zeros((n_z + self.N, n_z + self.N))
         h[:n_z, :n_z] = self._H
@@ -142,6 +187,21 @@ class ObstacleMPC(MPC):
     def reset(self) -> None:
         super().reset()
         self.last_slack = 0.0
+        if self.planner is not None:
+            self.planner.reset()
+
+    def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
+                ) -> ControlOutput:
+        if self.planner is not None:     # (the set point and the ball, once per tick)
+            x = np.asarray(estimate.x, dtype=float)
+            if x.shape == (4,):
+                target = MPC._reference_rows(self, reference)[0]
+                self.planner.update(target, x[[0, 2]], x[[1, 3]])
+        return super().compute(estimate, reference, plate_angles)
+
+    def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
+        rows = super()._reference_rows(reference)
+        return rows if self.planner is None else self.planner.rows(rows)
 
     def _guess(self) -> np.ndarray:
         """The previous plan shifted by one tick (zeros when there is none)."""

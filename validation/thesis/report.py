@@ -40,7 +40,8 @@ LABELS = {"pd": "PD", "pd-thesis": "PD (thesis gains 15.2/4.2)", "mpc": "MPC",
           "ampc": "aggressive MPC", "mpc-preview": "MPC (preview)", "pid": "PID",
           "offset-free-mpc": "offset-free MPC", "offset-free-mpc-preview":
           "offset-free MPC (preview)", "unconstrained": "MPC, no keep-out",
-          "obstacle-mpc": "MPC with keep-out circle"}
+          "obstacle-mpc": "MPC with keep-out circle, round it",
+          "obstacle-mpc-direct": "MPC with keep-out circle, braking"}
 
 
 TITLES = {
@@ -79,13 +80,18 @@ NOTES = {
     "obstacle": (
         "From (70, 20) mm to (-70, -20) mm across a keep-out circle of radius 50 mm at the "
         "centre, soft constraint (slack), one linearised QP per tick. Without the circle the "
-        "MPC goes straight through the centre. The slack penalties are (1e3, 1e5), ten "
-        "times below the library's defaults: with those the MPC, which sees the circle only "
-        "0.1 s ahead, brakes so hard on meeting it (the plate swung from -0.04 to +0.2 rad "
-        "in 40 ms) that on the full model the ball lifts off at 0.51 s and leaves the plate; "
-        "the reduced model, without lift-off, does not show it. The full model's final "
-        "error is the plain MPC's static offset (servo compliance under the ball's load, "
-        "which the offset-free MPC removes)."),
+        "MPC goes straight through the centre. 'braking': the keep-out rows alone (planner "
+        "'direct', no offset estimate): the MPC sees the circle only 0.1 s ahead and brakes "
+        "at its edge; the start, the centre and the set point lie on one line, so it "
+        "intrudes, swings wide and is slow to reach the set point. Its slack penalties are "
+        "(1e3, 1e5), ten times below the library's defaults: with those it brakes so hard "
+        "(the plate swung from -0.04 to +0.2 rad in 40 ms) that on the full model the ball "
+        "lifts off at 0.51 s and leaves the plate. 'round it' (the settings file's default): "
+        "the same MPC follows a timed reference round the circle (tangent, arc of radius "
+        "60 mm, tangent, at most 0.15 m/s and 0.4 m/s^2, counter-clockwise on this symmetric "
+        "line) and plans with the Kalman filter's offset estimate. The plain MPC's final "
+        "error on the full model is its static offset (servo compliance under the ball's "
+        "load), which the offset estimate removes."),
     "square": (
         f"Square of side {1e3 * SQUARE_SIDE:.0f} mm, {SQUARE_SIDE_TIME:g} s per side, "
         "fifth-order moves (the thesis gives no size); errors after the first lap. The MPC "

@@ -9,7 +9,8 @@ model, loops and rolling ball (``full``, which the thesis could not run):
 2. ``disturbance`` (V-A2, Fig. 9): the ball held at the centre, the plate angles pushed by
    0.1 rad for the first 0.1 s.
 3. ``obstacle`` (V-A3, Fig. 10): a setpoint across a keep-out circle of radius 0.05 m,
-   without and with the (soft) constraint.
+   without the (soft) constraint, with it alone (braking at the circle), and with it and
+   a reference round the circle (the settings file's default).
 4. ``square`` (V-A4, Fig. 11): the square trajectory with a 20-sample preview, MPC vs PID.
 5. ``offset_free`` (V-B1, Fig. 12): stabilisation under a static offset
    ``d = (0.1, -0.1) rad`` with measurement and process noise, Kalman filter as the
@@ -96,11 +97,13 @@ OFFSET_PID = PIDSettings(kp=2.0, ki=0.03, kd=0.6, use_estimated_velocity=True)
 #: The square of Figs. 11 and 13 (the thesis gives no size): side [m], time per side [s].
 SQUARE_SIDE, SQUARE_SIDE_TIME = 0.1, 1.0
 #: The keep-out circle of V-A3, with slack penalties ten times below the library's
-#: defaults: with (1e4, 1e6) the MPC brakes so hard on meeting the circle (plate swung
-#: from -0.04 to +0.2 rad in 40 ms) that on the full model the ball lifts off and leaves
-#: the plate; with (1e3, 1e5) it intrudes about 8 mm and stays on (report, experiment 3).
+#: defaults: with (1e4, 1e6) an MPC that only brakes at the circle brakes so hard (plate
+#: swung from -0.04 to +0.2 rad in 40 ms) that on the full model the ball lifts off and
+#: leaves the plate; with (1e3, 1e5) it intrudes about 8 mm and stays on. With the
+#: reference round the circle and the offset estimate the ball keeps out and reaches the
+#: set point (report, experiment 3).
 OBSTACLE = ObstacleSettings(centre=(0.0, 0.0), radius=0.05, slack_linear=1e3,
-                            slack_quadratic=1e5)
+                            slack_quadratic=1e5, planner="detour", offset_free=True)
 #: Offset-free square: the ball waits at the first corner this long [s] (see the specs).
 SQUARE_WARM_UP = 2.0
 #: Fig. 10's start and setpoint (read off the figure, approximately) [m].
@@ -127,6 +130,9 @@ def controller(name: str, control: ControlSettings = DEFAULT_SETTINGS) -> Contro
         "mpc-unconstrained-obstacle": lambda: MPC(no_preview),
         "obstacle-mpc": lambda: ObstacleMPC(no_preview.replace(solver=control.obstacle_solver),
                                             control.obstacle),
+        "obstacle-mpc-direct": lambda: ObstacleMPC(
+            no_preview.replace(solver=control.obstacle_solver),
+            replace(control.obstacle, planner="direct", offset_free=False)),
     }
     if name not in table:
         raise InputError(f"study controller {plain(name)}: allowed {sorted(table)}")
@@ -353,7 +359,7 @@ def experiment_specs(settings: StudySettings) -> list[RunSpec]:
                 out.append(RunSpec("disturbance", c, plant, c, obs, "setpoint", (0.0, 0.0),
                                    (0.0, 0.0), 2.0 if s.quick else 3.0, pulse))
         if "obstacle" in s.experiments:
-            for c in ("mpc-unconstrained-obstacle", "obstacle-mpc"):
+            for c in ("mpc-unconstrained-obstacle", "obstacle-mpc-direct", "obstacle-mpc"):
                 out.append(RunSpec("obstacle", c.replace("mpc-unconstrained-obstacle",
                                                          "unconstrained"), plant, c, obs,
                                    "setpoint", OBSTACLE_START, OBSTACLE_GOAL,
