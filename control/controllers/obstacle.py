@@ -95,7 +95,7 @@ class ObstacleSettings:
     iterations: int = 1
     screen_rows: bool = True
     planner: str = "direct"
-    margin: float = 0.01
+    margin: float = 0.015
     path_speed: float = 0.15
     path_acceleration: float = 0.4
     path_smoothing: float = 0.1

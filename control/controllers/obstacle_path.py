@@ -13,7 +13,8 @@ the accelerations the MPC's feed-forward takes from the preview (plate angles) a
 continuous and their rates bounded. Each tick then reads ``N + 1`` rows of that
 trajectory, from the tick's time on, as the MPC's reference preview; after its end the
 set point itself. A set point whose straight line keeps clear of the detour circle, or a
-reference that moves (less than ``jump`` per tick), passes unchanged.
+reference that moves (less than ``jump`` per tick), passes unchanged; a jump that the
+preview shows ahead is held back until it comes (:meth:`DetourPlanner.rows`).
 
 Which way round: the shorter one. A straight line through the centre (both ways equally
 long, within 1e-9 rad of arc) goes counter-clockwise about the centre (seen from above
@@ -290,8 +291,20 @@ class DetourPlanner:
         self.plans += 1
 
     def rows(self, rows: np.ndarray) -> np.ndarray:
-        """The preview: the detour's next ``len(rows)`` points, or ``rows`` without one."""
+        """The preview: the detour's next ``len(rows)`` points, or ``rows`` without one.
+
+        Without a detour, a preview that jumps (a row more than ``jump`` from the one
+        before) holds the row before the jump: the MPC meets a set point's jump when it
+        comes, with a detour if it needs one, instead of heading for it straight across
+        the circle from the preview.
+        """
         if self._trajectory is None:
+            if len(rows) > 1:
+                step = np.hypot(*np.diff(rows, axis=0).T)
+                jumps = np.flatnonzero(step > self.settings.jump)
+                if jumps.size:
+                    rows = rows.copy()
+                    rows[jumps[0] + 1:] = rows[jumps[0]]
             return rows
         n = len(rows)
         idx = np.minimum(np.arange(self._tick, self._tick + n), len(self._trajectory) - 1)

@@ -88,7 +88,7 @@ NOTES = {
         "(the plate swung from -0.04 to +0.2 rad in 40 ms) that on the full model the ball "
         "lifts off at 0.51 s and leaves the plate. 'round it' (the settings file's default): "
         "the same MPC follows a timed reference round the circle (tangent, arc of radius "
-        "60 mm, tangent, at most 0.15 m/s and 0.4 m/s^2, counter-clockwise on this symmetric "
+        "65 mm, tangent, at most 0.15 m/s and 0.4 m/s^2, counter-clockwise on this symmetric "
         "line) and plans with the Kalman filter's offset estimate. The plain MPC's final "
         "error on the full model is its static offset (servo compliance under the ball's "
         "load), which the offset estimate removes."),
