@@ -7,7 +7,8 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``mhe_offset_free_mpc``: MHE + offset-free MPC (the thesis's heaviest combination);
 * ``kf_obstacle_mpc``: Kalman filter + the obstacle-avoiding MPC (DAQP, its default
   backend), setpoints across the keep-out circle; ``kf_obstacle_mpc_proxsuite``: the same
-  with ProxSuite solving its QPs;
+  with ProxSuite solving its QPs; ``kf_obstacle_mpc_detour``: the obstacle MPC as the
+  settings file builds it (the detour round the circle, the offset estimate);
 * ``kf_mpc_jumps``, ``kf_mpc_jumps_<backend>``: Kalman filter + MPC (its default backend,
   DAQP, and ProxSuite) with the obstacle cases' setpoints, 14 cm apart: the QP-heavy
   transients after each jump;
@@ -54,6 +55,7 @@ from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.observers.mhe import MovingHorizonEstimator
 from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from stewart.control.references import Reference, Setpoint, Square
+from stewart.control.settings_file import DEFAULT_SETTINGS
 from stewart.exceptions import InputError
 from stewart.model import build_model
 from stewart.params import PlatformParams
@@ -190,6 +192,8 @@ def _cases() -> dict:
         "kf_obstacle_mpc_proxsuite": (KalmanFilter, lambda: ObstacleMPC(
             MPCSettings(solver="proxsuite"), ObstacleSettings(centre=(0.0, 0.0),
                                                               radius=0.05)), _Hopping()),
+        "kf_obstacle_mpc_detour": (KalmanFilter, lambda: ObstacleMPC(
+            obstacle=DEFAULT_SETTINGS.obstacle), _Hopping()),
     }
     from stewart.control.controllers.mpc_settings import MPC_SOLVER
     from stewart.control.qp import HAVE_DAQP

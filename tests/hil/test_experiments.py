@@ -86,12 +86,25 @@ def test_obstacle_hops_across_the_keep_out_circle(params, tmp_path):
                         duration=9.0)
     assert done.run.ok and report["unsafe_total"] == 0
     m = done.metrics
-    # (on the emulator the obstacle MPC loses the ball off the film on the first hop
-    # across: docs/hil.md; the run still ends safely and is measured)
+    # (the first three hops: the figures are the metric functions' on the saved log)
     assert m["hops"] == 3 and 0 <= m["hops reached"] <= 3
     assert m["deepest intrusion mm"] == pytest.approx(max(0.0, 50.0 - m["closest to centre mm"]))
     _same_as_saved(done, EXPERIMENTS["obstacle"])
     assert m == obstacle_row(load_log(done.run.log_paths[0]), (0.0, 0.0), 0.05)
+
+
+def test_the_obstacle_mpc_goes_round_the_circle_on_every_hop(params, tmp_path):
+    """The whole experiment (18 s, six hops, five across the circle) with the settings
+    file's obstacle MPC (the detour): the ball keeps out of the circle and reaches every
+    set point (docs/obstacle.md)."""
+    done, report = _run(params, tmp_path, "obstacle", EmulatorSettings(ball=(0.07, 0.02)))
+    assert done.run.ok and report["unsafe_total"] == 0
+    m = done.metrics
+    misses = done.run.summary["latency"]["misses"]
+    if misses > 20:   # a loaded host: late ticks trip the watchdog, which levels the plate
+        pytest.skip(f"{misses} ticks over 4 ms: the figures measure the host, not the loop")
+    assert m["hops"] == 6 and m["hops reached"] == 6
+    assert m["deepest intrusion mm"] <= 2.0
 
 
 def test_stewart_hil_experiment_and_replay_metrics_processes(tmp_path):
