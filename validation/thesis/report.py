@@ -148,12 +148,12 @@ def plot_experiment(name: str, runs: list[RunResult], path: Path) -> Path:
             ax = axes[0, col]
             if name == "obstacle":
                 ax.add_patch(plt.Circle((0, 0), 50, color="0.85"))
-                for r in group:
+                for k, r in enumerate(group):
                     p = 1e3 * r.true_state[:, [0, 2]]
                     v = np.linalg.norm(r.true_state[:, [1, 3]], axis=1)
                     sc = ax.scatter(p[:, 0], p[:, 1], c=v, s=3, cmap="viridis")
-                    ax.annotate(LABELS.get(r.spec.label, r.spec.label), p[len(p) // 3],
-                                fontsize=8)
+                    ax.annotate(LABELS.get(r.spec.label, r.spec.label),
+                                p[min(100 * (k + 1), len(p) - 1)], fontsize=8)  # (k+1)/2 s
                 fig.colorbar(sc, ax=ax, label="speed [m/s]")
                 ax.plot(*(1e3 * np.array(group[0].spec.start)), "ko")
                 ax.plot(*(1e3 * np.array(OBSTACLE_GOAL)), "kx", ms=10)
