@@ -221,7 +221,6 @@ def _cases() -> dict:
         cases[f"kf_mpc_{name}"] = (
             KalmanFilter, lambda name=name: MPC(every.replace(solver=name)), square)
     from stewart.control.factory import make_controller, make_observer
-    from stewart.control.settings_file import DEFAULT_SETTINGS
 
     qp_every_tick = replace(DEFAULT_SETTINGS,
                             mpc=DEFAULT_SETTINGS.mpc.replace(unconstrained_first=False))
