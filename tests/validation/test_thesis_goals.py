@@ -94,6 +94,7 @@ def test_the_platform_runs_sit_beside_today_s_and_the_variants_on_the_full_plant
     variants = {v for p, label, seed, v, _ in labels if "@" in label}
     assert variants == set(MODEL_VARIANTS) - {"all"}
     assert all(p == "full" and seed == 0 for p, label, seed, _, _ in labels if "@" in label)
+    assert ("full", "pmpc-of-vi-c1@lag", 0, "lag", "pkf-vi-c1") in labels   # V-B: scheduled
     none = experiment_specs(StudySettings(experiments=("square",), quick=True, variants=False))
     assert not [s for s in none if "@" in s.label]
 

@@ -335,14 +335,19 @@ def variant_table(results: list[RunResult]) -> list[dict]:
     experiment's eq. 21 MPC with the thesis's weights), with the experiment's figures
     (:data:`METRICS`) and the controller's median tick time [us] over the runs.
     """
-    from stewart.validation.thesis.study import MODEL_VARIANTS, PLATFORM_RUNS, TODAY
+    from stewart.validation.thesis.study import (
+        MODEL_VARIANTS,
+        PLATFORM_RUNS,
+        TODAY,
+        variant_label,
+    )
 
     full = [r for r in results if r.spec.plant == "full"]
     if not any(is_variant_run(r) for r in full):
         return []
     rows = []
-    for experiment, runs in PLATFORM_RUNS.items():
-        label = next(name for name, observer in runs if observer == "pkf")
+    for experiment in PLATFORM_RUNS:
+        label = variant_label(experiment)
         groups = [("today", TODAY[experiment])] + [
             (v, label if v == "all" else f"{label}@{v}") for v in MODEL_VARIANTS]
         for variant, name in groups:

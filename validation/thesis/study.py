@@ -468,7 +468,7 @@ def _platform_specs(spec: RunSpec, variants: bool) -> list[RunSpec]:
     """The platform controllers' runs beside ``spec`` (none unless it is :data:`TODAY`'s).
 
     Labels: the controller, ``-vi-c1`` with the scheduled filter, ``@<variant>`` for the
-    model-variant runs (the full plant, the first seed, the filter without schedule).
+    model-variant runs (the full plant, the first seed, :func:`variant_label`'s run).
     """
     if TODAY.get(spec.experiment) != spec.controller:
         return []
@@ -479,7 +479,18 @@ def _platform_specs(spec: RunSpec, variants: bool) -> list[RunSpec]:
         base = replace(spec, controller=name, observer=obs, label=label,
                        variant=PLANT_VARIANT[spec.plant])
         out.append(base)
-        if variants and spec.plant == "full" and spec.seed == 0 and obs == "pkf":
+        if (variants and spec.plant == "full" and spec.seed == 0
+                and label == variant_label(spec.experiment)):
             out += [replace(base, label=f"{label}@{v}", variant=v)
                     for v in MODEL_VARIANTS if v != "all"]
     return out
+
+
+def variant_label(experiment: str) -> str:
+    """The label of the platform run of ``experiment`` that the model-variant runs repeat.
+
+    The last of :data:`PLATFORM_RUNS`: for V-B the filter with VI-C1's schedule (without
+    it the estimate of d wanders out of 10 % of d under the noise for seconds).
+    """
+    name, observer = PLATFORM_RUNS[experiment][-1]
+    return name + ("-vi-c1" if observer == "pkf-vi-c1" else "")
