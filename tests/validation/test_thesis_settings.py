@@ -55,6 +55,18 @@ def test_a_file_retunes_the_runs_where_it_applies(params):
     assert not result.failure and len(result.log["t"]) == 100
 
 
+def test_the_platform_runs_take_the_file_s_platform_sections():
+    control = settings_from_dict({"platform_model": {"compliance": 0.05},
+                                  "platform_mpc": {"q": [300, 4, 300, 4, 0, 0]},
+                                  "mpc": {"horizon": 15}})
+    c = controller("pmpc-of-preview", control)
+    assert c.settings.q == (300, 4, 300, 4, 0, 0) and c.N == 15 and c.settings.preview
+    assert c.platform.model.compliance == 0.05
+    pivot = controller("pmpc", control, variant="pivot")
+    assert pivot.platform.model.compliance == 0 and pivot.platform_model.n == 6
+    assert not pivot.settings.preview
+
+
 def test_a_bad_settings_file_stops_the_study_with_exit_code_2(tmp_path, capsys):
     from stewart.cli import main
 
