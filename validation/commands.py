@@ -138,19 +138,28 @@ def _configure_pid_search(parser: argparse.ArgumentParser) -> None:
                         help="every candidate's derivative low-pass [s] (default 0.05)")
     parser.add_argument("--seeds", type=int, default=None, metavar="N",
                         help="Monte-Carlo seeds of V-B1 (default 8, with --quick 1)")
+    parser.add_argument("--check-seeds", type=int, default=None, metavar="N",
+                        help="fresh V-B1 seeds the best candidates must hold too (default 8, "
+                             "with --quick 1; 0: no check)")
+    parser.add_argument("--resume", default=None, metavar="CSV",
+                        help="take the first two stages from a search's pid_search.csv "
+                             "(same grid) and run only the check")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="local processes (joblib; default 2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _run_pid_search(args: argparse.Namespace) -> int:
+    import time
     from dataclasses import replace
 
     from tqdm import tqdm
 
     from stewart.validation.pid_search import (
         SearchSettings,
+        check,
         format_table,
+        read_csv,
         run_search,
         runs_needed,
         write_outputs,
@@ -164,13 +173,20 @@ def _run_pid_search(args: argparse.Namespace) -> int:
             changes[name] = tuple(float(v) for v in text.split(",") if v.strip())
     if args.derivative_filter is not None:
         changes["derivative_filter"] = args.derivative_filter
-    if args.seeds is not None:
-        changes["seeds"] = args.seeds
+    for name in ("seeds", "check_seeds"):
+        if getattr(args, name) is not None:
+            changes[name] = getattr(args, name)
     settings = replace(settings, **changes)
     params = load_params(args.params)
-    with tqdm(total=runs_needed(settings), desc="pid search", unit="run",
-              disable=args.no_progress) as bar:
-        result = run_search(params, settings, workers=args.workers, progress=bar.update)
+    total = settings.check_seeds if args.resume else runs_needed(settings)
+    with tqdm(total=total, desc="pid search", unit="run", disable=args.no_progress) as bar:
+        if args.resume:
+            t0 = time.perf_counter()
+            result = read_csv(args.resume, settings)
+            check(params, result, workers=args.workers, progress=bar.update)
+            result.wall_time = time.perf_counter() - t0
+        else:
+            result = run_search(params, settings, workers=args.workers, progress=bar.update)
         bar.total = bar.n
         bar.refresh()
     paths = write_outputs(result, args.out)

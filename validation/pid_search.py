@@ -11,13 +11,16 @@ candidate's gains in their settings' ``[pid]`` and the study's ``pd`` controller
 ``PID(control.pid)``; they run on the project's parallel runner
 (:func:`stewart.validation.thesis.parallel.run_specs`).
 
-Two stages: every candidate first runs V-B2 and the first seed of V-B1; only those that hold
-the ball in both run the remaining seeds. Each candidate's score (:func:`score_candidate`)
+Three stages: every candidate first runs V-B2 and the first seed of V-B1; only those that
+hold the ball in both run the remaining seeds; then the candidates that held every run, best
+first, run V-B1 on as many fresh seeds (the check), until one holds the ball in all of them:
+the answer. (The noisy runs decide between neighbours of the grid; a candidate picked on
+eight seeds alone may owe its place to them.) Each candidate's score (:func:`score_candidate`)
 from the true ball states: whether it held the ball in every run, the largest excursion
 from the reference, the time after which V-B1's error (averaged over a trailing 0.2 s: the
 process noise jitters the ball by about a millimetre) stays below 2 mm, the integrated
-absolute error (IAE) of V-B1 and of V-B2. :func:`best` picks, among the candidates that held
-every run, the one with the smallest V-B1 IAE (ties: the smaller excursion).
+absolute error (IAE) of V-B1 and of V-B2. :func:`best` ranks the candidates that held every
+run by their V-B1 IAE (ties: the smaller excursion) and skips those the check refuted.
 
 :func:`loop_margins` gives the crossover and the phase margin of a PID on a linear model
 of the ball on the tilting plate (with the plate's height) with the servo's delay and lag,
@@ -67,7 +70,9 @@ class SearchSettings:
         ki: integral gains [rad/m per sample] (eq. 17; ``ki / 0.005`` per second).
         kd: derivative gains [rad s/m].
         derivative_filter: every candidate's derivative low-pass [s].
-        seeds: Monte-Carlo seeds of V-B1.
+        seeds: Monte-Carlo seeds of V-B1 (``0 .. seeds - 1``).
+        check_seeds: fresh V-B1 seeds of the check (``seeds .. seeds + check_seeds - 1``;
+            0: no check).
         quick: the study's short runs (V-B1 5 s, V-B2 1.5 laps).
     """
 
@@ -76,6 +81,7 @@ class SearchSettings:
     kd: tuple[float, ...] = (0.8, 1.0, 1.2)
     derivative_filter: float = DERIVATIVE_FILTER
     seeds: int = 8
+    check_seeds: int = 8
     quick: bool = False
 
     def __post_init__(self) -> None:
@@ -86,13 +92,17 @@ class SearchSettings:
             object.__setattr__(self, name, values)
         if not (isinstance(self.seeds, int) and 1 <= self.seeds <= 100):
             raise InputError(f"pid search seeds = {plain(self.seeds)}: allowed 1..100")
+        if not (isinstance(self.check_seeds, int) and 0 <= self.check_seeds <= 100):
+            raise InputError(f"pid search check_seeds = {plain(self.check_seeds)}: allowed "
+                             "0..100")
         for c in self.candidates():      # checks every gain
             del c
 
     @classmethod
     def quick_grid(cls) -> SearchSettings:
         """A 2 x 1 x 2 grid, one seed, short runs (the slow test's)."""
-        return cls(kp=(1.0, 2.0), ki=(0.03,), kd=(0.6, 0.9), seeds=1, quick=True)
+        return cls(kp=(1.0, 2.0), ki=(0.02,), kd=(0.6, 1.0), seeds=1, check_seeds=1,
+                   quick=True)
 
     def candidates(self) -> list[PIDSettings]:
         """Every grid point, kp slowest."""
@@ -190,12 +200,46 @@ class SearchResult:
         return best(self.rows)
 
 
+def ranked(rows: Sequence[dict]) -> list[dict]:
+    """The rows that held every run and were not refuted by the check, best first."""
+    held = [r for r in rows if r["held_all"] and np.isfinite(r["iae_vb1_mm_s"])
+            and r.get("confirmed") is not False]
+    return sorted(held, key=lambda r: (r["iae_vb1_mm_s"], r["max_excursion_mm"]))
+
+
 def best(rows: Sequence[dict]) -> dict | None:
-    """Among the rows that held every run, the smallest V-B1 IAE, then excursion; or None."""
-    held = [r for r in rows if r["held_all"] and np.isfinite(r["iae_vb1_mm_s"])]
-    if not held:
-        return None
-    return min(held, key=lambda r: (r["iae_vb1_mm_s"], r["max_excursion_mm"]))
+    """The first of :func:`ranked` (after the check: the one it confirmed), or None."""
+    top = ranked(rows)
+    return top[0] if top else None
+
+
+def pid_of(row: dict) -> PIDSettings:
+    """The candidate of a row."""
+    return PIDSettings(kp=row["kp"], ki=row["ki"], kd=row["kd"], use_estimated_velocity=True,
+                       derivative_filter=row["derivative_filter_s"])
+
+
+def check(params: PlatformParams, result: SearchResult, workers: int = 2,
+          progress: Callable[[int], None] | None = None, runner: Runner | None = None
+          ) -> dict | None:
+    """Run the third stage (module docstring); returns the confirmed row or None.
+
+    Fills ``check_held`` and ``confirmed`` of the rows it runs.
+    """
+    if runner is None:
+        from stewart.validation.thesis.parallel import run_specs as runner
+    s = result.settings
+    seeds = list(range(s.seeds, s.seeds + s.check_seeds))
+    if not seeds:
+        return best(result.rows)
+    while (row := best(result.rows)) is not None:
+        specs = candidate_specs(pid_of(row), seeds, False, s.quick)
+        score = score_candidate(runner(params, specs, workers=workers, progress=progress))
+        row["check_held"] = f"{score['held']}/{score['runs']}"
+        row["confirmed"] = score["held_all"]
+        if row["confirmed"]:
+            return row
+    return None
 
 
 def _gains(pid: PIDSettings) -> tuple[float, float, float]:
@@ -231,15 +275,19 @@ def run_search(params: PlatformParams, settings: SearchSettings = SearchSettings
     rows = []
     for c in candidates:
         row = {"kp": c.kp, "ki": c.ki, "ki_per_s": c.ki / c.sample_time, "kd": c.kd,
-               "derivative_filter_s": c.derivative_filter}
+               "derivative_filter_s": c.derivative_filter, "check_held": "",
+               "confirmed": None}
         row.update(score_candidate(results[_gains(c)]))
         rows.append(row)
-    return SearchResult(s, rows, time.perf_counter() - t0)
+    result = SearchResult(s, rows)
+    check(params, result, workers, progress, runner)
+    result.wall_time = time.perf_counter() - t0
+    return result
 
 
 def runs_needed(settings: SearchSettings) -> int:
-    """The most runs a search makes (every candidate in both stages)."""
-    return len(settings.candidates()) * (settings.seeds + 1)
+    """The runs of a search if every candidate ran the first two stages and one the check."""
+    return len(settings.candidates()) * (settings.seeds + 1) + settings.check_seeds
 
 
 # -- the linear loop --------------------------------------------------------------------
@@ -310,7 +358,8 @@ def loop_margins(pid: PIDSettings, params: PlatformParams, extra_delay: float | 
 # -- outputs ----------------------------------------------------------------------------
 
 COLUMNS = ("kp", "ki", "ki_per_s", "kd", "derivative_filter_s", "runs", "held", "held_all",
-           "max_excursion_mm", "settle_s", "iae_vb1_mm_s", "iae_vb2_mm_s", "failure")
+           "max_excursion_mm", "settle_s", "iae_vb1_mm_s", "iae_vb2_mm_s", "failure",
+           "check_held", "confirmed")
 
 
 def write_csv(result: SearchResult, path: str | Path) -> Path:
@@ -326,6 +375,28 @@ def write_csv(result: SearchResult, path: str | Path) -> Path:
     return path
 
 
+def read_csv(path: str | Path, settings: SearchSettings) -> SearchResult:
+    """A search's rows back from its CSV (to rerun the check on them: ``--resume``)."""
+    rows = []
+    with Path(path).open(newline="") as f:
+        for raw in csv.DictReader(f):
+            row: dict = {}
+            for k in COLUMNS:
+                v = raw.get(k, "")
+                if k in ("runs", "held"):
+                    row[k] = int(v)
+                elif k in ("held_all", "confirmed"):
+                    row[k] = {"True": True, "False": False}.get(v)
+                elif k in ("failure", "check_held"):
+                    row[k] = v
+                else:
+                    row[k] = float(v) if v not in ("", "nan") else math.nan
+            rows.append(row)
+    if not rows:
+        raise InputError(f"{path}: no rows")
+    return SearchResult(settings, rows)
+
+
 def _cell(value: object, fmt: str) -> str:
     if isinstance(value, float) and not np.isfinite(value):
         return "-"
@@ -336,23 +407,24 @@ def format_table(rows: Sequence[dict]) -> str:
     """The rows as a Markdown table (the best marked)."""
     top = best(rows)
     lines = ["| kp | ki (per s) | kd | held | max excursion mm | within 2 mm from s | "
-             "IAE V-B1 mm s | IAE V-B2 mm s | first failure |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "IAE V-B1 mm s | IAE V-B2 mm s | first failure | check seeds held |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         mark = " **best**" if r is top else ""
         lines.append(
             f"| {r['kp']:g} | {r['ki']:g} ({r['ki_per_s']:g}) | {r['kd']:g} | "
             f"{r['held']}/{r['runs']}{mark} | {_cell(r['max_excursion_mm'], '.0f')} | "
             f"{_cell(r['settle_s'], '.2f')} | {_cell(r['iae_vb1_mm_s'], '.1f')} | "
-            f"{_cell(r['iae_vb2_mm_s'], '.1f')} | {r['failure'][:40]} |")
+            f"{_cell(r['iae_vb2_mm_s'], '.1f')} | {r['failure'][:40]} | "
+            f"{r.get('check_held') or ''} |")
     return "\n".join(lines)
 
 
 def plot_heatmap(result: SearchResult, path: str | Path) -> Path:
     """The search as a heat map: per ki a kp x kd map of the V-B1 IAE.
 
-    Coloured: the candidates that held every run; a cross where a run lost the ball (with
-    the runs held); the best circled.
+    Coloured: the candidates that held every run ("check" and the runs held where the check
+    refuted one); a cross where a run lost the ball (with the runs held); the best circled.
     """
     import matplotlib
 
@@ -372,6 +444,9 @@ def plot_heatmap(result: SearchResult, path: str | Path) -> Path:
         for i, kp in enumerate(s.kp):
             for j, kd in enumerate(s.kd):
                 r = rows[(kp, ki, kd)]
+                if r["held_all"] and r.get("confirmed") is False:
+                    ax.text(j, i, f"check\n{r['check_held']}", ha="center", va="center",
+                            color="white", fontsize=8)
                 if r["held_all"]:
                     grid[i, j] = r["iae_vb1_mm_s"]
                 else:
@@ -390,7 +465,8 @@ def plot_heatmap(result: SearchResult, path: str | Path) -> Path:
     if image is not None:
         fig.colorbar(image, ax=list(axes[0]), label="IAE V-B1 [mm s]")
     fig.suptitle(f"PID gain search on the full model, T_f = {s.derivative_filter:g} s "
-                 f"(x: a run lost the ball; red: the best)", fontsize=10)
+                 "(x: a run lost the ball; red: the best, held on the check seeds too)",
+                 fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")

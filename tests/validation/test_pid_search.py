@@ -16,6 +16,7 @@ from stewart.validation.pid_search import (
     candidate_specs,
     format_table,
     loop_margins,
+    read_csv,
     rolling_height,
     run_search,
     score_candidate,
@@ -119,6 +120,26 @@ def test_the_search_finds_the_known_answer_on_a_double_integrator():
     assert rows[(0.1, 0.0)]["runs"] == 2              # pruned after the first stage
     top = result.best()
     assert (top["kp"], top["kd"]) == (4.0, 1.0)
+    assert top["confirmed"] is True and top["check_held"] == "8/8"
+    assert rows[(2.0, 1.0)]["confirmed"] is None                # not needed
+
+
+def test_the_check_refutes_a_candidate_that_owes_its_place_to_its_seeds():
+    """The stiffer loop loses the ball on every seed beyond the search's three: the check
+    refutes it and confirms the next."""
+    def runner(params, specs, workers=1, progress=None):
+        out = _double_integrator(params, specs, workers, progress)
+        for r in out:
+            if r.spec.control.pid.kp == 4.0 and r.spec.seed >= 3:
+                r.failure = "1.000 s: the ball left the plate"
+        return out
+
+    settings = SearchSettings(kp=(2.0, 4.0), ki=(0.01,), kd=(1.0,), seeds=3, check_seeds=2)
+    result = run_search(None, settings, runner=runner)
+    first, second = result.rows
+    assert second["confirmed"] is False and second["check_held"] == "0/2"
+    assert first["confirmed"] is True and result.best() is first
+    assert "check" in format_table(result.rows)
 
 
 def test_outputs_and_bad_grids(tmp_path):
@@ -129,6 +150,10 @@ def test_outputs_and_bad_grids(tmp_path):
     lines = paths["csv"].read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("kp,ki,ki_per_s,kd")
     assert "**best**" in paths["table"].read_text()
+    back = read_csv(paths["csv"], settings)
+    assert [(r["kp"], r["ki"], r["held"], r["confirmed"]) for r in back.rows] == [
+        (r["kp"], r["ki"], r["held"], r["confirmed"]) for r in result.rows]
+    assert back.best()["kp"] == result.best()["kp"]
     with pytest.raises(InputError):
         SearchSettings(kp=())
     with pytest.raises(InputError):
