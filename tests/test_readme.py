@@ -133,7 +133,7 @@ def test_the_readme_command_table_lists_exactly_the_registered_subcommands():
     text = README.read_text(encoding="utf-8")
     section = text[text.index("## Commands"):]
     section = section[:section.index("\n## ", 1)]
-    rows = re.findall(r"^\| `stewart ([a-z ]+)` \|", section, re.M)
+    rows = re.findall(r"^\| `stewart ([a-z][a-z -]*)` \|", section, re.M)
     assert len(rows) == len(set(rows))
     groups = {p[:1] for p in PATHS if len(p) > 1}
     leaves = {p for p in PATHS if p not in groups}
