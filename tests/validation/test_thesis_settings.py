@@ -14,12 +14,23 @@ from stewart.validation.thesis.study import (
 )
 
 STUDY_CONTROLLERS = ("pd", "pd-thesis", "pid", "mpc", "ampc", "mpc-preview", "offset-free-mpc",
-                     "offset-free-mpc-preview", "mpc-unconstrained-obstacle", "obstacle-mpc")
+                     "offset-free-mpc-preview", "mpc-unconstrained-obstacle", "obstacle-mpc",
+                     "obstacle-mpc-direct")
 
 
 def test_the_settings_obstacle_defaults_are_the_study_s_full_model_ones():
     assert DEFAULT_SETTINGS.obstacle == OBSTACLE
     assert controller("obstacle-mpc").obstacle == OBSTACLE
+
+
+def test_the_study_compares_the_detour_with_the_mpc_that_only_brakes():
+    detour, braking = controller("obstacle-mpc"), controller("obstacle-mpc-direct")
+    assert detour.planner is not None and detour.uses_disturbance
+    assert braking.planner is None and not braking.uses_disturbance
+    assert braking.obstacle.slack_linear == OBSTACLE.slack_linear
+    specs = experiment_specs(StudySettings(experiments=("obstacle",), plants=("full",)))
+    assert [s.controller for s in specs] == ["mpc-unconstrained-obstacle",
+                                             "obstacle-mpc-direct", "obstacle-mpc"]
 
 
 def test_the_default_settings_build_the_study_s_controllers_as_before():
