@@ -196,7 +196,12 @@ class ObstacleMPC(MPC):
             x = np.asarray(estimate.x, dtype=float)
             if x.shape == (4,):
                 target = MPC._reference_rows(self, reference)[0]
+                plans = self.planner.plans
                 self.planner.update(target, x[[0, 2]], x[[1, 3]])
+                if self.planner.plans != plans:
+                    # A new detour starts at the ball, not where the reference was: the
+                    # feed-forward's differences start afresh (one-sided), without a jump.
+                    self._ref_past = None
         return super().compute(estimate, reference, plate_angles)
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
