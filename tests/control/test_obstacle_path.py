@@ -176,3 +176,16 @@ def test_the_detour_mpc_goes_round_and_reaches_the_goal(start, goal):
     assert closest > 0.05 + 0.01 and final < 1e-3
     if start == (0.07, 0.02):
         assert results["direct"][1] > 0.05                 # stuck in front of the circle
+
+
+def test_a_detour_from_a_ball_short_of_its_set_point_starts_without_a_jump():
+    """The feed-forward's differences start afresh with a new detour: the reference history
+    (the old set point, 30 mm from the ball) is not differenced against the detour's start
+    (the ball), which would ask for the full rate bound in the first tick."""
+    mpc = ObstacleMPC(MPCSettings(preview=False), ObstacleSettings(planner="detour"))
+    ball = np.array([0.07, 0.0, 0.05, 0.0])                  # held, 30 mm short
+    for _ in range(3):
+        mpc.compute(Estimate(ball.copy()), np.array([0.07, 0.08]), np.zeros(2))
+    out = mpc.compute(Estimate(ball.copy()), np.array([-0.07, -0.02]), np.zeros(2))
+    assert mpc.planner.active
+    assert np.max(np.abs(out.plate_rates)) < 1.0            # the bound is 5 rad/s
