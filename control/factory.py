@@ -10,7 +10,8 @@ Observers: ``kf`` (Kalman filter on the disturbance-augmented model, the thesis'
 Controllers: ``pid`` (eq. 17-18 with gains that stabilise this platform: the thesis's
 15.2 / 1 / 4.2 do not, see :mod:`stewart.control.controllers.pid`), ``pid-thesis`` (the printed
 gains), ``mpc``, ``offset-free-mpc``, ``obstacle-mpc`` (keep-out circle of radius 0.05 m at the
-centre).
+centre), ``nmpc`` (the nonlinear MPC on the exact reduced ball model, one real-time
+iteration per tick, :mod:`stewart.control.controllers.nmpc`).
 
 References: ``center``, ``setpoint`` (a point), ``square`` (Fig. 11), ``move`` (a quintic
 move from the start to the point).
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
 from stewart.control.controllers.obstacle import ObstacleMPC
 from stewart.control.controllers.pid import PID, PIDSettings
 from stewart.control.interfaces import Controller, Observer
@@ -67,7 +68,18 @@ def _controllers(delay_compensation: bool, solver: str | None = None,
         "mpc": lambda: MPC(mpc),
         "offset-free-mpc": lambda: OffsetFreeMPC(mpc),
         "obstacle-mpc": lambda: ObstacleMPC(obstacle, s.obstacle),
+        "nmpc": lambda: _nmpc(mpc),
     }
+
+
+def _nmpc(mpc: MPCSettings) -> Controller:
+    """The NMPC with the MPC's weights, bounds and backend (its own model settings).
+
+    (Imported here: the NMPC loads CasADi, which no other controller needs.)
+    """
+    from stewart.control.controllers.nmpc import NMPC, NMPCSettings
+
+    return NMPC(NMPCSettings(mpc.replace(delay_compensation=False)))
 
 
 CONTROLLERS = tuple(_controllers(False))
