@@ -133,15 +133,15 @@ class NMPC(Controller):
         ball = ball_params(params if params is not None else load_params())
         self.ball = BallParams(ball.radius, ball.height, ball.mass, ball.inertia_factor,
                                s.gravity)
-        m = self.settings
-        self.model = ExactTickModel(self.ball, s.dt, m.substeps, m.plate_motion, n, m.compile)
         nx = NX_EXACT
-        q7 = np.concatenate([s.q, [0.0]])
-        self._qdiag = np.tile(q7, n)
         p7 = np.zeros((nx, nx))
         p7[:6, :6] = self.linear.P
-        self._p_terminal = p7
         self._r2 = np.tile(2.0 * np.asarray(s.r), n)            # 2 Rbar (diagonal)
+        self._diag = np.diag_indices(NU * n)
+        self._p_terminal = p7
+        self._qdiag = np.tile(np.concatenate([s.q, [0.0]]), n)[:, None]
+        m = self.settings
+        self.model = ExactTickModel(self.ball, s.dt, m.substeps, m.plate_motion, n, m.compile)
         xmax = np.tile(np.concatenate([s.state_bound, [np.inf]]), n)
         self._rows = np.flatnonzero(np.isfinite(xmax))
         self._xmax = xmax[self._rows]
@@ -149,7 +149,13 @@ class NMPC(Controller):
         self._soft = (np.isin(component, BALL_STATES) if s.soft_state_bounds
                       else np.zeros(len(self._rows), bool))
         self.n_slack = len(BALL_STATES) if self._soft.any() else 0
-        self._slack_col = np.searchsorted(BALL_STATES, component[self._soft])
+        soft_idx, hard_idx = np.flatnonzero(self._soft), np.flatnonzero(~self._soft)
+        self._row_order = np.concatenate([hard_idx, soft_idx, soft_idx])
+        n_hard, n_soft = len(hard_idx), len(soft_idx)
+        # The slacks' entries in the rows: upper rows -1/scale, lower rows +1/scale.
+        col = np.searchsorted(BALL_STATES, component[soft_idx]) + NU * n
+        self._slack_entries = (np.arange(n_hard, n_hard + 2 * n_soft), np.tile(col, 2),
+                               np.repeat([-1.0, 1.0], n_soft), np.tile(soft_idx, 2))
         self._n_u = NU * n
         self.n_z = self._n_u + self.n_slack
         umax = np.tile(np.asarray(s.input_bound), n)
@@ -158,6 +164,9 @@ class NMPC(Controller):
         self._ub = np.concatenate([umax, np.full(self.n_slack, np.inf)])
         self._g_slack = np.full(self.n_slack, s.slack_linear)
         self._u_accept = umax * (1.0 + 1e-3) + 10 * s.eps_abs
+        self._hessian_slack = np.zeros((self.n_z, self.n_z))
+        self._hessian_slack[self._n_u:, self._n_u:] = (2.0 * s.slack_quadratic
+                                                       * np.eye(self.n_slack))
         self.solver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
                                   max_iter_in=s.max_iter_in, initial_guess=s.initial_guess)
         self.reset()
@@ -174,43 +183,26 @@ class NMPC(Controller):
 
     def prepare(self, nodes: np.ndarray, inputs: np.ndarray) -> None:
         """Linearise at the shooting nodes (N, 7) and inputs (N, 2); condense the QP."""
-        n, nx, nu = self.N, NX_EXACT, NU
-        f_nodes, a, b = self.model.linearise(nodes, inputs)
-        gamma = np.zeros((n * nx, n * nu))
-        phi = np.empty((n * nx, nx))
-        free = np.empty(n * nx)
-        g_k, p_k, x_k = np.zeros((nx, n * nu)), np.eye(nx), nodes[0]
-        for k in range(n):
-            x_k = f_nodes[k] + a[k] @ (x_k - nodes[k])        # (the gaps propagated)
-            g_k = a[k] @ g_k
-            g_k[:, k * nu:(k + 1) * nu] += b[k]
-            p_k = a[k] @ p_k
-            gamma[k * nx:(k + 1) * nx] = g_k
-            phi[k * nx:(k + 1) * nx] = p_k
-            free[k * nx:(k + 1) * nx] = x_k
-        qg = self._qdiag[:, None] * gamma
-        qg[-nx:] = self._p_terminal @ gamma[-nx:]
+        free, phi, gamma = self.model.condense(nodes, inputs)
+        qg = self._qdiag * gamma                                   # Qbar Gamma
+        qg[-NX_EXACT:] = self._p_terminal @ gamma[-NX_EXACT:]
         h_uu = 2.0 * (gamma.T @ qg)
-        h_uu[np.diag_indices_from(h_uu)] += self._r2
+        h_uu[self._diag] += self._r2
         h_uu = 0.5 * (h_uu + h_uu.T)
-        c = gamma[self._rows]
-        scale = np.linalg.norm(c, axis=1)
+        scale = np.sqrt(np.einsum("ij,ij->i", gamma[self._rows], gamma[self._rows]))
         scale[scale == 0.0] = 1.0
-        c = c / scale[:, None]
+        order = self._row_order                   # (hard rows, soft upper, soft lower)
+        rows = np.zeros((len(order), self.n_z))
+        rows[:, :self._n_u] = gamma[self._rows[order]] / scale[order, None]
         if self.n_slack:
-            soft, hard = self._soft, ~self._soft
-            cols = np.zeros((int(soft.sum()), self.n_slack))
-            cols[np.arange(len(cols)), self._slack_col] = 1.0 / scale[soft]
-            rows = np.vstack([np.hstack([c[hard], np.zeros((int(hard.sum()), self.n_slack))]),
-                              np.hstack([c[soft], -cols]), np.hstack([c[soft], cols])])
-            hessian = np.zeros((self.n_z, self.n_z))
+            r, col, sign, src = self._slack_entries
+            rows[r, col] = sign / scale[src]
+            hessian = self._hessian_slack.copy()
             hessian[:self._n_u, :self._n_u] = h_uu
-            hessian[self._n_u:, self._n_u:] = (2.0 * self.settings.mpc.slack_quadratic
-                                               * np.eye(self.n_slack))
         else:
-            rows, hessian = c, h_uu
-        self._prep = _Prepared(nodes[0].copy(), free - gamma @ inputs.ravel(), phi, gamma,
-                               2.0 * qg.T, hessian, cho_factor(h_uu), rows, scale)
+            hessian = h_uu
+        self._prep = _Prepared(nodes[0].copy(), free, phi, gamma, 2.0 * qg.T, hessian,
+                               cho_factor(h_uu), rows, scale)
 
     # ---------------------------------------------------------------------------------
     # Feedback

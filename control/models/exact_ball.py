@@ -17,7 +17,8 @@ The ball follows the exact reduced dynamics (:func:`stewart.ball.derivation.exac
 the machine-derived Newton-Euler solution, every transport term), integrated with RK4 in
 ``substeps`` steps per tick; the angles are the profile's own (exact). The tick's map
 ``x+ = F(x, u)`` and its Jacobians ``A = dF/dx``, ``B = dF/du`` are one CasADi function,
-mapped over a horizon in one call (:meth:`ExactTickModel.linearise`).
+mapped over a horizon in one call (:meth:`ExactTickModel.linearise`), and condensed over
+it in the same generated code (:meth:`ExactTickModel.condense`).
 
 With ``compile=True`` the functions are generated as C (CasADi's code generator), compiled
 with the system's C compiler and cached under the user's cache directory
@@ -183,6 +184,32 @@ class _VMFunction:
         return [np.asarray(o).T for o in out]
 
 
+def condensing_function(lin: ca.Function, horizon: int) -> ca.Function:
+    """The horizon's linearisation condensed to the rates.
+
+    ``(nodes (7, N), inputs (2, N)) -> (free (7N), phi (7N, 7), gamma (7N, 2N))``: the
+    states ``x_1..x_N`` stacked are ``free + phi (x_0 - nodes_0) + gamma U`` to first
+    order (multiple shooting: the gaps ``F(s_k, u_k) - s_{k+1}`` propagated).
+    """
+    n, nx, nu = horizon, NX_EXACT, NU_EXACT
+    nodes, inputs = ca.MX.sym("nodes", nx, n), ca.MX.sym("inputs", nu, n)
+    f_nodes, a_all, b_all = lin(nodes, inputs)
+    x_k, g_k, p_k = nodes[:, 0], ca.MX(nx, n * nu), ca.MX.eye(nx)
+    free, phi, gamma = [], [], []
+    for k in range(n):
+        a = a_all[:, k * nx:(k + 1) * nx]
+        x_k = f_nodes[:, k] + a @ (x_k - nodes[:, k])
+        g_k = a @ g_k + ca.horzcat(ca.MX(nx, k * nu), b_all[:, k * nu:(k + 1) * nu],
+                                   ca.MX(nx, (n - k - 1) * nu))
+        p_k = a @ p_k
+        free.append(x_k)
+        gamma.append(g_k)
+        phi.append(p_k)
+    gamma_all = ca.vertcat(*gamma)
+    outputs = [ca.vertcat(*free) - gamma_all @ ca.vec(inputs), ca.vertcat(*phi), gamma_all]
+    return ca.Function("nmpc_condense", [nodes, inputs], [ca.densify(o) for o in outputs])
+
+
 class ExactTickModel:
     """``x+ = F(x, u)`` of the exact reduced model over one tick, with ``A`` and ``B``.
 
@@ -199,8 +226,7 @@ class ExactTickModel:
     """
 
     def __init__(self, ball: BallParams, dt: float, substeps: int = 5,
-                 plate_motion: str = "quintic", horizon: int = 20, compile: bool = True
-                 ) -> None:
+                 plate_motion: str = "quintic", horizon: int = 20, compile: bool = True) -> None:
         if plate_motion not in PLATE_MOTIONS:
             raise InputError(f"plate_motion must be one of {PLATE_MOTIONS}; got "
                              f"{plain(plate_motion)}")
@@ -214,17 +240,17 @@ class ExactTickModel:
                           ["x", "u"], ["x_next", "A", "B"])
         lin = jac.map(horizon, "serial")
         roll = step.mapaccum("nmpc_roll", horizon)
-        functions = [step, jac, _named(lin, "nmpc_lin"), _named(roll, "nmpc_roll")]
+        functions = [step, jac, _named(lin, "nmpc_lin"), _named(roll, "nmpc_roll"),
+                     condensing_function(lin, horizon)]
         library = _compile(functions, "nmpc_exact") if compile else None
         if library is not None:
             lib = ctypes.CDLL(str(library))
-            self._step, self._jac, self._lin, self._roll = (_CFunction(lib, f)
-                                                            for f in functions)
+            wrapped = [_CFunction(lib, f) for f in functions]
             self.backend = "compiled C"
         else:
-            self._step, self._jac, self._lin, self._roll = (_VMFunction(f)
-                                                            for f in functions)
+            wrapped = [_VMFunction(f) for f in functions]
             self.backend = "CasADi VM"
+        self._step, self._jac, self._lin, self._roll, self._condense = wrapped
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``F(x, u)`` (7,) for the state ``x`` (7,) and the rates ``u`` (2,)."""
@@ -247,6 +273,15 @@ class ExactTickModel:
         n = self.N
         return (nxt.copy(), a.reshape(n, NX_EXACT, NX_EXACT).transpose(0, 2, 1).copy(),
                 b.reshape(n, NU_EXACT, NX_EXACT).transpose(0, 2, 1).copy())
+
+    def condense(self, nodes: np.ndarray, inputs: np.ndarray
+                 ) -> tuple[np.ndarray, ...]:
+        """:func:`condensing_function` at the nodes (N, 7) and inputs (N, 2) (new arrays).
+
+        Returns ``free (7N,)``, ``phi (7N, 7)`` and ``gamma (7N, 2N)``.
+        """
+        free, phi, gamma = self._condense(nodes, inputs)
+        return free.ravel().copy(), phi.T.copy(), gamma.T.copy()
 
     def simulate(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """States ``x_0..x_N`` (N+1, 7) from ``x0`` (7,) under the rates ``inputs`` (N, 2)."""
