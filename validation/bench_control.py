@@ -15,6 +15,9 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
   backend, no unconstrained shortcut), and ``kf_mpc_<backend>`` (``kf_mpc_proxsuite``):
   the same QPs on the other backend, the solver comparison (``stewart bench qp`` replays
   them without the loop, OSQP too).
+* ``kf_nmpc``, ``kf_nmpc_jumps``: Kalman filter + the nonlinear MPC on the exact reduced
+  model (one real-time iteration a tick, :mod:`stewart.control.controllers.nmpc`) on the
+  square and on the jumps.
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -211,6 +214,11 @@ def _cases() -> dict:
     for name in others:
         cases[f"kf_mpc_{name}"] = (
             KalmanFilter, lambda name=name: MPC(every.replace(solver=name)), square)
+    # The nonlinear MPC (CasADi: loaded for these cases only).
+    from stewart.control.controllers.nmpc import NMPC
+
+    cases["kf_nmpc"] = (KalmanFilter, NMPC, square)
+    cases["kf_nmpc_jumps"] = (KalmanFilter, NMPC, _Hopping())
     return cases
 
 

@@ -32,6 +32,16 @@ multiple-shooting linearisation, condensed to the rates.
   unconstrained minimiser is tried first (exact: when it keeps every bound with the
   slacks at zero it is the QP's solution).
 
+Why the step is damped: the exact model's centripetal term grows with the square of the
+plate's rate (``5/7 omega^2 x_b``, about 0.9 m/s^2 at 4 rad/s with the ball 8 cm out).
+Linearised on a plan with fast rates, it says that reversing the rates brakes the ball
+(the tangent of ``omega^2`` at ``-4`` falls to ``-48 x_b`` at ``+4``, where the term is
+``+16 x_b``); a full step takes that, and the next linearisation the opposite: the rates
+chatter between their bounds and the ball is lost (stiff weights from the film's
+corner). A proximal term ``rho |U - U_bar|^2`` (``step_weight``, default 1, five times R)
+and, optionally, a trust region (``step_bound``) keep each iteration's step where its
+linearisation holds.
+
 The plan's states (``ControlOutput.plan``) are the QP's linearised prediction. The spin at
 the tick comes from the model's own prediction (no sensor sees it). The disturbance
 estimate is not used (as the plain MPC). ``last_timing`` holds the two phases' times.
@@ -76,12 +86,21 @@ class NMPCSettings:
         substeps: RK4 steps per tick (the reduced-model plant takes 5).
         compile: generate C with CasADi and compile it (cached); False, or no compiler:
             CasADi's virtual machine.
+        step_weight: ``rho`` of the proximal term ``rho |U - U_bar|^2`` on the step from
+            the linearisation's rates ``U_bar`` (the shifted plan) [cost / (rad/s)^2];
+            0: none. It damps the step, not the answer: a plan that the iterations
+            reproduce (``U = U_bar``) is the optimal control problem's own solution.
+        step_bound: the trust region ``|U - U_bar| <= step_bound`` per rate [rad/s]
+            (inf: none), so that one real-time iteration does not step beyond where its
+            linearisation holds (the module docstring says why it matters).
     """
 
     mpc: MPCSettings = field(default_factory=MPCSettings)
     plate_motion: str = "quintic"
     substeps: int = 5
     compile: bool = True
+    step_weight: float = 1.0
+    step_bound: float = math.inf
 
     def __post_init__(self) -> None:
         if not isinstance(self.mpc, MPCSettings):
@@ -99,6 +118,12 @@ class NMPCSettings:
                              "int >= 1")
         if not isinstance(self.compile, bool):
             raise InputError("NMPCSettings.compile must be a bool")
+        if not (math.isfinite(self.step_weight) and self.step_weight >= 0):
+            raise InputError(f"NMPCSettings.step_weight = {plain(self.step_weight)}: must be "
+                             "finite and >= 0")
+        if not self.step_bound > 0:
+            raise InputError(f"NMPCSettings.step_bound = {plain(self.step_bound)}: must be "
+                             "> 0 (inf: none)")
 
 
 @dataclass
@@ -114,6 +139,9 @@ class _Prepared:
     chol: tuple             # the rates' block's Cholesky factor
     rows: np.ndarray        # the QP's normalised state rows (with the slacks)
     scale: np.ndarray       # the rows' norms (per bounded state)
+    inputs: np.ndarray      # the linearisation's rates U_bar (2N,)
+    lb: np.ndarray          # the rates' box with the trust region, the slacks' (n_z,)
+    ub: np.ndarray
 
 
 class NMPC(Controller):
@@ -187,7 +215,7 @@ class NMPC(Controller):
         qg = self._qdiag * gamma                                   # Qbar Gamma
         qg[-NX_EXACT:] = self._p_terminal @ gamma[-NX_EXACT:]
         h_uu = 2.0 * (gamma.T @ qg)
-        h_uu[self._diag] += self._r2
+        h_uu[self._diag] += self._r2 + 2.0 * self.settings.step_weight
         h_uu = 0.5 * (h_uu + h_uu.T)
         scale = np.sqrt(np.einsum("ij,ij->i", gamma[self._rows], gamma[self._rows]))
         scale[scale == 0.0] = 1.0
@@ -201,8 +229,15 @@ class NMPC(Controller):
             hessian[:self._n_u, :self._n_u] = h_uu
         else:
             hessian = h_uu
+        u_bar = inputs.ravel().copy()
+        lb, ub = self._lb, self._ub
+        bound = self.settings.step_bound
+        if math.isfinite(bound):
+            lb, ub = lb.copy(), ub.copy()
+            np.maximum(lb[:self._n_u], u_bar - bound, out=lb[:self._n_u])
+            np.minimum(ub[:self._n_u], u_bar + bound, out=ub[:self._n_u])
         self._prep = _Prepared(nodes[0].copy(), free, phi, gamma, 2.0 * qg.T, hessian,
-                               cho_factor(h_uu), rows, scale)
+                               cho_factor(h_uu), rows, scale, u_bar, lb, ub)
 
     # ---------------------------------------------------------------------------------
     # Feedback
@@ -233,17 +268,21 @@ class NMPC(Controller):
         free = p.f0 + p.phi @ (x0 - p.s0)
         x_target, u_target = self._targets(ref)
         g = p.grad @ (free - x_target) - self._r2 * u_target
+        if self.settings.step_weight:
+            g -= 2.0 * self.settings.step_weight * p.inputs
         if self.settings.mpc.unconstrained_first:
             u = -cho_solve(p.chol, g)
             xs = free + p.gamma @ u
-            if (np.abs(u) <= self._umax).all() and (np.abs(xs[self._rows]) <= self._xmax).all():
+            n_u = self._n_u
+            if ((u >= p.lb[:n_u]).all() and (u <= p.ub[:n_u]).all()
+                    and (np.abs(xs[self._rows]) <= self._xmax).all()):
                 z = np.concatenate([u, np.zeros(self.n_slack)])
                 result = QPResult(z, "solved", 0, time.perf_counter() - t0,
                                   0.5 * float(g @ u), backend="unconstrained")
                 return u.reshape(self.N, NU), xs, "", result
         lo, hi = self._bounds(free)
         problem = QPProblem.unchecked(p.hessian, np.concatenate([g, self._g_slack]), p.rows,
-                                      lo, hi, self._lb, self._ub)
+                                      lo, hi, p.lb, p.ub)
         result = self.solver.solve(problem)
         if result.status != "solved" or not result.ok:
             return None, free, f"QP {result.status}", result

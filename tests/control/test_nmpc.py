@@ -110,8 +110,11 @@ def test_prediction_equals_the_plant(nmpc: NMPC, ball: BallParams) -> None:
 
 
 def test_equals_the_linear_mpc_near_the_origin() -> None:
-    """On eq. 21's plate motion the NMPC's linearisation at rest is eq. 21 (RK4 exact)."""
-    nmpc = NMPC(NMPCSettings(plate_motion="constant_rate"))
+    """On eq. 21's plate motion the NMPC's linearisation at rest is eq. 21 (RK4 exact).
+
+    (Without the proximal term, which pulls the first plan towards the initial guess 0.)
+    """
+    nmpc = NMPC(NMPCSettings(plate_motion="constant_rate", step_weight=0.0))
     mpc = MPC()
     ref = np.zeros((21, 2))
     for x in ([1e-3, 0, -5e-4, 0], [0, 2e-3, 1e-3, -1e-3]):
@@ -128,7 +131,7 @@ def test_equals_the_linear_mpc_near_the_origin() -> None:
 
 def test_quintic_model_differs_by_its_transport_term_only_slightly() -> None:
     """On the plant's plate motion the first command stays within 10 % of eq. 21's."""
-    nmpc, mpc = NMPC(), MPC()
+    nmpc, mpc = NMPC(NMPCSettings(step_weight=0.0)), MPC()
     estimate = Estimate(np.array([2e-3, 0, 0, 0.0]))
     a = nmpc.compute(estimate, np.zeros((21, 2)), np.zeros(2))
     b = mpc.compute(estimate, np.zeros((21, 2)), np.zeros(2))
@@ -164,6 +167,34 @@ def test_closed_loop_reaches_the_centre_on_the_reduced_plant() -> None:
     assert np.abs(log["measurement"][-100:]).max() < 1e-3
 
 
+def test_closed_loops_near_the_origin_agree_with_the_linear_mpc() -> None:
+    """With the proximal term too: on eq. 21's own model from 2 mm, within 5 % of the start."""
+    from stewart.control.models.thesis import rate_input_model
+
+    model = rate_input_model(TS, "project")
+    results = []
+    for ctrl in (NMPC(NMPCSettings(plate_motion="constant_rate")), MPC()):
+        x, theta, path = np.array([2e-3, 0, -1e-3, 0, 0, 0.0]), np.zeros(2), []
+        for _ in range(200):
+            out = ctrl.compute(Estimate(x[:4]), np.zeros((21, 2)), theta)
+            x = model.A @ np.concatenate([x[:4], theta]) + model.B @ out.plate_rates
+            theta = out.plate_angles
+            path.append(x[:4].copy())
+        results.append(np.array(path))
+    np.testing.assert_allclose(results[0], results[1], atol=0.05 * 2e-3)
+
+
+def test_stiff_corner_start_is_stabilised_on_the_reduced_plant() -> None:
+    """Fast plate rates with the ball far out: the damped step keeps the iterations sane."""
+    from stewart.validation.nmpc_comparison import run_comparison
+
+    figures = run_comparison(load_params(), ["corner"], ("reduced",), progress=False)
+    nmpc = figures["runs"][("corner", "reduced", "nmpc")]
+    assert nmpc["fallbacks"] == 0
+    assert nmpc["settling_s"] < 1.5
+    assert nmpc["max_radius_m"] < 0.14
+
+
 def test_settings_are_checked() -> None:
     with pytest.raises(InputError, match="plate_motion"):
         NMPCSettings(plate_motion="cubic")
@@ -173,6 +204,10 @@ def test_settings_are_checked() -> None:
         NMPCSettings(MPCSettings(delay_compensation=True))
     with pytest.raises(InputError, match="signs"):
         NMPCSettings(MPCSettings(signs="thesis"))
+    with pytest.raises(InputError, match="step_weight"):
+        NMPCSettings(step_weight=-1.0)
+    with pytest.raises(InputError, match="step_bound"):
+        NMPCSettings(step_bound=0.0)
     with pytest.raises(InputError, match="MPCSettings"):
         NMPCSettings(mpc={"horizon": 20})
 
