@@ -1,12 +1,16 @@
 """The NMPC beside the linear MPC: closed loops on both plants, three experiments.
 
-The nonlinear MPC (:mod:`stewart.control.controllers.nmpc`) and the linear MPC on eq. 21
-(:class:`stewart.control.controllers.mpc.MPC`), the same weights, bounds and backend, each
+The nonlinear MPC (:mod:`stewart.control.controllers.nmpc`; ``nmpc``: the plate's motion
+within a tick as the reduced plant's, ``nmpc-cr``: at a constant rate, eq. 21's
+assumption) and the linear MPC on eq. 21 (:class:`stewart.control.controllers.mpc.MPC`),
+the same weights, bounds and backend, each
 with the noise-free Kalman filter, on the reduced-model plant (which the NMPC predicts
 exactly) and on the full model (servos, lag, compliance):
 
 * ``stabilise``: the ball at rest at ``(0.05, 0)``, the centre as the set-point, 3 s;
 * ``square``: the square of Fig. 11 with preview, 1.5 laps, errors after the first 3 s;
+* ``square_stiff``: the same square with stiff weights (per axis 500 on the position, 5
+  on the velocity), where the feedback is fast enough for the model to matter;
 * ``corner``: the ball at rest at ``(0.08, -0.10)`` (the film's corner), stiff weights
   (per axis 500 on the position, 5 on the velocity) so that the plan reaches the angle and
   rate bounds: large angles and fast plate rates with the ball far out, where the
@@ -39,10 +43,12 @@ STIFF = MPCSettings(q=q_per_axis((500.0, 5.0, 0.0, 500.0, 5.0, 0.0)))
 EXPERIMENTS = {
     "stabilise": ((0.05, 0.0), 3.0, False, MPCSettings()),
     "square": ((0.05, -0.05), 6.0, True, MPCSettings()),
+    "square_stiff": ((0.05, -0.05), 6.0, True, STIFF),
     "corner": ((0.08, -0.10), 3.0, False, STIFF),
 }
 PLANTS = ("reduced", "full")
-CONTROLLERS = ("mpc", "nmpc")
+CONTROLLERS = ("mpc", "nmpc", "nmpc-cr")
+_POSITION_BOUND = np.array([STIFF.state_bound[0], STIFF.state_bound[2]])
 #: The square's errors count from here [s] (the start's transient excluded).
 SQUARE_FROM = 3.0
 
@@ -50,7 +56,8 @@ SQUARE_FROM = 3.0
 def _controller(name: str, settings: MPCSettings, params: PlatformParams) -> MPC | NMPC:
     if name == "mpc":
         return MPC(settings)
-    return NMPC(NMPCSettings(settings), params)
+    motion = "constant_rate" if name == "nmpc-cr" else "quintic"
+    return NMPC(NMPCSettings(settings, plate_motion=motion), params)
 
 
 def _metrics(log: dict, start: tuple[float, float], square: bool) -> dict:
@@ -61,7 +68,8 @@ def _metrics(log: dict, start: tuple[float, float], square: bool) -> dict:
            "controller_p99_us": float(np.percentile(ct, 99)),
            "max_angle_rad": float(np.abs(log["plate_angles"]).max()),
            "fallbacks": int(np.sum(log["controller_ok"] < 0.5)),
-           "max_radius_m": float(np.hypot(pos[:, 0], pos[:, 1]).max())}
+           "max_radius_m": float(np.hypot(pos[:, 0], pos[:, 1]).max()),
+           "beyond_bounds_mm": 1e3 * float(np.max(np.abs(pos) - _POSITION_BOUND, initial=0.0))}
     err = np.hypot(*(pos - ref).T)
     if square:
         keep = t >= SQUARE_FROM
@@ -101,17 +109,21 @@ def run_comparison(params: PlatformParams, experiments: list[str] | None = None,
 
 
 def format_table(figures: dict) -> str:
-    """One row per run: the experiment's figures and the controller's tick."""
-    lines = [f"{'experiment':10s} {'plant':8s} {'ctrl':5s} {'figures':62s} "
-             f"{'max angle':>9s} {'ctrl med/p99 us':>16s} fallbacks"]
+    """One row per run: the experiment's figures and the controller's tick.
+
+    ``beyond``: how far the ball went past the position bounds (0.09, 0.11 m) [mm].
+    """
+    lines = [f"{'experiment':12s} {'plant':8s} {'ctrl':7s} {'figures':62s} "
+             f"{'beyond':>6s} {'max angle':>9s} {'ctrl med/p99 us':>16s} fallbacks"]
     for (experiment, plant, ctrl), m in figures["runs"].items():
         if "max_error_mm" in m:
             what = f"square error max {m['max_error_mm']:.2f} mm, mean {m['mean_error_mm']:.2f} mm"
         else:
             what = (f"settle {m['settling_s']:.3f} s, overshoot {m['overshoot_pct']:.1f} %, "
                     f"rms {m['rms_mm']:.1f} mm")
-        lines.append(f"{experiment:10s} {plant:8s} {ctrl:5s} {what:62s} "
-                     f"{m['max_angle_rad']:9.3f} {m['controller_median_us']:7.0f} / "
+        lines.append(f"{experiment:12s} {plant:8s} {ctrl:7s} {what:62s} "
+                     f"{m['beyond_bounds_mm']:6.1f} {m['max_angle_rad']:9.3f} "
+                     f"{m['controller_median_us']:7.0f} / "
                      f"{m['controller_p99_us']:6.0f} {m['fallbacks']:9d}")
     return "\n".join(lines)
 
@@ -131,7 +143,7 @@ def plot_comparison(figures: dict, path: str | Path) -> Path:
     for (experiment, plant, ctrl), log in figures["logs"].items():
         ax = axes[plants.index(plant), experiments.index(experiment)]
         pos, ref = log["measurement"], log["reference"]
-        if experiment == "square":
+        if experiment.startswith("square"):
             ax.plot(1e3 * log["t"], 1e3 * np.hypot(*(pos - ref).T), label=ctrl, lw=1)
             ax.set_ylabel("tracking error [mm]")
         else:

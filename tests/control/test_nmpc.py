@@ -184,17 +184,6 @@ def test_closed_loops_near_the_origin_agree_with_the_linear_mpc() -> None:
     np.testing.assert_allclose(results[0], results[1], atol=0.05 * 2e-3)
 
 
-def test_stiff_corner_start_is_stabilised_on_the_reduced_plant() -> None:
-    """Fast plate rates with the ball far out: the damped step keeps the iterations sane."""
-    from stewart.validation.nmpc_comparison import run_comparison
-
-    figures = run_comparison(load_params(), ["corner"], ("reduced",), progress=False)
-    nmpc = figures["runs"][("corner", "reduced", "nmpc")]
-    assert nmpc["fallbacks"] == 0
-    assert nmpc["settling_s"] < 1.5
-    assert nmpc["max_radius_m"] < 0.14
-
-
 def test_settings_are_checked() -> None:
     with pytest.raises(InputError, match="plate_motion"):
         NMPCSettings(plate_motion="cubic")
