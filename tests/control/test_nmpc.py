@@ -93,6 +93,15 @@ def _plant_steps(ball: BallParams, x0: np.ndarray, u: np.ndarray, substeps: int
     return np.array(out)
 
 
+def test_without_a_compiler_it_runs_on_the_vm(ball: BallParams, monkeypatch) -> None:
+    import shutil
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    model = ExactTickModel(ball, TS, 5, "quintic", horizon=2)
+    assert model.backend == "CasADi VM"
+    assert np.all(np.isfinite(model.step(np.zeros(7), np.ones(2))))
+
+
 def test_prediction_equals_the_plant(nmpc: NMPC, ball: BallParams) -> None:
     """The plan's model is the reduced plant's: the same integration to rounding, and a
     fine one (50 RK4 steps a tick) to the integrator's error."""
