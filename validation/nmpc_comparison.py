@@ -60,6 +60,31 @@ def _controller(name: str, settings: MPCSettings, params: PlatformParams) -> MPC
     return NMPC(NMPCSettings(settings, plate_motion=motion), params)
 
 
+class _PhaseTimes:
+    """The NMPC's two phases per tick (``NMPC.last_timing``), recorded around ``compute``."""
+
+    def __init__(self, controller: NMPC) -> None:
+        self.controller, self.feedback, self.preparation = controller, [], []
+        self._compute = controller.compute
+        controller.compute = self                      # (the loop calls this instead)
+
+    def __call__(self, *args: object) -> object:
+        out = self._compute(*args)
+        timing = self.controller.last_timing
+        self.feedback.append(timing["feedback"])
+        self.preparation.append(timing["preparation"])
+        return out
+
+    def figures(self) -> dict:
+        """Median and p99 of each phase [us]."""
+        out = {}
+        for name in ("feedback", "preparation"):
+            us = 1e6 * np.array(getattr(self, name))
+            out[f"{name}_median_us"] = float(np.median(us))
+            out[f"{name}_p99_us"] = float(np.percentile(us, 99))
+        return out
+
+
 def _metrics(log: dict, start: tuple[float, float], square: bool) -> dict:
     """The run's figures (module docstring) from its log's arrays."""
     t, pos, ref = log["t"], log["measurement"], log["reference"]
@@ -100,10 +125,13 @@ def run_comparison(params: PlatformParams, experiments: list[str] | None = None,
         plant = (ReducedModelPlant(stewart) if plant_name == "reduced"
                  else FullModelPlant(stewart))
         reference = Square(side=0.1, side_time=1.0) if square else Setpoint((0.0, 0.0))
-        loop = ControlLoop(params, plant, KalmanFilter(),
-                           _controller(ctrl, settings, params), reference)
+        controller = _controller(ctrl, settings, params)
+        phases = _PhaseTimes(controller) if isinstance(controller, NMPC) else None
+        loop = ControlLoop(params, plant, KalmanFilter(), controller, reference)
         log = loop.run(duration, ball=start).arrays()
         runs[key] = _metrics(log, start, square)
+        if phases is not None:
+            runs[key].update(phases.figures())
         logs[key] = log
     return {"runs": runs, "logs": logs}
 
@@ -125,6 +153,12 @@ def format_table(figures: dict) -> str:
                      f"{m['beyond_bounds_mm']:6.1f} {m['max_angle_rad']:9.3f} "
                      f"{m['controller_median_us']:7.0f} / "
                      f"{m['controller_p99_us']:6.0f} {m['fallbacks']:9d}")
+    phases = [m for m in figures["runs"].values() if "feedback_median_us" in m]
+    if phases:
+        lines.append("NMPC phases over its runs (median of the runs' medians / of their p99s): "
+                     + ", ".join(f"{name} {np.median([m[f'{name}_median_us'] for m in phases]):.0f}"
+                                 f" / {np.median([m[f'{name}_p99_us'] for m in phases]):.0f} us"
+                                 for name in ("feedback", "preparation")))
     return "\n".join(lines)
 
 
