@@ -14,7 +14,8 @@ Controllers: ``pid`` (eq. 17-18 with gains that stabilise this platform: the the
 gains), ``mpc``, ``offset-free-mpc``, ``obstacle-mpc`` (keep-out circle of radius 0.05 m at the
 centre), ``pmpc`` and ``pmpc-of`` (the MPC and the offset-free MPC on the platform model:
 servo lag and delay, pivot height, compliance; :mod:`stewart.control.controllers.mpc_platform`,
-docs/platform_mpc.md).
+docs/platform_mpc.md), ``nmpc`` (the nonlinear MPC on the exact reduced ball model, one
+real-time iteration per tick, :mod:`stewart.control.controllers.nmpc`).
 
 References: ``center``, ``setpoint`` (a point), ``square`` (Fig. 11), ``move`` (a quintic
 move from the start to the point).
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from stewart.control.controllers.mpc import MPC, OffsetFreeMPC
+from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
 from stewart.control.controllers.mpc_platform import (
     PlatformMPC,
     PlatformOffsetFreeMPC,
@@ -88,7 +89,18 @@ def _controllers(delay_compensation: bool, solver: str | None = None,
         "obstacle-mpc": lambda: ObstacleMPC(obstacle, s.obstacle),
         "pmpc": lambda: PlatformMPC(pmpc, platform),
         "pmpc-of": lambda: PlatformOffsetFreeMPC(pmpc, platform),
+        "nmpc": lambda: _nmpc(mpc),
     }
+
+
+def _nmpc(mpc: MPCSettings) -> Controller:
+    """The NMPC with the MPC's weights, bounds and backend (its own model settings).
+
+    (Imported here: the NMPC loads CasADi, which no other controller needs.)
+    """
+    from stewart.control.controllers.nmpc import NMPC, NMPCSettings
+
+    return NMPC(NMPCSettings(mpc.replace(delay_compensation=False)))
 
 
 CONTROLLERS = tuple(_controllers(False))

@@ -20,6 +20,9 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
   default settings' platform model, servo lag and delay, pivot and compliance, twelve
   states, the numpy tick); ``pkf_pmpc_qp_every_tick``: the same with the QP every tick.
   (The reduced plant has no lag: the timing, not the tracking, is the point.)
+* ``kf_nmpc``, ``kf_nmpc_jumps``: Kalman filter + the nonlinear MPC on the exact reduced
+  model (one real-time iteration a tick, :mod:`stewart.control.controllers.nmpc`) on the
+  square and on the jumps.
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -228,6 +231,11 @@ def _cases() -> dict:
     cases["pkf_pmpc_qp_every_tick"] = (lambda: make_observer("pkf", qp_every_tick),
                                        lambda: make_controller("pmpc", settings=qp_every_tick),
                                        square)
+    # The nonlinear MPC (CasADi: loaded for these cases only).
+    from stewart.control.controllers.nmpc import NMPC
+
+    cases["kf_nmpc"] = (KalmanFilter, NMPC, square)
+    cases["kf_nmpc_jumps"] = (KalmanFilter, NMPC, _Hopping())
     return cases
 
 
