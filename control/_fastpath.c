@@ -2,8 +2,9 @@
  *
  * Each function is the same arithmetic as lines of numpy in control/observers/kalman.py,
  * control/observers/outliers.py, control/observers/mhe_unconstrained.py,
- * control/controllers/mpc_affine.py or control/controllers/mpc.py (kf_step: a whole Kalman
- * tick with its outlier gate; mpc_tick: the MPC's whole tick when no bound is active), in
+ * control/controllers/mpc_affine.py, control/controllers/mpc_qp.py or control/controllers/mpc.py
+ * (kf_step: a whole Kalman tick with its outlier gate; mpc_tick: the MPC's whole tick when
+ * no bound is active; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after), in
  * one call instead of ten to forty numpy calls: on this project's target (CPython, small
  * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
  * arithmetic, and about twice that in a tick after a sleep. Results agree with the
@@ -557,6 +558,23 @@ done:
     return result;
 }
 
+/* The bounded command of the first rate (as MPC._safe_command): cmd = [rate (2), angles
+ * (2), clamped] from the rate r and the angles theta; c = [dt, delay, umax (2), amax (2)]. */
+static void bounded_command(const double *c, const double *r, const double *theta,
+                            double *cmd) {
+    double dt = c[0];
+    int clamped = 0;
+    for (int i = 0; i < 2; ++i) {
+        double umax = c[2 + i], amax = c[4 + i], th = theta[i];
+        double nxt = fmin(fmax(th + dt * fmin(fmax(r[i], -umax), umax), -amax), amax);
+        double out = fmin(fmax((nxt - th) / dt, -umax), umax);
+        clamped = clamped || fabs(out - r[i]) > 1e-3 * umax;
+        cmd[i] = out;
+        cmd[2 + i] = nxt;
+    }
+    cmd[4] = clamped;
+}
+
 #define MAX_UX 2048   /* the largest stacked plan (rates and states) of mpc_tick */
 
 PyDoc_STRVAR(mpc_tick_doc,
@@ -643,21 +661,181 @@ static PyObject *mpc_tick(PyObject *self, PyObject *const *args, Py_ssize_t narg
     memcpy(data(&b[13]), ux, (size_t)nu * sizeof(double));
     memcpy(plan, x0, NX_ * sizeof(double));
     memcpy(plan + NX_, ux + nu, (size_t)(rows - nu) * sizeof(double));
-    int clamped = 0;
-    for (int i = 0; i < NU_; ++i) {              /* as MPC._safe_command */
-        double umax = c[2 + i], amax = c[4 + i], r = ux[i], th = theta[i];
-        double nxt = fmin(fmax(th + dt * fmin(fmax(r, -umax), umax), -amax), amax);
-        double out = fmin(fmax((nxt - th) / dt, -umax), umax);
-        clamped = clamped || fabs(out - r) > 1e-3 * umax;
-        cmd[i] = out;
-        cmd[NU_ + i] = nxt;
-    }
-    cmd[4] = clamped;
+    bounded_command(c, ux, theta, cmd);
     status = 1;
 finish:
     result = PyLong_FromLong(status);
 done:
     release(b, 15);
+    return result;
+}
+
+#define MAX_X 64      /* the largest prediction state of mpc_qp_data / mpc_qp_finish */
+#define MAX_ROWS 4096 /* the largest number of the QP's general rows (mpc_qp_data) */
+
+PyDoc_STRVAR(mpc_qp_data_doc,
+"mpc_qp_data(Gt, g0, Wt, lo_c, hi_c, A, B, E, x, tail, d, theta, u_sent, past, ref,\n"
+"            consts, x0, g, lo, hi) -> int\n"
+"\n"
+"The MPC's QP data of a tick (CondensedQP.tick_problem, MPC._c_qp_compute): the initial\n"
+"state x0 = [x (4), theta, tail] (consts[1] != 0, the delay handling: A [x, theta -\n"
+"dt u_sent, tail] + B u_sent + E d), the tick's data v = [x0, d, past, ref], the linear\n"
+"term g = g0 + G v (Gt = G^T, C-contiguous) and the rows' bounds lo = lo_c - W [x0, d],\n"
+"hi = hi_c - W [x0, d] (Wt = W^T), each clipped to [-consts[2], consts[2]] (DAQP's\n"
+"bound for none; inf keeps them). consts = [dt, delay, clip]. Writes x0 (nx), g, lo and\n"
+"hi and returns 1; -1 if an input, x0, g or a bound's shift is not finite (the outputs\n"
+"then undefined).");
+
+static PyObject *mpc_qp_data(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 20) {
+        PyErr_Format(PyExc_TypeError, "mpc_qp_data takes 20 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { NB_ = 4, NU_ = 2, ND_ = 2 };
+    Buf b[20] = {0};
+    static const char *names[20] = {"Gt", "g0", "Wt", "lo_c", "hi_c", "A", "B", "E", "x",
+                                    "tail", "d", "theta", "u_sent", "past", "ref", "consts",
+                                    "x0", "g", "lo", "hi"};
+    PyObject *result = NULL;
+    if (get(args[16], &b[16], -1, 1, names[16]) || get(args[17], &b[17], -1, 1, names[17])
+            || get(args[18], &b[18], -1, 1, names[18])
+            || get(args[9], &b[9], -1, 0, names[9]) || get(args[13], &b[13], -1, 0, names[13])
+            || get(args[14], &b[14], -1, 0, names[14])) goto done;
+    Py_ssize_t nx = length(&b[16]), nz = length(&b[17]), m = length(&b[18]);
+    Py_ssize_t k2 = length(&b[13]), r2 = length(&b[14]);
+    Py_ssize_t nw = nx + ND_, cols = nw + k2 + r2;
+    if (nx < NB_ + NU_ || nx > MAX_X || m > MAX_ROWS || cols > MAX_V
+            || length(&b[9]) != nx - NB_ - NU_) {
+        PyErr_Format(PyExc_ValueError, "mpc_qp_data: x0 %zd values (6 to %d, tail %zd), %zd "
+                     "rows (at most %d), data %zd (at most %d)", nx, MAX_X, length(&b[9]), m,
+                     MAX_ROWS, cols, MAX_V);
+        goto done;
+    }
+    if (get(args[0], &b[0], cols * nz, 0, names[0]) || get(args[1], &b[1], nz, 0, names[1])
+            || get(args[2], &b[2], nw * m, 0, names[2]) || get(args[3], &b[3], m, 0, names[3])
+            || get(args[4], &b[4], m, 0, names[4])
+            || get(args[5], &b[5], nx * nx, 0, names[5])
+            || get(args[6], &b[6], nx * NU_, 0, names[6])
+            || get(args[7], &b[7], nx * ND_, 0, names[7])
+            || get(args[8], &b[8], NB_, 0, names[8]) || get(args[10], &b[10], ND_, 0, names[10])
+            || get(args[11], &b[11], NU_, 0, names[11])
+            || get(args[12], &b[12], NU_, 0, names[12])
+            || get(args[15], &b[15], 3, 0, names[15])
+            || get(args[19], &b[19], m, 1, names[19])) goto done;
+    const double *x = data(&b[8]), *tail = data(&b[9]), *d = data(&b[10]);
+    const double *theta = data(&b[11]), *u_sent = data(&b[12]), *c = data(&b[15]);
+    double *x0 = data(&b[16]), *g = data(&b[17]), *lo = data(&b[18]), *hi = data(&b[19]);
+    long status = -1;
+    if (!all_finite(x, NB_) || !all_finite(tail, nx - NB_ - NU_) || !all_finite(d, ND_)
+            || !all_finite(theta, NU_) || !all_finite(data(&b[13]), k2)
+            || !all_finite(data(&b[14]), r2)) goto finish;
+    double dt = c[0], clip = c[2], v[MAX_V];
+    if (c[1] != 0.0) {
+        const double *A = data(&b[5]), *B = data(&b[6]), *E = data(&b[7]);
+        double now[MAX_X];
+        memcpy(now, x, NB_ * sizeof(double));
+        for (int i = 0; i < NU_; ++i) now[NB_ + i] = theta[i] - dt * u_sent[i];
+        memcpy(now + NB_ + NU_, tail, (size_t)(nx - NB_ - NU_) * sizeof(double));
+        for (Py_ssize_t i = 0; i < nx; ++i) {
+            double s = 0.0;
+            for (Py_ssize_t j = 0; j < nx; ++j) s += A[i * nx + j] * now[j];
+            for (int j = 0; j < NU_; ++j) s += B[i * NU_ + j] * u_sent[j];
+            double w = 0.0;
+            for (int j = 0; j < ND_; ++j) w += E[i * ND_ + j] * d[j];
+            v[i] = s + w;
+        }
+        if (!all_finite(v, nx)) goto finish;
+    } else {
+        memcpy(v, x, NB_ * sizeof(double));
+        memcpy(v + NB_, theta, NU_ * sizeof(double));
+        memcpy(v + NB_ + NU_, tail, (size_t)(nx - NB_ - NU_) * sizeof(double));
+    }
+    memcpy(x0, v, (size_t)nx * sizeof(double));
+    memcpy(v + nx, d, ND_ * sizeof(double));
+    memcpy(v + nw, data(&b[13]), (size_t)k2 * sizeof(double));
+    memcpy(v + nw + k2, data(&b[14]), (size_t)r2 * sizeof(double));
+    memcpy(g, data(&b[1]), (size_t)nz * sizeof(double));
+    matvec_t(data(&b[0]), v, g, nz, cols, 1);
+    double f[MAX_ROWS];
+    matvec_t(data(&b[2]), v, f, m, nw, 0);
+    if (!all_finite(g, nz) || !all_finite(f, m)) goto finish;
+    const double *lo_c = data(&b[3]), *hi_c = data(&b[4]);
+    for (Py_ssize_t i = 0; i < m; ++i) {
+        lo[i] = fmin(fmax(lo_c[i] - f[i], -clip), clip);
+        hi[i] = fmin(fmax(hi_c[i] - f[i], -clip), clip);
+    }
+    status = 1;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 20);
+    return result;
+}
+
+PyDoc_STRVAR(mpc_qp_finish_doc,
+"mpc_qp_finish(z, u_accept, umax, St, x0, d, theta, consts, plan, u, cmd) -> int\n"
+"\n"
+"The MPC's tick after its QP (MPC._c_qp_compute; CondensedQP._check, MPC._safe_command,\n"
+"MPC.predict): the rates of the solution z (its first 2N values) within u_accept, clipped\n"
+"to +-umax into u (2N), the plan's states [x0; S [x0, u, d]] into plan ((N+1) nx; St =\n"
+"S^T, C-contiguous) and the bounded command of the first rate into cmd [rate (2),\n"
+"angles (2), clamped] (consts = [dt, delay, umax (2), amax (2)], as mpc_tick). Returns 1;\n"
+"0 if a rate is outside u_accept, -1 if z is not finite (nothing written then).");
+
+static PyObject *mpc_qp_finish(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 11) {
+        PyErr_Format(PyExc_TypeError, "mpc_qp_finish takes 11 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { NU_ = 2, ND_ = 2 };
+    Buf b[11] = {0};
+    static const char *names[11] = {"z", "u_accept", "umax", "St", "x0", "d", "theta",
+                                    "consts", "plan", "u", "cmd"};
+    PyObject *result = NULL;
+    if (get(args[0], &b[0], -1, 0, names[0]) || get(args[4], &b[4], -1, 0, names[4])
+            || get(args[9], &b[9], -1, 1, names[9])) goto done;
+    Py_ssize_t nz = length(&b[0]), nx = length(&b[4]), nu = length(&b[9]);
+    Py_ssize_t horizon = nu / NU_, cols = nx + nu + ND_, rows = nx * horizon;
+    if (nu < NU_ || nu % NU_ != 0 || nu > nz || nx < 1 || nx > MAX_X || cols > MAX_V
+            || rows > MAX_UX) {
+        PyErr_Format(PyExc_ValueError, "mpc_qp_finish: z %zd, u %zd, x0 %zd values: u even, "
+                     "at most z; x0 at most %d", nz, nu, nx, MAX_X);
+        goto done;
+    }
+    if (get(args[1], &b[1], nu, 0, names[1]) || get(args[2], &b[2], nu, 0, names[2])
+            || get(args[3], &b[3], cols * rows, 0, names[3])
+            || get(args[5], &b[5], ND_, 0, names[5]) || get(args[6], &b[6], NU_, 0, names[6])
+            || get(args[7], &b[7], 6, 0, names[7])
+            || get(args[8], &b[8], nx * (horizon + 1), 1, names[8])
+            || get(args[10], &b[10], 5, 1, names[10])) goto done;
+    const double *z = data(&b[0]), *accept = data(&b[1]), *umax_all = data(&b[2]);
+    const double *x0 = data(&b[4]), *theta = data(&b[6]), *c = data(&b[7]);
+    long status;
+    if (!all_finite(z, nz)) {
+        status = -1;
+        goto finish;
+    }
+    if (!within(z, accept, nu)) {
+        status = 0;
+        goto finish;
+    }
+    double v[MAX_V], *u = data(&b[9]), *plan = data(&b[8]), *cmd = data(&b[10]);
+    memcpy(v, x0, (size_t)nx * sizeof(double));
+    for (Py_ssize_t i = 0; i < nu; ++i) {
+        u[i] = fmin(fmax(z[i], -umax_all[i]), umax_all[i]);
+        v[nx + i] = u[i];
+    }
+    memcpy(v + nx + nu, data(&b[5]), ND_ * sizeof(double));
+    memcpy(plan, x0, (size_t)nx * sizeof(double));
+    matvec_t(data(&b[3]), v, plan + nx, rows, cols, 0);
+    bounded_command(c, u, theta, cmd);
+    status = 1;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 11);
     return result;
 }
 
@@ -671,6 +849,10 @@ static PyMethodDef methods[] = {
      window_gate_doc},
     {"kf_step", (PyCFunction)(void (*)(void))kf_step, METH_FASTCALL, kf_step_doc},
     {"mpc_tick", (PyCFunction)(void (*)(void))mpc_tick, METH_FASTCALL, mpc_tick_doc},
+    {"mpc_qp_data", (PyCFunction)(void (*)(void))mpc_qp_data, METH_FASTCALL,
+     mpc_qp_data_doc},
+    {"mpc_qp_finish", (PyCFunction)(void (*)(void))mpc_qp_finish, METH_FASTCALL,
+     mpc_qp_finish_doc},
     {NULL, NULL, 0, NULL},
 };
 

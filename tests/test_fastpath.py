@@ -33,6 +33,7 @@ from stewart.control.observers.kalman_settings import KalmanSettings
 from stewart.control.observers.mhe import MovingHorizonEstimator
 from stewart.control.observers.mhe_settings import MHESettings
 from stewart.control.observers.outliers import OutlierSettings
+from stewart.control.qp import HAVE_DAQP
 from stewart.exceptions import InputError
 from stewart.kinematics.analytic import CorrectedIK
 
@@ -342,20 +343,25 @@ def test_kalman_gated_step_refuses_bad_input_and_changes_nothing():
 def _mpc_outputs(mpc_cls, settings, seed: int, c_tick: bool):
     """40 ticks of compute on an estimate that walks about a random set-point, one tick
     in five 10 cm off (beyond what the plan can keep: a QP tick)."""
-    rng = np.random.default_rng(seed)
     mpc = mpc_cls(settings)
     mpc._c_tick = c_tick and mpc._c_tick
+    return _walk(mpc, seed, 40)
+
+
+def _walk(mpc, seed: int, ticks: int):
+    """The outputs of ``ticks`` ticks of compute on the walk of :func:`_mpc_outputs`."""
+    rng = np.random.default_rng(seed)
     theta, out = np.zeros(2), []
     ref = np.tile(rng.uniform(-0.02, 0.02, 2), (21, 1))
     x, d = np.zeros(4), rng.normal(0.0, 0.02, 2)
-    for k in range(40):
+    for k in range(ticks):
         x = x + rng.normal(0.0, 3e-3, 4)
         far = np.full(4, 0.1 if k % 5 == 2 else 0.0)
         o = mpc.compute(Estimate(x=x + far, d=d), ref, theta)
         r = mpc.last_result
         out.append((o.plate_angles, o.plate_rates, o.plan, mpc.plan_inputs, r.x,
                     np.array([r.objective, r.iterations, getattr(mpc, "last_slack", 0.0)]),
-                    o.status, r.backend))
+                    o.status, r.backend, r.status))
         theta = o.plate_angles
     return out
 
@@ -444,3 +450,122 @@ def test_mpc_tick_leaves_non_finite_input_to_the_general_path():
     assert out.status.startswith("fallback: non-finite state estimate")
     with pytest.raises(ValueError, match="horizon"):
         FAST.mpc_tick(*([np.zeros(0)] * 13), np.zeros(1), np.zeros(5))
+
+
+def _qp_mpcs(solver: str = MPC_SOLVER):
+    """The MPCs whose QP tick runs in C: eq. 21's (plain, offset-free, with the delay
+    handling) and the platform model's (a larger state, a longer reference history)."""
+    from stewart.control.controllers.mpc_platform import PlatformMPC
+
+    every = mpc_module.MPCSettings(unconstrained_first=False, solver=solver)
+    return {"mpc": lambda: mpc_module.MPC(every),
+            "offset_free_delay": lambda: OffsetFreeMPC(every.replace(delay_compensation=True)),
+            "platform": lambda: PlatformMPC(every)}
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**16), kind=st.sampled_from(["mpc", "offset_free_delay",
+                                                          "platform"]),
+       k=st.integers(0, 3))
+def test_mpc_qp_data_is_the_numpy_assembly(monkeypatch, seed, kind, k):
+    """The QP's linear term and rows' bounds in C (mpc_qp_data, tick_problem) against the
+    numpy products, on random states, disturbances, references and histories; and the
+    initial state with the delay handling against the model's step in numpy."""
+    import stewart.control.controllers.mpc_qp as mpc_qp_module
+
+    rng = np.random.default_rng(seed)
+    mpc = _qp_mpcs()[kind]()
+    nx = mpc._nx
+    x0, d = rng.normal(0.0, 0.05, nx), rng.normal(0.0, 0.02, 2)
+    ref = rng.uniform(-0.05, 0.05, (mpc.N + 1, 2))
+    past = rng.uniform(-0.05, 0.05, (k, 2)) if k else None
+    fast = mpc.tick_problem(x0, d, ref, past)
+    monkeypatch.setattr(mpc_qp_module, "FAST", None)
+    slow = mpc.tick_problem(x0, d, ref, past)
+    assert fast.g is not slow.g and fast.H is slow.H and fast.C is slow.C
+    for name in ("g", "l", "u"):
+        got, want = getattr(fast, name), getattr(slow, name)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+        finite = np.isfinite(want)
+        np.testing.assert_allclose(got[finite], want[finite], rtol=1e-12, atol=1e-13)
+    # the delay handling's initial state, and the clip of the bounds (DAQP's 1e30)
+    m, theta, u_sent = len(mpc._C), rng.normal(0.0, 0.05, 2), rng.normal(0.0, 1.0, 2)
+    x0_c, g, lo, hi = np.empty(nx), np.empty(mpc.n_z), np.empty(m), np.empty(m)
+    lo_c, hi_c, _ = mpc._row_bounds
+    status = FAST.mpc_qp_data(mpc._gradient_map_t(k, ref.shape), mpc._g0, mpc._row_map_t,
+                              lo_c, hi_c, *mpc._model_c, x0[:4], x0[6:], d, theta, u_sent,
+                              np.zeros(0) if past is None else past, ref,
+                              np.array([mpc.settings.dt, 1.0, 1e30]), x0_c, g, lo, hi)
+    assert status == 1
+    now = np.concatenate([x0[:4], theta - mpc.settings.dt * u_sent, x0[6:]])
+    want = mpc.model.A @ now + mpc.model.B @ u_sent + mpc.model.Bd @ d
+    np.testing.assert_allclose(x0_c, want, rtol=1e-12, atol=1e-15)
+    assert np.all(np.abs(lo) <= 1e30) and np.all(np.abs(hi) <= 1e30)
+    assert np.any(lo == -1e30) == (mpc.n_slack > 0)
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**16), kind=st.sampled_from(["mpc", "offset_free_delay",
+                                                          "platform"]),
+       solver=st.sampled_from(["daqp", "proxsuite"]))
+def test_mpc_qp_tick_in_c_is_the_general_path(monkeypatch, seed, kind, solver):
+    """The QP tick with C around the backend (mpc_qp_data into DAQP's kept buffers, or a
+    problem for ProxSuite; mpc_qp_finish after) against the numpy path: the same
+    commands, plans, solutions (to the backend's tolerance), results and statuses."""
+    import stewart.control.controllers.mpc_qp as mpc_qp_module
+
+    if solver == "daqp" and not HAVE_DAQP:
+        pytest.skip("daqp is not installed")
+    make = _qp_mpcs(solver)[kind]
+    fast = _walk(make(), seed, 30)
+    monkeypatch.setattr(mpc_qp_module, "FAST", None)
+    numpy_only = make()
+    assert numpy_only._c_qp
+    numpy_only._c_qp = False
+    slow = _walk(numpy_only, seed, 30)
+    tol = 1e-9 if solver == "daqp" else 1e-6
+    for a, b in zip(fast, slow, strict=True):
+        assert a[6:] == b[6:]
+        assert a[7] == solver
+        for got, want in zip(a[:6], b[:6], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-7, atol=tol)
+
+
+def test_mpc_qp_finish_checks_the_solution():
+    """mpc_qp_finish: a rate beyond the accepted bound (0), a NaN (-1), its argument
+    checks; the tick then falls back as the general path does."""
+    mpc = _qp_mpcs()["mpc"]()
+    n_u, nx = mpc._n_u, mpc._nx
+    z, x0 = np.zeros(mpc.n_z), np.zeros(nx)
+    plan, u, cmd = np.empty((mpc.N + 1, nx)), np.empty(n_u), np.empty(5)
+    args = (mpc._u_accept, mpc._umax_all, mpc._S_all_t, x0, np.zeros(2), np.zeros(2),
+            mpc._tick_consts, plan, u, cmd)
+    assert FAST.mpc_qp_finish(z, *args) == 1
+    np.testing.assert_array_equal(plan, 0.0)
+    z[3] = 2 * mpc._u_accept[3]
+    assert FAST.mpc_qp_finish(z, *args) == 0
+    z[3] = np.nan
+    assert FAST.mpc_qp_finish(z, *args) == -1
+    with pytest.raises(ValueError, match="mpc_qp_finish"):
+        FAST.mpc_qp_finish(z, *args[:-2], np.empty(3), cmd)
+    with pytest.raises(TypeError, match="11 arguments"):
+        FAST.mpc_qp_finish(z)
+    with pytest.raises(TypeError, match="20 arguments"):
+        FAST.mpc_qp_data(z)
+
+
+def test_mpc_qp_tick_falls_back_as_the_general_path(monkeypatch):
+    """A solution outside the input bounds through the C tick: the fallback, with the
+    general path's reason and plan."""
+    mpc = _qp_mpcs()["mpc"]()
+    est, ref = Estimate(x=np.array([0.05, 0.0, 0.0, 0.0]), d=np.zeros(2)), np.zeros((21, 2))
+    first = mpc.compute(est, ref, np.zeros(2))
+    assert first.status == "ok"
+    plan = mpc.plan_inputs
+    monkeypatch.setattr(mpc, "_u_accept", np.zeros(mpc._n_u))    # (nothing is accepted)
+    out = mpc.compute(est, ref, first.plate_angles)
+    assert out.status == ("fallback: QP solution outside the input bounds; shifted previous "
+                          "plan (1 tick(s))")
+    assert mpc.last_result.status == "solved" and mpc.last_result.backend == MPC_SOLVER
+    np.testing.assert_array_equal(mpc.plan_inputs[:-1], plan[1:])
+    np.testing.assert_allclose(out.plate_rates, plan[1], rtol=1e-12)

@@ -126,10 +126,12 @@ from stewart.control.fastpath import FAST
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import rate_input_model
-from stewart.control.qp import QPResult
+from stewart.control.qp import DAQPSolver, QPProblem, QPResult
 from stewart.exceptions import InputError
 
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
+_C_MAX_X = 64                          # (the largest state of the C QP tick: MAX_X)
+_DAQP_NONE = 1e30                      # (DAQP's bound for none: the kept bounds' clip)
 _CLAMP_NOTE = "command clamped to the bounds"
 _CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
 
@@ -212,6 +214,17 @@ class MPC(AffineLaw, CondensedQP, Controller):
                               for m in (self.model.A, self.model.B, self.model.Bd))
         self._tick_consts = np.array([s.dt, float(s.delay_compensation), *self._umax_list,
                                       *self._amax_list])
+        # The QP's tick in C around the backend (_c_qp_compute): this class's own _solve,
+        # state rows to bound, a state the C code takes.
+        self._c_qp = (FAST is not None and cls._solve is MPC._solve and len(self._rows) > 0
+                      and nx <= _C_MAX_X)
+        if self._c_qp:
+            for k in range(4):
+                self._gradient_map_t(k, (self.N + 1, 2))
+        self._S_all_t = np.ascontiguousarray(self._S_all.T)
+        self._qp_consts = {clip: np.array([s.dt, float(s.delay_compensation), clip])
+                           for clip in (_DAQP_NONE, np.inf)}
+        self._x0_c, self._g_kept = np.empty(nx), np.empty(self.n_z)
         self._zero_d = np.zeros(ND)
         self._zero_d.setflags(write=False)
         # (_reference_rows: a preview of N + 1 rows is the MPC's reference as it stands)
@@ -309,11 +322,14 @@ class MPC(AffineLaw, CondensedQP, Controller):
             u, elapsed, cpu = self._last_fast
             self._last_fast = None
             self._last_result = self._unconstrained_result(u, self.n_qp, elapsed, cpu)
+        elif self._last_kept is not None:         # (and _c_qp_compute on DAQP's buffers)
+            self._last_result = DAQPSolver.result(*self._last_kept)
+            self._last_kept = None
         return self._last_result
 
     @last_result.setter
     def last_result(self, result: QPResult | None) -> None:
-        self._last_result, self._last_fast = result, None
+        self._last_result, self._last_fast, self._last_kept = result, None, None
 
     @property
     def plan_inputs(self) -> np.ndarray | None:
@@ -403,6 +419,8 @@ class MPC(AffineLaw, CondensedQP, Controller):
         except (TypeError, ValueError):
             return None
         if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):
+            if status == 0 and self._c_qp:     # a bound reached: the QP's tick, also in C
+                return self._c_qp_compute(estimate, ref, plate_angles, t0)
             return None
         self._remember_reference(ref)
         self._plan_u = u.reshape(self.N, NU)
@@ -414,11 +432,92 @@ class MPC(AffineLaw, CondensedQP, Controller):
                              status=_CLAMPED if cmd[4] else "ok", iterations=0,
                              solve_time=elapsed, plan=plan)
 
+    def _c_qp_compute(self, estimate: Estimate, ref: np.ndarray, plate_angles: np.ndarray,
+                      t0: float) -> ControlOutput | None:
+        """:meth:`compute` when the tick solves the QP: C before and after the backend.
+
+        One C call assembles the QP (the initial state, the linear term, the rows' bounds:
+        :meth:`tick_problem`), written straight into DAQP's kept buffers when DAQP is the
+        backend and set up for this QP (:meth:`DAQPSolver.kept_rows`; any other backend
+        gets a :class:`QPProblem`); one C call after the solve checks the solution, clips
+        it and gives the command and the plan (:meth:`_check`, :meth:`_safe_command`,
+        :meth:`predict`). The same arithmetic as the general path (tests/test_fastpath.py);
+        None (the general path acts) for an argument that is not a float64 array or a
+        number that is not finite. A failed solve ends as the general path's fallback.
+        """
+        solver = self.solver
+        kept = (solver.kept_rows(self._H, self._C, self._lb, self._ub)
+                if type(solver) is DAQPSolver else None)
+        past = self._ref_past
+        k = 0 if past is None else len(past)
+        gmap = self._gradient_maps_t.get(k)
+        if gmap is None:
+            return None
+        m = len(self._C)
+        if kept is None:
+            g, lo, hi = np.empty(self.n_z), np.empty(m), np.empty(m)
+            consts = self._qp_consts[np.inf]
+        else:
+            g, (hi, lo) = self._g_kept, kept
+            consts = self._qp_consts[_DAQP_NONE]
+        x0 = self._x0_c
+        d = estimate.d if self.uses_disturbance else self._zero_d
+        lo_c, hi_c, _ = self._row_bounds
+        try:
+            status = FAST.mpc_qp_data(gmap, self._g0, self._row_map_t, lo_c, hi_c,
+                                      *self._model_c, estimate.x, self._x0_tail, d,
+                                      plate_angles, self._u_sent,
+                                      _NONE if past is None else past, ref, consts, x0, g,
+                                      lo, hi)
+        except (TypeError, ValueError):
+            return None
+        if status != 1:
+            return None
+        if kept is None:
+            result = solver.solve(QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb,
+                                                      self._ub))
+            z, failed = result.x, (None if result.status == "solved" else result)
+        else:
+            z, fval, iterations, failed = solver.solve_kept(g, t0)
+        self._remember_reference(ref)
+        theta = plate_angles
+        if failed is None:
+            plan, u, cmd = np.empty((self.N + 1, self._nx)), np.empty(self._n_u), np.empty(5)
+            status = FAST.mpc_qp_finish(z, self._u_accept, self._umax_all, self._S_all_t, x0,
+                                        d, theta, self._tick_consts, plan, u, cmd)
+            if status == 1:
+                self._plan_u = u.reshape(self.N, NU)
+                self._fallbacks = 0
+                self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
+                elapsed = time.perf_counter() - t0
+                if kept is None:
+                    self.last_result = result
+                else:
+                    self._last_result, self._last_fast = None, None
+                    self._last_kept = (z, fval, iterations, elapsed)
+                return ControlOutput(plate_angles=cmd[2:4], plate_rates=cmd[:2],
+                                     status=_CLAMPED if cmd[4] else "ok",
+                                     iterations=iterations if kept is not None
+                                     else result.iterations, solve_time=elapsed, plan=plan)
+            why = ("QP solution outside the input bounds" if status == 0
+                   else "QP returned a non-finite solution")
+            if kept is not None:
+                failed = DAQPSolver.result(z, fval, iterations, time.perf_counter() - t0)
+        else:
+            why = f"QP {failed.status}"
+        return self._conclude(x0.copy(), d, np.array(theta, dtype=float), None, why, failed,
+                              [], True, t0)
+
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
         t0 = time.perf_counter()
         if self._c_tick:
             out = self._c_compute(estimate, reference, plate_angles, t0)
+            if out is not None:
+                return out
+        elif self._c_qp and not self.settings.unconstrained_first:
+            out = self._c_qp_compute(estimate, self._reference_rows(reference), plate_angles,
+                                     t0)
             if out is not None:
                 return out
         ref = self._reference_rows(reference)
@@ -441,6 +540,12 @@ class MPC(AffineLaw, CondensedQP, Controller):
         if not why:
             u, why, result = self._solve(x0, d, ref)
             self._remember_reference(ref)
+        return self._conclude(x0, d, theta, u, why, result, notes, finite, t0)
+
+    def _conclude(self, x0: np.ndarray, d: np.ndarray, theta: np.ndarray,
+                  u: np.ndarray | None, why: str, result: QPResult | None, notes: list[str],
+                  finite: bool, t0: float) -> ControlOutput:
+        """The tick after its plan ``u`` (None: the fallback, for the reason ``why``)."""
         self.last_result = result
         if u is not None:
             self._plan_u = u

@@ -14,7 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from stewart.control.controllers.mpc_settings import ANGLES, BALL_STATES, ND, NU, NX, MPCSettings
+from stewart.control.fastpath import FAST
 from stewart.control.qp import QPProblem, QPResult, QPSolver, make_solver
+
+_NO_PAST = np.zeros(0)                     # (an empty reference history for the C call)
+#: ``consts`` of the C assembly (``mpc_qp_data``) for a given ``x0``: no delay, no clip.
+_GIVEN_X0 = np.array([0.0, 0.0, np.inf])
+_NO_RATE = np.zeros(NU)                    # (the sent rate, unused without the delay)
 
 
 def tick_data(x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
@@ -120,6 +126,11 @@ class CondensedQP:
             w = np.vstack([w[hard], w[soft], w[soft]])
         self._row_bounds = (lo_c, hi_c, w)
         self._gradient_maps: dict[int, np.ndarray] = {}
+        # (the same maps for the C assembly: W transposed, G transposed with zero slack
+        # columns, and the linear term's constant part)
+        self._row_map_t = np.ascontiguousarray(w.T)
+        self._g0 = np.concatenate([np.zeros(n_u), self._g_slack])
+        self._gradient_maps_t: dict[int, np.ndarray] = {}
 
     def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
                       ) -> QPProblem:
@@ -150,6 +161,10 @@ class CondensedQP:
         rows' bounds are constants minus one product with ``[x0, d]``.
         """
         k = 0 if past is None else len(past)
+        if FAST is not None and len(self._rows):        # the same in C (control/_fastpath.c)
+            problem = self._c_tick_problem(x0, d, reference, past, k)
+            if problem is not None:
+                return problem
         gmap = self._gradient_maps.get(k)
         if gmap is None:
             gmap = self._gradient_maps[k] = self._gradient_map(k, reference.shape)
@@ -165,6 +180,39 @@ class CondensedQP:
         # (the MPC's own arrays, shapes fixed at construction: no checks but the numbers')
         return QPProblem.unchecked(self._H, g, self._C, lo_c - f, hi_c - f, self._lb,
                                    self._ub)
+
+    def _c_tick_problem(self, x0: np.ndarray, d: np.ndarray, reference: np.ndarray,
+                        past: np.ndarray | None, k: int) -> QPProblem | None:
+        """:meth:`tick_problem` in one C call (``mpc_qp_data``), or None for numpy.
+
+        None when an argument is not a C-contiguous float64 array or a number is not
+        finite (numpy then builds the problem and the backend reports it).
+        """
+        m = len(self._C)
+        g, lo, hi, x0_out = np.empty(self.n_z), np.empty(m), np.empty(m), np.empty(len(x0))
+        lo_c, hi_c, _ = self._row_bounds
+        try:
+            status = FAST.mpc_qp_data(
+                self._gradient_map_t(k, reference.shape), self._g0, self._row_map_t, lo_c,
+                hi_c, *self._model_c, x0[:4], x0[NX:], d, x0[4:NX], _NO_RATE,
+                _NO_PAST if past is None else past, reference, _GIVEN_X0, x0_out, g, lo, hi)
+        except (TypeError, ValueError):
+            return None
+        if status != 1:
+            return None
+        return QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
+
+    def _gradient_map_t(self, k: int, ref_shape: tuple[int, ...]) -> np.ndarray:
+        """``G^T`` with zero columns for the slacks (size, n_z), C-contiguous (cached)."""
+        gt = self._gradient_maps_t.get(k)
+        if gt is None:
+            gmap = self._gradient_maps.get(k)
+            if gmap is None:
+                gmap = self._gradient_maps[k] = self._gradient_map(k, ref_shape)
+            gt = np.zeros((gmap.shape[1], self.n_z))
+            gt[:, :self._n_u] = gmap.T
+            self._gradient_maps_t[k] = gt
+        return gt
 
     def _gradient_map(self, k: int, ref_shape: tuple[int, ...]) -> np.ndarray:
         """``G`` (2N, size) with ``g = G [x0, d, past, reference]`` (see :meth:`tick_problem`)."""

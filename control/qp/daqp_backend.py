@@ -6,7 +6,9 @@ the bounds, and ``H`` or the rows when they are not the very same objects as las
 The model keeps its working set between solves, so each call starts from the previous
 active set (a hot start: one or two active-set iterations per MPC tick). A call with other
 dimensions, or after a failure, sets the model up afresh. Only when ``import daqp`` works
-(:data:`HAVE_DAQP`).
+(:data:`HAVE_DAQP`). A caller that computes the linear term and the rows' bounds itself
+(the MPC's C tick) writes the bounds into the kept buffers (:meth:`DAQPSolver.kept_rows`)
+and calls :meth:`DAQPSolver.solve_kept`: no problem object, no copies, no data scan.
 
 The box ``lb <= x <= ub`` is DAQP's simple bounds, ``l <= C x <= u`` its general rows
 and ``A x = b`` equality rows (``sense = 5``). DAQP needs a positive definite Hessian (it
@@ -100,6 +102,7 @@ class DAQPSolver(QPSolver):
         if exitflag < 0:
             raise RuntimeError(f"DAQP setup failed (exitflag {exitflag})")
         self._model, self._dims = model, (n, n_eq, n_in)
+        self._rows_upper, self._rows_lower = self._upper[n + n_eq:], self._lower[n + n_eq:]
 
     @staticmethod
     def _rows(p: QPProblem) -> np.ndarray:
@@ -135,12 +138,56 @@ class DAQPSolver(QPSolver):
             return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
         x = np.array(x, dtype=float)
         if exitflag >= 1:
-            status = "solved"
-        else:
-            status = _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}")
-            self.reset()                  # the working set is no start for the next call
+            return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
+        return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    def _failure(self, x: np.ndarray, exitflag: int, iterations: int, t0: float) -> QPResult:
+        """The result of a solve that stopped without a solution; the model is reset."""
+        self.reset()                      # (the working set is no start for the next call)
+        return QPResult(x, _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}"), iterations,
+                        time.perf_counter() - t0, math.nan, _EMPTY, _EMPTY, self.name)
+
+    @staticmethod
+    def result(x: np.ndarray, fval: float, iterations: int, elapsed: float) -> QPResult:
+        """The result of a solved QP (``elapsed``: the call's wall time [s])."""
         # (DAQP's own value of 1/2 x'Hx + g'x: the same to 1e-12 relative, no products)
         finite = math.isfinite(x.sum()) or bool(np.isfinite(x).all())
-        objective = float(fval) if finite else math.nan
-        return QPResult(x, status, int(info["iterations"]), time.perf_counter() - t0,
-                        objective, _EMPTY, _EMPTY, self.name)
+        return QPResult(x, "solved", iterations, elapsed, float(fval) if finite else math.nan,
+                        _EMPTY, _EMPTY, DAQPSolver.name)
+
+    def kept_rows(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Views ``(upper, lower)`` of the kept bounds of the general rows, or None.
+
+        For a caller that writes the rows' bounds itself (clipped to +-1e30, DAQP's bound
+        for none) and then calls :meth:`solve_kept`: only while the model is set up for
+        these very ``H``, rows ``C`` and box (the same objects as in the last problem,
+        no equality rows); None otherwise (then :meth:`solve` sets it up).
+        """
+        last = self._last
+        if (self._model is None or last is None or last.H is not H or last.C is not C
+                or last.A is not None or last.lb is not lb or last.ub is not ub):
+            return None
+        return self._rows_upper, self._rows_lower
+
+    def solve_kept(self, g: np.ndarray, t0: float
+                   ) -> tuple[np.ndarray, float, int, QPResult | None]:
+        """DAQP's update with the linear term ``g`` and the kept bounds, then its solve.
+
+        The bounds as written into :meth:`kept_rows`' views (the box unchanged); ``g`` a
+        float64 array (DAQP keeps a view of it until the next update), its numbers and the
+        bounds' already checked by the caller. Returns ``(x, fval, iterations, failure)``:
+        ``failure`` None when solved, else the failed call's result (the model reset;
+        ``t0``: the call's start for its time).
+        """
+        try:
+            self._model.update(f=g, bupper=self._upper, blower=self._lower)
+            x, fval, exitflag, info = self._model.solve()
+        except Exception as exc:
+            self.reset()
+            failed = failed_result(len(g), f"error: {type(exc).__name__}: {exc}", self.name,
+                                   t0)
+            return failed.x, math.nan, 0, failed
+        if exitflag >= 1:
+            return x, fval, info["iterations"], None
+        return x, fval, 0, self._failure(x, exitflag, int(info["iterations"]), t0)

@@ -402,3 +402,45 @@ def test_unchecked_problem_is_the_checked_one_without_conversions():
     for name in ("proxsuite", "daqp") if cq.HAVE_DAQP else ("proxsuite",):
         np.testing.assert_array_equal(make_solver(name).solve(q).x,
                                       make_solver(name).solve(p).x)
+
+
+def test_daqp_kept_buffers_solve_the_recorded_qps_as_solve_does(recorded_qps):
+    """DAQP's kept model fed by a caller that writes the rows' bounds and the linear term
+    itself (kept_rows, solve_kept: the MPC's C tick) against solve() on the same QPs in
+    the same order: the same solutions, iterations and objective values."""
+    if not cq.HAVE_DAQP:
+        pytest.skip("daqp is not installed")
+    general, kept = make_solver("daqp"), make_solver("daqp")
+    first = recorded_qps[0]
+    assert kept.kept_rows(first.H, first.C, first.lb, first.ub) is None   # (not set up)
+    kept.solve(first)
+    general.solve(first)
+    g = np.empty(first.n)
+    for p in recorded_qps[1:]:
+        upper, lower = kept.kept_rows(p.H, p.C, p.lb, p.ub)
+        upper[:], lower[:] = np.clip(p.u, -1e30, 1e30), np.clip(p.l, -1e30, 1e30)
+        g[:] = p.g
+        x, fval, iterations, failed = kept.solve_kept(g, 0.0)
+        want = general.solve(p)
+        assert failed is None and want.ok
+        np.testing.assert_allclose(x, want.x, rtol=0, atol=1e-12)
+        assert iterations == want.iterations
+        assert fval == pytest.approx(want.objective, rel=1e-12, abs=1e-15)
+        assert cq.DAQPSolver.result(x, fval, iterations, 1e-6).objective == fval
+    assert kept.kept_rows(first.H, first.C.copy(), first.lb, first.ub) is None
+
+
+def test_daqp_kept_solve_reports_an_infeasible_qp_and_resets():
+    """An empty feasible set through the kept buffers: a failed result with DAQP's status,
+    the model reset (kept_rows then None: the next call sets it up afresh)."""
+    if not cq.HAVE_DAQP:
+        pytest.skip("daqp is not installed")
+    p = mpc_reference_problem(soft=False)
+    solver = make_solver("daqp")
+    assert solver.solve(p).ok
+    upper, lower = solver.kept_rows(p.H, p.C, p.lb, p.ub)
+    upper[:], lower[:] = 1e4, 1e3      # (unit rows, |x| <= 5: c x never reaches 1e3)
+    x, _, _, failed = solver.solve_kept(np.array(p.g), 0.0)
+    assert failed is not None and not failed.ok and failed.status == "primal_infeasible"
+    assert failed.x is x
+    assert solver.kept_rows(p.H, p.C, p.lb, p.ub) is None
