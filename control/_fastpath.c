@@ -761,9 +761,10 @@ static PyObject *mpc_qp_data(PyObject *self, PyObject *const *args, Py_ssize_t n
     matvec_t(data(&b[2]), v, f, m, nw, 0);
     if (!all_finite(g, nz) || !all_finite(f, m)) goto finish;
     const double *lo_c = data(&b[3]), *hi_c = data(&b[4]);
-    for (Py_ssize_t i = 0; i < m; ++i) {
-        lo[i] = fmin(fmax(lo_c[i] - f[i], -clip), clip);
-        hi[i] = fmin(fmax(hi_c[i] - f[i], -clip), clip);
+    for (Py_ssize_t i = 0; i < m; ++i) {        /* (no NaN here: comparisons clip) */
+        double low = lo_c[i] - f[i], high = hi_c[i] - f[i];
+        lo[i] = low < -clip ? -clip : (low > clip ? clip : low);
+        hi[i] = high < -clip ? -clip : (high > clip ? clip : high);
     }
     status = 1;
 finish:

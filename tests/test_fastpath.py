@@ -467,20 +467,19 @@ def _qp_mpcs(solver: str = MPC_SOLVER):
 @given(seed=st.integers(0, 2**16), kind=st.sampled_from(["mpc", "offset_free_delay",
                                                           "platform"]),
        k=st.integers(0, 3))
-def test_mpc_qp_data_is_the_numpy_assembly(monkeypatch, seed, kind, k):
+def test_mpc_qp_data_is_the_numpy_assembly(seed, kind, k):
     """The QP's linear term and rows' bounds in C (mpc_qp_data, tick_problem) against the
     numpy products, on random states, disturbances, references and histories; and the
     initial state with the delay handling against the model's step in numpy."""
-    import stewart.control.controllers.mpc_qp as mpc_qp_module
-
     rng = np.random.default_rng(seed)
     mpc = _qp_mpcs()[kind]()
     nx = mpc._nx
     x0, d = rng.normal(0.0, 0.05, nx), rng.normal(0.0, 0.02, 2)
     ref = rng.uniform(-0.05, 0.05, (mpc.N + 1, 2))
     past = rng.uniform(-0.05, 0.05, (k, 2)) if k else None
+    assert mpc._c_assembly
     fast = mpc.tick_problem(x0, d, ref, past)
-    monkeypatch.setattr(mpc_qp_module, "FAST", None)
+    mpc._c_assembly = False
     slow = mpc.tick_problem(x0, d, ref, past)
     assert fast.g is not slow.g and fast.H is slow.H and fast.C is slow.C
     for name in ("g", "l", "u"):
@@ -508,20 +507,17 @@ def test_mpc_qp_data_is_the_numpy_assembly(monkeypatch, seed, kind, k):
 @given(seed=st.integers(0, 2**16), kind=st.sampled_from(["mpc", "offset_free_delay",
                                                           "platform"]),
        solver=st.sampled_from(["daqp", "proxsuite"]))
-def test_mpc_qp_tick_in_c_is_the_general_path(monkeypatch, seed, kind, solver):
+def test_mpc_qp_tick_in_c_is_the_general_path(seed, kind, solver):
     """The QP tick with C around the backend (mpc_qp_data into DAQP's kept buffers, or a
     problem for ProxSuite; mpc_qp_finish after) against the numpy path: the same
     commands, plans, solutions (to the backend's tolerance), results and statuses."""
-    import stewart.control.controllers.mpc_qp as mpc_qp_module
-
     if solver == "daqp" and not HAVE_DAQP:
         pytest.skip("daqp is not installed")
     make = _qp_mpcs(solver)[kind]
     fast = _walk(make(), seed, 30)
-    monkeypatch.setattr(mpc_qp_module, "FAST", None)
     numpy_only = make()
-    assert numpy_only._c_qp
-    numpy_only._c_qp = False
+    assert numpy_only._c_qp and numpy_only._c_assembly
+    numpy_only._c_qp = numpy_only._c_assembly = False
     slow = _walk(numpy_only, seed, 30)
     tol = 1e-9 if solver == "daqp" else 1e-6
     for a, b in zip(fast, slow, strict=True):

@@ -14,7 +14,9 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``kf_mpc_qp_every_tick``: the first case with the QP solved every tick (the default
   backend, no unconstrained shortcut), and ``kf_mpc_<backend>`` (``kf_mpc_proxsuite``):
   the same QPs on the other backend, the solver comparison (``stewart bench qp`` replays
-  them without the loop, OSQP too).
+  them without the loop, OSQP too);
+* ``platform_mpc_qp``: the platform model's offset-free MPC (a larger
+  state: the servo lag) on its Kalman filter, the QP every tick.
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -47,10 +49,12 @@ from tqdm import tqdm
 from stewart.bench import machine_info, machine_line, timing_stats
 from stewart.control import fastpath as control_fastpath
 from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.mpc_platform import PlatformOffsetFreeMPC
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Measurement, Plant
 from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.observers.kalman_platform import PlatformKalmanFilter
 from stewart.control.observers.mhe import MovingHorizonEstimator
 from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from stewart.control.references import Reference, Setpoint, Square
@@ -211,6 +215,10 @@ def _cases() -> dict:
     for name in others:
         cases[f"kf_mpc_{name}"] = (
             KalmanFilter, lambda name=name: MPC(every.replace(solver=name)), square)
+    # The platform model's MPC (its larger state: the servo lag) with the QP every tick,
+    # on its own Kalman filter: the QP tick of the larger prediction.
+    cases["platform_mpc_qp"] = (
+        PlatformKalmanFilter, lambda: PlatformOffsetFreeMPC(every), square)
     return cases
 
 

@@ -131,6 +131,7 @@ class CondensedQP:
         self._row_map_t = np.ascontiguousarray(w.T)
         self._g0 = np.concatenate([np.zeros(n_u), self._g_slack])
         self._gradient_maps_t: dict[int, np.ndarray] = {}
+        self._c_assembly = FAST is not None and len(rows) > 0     # (tick_problem in C)
 
     def build_problem(self, x0: np.ndarray, d: np.ndarray, xr: np.ndarray, ur: np.ndarray
                       ) -> QPProblem:
@@ -161,7 +162,7 @@ class CondensedQP:
         rows' bounds are constants minus one product with ``[x0, d]``.
         """
         k = 0 if past is None else len(past)
-        if FAST is not None and len(self._rows):        # the same in C (control/_fastpath.c)
+        if self._c_assembly:                    # the same in C (control/_fastpath.c)
             problem = self._c_tick_problem(x0, d, reference, past, k)
             if problem is not None:
                 return problem
