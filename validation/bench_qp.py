@@ -77,6 +77,7 @@ def record_qps(params: PlatformParams, ticks: int = 500, case: str = CASE,
     recorder = RecordingSolver(controller.solver)
     controller.solver = recorder
     if ticks_data is not None:
+        controller._c_qp = False      # (the tick through tick_problem, whose calls we keep)
         assemble = controller.tick_problem
 
         def tick_problem(*args: object) -> QPProblem:
@@ -281,11 +282,12 @@ def run_qp_benchmark(params: PlatformParams, ticks: int = 500, repeats: int = 3,
 
 
 def assembly_ab(params: PlatformParams, ticks: int = 500, repeats: int = 3) -> dict:
-    """The MPC's QP assembly per tick, two ways on the same recorded ticks [us].
+    """The MPC's QP assembly per tick, three ways on the same recorded ticks [us].
 
     ``targets``: the steady-state targets, then :meth:`build_problem` (the linear term and
     the rows' bounds from the prediction matrices); ``tick_problem``: the same QP from the
-    tick's data in two products. Back to back, the best of ``repeats`` medians.
+    tick's data in two products, and in one C call (``mpc_qp_data``, where the control
+    fast path is built). Back to back, the best of ``repeats`` medians.
     """
     from stewart.control.controllers.mpc import MPC
     from stewart.control.controllers.mpc_settings import MPCSettings
@@ -293,9 +295,13 @@ def assembly_ab(params: PlatformParams, ticks: int = 500, repeats: int = 3) -> d
     data: list = []
     record_qps(params, ticks, ticks_data=data)
     mpc = MPC(MPCSettings(unconstrained_first=False))
+    products = MPC(MPCSettings(unconstrained_first=False))
+    products._c_assembly = False
     ways = {"targets + build_problem": lambda x0, d, ref, past: mpc.build_problem(
                 x0, d, *mpc.targets(ref, d, past)),
-            "tick_problem": mpc.tick_problem}
+            "tick_problem (two products)": products.tick_problem}
+    if mpc._c_assembly:
+        ways["tick_problem (C, mpc_qp_data)"] = mpc.tick_problem
     out = {}
     for name, build in ways.items():
         medians = []
