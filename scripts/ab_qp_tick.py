@@ -18,9 +18,11 @@ load:
 and the machine floor of ``stewart bench control`` (a tick of fixed arithmetic) in every
 round. Ticks back to back (``--paced``: on the 5 ms grid). Prints per variant the
 controller's and the whole tick's median, p99 and max over all rounds [us] and their
-ratios to the floor's, and the machine with its load. ``docs/qp.md`` has the numbers.
+ratios to the floor's, and the machine with its load; ``--plot FILE.png``: the
+controller's time per variant as distributions. ``docs/qp.md`` has the numbers.
 
-Run: ``nice .venv/bin/python scripts/ab_qp_tick.py --ticks 4000 --repeats 3``.
+Run: ``nice .venv/bin/python scripts/ab_qp_tick.py --ticks 4000 --repeats 3 --plot
+docs/qp_tick_ab.png``.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import gc
 import os
 import time
 from contextlib import nullcontext
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -102,6 +105,7 @@ def main() -> None:
     parser.add_argument("--paced", action="store_true")
     parser.add_argument("--case", default=CASE)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--plot", type=Path, help="the distributions as a PNG")
     args = parser.parse_args()
     runs: dict[str, list[dict]] = {name: [] for name in ["floor", *args.variants]}
     load = [os.getloadavg()[0]]
@@ -123,6 +127,34 @@ def main() -> None:
         print(f"{name:15s} {_fmt(ctl):>27s} {_fmt(tick):>22s} {ratio:>18s}")
     print(f"load average (1 min) over the rounds: {min(load):.1f} to {max(load):.1f}; "
           f"{os.cpu_count()} CPUs; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    if args.plot:
+        plot(runs, args.variants, args.plot, f"{args.case}, {how}, load "
+             f"{min(load):.0f}-{max(load):.0f}")
+        print(f"plot: {args.plot}")
+
+
+def plot(runs: dict, names: list[str], path: Path, title: str) -> None:
+    """The controller's time per variant: a histogram each, log-spaced bins."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    bins = np.geomspace(10, 2e4, 80)
+    for name in names:
+        us = np.concatenate([r["controller"] for r in runs[name]]) * 1e6
+        ax.hist(us, bins=bins, histtype="step", linewidth=1.4,
+                label=f"{name} (median {np.median(us):.0f} us)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("controller time per tick [us]")
+    ax.set_ylabel("ticks")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _floor_stats(rounds: list[dict]) -> dict:

@@ -13,7 +13,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 import stewart.control.controllers.mpc as mpc_module
@@ -507,6 +507,7 @@ def test_mpc_qp_data_is_the_numpy_assembly(seed, kind, k):
 @given(seed=st.integers(0, 2**16), kind=st.sampled_from(["mpc", "offset_free_delay",
                                                           "platform"]),
        solver=st.sampled_from(["daqp", "proxsuite"]))
+@example(seed=269, kind="offset_free_delay", solver="proxsuite")   # (an iteration more)
 def test_mpc_qp_tick_in_c_is_the_general_path(seed, kind, solver):
     """The QP tick with C around the backend (mpc_qp_data into DAQP's kept buffers, or a
     problem for ProxSuite; mpc_qp_finish after) against the numpy path: the same
@@ -519,10 +520,14 @@ def test_mpc_qp_tick_in_c_is_the_general_path(seed, kind, solver):
     assert numpy_only._c_qp and numpy_only._c_assembly
     numpy_only._c_qp = numpy_only._c_assembly = False
     slow = _walk(numpy_only, seed, 30)
-    tol = 1e-9 if solver == "daqp" else 1e-6
+    # (ProxSuite iterates to a tolerance: the last rounding of the data may cost it an
+    # iteration more or less; DAQP's active set takes the same steps)
+    tol, its = (1e-9, 0) if solver == "daqp" else (1e-6, 2)
     for a, b in zip(fast, slow, strict=True):
         assert a[6:] == b[6:]
         assert a[7] == solver
+        assert abs(a[5][1] - b[5][1]) <= its
+        a[5][1] = b[5][1]
         for got, want in zip(a[:6], b[:6], strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-7, atol=tol)
 
