@@ -84,6 +84,13 @@ BACK_TO_BACK_GOALS = {
     "kf_obstacle_mpc": (("tick", "max_us", 1000.0),),
 }
 
+#: The QP-heavy transients' goals paced (``paced=True``, with the floor; ``docs/qp.md``):
+#: case -> (part, statistic, factor): the statistic within ``factor`` x the floor's.
+PACED_FLOOR_GOALS = {
+    "kf_mpc_jumps": (("tick", "p99_us", 3.0),),
+    "kf_obstacle_mpc": (("tick", "p99_us", 3.0),),
+}
+
 
 #: The whole-tick limits [us] whose exceedances each case counts (``ticks_over_us``).
 OVER_US = (500.0, 2000.0, 4000.0)
@@ -306,7 +313,8 @@ def steal_ms(before: float | None, after: float | None) -> float | None:
 def goal_verdicts(figures: dict) -> list[dict]:
     """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran.
 
-    Back to back (``figures["paced"]`` False) also :data:`BACK_TO_BACK_GOALS`.
+    Back to back (``figures["paced"]`` False) also :data:`BACK_TO_BACK_GOALS`; paced with
+    the floor, also :data:`PACED_FLOOR_GOALS` (their limits: the factor x the floor's value).
 
     With the machine floor in ``figures``, each verdict carries the floor's value of the
     same statistic (``floor_us``): a max over its limit where the floor's max is too is
@@ -317,6 +325,11 @@ def goal_verdicts(figures: dict) -> list[dict]:
     if figures.get("paced") is False:
         for name, goals in BACK_TO_BACK_GOALS.items():
             table[name] = table.get(name, ()) + goals
+    if figures.get("paced") is True and "floor" in figures:
+        floor = figures["floor"]["tick"]
+        for name, goals in PACED_FLOOR_GOALS.items():
+            table[name] = table.get(name, ()) + tuple(
+                (part, stat, factor * floor[stat]) for part, stat, factor in goals)
     for name, goals in table.items():
         if name not in figures:
             continue

@@ -23,3 +23,23 @@ def test_qp_replay_benchmark_solves_the_recorded_qps_on_every_backend(params):
         assert f["max_abs_diff"] < 1e-4      # every backend: DAQP's solutions
     assert min(figures[n]["ratio"] for n in figures["backends"]) == 1.0
     assert "ratio" in format_table(figures)
+
+
+def test_paced_goals_put_the_transients_p99_over_three_floors():
+    """Paced with the floor: the jumps' and the obstacle MPC's p99 against 3x the floor's
+    p99; back to back or without the floor, no such goal."""
+    from stewart.validation.bench_control import PACED_FLOOR_GOALS, goal_verdicts
+
+    def case(p99):
+        return {"tick": {"median_us": 1.0, "p99_us": p99, "max_us": 1e9}}
+
+    figures = {"paced": True, "floor": case(200.0), "kf_mpc_jumps": case(599.0),
+               "kf_obstacle_mpc": case(601.0)}
+    got = {v["case"]: (v["limit_us"], v["met"]) for v in goal_verdicts(figures)
+           if v["statistic"] == "p99"}
+    assert got == {"kf_mpc_jumps": (600.0, True), "kf_obstacle_mpc": (600.0, False)}
+    assert PACED_FLOOR_GOALS["kf_mpc_jumps"] == (("tick", "p99_us", 3.0),)
+    for changed in ({"paced": False}, {"floor": None}):
+        other = {k: v for k, v in {**figures, **changed}.items() if v is not None}
+        assert not [v for v in goal_verdicts(other) if v["statistic"] == "p99"
+                    and v["case"] == "kf_mpc_jumps"]
