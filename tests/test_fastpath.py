@@ -555,10 +555,14 @@ def test_mpc_qp_finish_checks_the_solution():
         FAST.mpc_qp_data(z)
 
 
-def test_mpc_qp_tick_falls_back_as_the_general_path(monkeypatch):
-    """A solution outside the input bounds through the C tick: the fallback, with the
-    general path's reason and plan."""
-    mpc = _qp_mpcs()["mpc"]()
+@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
+def test_mpc_qp_tick_falls_back_as_the_general_path(monkeypatch, solver):
+    """A solution outside the input bounds through the C tick (on DAQP's kept buffers, and
+    with a problem for ProxSuite): the fallback, with the general path's reason, result
+    and plan."""
+    if solver == "daqp" and not HAVE_DAQP:
+        pytest.skip("daqp is not installed")
+    mpc = _qp_mpcs(solver)["mpc"]()
     est, ref = Estimate(x=np.array([0.05, 0.0, 0.0, 0.0]), d=np.zeros(2)), np.zeros((21, 2))
     first = mpc.compute(est, ref, np.zeros(2))
     assert first.status == "ok"
@@ -567,6 +571,7 @@ def test_mpc_qp_tick_falls_back_as_the_general_path(monkeypatch):
     out = mpc.compute(est, ref, first.plate_angles)
     assert out.status == ("fallback: QP solution outside the input bounds; shifted previous "
                           "plan (1 tick(s))")
-    assert mpc.last_result.status == "solved" and mpc.last_result.backend == MPC_SOLVER
+    assert mpc.last_result.status == "solved" and mpc.last_result.backend == solver
+    assert out.iterations == mpc.last_result.iterations > 0
     np.testing.assert_array_equal(mpc.plan_inputs[:-1], plan[1:])
     np.testing.assert_allclose(out.plate_rates, plan[1], rtol=1e-12)

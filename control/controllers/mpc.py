@@ -501,8 +501,8 @@ class MPC(AffineLaw, CondensedQP, Controller):
                                      else result.iterations, solve_time=elapsed, plan=plan)
             why = ("QP solution outside the input bounds" if status == 0
                    else "QP returned a non-finite solution")
-            if kept is not None:
-                failed = DAQPSolver.result(z, fval, iterations, time.perf_counter() - t0)
+            failed = (result if kept is None   # (the solved QP's result, as _check's)
+                      else DAQPSolver.result(z, fval, iterations, time.perf_counter() - t0))
         else:
             why = f"QP {failed.status}"
         return self._conclude(x0.copy(), d, np.array(theta, dtype=float), None, why, failed,
