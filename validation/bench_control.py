@@ -23,6 +23,8 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
 * ``kf_nmpc``, ``kf_nmpc_jumps``: Kalman filter + the nonlinear MPC on the exact reduced
   model (one real-time iteration a tick, :mod:`stewart.control.controllers.nmpc`) on the
   square and on the jumps.
+* ``platform_mpc_qp``: the platform model's offset-free MPC (a larger
+  state: the servo lag) on its Kalman filter, the QP every tick.
 
 Paced (the default): each tick starts on the 5 ms grid, as when the touch film's
 measurements arrive, and the plant is simulated in the rest of the period; so the tick
@@ -56,10 +58,12 @@ from tqdm import tqdm
 from stewart.bench import machine_info, machine_line, timing_stats
 from stewart.control import fastpath as control_fastpath
 from stewart.control.controllers.mpc import MPC, MPCSettings, OffsetFreeMPC
+from stewart.control.controllers.mpc_platform import PlatformOffsetFreeMPC
 from stewart.control.controllers.obstacle import ObstacleMPC, ObstacleSettings
 from stewart.control.interfaces import Measurement, Plant
 from stewart.control.loop import ControlLoop
 from stewart.control.observers.kalman import KalmanFilter
+from stewart.control.observers.kalman_platform import PlatformKalmanFilter
 from stewart.control.observers.mhe import MovingHorizonEstimator
 from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from stewart.control.references import Reference, Setpoint, Square
@@ -88,6 +92,13 @@ BACK_TO_BACK_GOALS = {
     "kf_mpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
     "kf_mpc_jumps": (("tick", "max_us", 1000.0),),
     "kf_obstacle_mpc": (("tick", "max_us", 1000.0),),
+}
+
+#: The QP-heavy transients' goals paced (``paced=True``, with the floor; ``docs/qp.md``):
+#: case -> (part, statistic, factor): the statistic within ``factor`` x the floor's.
+PACED_FLOOR_GOALS = {
+    "kf_mpc_jumps": (("tick", "p99_us", 3.0),),
+    "kf_obstacle_mpc": (("tick", "p99_us", 3.0),),
 }
 
 
@@ -236,6 +247,10 @@ def _cases() -> dict:
 
     cases["kf_nmpc"] = (KalmanFilter, NMPC, square)
     cases["kf_nmpc_jumps"] = (KalmanFilter, NMPC, _Hopping())
+    # The platform model's MPC (its larger state: the servo lag) with the QP every tick,
+    # on its own Kalman filter: the QP tick of the larger prediction.
+    cases["platform_mpc_qp"] = (
+        PlatformKalmanFilter, lambda: PlatformOffsetFreeMPC(every), square)
     return cases
 
 
@@ -323,7 +338,8 @@ def steal_ms(before: float | None, after: float | None) -> float | None:
 def goal_verdicts(figures: dict) -> list[dict]:
     """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran.
 
-    Back to back (``figures["paced"]`` False) also :data:`BACK_TO_BACK_GOALS`.
+    Back to back (``figures["paced"]`` False) also :data:`BACK_TO_BACK_GOALS`; paced with
+    the floor, also :data:`PACED_FLOOR_GOALS` (their limits: the factor x the floor's value).
 
     With the machine floor in ``figures``, each verdict carries the floor's value of the
     same statistic (``floor_us``): a max over its limit where the floor's max is too is
@@ -334,6 +350,11 @@ def goal_verdicts(figures: dict) -> list[dict]:
     if figures.get("paced") is False:
         for name, goals in BACK_TO_BACK_GOALS.items():
             table[name] = table.get(name, ()) + goals
+    if figures.get("paced") is True and "floor" in figures:
+        floor = figures["floor"]["tick"]
+        for name, goals in PACED_FLOOR_GOALS.items():
+            table[name] = table.get(name, ()) + tuple(
+                (part, stat, factor * floor[stat]) for part, stat, factor in goals)
     for name, goals in table.items():
         if name not in figures:
             continue
