@@ -38,6 +38,7 @@ E2E_MODULES = (
     "hil/test_experiments.py",
     "hil/test_collect_e2e.py",
     "hil/firmware/test_fil.py",
+    "hil/firmware/test_fil_commands.py",
     "hil/firmware/test_emulator_agreement.py",
     "hil/firmware/test_simavr.py",
     "validation/test_closed_loop.py",
