@@ -272,6 +272,10 @@ def _configure_emulate(parser: argparse.ArgumentParser) -> None:
                              "CAP_SYS_NICE; default 0: off)")
     parser.add_argument("--report", default=None, metavar="FILE.json",
                         help="write the final report here (default: print it as JSON)")
+    parser.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
+                        help="serve a live view of the emulated platform (its true ball, "
+                             "the measurement it sends, the plate) on PORT (default: any "
+                             "free port); docs/live_view.md")
 
 
 def _check_option(option: str, value: float, low: float, high: float, unit: str,
@@ -309,6 +313,8 @@ def check_emulate_args(args: argparse.Namespace, params) -> None:
         raise InputError(f"--seed = {args.seed}: allowed an integer in [0, 2^32)")
     if not 0 <= args.realtime <= 99:
         raise InputError(f"--realtime = {args.realtime}: allowed 0 (off) or 1 .. 99")
+    if args.view is not None and not 0 <= args.view <= 65535:
+        raise InputError(f"--view = {args.view}: allowed an HTTP port 0 (any) .. 65535")
 
 
 def _run_emulate(args: argparse.Namespace) -> int:
@@ -333,6 +339,12 @@ def _run_emulate(args: argparse.Namespace) -> int:
     servo_map = hidden_map(load_servo_map(args.servo_map), args.hidden_sign,
                            args.hidden_zero_deg)
     emulator = PlatformEmulator(params, servo_map, settings)
+    feed = None
+    if args.view is not None:
+        from stewart.hil.live_feed import LiveFeed
+
+        feed = LiveFeed(params, port=args.view, title="stewart emulate", labels={
+            "measurement": "true ball", "estimate": "measurement sent", "reference": None})
     if args.realtime:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
@@ -345,12 +357,16 @@ def _run_emulate(args: argparse.Namespace) -> int:
     else:
         port, path, slave = open_pty()
         print(f"PTY {path}", flush=True)
+    if feed is not None:
+        print(f"live view: {feed.url}", flush=True)
     stop = threading.Event()
     handlers = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        report = emulator.serve(Link(port), args.duration, stop.is_set)
+        report = emulator.serve(Link(port), args.duration, stop.is_set, feed=feed)
     finally:
+        if feed is not None:
+            feed.close()
         for sig, h in handlers.items():
             signal.signal(sig, h)
         port.close()

@@ -37,6 +37,7 @@ import numpy as np
 
 from stewart.control.ticklog import TickLog
 from stewart.exceptions import InputError, plain
+from stewart.hil.liveview_page import LOOP_LABELS
 from stewart.params import PlatformParams
 from stewart.view.recording import SceneRecorder
 
@@ -65,6 +66,13 @@ class LiveView:
         keep_out: the keep-out circle ``(x, y, radius)`` in the plate frame [m], or None.
         host: the address the page is served on.
         timeout: seconds to wait for the view process to be ready.
+        labels: what the page calls the log's ``measurement`` (the ball drawn), ``estimate``
+            and ``reference`` channels (default :data:`LOOP_LABELS`); a channel labelled
+            None has no marker and no plot line.
+        title: the page's title.
+
+    The log may be a ring (:class:`stewart.hil.live_feed.LiveFeed`): row ``i`` of the run
+    is then at index ``i % capacity``, and the view reads only the newest rows.
 
     Raises:
         InputError: a log not in shared memory, a bad ``fps`` or ``port``.
@@ -73,7 +81,9 @@ class LiveView:
 
     def __init__(self, params: PlatformParams, loop_log: TickLog, port: int = 0,
                  fps: int = DEFAULT_FPS, keep_out: tuple[float, float, float] | None = None,
-                 host: str = "127.0.0.1", timeout: float = 120.0) -> None:
+                 host: str = "127.0.0.1", timeout: float = 120.0,
+                 labels: dict[str, str | None] | None = None,
+                 title: str = "stewart live view") -> None:
         from stewart.params.writer import dump_params
 
         if not (isinstance(fps, int) and 1 <= fps <= 60):
@@ -82,7 +92,8 @@ class LiveView:
             raise InputError(f"port = {plain(port)}: allowed 0 (any) or 1 .. 65535")
         cfg = {"params": dump_params(params), "loop": loop_log.layout(), "port": port,
                "fps": fps, "host": host,
-               "keep_out": None if keep_out is None else [float(v) for v in keep_out]}
+               "keep_out": None if keep_out is None else [float(v) for v in keep_out],
+               "labels": {**LOOP_LABELS, **(labels or {})}, "title": str(title)}
         self._proc = subprocess.Popen([sys.executable, "-m", "stewart.hil.liveview"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self._proc.stdin.write(json.dumps(cfg).encode() + b"\n")  # type: ignore[union-attr]
@@ -93,6 +104,25 @@ class LiveView:
             self.close()
             raise OSError("the live view process did not start")
         self.url: str = line[1]
+        self.pages = 0
+
+    def wait_for_page(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] until a page has opened the view; True if one has."""
+        import time
+
+        end = time.monotonic() + timeout
+        stdout = self._proc.stdout
+        while self.pages == 0:
+            left = end - time.monotonic()
+            ready, _, _ = select.select([stdout], [], [], max(left, 0.0))
+            if not ready:
+                return False
+            line = stdout.readline()  # type: ignore[union-attr]
+            if not line:
+                return False
+            if line.startswith(b"page"):
+                self.pages += 1
+        return True
 
     def close(self) -> None:
         """End the view process (idempotent): its page stops updating."""
@@ -122,10 +152,12 @@ class LiveScene:
         log: the loop's log (attached).
         window: the meshcat window the scene is drawn into (records and broadcasts).
         keep_out: ``(x, y, radius)`` in the plate frame [m], or None.
+        labels: as :class:`LiveView`'s (a channel labelled None is not drawn).
     """
 
     def __init__(self, sm: Any, log: TickLog, window: Any,
-                 keep_out: tuple[float, float, float] | None = None) -> None:
+                 keep_out: tuple[float, float, float] | None = None,
+                 labels: dict[str, str | None] | None = None) -> None:
         import meshcat.geometry as g
         import pinocchio as pin
 
@@ -142,11 +174,16 @@ class LiveScene:
         self.ball = np.zeros(2)
         self.keep_out = keep_out
         self.seen, self.shown = 0, -1
+        labels = {**LOOP_LABELS, **(labels or {})}
+        self.estimate, self.reference = (labels["estimate"] is not None,
+                                         labels["reference"] is not None)
         r = sm.params.ball_radius
-        self.viewer["/meshcat/live/estimate"].set_object(
-            g.Sphere(ESTIMATE_SIZE * r), g.MeshLambertMaterial(color=ESTIMATE_COLOR))
-        self.viewer["/meshcat/live/reference"].set_object(
-            g.Sphere(0.25 * r), g.MeshLambertMaterial(color=REFERENCE_COLOR))
+        if self.estimate:
+            self.viewer["/meshcat/live/estimate"].set_object(
+                g.Sphere(ESTIMATE_SIZE * r), g.MeshLambertMaterial(color=ESTIMATE_COLOR))
+        if self.reference:
+            self.viewer["/meshcat/live/reference"].set_object(
+                g.Sphere(0.25 * r), g.MeshLambertMaterial(color=REFERENCE_COLOR))
         if keep_out is not None:
             # meshcat's cylinders stand along y: the disc's axis is turned onto the normal.
             self.viewer["/meshcat/live/keep_out/disc"].set_object(
@@ -178,7 +215,8 @@ class LiveScene:
         if not draw:
             self.seen = n
             return None
-        k = n - 1
+        # A ring's row i is at i % capacity (a full log's n never exceeds its capacity).
+        k = (n - 1) % log.capacity
         d = log.data
         servo = d["servo_angles"][k]
         if np.all(np.isfinite(servo)):
@@ -193,19 +231,19 @@ class LiveScene:
         plate = self.data.oMf[self.sm.frame_ids["plate"]]
         r = self.sm.params.ball_radius
         estimate = d["estimate"][k]
-        if np.all(np.isfinite(estimate[[0, 2]])):
+        if self.estimate and np.all(np.isfinite(estimate[[0, 2]])):
             self.viewer["/meshcat/live/estimate"].set_transform(
                 self._on_plate(plate, estimate[[0, 2]], (2.0 + ESTIMATE_SIZE) * r))
-        if np.all(np.isfinite(d["reference"][k])):
+        if self.reference and np.all(np.isfinite(d["reference"][k])):
             self.viewer["/meshcat/live/reference"].set_transform(
                 self._on_plate(plate, d["reference"][k], 0.25 * r))
         if self.keep_out is not None:
             self.viewer["/meshcat/live/keep_out"].set_transform(
                 self._on_plate(plate, np.array(self.keep_out[:2]), 0.0005))
-        rows = slice(max(self.seen, n - MAX_ROWS_PER_FRAME), n)
-        self.seen, self.shown = n, k
+        rows = np.arange(max(self.seen, n - MAX_ROWS_PER_FRAME), n) % log.capacity
+        self.seen, self.shown = n, n - 1
         est = d["estimate"][rows]
-        packet = {"k": k, "ball": _finite(self.ball), "rows": {
+        packet = {"k": n - 1, "ball": _finite(self.ball), "rows": {
             "t": _finite(d["t"][rows, 0]),
             "mx": _finite(d["measurement"][rows, 0]), "my": _finite(d["measurement"][rows, 1]),
             "ex": _finite(est[:, 0]), "ey": _finite(est[:, 2]),
@@ -287,6 +325,11 @@ def _serve(cfg: dict) -> None:
                         self.write_message(blob, binary=True)
             clients.add(self)
             scene.seen = 0  # the next frame redraws and sends the recent rows
+            try:  # the run may wait for a first page (LiveView.wait_for_page)
+                sys.stdout.write("page\n")
+                sys.stdout.flush()
+            except OSError:
+                pass
 
         def on_close(self) -> None:
             clients.discard(self)
@@ -297,7 +340,7 @@ def _serve(cfg: dict) -> None:
     class Page(tornado.web.RequestHandler):
         def get(self) -> None:
             self.set_header("Content-Type", "text/html; charset=utf-8")
-            self.write(page_html())
+            self.write(page_html(cfg["labels"], cfg["title"]))
 
     with tempfile.TemporaryDirectory(prefix="stewart-view-") as tmp:
         path = Path(tmp) / "params.toml"
@@ -305,7 +348,7 @@ def _serve(cfg: dict) -> None:
         sm = build_model(load_params(path))
     log = TickLog.attach(cfg["loop"])
     keep_out = tuple(cfg["keep_out"]) if cfg["keep_out"] else None
-    scene = LiveScene(sm, log, window, keep_out)
+    scene = LiveScene(sm, log, window, keep_out, cfg["labels"])
 
     dist = Path(meshcat.__file__).parent / "viewer" / "dist"
     app = tornado.web.Application([

@@ -4,30 +4,40 @@ The page loads meshcat's ``main.min.js`` from the view process (``/main.min.js``
 ``/ws``: binary messages are meshcat commands (``viewer.handle_command_bytearray``), text
 messages are JSON packets of new log rows for the plots (:mod:`stewart.hil.liveview`). The
 plots are plain canvas drawings of the last :data:`WINDOW_SECONDS`: ball x and y against the
-reference, the plate angles and the loop's tick time. ``window.liveView`` holds the last
-packet and a function that reads the scene state back (for checks from a browser).
+reference, the plate angles and the loop's tick time. A legend names the lines (the run's
+labels: a control loop's measured ball and estimate, the emulator's true ball and what it
+sends); a channel without a label has no line. ``window.liveView`` holds the last packet
+and a function that reads the scene state back (for checks from a browser).
 """
 
 from __future__ import annotations
 
+import html
+import json
+
+#: What the page calls the ball (red: the big sphere and its plot lines), the estimate
+#: (blue) and the reference (green) of a control loop's run; None: not drawn.
+LOOP_LABELS = {"measurement": "measured", "estimate": "estimate", "reference": "reference"}
 #: Time span shown by the plots [s].
 WINDOW_SECONDS = 10.0
 
 PAGE = """<!DOCTYPE html>
 <html>
-<head><meta charset="utf-8"><title>stewart live view</title>
+<head><meta charset="utf-8"><title>@TITLE@</title>
 <style>
   body { margin: 0; font: 12px sans-serif; display: flex; height: 100vh; }
   #meshcat-pane { flex: 1 1 55%; position: relative; overflow: hidden; }
   #plots { flex: 1 1 45%; display: flex; flex-direction: column; padding: 4px;
            background: #fafafa; }
   #plots canvas { flex: 1 1 0; width: 100%; min-height: 0; }
-  #status { height: 18px; }
+  #status, #legend { height: 18px; }
+  #legend span { margin-right: 12px; }
 </style></head>
 <body>
 <div id="meshcat-pane"></div>
 <div id="plots">
   <div id="status">connecting</div>
+  <div id="legend"></div>
   <canvas id="plot-x"></canvas><canvas id="plot-y"></canvas>
   <canvas id="plot-angles"></canvas><canvas id="plot-tick"></canvas>
 </div>
@@ -35,6 +45,10 @@ PAGE = """<!DOCTYPE html>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 var WINDOW = @WINDOW@;
+var LABELS = @LABELS@;
+var CHANNEL = {mx: "measurement", my: "measurement", ex: "estimate", ey: "estimate",
+               rx: "reference", ry: "reference"};
+var COLORS = {measurement: "#d62728", estimate: "#1f77b4", reference: "#2ca02c"};
 var series = {t: [], mx: [], my: [], ex: [], ey: [], rx: [], ry: [], alpha: [], beta: [],
               tick: []};
 var PLOTS = [
@@ -46,6 +60,20 @@ var PLOTS = [
                                          ["beta", "#8c564b", 180 / Math.PI]]],
   ["plot-tick", "tick time [ms]", [["tick", "#333333", 1e3]]],
 ];
+PLOTS.forEach(function (spec) {  // no line for a channel the run does not have
+  spec[2] = spec[2].filter(function (line) {
+    var channel = CHANNEL[line[0]];
+    return !channel || LABELS[channel] !== null;
+  });
+});
+document.getElementById("legend").innerHTML = Object.keys(COLORS).filter(function (c) {
+  return LABELS[c] !== null;
+}).map(function (c) {
+  var span = document.createElement("span");
+  span.style.color = COLORS[c];
+  span.textContent = "\u25cf " + LABELS[c];
+  return span.outerHTML;
+}).join("");
 window.liveView = {packets: 0, last: null,
   node: function (path) {
     var node = viewer.scene_tree.find(path);
@@ -125,6 +153,15 @@ socket.onclose = function () { document.getElementById("status").textContent += 
 """
 
 
-def page_html() -> str:
-    """The page's HTML."""
-    return PAGE.replace("@WINDOW@", repr(WINDOW_SECONDS))
+def page_html(labels: dict[str, str | None] | None = None,
+              title: str = "stewart live view") -> str:
+    """The page's HTML.
+
+    Args:
+        labels: the names of the ``measurement``, ``estimate`` and ``reference`` lines
+            (None: that line is not drawn); default a control loop's.
+        title: the page's title.
+    """
+    return (PAGE.replace("@WINDOW@", repr(WINDOW_SECONDS))
+            .replace("@LABELS@", json.dumps({**LOOP_LABELS, **(labels or {})}))
+            .replace("@TITLE@", html.escape(title)))

@@ -24,6 +24,11 @@ e.g. knocked off the plate at speed). The emulator also judges every
 setpoint that reaches it (:class:`SafetyMonitor`): outside the firmware's or the cranks'
 limits, faster than the servos, or not assembling (forward kinematics) counts as unsafe;
 and it times the PC: from its measurement written to the setpoint that answers it.
+
+:meth:`PlatformEmulator.serve` may record every period into a live feed
+(:class:`stewart.hil.live_feed.LiveFeed`, ``stewart emulate --view``): the true ball, the
+measurement sent, the true cranks and plate angles, and the period's work time (physics
+step and film reading), whose median, p99 and max the report gives (``step_time_us``).
 """
 
 from __future__ import annotations
@@ -105,6 +110,9 @@ class PlatformEmulator:
         self.watchdog_events: list[dict] = []
         self._link: Link | None = None
         self._pushes_done: set[int] = set()
+        #: the work time of the latest periods (physics step, film reading, feed) [s]
+        self.step_times = np.full(self.STEP_TIMES, np.nan)
+        self._steps = 0
 
     # -- the firmware's side of the protocol ------------------------------------------------
     def _now_us(self) -> int:
@@ -115,6 +123,9 @@ class PlatformEmulator:
         seq = self.seq_out
         self.seq_out = (seq + 1) & 0xFF
         return encode_message(replace(message, seq=seq)), seq
+
+    #: Periods whose work time the report's ``step_time_us`` covers (the latest ones).
+    STEP_TIMES = 1 << 16
 
     #: Time of one film ADC sample in the emulator's timing model [µs] (PROTOCOL.md 10).
     FILM_SAMPLE_US = 20
@@ -270,8 +281,26 @@ class PlatformEmulator:
             if left <= 0:
                 return
 
-    def serve(self, link: Link, duration: float | None = None, stop=None) -> dict:
+    def _record(self, feed, m: BallMeasurement, started: float) -> None:
+        """The period's row of the live feed (None: none), and its work time."""
+        if feed is not None:
+            sent = [m.x, np.nan, m.y, np.nan] if m.contact else np.nan
+            ball = self.physics.position if self.physics.on_plate else np.nan
+            feed.record(t=started - self.boot, measurement=ball, estimate=sent,
+                        plate_angles=self.physics.plate_angles,
+                        servo_angles=self.physics.crank,
+                        tick_time=self.step_times[(self._steps - 1) % self.STEP_TIMES])
+        self.step_times[self._steps % self.STEP_TIMES] = time.perf_counter() - started
+        self._steps += 1
+
+    def serve(self, link: Link, duration: float | None = None, stop=None,
+              feed=None) -> dict:
         """Play the platform on ``link`` until ``duration`` [s], ``stop()`` or a lost link.
+
+        Args:
+            feed: a :class:`stewart.hil.live_feed.LiveFeed` to record every period into
+                (the view's row: true ball, measurement sent, cranks, plate angles, the
+                previous period's work time), or None.
 
         Returns:
             :meth:`report`.
@@ -284,8 +313,10 @@ class PlatformEmulator:
         try:
             while (end is None or next_t < end) and not (stop is not None and stop()):
                 self._wait_until(link, next_t)
-                self.firmware_watchdog(link, time.perf_counter())
+                started = time.perf_counter()
+                self.firmware_watchdog(link, started)
                 m = self.sample()
+                self._record(feed, m, started)
                 next_t += self.dt
                 if time.perf_counter() > next_t:  # fell a whole period behind
                     self.counts["overruns"] += 1
@@ -330,12 +361,21 @@ class PlatformEmulator:
         """What happened: counts, the safety monitor, the PC's answer times."""
         link_dropped = self._link.bytes_dropped if self._link is not None else 0
         rtt = np.array(self.rtt) * 1e6
-        stats = ({"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99)),
-                  "max": float(rtt.max()), "n": int(rtt.size)} if rtt.size else {"n": 0})
+        stats = _stats(rtt)
+        steps = self.step_times[np.isfinite(self.step_times)] * 1e6
         return {"counts": dict(self.counts), "unsafe": dict(self.monitor.unsafe),
                 "unsafe_total": self.monitor.total_unsafe, "checked": self.monitor.checked,
                 "worst_speed_fraction": self.monitor.worst_speed,
-                "answer_time_us": stats, "ball": self.physics.position.tolist(),
+                "answer_time_us": stats, "step_time_us": _stats(steps),
+                "ball": self.physics.position.tolist(),
                 "on_plate": bool(self.physics.on_plate), "enabled": self.enabled,
                 "fault": self.fault, "streaming": self.streaming,
                 "watchdog": self.watchdog_events, "bytes_dropped": link_dropped}
+
+
+def _stats(us: np.ndarray) -> dict:
+    """Median, p99, max and count of times [us] (just the count when there are none)."""
+    if not us.size:
+        return {"n": 0}
+    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
+            "max": float(us.max()), "n": int(us.size)}

@@ -7,8 +7,8 @@ fifth-order profile (:class:`stewart.ball.plant.ReducedBallStepper`, which the S
 plant steps too). :class:`FullBall` is the
 full Pinocchio model with its servo model. Both expose ``step(crank_target)``,
 ``hold(start)`` (a hand holds the ball at rest, and puts it back at ``start`` if it is off
-the film), ``position`` (2,), ``on_plate`` and ``crank`` (6,); the reduced one also
-``push(velocity)``.
+the film), ``position`` (2,), ``on_plate``, ``crank`` (6,) and ``plate_angles`` (2,); the
+reduced one also ``push(velocity)``.
 """
 
 from __future__ import annotations
@@ -84,6 +84,11 @@ class ReducedBall:
     def position(self) -> np.ndarray:
         return self.stepper.state[[0, 2]].copy()
 
+    @property
+    def plate_angles(self) -> np.ndarray:
+        """The plate's alpha and beta [rad], (2,)."""
+        return np.asarray(self.stepper.pose, float)[3:5].copy()
+
 
 class FullBall:
     """The full Pinocchio model (servo model, loops, rolling ball, base tilt)."""
@@ -130,3 +135,8 @@ class FullBall:
     @property
     def position(self) -> np.ndarray:
         return self.obs.ball.copy()
+
+    @property
+    def plate_angles(self) -> np.ndarray:
+        """The plate's alpha and beta [rad], (2,)."""
+        return np.asarray(self.obs.plate_pose, float)[3:5].copy()

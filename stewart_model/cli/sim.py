@@ -17,6 +17,13 @@ control rate, commanding each pose through the Pinocchio IK, and writes the run 
 (``--out``), a plot of the ball under each model (the full model, and the reduced models
 of :mod:`stewart.ball.models` driven by the commanded plate motion), and a meshcat
 animation (``--html``).
+
+``--view`` shows the run live in the browser as it is computed (:mod:`stewart.cli.live_view`):
+the plate and the ball, plots of the ball and the plate angles, and each control tick's
+compute time. The simulation is not real-time by nature: with ``--view`` it is paced to real
+time (each tick waits until its simulated time is due on the wall clock), so that the page
+shows the motion at its true speed; a model slower than real time runs as fast as it can and
+the page shows the newest state it reached (its plots' time axis is simulated time).
 """
 
 from __future__ import annotations
@@ -140,6 +147,7 @@ class SimRun:
         configurations: full configurations (N, nq) for the replay.
         events: the simulator's events as text.
         integration: the method and step (``SimulationSettings.describe``).
+        tick_time: compute time of each control tick [s], (N,) (the first, the reset: 0).
     """
 
     t: np.ndarray
@@ -152,12 +160,19 @@ class SimRun:
     configurations: np.ndarray
     events: list[str]
     integration: str = ""
+    tick_time: np.ndarray | None = None
 
 
 def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
                    ball: tuple[float, float] = (0.0, 0.0),
-                   settings=None, progress: bool = False) -> SimRun:
-    """Run the full model on the plate motion for ``duration`` seconds."""
+                   settings=None, progress: bool = False, feed=None) -> SimRun:
+    """Run the full model on the plate motion for ``duration`` seconds.
+
+    ``feed`` (a live view, :func:`stewart.cli.live_view.open_live_view`) gets every tick's
+    row, and paces the run to real time; None: as fast as it goes.
+    """
+    import time
+
     from tqdm import tqdm
 
     from stewart import geometry as geo
@@ -173,9 +188,20 @@ def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
     commanded = motion(times)[0]
     obs = sim.reset(commanded[0], ball=ball)
     rows = [(obs, commanded[0], sim.q.copy())]
+    ticks = np.zeros(n + 1)
+    start = time.perf_counter()
+    if feed is not None:
+        _feed_row(feed, obs, 0.0)
     for k in tqdm(range(1, n + 1), desc="stewart sim", unit="tick", disable=not progress):
+        began = time.perf_counter()
         obs = sim.command_pose(commanded[k])
+        ticks[k] = time.perf_counter() - began
         rows.append((obs, commanded[k], sim.q.copy()))
+        if feed is not None:  # paced: the state at t is shown once t is due
+            left = start + times[k] - time.perf_counter()
+            if left > 0:
+                time.sleep(left)
+            _feed_row(feed, obs, ticks[k])
     return SimRun(
         t=np.array([r[0].t for r in rows]), commanded=np.array([r[1] for r in rows]),
         plate_pose=np.array([r[0].plate_pose for r in rows]),
@@ -185,7 +211,14 @@ def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
         normal_force=np.array([r[0].normal_force for r in rows]),
         configurations=np.array([r[2] for r in rows]),
         events=[f"{e.t:.3f} s {e.kind}: {e.detail}" for e in sim.events],
-        integration=s.describe())
+        integration=s.describe(), tick_time=ticks)
+
+
+def _feed_row(feed, obs, tick_time: float) -> None:
+    """The live view's row of a simulated tick: the ball (while in contact), the plate."""
+    feed.record(t=obs.t, measurement=obs.ball if obs.contact else np.nan,
+                plate_angles=np.asarray(obs.plate_pose)[3:5],
+                servo_angles=obs.servo_angles, tick_time=tick_time)
 
 
 def write_csv(run: SimRun, path: str | Path) -> Path:
@@ -289,6 +322,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="plot of the ball under each model (default reports/sim/)")
     parser.add_argument("--html", metavar="FILE.html", default="reports/sim/replay.html",
                         help="meshcat animation of the run (default reports/sim/)")
+    parser.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
+                        help="show the run live in the browser on PORT (default: any free "
+                             "port), paced to real time; docs/live_view.md")
+    parser.add_argument("--view-wait", type=float, default=0.0, metavar="SECONDS",
+                        help="with --view: wait up to this long for a page to open before "
+                             "the run starts (default 0)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -309,7 +348,24 @@ def run(args: argparse.Namespace) -> int:
     settings = SimulationSettings(integrator=args.integrator, physics_dt=physics_dt,
                                   dynamics=DynamicsSettings(base_tilt=tilt))
     print(f"integration: {settings.describe()}")
-    result = run_simulation(sm, channels, args.duration, ball, settings, progress=True)
+    if not 0.0 <= args.view_wait <= 3600.0:
+        raise InputError(f"--view-wait = {args.view_wait!r} s: allowed [0, 3600]")
+    feed = None
+    if args.view is not None:
+        from stewart.cli.live_view import open_live_view
+
+        feed = open_live_view(params, port=args.view, title="stewart sim", labels={
+            "measurement": "simulated ball", "estimate": None, "reference": None})
+        print(f"live view: {feed.url} (paced to real time)", flush=True)
+    try:
+        if feed is not None and args.view_wait > 0 and not feed.wait_for_page(args.view_wait):
+            print(f"live view: no page opened within {args.view_wait:g} s; running",
+                  flush=True)
+        result = run_simulation(sm, channels, args.duration, ball, settings, progress=True,
+                                feed=feed)
+    finally:
+        if feed is not None:
+            feed.close()
     if args.out:
         print(f"csv: {write_csv(result, args.out)}")
     reduced = reduced_model_trajectories(params, channels, result)

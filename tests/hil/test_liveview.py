@@ -10,30 +10,20 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import io
 import json
 import re
-import subprocess
 import time
 import urllib.request
 
 import numpy as np
 import pytest
+from browser import BALL_NODE, DevTools, expected_ball, page_target, scene_pixels, start_chromium
 
 from stewart import geometry as geo
 from stewart.control.ticklog import TickLog
 from stewart.exceptions import InputError
 from stewart.hil.liveview import LiveView
-from stewart.hil.replay import ball_configuration
 from stewart.kinematics.analytic import analytic_ik
-
-CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--no-first-run",
-    "--window-size=1000,600",
-]
-BALL_NODE = ["meshcat", "pinocchio", "visuals", "ball_0"]
 
 
 def _record(log: TickLog, servo: np.ndarray, ball: tuple[float, float], rows: int) -> None:
@@ -59,19 +49,6 @@ def view(params, tilted):
     yield live, log
     live.close()
     log.release()
-
-
-def _expected_ball(sm, kin, servo: np.ndarray, ball: tuple[float, float]) -> np.ndarray:
-    """Where the scene's ball node should be: its visual placement in the base frame."""
-    import pinocchio as pin
-
-    fk = kin.forward(servo, check_limits=False)
-    q = ball_configuration(sm, fk.q, np.array(ball))
-    data, gdata = sm.model.createData(), sm.visual_model.createData()
-    pin.forwardKinematics(sm.model, data, q)
-    pin.updateGeometryPlacements(sm.model, data, sm.visual_model, gdata)
-    gid = sm.visual_model.getGeometryId("ball_0")
-    return gdata.oMg[gid].translation.copy()
 
 
 # ---------------------------------------------------------------------------- no browser
@@ -119,65 +96,13 @@ def test_view_serves_the_page_the_script_and_the_scene(view):
 
 
 # ---------------------------------------------------------------------------- browser
-class DevTools:
-    """A minimal DevTools-protocol client of one Chromium page."""
-
-    def __init__(self, ws) -> None:
-        self.ws, self.next_id = ws, 0
-
-    async def call(self, method: str, **params) -> dict:
-        self.next_id += 1
-        await self.ws.write_message(json.dumps({"id": self.next_id, "method": method,
-                                                "params": params}))
-        while True:
-            reply = json.loads(await asyncio.wait_for(self.ws.read_message(), 60))
-            if reply.get("id") == self.next_id:
-                if "error" in reply:
-                    raise AssertionError(f"{method}: {reply['error']}")
-                return reply["result"]
-
-    async def evaluate(self, expression: str):
-        result = await self.call("Runtime.evaluate", expression=expression,
-                                 returnByValue=True)
-        return result["result"].get("value")
-
-    async def wait_for(self, expression: str, timeout: float = 60.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            value = await self.evaluate(expression)
-            if value:
-                return value
-            await asyncio.sleep(0.2)
-        raise AssertionError(f"timed out waiting for {expression}")
-
-
-def _start_chromium(chromium, profile) -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                             "--remote-debugging-port=0", "about:blank"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        found = re.search(r"DevTools listening on ws://([^/]+)/", line)
-        if found:
-            return proc, found.group(1)
-        if not line and proc.poll() is not None:
-            break
-    proc.kill()
-    raise AssertionError("chromium did not start its DevTools server")
-
-
 @pytest.mark.browser
 def test_browser_shows_the_ball_where_the_log_says(view, stewart, kin, tilted, tmp_path,
                                                    chromium):
-    from PIL import Image
-
     live, log = view
-    browser, address = _start_chromium(chromium, tmp_path / "profile")
+    browser, address = start_chromium(chromium, tmp_path / "profile")
     try:
-        pages = json.loads(urllib.request.urlopen(f"http://{address}/json/list",
-                                                  timeout=10).read())
-        target = next(p for p in pages if p["type"] == "page")
+        target = page_target(address)
 
         async def drive() -> tuple[list, list, bytes]:
             from tornado.websocket import websocket_connect
@@ -201,18 +126,14 @@ def test_browser_shows_the_ball_where_the_log_says(view, stewart, kin, tilted, t
         browser.kill()
         browser.wait()
     # three.js matrices are column-major: the translation is entries 12..14.
-    np.testing.assert_allclose(first[12:15], _expected_ball(stewart, kin, tilted, (0.03, -0.02)),
+    np.testing.assert_allclose(first[12:15], expected_ball(stewart, kin, tilted, (0.03, -0.02)),
                                atol=1e-5)
     np.testing.assert_allclose(second[12:15],
-                               _expected_ball(stewart, kin, tilted, (-0.04, 0.035)), atol=1e-5)
+                               expected_ball(stewart, kin, tilted, (-0.04, 0.035)), atol=1e-5)
     (tmp_path / "live.png").write_bytes(png)
-    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float) / 255.0
-    from matplotlib.colors import rgb_to_hsv
-
-    hsv = rgb_to_hsv(rgb[:, : rgb.shape[1] // 2])          # the scene's half of the page
-    hue, strong = hsv[..., 0] * 360.0, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25)
-    assert np.sum(strong & (hue > 110) & (hue < 165)) > 5000  # the plate is drawn
-    assert np.sum(strong & ((hue < 12) | (hue > 348))) > 300   # and the ball
+    plate, ball = scene_pixels(png)
+    assert plate > 5000  # the plate is drawn
+    assert ball > 300   # and the ball
 
 
 def test_run_settings_and_cli_check_the_view_port(capsys):
