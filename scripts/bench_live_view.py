@@ -1,4 +1,4 @@
-"""A/B of the live view's cost to the loop: ``stewart bench hil`` with and without ``--view``.
+"""A/B of the live view's cost: ``stewart hil``, ``emulate`` and ``sim`` with and without it.
 
 Three variants, run in turns in one invocation (so that each meets the same machine load):
 
@@ -15,6 +15,14 @@ prints, per variant, the loop's tick time (observer + controller + IK: the ``tic
 channel) and the measurement-to-setpoint latency, median and p99 pooled over the rounds,
 and the machine with its load. ``python scripts/bench_live_view.py --duration 20 --rounds 2``;
 docs/live_view.md has the numbers.
+
+``--target emulate``: the same turns of ``off`` and ``view+page`` for ``stewart emulate
+--view`` (its own process, the loop here driving it): the emulator's work per period (physics
+step, film reading, the feed's row: its report's ``step_time_us``, p99 per round), its
+overruns, and the loop's tick time and latency. ``--target sim``: ``stewart sim``'s run
+(``run_simulation``, the full model) unpaced without a view (``off``), paced to real time
+without a view (``paced``) and paced with the view and a page (``view+page``): the compute
+time of each control tick.
 """
 
 from __future__ import annotations
@@ -123,15 +131,131 @@ class _Client:
         self.proc.wait()
 
 
+def _machine(load_before: tuple[float, ...]) -> dict:
+    return {"cpus": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version(), "load_before": load_before,
+            "load_after": os.getloadavg()}
+
+
+def _pooled(times: dict[str, list[np.ndarray]]) -> dict:
+    """Median, p99 and count per variant of the rounds' times [us], pooled."""
+    out = {}
+    for v, rounds in times.items():
+        if rounds:
+            t = np.concatenate(rounds)
+            out[v] = {"median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99)),
+                      "n": int(t.size)}
+    return out
+
+
+def _bench_emulate(args: argparse.Namespace) -> None:
+    from stewart.hil.bench import start_emulator, stop_emulator
+    from stewart.hil.runner import RunSettings, run_hil
+    from stewart.params import load_params
+
+    params = load_params()
+    variants = ("off", "view+page")
+    step_p99: dict[str, list[float]] = {v: [] for v in variants}
+    overruns: dict[str, list[int]] = {v: [] for v in variants}
+    tick: dict[str, list[np.ndarray]] = {v: [] for v in variants}
+    latency: dict[str, list[np.ndarray]] = {v: [] for v in variants}
+    load_before = os.getloadavg()
+    for r in range(args.rounds):
+        for v in variants:
+            port = _free_port() if v != "off" else None
+            proc, path, report_path = start_emulator(
+                extra=["--view", str(port)] if port else None, timeout=120.0)
+            client = _Client(port) if port else None
+            try:
+                result = run_hil(params, RunSettings(port=path, reference="square",
+                                                     duration=args.duration, log=None))
+            finally:
+                if client is not None:
+                    client.close()
+                report = stop_emulator(proc, report_path)
+            step = report.get("step_time_us", {})
+            lat = np.asarray(result.link["latency"], float)
+            lat = lat[np.isfinite(lat) & (np.asarray(result.link["timeout"]) < 0.5)] * 1e6
+            t = np.asarray(result.loop["tick_time"], float)
+            tick[v].append(t[np.isfinite(t)] * 1e6)
+            latency[v].append(lat)
+            step_p99[v].append(step.get("p99", float("nan")))
+            overruns[v].append(report.get("counts", {}).get("overruns", -1))
+            print(f"round {r} {v:10s} {result.reason}: emulator step p99 "
+                  f"{step.get('p99', float('nan')):6.0f} us (median "
+                  f"{step.get('median', float('nan')):.0f} us), overruns {overruns[v][-1]}, "
+                  f"loop tick p99 {np.percentile(tick[v][-1], 99):6.0f} us, latency p99 "
+                  f"{np.percentile(lat, 99):6.0f} us", flush=True)
+    result = {"machine": _machine(load_before), "duration_s": args.duration,
+              "rounds": args.rounds, "emulator_step_p99_us": step_p99,
+              "emulator_overruns": overruns, "loop_tick": _pooled(tick),
+              "latency": _pooled(latency)}
+    print(json.dumps(result, indent=2))
+
+
+class _PacedOnly:
+    """A feed that records nothing: the run is paced to real time as with a view."""
+
+    def record(self, **values: object) -> None:
+        pass
+
+
+def _bench_sim(args: argparse.Namespace) -> None:
+    from stewart.cli.live_view import open_live_view
+    from stewart.cli.sim import parse_plate_motion, run_simulation
+    from stewart.model import build_model
+    from stewart.params import load_params
+
+    params = load_params()
+    sm = build_model(params)
+    channels = parse_plate_motion("alpha=sin:0.03@0.5,beta=sin:0.03@0.7")
+    variants = ("off", "paced", "view+page")
+    tick: dict[str, list[np.ndarray]] = {v: [] for v in variants}
+    load_before = os.getloadavg()
+    for r in range(args.rounds):
+        for v in variants:
+            feed, client = None, None
+            if v == "paced":
+                feed = _PacedOnly()
+            elif v == "view+page":
+                port = _free_port()
+                feed = open_live_view(params, port=port, labels={
+                    "measurement": "simulated ball", "estimate": None, "reference": None})
+                client = _Client(port)
+                feed.wait_for_page(60.0)
+            began = time.perf_counter()
+            try:
+                run = run_simulation(sm, channels, args.duration, (0.02, 0.0), feed=feed)
+            finally:
+                if client is not None:
+                    client.close()
+                if hasattr(feed, "close"):
+                    feed.close()
+            wall = time.perf_counter() - began
+            t = run.tick_time[1:] * 1e6
+            tick[v].append(t)
+            print(f"round {r} {v:10s} tick median {np.median(t):6.0f} us, p99 "
+                  f"{np.percentile(t, 99):6.0f} us, max {t.max():6.0f} us; "
+                  f"{args.duration:g} s simulated in {wall:.2f} s", flush=True)
+    result = {"machine": _machine(load_before), "duration_s": args.duration,
+              "rounds": args.rounds, "sim_tick": _pooled(tick)}
+    print(json.dumps(result, indent=2))
+
+
 def main() -> None:
     from stewart.hil.bench import bench_hil
     from stewart.params import load_params
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--target", choices=("hil", "emulate", "sim"), default="hil",
+                        help="whose view: the loop's (default), the emulator's, the simulator's")
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per round")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--out", default="reports/bench_live_view")
     args = parser.parse_args()
+    if args.target != "hil":
+        (_bench_emulate if args.target == "emulate" else _bench_sim)(args)
+        return
     params = load_params()
     variants = ["off", "view", "view+page"] + (["view+browser"] if shutil.which("chromium")
                                                 else [])
@@ -163,10 +287,8 @@ def main() -> None:
             print(f"round {r} {v:13s} tick p99 {np.percentile(t, 99):6.0f} us, latency p99 "
                   f"{np.percentile(lat, 99):6.0f} us, misses {summary['latency']['misses']}",
                   flush=True)
-    result = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
-                          "python": platform.python_version(), "load_before": load_before,
-                          "load_after": os.getloadavg()},
-              "duration_s": args.duration, "rounds": args.rounds}
+    result = {"machine": _machine(load_before), "duration_s": args.duration,
+              "rounds": args.rounds}
     for v in variants:
         if not tick[v]:
             continue

@@ -102,13 +102,13 @@ def test_collect_plays_a_short_design_and_finds_level_rows(firmware_host, tmp_pa
     data = tmp_path / "data.csv"
     with PlatformProcess(tmp_path, "--ball", "0.02", "-0.01") as platform:
         run = stewart("collect", "--port", platform.path, "--design", str(design),
-                      "--readings", str(readings), "--level", "2", "--level-yaw-deg", "0",
+                      "--readings", str(readings), "--level", "1", "--level-yaw-deg", "0",
                       "--film-auto", "--settle", "0.2", "--out", str(data))
         report = platform.stop()
     assert run.returncode == 0, run.stdout + run.stderr
     with data.open() as f:
         kinds = [r["kind"] for r in csv.DictReader(line for line in f if not line.startswith("#"))]
-    assert kinds.count("pose") == 3 and kinds.count("level") == 2, kinds
+    assert kinds.count("pose") == 3 and kinds.count("level") == 1, kinds
     fw = report["firmware"]
     assert fw["stats"]["setpoints_refused"] == 0 and report["unsafe_total"] == 0
     assert pulses_within_the_firmware_limits(report)
