@@ -61,6 +61,8 @@ E2E_TESTS = (
     ("hil/test_liveview.py", "test_browser_shows_the_ball_where_the_log_says"),
     ("hil/test_liveview.py", "test_hil_run_with_the_view_on_the_emulator"),
     ("hil/test_live_feed.py", "test_emulate_view_shows_the_true_ball"),
+    ("hil/test_live_feed.py",
+     "test_emulate_view_shows_the_true_ball_and_what_it_sends_during_a_run"),
     ("hil/test_live_feed.py", "test_sim_view_shows_the_simulated_ball_paced_to_real_time"),
 )
 _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))

@@ -106,6 +106,39 @@ async def _show(target: dict, url: str, done: str) -> tuple[dict, list, bytes]:
     return last, node, base64.b64decode(shot["data"])
 
 
+def test_emulate_view_shows_the_true_ball_and_what_it_sends_during_a_run(params):
+    """``stewart hil`` balances the ball on ``stewart emulate --view``: the page's rows move
+    with the true ball, and without noise the measurement sent is the true ball."""
+    import threading
+
+    from stewart.hil.bench import start_emulator, stop_emulator
+    from stewart.hil.runner import RunSettings, run_hil
+
+    proc, path, report_path = start_emulator(extra=["--view", "--ball", "0.03,-0.02"],
+                                             timeout=120.0)
+    results = []
+    try:
+        url = _view_url(_lines(proc, 1))
+        loop = threading.Thread(target=lambda: results.append(run_hil(
+            params, RunSettings(port=path, duration=4.0, log=None))))
+        loop.start()
+        time.sleep(3.0)
+        packet = asyncio.run(_packet(url))
+        loop.join(60)
+    finally:
+        report = stop_emulator(proc, report_path)
+    assert results and results[0].ok, results
+    rows = packet["rows"]
+    true = np.array([rows["mx"], rows["my"]], dtype=float).T
+    sent = np.array([rows["ex"], rows["ey"]], dtype=float).T
+    both = np.isfinite(true).all(axis=1) & np.isfinite(sent).all(axis=1)
+    assert both.sum() > 200
+    np.testing.assert_allclose(sent[both], true[both], atol=1e-12)
+    assert np.ptp(true[both, 0]) > 1e-3  # the ball moved towards the centre meanwhile
+    assert rows["rx"] == [None] * len(rows["rx"])  # the emulator knows no reference
+    assert report["step_time_us"]["n"] > 600
+
+
 @pytest.mark.browser
 def test_emulate_view_shows_the_true_ball(stewart, kin, params, tmp_path, chromium):
     """Nobody drives the emulator: the plate rests at home and a hand holds the ball."""
