@@ -344,7 +344,8 @@ def _run_emulate(args: argparse.Namespace) -> int:
         from stewart.hil.live_feed import LiveFeed
 
         feed = LiveFeed(params, port=args.view, title="stewart emulate", labels={
-            "measurement": "true ball", "estimate": "measurement sent", "reference": None})
+            "measurement": "true ball", "estimate": "measurement sent", "reference": None,
+            "tick": "emulator work per period"})
     if args.realtime:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))

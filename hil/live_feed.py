@@ -35,7 +35,8 @@ class LiveFeed:
         params: the platform.
         port: HTTP port of the page (0: any free port).
         labels: what the page calls the ``measurement`` (the ball drawn), ``estimate`` and
-            ``reference`` channels (None: not drawn); see :class:`LiveView`.
+            ``reference`` channels (None: not drawn) and the ``tick`` plot; see
+            :class:`LiveView`.
         title: the page's title.
         rows: the ring's length (at least 1000: the view reads up to 400 rows a frame).
 

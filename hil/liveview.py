@@ -67,8 +67,9 @@ class LiveView:
         host: the address the page is served on.
         timeout: seconds to wait for the view process to be ready.
         labels: what the page calls the log's ``measurement`` (the ball drawn), ``estimate``
-            and ``reference`` channels (default :data:`LOOP_LABELS`); a channel labelled
-            None has no marker and no plot line.
+            and ``reference`` channels, and ``tick``, the title of the ``tick_time`` plot
+            (default :data:`LOOP_LABELS`); a channel labelled None has no marker and no
+            plot line.
         title: the page's title.
 
     The log may be a ring (:class:`stewart.hil.live_feed.LiveFeed`): row ``i`` of the run

@@ -16,8 +16,10 @@ import html
 import json
 
 #: What the page calls the ball (red: the big sphere and its plot lines), the estimate
-#: (blue) and the reference (green) of a control loop's run; None: not drawn.
-LOOP_LABELS = {"measurement": "measured", "estimate": "estimate", "reference": "reference"}
+#: (blue) and the reference (green) of a control loop's run (None: not drawn), and the
+#: title of its time plot (the ``tick_time`` channel).
+LOOP_LABELS = {"measurement": "measured", "estimate": "estimate", "reference": "reference",
+               "tick": "tick time"}
 #: Time span shown by the plots [s].
 WINDOW_SECONDS = 10.0
 
@@ -58,7 +60,7 @@ var PLOTS = [
                              ["ry", "#2ca02c", 1e3]]],
   ["plot-angles", "plate angles [deg]", [["alpha", "#9467bd", 180 / Math.PI],
                                          ["beta", "#8c564b", 180 / Math.PI]]],
-  ["plot-tick", "tick time [ms]", [["tick", "#333333", 1e3]]],
+  ["plot-tick", LABELS.tick + " [ms]", [["tick", "#333333", 1e3]]],
 ];
 PLOTS.forEach(function (spec) {  // no line for a channel the run does not have
   spec[2] = spec[2].filter(function (line) {
@@ -159,7 +161,8 @@ def page_html(labels: dict[str, str | None] | None = None,
 
     Args:
         labels: the names of the ``measurement``, ``estimate`` and ``reference`` lines
-            (None: that line is not drawn); default a control loop's.
+            (None: that line is not drawn) and ``tick``, the time plot's title; default a
+            control loop's (:data:`LOOP_LABELS`).
         title: the page's title.
     """
     return (PAGE.replace("@WINDOW@", repr(WINDOW_SECONDS))

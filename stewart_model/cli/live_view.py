@@ -34,7 +34,8 @@ def open_live_view(params: Any, port: int = 0, labels: dict[str, str | None] | N
         params: the platform (:class:`stewart.params.PlatformParams`).
         port: HTTP port of the page.
         labels: what the page calls the ``measurement``, ``estimate`` and ``reference``
-            channels; None for a channel the run does not record.
+            channels (None for a channel the run does not record) and ``tick``, the title
+            of the plot of ``tick_time``.
         title: the page's title.
 
     Raises:

@@ -23,7 +23,8 @@ the plate and the ball, plots of the ball and the plate angles, and each control
 compute time. The simulation is not real-time by nature: with ``--view`` it is paced to real
 time (each tick waits until its simulated time is due on the wall clock), so that the page
 shows the motion at its true speed; a model slower than real time runs as fast as it can and
-the page shows the newest state it reached (its plots' time axis is simulated time).
+the page shows the newest state it reached (its plots' time axis is simulated time). A late
+tick moves the schedule: the motion is never shown faster than real time.
 """
 
 from __future__ import annotations
@@ -201,6 +202,8 @@ def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
             left = start + times[k] - time.perf_counter()
             if left > 0:
                 time.sleep(left)
+            else:  # late: the schedule moves, the next ticks do not hurry to catch up
+                start -= left
             _feed_row(feed, obs, ticks[k])
     return SimRun(
         t=np.array([r[0].t for r in rows]), commanded=np.array([r[1] for r in rows]),
@@ -355,7 +358,8 @@ def run(args: argparse.Namespace) -> int:
         from stewart.cli.live_view import open_live_view
 
         feed = open_live_view(params, port=args.view, title="stewart sim", labels={
-            "measurement": "simulated ball", "estimate": None, "reference": None})
+            "measurement": "simulated ball", "estimate": None, "reference": None,
+            "tick": "compute time per control tick"})
         print(f"live view: {feed.url} (paced to real time)", flush=True)
     try:
         if feed is not None and args.view_wait > 0 and not feed.wait_for_page(args.view_wait):

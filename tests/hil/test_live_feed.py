@@ -63,6 +63,13 @@ def test_a_feed_is_a_ring_and_its_page_names_its_lines(params):
     assert packet["rows"]["ex"] == [None] * 400  # a channel not recorded: no values
 
 
+def test_emulate_checks_its_view_port(capsys):
+    from stewart.cli import main
+
+    assert main(["emulate", "--pty", "--view", "70000", "--duration", "0.1"]) == 2
+    assert "--view = 70000" in capsys.readouterr().err
+
+
 def _lines(proc: subprocess.Popen, count: int, timeout: float = 120.0) -> list[str]:
     """The first ``count`` lines of a process's standard output (read by a thread: a
     buffered reader may hold several lines that ``select`` no longer sees)."""
