@@ -295,8 +295,22 @@ class BroadcastWindow(SceneRecorder):
 
             super().send(command)
             data = umsgpack.packb(command.lower())
-        for client in list(self.clients):
-            client.write_message(data, binary=True)
+        broadcast(self.clients, data, binary=True)
+
+
+def broadcast(clients: set, message: bytes | str, binary: bool = False) -> None:
+    """Send ``message`` to every open page; a page that has gone is dropped, not an error."""
+    from tornado.websocket import WebSocketClosedError
+
+    for client in list(clients):
+        try:
+            sent = client.write_message(message, binary=binary)
+        except WebSocketClosedError:
+            clients.discard(client)
+            continue
+        # a page that goes while the message is on its way fails the send's future:
+        # retrieve that, so that it is not reported as an error never looked at
+        sent.add_done_callback(lambda done: done.cancelled() or done.exception())
 
 
 def _serve(cfg: dict) -> None:
@@ -364,8 +378,7 @@ def _serve(cfg: dict) -> None:
         packet = scene.frame(draw=bool(clients))
         if packet is not None and clients:
             text = json.dumps(packet)
-            for client in list(clients):
-                client.write_message(text)
+            broadcast(clients, text)
 
     timer = tornado.ioloop.PeriodicCallback(tick, 1000.0 / cfg["fps"])
     timer.start()

@@ -3,8 +3,9 @@
 The page loads meshcat's ``main.min.js`` from the view process (``/main.min.js``) and opens
 ``/ws``: binary messages are meshcat commands (``viewer.handle_command_bytearray``), text
 messages are JSON packets of new log rows for the plots (:mod:`stewart.hil.liveview`). The
-plots are plain canvas drawings of the last :data:`WINDOW_SECONDS`: ball x and y against the
-reference, the plate angles and the loop's tick time. A legend names the lines (the run's
+plots are plain canvas drawings of the last :data:`WINDOW_SECONDS` (of the run so far while
+it is shorter): ball x and y against the reference, the plate angles and the loop's tick
+time. A legend names the lines (the run's
 labels: a control loop's measured ball and estimate, the emulator's true ball and what it
 sends); a channel without a label has no line. ``window.liveView`` holds the last packet
 and a function that reads the scene state back (for checks from a browser).
@@ -109,7 +110,9 @@ function draw() {
     ctx.fillText(hi.toPrecision(3), 2, 12);
     ctx.fillText(lo.toPrecision(3), 2, bottom);
     ctx.fillText("t = " + tEnd.toFixed(2) + " s", w - 80, h - 2);
-    var x = function (ti) { return left + (w - left - 2) * (1 - (tEnd - ti) / WINDOW); };
+    // the time axis spans the rows shown (a short run fills the plot), at most WINDOW
+    var span = Math.min(WINDOW, Math.max(t.length ? tEnd - t[0] : 0, 0.5));
+    var x = function (ti) { return left + (w - left - 2) * (1 - (tEnd - ti) / span); };
     var y = function (v) { return bottom - (bottom - 2) * (v - lo) / (hi - lo); };
     spec[2].forEach(function (line) {
       var values = series[line[0]];

@@ -148,6 +148,35 @@ def _pooled(times: dict[str, list[np.ndarray]]) -> dict:
     return out
 
 
+def _plot(panels: list[tuple[str, dict[str, list[np.ndarray]]]], title: str,
+          path: Path) -> Path:
+    """Quantile curves (50 .. 99.9 %) per variant, one panel per quantity [us]; a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    q = np.array([50, 60, 70, 80, 90, 95, 97, 98, 99, 99.5, 99.9])
+    fig, axes = plt.subplots(1, len(panels), figsize=(max(7.5, 5 * len(panels)), 3.6),
+                             constrained_layout=True, squeeze=False)
+    for ax, (label, times) in zip(axes[0], panels, strict=True):
+        for v, rounds in times.items():
+            if rounds:
+                ax.plot(np.arange(q.size), np.percentile(np.concatenate(rounds), q) / 1e3,
+                        marker="o", label=v)
+        ax.set_xticks(np.arange(q.size), [f"{v:g}" for v in q], fontsize=7)
+        ax.set_yscale("log")
+        ax.set_xlabel("percentile")
+        ax.set_ylabel(f"{label} [ms]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def _bench_emulate(args: argparse.Namespace) -> None:
     from stewart.hil.bench import start_emulator, stop_emulator
     from stewart.hil.runner import RunSettings, run_hil
@@ -186,10 +215,16 @@ def _bench_emulate(args: argparse.Namespace) -> None:
                   f"{step.get('median', float('nan')):.0f} us), overruns {overruns[v][-1]}, "
                   f"loop tick p99 {np.percentile(tick[v][-1], 99):6.0f} us, latency p99 "
                   f"{np.percentile(lat, 99):6.0f} us", flush=True)
-    result = {"machine": _machine(load_before), "duration_s": args.duration,
+    machine = _machine(load_before)
+    figure = _plot([("loop tick time", tick), ("measurement -> setpoint", latency)],
+                   f"stewart hil on stewart emulate with and without --view: {args.rounds} x "
+                   f"{args.duration:g} s, load {machine['load_before'][0]:.1f} -> "
+                   f"{machine['load_after'][0]:.1f} on {machine['cpus']} CPUs",
+                   Path(args.out) / "live_view_cost_emulate.png")
+    result = {"machine": machine, "duration_s": args.duration,
               "rounds": args.rounds, "emulator_step_p99_us": step_p99,
               "emulator_overruns": overruns, "loop_tick": _pooled(tick),
-              "latency": _pooled(latency)}
+              "latency": _pooled(latency), "figure": str(figure)}
     print(json.dumps(result, indent=2))
 
 
@@ -237,8 +272,14 @@ def _bench_sim(args: argparse.Namespace) -> None:
             print(f"round {r} {v:10s} tick median {np.median(t):6.0f} us, p99 "
                   f"{np.percentile(t, 99):6.0f} us, max {t.max():6.0f} us; "
                   f"{args.duration:g} s simulated in {wall:.2f} s", flush=True)
-    result = {"machine": _machine(load_before), "duration_s": args.duration,
-              "rounds": args.rounds, "sim_tick": _pooled(tick)}
+    machine = _machine(load_before)
+    figure = _plot([("compute time per control tick", tick)],
+                   f"stewart sim with and without --view: {args.rounds} x {args.duration:g} s "
+                   f"simulated, load {machine['load_before'][0]:.1f} -> "
+                   f"{machine['load_after'][0]:.1f} on {machine['cpus']} CPUs",
+                   Path(args.out) / "live_view_cost_sim.png")
+    result = {"machine": machine, "duration_s": args.duration,
+              "rounds": args.rounds, "sim_tick": _pooled(tick), "figure": str(figure)}
     print(json.dumps(result, indent=2))
 
 

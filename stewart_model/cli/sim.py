@@ -23,8 +23,9 @@ the plate and the ball, plots of the ball and the plate angles, and each control
 compute time. The simulation is not real-time by nature: with ``--view`` it is paced to real
 time (each tick waits until its simulated time is due on the wall clock), so that the page
 shows the motion at its true speed; a model slower than real time runs as fast as it can and
-the page shows the newest state it reached (its plots' time axis is simulated time). A late
-tick moves the schedule: the motion is never shown faster than real time.
+the page shows the newest state it reached (its plots' time axis is simulated time). A lag
+up to :data:`PACE_SLACK` is made up (an oversleep, a slow tick); a longer one moves the
+schedule, so that a stall is not followed by a burst faster than real time.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ from stewart.dynamics.simulation_settings import INTEGRATORS, SimulationSettings
 from stewart.exceptions import InputError
 
 KEYS = ("x", "y", "z", "alpha", "beta", "gamma")
+#: Pacing with ``--view``: the run makes up a lag up to this long [s]; a longer one (a stall)
+#: moves the schedule instead, so the page never shows a burst faster than real time.
+PACE_SLACK = 0.1
 
 
 @dataclass(frozen=True)
@@ -202,8 +206,8 @@ def run_simulation(stewart, channels: dict[str, list[Term]], duration: float,
             left = start + times[k] - time.perf_counter()
             if left > 0:
                 time.sleep(left)
-            else:  # late: the schedule moves, the next ticks do not hurry to catch up
-                start -= left
+            elif left < -PACE_SLACK:  # far behind: the next ticks do not hurry to catch up
+                start -= left + PACE_SLACK
             _feed_row(feed, obs, ticks[k])
     return SimRun(
         t=np.array([r[0].t for r in rows]), commanded=np.array([r[1] for r in rows]),

@@ -177,3 +177,27 @@ def test_hil_run_with_the_view_on_the_emulator(params, capsys):
         stop_emulator(proc, report)
     assert result.ok, result.reason
     assert pages and "new MeshCat.Viewer" in pages[0]
+
+
+def test_a_page_that_has_gone_is_dropped_not_an_error():
+    from tornado.concurrent import Future
+    from tornado.websocket import WebSocketClosedError
+
+    from stewart.hil.liveview import broadcast
+
+    class Page:
+        def __init__(self, gone: bool) -> None:
+            self.gone, self.got = gone, []
+
+        def write_message(self, message, binary=False):
+            if self.gone:
+                raise WebSocketClosedError()
+            self.got.append(message)
+            sent = Future()
+            sent.set_exception(WebSocketClosedError())  # it went while the frame was sent
+            return sent
+
+    here, gone = Page(False), Page(True)
+    clients = {here, gone}
+    broadcast(clients, "rows")
+    assert clients == {here} and here.got == ["rows"]
