@@ -180,7 +180,8 @@ def test_hil_run_with_the_view_on_the_emulator(params, capsys):
 
 
 def test_a_page_that_has_gone_is_dropped_not_an_error():
-    from tornado.concurrent import Future
+    from concurrent.futures import Future
+
     from tornado.websocket import WebSocketClosedError
 
     from stewart.hil.liveview import broadcast
