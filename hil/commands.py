@@ -352,12 +352,17 @@ def _run_emulate(args: argparse.Namespace) -> int:
         except (OSError, AttributeError) as exc:
             print(f"stewart emulate: no real-time priority ({exc})", file=sys.stderr)
     slave = None
-    if args.port:
-        port = open_port(args.port)
-        print(f"PORT {args.port}", flush=True)
-    else:
-        port, path, slave = open_pty()
-        print(f"PTY {path}", flush=True)
+    try:
+        if args.port:
+            port = open_port(args.port)
+            print(f"PORT {args.port}", flush=True)
+        else:
+            port, path, slave = open_pty()
+            print(f"PTY {path}", flush=True)
+    except BaseException:
+        if feed is not None:
+            feed.close()
+        raise
     if feed is not None:
         print(f"live view: {feed.url}", flush=True)
     stop = threading.Event()

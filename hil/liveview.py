@@ -226,7 +226,7 @@ class LiveScene:
                 self.q = fk.q
         if np.all(np.isfinite(d["measurement"][k])):
             self.ball = d["measurement"][k].copy()
-        q = ball_configuration(self.sm, self.q, self.ball)
+        q = ball_configuration(self.sm, self.q, self.ball, self.data)
         self.viz.display(q)
         self.pin.framesForwardKinematics(self.sm.model, self.data, q)
         plate = self.data.oMf[self.sm.frame_ids["plate"]]
@@ -260,7 +260,9 @@ class BroadcastWindow(SceneRecorder):
 
     ``clients`` are the open pages' websocket handlers. ``set_transform``, 30 of them a
     frame, is packed here (msgpack of the same map, the matrix as 16 doubles) rather than
-    by the pure-Python ``umsgpack``: a frame costs about 2 ms of CPU instead of 8.
+    by the pure-Python ``umsgpack``: a frame costs about 2 ms of CPU instead of 8. A
+    transform equal to the one the node has is not sent again (the base and the servos'
+    bodies stand still).
     """
 
     def __init__(self) -> None:
@@ -289,7 +291,10 @@ class BroadcastWindow(SceneRecorder):
         if isinstance(command, SetTransform):
             path = command.path.lower()
             data = self._transform(path, command.matrix)
-            find_node(self.tree, [p for p in path.split("/") if p]).transform = data
+            node = find_node(self.tree, [p for p in path.split("/") if p])
+            if node.transform == data:  # the base and the servos' bodies never move
+                return
+            node.transform = data
         else:
             import umsgpack
 

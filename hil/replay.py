@@ -17,13 +17,18 @@ from stewart.kinematics.closed_loop import Kinematics
 from stewart.model import StewartModel
 
 
-def ball_configuration(sm: StewartModel, q: np.ndarray, ball: np.ndarray) -> np.ndarray:
-    """``q`` (nq,) with the ball resting on the plate at plate coordinates ``ball`` [m], (2,)."""
+def ball_configuration(sm: StewartModel, q: np.ndarray, ball: np.ndarray,
+                       data=None) -> np.ndarray:
+    """``q`` (nq,) with the ball resting on the plate at plate coordinates ``ball`` [m], (2,).
+
+    ``data``: a ``sm.model.createData()`` to compute in (a caller that calls this every
+    frame keeps one: creating it costs about 1 ms); None: a new one.
+    """
     import pinocchio as pin
 
     model = sm.model
     out = np.array(q, dtype=float)
-    data = model.createData()
+    data = model.createData() if data is None else data
     pin.framesForwardKinematics(model, data, out)
     plate = data.oMf[sm.frame_ids["plate"]]
     p = sm.params
