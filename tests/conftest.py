@@ -38,6 +38,7 @@ E2E_MODULES = (
     "hil/test_experiments.py",
     "hil/test_collect_e2e.py",
     "hil/firmware/test_fil.py",
+    "hil/firmware/test_fil_commands.py",
     "hil/firmware/test_emulator_agreement.py",
     "hil/firmware/test_simavr.py",
     "validation/test_closed_loop.py",
@@ -59,6 +60,10 @@ E2E_TESTS = (
     ("stewart_model/test_cli_input.py", "test_head_of_a_pipeline_ends_quietly"),
     ("hil/test_liveview.py", "test_browser_shows_the_ball_where_the_log_says"),
     ("hil/test_liveview.py", "test_hil_run_with_the_view_on_the_emulator"),
+    ("hil/test_live_feed.py", "test_emulate_view_shows_the_true_ball"),
+    ("hil/test_live_feed.py",
+     "test_emulate_view_shows_the_true_ball_and_what_it_sends_during_a_run"),
+    ("hil/test_live_feed.py", "test_sim_view_shows_the_simulated_ball_paced_to_real_time"),
 )
 _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
 
