@@ -22,11 +22,17 @@ def test_no_provider_is_a_clear_error(params, monkeypatch):
         live_view.open_live_view(params)
 
 
-def test_the_entry_point_is_installed():
+def test_the_entry_point_and_the_fallback_name_the_hil_feed():
+    from importlib import import_module
     from importlib.metadata import entry_points
 
-    assert [ep.value for ep in entry_points(group="stewart.live_view")] == [
-        live_view._FALLBACK_PROVIDER]
+    from stewart.hil.live_feed import open_live_feed
+
+    # an installation from before the entry point has none: the fallback is then used
+    assert [ep.value for ep in entry_points(group="stewart.live_view")] in (
+        [], [live_view._FALLBACK_PROVIDER])
+    module, _, attr = live_view._FALLBACK_PROVIDER.partition(":")
+    assert getattr(import_module(module), attr) is open_live_feed
 
 
 def test_sim_checks_its_view_flags(capsys, tmp_path):
