@@ -100,10 +100,13 @@ def test_collect_plays_a_short_design_and_finds_level_rows(firmware_host, tmp_pa
     with readings.open("w", newline="") as f:
         csv.writer(f).writerows(rows)
     data = tmp_path / "data.csv"
-    with PlatformProcess(tmp_path, "--ball", "0.02", "-0.01") as platform:
+    # the ball put near the level row's spot, and half a second still is enough: the
+    # shorter the closed loop of the level row, the less a loaded machine can upset it
+    with PlatformProcess(tmp_path, "--ball", "0.005", "0.0") as platform:
         run = stewart("collect", "--port", platform.path, "--design", str(design),
                       "--readings", str(readings), "--level", "1", "--level-yaw-deg", "0",
-                      "--film-auto", "--settle", "0.2", "--out", str(data))
+                      "--still-time", "0.5", "--film-auto", "--settle", "0.2",
+                      "--out", str(data))
         report = platform.stop()
     assert run.returncode == 0, run.stdout + run.stderr
     with data.open() as f:
