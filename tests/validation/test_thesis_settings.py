@@ -7,6 +7,7 @@ import pytest
 from stewart.control.settings_file import DEFAULT_SETTINGS, settings_from_dict
 from stewart.validation.thesis.study import (
     OBSTACLE,
+    OFFSET_PID,
     StudySettings,
     controller,
     experiment_specs,
@@ -43,7 +44,7 @@ def test_a_file_retunes_the_runs_where_it_applies(params):
     assert controller("ampc", control).settings.q[0] == 50.0
     assert controller("pd", control).settings.kp == 1.5
     assert controller("pd-thesis", control).settings.kp == 15.2       # as printed
-    assert controller("pid", control).settings.ki == 0.03              # V-B's
+    assert controller("pid", control).settings == OFFSET_PID           # V-B's
     assert controller("obstacle-mpc", control).obstacle.radius == 0.04
     specs = experiment_specs(StudySettings(experiments=("stabilisation",),
                                            plants=("full",), quick=True, control=control))

@@ -105,8 +105,9 @@ NOTES = {
         "the estimate (averaged over a trailing 0.2 s) stays within 10 % of |d| (the "
         "thesis: about 1.7 s). PID: "
         f"kp = {OFFSET_PID.kp:g}, ki = {OFFSET_PID.ki:g}, kd = {OFFSET_PID.kd:g} on the "
-        "Kalman filter's state (the printed gains are not usable on this plant, see "
-        "experiment 1)."),
+        f"Kalman filter's state, derivative low-passed over {OFFSET_PID.derivative_filter:g} "
+        "s: the gains of stewart study pid-search (docs/pid_search.md; the printed gains "
+        "are not usable on this plant, see experiment 1)."),
     "offset_free_square": (
         "The square under the static offset, no noise; the ball starts at the centre and "
         "the square 2 s later (started at the first corner, 40 mm from the film's edge "

@@ -29,10 +29,15 @@ Controllers (the printed values where they are sound, see the report for why not
 
 * ``pd``: eq. 17-18 with ``kp = 1 rad/m, kd = 0.5 rad s/m`` on the observer's velocity
   (:data:`stewart.control.factory.STABLE_PID`); ``pd-thesis``: the printed ``P = 15.2, D = 4.2``.
-* ``pid`` (V-B, integral action): ``kp = 2, ki = 0.03`` per sample, ``kd = 0.6``. With
-  ``d = 0.1 rad`` a PD holds the ball ``d / kp`` off centre (100 mm with ``kp = 1``: off
-  the film), so V-B needs a stiffer loop; these are the stiffest gains of a scan
-  (``kp`` 2-8, ``kd/kp`` 0.3-0.5, ``ki`` 0.01-0.03) that kept the ball on the full model.
+* ``pid`` (V-B, integral action): ``kp = 2.5, ki = 0.02`` per sample (4 per second),
+  ``kd = 0.8`` on the observer's velocity through a 0.05 s low-pass: the gains
+  ``stewart study pid-search`` finds (docs/pid_search.md), which hold the ball in every
+  V-B run on the full model (8 seeds of V-B1, V-B2, and 8 fresh V-B1 seeds). The printed
+  ``P = 15.2, I = 1, D = 4.2`` cannot: with the ball centre 35 mm above the plate's axis
+  the plant's gain never falls below ``5/7 (h + 2 r / 5)``, so ``kd = 4.2`` keeps the
+  loop's gain at 4 up to the sampling limit (a derivative filter that cuts it costs the
+  phase their 28 rad/s crossover needs); on the full model they lose the ball within
+  0.5 s even without noise.
 * ``mpc``: section V's "standard" weights ``Q = (5, 2, 0)`` per axis, ``R = 0.2``.
 * ``ampc``: "heavy penalty on the position error": ``Q = (50, 2, 0)`` (the thesis gives
   no values; ten times the position weight).
@@ -91,8 +96,10 @@ EXPERIMENTS = ("stabilisation", "disturbance", "obstacle", "square", "offset_fre
 THESIS_OFFSET = (0.1, -0.1)
 #: Aggressive MPC's position weight (the thesis gives none; 10 x the standard 5).
 AGGRESSIVE_POSITION_WEIGHT = 50.0
-#: PID with integral action for section V-B (module docstring).
-OFFSET_PID = PIDSettings(kp=2.0, ki=0.03, kd=0.6, use_estimated_velocity=True)
+#: PID with integral action for section V-B: the gains of ``stewart study pid-search``
+#: (module docstring, docs/pid_search.md).
+OFFSET_PID = PIDSettings(kp=2.5, ki=0.02, kd=0.8, use_estimated_velocity=True,
+                         derivative_filter=0.05)
 #: The square of Figs. 11 and 13 (the thesis gives no size): side [m], time per side [s].
 SQUARE_SIDE, SQUARE_SIDE_TIME = 0.1, 1.0
 #: The keep-out circle of V-A3, with slack penalties ten times below the library's
