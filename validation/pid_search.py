@@ -18,7 +18,7 @@ the answer. (The noisy runs decide between neighbours of the grid; a candidate p
 eight seeds alone may owe its place to them.) Each candidate's score (:func:`score_candidate`)
 from the true ball states: whether it held the ball in every run, the largest excursion
 from the reference, the time after which V-B1's error (averaged over a trailing 0.2 s: the
-process noise jitters the ball by about a millimetre) stays below 2 mm, the integrated
+process noise jitters the ball by millimetres) stays below 2 mm, the integrated
 absolute error (IAE) of V-B1 and of V-B2. :func:`best` ranks the candidates that held every
 run by their V-B1 IAE (ties: the smaller excursion) and skips those the check refuted.
 
