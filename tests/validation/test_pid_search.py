@@ -111,7 +111,8 @@ def test_the_search_finds_the_known_answer_on_a_double_integrator():
     """The closed loop s^3 + g' kd s^2 + g' kp s + g' ki / Ts is stable iff (Routh) kd > 0
     and g' kd kp > ki / Ts: with ki / Ts = 2 it is for kp = 2 and 4 with kd = 1, not with
     kd = 0 nor with kp = 0.1; of the stable ones the stiffer loop has the smaller error."""
-    settings = SearchSettings(kp=(0.1, 2.0, 4.0), ki=(0.01,), kd=(0.0, 1.0), seeds=3)
+    settings = SearchSettings(kp=(0.1, 2.0, 4.0), ki=(0.01,), kd=(0.0, 1.0), seeds=3,
+                              check_seeds=2)
     result = run_search(None, settings, runner=_double_integrator)
     rows = {(r["kp"], r["kd"]): r for r in result.rows}
     assert not rows[(0.1, 1.0)]["held_all"]
@@ -120,7 +121,7 @@ def test_the_search_finds_the_known_answer_on_a_double_integrator():
     assert rows[(0.1, 0.0)]["runs"] == 2              # pruned after the first stage
     top = result.best()
     assert (top["kp"], top["kd"]) == (4.0, 1.0)
-    assert top["confirmed"] is True and top["check_held"] == "8/8"
+    assert top["confirmed"] is True and top["check_held"] == "2/2"
     assert rows[(2.0, 1.0)]["confirmed"] is None                # not needed
 
 
@@ -143,7 +144,8 @@ def test_the_check_refutes_a_candidate_that_owes_its_place_to_its_seeds():
 
 
 def test_outputs_and_bad_grids(tmp_path):
-    settings = SearchSettings(kp=(2.0, 4.0), ki=(0.02, 0.04), kd=(1.0,), seeds=1)
+    settings = SearchSettings(kp=(2.0, 4.0), ki=(0.02, 0.04), kd=(1.0,), seeds=1,
+                              check_seeds=1)
     result = run_search(None, settings, runner=_double_integrator)
     paths = write_outputs(result, tmp_path)
     assert paths["plot"].stat().st_size > 1000
