@@ -100,9 +100,9 @@ def test_the_obstacle_mpc_goes_round_the_circle_on_every_hop(params, tmp_path):
     done, report = _run(params, tmp_path, "obstacle", EmulatorSettings(ball=(0.07, 0.02)))
     assert done.run.ok and report["unsafe_total"] == 0
     m = done.metrics
-    misses = done.run.summary["latency"]["misses"]
-    if misses > 20:   # a loaded host: late ticks trip the watchdog, which levels the plate
-        pytest.skip(f"{misses} ticks over 4 ms: the figures measure the host, not the loop")
+    trips = done.run.summary["watchdog"]["trips"]
+    if trips:   # a loaded host: ticks late by 20 ms trip the watchdog, which levels the plate
+        pytest.skip(f"{trips} watchdog trip(s): the figures measure the host, not the loop")
     assert m["hops"] == 6 and m["hops reached"] == 6
     assert m["deepest intrusion mm"] <= 2.0
 
