@@ -255,7 +255,8 @@ def plot_goals(results: list[RunResult], path: Path) -> Path | None:
 GOALS_NOTE = (
     "Today's controllers (the eq. 21 MPCs with the thesis's weights, the PD) beside the "
     "platform controllers (the MPC on the platform model, control/controllers/"
-    "mpc_platform.py, with Q = (500, 5) per axis, its offset-free variant on the platform "
+    "mpc_platform.py, with the settings' [platform_mpc] Q, by default (500, 5) per axis, "
+    "its offset-free variant on the platform "
     "Kalman filter, with and without VI-C1's schedule), measured in the same runs, and the "
     "goals (docs/platform_mpc.md explains each miss). The reduced plant's platform model "
     "has the pivot only (its plate follows the command: no lag, no compliance); the full "
