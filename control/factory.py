@@ -79,7 +79,9 @@ def _nmpc(mpc: MPCSettings) -> Controller:
     """
     from stewart.control.controllers.nmpc import NMPC, NMPCSettings
 
-    return NMPC(NMPCSettings(mpc.replace(delay_compensation=False)))
+    if mpc.delay_compensation:
+        raise InputError("controller 'nmpc' has no delay compensation")
+    return NMPC(NMPCSettings(mpc))
 
 
 CONTROLLERS = tuple(_controllers(False))

@@ -214,6 +214,8 @@ def test_factory_builds_it() -> None:
     nmpc = make_controller("nmpc", solver="proxsuite")
     assert isinstance(nmpc, NMPC)
     assert nmpc.settings.mpc.solver == "proxsuite"
+    with pytest.raises(InputError, match="delay compensation"):
+        make_controller("nmpc", delay_compensation=True)
 
 
 def test_non_finite_estimate_falls_back(nmpc: NMPC) -> None:
