@@ -246,14 +246,15 @@ class Goal:
     goal: str
 
 
-#: The goals table's rows (docs/platform_mpc.md). The obstacle row measures the obstacle
-#: MPC (its planning is its own work); the PID row measures V-B's PID (its gains are
-#: :data:`stewart.validation.thesis.study.OFFSET_PID`).
+#: The goals table's rows (docs/platform_mpc.md). The obstacle row sets the braking obstacle
+#: MPC (``obstacle-mpc-direct``, the thesis's) beside the one that plans round the circle
+#: (``obstacle-mpc``, docs/obstacle.md); the PID row measures V-B's PID (its gains are
+#: :data:`stewart.validation.thesis.study.OFFSET_PID`, found by ``stewart study pid-search``).
 GOALS = (
     Goal("square", ("max |e| mm", "mean |e| mm"), (2.0, 1.0), ("mpc-preview",),
          ("pmpc-preview",), "<= 2 / <= 1 mm"),
     Goal("obstacle", ("deepest intrusion mm", "within 2 mm of goal s"), (2.0, 4.0),
-         ("obstacle-mpc",), ("obstacle-mpc",), "<= 2 mm / within 4 s"),
+         ("obstacle-mpc-direct",), ("obstacle-mpc",), "<= 2 mm / within 4 s"),
     Goal("offset_free", ("d found s", "max |e| mm (highest)"), (2.0, 20.0),
          ("offset-free-mpc",), ("pmpc-of", "pmpc-of-vi-c1"), "<= 2 s / <= 20 mm"),
     Goal("disturbance", ("back within 1 mm s",), (0.8,), ("ampc", "mpc", "pd"), ("pmpc",),
