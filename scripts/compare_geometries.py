@@ -22,7 +22,7 @@ from stewart.model import build_model
 from stewart.params import load_params
 
 CANDIDATES = [  # r_b, r_p, r_m, d [m]
-    (0.100, 0.120, 0.035, 0.120),   # the warning: rods almost vertical
+    (0.100, 0.120, 0.035, 0.120),   # rods almost vertical: the badly conditioned case
     (0.100, 0.100, 0.035, 0.120),
     (0.100, 0.075, 0.035, 0.110),
     (0.090, 0.070, 0.035, 0.100),

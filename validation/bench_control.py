@@ -36,7 +36,7 @@ frozen for each run (:func:`stewart.control.realtime.frozen_gc`), as ``stewart h
 Per case and part (observer, controller, IK, whole tick, and the tick's CPU time):
 median, p99 and max in microseconds, the ticks whose controller had to solve a QP (the
 others kept every bound with the unconstrained plan), and a histogram like the thesis's
-Fig. 14. :data:`GOALS` are issue 4's real-time goals; :func:`goal_verdicts` checks them.
+Fig. 14. :data:`GOALS` are the tick's real-time goals (docs/realtime.md); :func:`goal_verdicts` checks them.
 Timings on a shared machine are noisy; nothing asserts them.
 
 Before the cases, :func:`machine_floor` times a tick of fixed arithmetic (no estimator, no
@@ -79,7 +79,7 @@ from stewart.validation.sil.plants import (
 
 PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time")
 
-#: Issue 4's goals: case -> (part, statistic, limit [us]).
+#: The tick's real-time goals (docs/realtime.md): case -> (part, statistic, limit [us]).
 GOALS = {
     "mhe_offset_free_mpc": (("tick", "p99_us", 500.0), ("tick", "max_us", 2000.0)),
     "kf_obstacle_mpc": (("tick", "max_us", 4000.0),),
@@ -336,7 +336,7 @@ def steal_ms(before: float | None, after: float | None) -> float | None:
 
 
 def goal_verdicts(figures: dict) -> list[dict]:
-    """Issue 4's goals (:data:`GOALS`) against the figures of the cases that ran.
+    """The real-time goals (:data:`GOALS`) against the figures of the cases that ran.
 
     Back to back (``figures["paced"]`` False) also :data:`BACK_TO_BACK_GOALS`; paced with
     the floor, also :data:`PACED_FLOOR_GOALS` (their limits: the factor x the floor's value).
