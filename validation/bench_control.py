@@ -36,8 +36,9 @@ frozen for each run (:func:`stewart.control.realtime.frozen_gc`), as ``stewart h
 Per case and part (observer, controller, IK, whole tick, and the tick's CPU time):
 median, p99 and max in microseconds, the ticks whose controller had to solve a QP (the
 others kept every bound with the unconstrained plan), and a histogram like the thesis's
-Fig. 14. :data:`GOALS` are the tick's real-time goals (docs/realtime.md); :func:`goal_verdicts` checks them.
-Timings on a shared machine are noisy; nothing asserts them.
+Fig. 14. :data:`GOALS` are the tick's real-time goals (docs/realtime.md);
+:func:`goal_verdicts` checks them. Timings on a shared machine are noisy; nothing asserts
+them.
 
 Before the cases, :func:`machine_floor` times a tick of fixed arithmetic (no estimator, no
 controller: the same instructions every tick), paced the same way: its worst ticks are
