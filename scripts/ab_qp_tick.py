@@ -15,6 +15,13 @@ load:
 - ``c_tick_gc_on`` and ``c_tick_gc_off``: the C tick with the garbage collector running
   as usual, and disabled (the others freeze it, as ``stewart bench control`` does);
 
+for the obstacle MPC (``--case kf_obstacle_mpc`` or ``kf_obstacle_mpc_detour``):
+
+- ``obstacle_built``: its QP as ``ObstacleMPC.build_obstacle_problem`` assembles it (the
+  tick's targets, the base QP in numpy, the rows stacked into a checked problem);
+- ``obstacle_tick``: the default (the base QP from ``tick_problem`` in C, the keep-out rows
+  from a preallocated buffer, the rows stacked into an unchecked problem);
+
 and the machine floor of ``stewart bench control`` (a tick of fixed arithmetic) in every
 round. Ticks back to back (``--paced``: on the 5 ms grid). Prints per variant the
 controller's and the whole tick's median, p99 and max over all rounds [us] and their
@@ -60,6 +67,17 @@ def _assembly(mpc) -> None:
     mpc._c_qp = False
 
 
+def _obstacle_built(mpc) -> None:
+    def targets(x0, d, ref, past):
+        return x0, d, mpc.targets(ref, d, past)
+
+    def built(base, rows):
+        x0, d, (xr, ur) = base
+        return mpc.build_obstacle_problem(x0, d, xr, ur, None, rows)
+
+    mpc.tick_problem, mpc._with_rows = targets, built
+
+
 #: name -> (how the controller is changed, the garbage collector: "frozen", "on", "off")
 VARIANTS = {
     "numpy": (_numpy, "frozen"),
@@ -67,6 +85,8 @@ VARIANTS = {
     "c_tick": (None, "frozen"),
     "c_tick_gc_on": (None, "on"),
     "c_tick_gc_off": (None, "off"),
+    "obstacle_built": (_obstacle_built, "frozen"),
+    "obstacle_tick": (None, "frozen"),
 }
 
 
@@ -104,7 +124,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--paced", action="store_true")
     parser.add_argument("--case", default=CASE)
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=[
+        name for name in VARIANTS if not name.startswith("obstacle")])
     parser.add_argument("--plot", type=Path, help="the distributions as a PNG")
     args = parser.parse_args()
     runs: dict[str, list[dict]] = {name: [] for name in ["floor", *args.variants]}

@@ -21,7 +21,14 @@ the quadratic one keeps the QP strictly convex. The state and input bounds stay 
 in :mod:`stewart.control.controllers.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick (they are rebuilt and passed to ProxSuite's ``update``). As in
+every tick. A QP tick assembles the base MPC's part in one C call (``tick_problem``, the
+MPC's C assembly), writes the keep-out rows into a preallocated buffer (vectorised over
+the horizon) and stacks the needed state rows and the keep-out rows into the QP's rows.
+Its dimensions change with the screened rows, so DAQP is set up for each QP: a QP of fixed
+dimensions (every state row, the idle ones with infinite bounds) keeps DAQP's workspace and
+its working set (5 iterations at the median instead of 27), but DAQP's ``update`` of the
+rows recomputes every row's factorised form, and on 220 rows that costs more than the setup
+of the screened QP's 54 (docs/qp.md). As in
 :class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
 it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
@@ -183,6 +190,10 @@ class ObstacleMPC(MPC):
         self._rows_template = np.zeros((self.N, n_z + self.N))
         self._rows_template[:, n_z:] = np.eye(self.N)
         self._centre = np.asarray(self.obstacle.centre)
+        self._rows_out = self._rows_template.copy()   # (the tick's keep-out rows)
+        self._upper_obstacle = np.full(self.N, np.inf)
+        for k in range(4):     # tick_problem's maps, built now so that no QP tick pays
+            self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
 
     def reset(self) -> None:
         super().reset()
@@ -215,13 +226,16 @@ class ObstacleMPC(MPC):
             guess[:-1] = self._plan_u[1:]
         return guess
 
-    def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray,
+                      out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Linearised keep-out rows ``(Crow (N, n_z + N), lower (N,))``.
 
         ``n_z``: the base MPC's variables (``2N`` rates and its state slacks).
 
         Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2).
+        ``out``: an (N, n_z + N) array that already holds the rows' fixed part (zeros, the
+        slacks' identity): the rate part is written into it and it is returned as ``Crow``
+        (None: a new array).
         """
         n_u = NU * self.N
         # (a dozen numpy calls on small arrays: this runs every tick, QP or not)
@@ -242,8 +256,10 @@ class ObstacleMPC(MPC):
             normal[~ok] = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
             safe = np.maximum(dist, 1e-9)
             rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
-        rows = self._rows_template.copy()
-        rows[:, :n_u] = normal[:, :1] * self._su_x + normal[:, 1:] * self._su_y
+        rows = self._rows_template.copy() if out is None else out
+        rate = rows[:, :n_u]
+        np.multiply(normal[:, :1], self._su_x, out=rate)
+        rate += normal[:, 1:] * self._su_y
         lower = rhs - (normal * (free - self._centre)).sum(axis=1)
         return rows, lower
 
@@ -253,20 +269,42 @@ class ObstacleMPC(MPC):
                                ) -> QPProblem:
         """The tick's QP; ``rows``: :meth:`obstacle_rows` for ``u_guess`` if already made."""
         base = self.build_problem(x0, d, xr, ur)
-        rows, lower = rows if rows is not None else self.obstacle_rows(x0, d, u_guess)
-        g = np.concatenate([base.g, self._g_obstacle])
-        upper = np.full(self.N, np.inf)
-        if base.C is not None:
-            c_state, lo_state, hi_state = self._C_state_ext, base.l, base.u
-            if self.obstacle.screen_rows:
-                keep = self.needed_rows(lo_state, hi_state)
-                c_state, lo_state, hi_state = c_state[keep], lo_state[keep], hi_state[keep]
-            c = np.vstack([c_state, rows])
-            lo = np.concatenate([lo_state, lower])
-            hi = np.concatenate([hi_state, upper])
+        return self._with_rows(base, rows if rows is not None
+                               else self.obstacle_rows(x0, d, u_guess))
+
+    def _with_rows(self, base: QPProblem, rows: tuple[np.ndarray, np.ndarray]) -> QPProblem:
+        """The base MPC's QP ``base`` with the keep-out rows and their slacks.
+
+        The needed state rows (``screen_rows``) and the keep-out rows stacked into one new
+        array (the backend sees new rows by identity); the arrays' shapes are right by
+        construction, so the problem is built unchecked (the backend checks the numbers).
+        """
+        c_rows, lower = rows
+        n_z, n_qp = self.n_z, self.n_qp
+        g = np.empty(n_qp)
+        g[:n_z] = base.g
+        g[n_z:] = self._g_obstacle
+        if base.C is None:
+            return QPProblem.unchecked(self._H_ext, g, c_rows.copy(), lower.copy(),
+                                       self._upper_obstacle, self._lb_ext, self._ub_ext)
+        lo_state, hi_state = base.l, base.u
+        if self.obstacle.screen_rows:
+            keep = self.needed_rows(lo_state, hi_state)
+            n_k = int(np.count_nonzero(keep))
         else:
-            c, lo, hi = rows, lower, upper
-        return QPProblem(self._H_ext, g, C=c, l=lo, u=hi, lb=self._lb_ext, ub=self._ub_ext)
+            keep, n_k = None, len(lo_state)
+        m = n_k + self.N
+        c, lo, hi = np.empty((m, n_qp)), np.empty(m), np.empty(m)
+        if keep is None:
+            c[:n_k], lo[:n_k], hi[:n_k] = self._C_state_ext, lo_state, hi_state
+        else:
+            np.compress(keep, self._C_state_ext, axis=0, out=c[:n_k])
+            np.compress(keep, lo_state, out=lo[:n_k])
+            np.compress(keep, hi_state, out=hi[:n_k])
+        c[n_k:] = c_rows
+        lo[n_k:] = lower
+        hi[n_k:] = np.inf
+        return QPProblem.unchecked(self._H_ext, g, c, lo, hi, self._lb_ext, self._ub_ext)
 
     @property
     def n_qp(self) -> int:
@@ -282,7 +320,7 @@ class ObstacleMPC(MPC):
         # around the guess with zero slacks, solves this tick's QP; it also keeps out of
         # the true circle (the linearisation is conservative) and is a fixed point of
         # further linearise-and-solve passes (the row at the plan itself holds).
-        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess()), u):
+        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess(), self._rows_out), u):
             return False
         self.last_slack = 0.0
         return True
@@ -291,7 +329,8 @@ class ObstacleMPC(MPC):
                ) -> tuple[np.ndarray | None, str, QPResult]:
         t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
-        rows = self.obstacle_rows(x0, d, guess)   # for the check below or the first QP
+        # (for the check below or the first QP)
+        rows = self.obstacle_rows(x0, d, guess, self._rows_out)
         if self.settings.unconstrained_first:
             # (as in _fast_plan_keeps, for the ticks that the C tick leaves to this path)
             fast = self._unconstrained_tick(x0, d, ref, self.n_qp, t0, c0,
@@ -299,13 +338,16 @@ class ObstacleMPC(MPC):
             if fast is not None:
                 self.last_slack = 0.0
                 return fast
-        xr, ur = self.targets(ref, d, self._ref_past)
+        # The base MPC's part (it depends on the state and the reference, not on the
+        # linearisation: the same for every pass), in C where it can (tick_problem).
+        base = self.tick_problem(x0, d, ref, self._ref_past)
         u, why, result = None, "", None
         iterations, elapsed, cpu = 0, 0.0, 0.0
         for _ in range(self.obstacle.iterations):
-            result = self.solver.solve(self.build_obstacle_problem(x0, d, xr, ur, guess,
-                                                                   rows))
-            rows = None                           # later passes linearise around the plan
+            if rows is None:                      # later passes linearise around the plan
+                rows = self.obstacle_rows(x0, d, guess, self._rows_out)
+            result = self.solver.solve(self._with_rows(base, rows))
+            rows = None
             iterations += result.iterations
             elapsed += result.solve_time
             cpu += result.cpu_time

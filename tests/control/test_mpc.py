@@ -473,6 +473,51 @@ def test_obstacle_rows_with_a_predicted_position_at_the_centre():
     assert np.all(np.linalg.norm(rows[others, :40], axis=1) > 0)
 
 
+class _RecordingObstacleMPC(ObstacleMPC):
+    """Keeps each QP tick's inputs, the rows' guess and the QP it solved."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.recorded = []
+
+    def _solve(self, x0, d, ref):
+        guess, past = self._guess(), self._ref_past
+        solver = self.solver
+
+        class _Spy:
+            def solve(_, problem):
+                self.recorded.append((x0.copy(), d.copy(), ref.copy(),
+                                      None if past is None else past.copy(), guess, problem))
+                return solver.solve(problem)
+
+        self.solver = _Spy()
+        try:
+            return super()._solve(x0, d, ref)
+        finally:
+            self.solver = solver
+
+
+@pytest.mark.skipif(not HAVE_DAQP, reason="needs daqp")
+def test_obstacle_qp_tick_is_the_assembled_qp_on_recorded_ticks():
+    """The QP tick's problem (the base MPC's part from tick_problem, the keep-out rows
+    stacked after the needed state rows) is build_obstacle_problem's for the tick's
+    targets: the same numbers (to rounding), and on a closed loop's recorded QP ticks the
+    same solutions from a fresh DAQP (to its tolerance)."""
+    mpc = _RecordingObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings())
+    simulate(mpc, [-0.07, 0, 0.015, 0, 0, 0], constant((0.07, -0.01)), 400)
+    assert len(mpc.recorded) > 20
+    for x0, d, ref, past, guess, tick in mpc.recorded[::3]:
+        xr, ur = mpc.targets(ref, d, past)
+        built = mpc.build_obstacle_problem(x0, d, xr, ur, guess)
+        assert tick.C.shape == built.C.shape and tick.n_in == built.n_in
+        for name in ("g", "C", "l", "u", "lb", "ub"):
+            np.testing.assert_allclose(getattr(tick, name), getattr(built, name),
+                                       rtol=1e-9, atol=1e-10, err_msg=name)
+        a, b = DAQPSolver().solve(tick), DAQPSolver().solve(built)
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.x, b.x, atol=1e-8)
+
+
 def test_obstacle_settings_validation():
     with pytest.raises(InputError, match="radius"):
         ObstacleSettings(radius=0.0)
