@@ -17,8 +17,8 @@ load:
 
 for the obstacle MPC (``--case kf_obstacle_mpc`` or ``kf_obstacle_mpc_detour``):
 
-- ``obstacle_built``: its QP as ``ObstacleMPC.build_obstacle_problem`` assembles it (the
-  tick's targets, the base QP in numpy, the rows stacked into a checked problem);
+- ``obstacle_built``: its QP assembled in numpy (the tick's targets, ``build_problem``, the
+  needed state rows and the keep-out rows stacked into a checked ``QPProblem``);
 - ``obstacle_tick``: the default (the base QP from ``tick_problem`` in C, the keep-out rows
   from a preallocated buffer, the rows stacked into an unchecked problem);
 
@@ -46,6 +46,7 @@ from tqdm import tqdm
 
 from stewart.bench import timing_stats
 from stewart.control.loop import ControlLoop
+from stewart.control.qp import QPProblem
 from stewart.control.realtime import frozen_gc
 from stewart.model import build_model
 from stewart.params import load_params
@@ -71,9 +72,16 @@ def _obstacle_built(mpc) -> None:
     def targets(x0, d, ref, past):
         return x0, d, mpc.targets(ref, d, past)
 
-    def built(base, rows):
+    def built(base, rows):          # (build_obstacle_problem's numpy assembly)
         x0, d, (xr, ur) = base
-        return mpc.build_obstacle_problem(x0, d, xr, ur, None, rows)
+        base = mpc.build_problem(x0, d, xr, ur)
+        rows, lower = rows
+        g = np.concatenate([base.g, mpc._g_obstacle])
+        keep = mpc.needed_rows(base.l, base.u)
+        c = np.vstack([mpc._C_state_ext[keep], rows])
+        lo = np.concatenate([base.l[keep], lower])
+        hi = np.concatenate([base.u[keep], np.full(mpc.N, np.inf)])
+        return QPProblem(mpc._H_ext, g, C=c, l=lo, u=hi, lb=mpc._lb_ext, ub=mpc._ub_ext)
 
     mpc.tick_problem, mpc._with_rows = targets, built
 
