@@ -20,7 +20,7 @@ for the obstacle MPC (``--case kf_obstacle_mpc`` or ``kf_obstacle_mpc_detour``):
 - ``obstacle_built``: its QP assembled in numpy (the tick's targets, ``build_problem``, the
   needed state rows and the keep-out rows stacked into a checked ``QPProblem``);
 - ``obstacle_tick``: the default (the base QP from ``tick_problem`` in C, the keep-out rows
-  from a preallocated buffer, the rows stacked into an unchecked problem);
+  as before, the rows stacked into an unchecked problem);
 
 and the machine floor of ``stewart bench control`` (a tick of fixed arithmetic) in every
 round. Ticks back to back (``--paced``: on the 5 ms grid). Prints per variant the

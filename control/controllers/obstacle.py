@@ -22,13 +22,13 @@ in :mod:`stewart.control.controllers.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
 every tick. A QP tick assembles the base MPC's part in one C call (``tick_problem``, the
-MPC's C assembly), writes the keep-out rows into a preallocated buffer (vectorised over
-the horizon) and stacks the needed state rows and the keep-out rows into the QP's rows.
-Its dimensions change with the screened rows, so DAQP is set up for each QP: a QP of fixed
-dimensions (every state row, the idle ones with infinite bounds) keeps DAQP's workspace and
-its working set (5 iterations at the median instead of 27), but DAQP's ``update`` of the
-rows recomputes every row's factorised form, and on 220 rows that costs more than the setup
-of the screened QP's 54 (docs/qp.md). As in
+MPC's C assembly), builds the keep-out rows (vectorised over the horizon) and stacks the
+needed state rows and the keep-out rows into the QP's rows. Its dimensions change with the
+screened rows, so DAQP is set up for each QP: a QP of fixed dimensions (every state row,
+the idle ones with infinite bounds) keeps DAQP's workspace and its working set (5
+iterations at the median instead of 27), but DAQP's ``update`` of the rows recomputes every
+row's factorised form, and on 220 rows that costs more than the setup of the screened QP's
+54 (docs/qp.md). As in
 :class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
 it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
@@ -190,7 +190,6 @@ class ObstacleMPC(MPC):
         self._rows_template = np.zeros((self.N, n_z + self.N))
         self._rows_template[:, n_z:] = np.eye(self.N)
         self._centre = np.asarray(self.obstacle.centre)
-        self._rows_out = self._rows_template.copy()   # (the tick's keep-out rows)
         self._upper_obstacle = np.full(self.N, np.inf)
         for k in range(4):     # tick_problem's maps, built now so that no QP tick pays
             self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
@@ -226,16 +225,15 @@ class ObstacleMPC(MPC):
             guess[:-1] = self._plan_u[1:]
         return guess
 
-    def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray,
-                      out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def obstacle_rows(self, x0: np.ndarray, d: np.ndarray, u_guess: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """Linearised keep-out rows ``(Crow (N, n_z + N), lower (N,))``.
 
         ``n_z``: the base MPC's variables (``2N`` rates and its state slacks).
 
-        Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2).
-        ``out``: an (N, n_z + N) array that already holds the rows' fixed part (zeros, the
-        slacks' identity): the rate part is written into it and it is returned as ``Crow``
-        (None: a new array).
+        Around the positions predicted from ``x0`` with the plan ``u_guess`` (N, 2): one
+        product per axis over the whole horizon. (Written into a kept buffer instead of a
+        copy of the template they take 2 us longer: the products' temporaries stay.)
         """
         n_u = NU * self.N
         # (a dozen numpy calls on small arrays: this runs every tick, QP or not)
@@ -256,10 +254,8 @@ class ObstacleMPC(MPC):
             normal[~ok] = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
             safe = np.maximum(dist, 1e-9)
             rhs = np.where(ok, (r * r + dist * dist) / (2.0 * safe), r)
-        rows = self._rows_template.copy() if out is None else out
-        rate = rows[:, :n_u]
-        np.multiply(normal[:, :1], self._su_x, out=rate)
-        rate += normal[:, 1:] * self._su_y
+        rows = self._rows_template.copy()
+        rows[:, :n_u] = normal[:, :1] * self._su_x + normal[:, 1:] * self._su_y
         lower = rhs - (normal * (free - self._centre)).sum(axis=1)
         return rows, lower
 
@@ -320,7 +316,7 @@ class ObstacleMPC(MPC):
         # around the guess with zero slacks, solves this tick's QP; it also keeps out of
         # the true circle (the linearisation is conservative) and is a fixed point of
         # further linearise-and-solve passes (the row at the plan itself holds).
-        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess(), self._rows_out), u):
+        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess()), u):
             return False
         self.last_slack = 0.0
         return True
@@ -330,7 +326,7 @@ class ObstacleMPC(MPC):
         t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
         # (for the check below or the first QP)
-        rows = self.obstacle_rows(x0, d, guess, self._rows_out)
+        rows = self.obstacle_rows(x0, d, guess)
         if self.settings.unconstrained_first:
             # (as in _fast_plan_keeps, for the ticks that the C tick leaves to this path)
             fast = self._unconstrained_tick(x0, d, ref, self.n_qp, t0, c0,
@@ -345,7 +341,7 @@ class ObstacleMPC(MPC):
         iterations, elapsed, cpu = 0, 0.0, 0.0
         for _ in range(self.obstacle.iterations):
             if rows is None:                      # later passes linearise around the plan
-                rows = self.obstacle_rows(x0, d, guess, self._rows_out)
+                rows = self.obstacle_rows(x0, d, guess)
             result = self.solver.solve(self._with_rows(base, rows))
             rows = None
             iterations += result.iterations
