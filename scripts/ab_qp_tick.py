@@ -15,6 +15,13 @@ load:
 - ``c_tick_gc_on`` and ``c_tick_gc_off``: the C tick with the garbage collector running
   as usual, and disabled (the others freeze it, as ``stewart bench control`` does);
 
+for the obstacle MPC (``--case kf_obstacle_mpc`` or ``kf_obstacle_mpc_detour``):
+
+- ``obstacle_built``: its QP assembled in numpy (the tick's targets, ``build_problem``, the
+  needed state rows and the keep-out rows stacked into a checked ``QPProblem``);
+- ``obstacle_tick``: the default (the base QP from ``tick_problem`` in C, the keep-out rows
+  as before, the rows stacked into an unchecked problem);
+
 and the machine floor of ``stewart bench control`` (a tick of fixed arithmetic) in every
 round. Ticks back to back (``--paced``: on the 5 ms grid). Prints per variant the
 controller's and the whole tick's median, p99 and max over all rounds [us] and their
@@ -39,6 +46,7 @@ from tqdm import tqdm
 
 from stewart.bench import timing_stats
 from stewart.control.loop import ControlLoop
+from stewart.control.qp import QPProblem
 from stewart.control.realtime import frozen_gc
 from stewart.model import build_model
 from stewart.params import load_params
@@ -60,6 +68,24 @@ def _assembly(mpc) -> None:
     mpc._c_qp = False
 
 
+def _obstacle_built(mpc) -> None:
+    def targets(x0, d, ref, past):
+        return x0, d, mpc.targets(ref, d, past)
+
+    def built(base, rows):          # (build_obstacle_problem's numpy assembly)
+        x0, d, (xr, ur) = base
+        base = mpc.build_problem(x0, d, xr, ur)
+        rows, lower = rows
+        g = np.concatenate([base.g, mpc._g_obstacle])
+        keep = mpc.needed_rows(base.l, base.u)
+        c = np.vstack([mpc._C_state_ext[keep], rows])
+        lo = np.concatenate([base.l[keep], lower])
+        hi = np.concatenate([base.u[keep], np.full(mpc.N, np.inf)])
+        return QPProblem(mpc._H_ext, g, C=c, l=lo, u=hi, lb=mpc._lb_ext, ub=mpc._ub_ext)
+
+    mpc.tick_problem, mpc._with_rows = targets, built
+
+
 #: name -> (how the controller is changed, the garbage collector: "frozen", "on", "off")
 VARIANTS = {
     "numpy": (_numpy, "frozen"),
@@ -67,6 +93,8 @@ VARIANTS = {
     "c_tick": (None, "frozen"),
     "c_tick_gc_on": (None, "on"),
     "c_tick_gc_off": (None, "off"),
+    "obstacle_built": (_obstacle_built, "frozen"),
+    "obstacle_tick": (None, "frozen"),
 }
 
 
@@ -104,7 +132,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--paced", action="store_true")
     parser.add_argument("--case", default=CASE)
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=[
+        name for name in VARIANTS if not name.startswith("obstacle")])
     parser.add_argument("--plot", type=Path, help="the distributions as a PNG")
     args = parser.parse_args()
     runs: dict[str, list[dict]] = {name: [] for name in ["floor", *args.variants]}
