@@ -117,7 +117,8 @@ KEEP_OUT = ObstacleSettings(slack_linear=OBSTACLE_SLACK[0], slack_quadratic=OBST
                             planner="detour", offset_free=True)
 #: The platform controllers' prediction model (docs/platform_mpc.md): the identified
 #: second-order servo lag with its 6 ms delay, the pivot 43 mm below the ball's contact
-#: lever, the plate's compliance of 0.07 rad/m; linearised at the level plate.
+#: lever, the plate's compliance of 0.07 rad/m (identified by `stewart study servo-lag`,
+#: :mod:`stewart.validation.compliance`); linearised at the level plate.
 PLATFORM_MODEL = PlatformModelSettings(lag=IDENTIFIED_LAG,
                                        transport_height=DEFAULT_TRANSPORT_HEIGHT,
                                        compliance=0.07)

@@ -226,6 +226,26 @@ def _stdout_to_stderr() -> Iterator[None]:
         os.close(saved)
 
 
+def _configure_servo_lag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="reports/servo_lag", metavar="DIR",
+                        help="folder of identification.json, .md and .png (default "
+                             "reports/servo_lag)")
+    parser.add_argument("--duration", type=float, default=8.0, metavar="S",
+                        help="the compliance's closed-loop square [s] (default 8, allowed "
+                             "[2, 60])")
+
+
+def _run_servo_lag(args: argparse.Namespace) -> int:
+    from stewart.model import build_model
+    from stewart.validation.servo_study import run_servo_study, write_servo_study
+
+    study = run_servo_study(build_model(load_params(args.params)), args.duration)
+    paths = write_servo_study(study, args.out)
+    print("\n".join(study.lines()))
+    print(f"written: {paths['json']}, {paths['table']}, {paths['plot']}")
+    return 0
+
+
 def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=10_000,
                         help="closed-loop ticks per case (default 10000)")
@@ -320,6 +340,10 @@ def register(registry: Registry) -> None:
     registry.add(Command(("study", "pid-search"), "section V-B's PID: a grid of (kp, ki, kd) "
                          "scored on the full model over the V-B runs; CSV, table, heat map",
                          _configure_pid_search, _run_pid_search))
+    registry.add(Command(("study", "servo-lag"), "the servos as the controllers see them: "
+                         "the lag and delay from the full model's plate-angle steps, the "
+                         "plate's compliance from a closed loop; JSON, table, plot",
+                         _configure_servo_lag, _run_servo_lag))
     registry.add(Command(("bench", "control"), "per-part tick times of the estimators and "
                          "controllers (median, p99, max), the QP backends compared",
                          _configure_bench_control, _run_bench_control))

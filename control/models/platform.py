@@ -29,7 +29,7 @@ identified
    position loops (and their deadband) give way, and the plate tilts towards the ball by
    about ``kappa`` per metre of ball position (``beta += kappa x_b``, ``alpha -= kappa
    y_b``): a destabilising spring ``5/7 g kappa`` on the ball. Identified from the full
-   model's closed-loop responses (:func:`stewart.validation.identification.identify_compliance`).
+   model's closed-loop responses (:func:`stewart.validation.compliance.identify_compliance`).
 4. **operating point** (``operating_point = (beta_0, alpha_0)``): the gravity terms
    ``g sin(beta)`` and ``-g cos(beta) sin(alpha)`` linearised there (gains ``cos beta_0``
    and ``cos beta_0 cos alpha_0``, a cross term ``sin beta_0 sin alpha_0``) instead of at
