@@ -29,6 +29,7 @@ from enum import IntEnum
 import numpy as np
 
 from stewart import geometry as geo
+from stewart.control.calibrated import level_plate_angles
 from stewart.exceptions import InputError
 from stewart.hil.servo_map import ServoMap
 from stewart.kinematics.analytic import analytic_ik
@@ -91,7 +92,10 @@ class CommandGuard:
         dt: time between commands [s] (the slew step is ``slew * max_speed * dt``).
 
     Attributes:
-        level: servo angles of the level (home) pose [rad], (6,).
+        level: servo angles of the pose that is level in the world [rad], (6,): home, with
+            the plate angles that cancel the parameter file's base tilt
+            (:func:`stewart.control.calibrated.level_plate_angles`; home itself on an
+            untilted base): the pose a ball rests on, where the exit and the watchdog go.
         last: the last command that passed [rad], (6,) (starts at ``level``).
         low, high: per-servo crank limits [rad], (6,).
     """
@@ -103,9 +107,13 @@ class CommandGuard:
         self.offsets = params.servo_zero_offsets_array
         self.low, self.high = servo_map.crank_limits(params, self.offsets)
         self.max_step = self.settings.slew_fraction * params.servo.max_speed * dt
-        ik = analytic_ik(params, geo.home_pose(params))
+        pose_level_in_base = geo.home_pose(params)
+        pose_level_in_base[4], pose_level_in_base[3] = level_plate_angles(params)
+        ik = analytic_ik(params, pose_level_in_base)
         if not ik.found[0]:
-            raise InputError("the level pose is not reachable with these parameters")
+            raise InputError("the level pose (home, levelled against the base tilt "
+                             f"{params.base_tilt} rad) is not reachable with these "
+                             "parameters")
         self.level = ik.servo_angles[0].copy()
         # found = reachable: check_configuration with the limits and the collisions.
         self.kinematics = Kinematics(build_model(params),

@@ -72,6 +72,29 @@ def guard(params):
     return CommandGuard(params, load_servo_map(), FailSafeSettings(), 0.005)
 
 
+def test_guard_levels_the_plate_in_the_world_on_a_tilted_base(params, kin):
+    """The guard's level pose (the exit's, the watchdog's) cancels a calibrated base tilt."""
+    from stewart import geometry as geo
+    from stewart.kinematics.analytic import analytic_ik
+
+    untilted = CommandGuard(params, load_servo_map(), FailSafeSettings(), 0.005)
+    home = analytic_ik(params, geo.home_pose(params)).servo_angles[0]
+    np.testing.assert_allclose(untilted.level, home, atol=1e-12)
+    tilt = (0.012, -0.009)                      # [rad]: Ry(tilt_y) Rx(tilt_x)
+    tilted = params.with_changes(base_tilt=tilt)
+    guard = CommandGuard(tilted, load_servo_map(), FailSafeSettings(), 0.005)
+    fk = kin.forward(guard.level)
+    assert fk.found
+    plate_in_base = geo.rotation_matrix(*fk.pose[3:6])
+    base_in_world = geo.rotation_matrix(tilt[0], tilt[1], 0.0)
+    normal_in_world = base_in_world @ plate_in_base @ np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(normal_in_world, [0.0, 0.0, 1.0], atol=1e-9)
+    assert np.max(np.abs(guard.level - home)) > 1e-3      # it did move the cranks
+    guard.reset()
+    out, _ = guard.toward_level()
+    np.testing.assert_allclose(out, guard.level, atol=0)
+
+
 def test_guard_nonfinite_clamp_slew_unreachable(guard, params, kin):
     guard.reset()
     level = guard.level
