@@ -59,7 +59,7 @@ from stewart.hil.protocol import BallMeasurement, check_line_budget
 from stewart.hil.runner import _Signals
 from stewart.hil.servo_map import ServoMap, load_servo_map
 from stewart.hil.servo_setup.runner import SETUP_FAILSAFE, SetupPlant
-from stewart.hil.transport import Link, open_port
+from stewart.hil.transport import DEFAULT_BAUD, Link, open_port
 from stewart.params import PlatformParams
 
 #: What the instrument reads per kind: the data file's columns.
@@ -183,7 +183,7 @@ class CollectSettings:
     """
 
     port: str
-    baud: int = 500000
+    baud: int = DEFAULT_BAUD
     hil: HilSettings = field(default_factory=lambda: HilSettings(failsafe=SETUP_FAILSAFE))
     settle: float = 0.5
     move_timeout: float = 5.0

@@ -28,10 +28,9 @@ def _mark(text: str) -> tuple[float, float]:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """The command's arguments."""
-    parser.add_argument("--port", required=True, help="serial device or pyserial URL")
-    parser.add_argument("--baud", type=int, default=500000, help="line rate [baud]")
-    parser.add_argument("--boot-wait", type=float, default=0.0, metavar="SECONDS",
-                        help="wait after opening the port [s] (an Arduino Mega: 2)")
+    from stewart.hil.transport import add_link_arguments
+
+    add_link_arguments(parser)
     parser.add_argument("--servo-map", default=None, metavar="FILE",
                         help="the servo map (default: the bundled one)")
     parser.add_argument("--design", default=None, metavar="FILE",

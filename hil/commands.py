@@ -97,16 +97,9 @@ def _configure_hil(parser: argparse.ArgumentParser) -> None:
     parser.epilog = HIL_EXIT_CODES
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
 
-    parser.add_argument("--port", required=True,
-                        help="serial device or pyserial URL: /dev/ttyUSB0, /dev/pts/N, "
-                             "socket://HOST:PORT")
-    parser.add_argument("--baud", type=int, default=500000,
-                        help="line rate [baud] (default 500000, the reference firmware's; "
-                             "checked against the 200 Hz line budget)")
-    parser.add_argument("--boot-wait", type=float, default=0.0, metavar="SECONDS",
-                        help="wait after opening the port, before the handshake [s]: an "
-                             "Arduino Mega resets when its port opens (2 s; default 0, the "
-                             "emulator's)")
+    from stewart.hil.transport import add_link_arguments
+
+    add_link_arguments(parser)
     from stewart.hil.experiments import EXPERIMENTS
 
     parser.add_argument("--experiment", choices=list(EXPERIMENTS), default=None,

@@ -43,7 +43,7 @@ from stewart.hil.logwriter import ChunkedLogWriter, StatusLine
 from stewart.hil.plant import HilPlant, HilSettings
 from stewart.hil.protocol import check_line_budget
 from stewart.hil.servo_map import ServoMap, load_servo_map
-from stewart.hil.transport import Link, open_port
+from stewart.hil.transport import DEFAULT_BAUD, Link, open_port
 from stewart.params import PlatformParams
 
 #: The interpreter's thread switch interval during a run [s] (default 5 ms): how long the
@@ -88,7 +88,7 @@ class RunSettings:
     """
 
     port: str
-    baud: int = 500000
+    baud: int = DEFAULT_BAUD
     controller: str = "offset-free-mpc"
     observer: str = "kf"
     reference: str = "center"

@@ -12,6 +12,7 @@ port that reports data but reads nothing, or raises, is gone: :class:`~stewart.h
 
 from __future__ import annotations
 
+import argparse
 import os
 import select
 import socket
@@ -24,8 +25,26 @@ from stewart.exceptions import InputError, plain
 from stewart.hil.errors import LinkLost
 from stewart.hil.protocol import Message, MessageDecoder, MessageEncoder, encode_message
 
+#: The line rate of the reference firmware (hil/firmware: exact from its 16 MHz clock) [baud].
+DEFAULT_BAUD = 500000
 
-def open_port(url: str, baud: int = 500000, *, exclusive: bool = True) -> serial.SerialBase:
+
+def add_link_arguments(parser: argparse.ArgumentParser) -> None:
+    """The serial commands' link arguments: ``--port``, ``--baud``, ``--boot-wait``."""
+    parser.add_argument("--port", required=True,
+                        help="serial device or pyserial URL: /dev/ttyUSB0, /dev/ttyACM0, "
+                             "/dev/pts/N, socket://HOST:PORT")
+    parser.add_argument("--baud", type=int, default=DEFAULT_BAUD,
+                        help=f"line rate [baud] (default {DEFAULT_BAUD}, the reference "
+                             "firmware's; checked against the 200 Hz line budget)")
+    parser.add_argument("--boot-wait", type=float, default=0.0, metavar="SECONDS",
+                        help="wait after opening the port, before the handshake [s]: an "
+                             "Arduino Mega resets when its port opens (2 s; default 0, the "
+                             "emulator's)")
+
+
+def open_port(url: str, baud: int = DEFAULT_BAUD, *, exclusive: bool = True
+              ) -> serial.SerialBase:
     """Open a serial port by device path or pyserial URL.
 
     Args:

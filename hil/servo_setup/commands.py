@@ -39,12 +39,9 @@ DEFAULT_WRITE = "servo_map.toml"
 def _configure(parser: argparse.ArgumentParser) -> None:
     parser.epilog = SERVO_EXIT_CODES
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.add_argument("--port", required=True,
-                        help="serial device or pyserial URL: /dev/ttyACM0, /dev/pts/N")
-    parser.add_argument("--baud", type=int, default=500000,
-                        help="line rate [baud] (default 500000, the reference firmware's)")
-    parser.add_argument("--boot-wait", type=float, default=0.0, metavar="SECONDS",
-                        help="wait after opening the port [s] (an Arduino Mega: 2)")
+    from stewart.hil.transport import add_link_arguments
+
+    add_link_arguments(parser)
     parser.add_argument("--servo-map", default=None, metavar="FILE",
                         help="the map to start from (scale, firmware limits, signs and "
                              "zeros so far); default hil/firmware_default.toml")

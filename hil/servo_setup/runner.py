@@ -38,7 +38,7 @@ from stewart.hil.protocol import BallMeasurement, check_line_budget
 from stewart.hil.runner import _Signals, latency_stats
 from stewart.hil.servo_map import ServoMap, load_servo_map
 from stewart.hil.servo_setup.steps import Action, ServoSetup
-from stewart.hil.transport import Link, open_port
+from stewart.hil.transport import DEFAULT_BAUD, Link, open_port
 from stewart.params import PlatformParams
 
 #: The set-up's fail-safe: every command is checked by forward kinematics.
@@ -74,7 +74,7 @@ class SetupSettings:
     """
 
     port: str
-    baud: int = 500000
+    baud: int = DEFAULT_BAUD
     hil: HilSettings = field(default_factory=lambda: HilSettings(failsafe=SETUP_FAILSAFE))
     settle: float = 0.1
     move_timeout: float = 3.0
