@@ -576,54 +576,68 @@ static void bounded_command(const double *c, const double *r, const double *thet
 }
 
 #define MAX_UX 2048   /* the largest stacked plan (rates and states) of mpc_tick */
+#define MAX_X 64      /* the largest prediction state of mpc_tick, mpc_qp_data, mpc_qp_finish */
 
 PyDoc_STRVAR(mpc_tick_doc,
-"mpc_tick(Mt, limit, A, B, E, x, d, theta, u_sent, past, ref, consts, plan, u, cmd)\n"
-"    -> int\n"
+"mpc_tick(Mt, limit, A, B, E, x, d, theta, u_sent, past, ref, consts, plan, u, cmd\n"
+"         [, tail]) -> int\n"
 "\n"
 "The MPC's tick when its unconstrained plan keeps every bound (MPC.compute): the\n"
-"initial state x0 = [x, theta] (consts[1] != 0, the delay handling: A [x, theta -\n"
-"dt u_sent] + B u_sent + E d), the affine law's rates and states M [x0, d, past, ref]\n"
-"(Mt = M^T, C-contiguous) tested against limit, and the bounded command of its first\n"
-"rate. consts = [dt, delay, umax (2), amax (2)]. Writes plan ((N+1) x 6: x0, then the\n"
+"initial state x0 = [x (4), theta, tail] (nx = 6 + len(tail) states, at most 64; no\n"
+"tail: eq. 21's six; consts[1] != 0, the delay handling: A [x, theta - dt u_sent, tail]\n"
+"+ B u_sent + E d), the affine law's rates and states M [x0, d, past, ref] (Mt = M^T,\n"
+"C-contiguous) tested against limit, and the bounded command of its first rate.\n"
+"consts = [dt, delay, umax (2), amax (2)]. Writes plan ((N+1) x nx: x0, then the\n"
 "states), u (2N: the rates) and cmd [rate (2), angles (2), clamped] and returns 1; 0 if\n"
 "the plan leaves a bound, -1 if an input is not finite (plan, u, cmd then undefined).");
 
 static PyObject *mpc_tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 15) {
-        PyErr_Format(PyExc_TypeError, "mpc_tick takes 15 arguments (%zd given)", nargs);
+    if (nargs != 15 && nargs != 16) {
+        PyErr_Format(PyExc_TypeError, "mpc_tick takes 15 or 16 arguments (%zd given)",
+                     nargs);
         return NULL;
     }
-    enum { NX_ = 6, NU_ = 2, ND_ = 2 };
-    Buf b[15] = {0};
-    static const char *names[15] = {"Mt", "limit", "A", "B", "E", "x", "d", "theta",
-                                    "u_sent", "past", "ref", "consts", "plan", "u", "cmd"};
+    enum { NB_ = 4, NU_ = 2, ND_ = 2 };
+    Buf b[16] = {0};
+    static const char *names[16] = {"Mt", "limit", "A", "B", "E", "x", "d", "theta",
+                                    "u_sent", "past", "ref", "consts", "plan", "u", "cmd",
+                                    "tail"};
     PyObject *result = NULL;
     if (get(args[9], &b[9], -1, 0, names[9]) || get(args[10], &b[10], -1, 0, names[10])
-            || get(args[13], &b[13], -1, 1, names[13])) goto done;
+            || get(args[13], &b[13], -1, 1, names[13])
+            || (nargs == 16 && get(args[15], &b[15], -1, 0, names[15]))) goto done;
     Py_ssize_t k2 = length(&b[9]), r2 = length(&b[10]), nu = length(&b[13]);
-    Py_ssize_t horizon = nu / NU_, rows = (NU_ + NX_) * horizon;
-    Py_ssize_t cols = NX_ + ND_ + k2 + r2;
-    if (nu < NU_ || nu % NU_ != 0 || rows > MAX_UX || cols > MAX_V) {
-        PyErr_Format(PyExc_ValueError, "mpc_tick: u %zd values, data %zd: allowed a horizon"
-                     " of 1 to %d and at most %d data values", nu, cols, MAX_UX / 8, MAX_V);
+    Py_ssize_t nt = nargs == 16 ? length(&b[15]) : 0, nx = NB_ + NU_ + nt;
+    Py_ssize_t horizon = nu / NU_, rows = (NU_ + nx) * horizon;
+    Py_ssize_t cols = nx + ND_ + k2 + r2;
+    if (nx > MAX_X) {
+        PyErr_Format(PyExc_ValueError, "mpc_tick: tail %zd values, allowed at most %d", nt,
+                     MAX_X - NB_ - NU_);
         goto done;
     }
-    static const Py_ssize_t fixed[12] = {0, 0, NX_ * NX_, NX_ * NU_, NX_ * ND_, NX_ - NU_,
-                                         ND_, NU_, NU_, 0, 0, 6};
+    if (nu < NU_ || nu % NU_ != 0 || rows > MAX_UX || cols > MAX_V) {
+        PyErr_Format(PyExc_ValueError, "mpc_tick: u %zd values, data %zd: allowed a horizon"
+                     " of 1 to %zd and at most %d data values", nu, cols,
+                     MAX_UX / (NU_ + nx), MAX_V);
+        goto done;
+    }
+    const Py_ssize_t fixed[12] = {0, 0, nx * nx, nx * NU_, nx * ND_, NB_, ND_, NU_, NU_, 0,
+                                  0, 6};
     if (get(args[0], &b[0], rows * cols, 0, names[0])
             || get(args[1], &b[1], rows, 0, names[1])) goto done;
     for (int i = 2; i < 9; ++i) {
         if (get(args[i], &b[i], fixed[i], 0, names[i])) goto done;
     }
     if (get(args[11], &b[11], 6, 0, names[11])
-            || get(args[12], &b[12], NX_ * (horizon + 1), 1, names[12])
+            || get(args[12], &b[12], nx * (horizon + 1), 1, names[12])
             || get(args[14], &b[14], 5, 1, names[14])) goto done;
     const double *x = data(&b[5]), *d = data(&b[6]), *theta = data(&b[7]);
     const double *u_sent = data(&b[8]), *c = data(&b[11]);
+    const double *tail = nt ? data(&b[15]) : NULL;
     long status;
-    if (!all_finite(x, NX_ - NU_) || !all_finite(d, ND_) || !all_finite(theta, NU_)
+    if (!all_finite(x, NB_) || !all_finite(d, ND_) || !all_finite(theta, NU_)
+            || (nt && !all_finite(tail, nt))
             || !all_finite(data(&b[9]), k2) || !all_finite(data(&b[10]), r2)) {
         status = -1;
         goto finish;
@@ -632,26 +646,28 @@ static PyObject *mpc_tick(PyObject *self, PyObject *const *args, Py_ssize_t narg
     double *x0 = v;                              /* v = [x0, d, past, ref] */
     if (c[1] != 0.0) {
         const double *E = data(&b[4]);
-        double now[NX_];
-        for (int i = 0; i < NX_ - NU_; ++i) now[i] = x[i];
-        for (int i = 0; i < NU_; ++i) now[NX_ - NU_ + i] = theta[i] - dt * u_sent[i];
-        state_step(data(&b[2]), data(&b[3]), now, u_sent, x0, NX_, NU_);   /* + E d: */
-        for (int i = 0; i < NX_; ++i) {
+        double now[MAX_X];
+        for (int i = 0; i < NB_; ++i) now[i] = x[i];
+        for (int i = 0; i < NU_; ++i) now[NB_ + i] = theta[i] - dt * u_sent[i];
+        if (nt) memcpy(now + NB_ + NU_, tail, (size_t)nt * sizeof(double));
+        state_step(data(&b[2]), data(&b[3]), now, u_sent, x0, nx, NU_);   /* + E d: */
+        for (Py_ssize_t i = 0; i < nx; ++i) {
             double w = 0.0;
             for (int j = 0; j < ND_; ++j) w += E[i * ND_ + j] * d[j];
             x0[i] += w;
         }
-        if (!all_finite(x0, NX_)) {
+        if (!all_finite(x0, nx)) {
             status = -1;
             goto finish;
         }
     } else {
-        memcpy(x0, x, (NX_ - NU_) * sizeof(double));
-        memcpy(x0 + NX_ - NU_, theta, NU_ * sizeof(double));
+        memcpy(x0, x, NB_ * sizeof(double));
+        memcpy(x0 + NB_, theta, NU_ * sizeof(double));
+        if (nt) memcpy(x0 + NB_ + NU_, tail, (size_t)nt * sizeof(double));
     }
-    memcpy(v + NX_, d, ND_ * sizeof(double));
-    memcpy(v + NX_ + ND_, data(&b[9]), (size_t)k2 * sizeof(double));
-    memcpy(v + NX_ + ND_ + k2, data(&b[10]), (size_t)r2 * sizeof(double));
+    memcpy(v + nx, d, ND_ * sizeof(double));
+    memcpy(v + nx + ND_, data(&b[9]), (size_t)k2 * sizeof(double));
+    memcpy(v + nx + ND_ + k2, data(&b[10]), (size_t)r2 * sizeof(double));
     matvec_t(data(&b[0]), v, ux, rows, cols, 0);
     if (!within(ux, data(&b[1]), rows)) {
         status = 0;
@@ -659,18 +675,17 @@ static PyObject *mpc_tick(PyObject *self, PyObject *const *args, Py_ssize_t narg
     }
     double *plan = data(&b[12]), *cmd = data(&b[14]);
     memcpy(data(&b[13]), ux, (size_t)nu * sizeof(double));
-    memcpy(plan, x0, NX_ * sizeof(double));
-    memcpy(plan + NX_, ux + nu, (size_t)(rows - nu) * sizeof(double));
+    memcpy(plan, x0, (size_t)nx * sizeof(double));
+    memcpy(plan + nx, ux + nu, (size_t)(rows - nu) * sizeof(double));
     bounded_command(c, ux, theta, cmd);
     status = 1;
 finish:
     result = PyLong_FromLong(status);
 done:
-    release(b, 15);
+    release(b, 16);
     return result;
 }
 
-#define MAX_X 64      /* the largest prediction state of mpc_qp_data / mpc_qp_finish */
 #define MAX_ROWS 4096 /* the largest number of the QP's general rows (mpc_qp_data) */
 
 PyDoc_STRVAR(mpc_qp_data_doc,

@@ -130,7 +130,7 @@ from stewart.control.qp import DAQPSolver, QPProblem, QPResult
 from stewart.exceptions import InputError
 
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
-_C_MAX_X = 64                          # (the largest state of the C QP tick: MAX_X)
+_C_MAX_X = 64                          # (the largest state of the C ticks: MAX_X)
 _DAQP_NONE = 1e30                      # (DAQP's bound for none: the kept bounds' clip)
 _CLAMP_NOTE = "command clamped to the bounds"
 _CLAMPED = f"ok ({_CLAMP_NOTE})"           # (the status of an ok tick with that note)
@@ -208,7 +208,8 @@ class MPC(AffineLaw, CondensedQP, Controller):
         # class's own _solve, or a subclass that tests its own rows on the plan there
         # (_fast_plan_keeps: the obstacle MPC).
         self._c_rows = cls._fast_plan_keeps is not MPC._fast_plan_keeps
-        self._c_tick = (FAST is not None and s.unconstrained_first and nx == NX
+        # (A state beyond eq. 21's six: its values this tick, _x0_tail, go in as the tail.)
+        self._c_tick = (FAST is not None and s.unconstrained_first and nx <= _C_MAX_X
                         and (cls._solve is MPC._solve or self._c_rows))
         self._model_c = tuple(np.ascontiguousarray(m, dtype=float)
                               for m in (self.model.A, self.model.B, self.model.Bd))
@@ -408,14 +409,16 @@ class MPC(AffineLaw, CondensedQP, Controller):
         c0 = time.thread_time()
         ref = self._reference_rows(reference)
         past = self._ref_past
-        plan, u, cmd = np.empty((self.N + 1, NX)), np.empty(self._n_u), np.empty(5)
+        maps = self._affine.get(0 if past is None else len(past))
+        if maps is None:
+            return None
+        plan, u, cmd = np.empty((self.N + 1, self._nx)), np.empty(self._n_u), np.empty(5)
         d = estimate.d if self.uses_disturbance else self._zero_d
         try:
             status = FAST.mpc_tick(
-                self._affine[0 if past is None else len(past)][3], self._ux_limit,
-                *self._model_c, estimate.x, d, plate_angles,
+                maps[3], self._ux_limit, *self._model_c, estimate.x, d, plate_angles,
                 self._u_sent, _NONE if past is None else past, ref, self._tick_consts,
-                plan, u, cmd)
+                plan, u, cmd, self._x0_tail)
         except (TypeError, ValueError):
             return None
         if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):

@@ -38,17 +38,20 @@ fallback is automatic and tested).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from stewart.control.controllers.mpc import MPC, ND, NU, MPCSettings
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import ControlOutput, Estimate
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.platform import PlatformModelSettings, angle_input_form, platform_model
 from stewart.exceptions import InputError
 
 REFERENCES = ("inversion", "feedforward")
+_C_MAX_V = 512             # (the most data values of the C product affine_check: MAX_V)
 
 
 @dataclass(frozen=True)
@@ -122,6 +125,18 @@ class PlatformMPC(MPC):
         self._servo_B = form.B_history[:, 4:]       # (m + 2, n_servo, 2)
         self._n_past = form.history - 1             # commands kept as states (m)
         self._n_servo = ns - 2 * self._n_past
+        # The servo update and the tick's extra states in one C product (affine_check):
+        # [s_k; theta_{k-1} .. theta_{k-m}] = M [s_{k-1}; theta_k, theta_{k-1}, ...]
+        # (the commands newest first), M = [[A_ss, B_0, B_1, ...], [0, the rows that
+        # copy the past commands]]: the einsum's products summed in another order.
+        n_s, n_hist = self._n_servo, 2 * len(self._servo_B)
+        tail_map = np.zeros((ns, n_s + n_hist))
+        tail_map[:n_s, :n_s] = self._servo_A
+        tail_map[:n_s, n_s:] = np.hstack(list(self._servo_B))
+        tail_map[n_s:, n_s + NU:n_s + NU + 2 * self._n_past] = np.eye(2 * self._n_past)
+        self._tail_map_t = np.ascontiguousarray(tail_map.T)
+        self._tail_limit = np.full(ns, np.inf)
+        self._c_servo = FAST is not None and n_s > 0 and n_s + n_hist <= _C_MAX_V
         self._inversion: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         super().__init__(s)
         if (s.unconstrained_first and p.reference == "inversion"
@@ -218,15 +233,30 @@ class PlatformMPC(MPC):
         super().reset()
         self._servo = np.zeros(self._n_servo)
         self._theta_prev: np.ndarray | None = None    # (m + 2, 2): newest first
+        self._theta_hist: np.ndarray | None = None    # (the same flat: the C update's)
+        self._x0_tail = np.zeros(self._nx - 6)
 
     @property
     def servo_state(self) -> np.ndarray:
         """The servo lag's states at this tick (actual angles, rates), (n_servo,)."""
         return self._servo.copy()
 
+    @property
+    def command_history(self) -> np.ndarray | None:
+        """The commands the servo copy was given, newest first, (m + 2, 2) [rad].
+
+        None before the first tick.
+        """
+        if self._theta_hist is not None:
+            return self._theta_hist.reshape(-1, NU).copy()
+        return None if self._theta_prev is None else self._theta_prev.copy()
+
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
         theta = np.asarray(plate_angles, dtype=float)
+        if self._c_servo:
+            self._c_servo_update(theta)
+            return super().compute(estimate, reference, plate_angles)
         if theta.shape == (2,) and np.isfinite(theta).all() and self._n_servo:
             if self._theta_prev is None:
                 self._theta_prev = np.repeat(theta[None], len(self._servo_B), axis=0)
@@ -237,9 +267,24 @@ class PlatformMPC(MPC):
         if self._n_past and self._theta_prev is not None:
             self._x0_tail = np.concatenate([self._servo,
                                             self._theta_prev[1:1 + self._n_past].ravel()])
-        else:
+        elif not self._n_past:
             self._x0_tail = self._servo
         return super().compute(estimate, reference, plate_angles)
+
+    def _c_servo_update(self, theta: np.ndarray) -> None:
+        """:meth:`compute`'s servo update in C: the same numbers as its numpy lines."""
+        if not (theta.shape == (2,) and math.isfinite(theta[0]) and math.isfinite(theta[1])):
+            return                          # (the servos keep what they were given)
+        hist = self._theta_hist
+        if hist is None:                    # (the first tick: the plate at rest there)
+            self._theta_hist = np.tile(theta, len(self._servo_B))
+            self._x0_tail = np.concatenate(
+                [self._servo, self._theta_hist[NU:NU + 2 * self._n_past]])
+            return
+        self._theta_hist = hist = np.concatenate((theta, hist[:-NU]))
+        tail = np.empty(len(self._tail_limit))
+        FAST.affine_check(self._tail_map_t, self._tail_limit, tail, self._servo, hist)
+        self._servo, self._x0_tail = tail[:self._n_servo], tail
 
 
 class PlatformOffsetFreeMPC(PlatformMPC):

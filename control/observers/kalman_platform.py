@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import Estimate, Measurement, Observer
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.platform import PlatformModelSettings, angle_input_form, platform_model
@@ -45,6 +46,9 @@ from stewart.exceptions import InputError
 
 #: VI-C1's schedule as this project reads it: ``(t_from [s], factor on Q_d)``.
 VI_C1_SCHEDULE = ((1.5, 0.1), (3.0, 0.01))
+
+_C_MAX_N = 16              # (the largest state and input of the C tick kf_step: MAX_N)
+_NONE = np.zeros(0)        # (an absent optional buffer of the C tick)
 
 
 def _schedule(owner: str, value: object) -> tuple[tuple[float, float], ...]:
@@ -153,10 +157,27 @@ class PlatformKalmanFilter(Observer):
         self._factor = 1.0
         self._set_q(1.0)
         self._reset_state()
+        # The whole tick in C (kf_step, as KalmanFilter.gated_step): the commands as one
+        # input, u = [theta_k, theta_{k-1}, ...] (2 (m + 1),), and B_stack = [B_0, B_1,
+        # ...] (n, 2 (m + 1)), so that B_stack u is predict's sum of B_j theta_{k-j}
+        # (exact: the same products, summed in another order). Only for this class's own
+        # predict and _correct, and up to the C code's 16 states and inputs.
+        self._B_stack = np.ascontiguousarray(np.hstack(list(self._B_history)))
+        self._C = np.ascontiguousarray(self._C)
+        self._R = np.ascontiguousarray(self._R, dtype=float)
+        cls = type(self)
+        self._c_step = (FAST is not None and max(self._B_stack.shape) <= _C_MAX_N
+                        and cls.predict is PlatformKalmanFilter.predict
+                        and cls._correct is PlatformKalmanFilter._correct)
+        self._gain_c = np.empty((n, 2))         # (kf_step's gain: not kept)
+
+    def _q_matrix(self, factor: float) -> np.ndarray:
+        """The process covariance (n, n) with the factor ``factor`` on Q_d."""
+        return np.diag(np.concatenate([self._q_ball, factor * self._q_d]))
 
     def _set_q(self, factor: float) -> None:
         self._factor = factor
-        self._Q = np.diag(np.concatenate([self._q_ball, factor * self._q_d]))
+        self._Q = self._q_matrix(factor)
 
     def _reset_state(self) -> None:
         self._xi = np.zeros(self.n)
@@ -199,6 +220,36 @@ class PlatformKalmanFilter(Observer):
         self.gate.accept(e)
         return False
 
+    def _c_update(self, measurement: Measurement, plate_angles: np.ndarray, t0: float
+                  ) -> Estimate | None:
+        """:meth:`update` in one C call (``kf_step``), or None (nothing changed).
+
+        The same arithmetic as :meth:`predict` and :meth:`_correct` with the outlier gate
+        (tests/test_fastpath.py). None for an input the C code does not take (not a
+        float64 array, a wrong shape, a number that is not finite): the numpy path then
+        acts and says why.
+        """
+        factor = _factor(self.settings.disturbance_schedule, measurement.t)
+        q = self._Q if factor == self._factor else self._q_matrix(factor)
+        n = self.n
+        xi, P = np.empty(n), np.empty((n, n))
+        try:
+            u = np.concatenate((plate_angles, self._theta_old.ravel()))
+            status = FAST.kf_step(self._A, self._B_stack, self._C, q, self._R, self._xi,
+                                  self._P, u, measurement.ball, measurement.valid, _NONE,
+                                  self.gate._buffer, self.gate._counters,
+                                  self.gate._c_settings, xi, P, self._gain_c, _NONE, _NONE)
+        except (TypeError, ValueError):       # (a list, a float32 array, a wrong shape)
+            return None
+        if status == -2:                      # (not finite: the numpy path says why)
+            return None
+        self._factor, self._Q = factor, q
+        self._xi, self._P = xi, P
+        self._theta_old = u[:-2].reshape(self._theta_old.shape)
+        if status == -1:
+            raise np.linalg.LinAlgError("innovation covariance S not positive definite")
+        return self._estimate(status == 1, t0)
+
     def _estimate(self, outlier: bool, t0: float) -> Estimate:
         return Estimate(x=self._xi[:4].copy(), d=self._xi[-2:].copy(), outlier=outlier,
                         solve_time=time.perf_counter() - t0)
@@ -219,6 +270,10 @@ class PlatformKalmanFilter(Observer):
         if not self._started:
             raise InputError("PlatformKalmanFilter.update before reset: call "
                              "reset(measurement) first")
+        if self._c_step:
+            estimate = self._c_update(measurement, plate_angles, t0)
+            if estimate is not None:
+                return estimate
         u = check_angles(plate_angles)
         y = check_measurement(measurement)
         factor = _factor(self.settings.disturbance_schedule, measurement.t)

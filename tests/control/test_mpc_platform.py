@@ -69,7 +69,8 @@ def test_without_options_it_is_the_mpc(c_tick):
     same = PlatformMPC(PREVIEW, PlatformSettings(reference="feedforward"))
     assert same._c_tick == base._c_tick == (FAST is not None)
     same._c_tick = same._c_tick and c_tick
-    assert not PlatformMPC(PREVIEW, PlatformSettings(model=FULL))._c_tick   # 12 states
+    # (twelve states: the C tick takes them too, tests/test_fastpath.py)
+    assert PlatformMPC(PREVIEW, PlatformSettings(model=FULL))._c_tick == (FAST is not None)
     model = platform_model()
     sq = Square(side=0.1, side_time=1.0)
     xs_a, outs_a = _closed_loop(base, model, 300, sq, x0=[0.05, 0, -0.05, 0, 0, 0])
@@ -194,7 +195,7 @@ def test_filter_finds_the_offset_and_agrees_with_the_mpc():
 
 def _servo_after(mpc: PlatformMPC, angles: np.ndarray) -> np.ndarray:
     """The MPC's servo copy advanced by the last command (the filter's is one tick on)."""
-    history = np.vstack([angles[None], mpc._theta_prev[:-1]])
+    history = np.vstack([angles[None], mpc.command_history[:-1]])
     return mpc._servo_A @ mpc._servo + np.einsum("jnc,jc->n", mpc._servo_B, history)
 
 
