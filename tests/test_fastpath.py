@@ -575,3 +575,239 @@ def test_mpc_qp_tick_falls_back_as_the_general_path(monkeypatch, solver):
     assert out.iterations == mpc.last_result.iterations > 0
     np.testing.assert_array_equal(mpc.plan_inputs[:-1], plan[1:])
     np.testing.assert_allclose(out.plate_rates, plan[1], rtol=1e-12)
+
+
+# -- the platform pair: the platform Kalman filter and the platform MPC in C -----------------
+
+def _platform_modules():
+    """The modules whose FAST switches the platform pair's C paths (and their IK's)."""
+    import stewart.control.controllers.mpc_platform as mpc_platform_module
+    import stewart.control.controllers.mpc_qp as mpc_qp_module
+    import stewart.control.observers.kalman_platform as kalman_platform_module
+
+    return (kalman_module, kalman_platform_module, outliers_module, mpc_module,
+            mpc_affine_module, mpc_qp_module, mpc_platform_module, ik_module)
+
+
+def _full_platform():
+    """The platform model with the identified lag and delay, the pivot and the compliance
+    (ten states in the filter, twelve in the MPC)."""
+    from stewart.control.models.platform import DEFAULT_TRANSPORT_HEIGHT, PlatformModelSettings
+    from stewart.control.models.servo_lag import IDENTIFIED_LAG
+
+    return PlatformModelSettings(lag=IDENTIFIED_LAG, transport_height=DEFAULT_TRANSPORT_HEIGHT,
+                                 compliance=0.07)
+
+
+def _pkf(gate_on: bool = True, limit: int = 3, schedule: bool = False):
+    from stewart.control.observers.kalman_platform import (
+        VI_C1_SCHEDULE,
+        PlatformKalmanFilter,
+        PlatformKalmanSettings,
+    )
+
+    kalman = KalmanSettings(outliers=OutlierSettings(enabled=gate_on, max_consecutive=limit))
+    return PlatformKalmanFilter(PlatformKalmanSettings(
+        kalman, _full_platform(), disturbance_schedule=VI_C1_SCHEDULE if schedule else ()))
+
+
+def _pkf_state(kf) -> tuple:
+    return (kf.xi, kf.P, kf.gate.window, kf.gate._counters.copy(), kf._theta_old.copy(),
+            np.array([kf.disturbance_factor]))
+
+
+def _pkf_sequence(seed: int, c_step: bool, gate_on: bool, limit: int, schedule: bool):
+    """120 ticks of PlatformKalmanFilter.update on random commands and readings (5 %
+    outliers 3 cm off, 5 % invalid), 30 ms apart (the schedule's times 1.5 s and 3 s fall
+    inside); per tick the estimate and the filter's state."""
+    rng = np.random.default_rng(seed)
+    kf = _pkf(gate_on, limit, schedule)
+    assert kf._c_step == (FAST is not None)
+    kf._c_step = c_step
+    kf.reset(Measurement(0.0, np.zeros(2)))
+    out = []
+    for k in range(1, 120):
+        y = rng.normal(0.0, 2e-3, 2) + (0.03 if rng.random() < 0.05 else 0.0)
+        valid = rng.random() > 0.05
+        est = kf.update(Measurement(k * 0.03, y, valid), rng.normal(0.0, 0.02, 2))
+        out.append((est.outlier, est.x, est.d, *_pkf_state(kf)))
+    return out
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**16), gate_on=st.booleans(), limit=st.sampled_from([1, 3]),
+       schedule=st.booleans())
+def test_platform_kalman_tick_in_c_is_the_numpy_tick(seed, gate_on, limit, schedule):
+    """The platform filter's whole tick in C (kf_step on the stacked command history; the
+    outlier gate; Q_d's schedule) against its numpy predict and correct, tick by tick:
+    the same flags, states, covariances, gate windows, counters and command history."""
+    fast = _pkf_sequence(seed, True, gate_on, limit, schedule)
+    slow = _pkf_sequence(seed, False, gate_on, limit, schedule)
+    for k, (a, b) in enumerate(zip(fast, slow, strict=True)):
+        assert a[0] == b[0], f"tick {k + 1}: outlier flag"
+        for got, want in zip(a[1:], b[1:], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-12,
+                                       atol=1e-12 * max(np.abs(want).max(), 1e-300))
+
+
+def test_platform_kalman_tick_in_c_refuses_bad_input_and_changes_nothing():
+    """A NaN or a misshapen command, a NaN valid reading: the numpy path's InputError and
+    nothing changed; lists take the numpy path with the same numbers; an indefinite
+    covariance: both paths raise LinAlgError after the same prediction."""
+    kf = _pkf()
+    twin = _pkf()
+    twin._c_step = False
+    for f in (kf, twin):
+        f.reset(Measurement(0.0, np.zeros(2)))
+        f.update(Measurement(0.005, np.array([1e-3, 0.0])), np.array([0.01, -0.02]))
+    before = _pkf_state(kf)
+    for angles, ball in ((np.array([np.nan, 0.0]), np.zeros(2)),
+                         (np.zeros(3), np.zeros(2)),
+                         (np.zeros(2), np.array([0.0, np.inf]))):
+        with pytest.raises(InputError):
+            kf.update(Measurement(0.01, ball), angles)
+        for got, want in zip(_pkf_state(kf), before, strict=True):
+            np.testing.assert_array_equal(got, want)
+    a = kf.update(Measurement(0.01, [2e-3, 1e-3]), [0.01, 0.0])     # (lists)
+    b = twin.update(Measurement(0.01, np.array([2e-3, 1e-3])), np.array([0.01, 0.0]))
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(kf.P, twin.P, rtol=1e-12, atol=1e-18)
+    kf, twin = _pkf(gate_on=False), _pkf(gate_on=False)     # (the gate: S's NaN spread)
+    twin._c_step = False
+    for f in (kf, twin):
+        f.reset(Measurement(0.0, np.zeros(2)))
+        f._P = -np.eye(f.n)
+        with pytest.raises(np.linalg.LinAlgError, match="positive definite"):
+            f.update(Measurement(0.005, np.array([1e-3, 0.0])), np.array([0.01, 0.0]))
+    np.testing.assert_allclose(kf.xi, twin.xi, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(kf._theta_old, twin._theta_old)
+
+
+def _platform_mpc(offset_free: bool, delay: bool):
+    from stewart.control.controllers.mpc_platform import (
+        PlatformMPC,
+        PlatformOffsetFreeMPC,
+        PlatformSettings,
+    )
+
+    cls = PlatformOffsetFreeMPC if offset_free else PlatformMPC
+    return cls(mpc_module.MPCSettings(delay_compensation=delay),
+               PlatformSettings(model=_full_platform()))
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**16), offset_free=st.booleans(), delay=st.booleans())
+def test_platform_mpc_tick_in_c_is_the_general_path(seed, offset_free, delay):
+    """The platform MPC's unconstrained tick in C (mpc_tick with the servo states and the
+    past command as the tail; the servo update as one product) against the general path
+    (numpy servo update, numpy initial state and bounded command): the same commands,
+    plans, results, statuses and servo states, on ticks that keep the bounds and ticks
+    that need the QP."""
+    runs, servo = [], []
+    for c_tick in (True, False):
+        mpc = _platform_mpc(offset_free, delay)
+        assert mpc._nx == 12 and mpc._c_tick and mpc._c_servo
+        mpc._c_tick = mpc._c_servo = c_tick
+        runs.append(_walk(mpc, seed, 40))
+        servo.append((mpc.servo_state, mpc.command_history, mpc._x0_tail))
+    backends = set()
+    for a, b in zip(*runs, strict=True):
+        assert a[6:] == b[6:]
+        backends.add(a[7])
+        for got, want in zip(a[:6], b[:6], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-9)
+    assert backends == {"unconstrained", MPC_SOLVER}
+    for got, want in zip(*servo, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**16), delay=st.booleans(), k=st.sampled_from([0, 3]))
+def test_mpc_tick_with_a_tail_is_the_numpy_law(seed, delay, k):
+    """mpc_tick on twelve states against the affine law in numpy on random states,
+    servo tails, disturbances, histories and references: the same initial state
+    (with the delay handling: the model's step), plan, rates and command, to 1e-12."""
+    rng = np.random.default_rng(seed)
+    mpc = _platform_mpc(True, delay)
+    nx, dt = mpc._nx, mpc.settings.dt
+    x, tail = rng.normal(0.0, 0.01, 4), rng.normal(0.0, 0.01, nx - 6)
+    d, theta, u_sent = rng.normal(0.0, 0.01, 2), rng.normal(0.0, 0.01, 2), rng.normal(0, 0.1, 2)
+    ref = rng.uniform(-0.01, 0.01, (mpc.N + 1, 2))
+    past = rng.uniform(-0.01, 0.01, (k, 2)) if k else None
+    consts = mpc._tick_consts.copy()
+    consts[1] = float(delay)
+    plan, u, cmd = np.empty((mpc.N + 1, nx)), np.empty(mpc._n_u), np.empty(5)
+    limit = np.full(mpc._ux_limit.size, np.inf)          # (keep: every plan's numbers)
+    status = FAST.mpc_tick(mpc._affine[k][3], limit, *mpc._model_c, x, d, theta, u_sent,
+                           np.zeros(0) if past is None else past, ref, consts, plan, u, cmd,
+                           tail)
+    assert status == 1
+    if delay:
+        now = np.concatenate([x, theta - dt * u_sent, tail])
+        x0 = mpc.model.A @ now + mpc.model.B @ u_sent + mpc.model.Bd @ d
+    else:
+        x0 = np.concatenate([x, theta, tail])
+    ux = mpc._affine[k][2] @ np.concatenate(
+        [x0, d, *(() if past is None else (past.ravel(),)), ref.ravel()])
+    rate, angles, clamped = mpc._safe_command(ux[:2], theta)
+    scale = np.abs(ux).max()
+    np.testing.assert_allclose(plan[0], x0, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(u, ux[:mpc._n_u], rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(plan[1:].ravel(), ux[mpc._n_u:], rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(cmd[:4], np.concatenate([rate, angles]), rtol=1e-12,
+                               atol=1e-15)
+    assert cmd[4] == float(clamped)
+    # a bound just broken by the plan: 0 (the QP's tick then)
+    tight = np.abs(np.concatenate([u, plan[1:].ravel()])).copy()
+    tight[int(np.argmax(tight))] *= 1 - 1e-9
+    assert FAST.mpc_tick(mpc._affine[k][3], tight, *mpc._model_c, x, d, theta, u_sent,
+                         np.zeros(0) if past is None else past, ref, consts, plan, u, cmd,
+                         tail) == 0
+
+
+def test_mpc_tick_refuses_a_long_or_mismatched_tail():
+    """A tail beyond 64 states, a tail the maps do not fit, NaN in the tail, 17 arguments."""
+    mpc = _platform_mpc(False, False)
+    nx = mpc._nx
+    plan, u, cmd = np.empty((mpc.N + 1, nx)), np.empty(mpc._n_u), np.empty(5)
+    args = [mpc._affine[0][3], mpc._ux_limit, *mpc._model_c, np.zeros(4), np.zeros(2),
+            np.zeros(2), np.zeros(2), np.zeros(0), np.zeros((mpc.N + 1, 2)),
+            mpc._tick_consts, plan, u, cmd]
+    assert FAST.mpc_tick(*args, np.zeros(nx - 6)) == 1
+    with pytest.raises(ValueError, match="tail"):
+        FAST.mpc_tick(*args, np.zeros(59))
+    with pytest.raises(ValueError, match="Mt"):
+        FAST.mpc_tick(*args, np.zeros(nx - 5))
+    with pytest.raises(ValueError):
+        FAST.mpc_tick(*args)                           # (six states: the maps are nx's)
+    assert FAST.mpc_tick(*args, np.r_[np.nan, np.zeros(nx - 7)]) == -1
+    with pytest.raises(TypeError, match="15 or 16 arguments"):
+        FAST.mpc_tick(*args, np.zeros(nx - 6), np.zeros(1))
+
+
+def _platform_closed_loop(ticks: int) -> np.ndarray:
+    """The platform filter (VI-C1's schedule) + the offset-free platform MPC + IK on the
+    exact reduced model, (ticks, 14): estimates, offsets, servo angles, commands."""
+    from stewart.control.factory import make_controller, make_observer
+    from stewart.control.loop import ControlLoop
+    from stewart.control.references import Square
+    from stewart.model import build_model
+    from stewart.params import load_params
+    from stewart.validation.sil.plants import ReducedModelPlant, SensorSettings
+
+    params = load_params()
+    plant = ReducedModelPlant(build_model(params), SensorSettings(seed=3))
+    loop = ControlLoop(params, plant, make_observer("pkf-vi-c1"), make_controller("pmpc-of"),
+                       Square(side=0.1, side_time=0.5))
+    log = loop.run(ticks * 0.005, ball=(0.04, -0.03)).arrays()
+    return np.column_stack([log["estimate"], log["disturbance"], log["servo_angles"],
+                            log["plate_angles"]])
+
+
+def test_platform_closed_loop_is_the_same_with_and_without_the_c_paths(monkeypatch):
+    """The platform pair's closed loop with every C path and with none (numpy only)."""
+    fast = _platform_closed_loop(300)
+    for module in _platform_modules():
+        monkeypatch.setattr(module, "FAST", None)
+    slow = _platform_closed_loop(300)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
