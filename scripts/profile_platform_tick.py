@@ -41,6 +41,7 @@ OBSERVER_STAGES = ("predict", "_correct", "_estimate", "_c_update")
 CONTROLLER_STAGES = ("_servo_update", "_reference_rows", "_solve", "_remember_reference",
                      "_conclude", "_c_compute", "_c_qp_compute")
 KERNELS = ("kf_step", "affine_check", "mpc_tick", "mpc_qp_data", "mpc_qp_finish")
+SOLVER_STAGES = ("solve_kept", "solve", "kept_rows")
 
 
 class _Timed:
@@ -68,14 +69,15 @@ def _timer(times: dict, name: str, f):
     return call
 
 
-def run(case: str, ticks: int) -> tuple[dict, dict, dict]:
-    """The closed loop of ``case`` with its stages timed: (observer, controller, log)."""
+def run(case: str, ticks: int) -> tuple[dict, dict, dict, dict]:
+    """The closed loop of ``case`` with its stages timed: observer, controller, kernels, log."""
     obs_times: dict = {}
     ctl_times: dict = {}
+    kernel_times: dict = {}
     modules = (mpc_module, mpc_affine_module, mpc_platform_module, kalman_platform_module)
     saved = [getattr(m, "FAST", None) for m in modules]
     if fastpath.FAST is not None:
-        timed = _Timed(fastpath.FAST, ctl_times)
+        timed = _Timed(fastpath.FAST, kernel_times)
         for m in modules:
             if getattr(m, "FAST", None) is not None:
                 m.FAST = timed
@@ -91,6 +93,10 @@ def run(case: str, ticks: int) -> tuple[dict, dict, dict]:
             if hasattr(controller, name):
                 setattr(controller, name, _timer(ctl_times, name, getattr(controller, name)))
         controller.compute = _timer(ctl_times, "whole compute", controller.compute)
+        for name in SOLVER_STAGES:
+            if hasattr(controller.solver, name):
+                setattr(controller.solver, name, _timer(ctl_times, f"solver.{name}",
+                                                        getattr(controller.solver, name)))
         plant = ReducedModelPlant(build_model(params), SensorSettings(
             noise=THESIS_MEASUREMENT_NOISE, seed=0))
         loop = ControlLoop(params, plant, observer, controller, reference)
@@ -100,19 +106,20 @@ def run(case: str, ticks: int) -> tuple[dict, dict, dict]:
         for m, fast in zip(modules, saved, strict=True):
             if hasattr(m, "FAST"):
                 m.FAST = fast
-    return obs_times, ctl_times, log
+    return obs_times, ctl_times, kernel_times, log
 
 
-def report(title: str, times: dict, whole: str) -> None:
+def report(title: str, times: dict, whole: str | None = None) -> None:
     print(title)
-    total = np.median(np.array(times[whole][10:])) * 1e6
     for name, values in times.items():
         v = np.array(values[10:]) * 1e6
         if len(v):
-            share = np.sum(v) / np.sum(np.array(times[whole][10:]) * 1e6) * 100
-            print(f"  {name:28s} calls {len(values):6d}  median {np.median(v):7.1f}  "
-                  f"p99 {np.percentile(v, 99):7.1f}  ({share:4.0f} % of the sum)")
-    print(f"  (whole median {total:.1f} us)")
+            line = (f"  {name:28s} calls {len(values):6d}  median {np.median(v):7.1f}  "
+                    f"p99 {np.percentile(v, 99):7.1f}")
+            if whole is not None:
+                share = np.sum(v) / np.sum(np.array(times[whole][10:]) * 1e6) * 100
+                line += f"  ({share:4.0f} % of the sum)"
+            print(line)
 
 
 def main() -> None:
@@ -123,9 +130,10 @@ def main() -> None:
     load = os.getloadavg()[0]
     print(f"{args.case}: {args.ticks} ticks, unpaced closed loop; C fast paths: "
           f"{fastpath.status()}")
-    obs, ctl, log = run(args.case, args.ticks)
+    obs, ctl, kernels, log = run(args.case, args.ticks)
     report("observer:", obs, "whole update")
     report("controller:", ctl, "whole compute")
+    report("C kernels (inside the stages above):", kernels)
     for part in ("observer_time", "controller_time", "ik_time", "tick_time",
                  "tick_cpu_time"):
         if part in log:
