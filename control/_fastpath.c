@@ -1,10 +1,12 @@
 /* The 200 Hz control tick's numeric fast paths in C (optional; control/fastpath.py).
  *
  * Each function is the same arithmetic as lines of numpy in control/observers/kalman.py,
- * control/observers/outliers.py, control/observers/mhe_unconstrained.py,
- * control/controllers/mpc_affine.py, control/controllers/mpc_qp.py or control/controllers/mpc.py
- * (kf_step: a whole Kalman tick with its outlier gate; mpc_tick: the MPC's whole tick when
- * no bound is active; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after), in
+ * control/observers/kalman_platform.py, control/observers/outliers.py,
+ * control/observers/mhe_unconstrained.py, control/controllers/mpc_affine.py,
+ * control/controllers/mpc_qp.py, control/controllers/mpc.py or
+ * control/controllers/mpc_platform.py (kf_step: a whole Kalman tick with its outlier gate;
+ * mpc_tick: the MPC's whole tick when no bound is active, for eq. 21's six states or a
+ * larger model's; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after), in
  * one call instead of ten to forty numpy calls: on this project's target (CPython, small
  * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
  * arithmetic, and about twice that in a tick after a sleep. Results agree with the

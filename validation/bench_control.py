@@ -18,7 +18,8 @@ of Fig. 11 with the thesis's measurement noise, for at least 10,000 ticks each:
   them without the loop, OSQP too).
 * ``pkf_pmpc``: the platform Kalman filter + the platform MPC (``pkf``, ``pmpc``: the
   default settings' platform model, servo lag and delay, pivot and compliance, twelve
-  states, the numpy tick); ``pkf_pmpc_qp_every_tick``: the same with the QP every tick.
+  states, their C ticks: docs/fastpaths.md); ``pkf_pmpc_qp_every_tick``: the same with the
+  QP every tick.
   (The reduced plant has no lag: the timing, not the tracking, is the point.)
 * ``kf_nmpc``, ``kf_nmpc_jumps``: Kalman filter + the nonlinear MPC on the exact reduced
   model (one real-time iteration a tick, :mod:`stewart.control.controllers.nmpc`) on the

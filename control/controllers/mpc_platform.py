@@ -31,9 +31,13 @@ it is the steady state of
 the point, the plate at ``-d``).
 
 **Tick time.** The prediction matrices, the Hessian, its inverse and the affine laws are
-built at construction; a tick does the servo update (three 4 x 2 products), the affine
-plan and the bound check in numpy (the C tick takes eq. 21's six states only; the
-fallback is automatic and tested).
+built at construction. With the C fast paths a tick is two C calls: the servo update and
+the tick's extra states (the servo states and the past commands) as one product
+(``affine_check`` with the map of :meth:`PlatformMPC._c_servo_update`), then the MPC's
+whole unconstrained tick with those states as its tail (``mpc_tick``, or the QP tick's
+``mpc_qp_data`` / ``mpc_qp_finish`` when a bound is reached). Without them (or under
+``STEWART_PURE_PYTHON=1``) the numpy lines of :meth:`PlatformMPC.compute` and the MPC's
+general path do the same arithmetic (tests/test_fastpath.py checks both ways).
 """
 
 from __future__ import annotations

@@ -23,6 +23,14 @@ disturbance_var``. The thesis gives no factors; :data:`VI_C1_SCHEDULE` is this p
 choice (a tenth at 1.5 s, a hundredth at 3 s), measured in ``stewart study thesis``.
 :class:`ScheduledKalmanFilter` gives the same schedule to the eq. 16 filter
 (:class:`stewart.control.observers.kalman.KalmanFilter`).
+
+Tick time: with the C fast paths :meth:`PlatformKalmanFilter.update` is one call of
+``kf_step`` (the eq. 16 filter's whole tick with its outlier gate), the command history
+folded into one input: ``B_stack = [B_0, B_1, ..., B_m]`` (n, 2 (m + 1)) times ``u =
+[theta_k, theta_{k-1}, ..., theta_{k-m}]`` is :meth:`PlatformKalmanFilter.predict`'s sum
+(the same products). Q_d's schedule is applied before the call; an input the C code does
+not take, or up to 16 states and inputs exceeded, runs the numpy path (also under
+``STEWART_PURE_PYTHON=1``), which tests/test_fastpath.py checks it against.
 """
 
 from __future__ import annotations
