@@ -132,7 +132,8 @@ class PlatformMPC(MPC):
         # The servo update and the tick's extra states in one C product (affine_check):
         # [s_k; theta_{k-1} .. theta_{k-m}] = M [s_{k-1}; theta_k, theta_{k-1}, ...]
         # (the commands newest first), M = [[A_ss, B_0, B_1, ...], [0, the rows that
-        # copy the past commands]]: the einsum's products summed in another order.
+        # copy the past commands]]: the einsum's products summed in another order (equal
+        # to rounding; a copied entry is 1 x v plus zeros, exact).
         n_s, n_hist = self._n_servo, 2 * len(self._servo_B)
         tail_map = np.zeros((ns, n_s + n_hist))
         tail_map[:n_s, :n_s] = self._servo_A

@@ -28,9 +28,10 @@ Tick time: with the C fast paths :meth:`PlatformKalmanFilter.update` is one call
 ``kf_step`` (the eq. 16 filter's whole tick with its outlier gate), the command history
 folded into one input: ``B_stack = [B_0, B_1, ..., B_m]`` (n, 2 (m + 1)) times ``u =
 [theta_k, theta_{k-1}, ..., theta_{k-m}]`` is :meth:`PlatformKalmanFilter.predict`'s sum
-(the same products). Q_d's schedule is applied before the call; an input the C code does
-not take, or up to 16 states and inputs exceeded, runs the numpy path (also under
-``STEWART_PURE_PYTHON=1``), which tests/test_fastpath.py checks it against.
+(the same products, equal to rounding). Q_d's schedule is applied before the call. An
+input the C code does not take, or a model beyond its 16 states or inputs, runs the numpy
+path (so does ``STEWART_PURE_PYTHON=1``); tests/test_fastpath.py checks one against the
+other.
 """
 
 from __future__ import annotations
@@ -168,8 +169,8 @@ class PlatformKalmanFilter(Observer):
         # The whole tick in C (kf_step, as KalmanFilter.gated_step): the commands as one
         # input, u = [theta_k, theta_{k-1}, ...] (2 (m + 1),), and B_stack = [B_0, B_1,
         # ...] (n, 2 (m + 1)), so that B_stack u is predict's sum of B_j theta_{k-j}
-        # (exact: the same products, summed in another order). Only for this class's own
-        # predict and _correct, and up to the C code's 16 states and inputs.
+        # (the same products, summed in another order: equal to rounding). Only for this
+        # class's own predict and _correct, and up to the C code's 16 states and inputs.
         self._B_stack = np.ascontiguousarray(np.hstack(list(self._B_history)))
         self._C = np.ascontiguousarray(self._C)
         self._R = np.ascontiguousarray(self._R, dtype=float)
@@ -233,9 +234,9 @@ class PlatformKalmanFilter(Observer):
         """:meth:`update` in one C call (``kf_step``), or None (nothing changed).
 
         The same arithmetic as :meth:`predict` and :meth:`_correct` with the outlier gate
-        (tests/test_fastpath.py). None for an input the C code does not take (not a
-        float64 array, a wrong shape, a number that is not finite): the numpy path then
-        acts and says why.
+        (tests/test_fastpath.py). None for an input the C code does not take (a reading
+        that is not a float64 array, a command of another shape, a number that is not
+        finite): the numpy path then acts and says why.
         """
         factor = _factor(self.settings.disturbance_schedule, measurement.t)
         q = self._Q if factor == self._factor else self._q_matrix(factor)
