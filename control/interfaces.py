@@ -74,7 +74,15 @@ class ControlOutput:
 
 
 class Plant(ABC):
-    """The platform: takes six servo angles, returns the next measurement (one tick)."""
+    """The platform: takes six servo angles, returns the next measurement (one tick).
+
+    Optional split of :meth:`apply` (duck typed, as the loop's other plant hooks): a plant
+    with both ``send(servo_angles)`` (the command goes out, the call returns at once) and
+    ``receive() -> Measurement`` (waits for the next measurement), where ``apply`` is the
+    two in turn, lets the loop use the time between them (the controller's
+    :meth:`Controller.prepare`) after the command is on its way. A plant without them is
+    driven through :meth:`apply` alone.
+    """
 
     control_dt: float = 0.005
 
@@ -101,7 +109,18 @@ class Observer(ABC):
 
 
 class Controller(ABC):
-    """A ball controller: estimate and reference preview -> plate angles."""
+    """A ball controller: estimate and reference preview -> plate angles.
+
+    Optional two-phase tick (duck typed): a controller with a ``prepare()`` method does in
+    it the work for the next tick that does not need the next estimate (a real-time
+    iteration's linearisation, condensing and QP set-up), so that :meth:`compute` (the
+    feedback: estimate -> command) stays short. :class:`stewart.control.loop.ControlLoop`
+    calls ``prepare()`` once after each :meth:`compute`, after the command has gone to a
+    plant that splits ``send`` and ``receive`` (before it waits for the next measurement;
+    other plants: before ``apply``), and logs its wall and CPU time as their own columns.
+    A controller must give the same commands whether ``prepare()`` is called or not
+    (without it, :meth:`compute` does the pending preparation itself first).
+    """
 
     @abstractmethod
     def reset(self) -> None:

@@ -19,6 +19,15 @@ tick (``tick_cpu_time``: what the tick computed, without the time the thread was
 preempted), saved as NPZ; ``stewart plot LOG`` turns it into figures. The log's formats
 (shared memory, the chunked ``.tlog`` file) are in :mod:`stewart.control.ticklog`.
 
+Send first, then prepare: a controller with a ``prepare()`` method (the NMPC's next
+linearisation, :class:`stewart.control.interfaces.Controller`) has it called once a tick
+after the command has gone out and before the loop waits for the next measurement: on a
+plant with a ``send`` / ``receive`` pair (the serial link, the bench's paced plant)
+between the two, on any other plant just before ``apply``. Its wall and CPU time are the
+log's ``prepare_time`` and ``prepare_cpu_time`` (0 for a controller without it): the
+tick (measurement to command, ``tick_time``) does not carry it, the period's CPU is
+``tick_cpu_time + prepare_cpu_time``.
+
 Optional plant hooks (duck typed, for plants that can refuse commands, e.g. the serial
 link's fail-safe): a plant with a ``take_restart()`` method that returns True after a
 measurement tells the loop that it held or levelled the plate on its own and has just
@@ -117,6 +126,11 @@ class ControlLoop:
         ticks = min(ticks, log.capacity)
         restart = getattr(self.plant, "take_restart", None)
         controlling = getattr(self.plant, "controlling", None)
+        prepare = getattr(self.controller, "prepare", None)
+        prepare = prepare if callable(prepare) else None
+        send, receive = getattr(self.plant, "send", None), getattr(self.plant, "receive", None)
+        if not (callable(send) and callable(receive)):
+            send = receive = None
         paused = False
         measurement = self.film.measurement(self.plant.reset(ball))
         estimate: Estimate = self.observer.reset(measurement)
@@ -149,7 +163,8 @@ class ControlLoop:
                            plate_angles=angles, plate_rates=rates, servo_angles=servo,
                            ik_ok=True, controller_ok=False, iterations=0,
                            observer_time=0.0, controller_time=0.0, ik_time=0.0,
-                           tick_time=t3 - t0, tick_cpu_time=c3 - c0)
+                           tick_time=t3 - t0, tick_cpu_time=c3 - c0, prepare_time=0.0,
+                           prepare_cpu_time=0.0)
                 measurement = self.film.measurement(self.plant.apply(servo))
                 continue
             elif k > 0:
@@ -168,12 +183,21 @@ class ControlLoop:
                 log.statuses.append((k, f"ik: {why}; last command kept"))
             if out.status != "ok":
                 log.statuses.append((k, out.status))
+            if send is not None:          # (the command goes out before the preparation)
+                send(servo)
+            t4 = t5 = c4 = c5 = 0.0
+            if prepare is not None:
+                t4, c4 = time.perf_counter(), time.thread_time()
+                prepare()
+                t5, c5 = time.perf_counter(), time.thread_time()
             log.record(t=t, measurement=measurement.ball, valid=measurement.valid,
                        estimate=estimate.x, disturbance=estimate.d, outlier=estimate.outlier,
                        reference=preview[0], plate_angles=angles, plate_rates=rates,
                        servo_angles=servo, ik_ok=candidate is not None,
                        controller_ok=out.status == "ok", iterations=out.iterations,
                        observer_time=t1 - t0, controller_time=t2 - t1, ik_time=t3 - t2,
-                       tick_time=t3 - t0, tick_cpu_time=c3 - c0)
-            measurement = self.film.measurement(self.plant.apply(servo))
+                       tick_time=t3 - t0, tick_cpu_time=c3 - c0, prepare_time=t5 - t4,
+                       prepare_cpu_time=c5 - c4)
+            measurement = self.film.measurement(self.plant.apply(servo) if send is None
+                                                else receive())
         return log

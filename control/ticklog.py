@@ -19,13 +19,19 @@ import numpy as np
 
 from stewart.exceptions import InputError, plain
 
-#: The per-tick channels of a log, with their widths.
+#: The per-tick channels of a log, with their widths. ``prepare_time`` and
+#: ``prepare_cpu_time``: the controller's preparation after the command went out
+#: (:mod:`stewart.control.loop`; 0 without one). Logs written before they existed have
+#: neither: :func:`load_log` gives them as zeros there (no preparation ran apart).
 CHANNELS = {
     "t": 1, "measurement": 2, "valid": 1, "estimate": 4, "disturbance": 2, "outlier": 1,
     "reference": 2, "plate_angles": 2, "plate_rates": 2, "servo_angles": 6, "ik_ok": 1,
     "controller_ok": 1, "iterations": 1, "observer_time": 1, "controller_time": 1,
-    "ik_time": 1, "tick_time": 1, "tick_cpu_time": 1,
+    "ik_time": 1, "tick_time": 1, "tick_cpu_time": 1, "prepare_time": 1,
+    "prepare_cpu_time": 1,
 }
+#: Channels added after the first logs were written (name -> the value they stand for).
+LATER_CHANNELS = {"prepare_time": 0.0, "prepare_cpu_time": 0.0}
 
 
 class _Statuses(list):
@@ -276,9 +282,20 @@ def load_log(path: str | Path) -> dict[str, np.ndarray]:
     except OSError as exc:
         raise InputError(f"cannot read log {path}: {exc}") from None
     if head == CHUNKED_MAGIC:
-        return read_chunked_log(path)
+        return _with_later_channels(read_chunked_log(path))
     try:
         with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
+            return _with_later_channels({k: f[k] for k in f.files})
     except (OSError, ValueError) as exc:
         raise InputError(f"cannot read log {path}: {exc}") from None
+
+
+def _with_later_channels(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A loop log from before :data:`LATER_CHANNELS`: the missing ones filled in."""
+    if "tick_time" not in data:             # (not a loop log: the link's or a feed's)
+        return data
+    rows = len(data["tick_time"])
+    for name, value in LATER_CHANNELS.items():
+        if name not in data:
+            data[name] = np.full(rows, value)
+    return data

@@ -6,7 +6,9 @@ that arrives (a blocking read with a timeout, :meth:`stewart.hil.transport.Link.
 
 - :meth:`HilPlant.apply` sends the servo command for the measurement that started the tick
   (through :class:`~stewart.hil.failsafe.CommandGuard` and the servo map), then blocks until the
-  next measurement and returns it. With ``send_on_arrival`` (the thesis's VI-A delay
+  next measurement and returns it; its halves :meth:`HilPlant.send` and
+  :meth:`HilPlant.receive` let the loop run a controller's preparation after the bytes are
+  written and before the read. With ``send_on_arrival`` (the thesis's VI-A delay
   handling, together with the MPC's ``delay_compensation``) the command is held instead and
   written the moment the next measurement arrives: a constant one-period delay, which the
   controller plans for.
@@ -325,14 +327,35 @@ class HilPlant(Plant):
         return Measurement(t=now - self.t0, ball=self._last_ball.copy(), valid=False)
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:
-        """Send the command for the last measurement; return the next one (see module)."""
+        """Send the command for the last measurement; return the next one (see module).
+
+        :meth:`send` then :meth:`receive`.
+        """
+        self.send(servo_angles)
+        return self.receive()
+
+    def send(self, servo_angles: np.ndarray) -> None:
+        """The first half of :meth:`apply`: the command's bytes are written on return.
+
+        (With ``send_on_arrival`` it is held, and :meth:`receive` writes it when the next
+        measurement arrives.) The loop runs the controller's preparation between this
+        and :meth:`receive`.
+        """
         if self.closed:
-            raise LinkLost("HilPlant.apply after close")
+            raise LinkLost("HilPlant.send after close")
         self._entered = time.perf_counter()
         self._requested = np.array(servo_angles, dtype=float)
-        deferred = self.settings.send_on_arrival
-        if not deferred:
+        if not self.settings.send_on_arrival:
             self._send_for_tick()
+
+    def receive(self) -> Measurement:
+        """The second half of :meth:`apply`: the next measurement (or the watchdog's timeout).
+
+        Blocks until it arrives (with ``send_on_arrival``, then writes the held command).
+        """
+        if self.closed:
+            raise LinkLost("HilPlant.receive after close")
+        deferred = self.settings.send_on_arrival
         link = self.link
         while True:
             left = self._deadline - time.perf_counter()

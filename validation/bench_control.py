@@ -33,7 +33,10 @@ ticks run back to back (faster, for solver comparisons). With ``realtime`` the l
 runs at SCHED_FIFO (only paced: see :mod:`stewart.control.realtime`). The garbage collector is
 frozen for each run (:func:`stewart.control.realtime.frozen_gc`), as ``stewart hil`` does.
 
-Per case and part (observer, controller, IK, whole tick, and the tick's CPU time):
+Per case and part (observer, controller, IK, whole tick, and the tick's CPU time; for a
+controller with a preparation after the command, :mod:`stewart.control.loop`, also the
+preparation's wall and CPU time and the sums ``tick_and_prepare`` and ``period_cpu``, so
+that the work moved out of the tick stays in view):
 median, p99 and max in microseconds, the ticks whose controller had to solve a QP (the
 others kept every bound with the unconstrained plan), and a histogram like the thesis's
 Fig. 14. :data:`GOALS` are the tick's real-time goals (docs/realtime.md);
@@ -78,7 +81,12 @@ from stewart.validation.sil.plants import (
     SensorSettings,
 )
 
-PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time")
+PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time",
+         "prepare_time", "prepare_cpu_time")
+#: The parts a controller with a preparation adds to the table (``prepare()``, run after
+#: the command went out: :mod:`stewart.control.loop`), with the sums per tick that show
+#: the whole period's work: ``tick_and_prepare`` (wall) and ``period_cpu`` (CPU).
+PREPARE_PARTS = ("prepare", "prepare_cpu", "tick_and_prepare", "period_cpu")
 
 #: The tick's real-time goals (docs/realtime.md): case -> (part, statistic, limit [us]).
 GOALS = {
@@ -128,9 +136,17 @@ class PacedPlant(Plant):
         return measurement
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:
-        measurement = self.plant.apply(servo_angles)
+        self.send(servo_angles)
+        return self.receive()
+
+    def send(self, servo_angles: np.ndarray) -> None:
+        """The command to the wrapped plant (simulated now: not the loop's time)."""
+        self._measurement = self.plant.apply(servo_angles)
+
+    def receive(self) -> Measurement:
+        """The measurement, at the next point of the grid."""
         self._wait()
-        return measurement
+        return self._measurement
 
     def _wait(self) -> None:
         left = self._next - time.perf_counter()
@@ -295,6 +311,8 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry = {}
         for part in PARTS:
             entry[part.removesuffix("_time")] = timing_stats(log[part])
+        entry["tick_and_prepare"] = timing_stats(log["tick_time"] + log["prepare_time"])
+        entry["period_cpu"] = timing_stats(log["tick_cpu_time"] + log["prepare_cpu_time"])
         entry["controller_failures"] = int(np.sum(log["controller_ok"] < 0.5))
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
         entry["qp_ticks"] = int(np.sum(log["iterations"] > 0))
@@ -306,7 +324,8 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
             fl = figures["floor"]["tick"]
             entry["over_floor"] = {part: {stat: entry[part][stat] / fl[stat]
                                           for stat in ("median_us", "p99_us", "max_us")}
-                                   for part in ("controller", "tick")}
+                                   for part in ("controller", "tick", "prepare",
+                                                "tick_and_prepare")}
         figures[name] = entry
     figures["goals"] = goal_verdicts(figures)
     figures["machine"] = machine = machine_info()
@@ -378,16 +397,19 @@ def format_table(figures: dict) -> str:
     if figures.get("realtime"):
         how += f", SCHED_FIFO {figures['realtime']}"
     lines[0] += f"; ticks {how}"
-    lines.append(f"{'case':22s} {'part':11s} {'median':>8s} {'p99':>8s} {'max':>9s}"
+    lines.append(f"{'case':22s} {'part':16s} {'median':>8s} {'p99':>8s} {'max':>9s}"
                  + ("   / the machine floor's (median, p99, max)" if "floor" in figures
                     else ""))
     for name, entry in figures.items():
         if not isinstance(entry, dict) or "observer" not in entry:   # (not a case)
             continue
-        for part in ("observer", "controller", "ik", "tick", "tick_cpu"):
+        parts = ("observer", "controller", "ik", "tick", "tick_cpu")
+        if entry.get("prepare", {}).get("max_us", 0.0) > 0.0:   # (a two-phase controller)
+            parts += PREPARE_PARTS
+        for part in parts:
             f = entry[part]
             ratio = entry.get("over_floor", {}).get(part)
-            lines.append(f"{name:22s} {part:11s} {f['median_us']:8.0f} {f['p99_us']:8.0f} "
+            lines.append(f"{name:22s} {part:16s} {f['median_us']:8.0f} {f['p99_us']:8.0f} "
                          f"{f['max_us']:9.0f}" + ("" if ratio is None else
                                                   "   x " + " / ".join(
                                                       f"{ratio[k]:.2f}" for k in ratio)))
