@@ -17,20 +17,28 @@ hard, the ball-state bounds soft (one slack per ball state shared over the horiz
 quadratic penalties), the rows normalised.
 
 Real-time iteration (Diehl's RTI, acados's ``SQP_RTI``): one SQP iteration per tick on a
-multiple-shooting linearisation, condensed to the rates.
+multiple-shooting linearisation, condensed to the rates, in two phases:
 
-* Preparation (at the end of each tick, for the next one): the shooting nodes are the
-  plan's predicted states shifted by one tick, node 0 the model's prediction of the next
-  state under the command just sent (``s_0 = F(x_0, u_sent)``), the inputs the plan's
-  shifted (the last repeated); one mapped call gives ``F(s_k, u_k)``, ``A_k``, ``B_k``;
-  the gaps ``F(s_k, u_k) - s_{k+1}`` and the sensitivities are condensed to
-  ``X = f_0 + Phi (x_0 - s_0) + Gamma U``, and the QP's Hessian ``2 (Gamma' Qbar Gamma +
-  Rbar)``, its gradient map and its normalised state rows are formed.
-* Feedback (when the estimate arrives): ``x_0 - s_0`` (the initial-value embedding) gives
-  the linear term and the rows' bounds; the QP is solved once (DAQP by default, ProxSuite
-  too, :mod:`stewart.control.qp`); the first rate is sent. As in the linear MPC the
-  unconstrained minimiser is tried first (exact: when it keeps every bound with the
-  slacks at zero it is the QP's solution).
+* Preparation (:meth:`NMPC.prepare`, after the command has been sent: the control loop
+  calls it then; a caller that does not, gets it at the start of the next
+  :meth:`NMPC.compute`): the shooting nodes are the plan's predicted states shifted by
+  one tick, node 0 the model's prediction of the next state under the command just sent
+  (``s_0 = F(x_0, u_sent)``), the inputs the plan's shifted (the last repeated); one
+  mapped call gives ``F(s_k, u_k)``, ``A_k``, ``B_k``; the gaps ``F(s_k, u_k) - s_{k+1}``
+  and the sensitivities are condensed to ``X = f_0 + Phi (x_0 - s_0) + Gamma U``. Then
+  everything that does not need the next estimate: the QP's Hessian ``2 (Gamma' Qbar
+  Gamma + Rbar)``, its normalised state rows (loaded into DAQP, which factors them now:
+  :class:`stewart.control.controllers.nmpc_qp.PreparedDAQP`), and, the whole tick being
+  affine in ``z = [x_0 - s_0, the reference rows, 1]`` (the feed-forward targets are
+  linear maps of the reference, built once), the maps ``M`` of the unconstrained
+  minimiser and its states (``[U; x_0; X] = M z``, the Hessian's solve done here), ``G``
+  of the linear term (``g = G z``) and ``F`` of the rows' free response.
+* Feedback (:meth:`NMPC.compute`, when the estimate arrives): ``z``, one product
+  ``M z``, its bound test; as in the linear MPC the unconstrained minimiser is exact when
+  it keeps every bound with the slacks at zero (it is then the QP's solution). Else the
+  linear term and the rows' bounds (two more products), DAQP's update of just those and
+  its solve (ProxSuite: the QP as a whole, :mod:`stewart.control.qp`); the first rate is
+  the command.
 
 Why the step is damped: the exact model's centripetal term grows with the square of the
 plate's rate (``5/7 omega^2 x_b``, about 0.9 m/s^2 at 4 rad/s with the ball 8 cm out).
@@ -45,6 +53,8 @@ linearisation holds.
 The plan's states (``ControlOutput.plan``) are the QP's linearised prediction. The spin at
 the tick comes from the model's own prediction (no sensor sees it). The disturbance
 estimate is not used (as the plain MPC). ``last_timing`` holds the two phases' times.
+(The equations are those of the first, one-call implementation; the tests hold the
+commands of a closed loop against it.)
 """
 
 from __future__ import annotations
@@ -54,11 +64,13 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf as _dpotrf
+from scipy.linalg.lapack import dtrtri as _dtrtri
 
 from stewart.ball.base import BallParams, ball_params
 from stewart.control.controllers.mpc import MPC
 from stewart.control.controllers.mpc_settings import BALL_STATES, NU, MPCSettings
+from stewart.control.controllers.nmpc_qp import NONE, PreparedDAQP
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.exact_ball import NX_EXACT, PLATE_MOTIONS, ExactTickModel
 from stewart.control.qp import QPProblem, QPResult, make_solver
@@ -68,6 +80,8 @@ from stewart.params import PlatformParams, load_params
 #: The linear MPC's settings that the NMPC cannot honour, with the values it needs.
 _FIXED = {"delay_compensation": False, "state_constraints": True, "normalise_rows": True,
           "signs": "project"}
+#: The reference rows of the ticks before that the feed-forward targets use (at most).
+_PAST = 3
 
 
 @dataclass(frozen=True)
@@ -128,20 +142,29 @@ class NMPCSettings:
 
 @dataclass
 class _Prepared:
-    """The preparation phase's output for one tick (module docstring)."""
+    """The preparation's output for the next feedback (module docstring).
+
+    ``z`` (:attr:`NMPC.n_in`,) is ``[x_0 - s_0 (7), the reference of the last ticks (2 x
+    3, oldest first, zeros before the first ticks), the preview (2 (N+1)), 1]``.
+    """
 
     s0: np.ndarray          # the linearisation's initial state (7,)
+    k: int                  # the reference rows of the ticks before that z holds
+    m: np.ndarray           # [U; 0 (7); X] of the unconstrained minimiser per z (9N+7, n_in)
+    lo: np.ndarray          # the bounds of M z that the unconstrained minimiser must keep
+    hi: np.ndarray
+    g_map: np.ndarray       # the QP's linear term in the rates per z (2N, n_in)
     f0: np.ndarray          # the free response at x0 = s0, U = 0 (7N,)
     phi: np.ndarray         # dX/dx0 (7N, 7)
     gamma: np.ndarray       # dX/dU (7N, 2N)
-    grad: np.ndarray        # 2 Gamma' Qbar (2N, 7N)
+    scale: np.ndarray       # the ordered rows' norms (rows,)
     hessian: np.ndarray     # the QP's Hessian with the slacks (n_z, n_z)
-    chol: tuple             # the rates' block's Cholesky factor
-    rows: np.ndarray        # the QP's normalised state rows (with the slacks)
-    scale: np.ndarray       # the rows' norms (per bounded state)
-    inputs: np.ndarray      # the linearisation's rates U_bar (2N,)
-    lb: np.ndarray          # the rates' box with the trust region, the slacks' (n_z,)
+    rows: np.ndarray        # the QP's normalised state rows (with the slacks) (rows, n_z)
+    lb: np.ndarray          # the box: the rates' with the trust region, the slacks' (n_z,)
     ub: np.ndarray
+    why: str                # "" or why this linearisation cannot be used
+    nodes: np.ndarray       # the shooting nodes (N, 7) and inputs (N, 2) it was made at
+    inputs: np.ndarray
 
 
 class NMPC(Controller):
@@ -165,6 +188,7 @@ class NMPC(Controller):
         p7 = np.zeros((nx, nx))
         p7[:6, :6] = self.linear.P
         self._r2 = np.tile(2.0 * np.asarray(s.r), n)            # 2 Rbar (diagonal)
+        self._h_diag = self._r2 + 2.0 * self.settings.step_weight
         self._diag = np.diag_indices(NU * n)
         self._p_terminal = p7
         self._qdiag = np.tile(np.concatenate([s.q, [0.0]]), n)[:, None]
@@ -195,9 +219,64 @@ class NMPC(Controller):
         self._hessian_slack = np.zeros((self.n_z, self.n_z))
         self._hessian_slack[self._n_u:, self._n_u:] = (2.0 * s.slack_quadratic
                                                        * np.eye(self.n_slack))
-        self.solver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
-                                  max_iter_in=s.max_iter_in, initial_guess=s.initial_guess)
+        # The ordered QP rows (hard, soft upper, soft lower): their states and bounds.
+        self._rows_ord = self._rows[self._row_order]
+        self._xmax_ord = self._xmax[self._row_order]
+        self._soft_upper = slice(n_hard, n_hard + n_soft)
+        self._soft_lower = slice(n_hard + n_soft, n_hard + 2 * n_soft)
+        # z = [x0 - s0, the last ticks' reference, the preview, 1] (_Prepared)
+        self._ref_start = nx + NU * _PAST
+        self.n_in = self._ref_start + NU * (n + 1) + 1
+        self._past_slot = slice(nx, self._ref_start)
+        self._ref_slot = slice(self._ref_start, self.n_in - 1)
+        self._spin0 = np.zeros(1)
+        # The feed-forward targets as linear maps of z's reference part, per history length.
+        self._b_maps, self._r2tu = [], []
+        for k in range(_PAST + 1):
+            tx, tu = self._target_maps(k)
+            b = np.zeros((nx * n, self.n_in))
+            b[:, nx:-1] = -tx
+            self._b_maps.append(b)
+            self._r2tu.append(self._r2[:, None] * tu)
+        # The bounds the unconstrained minimiser [U; x0; X] must keep (x0: none).
+        x_bound = np.concatenate([np.full(nx, np.inf), xmax])
+        self._unconstrained_first = s.unconstrained_first
+        self._y_lo = np.concatenate([-umax, -x_bound])
+        self._y_hi = np.concatenate([umax, x_bound])
+        if s.solver == "daqp":
+            self._daqp: PreparedDAQP | None = PreparedDAQP(self.n_z, len(self._row_order))
+            self._daqp.g[self._n_u:] = self._g_slack
+            self.solver = self._daqp
+            self._none = NONE
+        else:
+            self._daqp = None
+            self.solver = make_solver(s.solver, eps_abs=s.eps_abs, max_iter=s.max_iter,
+                                      max_iter_in=s.max_iter_in, initial_guess=s.initial_guess)
+            self._none = np.inf
         self.reset()
+
+    def _target_maps(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The targets' maps from z's reference part: ``(x (7N, 2 (3+N+1)), u (2N, ...))``.
+
+        With ``k`` rows of the ticks before (the last ``k`` of z's three), from the linear
+        MPC's own :meth:`~stewart.control.controllers.mpc.MPC.targets` (linear in the
+        reference: the disturbance is not used) at each unit vector.
+        """
+        n, nx = self.N, NX_EXACT
+        rows = k + n + 1
+        width = NU * (_PAST + n + 1)
+        tx, tu = np.zeros((nx * n, width)), np.zeros((NU * n, width))
+        offset = NU * (_PAST - k)
+        for j in range(NU * rows):
+            unit = np.zeros(NU * rows)
+            unit[j] = 1.0
+            full = unit.reshape(rows, NU)
+            xr, ur = self.linear.targets(full[k:], np.zeros(NU), full[:k] if k else None)
+            x_target = np.zeros((n, nx))
+            x_target[:, :6] = xr[1:]
+            tx[:, offset + j] = x_target.ravel()
+            tu[:, offset + j] = ur[:-1].ravel()
+        return tx, tu
 
     # ---------------------------------------------------------------------------------
     # The model's predictions
@@ -209,88 +288,147 @@ class NMPC(Controller):
     # ---------------------------------------------------------------------------------
     # Preparation
 
-    def prepare(self, nodes: np.ndarray, inputs: np.ndarray) -> None:
-        """Linearise at the shooting nodes (N, 7) and inputs (N, 2); condense the QP."""
-        free, phi, gamma = self.model.condense(nodes, inputs)
+    def prepare(self) -> None:
+        """The next tick's preparation (module docstring), once after each :meth:`compute`.
+
+        The plan shifted by one tick, node 0 the model's prediction from the estimate
+        under the command just computed. The control loop calls it after the command has
+        gone out; without that call the next :meth:`compute` runs it first (the same
+        commands). A second call, or one before the first tick, does nothing.
+        """
+        if not self._pending:
+            return
+        t0 = time.perf_counter()
+        self._pending = False
+        x0, plan_x, plan_u = self._x0, self._plan_x, self._plan_u
+        x_now = x0 if math.isfinite(x0.sum()) else np.where(np.isfinite(x0), x0, plan_x[0])
+        nodes, inputs = np.empty((self.N, NX_EXACT)), np.empty((self.N, NU))
+        nodes[0] = self.model.step(x_now, self._u_sent)
+        nodes[1:] = plan_x[1:]
+        inputs[:-1] = plan_u[1:]
+        inputs[-1] = plan_u[-1]
+        self.prepare_at(nodes, inputs)
+        self.last_timing["preparation"] = time.perf_counter() - t0
+
+    def prepare_at(self, nodes: np.ndarray, inputs: np.ndarray) -> None:
+        """Linearise at the shooting nodes (N, 7) and inputs (N, 2); prepare the feedback."""
+        nx, n_u = NX_EXACT, self._n_u
+        # (views of the model's kept results: valid until the next preparation's call)
+        free, phi, gamma = self.model.condense(nodes, inputs, copy=False)
         qg = self._qdiag * gamma                                   # Qbar Gamma
-        qg[-NX_EXACT:] = self._p_terminal @ gamma[-NX_EXACT:]
+        qg[-nx:] = self._p_terminal @ gamma[-nx:]
         h_uu = 2.0 * (gamma.T @ qg)
-        h_uu[self._diag] += self._r2 + 2.0 * self.settings.step_weight
+        h_uu[self._diag] += self._h_diag
         h_uu = 0.5 * (h_uu + h_uu.T)
-        scale = np.sqrt(np.einsum("ij,ij->i", gamma[self._rows], gamma[self._rows]))
-        scale[scale == 0.0] = 1.0
-        order = self._row_order                   # (hard rows, soft upper, soft lower)
-        rows = np.zeros((len(order), self.n_z))
-        rows[:, :self._n_u] = gamma[self._rows[order]] / scale[order, None]
-        if self.n_slack:
-            r, col, sign, src = self._slack_entries
-            rows[r, col] = sign / scale[src]
-            hessian = self._hessian_slack.copy()
-            hessian[:self._n_u, :self._n_u] = h_uu
-        else:
-            hessian = h_uu
-        u_bar = inputs.ravel().copy()
-        lb, ub = self._lb, self._ub
+        # The linear term g = 2 Gamma' Qbar (free - x_target) - 2 Rbar u_target
+        # - 2 rho U_bar, per z: free = f0 + Phi (x0 - s0), the targets linear in z.
+        k = self._k
+        b = self._b_maps[k]
+        b[:, :nx] = phi
+        b[:, -1] = free
+        g_map = qg.T @ b
+        g_map *= 2.0
+        g_map[:, nx:-1] -= self._r2tu[k]
+        u_bar = inputs.ravel()
+        rho = self.settings.step_weight
+        if rho:
+            g_map[:, -1] -= 2.0 * rho * u_bar
+        # The unconstrained minimiser U = -H^-1 g and its states, per z. (H = C'C, H^-1 =
+        # C^-1 C^-T: numpy's products for the 56 right-hand sides, not LAPACK's
+        # triangular solves, which OpenBLAS runs on several threads and, on a loaded
+        # machine, then takes milliseconds.)
+        factor, info = _dpotrf(h_uu)
+        if info == 0:
+            factor, info = _dtrtri(factor)
+        m = np.empty((n_u + nx + len(free), self.n_in))
+        np.matmul(factor, factor.T @ g_map, out=m[:n_u])
+        m[:n_u] *= -1.0
+        m[n_u:n_u + nx] = 0.0                   # (x0's rows: the feedback writes x0)
+        np.matmul(gamma, m[:n_u], out=m[n_u + nx:])
+        m[n_u + nx:, :nx] += phi
+        m[n_u + nx:, -1] += free
+        lb, ub, lo, hi = self._lb, self._ub, self._y_lo, self._y_hi
         bound = self.settings.step_bound
         if math.isfinite(bound):
-            lb, ub = lb.copy(), ub.copy()
-            np.maximum(lb[:self._n_u], u_bar - bound, out=lb[:self._n_u])
-            np.minimum(ub[:self._n_u], u_bar + bound, out=ub[:self._n_u])
-        self._prep = _Prepared(nodes[0].copy(), free, phi, gamma, 2.0 * qg.T, hessian,
-                               cho_factor(h_uu), rows, scale, u_bar, lb, ub)
+            lb, ub, lo, hi = lb.copy(), ub.copy(), lo.copy(), hi.copy()
+            np.maximum(lb[:n_u], u_bar - bound, out=lb[:n_u])
+            np.minimum(ub[:n_u], u_bar + bound, out=ub[:n_u])
+            lo[:n_u], hi[:n_u] = lb[:n_u], ub[:n_u]
+        # The QP's rows (hard, soft upper, soft lower), normalised, with the slacks.
+        gr = gamma[self._rows_ord]
+        scale = np.sqrt(np.einsum("ij,ij->i", gr, gr))
+        scale[scale == 0.0] = 1.0
+        rows = np.zeros((len(gr), self.n_z))
+        np.divide(gr, scale[:, None], out=rows[:, :n_u])
+        if self.n_slack:
+            r, col, sign, _ = self._slack_entries
+            rows[r, col] = sign / scale[r]
+            hessian = self._hessian_slack.copy()
+            hessian[:n_u, :n_u] = h_uu
+        else:
+            hessian = h_uu
+        why = ""
+        if info != 0:
+            why = "the linearisation's Hessian is not positive definite"
+        elif not math.isfinite(m.sum() + g_map.sum()):
+            why = "non-finite linearisation"
+        elif self._daqp is not None:
+            self._daqp.load(hessian, rows, lb, ub)     # (DAQP factors them now)
+        self._prep = _Prepared(nodes[0].copy(), k, m, lo, hi, g_map, free, phi, gamma, scale,
+                               hessian, rows, lb, ub, why, nodes, inputs)
 
     # ---------------------------------------------------------------------------------
     # Feedback
 
-    def _targets(self, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The stacked state (7N,) and rate (2N,) targets of the preview ``ref``."""
-        xr, ur = self.linear.targets(ref, np.zeros(2), self.linear._ref_past)
-        x_target = np.zeros((self.N, NX_EXACT))
-        x_target[:, :6] = xr[1:]
-        return x_target.ravel(), ur[:-1].ravel()
+    def _feedback(self, p: _Prepared, x0: np.ndarray, z: np.ndarray, t0: float
+                  ) -> tuple[np.ndarray | None, np.ndarray | None, str, QPResult | None]:
+        """One QP at the prepared linearisation ``p`` for the state ``x0`` and ``z`` (filled).
 
-    def _bounds(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The normalised state rows' bounds for the free response ``free`` (7N,)."""
-        f, scale = free[self._rows], self._prep.scale
-        lo, hi = (-self._xmax - f) / scale, (self._xmax - f) / scale
-        if not self.n_slack:
-            return lo, hi
-        soft, hard = self._soft, ~self._soft
-        inf = np.full(int(soft.sum()), np.inf)
-        return (np.concatenate([lo[hard], -inf, lo[soft]]),
-                np.concatenate([hi[hard], hi[soft], inf]))
-
-    def feedback(self, x0: np.ndarray, ref: np.ndarray
-                 ) -> tuple[np.ndarray | None, np.ndarray, str, QPResult | None]:
-        """One QP at the prepared linearisation: ``(U (N, 2) or None, X (7N,), why, result)``."""
-        t0 = time.perf_counter()
-        p = self._prep
-        free = p.f0 + p.phi @ (x0 - p.s0)
-        x_target, u_target = self._targets(ref)
-        g = p.grad @ (free - x_target) - self._r2 * u_target
-        if self.settings.step_weight:
-            g -= 2.0 * self.settings.step_weight * p.inputs
-        if self.settings.mpc.unconstrained_first:
-            u = -cho_solve(p.chol, g)
-            xs = free + p.gamma @ u
-            n_u = self._n_u
-            if ((u >= p.lb[:n_u]).all() and (u <= p.ub[:n_u]).all()
-                    and (np.abs(xs[self._rows]) <= self._xmax).all()):
-                z = np.concatenate([u, np.zeros(self.n_slack)])
-                result = QPResult(z, "solved", 0, time.perf_counter() - t0,
-                                  0.5 * float(g @ u), backend="unconstrained")
-                return u.reshape(self.N, NU), xs, "", result
-        lo, hi = self._bounds(free)
-        problem = QPProblem.unchecked(p.hessian, np.concatenate([g, self._g_slack]), p.rows,
-                                      lo, hi, p.lb, p.ub)
-        result = self.solver.solve(problem)
+        Returns ``(U (2N,) or None, [x_0; X] (7 (N+1),), why, result)``; result None
+        when the unconstrained minimiser kept every bound (:attr:`last_result` builds it).
+        """
+        if p.why:
+            return None, None, p.why, None
+        n_u, nx = self._n_u, NX_EXACT
+        if self._unconstrained_first:
+            y = p.m @ z
+            if (y >= p.lo).all() and (y <= p.hi).all():
+                y[n_u:n_u + nx] = x0
+                self._fast = (p, y[:n_u], time.perf_counter() - t0)
+                return y[:n_u], y[n_u:], "", None
+        g = p.g_map @ z
+        free = p.f0 + p.phi @ z[:nx]
+        f = free[self._rows_ord]
+        qp = self._daqp
+        if qp is not None:
+            upper, lower = qp.upper_rows, qp.lower_rows
+            qp.g[:n_u] = g
+        else:
+            upper, lower = np.empty(len(f)), np.empty(len(f))
+        np.subtract(self._xmax_ord, f, out=upper)
+        upper /= p.scale
+        np.subtract(-self._xmax_ord, f, out=lower)
+        lower /= p.scale
+        if self.n_slack:
+            upper[self._soft_lower] = self._none
+            lower[self._soft_upper] = -self._none
+        if qp is not None:
+            result = qp.solve()
+        else:
+            problem = QPProblem.unchecked(p.hessian, np.concatenate([g, self._g_slack]),
+                                          p.rows, lower, upper, p.lb, p.ub)
+            result = self.solver.solve(problem)
         if result.status != "solved" or not result.ok:
-            return None, free, f"QP {result.status}", result
-        u = result.x[:self._n_u]
+            return None, None, f"QP {result.status}", result
+        u = result.x[:n_u]
         if not (np.abs(u) <= self._u_accept).all():
-            return None, free, "QP solution outside the input bounds", result
-        u = u.clip(-self._umax, self._umax)
-        return u.reshape(self.N, NU), free + p.gamma @ u, "", result
+            return None, None, "QP solution outside the input bounds", result
+        y = np.empty(n_u + nx + len(free))
+        np.clip(u, -self._umax, self._umax, out=y[:n_u])
+        y[n_u:n_u + nx] = x0
+        np.matmul(p.gamma, y[:n_u], out=y[n_u + nx:])
+        y[n_u + nx:] += free
+        return y[:n_u], y[n_u:], "", result
 
     # ---------------------------------------------------------------------------------
     # Controller
@@ -299,12 +437,37 @@ class NMPC(Controller):
         self.solver.reset()
         self.linear.reset()
         self._prep: _Prepared | None = None
+        self._pending = False
+        self._k = 0                          # (the reference rows of the ticks before in z)
+        self._z = np.zeros(self.n_in)
+        self._z[-1] = 1.0
         self._plan_u: np.ndarray | None = None
         self._plan_x: np.ndarray | None = None
         self._u_sent = np.zeros(NU)
         self._fallbacks = 0
-        self.last_result: QPResult | None = None
+        self.last_result = None
         self.last_timing = {"feedback": 0.0, "preparation": 0.0}
+
+    @property
+    def last_result(self) -> QPResult | None:
+        """The last tick's QP result (None before the first and after a non-finite input).
+
+        (When the unconstrained minimiser kept every bound: its result, built on first
+        read, with the objective ``1/2 g'U`` of the QP at it.)
+        """
+        if self._fast is not None:          # (its objective 1/2 g'U = -1/2 U'H U)
+            p, u, elapsed = self._fast
+            self._fast = None
+            n_u = self._n_u
+            objective = -0.5 * float(u @ (p.hessian[:n_u, :n_u] @ u))
+            self._last_result = QPResult(np.concatenate([u, np.zeros(self.n_slack)]),
+                                         "solved", 0, elapsed, objective,
+                                         backend="unconstrained")
+        return self._last_result
+
+    @last_result.setter
+    def last_result(self, result: QPResult | None) -> None:
+        self._last_result, self._fast = result, None
 
     @property
     def plan_inputs(self) -> np.ndarray | None:
@@ -313,26 +476,38 @@ class NMPC(Controller):
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
+        if self._pending:                 # (no prepare() since the last tick: now, then)
+            self.prepare()
         t0 = time.perf_counter()
-        lin = self.linear
+        lin, nx, z = self.linear, NX_EXACT, self._z
         ref = lin._reference_rows(reference)
-        theta = np.asarray(plate_angles, dtype=float).reshape(NU)
-        xb = np.asarray(estimate.x, dtype=float).reshape(4)
-        spin = 0.0 if self._prep is None else float(self._prep.s0[6])
-        x0 = np.concatenate([xb, theta, [spin]])
-        why, result = "", None
-        if not (math.isfinite(x0.sum()) and math.isfinite(ref.sum())):
+        p = self._prep
+        x0 = np.concatenate((estimate.x, plate_angles, self._spin0 if p is None else p.s0[6:]))
+        theta = x0[4:6]
+        why, result, plan = "", None, None
+        self._last_result = self._fast = None
+        if p is None and math.isfinite(x0.sum()):   # (the first tick: nodes from the model
+            zero = np.zeros((self.N, NU))           # at rest)
+            self.prepare_at(self.predict(x0, zero)[:-1], zero)
+            p = self._prep
+        z[self._ref_slot] = ref.ravel()
+        if p is not None:
+            np.subtract(x0, p.s0, out=z[:nx])
+        if p is None or not math.isfinite(z.sum()):
             why = "non-finite estimate, plate angles or reference"
         else:
-            if self._prep is None:       # (the first tick: nodes from the model at rest)
-                zero = np.zeros((self.N, NU))
-                self.prepare(self.predict(x0, zero)[:-1], zero)
-            u, xs, why, result = self.feedback(x0, ref)
-            lin._remember_reference(ref)
-        self.last_result = result
+            u, plan, why, result = self._feedback(p, x0, z, t0)
+            self._last_result = result   # (None: the unconstrained minimiser's, lazily)
+            past = z[self._past_slot]    # (this tick's reference row joins the history)
+            past[:-NU] = past[NU:]
+            past[-NU:] = ref[0]
+            self._k = min(self._k + 1, _PAST)
         if not why:
-            self._plan_u, self._plan_x, self._fallbacks = u, xs.reshape(self.N, NX_EXACT), 0
+            self._plan_u, self._plan_x = u.reshape(self.N, NU), plan[nx:].reshape(self.N, nx)
+            self._fallbacks = 0
             status = "ok"
+            plan = plan.reshape(self.N + 1, nx)[:, :6]
+            plan.flags.writeable = False        # (a view of the plan the next tick uses)
         else:
             self._fallbacks += 1
             if self._plan_u is None:
@@ -342,23 +517,15 @@ class NMPC(Controller):
                 self._plan_u = np.vstack([self._plan_u[1:], np.zeros((1, NU))])
                 self._plan_x = np.vstack([self._plan_x[1:], self._plan_x[-1:]])
             status = f"fallback: {why}; shifted previous plan ({self._fallbacks} tick(s))"
-        theta_ok = theta if math.isfinite(theta.sum()) else lin._theta_last
+            plan = np.vstack([x0[None, :6], self._plan_x[:, :6]])
+        theta_ok = theta if math.isfinite(theta[0] + theta[1]) else lin._theta_last
         rate, new_theta, clamped = lin._safe_command(self._plan_u[0], theta_ok)
         if clamped:
             status += " (command clamped to the bounds)"
         lin._theta_last = new_theta
+        self._x0, self._u_sent, self._pending = x0, rate, True
         t1 = time.perf_counter()
-        plan = np.vstack([x0[None, :6], self._plan_x[:, :6]])
-        self._prepare_next(x0, rate)
-        self.last_timing = {"feedback": t1 - t0, "preparation": time.perf_counter() - t1}
-        self._u_sent = rate
+        self.last_timing["feedback"] = t1 - t0
         return ControlOutput(plate_angles=new_theta, plate_rates=rate, status=status,
                              iterations=result.iterations if result is not None else 0,
                              solve_time=t1 - t0, plan=plan)
-
-    def _prepare_next(self, x0: np.ndarray, rate: np.ndarray) -> None:
-        """The next tick's preparation: the plan shifted, node 0 predicted from the command."""
-        x_now = np.where(np.isfinite(x0), x0, self._plan_x[0])
-        nodes = np.vstack([self.model.step(x_now, rate)[None, :], self._plan_x[1:]])
-        inputs = np.vstack([self._plan_u[1:], self._plan_u[-1:]])
-        self.prepare(nodes, inputs)

@@ -141,11 +141,14 @@ def _named(f: ca.Function, name: str) -> ca.Function:
 
 
 class _CFunction:
-    """A generated function called through ctypes (a few us a call, CasADi's own: ~50 us).
+    """A generated function called through ctypes (about 2 us a call; CasADi's own: ~50 us).
 
     Arguments and results are float arrays in CasADi's column-major layout, i.e. the
     transposes as C arrays: a (rows, cols) argument is passed as a C-contiguous
-    (cols, rows) array and a result comes back the same way (one kept array per result).
+    (cols, rows) array (or anything that broadcasts to it) and a result comes back the
+    same way (one kept array per result, overwritten by the next call). The arguments are
+    copied into kept arrays whose addresses the call's pointer table holds from the
+    start: a call converts no pointers (``ndarray.ctypes`` costs 3 us an argument).
     """
 
     def __init__(self, library: ctypes.CDLL, f: ca.Function) -> None:
@@ -153,21 +156,21 @@ class _CFunction:
         sizes = [_INT() for _ in range(4)]
         getattr(library, f"{name}_work")(*[ctypes.byref(v) for v in sizes])
         n_arg, n_res, n_iw, n_w = (max(v.value, 1) for v in sizes)
-        self._f = getattr(library, name)
-        self._f.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
-        self._f.restype = ctypes.c_int
+        function = getattr(library, name)
+        self._f = ctypes.CFUNCTYPE(ctypes.c_int, *[ctypes.c_void_p] * 4, ctypes.c_int)(
+            ctypes.cast(function, ctypes.c_void_p).value)
         self.results = [np.zeros((f.size2_out(i), f.size1_out(i))) for i in range(f.n_out())]
-        self._arg = (_PTR * n_arg)()
+        self.arguments = [np.zeros((f.size2_in(i), f.size1_in(i))) for i in range(f.n_in())]
+        self._arg = (_PTR * n_arg)(*[a.ctypes.data_as(_PTR) for a in self.arguments])
         self._res = (_PTR * n_res)(*[r.ctypes.data_as(_PTR) for r in self.results])
         self._iw, self._w = (_INT * n_iw)(), (ctypes.c_double * n_w)()
-        self._keep: tuple = ()
+        self._pointers = tuple(ctypes.addressof(v) for v in (self._arg, self._res, self._iw,
+                                                             self._w))
 
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in args)
-        for i, a in enumerate(arrays):
-            self._arg[i] = a.ctypes.data_as(_PTR)
-        self._keep = arrays                    # (alive until the call is done)
-        if self._f(self._arg, self._res, self._iw, self._w, 0):
+        for kept, a in zip(self.arguments, args, strict=True):
+            kept[...] = a
+        if self._f(*self._pointers, 0):
             raise RuntimeError("a generated NMPC model function failed")
         return self.results
 
@@ -274,13 +277,17 @@ class ExactTickModel:
         return (nxt.copy(), a.reshape(n, NX_EXACT, NX_EXACT).transpose(0, 2, 1).copy(),
                 b.reshape(n, NU_EXACT, NX_EXACT).transpose(0, 2, 1).copy())
 
-    def condense(self, nodes: np.ndarray, inputs: np.ndarray
+    def condense(self, nodes: np.ndarray, inputs: np.ndarray, copy: bool = True
                  ) -> tuple[np.ndarray, ...]:
-        """:func:`condensing_function` at the nodes (N, 7) and inputs (N, 2) (new arrays).
+        """:func:`condensing_function` at the nodes (N, 7) and inputs (N, 2).
 
-        Returns ``free (7N,)``, ``phi (7N, 7)`` and ``gamma (7N, 2N)``.
+        Returns ``free (7N,)``, ``phi (7N, 7)`` and ``gamma (7N, 2N)``: new arrays, or
+        with ``copy=False`` views of the kept results (``phi`` and ``gamma`` Fortran
+        ordered), which the next call of :meth:`condense` overwrites.
         """
         free, phi, gamma = self._condense(nodes, inputs)
+        if not copy:
+            return free.ravel(), phi.T, gamma.T
         return free.ravel().copy(), phi.T.copy(), gamma.T.copy()
 
     def simulate(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
