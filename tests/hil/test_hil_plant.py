@@ -434,3 +434,61 @@ def test_stewart_hil_exits_3_when_the_device_fails(params, case, capsys):
                 "no sane measurements": "start-up failed (measurements)"}[case]
     assert expected in err
     assert not emu.enabled and not emu.streaming
+
+
+@pytest.mark.parametrize("deferred", [False, True])
+def test_send_writes_the_command_and_receive_waits_for_the_next_measurement(
+        params, rig_factory, deferred):
+    """apply's halves: send's bytes are on the wire when it returns (with send_on_arrival
+    they wait for the next arrival, which receive writes); the loop's preparation runs
+    between them, after the write and before the read."""
+    rig = rig_factory(hil=HilSettings(send_on_arrival=deferred,
+                                      failsafe=FailSafeSettings(watchdog_timeout=0.5,
+                                                                level_after=1.0)))
+    plant = rig.plant
+    plant.reset()
+    level = plant.guard.level
+    for k in range(30):
+        before = plant.link.bytes_out
+        rows = plant.log.n
+        plant.send(level + 1e-3 * np.sin(0.1 * k + np.arange(6)))
+        sent = plant.link.bytes_out
+        assert (sent == before) if deferred else (sent > before and plant.log.n == rows + 1)
+        m = plant.receive()
+        assert m.valid
+        assert (plant.link.bytes_out > sent) if deferred else plant.link.bytes_out == sent
+    plant.apply(level)                       # (apply: the two in turn)
+    log = plant.log.arrays()
+    assert np.all(np.isfinite(log["latency"][1:30]))
+
+
+def test_the_loop_prepares_after_the_hil_plant_wrote_the_command(params, rig_factory):
+    from stewart.control.interfaces import Controller, ControlOutput
+    from stewart.control.loop import ControlLoop
+    from stewart.control.observers.direct import DirectObserver
+    from stewart.control.references import Setpoint
+
+    rig = rig_factory(hil=HilSettings(failsafe=FailSafeSettings(watchdog_timeout=0.5,
+                                                                level_after=1.0)))
+    link = rig.plant.link
+    seen = []
+
+    class Preparing(Controller):
+        def reset(self):
+            pass
+
+        def compute(self, estimate, reference, plate_angles):
+            seen.append(("compute", link.bytes_out, link.bytes_in))
+            return ControlOutput(plate_angles=np.zeros(2))
+
+        def prepare(self):
+            seen.append(("prepare", link.bytes_out, link.bytes_in))
+
+    loop = ControlLoop(params, rig.plant, DirectObserver(), Preparing(), Setpoint((0.0, 0.0)))
+    log = loop.run(0.1).arrays()
+    assert len(seen) == 2 * 20 and log["prepare_time"].shape == (20,)
+    for (what_c, out_c, in_c), (what_p, out_p, in_p) in zip(seen[::2], seen[1::2],
+                                                            strict=True):
+        assert (what_c, what_p) == ("compute", "prepare")
+        assert out_p > out_c            # the command's bytes went out before the preparation
+        assert in_p == in_c             # and no read happened in between
