@@ -82,6 +82,11 @@ _FIXED = {"delay_compensation": False, "state_constraints": True, "normalise_row
           "signs": "project"}
 #: The reference rows of the ticks before that the feed-forward targets use (at most).
 _PAST = 3
+#: The preparation loads the QP into DAQP (0.1 ms here) when the last tick solved it or
+#: its plan came within this fraction of a bound; otherwise a feedback that needs the QP
+#: loads it first (on the jumps of ``stewart bench control``: 16 of 10,000 ticks, while
+#: three in four preparations skip the load; 0.5: none such, half the preparations load).
+_LOAD_MARGIN = 0.7
 
 
 @dataclass(frozen=True)
@@ -243,6 +248,7 @@ class NMPC(Controller):
         self._unconstrained_first = s.unconstrained_first
         self._y_lo = np.concatenate([-umax, -x_bound])
         self._y_hi = np.concatenate([umax, x_bound])
+        self._y_reach = 1.0 / self._y_hi          # (|y| / its bound; 0 where there is none)
         if s.solver == "daqp":
             self._daqp: PreparedDAQP | None = PreparedDAQP(self.n_z, len(self._row_order))
             self._daqp.g[self._n_u:] = self._g_slack
@@ -373,34 +379,47 @@ class NMPC(Controller):
         elif not math.isfinite(m.sum() + g_map.sum()):
             why = "non-finite linearisation"
         elif self._daqp is not None:
-            self._daqp.load(hessian, rows, lb, ub)     # (DAQP factors them now)
+            if self._qp_due(bound):
+                self._daqp.load(hessian, rows, lb, ub)     # (DAQP factors them now)
+            else:
+                self._daqp.mark_stale()
         self._prep = _Prepared(nodes[0].copy(), k, m, lo, hi, g_map, free, phi, gamma, scale,
                                hessian, rows, lb, ub, why, nodes, inputs)
+
+    def _qp_due(self, step_bound: float) -> bool:
+        """Whether the next feedback may need the QP (:data:`_LOAD_MARGIN`)."""
+        y = self._y_last
+        return (y is None or self._qp_last or not self._unconstrained_first
+                or math.isfinite(step_bound)
+                or float((np.abs(y) * self._y_reach).max()) > _LOAD_MARGIN)
 
     # ---------------------------------------------------------------------------------
     # Feedback
 
     def _feedback(self, p: _Prepared, x0: np.ndarray, z: np.ndarray, t0: float
-                  ) -> tuple[np.ndarray | None, np.ndarray | None, str, QPResult | None]:
+                  ) -> tuple[np.ndarray | None, str, QPResult | None]:
         """One QP at the prepared linearisation ``p`` for the state ``x0`` and ``z`` (filled).
 
-        Returns ``(U (2N,) or None, [x_0; X] (7 (N+1),), why, result)``; result None
-        when the unconstrained minimiser kept every bound (:attr:`last_result` builds it).
+        Returns ``(y = [U; x_0; X] (9N + 7,) or None, why, result)``; result None when the
+        unconstrained minimiser kept every bound (:attr:`last_result` builds it).
         """
         if p.why:
-            return None, None, p.why, None
+            return None, p.why, None
         n_u, nx = self._n_u, NX_EXACT
         if self._unconstrained_first:
             y = p.m @ z
             if (y >= p.lo).all() and (y <= p.hi).all():
                 y[n_u:n_u + nx] = x0
                 self._fast = (p, y[:n_u], time.perf_counter() - t0)
-                return y[:n_u], y[n_u:], "", None
+                return y, "", None
+        self._qp_last = True
         g = p.g_map @ z
         free = p.f0 + p.phi @ z[:nx]
         f = free[self._rows_ord]
         qp = self._daqp
         if qp is not None:
+            if not qp.loaded:              # (the preparation did not expect the QP)
+                qp.load(p.hessian, p.rows, p.lb, p.ub)
             upper, lower = qp.upper_rows, qp.lower_rows
             qp.g[:n_u] = g
         else:
@@ -419,16 +438,16 @@ class NMPC(Controller):
                                           p.rows, lower, upper, p.lb, p.ub)
             result = self.solver.solve(problem)
         if result.status != "solved" or not result.ok:
-            return None, None, f"QP {result.status}", result
+            return None, f"QP {result.status}", result
         u = result.x[:n_u]
         if not (np.abs(u) <= self._u_accept).all():
-            return None, None, "QP solution outside the input bounds", result
+            return None, "QP solution outside the input bounds", result
         y = np.empty(n_u + nx + len(free))
         np.clip(u, -self._umax, self._umax, out=y[:n_u])
         y[n_u:n_u + nx] = x0
         np.matmul(p.gamma, y[:n_u], out=y[n_u + nx:])
         y[n_u + nx:] += free
-        return y[:n_u], y[n_u:], "", result
+        return y, "", result
 
     # ---------------------------------------------------------------------------------
     # Controller
@@ -439,6 +458,8 @@ class NMPC(Controller):
         self._prep: _Prepared | None = None
         self._pending = False
         self._k = 0                          # (the reference rows of the ticks before in z)
+        self._y_last: np.ndarray | None = None    # (the last plan [U; x0; X], _qp_due)
+        self._qp_last = False
         self._z = np.zeros(self.n_in)
         self._z[-1] = 1.0
         self._plan_u: np.ndarray | None = None
@@ -486,6 +507,7 @@ class NMPC(Controller):
         theta = x0[4:6]
         why, result, plan = "", None, None
         self._last_result = self._fast = None
+        self._y_last, self._qp_last = None, False
         if p is None and math.isfinite(x0.sum()):   # (the first tick: nodes from the model
             zero = np.zeros((self.N, NU))           # at rest)
             self.prepare_at(self.predict(x0, zero)[:-1], zero)
@@ -496,17 +518,20 @@ class NMPC(Controller):
         if p is None or not math.isfinite(z.sum()):
             why = "non-finite estimate, plate angles or reference"
         else:
-            u, plan, why, result = self._feedback(p, x0, z, t0)
+            y, why, result = self._feedback(p, x0, z, t0)
             self._last_result = result   # (None: the unconstrained minimiser's, lazily)
             past = z[self._past_slot]    # (this tick's reference row joins the history)
             past[:-NU] = past[NU:]
             past[-NU:] = ref[0]
             self._k = min(self._k + 1, _PAST)
         if not why:
-            self._plan_u, self._plan_x = u.reshape(self.N, NU), plan[nx:].reshape(self.N, nx)
+            n_u = self._n_u
+            self._y_last = y
+            self._plan_u = y[:n_u].reshape(self.N, NU)
+            self._plan_x = y[n_u + nx:].reshape(self.N, nx)
             self._fallbacks = 0
             status = "ok"
-            plan = plan.reshape(self.N + 1, nx)[:, :6]
+            plan = y[n_u:].reshape(self.N + 1, nx)[:, :6]
             plan.flags.writeable = False        # (a view of the plan the next tick uses)
         else:
             self._fallbacks += 1

@@ -42,6 +42,7 @@ class PreparedDAQP:
         primal_tol, iter_limit: DAQP's settings (the backend's defaults).
 
     Attributes:
+        loaded: the model holds the last :meth:`load`'s data (set up or updated).
         g: the linear term (n,), written by the caller before :meth:`solve`.
         upper_rows, lower_rows: the rows' bounds (n_rows,) (views of DAQP's bound
             vectors), written by the caller before :meth:`solve` (``+-NONE``: none).
@@ -68,6 +69,13 @@ class PreparedDAQP:
     def reset(self) -> None:
         """Forget the model (the next :meth:`load` sets it up afresh)."""
         self._model = None
+        self.loaded = False
+
+    def mark_stale(self) -> None:
+        """The caller's QP has changed without a :meth:`load`: load before the next solve.
+
+        (The model and its working set are kept for the next load's hot start.)
+        """
         self.loaded = False
 
     def load(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> None:
