@@ -89,18 +89,28 @@ PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_t
 PREPARE_PARTS = ("prepare", "prepare_cpu", "tick_and_prepare", "period_cpu")
 
 #: The tick's real-time goals (docs/realtime.md): case -> (part, statistic, limit [us]).
+#: The NMPC's work per period (its feedback tick and the preparation after the command,
+#: thread CPU time) within half the 5 ms period at p99, so that the preparation is done
+#: long before the next measurement (docs/nmpc.md; wall time: the scheduler preempts a
+#: millisecond's run on a busy machine, the machine's share, not the code's).
 GOALS = {
     "mhe_offset_free_mpc": (("tick", "p99_us", 500.0), ("tick", "max_us", 2000.0)),
     "kf_obstacle_mpc": (("tick", "max_us", 4000.0),),
     "kf_obstacle_mpc_proxsuite": (("tick", "max_us", 4000.0),),
+    "kf_nmpc": (("period_cpu", "p99_us", 2500.0),),
+    "kf_nmpc_jumps": (("period_cpu", "p99_us", 2500.0),),
 }
 
 #: The constrained MPC's goals back to back (``paced=False``; ``docs/qp.md``): the QP every
-#: tick on the default backend, and the QP-heavy transients never over 1 ms.
+#: tick on the default backend, and the QP-heavy transients never over 1 ms. The NMPC's
+#: feedback tick (measurement to command; its preparation runs after the command,
+#: docs/nmpc.md) is held to the same: it is the latency the MPC's budget is about.
 BACK_TO_BACK_GOALS = {
     "kf_mpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
     "kf_mpc_jumps": (("tick", "max_us", 1000.0),),
     "kf_obstacle_mpc": (("tick", "max_us", 1000.0),),
+    "kf_nmpc": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
+    "kf_nmpc_jumps": (("tick", "max_us", 1000.0),),
 }
 
 #: The QP-heavy transients' goals paced (``paced=True``, with the floor; ``docs/qp.md``):
@@ -108,6 +118,7 @@ BACK_TO_BACK_GOALS = {
 PACED_FLOOR_GOALS = {
     "kf_mpc_jumps": (("tick", "p99_us", 3.0),),
     "kf_obstacle_mpc": (("tick", "p99_us", 3.0),),
+    "kf_nmpc_jumps": (("tick", "p99_us", 3.0),),
 }
 
 
