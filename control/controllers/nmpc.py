@@ -162,14 +162,16 @@ class _Prepared:
     f0: np.ndarray          # the free response at x0 = s0, U = 0 (7N,)
     phi: np.ndarray         # dX/dx0 (7N, 7)
     gamma: np.ndarray       # dX/dU (7N, 2N)
-    scale: np.ndarray       # the ordered rows' norms (rows,)
-    hessian: np.ndarray     # the QP's Hessian with the slacks (n_z, n_z)
-    rows: np.ndarray        # the QP's normalised state rows (with the slacks) (rows, n_z)
+    h_uu: np.ndarray        # the rates' Hessian (2N, 2N)
     lb: np.ndarray          # the box: the rates' with the trust region, the slacks' (n_z,)
     ub: np.ndarray
     why: str                # "" or why this linearisation cannot be used
     nodes: np.ndarray       # the shooting nodes (N, 7) and inputs (N, 2) it was made at
     inputs: np.ndarray
+    # The QP's rows, made when the QP may be due (NMPC._qp_rows), else None:
+    scale: np.ndarray | None = None    # the ordered rows' norms (rows,)
+    rows: np.ndarray | None = None     # the normalised state rows, with the slacks (rows, n_z)
+    hessian: np.ndarray | None = None  # the QP's Hessian with the slacks (n_z, n_z)
 
 
 class NMPC(Controller):
@@ -360,8 +362,23 @@ class NMPC(Controller):
             np.maximum(lb[:n_u], u_bar - bound, out=lb[:n_u])
             np.minimum(ub[:n_u], u_bar + bound, out=ub[:n_u])
             lo[:n_u], hi[:n_u] = lb[:n_u], ub[:n_u]
-        # The QP's rows (hard, soft upper, soft lower), normalised, with the slacks.
-        gr = gamma[self._rows_ord]
+        why = ""
+        if info != 0:
+            why = "the linearisation's Hessian is not positive definite"
+        elif not math.isfinite(m.sum() + g_map.sum()):
+            why = "non-finite linearisation"
+        self._prep = p = _Prepared(nodes[0].copy(), k, m, lo, hi, g_map, free, phi, gamma,
+                                   h_uu, lb, ub, why, nodes, inputs)
+        if not why and self._qp_due(bound):    # (else the feedback does it if it must)
+            self._qp_rows(p)
+
+    def _qp_rows(self, p: _Prepared) -> None:
+        """The QP's normalised rows (hard, soft upper, soft lower) and Hessian, into ``p``.
+
+        With the slacks' entries; loaded into DAQP (which factors them now).
+        """
+        n_u = self._n_u
+        gr = p.gamma[self._rows_ord]
         scale = np.sqrt(np.einsum("ij,ij->i", gr, gr))
         scale[scale == 0.0] = 1.0
         rows = np.zeros((len(gr), self.n_z))
@@ -370,21 +387,12 @@ class NMPC(Controller):
             r, col, sign, _ = self._slack_entries
             rows[r, col] = sign / scale[r]
             hessian = self._hessian_slack.copy()
-            hessian[:n_u, :n_u] = h_uu
+            hessian[:n_u, :n_u] = p.h_uu
         else:
-            hessian = h_uu
-        why = ""
-        if info != 0:
-            why = "the linearisation's Hessian is not positive definite"
-        elif not math.isfinite(m.sum() + g_map.sum()):
-            why = "non-finite linearisation"
-        elif self._daqp is not None:
-            if self._qp_due(bound):
-                self._daqp.load(hessian, rows, lb, ub)     # (DAQP factors them now)
-            else:
-                self._daqp.mark_stale()
-        self._prep = _Prepared(nodes[0].copy(), k, m, lo, hi, g_map, free, phi, gamma, scale,
-                               hessian, rows, lb, ub, why, nodes, inputs)
+            hessian = p.h_uu
+        p.scale, p.rows, p.hessian = scale, rows, hessian
+        if self._daqp is not None:
+            self._daqp.load(hessian, rows, p.lb, p.ub)
 
     def _qp_due(self, step_bound: float) -> bool:
         """Whether the next feedback may need the QP (:data:`_LOAD_MARGIN`)."""
@@ -416,10 +424,10 @@ class NMPC(Controller):
         g = p.g_map @ z
         free = p.f0 + p.phi @ z[:nx]
         f = free[self._rows_ord]
+        if p.rows is None:                 # (the preparation did not expect the QP)
+            self._qp_rows(p)
         qp = self._daqp
         if qp is not None:
-            if not qp.loaded:              # (the preparation did not expect the QP)
-                qp.load(p.hessian, p.rows, p.lb, p.ub)
             upper, lower = qp.upper_rows, qp.lower_rows
             qp.g[:n_u] = g
         else:
@@ -479,8 +487,7 @@ class NMPC(Controller):
         if self._fast is not None:          # (its objective 1/2 g'U = -1/2 U'H U)
             p, u, elapsed = self._fast
             self._fast = None
-            n_u = self._n_u
-            objective = -0.5 * float(u @ (p.hessian[:n_u, :n_u] @ u))
+            objective = -0.5 * float(u @ (p.h_uu @ u))
             self._last_result = QPResult(np.concatenate([u, np.zeros(self.n_slack)]),
                                          "solved", 0, elapsed, objective,
                                          backend="unconstrained")

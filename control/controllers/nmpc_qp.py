@@ -71,13 +71,6 @@ class PreparedDAQP:
         self._model = None
         self.loaded = False
 
-    def mark_stale(self) -> None:
-        """The caller's QP has changed without a :meth:`load`: load before the next solve.
-
-        (The model and its working set are kept for the next load's hot start.)
-        """
-        self.loaded = False
-
     def load(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> None:
         """The preparation's data: Hessian (n, n), rows (n_rows, n), box ``lb``, ``ub`` (n,).
 
