@@ -156,8 +156,8 @@ class _Prepared:
     s0: np.ndarray          # the linearisation's initial state (7,)
     k: int                  # the reference rows of the ticks before that z holds
     m: np.ndarray           # [U; 0 (7); X] of the unconstrained minimiser per z (9N+7, n_in)
-    lo: np.ndarray          # the bounds of M z that the unconstrained minimiser must keep
-    hi: np.ndarray
+    lo: np.ndarray | None   # the bounds of M z that the unconstrained minimiser must keep
+    hi: np.ndarray          # (lo None: -hi, the bounds symmetric)
     g_map: np.ndarray       # the QP's linear term in the rates per z (2N, n_in)
     f0: np.ndarray          # the free response at x0 = s0, U = 0 (7N,)
     phi: np.ndarray         # dX/dx0 (7N, 7)
@@ -355,10 +355,10 @@ class NMPC(Controller):
         np.matmul(gamma, m[:n_u], out=m[n_u + nx:])
         m[n_u + nx:, :nx] += phi
         m[n_u + nx:, -1] += free
-        lb, ub, lo, hi = self._lb, self._ub, self._y_lo, self._y_hi
+        lb, ub, lo, hi = self._lb, self._ub, None, self._y_hi
         bound = self.settings.step_bound
         if math.isfinite(bound):
-            lb, ub, lo, hi = lb.copy(), ub.copy(), lo.copy(), hi.copy()
+            lb, ub, lo, hi = lb.copy(), ub.copy(), self._y_lo.copy(), hi.copy()
             np.maximum(lb[:n_u], u_bar - bound, out=lb[:n_u])
             np.minimum(ub[:n_u], u_bar + bound, out=ub[:n_u])
             lo[:n_u], hi[:n_u] = lb[:n_u], ub[:n_u]
@@ -416,7 +416,8 @@ class NMPC(Controller):
         n_u, nx = self._n_u, NX_EXACT
         if self._unconstrained_first:
             y = p.m @ z
-            if (y >= p.lo).all() and (y <= p.hi).all():
+            if ((np.abs(y) <= p.hi).all() if p.lo is None     # (symmetric bounds)
+                    else (y >= p.lo).all() and (y <= p.hi).all()):
                 y[n_u:n_u + nx] = x0
                 self._fast = (p, y[:n_u], time.perf_counter() - t0)
                 return y, "", None

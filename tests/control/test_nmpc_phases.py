@@ -31,14 +31,17 @@ def _loop(controller, stewart, params, ticks: int = 120) -> dict:
     return loop.run(ticks * 0.005, ball=(0.08, -0.10)).arrays()
 
 
-@pytest.mark.parametrize("solver", ["daqp", "proxsuite"])
-def test_closed_loop_commands_equal_the_one_call_implementation(solver, stewart, params):
+@pytest.mark.parametrize(("solver", "step_bound"), [("daqp", np.inf), ("proxsuite", np.inf),
+                                                   ("daqp", 0.5)])
+def test_closed_loop_commands_equal_the_one_call_implementation(solver, step_bound, stewart,
+                                                                params):
     """The loop calls prepare() after the command (the plant cannot split: before apply);
     the reference runs both phases inside compute, in the old order, on the generic QP
-    backend: the same commands to the solvers' tolerance, QP ticks included."""
+    backend: the same commands to the solvers' tolerance, QP ticks included (and with the
+    trust region's asymmetric box)."""
     if solver == "daqp" and not HAVE_DAQP:
         pytest.skip("DAQP is not installed")
-    settings = NMPCSettings(TIGHT.replace(solver=solver))
+    settings = NMPCSettings(TIGHT.replace(solver=solver), step_bound=step_bound)
     two_phase = NMPC(settings)
     new = _loop(two_phase, stewart, params)
     old = _loop(ReferenceNMPC(settings), stewart, params)
