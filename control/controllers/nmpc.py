@@ -27,18 +27,19 @@ multiple-shooting linearisation, condensed to the rates, in two phases:
   mapped call gives ``F(s_k, u_k)``, ``A_k``, ``B_k``; the gaps ``F(s_k, u_k) - s_{k+1}``
   and the sensitivities are condensed to ``X = f_0 + Phi (x_0 - s_0) + Gamma U``. Then
   everything that does not need the next estimate: the QP's Hessian ``2 (Gamma' Qbar
-  Gamma + Rbar)``, its normalised state rows (loaded into DAQP, which factors them now:
-  :class:`stewart.control.controllers.nmpc_qp.PreparedDAQP`), and, the whole tick being
-  affine in ``z = [x_0 - s_0, the reference rows, 1]`` (the feed-forward targets are
-  linear maps of the reference, built once), the maps ``M`` of the unconstrained
-  minimiser and its states (``[U; x_0; X] = M z``, the Hessian's solve done here), ``G``
-  of the linear term (``g = G z``) and ``F`` of the rows' free response.
+  Gamma + Rbar)`` and, the whole tick being affine in ``z = [x_0 - s_0, the reference
+  rows, 1]`` (the feed-forward targets are linear maps of the reference, built once),
+  the maps ``M`` of the unconstrained minimiser and its states (``[U; x_0; X] = M z``,
+  the Hessian's solve done here) and ``G`` of the linear term (``g = G z``); when the QP
+  may be due (:data:`_LOAD_MARGIN`), its normalised state rows too, loaded into DAQP,
+  which factors them now (:class:`stewart.control.controllers.nmpc_qp.PreparedDAQP`).
 * Feedback (:meth:`NMPC.compute`, when the estimate arrives): ``z``, one product
   ``M z``, its bound test; as in the linear MPC the unconstrained minimiser is exact when
   it keeps every bound with the slacks at zero (it is then the QP's solution). Else the
-  linear term and the rows' bounds (two more products), DAQP's update of just those and
-  its solve (ProxSuite: the QP as a whole, :mod:`stewart.control.qp`); the first rate is
-  the command.
+  linear term and the rows' bounds (two products and a few vector operations; the rows
+  formed and loaded first if the preparation did not expect the QP), DAQP's update of
+  just those and its solve (ProxSuite: the QP as a whole, :mod:`stewart.control.qp`); the
+  first rate is the command.
 
 Why the step is damped: the exact model's centripetal term grows with the square of the
 plate's rate (``5/7 omega^2 x_b``, about 0.9 m/s^2 at 4 rad/s with the ball 8 cm out).
@@ -150,11 +151,12 @@ class _Prepared:
     """The preparation's output for the next feedback (module docstring).
 
     ``z`` (:attr:`NMPC.n_in`,) is ``[x_0 - s_0 (7), the reference of the last ticks (2 x
-    3, oldest first, zeros before the first ticks), the preview (2 (N+1)), 1]``.
+    3, oldest first, zeros before the first ticks), the preview (2 (N+1)), 1]``. ``f0``,
+    ``phi`` and ``gamma`` are views of the model's kept results (the next preparation's
+    call overwrites them, after the feedback that uses them).
     """
 
     s0: np.ndarray          # the linearisation's initial state (7,)
-    k: int                  # the reference rows of the ticks before that z holds
     m: np.ndarray           # [U; 0 (7); X] of the unconstrained minimiser per z (9N+7, n_in)
     lo: np.ndarray | None   # the bounds of M z that the unconstrained minimiser must keep
     hi: np.ndarray          # (lo None: -hi, the bounds symmetric)
@@ -166,8 +168,6 @@ class _Prepared:
     lb: np.ndarray          # the box: the rates' with the trust region, the slacks' (n_z,)
     ub: np.ndarray
     why: str                # "" or why this linearisation cannot be used
-    nodes: np.ndarray       # the shooting nodes (N, 7) and inputs (N, 2) it was made at
-    inputs: np.ndarray
     # The QP's rows, made when the QP may be due (NMPC._qp_rows), else None:
     scale: np.ndarray | None = None    # the ordered rows' norms (rows,)
     rows: np.ndarray | None = None     # the normalised state rows, with the slacks (rows, n_z)
@@ -367,8 +367,8 @@ class NMPC(Controller):
             why = "the linearisation's Hessian is not positive definite"
         elif not math.isfinite(m.sum() + g_map.sum()):
             why = "non-finite linearisation"
-        self._prep = p = _Prepared(nodes[0].copy(), k, m, lo, hi, g_map, free, phi, gamma,
-                                   h_uu, lb, ub, why, nodes, inputs)
+        self._prep = p = _Prepared(nodes[0].copy(), m, lo, hi, g_map, free, phi, gamma, h_uu,
+                                   lb, ub, why)
         if not why and self._qp_due(bound):    # (else the feedback does it if it must)
             self._qp_rows(p)
 
