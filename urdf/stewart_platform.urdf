@@ -381,7 +381,7 @@
     </collision>
   </link>
   <joint name="servo_4_mount" type="fixed">
-    <origin xyz="0.04000000000000001 -0.06928203230275509 0" rpy="0 0 -2.094395102393196" />
+    <origin xyz="0.04000000000000001 -0.06928203230275509 0" rpy="0 0 -2.0943951023931957" />
     <parent link="base_link" />
     <child link="servo_4_body" />
   </joint>
@@ -408,7 +408,7 @@
     </collision>
   </link>
   <joint name="servo_4" type="revolute">
-    <origin xyz="0.04000000000000001 -0.06928203230275509 0" rpy="0 0 -2.094395102393196" />
+    <origin xyz="0.04000000000000001 -0.06928203230275509 0" rpy="0 0 -2.0943951023931957" />
     <parent link="base_link" />
     <child link="crank_4" />
     <axis xyz="0 -1.0 0" />
@@ -437,7 +437,7 @@
     </collision>
   </link>
   <joint name="ujoint_4_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.36295714716275984 0.20762410247112276 -1.4926689291987634" />
+    <origin xyz="0.04 0 0" rpy="0.36295714716275984 0.20762410247112273 -1.4926689291987634" />
     <parent link="crank_4" />
     <child link="cross_4" />
     <axis xyz="1.0 0 0" />
@@ -552,7 +552,7 @@
     </collision>
   </link>
   <joint name="ujoint_5_a" type="revolute">
-    <origin xyz="0.04 0 0" rpy="0.3629571471627598 -0.2076241024711228 -1.64892372439103" />
+    <origin xyz="0.04 0 0" rpy="0.3629571471627598 -0.20762410247112278 -1.64892372439103" />
     <parent link="crank_5" />
     <child link="cross_5" />
     <axis xyz="1.0 0 0" />
