@@ -34,7 +34,10 @@ ticks run back to back (faster, for solver comparisons). With ``realtime`` the l
 runs at SCHED_FIFO (only paced: see :mod:`stewart.control.realtime`). The garbage collector is
 frozen for each run (:func:`stewart.control.realtime.frozen_gc`), as ``stewart hil`` does.
 
-Per case and part (observer, controller, IK, whole tick, and the tick's CPU time):
+Per case and part (observer, controller, IK, whole tick, and the tick's CPU time; for a
+controller with a preparation after the command, :mod:`stewart.control.loop`, also the
+preparation's wall and CPU time and the sums ``tick_and_prepare`` and ``period_cpu``, so
+that the work moved out of the tick stays in view):
 median, p99 and max in microseconds, the ticks whose controller had to solve a QP (the
 others kept every bound with the unconstrained plan), and a histogram like the thesis's
 Fig. 14. :data:`GOALS` are the tick's real-time goals (docs/realtime.md);
@@ -79,21 +82,36 @@ from stewart.validation.sil.plants import (
     SensorSettings,
 )
 
-PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time")
+PARTS = ("observer_time", "controller_time", "ik_time", "tick_time", "tick_cpu_time",
+         "prepare_time", "prepare_cpu_time")
+#: The parts a controller with a preparation adds to the table (``prepare()``, run after
+#: the command went out: :mod:`stewart.control.loop`), with the sums per tick that show
+#: the whole period's work: ``tick_and_prepare`` (wall) and ``period_cpu`` (CPU).
+PREPARE_PARTS = ("prepare", "prepare_cpu", "tick_and_prepare", "period_cpu")
 
 #: The tick's real-time goals (docs/realtime.md): case -> (part, statistic, limit [us]).
+#: The NMPC's work per period (its feedback tick and the preparation after the command,
+#: thread CPU time) within half the 5 ms period at p99, so that the preparation is done
+#: long before the next measurement (docs/nmpc.md; wall time: the scheduler preempts a
+#: millisecond's run on a busy machine, the machine's share, not the code's).
 GOALS = {
     "mhe_offset_free_mpc": (("tick", "p99_us", 500.0), ("tick", "max_us", 2000.0)),
     "kf_obstacle_mpc": (("tick", "max_us", 4000.0),),
     "kf_obstacle_mpc_proxsuite": (("tick", "max_us", 4000.0),),
+    "kf_nmpc": (("period_cpu", "p99_us", 2500.0),),
+    "kf_nmpc_jumps": (("period_cpu", "p99_us", 2500.0),),
 }
 
 #: The constrained MPC's goals back to back (``paced=False``; ``docs/qp.md``): the QP every
-#: tick on the default backend, and the QP-heavy transients never over 1 ms.
+#: tick on the default backend, and the QP-heavy transients never over 1 ms. The NMPC's
+#: feedback tick (measurement to command; its preparation runs after the command,
+#: docs/nmpc.md) is held to the same: it is the latency the MPC's budget is about.
 BACK_TO_BACK_GOALS = {
     "kf_mpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
     "kf_mpc_jumps": (("tick", "max_us", 1000.0),),
     "kf_obstacle_mpc": (("tick", "max_us", 1000.0),),
+    "kf_nmpc": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
+    "kf_nmpc_jumps": (("tick", "max_us", 1000.0),),
 }
 
 #: The QP-heavy transients' goals paced (``paced=True``, with the floor; ``docs/qp.md``):
@@ -101,6 +119,7 @@ BACK_TO_BACK_GOALS = {
 PACED_FLOOR_GOALS = {
     "kf_mpc_jumps": (("tick", "p99_us", 3.0),),
     "kf_obstacle_mpc": (("tick", "p99_us", 3.0),),
+    "kf_nmpc_jumps": (("tick", "p99_us", 3.0),),
 }
 
 
@@ -129,9 +148,17 @@ class PacedPlant(Plant):
         return measurement
 
     def apply(self, servo_angles: np.ndarray) -> Measurement:
-        measurement = self.plant.apply(servo_angles)
+        self.send(servo_angles)
+        return self.receive()
+
+    def send(self, servo_angles: np.ndarray) -> None:
+        """The command to the wrapped plant (simulated now: not the loop's time)."""
+        self._measurement = self.plant.apply(servo_angles)
+
+    def receive(self) -> Measurement:
+        """The measurement, at the next point of the grid."""
         self._wait()
-        return measurement
+        return self._measurement
 
     def _wait(self) -> None:
         left = self._next - time.perf_counter()
@@ -296,6 +323,8 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry = {}
         for part in PARTS:
             entry[part.removesuffix("_time")] = timing_stats(log[part])
+        entry["tick_and_prepare"] = timing_stats(log["tick_time"] + log["prepare_time"])
+        entry["period_cpu"] = timing_stats(log["tick_cpu_time"] + log["prepare_cpu_time"])
         entry["controller_failures"] = int(np.sum(log["controller_ok"] < 0.5))
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
         entry["qp_ticks"] = int(np.sum(log["iterations"] > 0))
@@ -307,7 +336,8 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
             fl = figures["floor"]["tick"]
             entry["over_floor"] = {part: {stat: entry[part][stat] / fl[stat]
                                           for stat in ("median_us", "p99_us", "max_us")}
-                                   for part in ("controller", "tick")}
+                                   for part in ("controller", "tick", "prepare",
+                                                "tick_and_prepare")}
         figures[name] = entry
     figures["goals"] = goal_verdicts(figures)
     figures["machine"] = machine = machine_info()
@@ -379,16 +409,19 @@ def format_table(figures: dict) -> str:
     if figures.get("realtime"):
         how += f", SCHED_FIFO {figures['realtime']}"
     lines[0] += f"; ticks {how}"
-    lines.append(f"{'case':22s} {'part':11s} {'median':>8s} {'p99':>8s} {'max':>9s}"
+    lines.append(f"{'case':22s} {'part':16s} {'median':>8s} {'p99':>8s} {'max':>9s}"
                  + ("   / the machine floor's (median, p99, max)" if "floor" in figures
                     else ""))
     for name, entry in figures.items():
         if not isinstance(entry, dict) or "observer" not in entry:   # (not a case)
             continue
-        for part in ("observer", "controller", "ik", "tick", "tick_cpu"):
+        parts = ("observer", "controller", "ik", "tick", "tick_cpu")
+        if entry.get("prepare", {}).get("max_us", 0.0) > 0.0:   # (a two-phase controller)
+            parts += PREPARE_PARTS
+        for part in parts:
             f = entry[part]
             ratio = entry.get("over_floor", {}).get(part)
-            lines.append(f"{name:22s} {part:11s} {f['median_us']:8.0f} {f['p99_us']:8.0f} "
+            lines.append(f"{name:22s} {part:16s} {f['median_us']:8.0f} {f['p99_us']:8.0f} "
                          f"{f['max_us']:9.0f}" + ("" if ratio is None else
                                                   "   x " + " / ".join(
                                                       f"{ratio[k]:.2f}" for k in ratio)))
