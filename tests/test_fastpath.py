@@ -646,8 +646,9 @@ def test_platform_kalman_tick_in_c_is_the_numpy_tick(seed, gate_on, limit, sched
     for k, (a, b) in enumerate(zip(fast, slow, strict=True)):
         assert a[0] == b[0], f"tick {k + 1}: outlier flag"
         for got, want in zip(a[1:], b[1:], strict=True):
+            # (atol: d is a small difference of mm-sized terms, its last bits differ)
             np.testing.assert_allclose(got, want, rtol=1e-12,
-                                       atol=1e-12 * max(np.abs(want).max(), 1e-300))
+                                       atol=1e-12 * max(np.abs(want).max(), 1e-3))
 
 
 def test_platform_kalman_tick_in_c_refuses_bad_input_and_changes_nothing():
