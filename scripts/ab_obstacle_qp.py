@@ -53,7 +53,11 @@ def record(case: str, ticks: int) -> tuple[object, list[dict]]:
     plant = ReducedModelPlant(build_model(params), SensorSettings(
         noise=THESIS_MEASUREMENT_NOISE, seed=0))
     kept: list[dict] = []
-    with_rows = mpc._with_rows
+    with_rows, compute, tick = mpc._with_rows, mpc.compute, [0]
+
+    def counted(*args, **kwargs):
+        tick[0] += 1
+        return compute(*args, **kwargs)
 
     def spy(base, rows):
         problem = with_rows(base, rows)
@@ -67,10 +71,11 @@ def record(case: str, ticks: int) -> tuple[object, list[dict]]:
                      "C": problem.C.copy(), "box_l": np.clip(lb, -BIG, BIG),
                      "box_u": np.clip(ub, -BIG, BIG), "l": lo, "u": up, "n": n,
                      "need": np.flatnonzero(keep), "lo_s": lo_s, "up_s": up_s,
-                     "rows": rows[0].copy(), "lo_k": lo[n_k:], "up_k": up[n_k:]})
+                     "rows": rows[0].copy(), "lo_k": lo[n_k:], "up_k": up[n_k:],
+                     "tick": tick[0]})
         return problem
 
-    mpc._with_rows = spy
+    mpc._with_rows, mpc.compute = spy, counted
     ControlLoop(params, plant, observer_cls(), mpc, reference).run(
         ticks * 0.005, ball=(0.05, -0.05))
     return mpc, kept

@@ -55,8 +55,10 @@ import numpy as np
 from stewart.control.controllers.mpc import MPC
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import ControlOutput, Estimate
-from stewart.control.qp import HAVE_DAQP, QPProblem, QPResult
+from stewart.control.qp import HAVE_DAQP, DAQPSolver, QPProblem, QPResult
+from stewart.control.qp.daqp_backend import ACTIVE_LOWER, ACTIVE_UPPER
 from stewart.exceptions import InputError, plain
 
 #: The obstacle MPC's QP backend by default: DAQP (a project dependency; ProxSuite if it is
@@ -65,6 +67,14 @@ from stewart.exceptions import InputError, plain
 #: feasible) QP primal infeasible 8-24 times in 10,000 ticks; DAQP solves them in about
 #: 0.25 ms with none (``stewart bench control``).
 OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
+#: DAQP's primal feasibility tolerance on the obstacle MPC's QPs. At DAQP's default (1e-6)
+#: a solve may stop at a point that violates a row by a few 1e-7 (a keep-out row in metres,
+#: a state row in its own units) while the optimum has that row active: on these QPs' flat
+#: directions the rates then differ from the optimum's by up to 0.01 rad/s, and which such
+#: point is found depends on the start. At 1e-9 the solves from every start tried (cold,
+#: the slacks at zero, the previous working set) agree to 1e-12 (docs/qp.md), at no
+#: measurable cost in iterations.
+OBSTACLE_PRIMAL_TOL = 1e-9
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
 
@@ -193,6 +203,12 @@ class ObstacleMPC(MPC):
         self._upper_obstacle = np.full(self.N, np.inf)
         for k in range(4):     # tick_problem's maps, built now so that no QP tick pays
             self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
+        if type(self.solver) is DAQPSolver:     # (see OBSTACLE_PRIMAL_TOL)
+            self.solver = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL,
+                                     iter_limit=self.solver.iter_limit)
+        # This tick's reference rows and keep-out rows, made once (compute, _solve).
+        self._tick_ref: tuple[np.ndarray, np.ndarray] | None = None
+        self._tick_rows: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
 
     def reset(self) -> None:
         super().reset()
@@ -202,19 +218,28 @@ class ObstacleMPC(MPC):
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
+        # The reference rows once per tick (the C tick and the general path both ask).
+        rows = MPC._reference_rows(self, reference)
         if self.planner is not None:     # (the set point and the ball, once per tick)
             x = np.asarray(estimate.x, dtype=float)
             if x.shape == (4,):
-                target = MPC._reference_rows(self, reference)[0]
                 plans = self.planner.plans
-                self.planner.update(target, x[[0, 2]], x[[1, 3]])
+                self.planner.update(rows[0], x[[0, 2]], x[[1, 3]])
                 if self.planner.plans != plans:
                     # A new detour starts at the ball, not where the reference was: the
                     # feed-forward's differences start afresh (one-sided), without a jump.
                     self._ref_past = None
-        return super().compute(estimate, reference, plate_angles)
+            rows = self.planner.rows(rows)
+        self._tick_ref, self._tick_rows = (reference, rows), None
+        try:
+            return super().compute(estimate, reference, plate_angles)
+        finally:
+            self._tick_ref = self._tick_rows = None
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
+        tick = self._tick_ref
+        if tick is not None and tick[0] is reference:
+            return tick[1]
         rows = super()._reference_rows(reference)
         return rows if self.planner is None else self.planner.rows(rows)
 
@@ -316,24 +341,77 @@ class ObstacleMPC(MPC):
         # around the guess with zero slacks, solves this tick's QP; it also keeps out of
         # the true circle (the linearisation is conservative) and is a fixed point of
         # further linearise-and-solve passes (the row at the plan itself holds).
-        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess()), u):
+        rows = self.obstacle_rows(x0, d, self._guess())
+        if not self._keeps_out(rows, u):
+            self._tick_rows = (x0, rows)     # (the same rows for this tick's QP: _solve)
             return False
         self.last_slack = 0.0
         return True
+
+    def _affine_plan(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
+                     ) -> tuple[np.ndarray, bool]:
+        """The affine law's rates and states stacked (2N + 6N,); whether they keep every bound.
+
+        The test of ``_unconstrained_tick``, which drops the plan off a bound: here its
+        rates also give the QP's start (:meth:`_solve_qp`).
+        """
+        past = self._ref_past
+        k = 0 if past is None else len(past)
+        maps = self._affine.get(k)
+        if FAST is not None and maps is not None:     # (in C: control/_fastpath.c)
+            ux = np.empty(self._ux_limit.size)
+            parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+            try:
+                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+            except (TypeError, ValueError):      # (a non-contiguous argument: numpy below)
+                pass
+            else:
+                return ux, bool(keep)
+        maps, v = self._affine_data(x0, d, ref, past)
+        ux = maps[2] @ v
+        return ux, bool((np.abs(ux) <= self._ux_limit).all())
+
+    def _solve_qp(self, problem: QPProblem, rates: np.ndarray | None) -> QPResult:
+        """The backend's solve; on DAQP from the working set these rates suggest.
+
+        DAQP starts with every slack at zero (the unconstrained minimiser has each slack
+        negative, so a cold start spends an iteration pinning each of the 24) and the rate
+        bounds that ``rates`` (2N,) reach or leave active (after a set-point jump the
+        unconstrained plan leaves tens of them). The solution is the QP's optimum from
+        any start (tests/control/test_obstacle_qp.py: the cold solve's to 1e-9); only the
+        iterations change (27 -> 4 at the median, 107 -> 88 at most, docs/qp.md).
+        """
+        solver = self.solver
+        if type(solver) is not DAQPSolver:
+            return solver.solve(problem)
+        n_u = self._n_u
+        start = np.zeros(problem.n + problem.n_in, dtype=np.int32)
+        start[n_u:self.n_qp] = ACTIVE_LOWER
+        if rates is not None:
+            umax = self._umax_all
+            start[:n_u][rates >= umax] = ACTIVE_UPPER
+            start[:n_u][rates <= -umax] = ACTIVE_LOWER
+        return solver.solve_from(problem, start)
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
-        # (for the check below or the first QP)
-        rows = self.obstacle_rows(x0, d, guess)
+        # (for the check below or the first QP: the C tick's, if it made them this tick)
+        made = self._tick_rows
+        self._tick_rows = None
+        rows = (made[1] if made is not None and np.array_equal(made[0], x0)
+                else self.obstacle_rows(x0, d, guess))
+        rates = None
         if self.settings.unconstrained_first:
             # (as in _fast_plan_keeps, for the ticks that the C tick leaves to this path)
-            fast = self._unconstrained_tick(x0, d, ref, self.n_qp, t0, c0,
-                                            keeps=lambda u: self._keeps_out(rows, u))
-            if fast is not None:
+            ux, keep = self._affine_plan(x0, d, ref)
+            rates = ux[:self._n_u]
+            if keep and self._keeps_out(rows, rates):
+                self._fast_states = ux[self._n_u:]
                 self.last_slack = 0.0
-                return fast
+                return rates.reshape(self.N, NU), "", self._unconstrained_result(
+                    rates, self.n_qp, time.perf_counter() - t0, time.thread_time() - c0)
         # The base MPC's part (it depends on the state and the reference, not on the
         # linearisation: the same for every pass), in C where it can (tick_problem).
         base = self.tick_problem(x0, d, ref, self._ref_past)
@@ -342,7 +420,7 @@ class ObstacleMPC(MPC):
         for _ in range(self.obstacle.iterations):
             if rows is None:                      # later passes linearise around the plan
                 rows = self.obstacle_rows(x0, d, guess)
-            result = self.solver.solve(self._with_rows(base, rows))
+            result = self._solve_qp(self._with_rows(base, rows), rates)
             rows = None
             iterations += result.iterations
             elapsed += result.solve_time
@@ -351,6 +429,7 @@ class ObstacleMPC(MPC):
             if u is None:
                 break
             guess = u
+            rates = result.x[:self._n_u]        # (the next pass starts where this one ended)
         if u is not None:
             self.last_slack = float(np.max(result.x[self.n_z:], initial=0.0))
         result = QPResult(result.x, result.status, iterations, elapsed, result.objective,

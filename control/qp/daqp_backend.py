@@ -10,6 +10,12 @@ dimensions, or after a failure, sets the model up afresh. Only when ``import daq
 (the MPC's C tick) writes the bounds into the kept buffers (:meth:`DAQPSolver.kept_rows`)
 and calls :meth:`DAQPSolver.solve_kept`: no problem object, no copies, no data scan.
 
+A caller that knows a better start than the previous QP's working set (the obstacle MPC:
+its slacks at zero, the rate bounds its unconstrained plan leaves) passes it to
+:meth:`DAQPSolver.solve_from` as DAQP's ``sense`` (which bounds start active, on which side):
+the model is set up afresh with that working set. The solution is the same from any start
+(an active-set method ends at the QP's optimum); only the iterations change.
+
 The box ``lb <= x <= ub`` is DAQP's simple bounds, ``l <= C x <= u`` its general rows
 and ``A x = b`` equality rows (``sense = 5``). DAQP needs a positive definite Hessian (it
 regularises a semidefinite one itself, ``eps_prox``).
@@ -37,6 +43,9 @@ except ImportError:  # pragma: no cover - depends on the environment
 _BIG = 1e30
 _EMPTY = np.zeros(0)
 _EMPTY.setflags(write=False)
+#: DAQP's ``sense`` flags: a constraint active at its upper bound, at its lower bound.
+ACTIVE_UPPER, ACTIVE_LOWER = 1, 3
+_EQUALITY = 5
 _EXITFLAGS = {-1: "primal_infeasible", -2: "cycling", -3: "unbounded", -4: "max_iter",
               -5: "nonconvex", -6: "overdetermined"}
 
@@ -88,13 +97,14 @@ class DAQPSolver(QPSolver):
             np.minimum(np.maximum(p.u, -_BIG, out=up), _BIG, out=up)
             np.minimum(np.maximum(p.l, -_BIG, out=low), _BIG, out=low)
 
-    def _setup(self, p: QPProblem) -> None:
+    def _setup(self, p: QPProblem, sense: np.ndarray | None = None) -> None:
         n, n_eq, n_in = p.n, p.n_eq, p.n_in
         m = n + n_eq + n_in
         self._upper, self._lower = np.empty(m), np.empty(m)
         self._bounds(p, None)
-        sense = np.zeros(m, dtype=np.int32)
-        sense[n:n + n_eq] = 5                                  # 5: equality
+        if sense is None:
+            sense = np.zeros(m, dtype=np.int32)
+        sense[n:n + n_eq] = _EQUALITY
         model = _daqp.Model()
         model.settings = {"primal_tol": self.primal_tol, "iter_limit": self.iter_limit}
         exitflag, _ = model.setup(np.ascontiguousarray(p.H), np.ascontiguousarray(p.g),
@@ -136,6 +146,39 @@ class DAQPSolver(QPSolver):
         except Exception as exc:
             self.reset()
             return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+        x = np.array(x, dtype=float)
+        if exitflag >= 1:
+            return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
+        return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    def solve_from(self, problem: QPProblem, start: np.ndarray) -> QPResult:
+        """Solve ``problem`` from the working set ``start``: DAQP set up afresh.
+
+        ``start`` (n + n_eq + n_in,), int32: per constraint ``[box; A rows; C rows]``
+        0 (inactive), :data:`ACTIVE_UPPER` or :data:`ACTIVE_LOWER` (the equality rows'
+        entries are overwritten: always active); written to by the call. The solution
+        is the QP's optimum whatever the start (only the iterations change); the model's
+        later :meth:`solve` calls hot start from where this one ended.
+        """
+        t0 = time.perf_counter()
+        m = problem.n + problem.n_eq + problem.n_in
+        if not (isinstance(start, np.ndarray) and start.dtype == np.int32
+                and start.shape == (m,)):
+            got = (f"{start.dtype} array of shape {start.shape}"
+                   if isinstance(start, np.ndarray) else type(start).__name__)
+            raise InputError(f"start: an int32 array of shape ({m},) (box, equality and "
+                             f"inequality rows); got a {got}")
+        bad = problem.data_error(self._last)   # (the same Hessian and box: not rescanned)
+        if bad is not None:
+            return failed_result(problem.n, f"invalid: {bad}", self.name, t0)
+        try:
+            self._setup(problem, start)
+            self._last = problem
+            x, fval, exitflag, info = self._model.solve()
+        except Exception as exc:
+            self.reset()
+            return failed_result(problem.n, f"error: {type(exc).__name__}: {exc}", self.name,
+                                 t0)
         x = np.array(x, dtype=float)
         if exitflag >= 1:
             return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
