@@ -19,8 +19,13 @@ for the obstacle MPC (``--case kf_obstacle_mpc`` or ``kf_obstacle_mpc_detour``):
 
 - ``obstacle_built``: its QP assembled in numpy (the tick's targets, ``build_problem``, the
   needed state rows and the keep-out rows stacked into a checked ``QPProblem``);
+- ``obstacle_cold``: DAQP set up for each QP from an empty working set at its default
+  tolerance (1e-6), the QP's rows as many as needed (before the start below);
+- ``obstacle_start``: DAQP set up for each QP from the slacks at zero and the rate bounds
+  the unconstrained plan leaves, at ``OBSTACLE_PRIMAL_TOL``;
 - ``obstacle_tick``: the default (the base QP from ``tick_problem`` in C, the keep-out rows
-  as before, the rows stacked into an unchecked problem);
+  as before, the rows stacked into an unchecked problem, padded to the most needed so
+  that DAQP's model is kept, solved from that start);
 
 and the machine floor of ``stewart bench control`` (a tick of fixed arithmetic) in every
 round. Ticks back to back (``--paced``: on the 5 ms grid). Prints per variant the
@@ -86,6 +91,19 @@ def _obstacle_built(mpc) -> None:
     mpc.tick_problem, mpc._with_rows = targets, built
 
 
+def _unpadded(mpc) -> None:
+    with_rows = mpc._with_rows
+    mpc._with_rows = lambda base, rows, pad=False: with_rows(base, rows)
+
+
+def _obstacle_cold(mpc) -> None:
+    from stewart.control.qp import DAQPSolver
+
+    _unpadded(mpc)
+    mpc.solver = DAQPSolver()
+    mpc._solve_qp = lambda problem, rates: mpc.solver.solve(problem)
+
+
 #: name -> (how the controller is changed, the garbage collector: "frozen", "on", "off")
 VARIANTS = {
     "numpy": (_numpy, "frozen"),
@@ -94,6 +112,8 @@ VARIANTS = {
     "c_tick_gc_on": (None, "on"),
     "c_tick_gc_off": (None, "off"),
     "obstacle_built": (_obstacle_built, "frozen"),
+    "obstacle_cold": (_obstacle_cold, "frozen"),
+    "obstacle_start": (_unpadded, "frozen"),
     "obstacle_tick": (None, "frozen"),
 }
 
@@ -123,7 +143,8 @@ def run_variant(name: str, ticks: int, paced: bool, case: str = CASE) -> dict:
     guard = {"frozen": frozen_gc(), "on": nullcontext(), "off": _GcOff()}[collector]
     with guard:
         log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
-    return {"controller": log["controller_time"], "tick": log["tick_time"]}
+    return {"controller": log["controller_time"], "tick": log["tick_time"],
+            "cpu": log["tick_cpu_time"], "qp": int(np.sum(log["iterations"] > 0))}
 
 
 def main() -> None:
@@ -146,14 +167,17 @@ def main() -> None:
     how = "paced on the 5 ms grid" if args.paced else "back to back"
     print(f"{args.case}: {args.ticks} ticks x {args.repeats} rounds, {how}; microseconds")
     print(f"{'variant':15s} {'controller median/p99/max':>27s} {'tick median/p99/max':>22s}"
-          f" {'tick / floor':>18s}")
+          f" {'tick / floor':>18s} {'tick CPU median/p99/max':>24s} {'QP ticks':>9s}")
     fl = _floor_stats(runs["floor"])
     print(f"{'floor':15s} {'':>27s} {_fmt(fl):>22s}")
     for name in args.variants:
         ctl = timing_stats(np.concatenate([r["controller"] for r in runs[name]]))
         tick = timing_stats(np.concatenate([r["tick"] for r in runs[name]]))
+        cpu = timing_stats(np.concatenate([r["cpu"] for r in runs[name]]))
         ratio = " / ".join(f"{tick[s] / fl[s]:.2f}" for s in ("median_us", "p99_us", "max_us"))
-        print(f"{name:15s} {_fmt(ctl):>27s} {_fmt(tick):>22s} {ratio:>18s}")
+        qp = sum(r["qp"] for r in runs[name])
+        print(f"{name:15s} {_fmt(ctl):>27s} {_fmt(tick):>22s} {ratio:>18s} {_fmt(cpu):>24s}"
+              f" {qp:9d}")
     print(f"load average (1 min) over the rounds: {min(load):.1f} to {max(load):.1f}; "
           f"{os.cpu_count()} CPUs; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     if args.plot:

@@ -213,6 +213,7 @@ class ObstacleMPC(MPC):
     def reset(self) -> None:
         super().reset()
         self.last_slack = 0.0
+        self._pad = 0                 # (the most state rows a QP has needed: _with_rows)
         if self.planner is not None:
             self.planner.reset()
 
@@ -293,12 +294,16 @@ class ObstacleMPC(MPC):
         return self._with_rows(base, rows if rows is not None
                                else self.obstacle_rows(x0, d, u_guess))
 
-    def _with_rows(self, base: QPProblem, rows: tuple[np.ndarray, np.ndarray]) -> QPProblem:
+    def _with_rows(self, base: QPProblem, rows: tuple[np.ndarray, np.ndarray],
+                   pad: bool = False) -> QPProblem:
         """The base MPC's QP ``base`` with the keep-out rows and their slacks.
 
         The needed state rows (``screen_rows``) and the keep-out rows stacked into one new
         array (the backend sees new rows by identity); the arrays' shapes are right by
         construction, so the problem is built unchecked (the backend checks the numbers).
+        ``pad``: the needed state rows padded to the most needed so far with idle rows
+        (a state row with infinite bounds: never active, the same QP), so that the QP's
+        dimensions stay and DAQP's model is kept (its Hessian's factor: half a setup).
         """
         c_rows, lower = rows
         n_z, n_qp = self.n_z, self.n_qp
@@ -314,7 +319,10 @@ class ObstacleMPC(MPC):
             n_k = int(np.count_nonzero(keep))
         else:
             keep, n_k = None, len(lo_state)
-        m = n_k + self.N
+        n_p = n_k
+        if pad and keep is not None:
+            n_p = self._pad = max(self._pad, n_k)
+        m = n_p + self.N
         c, lo, hi = np.empty((m, n_qp)), np.empty(m), np.empty(m)
         if keep is None:
             c[:n_k], lo[:n_k], hi[:n_k] = self._C_state_ext, lo_state, hi_state
@@ -322,9 +330,13 @@ class ObstacleMPC(MPC):
             np.compress(keep, self._C_state_ext, axis=0, out=c[:n_k])
             np.compress(keep, lo_state, out=lo[:n_k])
             np.compress(keep, hi_state, out=hi[:n_k])
-        c[n_k:] = c_rows
-        lo[n_k:] = lower
-        hi[n_k:] = np.inf
+            if n_p > n_k:
+                c[n_k:n_p] = self._C_state_ext[0]
+                lo[n_k:n_p] = -np.inf
+                hi[n_k:n_p] = np.inf
+        c[n_p:] = c_rows
+        lo[n_p:] = lower
+        hi[n_p:] = np.inf
         return QPProblem.unchecked(self._H_ext, g, c, lo, hi, self._lb_ext, self._ub_ext)
 
     @property
@@ -415,12 +427,13 @@ class ObstacleMPC(MPC):
         # The base MPC's part (it depends on the state and the reference, not on the
         # linearisation: the same for every pass), in C where it can (tick_problem).
         base = self.tick_problem(x0, d, ref, self._ref_past)
+        kept = type(self.solver) is DAQPSolver       # (DAQP's model kept: _with_rows)
         u, why, result = None, "", None
         iterations, elapsed, cpu = 0, 0.0, 0.0
         for _ in range(self.obstacle.iterations):
             if rows is None:                      # later passes linearise around the plan
                 rows = self.obstacle_rows(x0, d, guess)
-            result = self._solve_qp(self._with_rows(base, rows), rates)
+            result = self._solve_qp(self._with_rows(base, rows, pad=kept), rates)
             rows = None
             iterations += result.iterations
             elapsed += result.solve_time

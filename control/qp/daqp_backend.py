@@ -111,7 +111,7 @@ class DAQPSolver(QPSolver):
                                   self._rows(p), self._upper, self._lower, sense)
         if exitflag < 0:
             raise RuntimeError(f"DAQP setup failed (exitflag {exitflag})")
-        self._model, self._dims = model, (n, n_eq, n_in)
+        self._model, self._dims, self._sense = model, (n, n_eq, n_in), sense
         self._rows_upper, self._rows_lower = self._upper[n + n_eq:], self._lower[n + n_eq:]
 
     @staticmethod
@@ -152,13 +152,16 @@ class DAQPSolver(QPSolver):
         return self._failure(x, exitflag, int(info["iterations"]), t0)
 
     def solve_from(self, problem: QPProblem, start: np.ndarray) -> QPResult:
-        """Solve ``problem`` from the working set ``start``: DAQP set up afresh.
+        """Solve ``problem`` from the working set ``start``.
 
         ``start`` (n + n_eq + n_in,), int32: per constraint ``[box; A rows; C rows]``
         0 (inactive), :data:`ACTIVE_UPPER` or :data:`ACTIVE_LOWER` (the equality rows'
-        entries are overwritten: always active); written to by the call. The solution
-        is the QP's optimum whatever the start (only the iterations change); the model's
-        later :meth:`solve` calls hot start from where this one ended.
+        entries are overwritten: always active); written to by the call. A model of
+        these dimensions is kept (``update`` with the new data and the working set: the
+        Hessian's factor stays, the rows are rescaled), else set up afresh. The
+        solution is the QP's optimum whatever the start (only the iterations change);
+        the model's later :meth:`solve` calls hot start from where this one ended. Every
+        array is checked (a caller may refill its buffers between calls).
         """
         t0 = time.perf_counter()
         m = problem.n + problem.n_eq + problem.n_in
@@ -168,12 +171,25 @@ class DAQPSolver(QPSolver):
                    if isinstance(start, np.ndarray) else type(start).__name__)
             raise InputError(f"start: an int32 array of shape ({m},) (box, equality and "
                              f"inequality rows); got a {got}")
-        bad = problem.data_error(self._last)   # (the same Hessian and box: not rescanned)
+        bad = problem.data_error()
         if bad is not None:
             return failed_result(problem.n, f"invalid: {bad}", self.name, t0)
+        last = self._last
         try:
-            self._setup(problem, start)
-            self._last = problem
+            if self._model is None or (problem.n, problem.n_eq, problem.n_in) != self._dims:
+                self._setup(problem, start)
+            else:
+                self._bounds(problem, last)
+                start[problem.n:problem.n + problem.n_eq] = _EQUALITY
+                args = {"f": problem.g, "A": self._rows(problem), "bupper": self._upper,
+                        "blower": self._lower, "sense": start}
+                if problem.H is not last.H:
+                    args["H"] = np.ascontiguousarray(problem.H)
+                exitflag = self._model.update(**args)
+                if exitflag is not None and exitflag < 0:
+                    raise RuntimeError(f"DAQP update failed (exitflag {exitflag})")
+            # (DAQP works on the arrays it was given: keep them alive with the model)
+            self._last, self._sense = problem, start
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:
             self.reset()
