@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart.control.controllers.mpc import MPC
+from stewart.control.controllers.mpc import _CLAMPED, _NONE, MPC
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
 from stewart.control.fastpath import FAST
@@ -74,7 +74,7 @@ OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
 #: point is found depends on the start. At 1e-9 the solves from every start tried (cold,
 #: the slacks at zero, the previous working set) agree to 1e-12 (docs/qp.md), at no
 #: measurable cost in iterations.
-OBSTACLE_PRIMAL_TOL = 1e-9
+OBSTACLE_PRIMAL_TOL = 1e-12
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
 
@@ -203,6 +203,11 @@ class ObstacleMPC(MPC):
         self._upper_obstacle = np.full(self.N, np.inf)
         for k in range(4):     # tick_problem's maps, built now so that no QP tick pays
             self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
+        # The QP tick in two C calls around the backend (_c_qp_tick): one pass per tick.
+        self._c_obstacle = self._c_tick and self.obstacle.iterations == 1 and len(self._C) > 0
+        if self._c_obstacle:
+            for k in range(4):
+                self._gradient_map_t(k, (self.N + 1, 2))
         if type(self.solver) is DAQPSolver:     # (see OBSTACLE_PRIMAL_TOL)
             self.solver = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL,
                                      iter_limit=self.solver.iter_limit)
@@ -214,6 +219,9 @@ class ObstacleMPC(MPC):
         super().reset()
         self.last_slack = 0.0
         self._pad = 0                 # (the most state rows a QP has needed: _with_rows)
+        # The working set of this tick's and the last tick's QP, with the rows' layout
+        # (the needed state rows, how many, padded to how many), and this QP's layout.
+        self._this_qp = self._last_qp = self._layout = None
         if self.planner is not None:
             self.planner.reset()
 
@@ -232,10 +240,84 @@ class ObstacleMPC(MPC):
                     self._ref_past = None
             rows = self.planner.rows(rows)
         self._tick_ref, self._tick_rows = (reference, rows), None
+        # (the last tick's QP working set, if it solved one: _solve_qp's start)
+        self._last_qp, self._this_qp, self._layout = self._this_qp, None, None
         try:
             return super().compute(estimate, reference, plate_angles)
         finally:
             self._tick_ref = self._tick_rows = None
+
+    def _c_compute(self, estimate: Estimate, reference: np.ndarray,
+                   plate_angles: np.ndarray, t0: float) -> ControlOutput | None:
+        out = super()._c_compute(estimate, reference, plate_angles, t0)
+        if out is None and self._c_obstacle:     # (the C tick left it to the QP)
+            out = self._c_qp_tick(estimate, self._reference_rows(reference), plate_angles,
+                                  t0)
+        return out
+
+    def _c_qp_tick(self, estimate: Estimate, ref: np.ndarray, plate_angles: np.ndarray,
+                   t0: float) -> ControlOutput | None:
+        """:meth:`compute` on a tick that solves the QP: C before and after the backend.
+
+        As the MPC's own C QP tick (``MPC._c_qp_compute``): one C call (``mpc_qp_data``)
+        gives the initial state, the base MPC's linear term and its rows' bounds; the
+        keep-out rows, the stacking and the solve (:meth:`_solve_qp`) follow; one C call
+        after the solve (``mpc_qp_finish``) checks the solution's rates, clips them and
+        gives the command and the plan. The general path's arithmetic (:meth:`_solve`,
+        ``_check``, ``_conclude``; tests/control/test_obstacle_qp.py); None (the general
+        path acts) for an argument that is not a float64 array or a number that is not
+        finite. A failed solve ends in the general path's fallback.
+        """
+        past = self._ref_past
+        gmap = self._gradient_maps_t.get(0 if past is None else len(past))
+        if gmap is None:
+            return None
+        m = len(self._C)
+        g, lo, hi, x0 = np.empty(self.n_z), np.empty(m), np.empty(m), np.empty(NX)
+        d = estimate.d if self.uses_disturbance else self._zero_d
+        lo_c, hi_c, _ = self._row_bounds
+        try:
+            status = FAST.mpc_qp_data(gmap, self._g0, self._row_map_t, lo_c, hi_c,
+                                      *self._model_c, estimate.x, self._x0_tail, d,
+                                      plate_angles, self._u_sent,
+                                      _NONE if past is None else past, ref,
+                                      self._qp_consts[np.inf], x0, g, lo, hi)
+        except (TypeError, ValueError):
+            return None
+        if status != 1:
+            return None
+        made = self._tick_rows
+        self._tick_rows = None
+        rows = (made[1] if made is not None and np.array_equal(made[0], x0)
+                else self.obstacle_rows(x0, d, self._guess()))
+        ux, _ = self._affine_plan(x0, d, ref)
+        base = QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
+        result = self._solve_qp(self._with_rows(base, rows,
+                                                pad=type(self.solver) is DAQPSolver),
+                                ux[:self._n_u])
+        self._remember_reference(ref)
+        if result.status == "solved":
+            n = self.N
+            plan, u, cmd = np.empty((n + 1, NX)), np.empty(self._n_u), np.empty(5)
+            status = FAST.mpc_qp_finish(result.x, self._u_accept, self._umax_all,
+                                        self._S_all_t, x0, d, plate_angles,
+                                        self._tick_consts, plan, u, cmd)
+            if status == 1:
+                self._plan_u = u.reshape(n, NU)
+                self._fallbacks = 0
+                self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
+                self.last_slack = float(np.max(result.x[self.n_z:], initial=0.0))
+                self.last_result = result
+                return ControlOutput(plate_angles=cmd[2:4], plate_rates=cmd[:2],
+                                     status=_CLAMPED if cmd[4] else "ok",
+                                     iterations=result.iterations,
+                                     solve_time=result.solve_time, plan=plan)
+            why = ("QP solution outside the input bounds" if status == 0
+                   else "QP returned a non-finite solution")
+        else:
+            why = f"QP {result.status}"
+        return self._conclude(x0, d, np.array(plate_angles, dtype=float), None, why, result,
+                              [], True, t0)
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
         tick = self._tick_ref
@@ -322,6 +404,7 @@ class ObstacleMPC(MPC):
         n_p = n_k
         if pad and keep is not None:
             n_p = self._pad = max(self._pad, n_k)
+            self._layout = (keep, n_k, n_p)
         m = n_p + self.N
         c, lo, hi = np.empty((m, n_qp)), np.empty(m), np.empty(m)
         if keep is None:
@@ -384,26 +467,50 @@ class ObstacleMPC(MPC):
         return ux, bool((np.abs(ux) <= self._ux_limit).all())
 
     def _solve_qp(self, problem: QPProblem, rates: np.ndarray | None) -> QPResult:
-        """The backend's solve; on DAQP from the working set these rates suggest.
+        """The backend's solve; on DAQP from a guess of the optimum's working set.
 
-        DAQP starts with every slack at zero (the unconstrained minimiser has each slack
-        negative, so a cold start spends an iteration pinning each of the 24) and the rate
-        bounds that ``rates`` (2N,) reach or leave active (after a set-point jump the
-        unconstrained plan leaves tens of them). The solution is the QP's optimum from
-        any start (tests/control/test_obstacle_qp.py: the cold solve's to 1e-9); only the
-        iterations change (27 -> 4 at the median, 107 -> 88 at most, docs/qp.md).
+        The slacks and the rows: the last QP's working set when the last tick solved one
+        (the rows matched by what they are: the state row, the keep-out row of the same
+        node; a row new to the QP inactive), else every slack at zero (a cold start
+        spends an iteration pinning each of the 24; the unconstrained minimiser has each
+        one negative). The rate bounds: those that ``rates`` (2N,), the unconstrained
+        plan, reaches or leaves (after a set-point jump, tens of them). The solution is
+        the QP's optimum from any start (tests/control/test_obstacle_qp.py: the cold
+        solve's to DAQP's tolerance); only the iterations change (27 -> 2 at the median,
+        107 -> 77 at most on the benchmark's QPs, docs/qp.md). A solve that fails from
+        the guess is repeated from the slacks at zero.
         """
         solver = self.solver
         if type(solver) is not DAQPSolver:
             return solver.solve(problem)
-        n_u = self._n_u
+        n_u, n_qp = self._n_u, self.n_qp
         start = np.zeros(problem.n + problem.n_in, dtype=np.int32)
-        start[n_u:self.n_qp] = ACTIVE_LOWER
+        layout = self._layout        # (a later pass of this tick starts from the one before)
+        last = self._this_qp if self._this_qp is not None else self._last_qp
+        warm = last is not None and layout is not None
+        if warm:
+            keep, n_k, n_p = layout
+            ws, keep_last, n_k_last, n_p_last = last
+            start[n_u:n_qp] = ws[n_u:n_qp]
+            if n_k and n_k_last:
+                rows = np.zeros(len(keep), dtype=np.int32)
+                rows[keep_last] = ws[n_qp:n_qp + n_k_last]
+                np.compress(keep, rows, out=start[n_qp:n_qp + n_k])
+            start[n_qp + n_p:] = ws[n_qp + n_p_last:]
+        else:
+            start[n_u:n_qp] = ACTIVE_LOWER
         if rates is not None:
             umax = self._umax_all
             start[:n_u][rates >= umax] = ACTIVE_UPPER
             start[:n_u][rates <= -umax] = ACTIVE_LOWER
-        return solver.solve_from(problem, start)
+        result = solver.solve_from(problem, start)
+        if warm and result.status != "solved":
+            start[:] = 0
+            start[n_u:n_qp] = ACTIVE_LOWER
+            result = solver.solve_from(problem, start)
+        ws = solver.working_set()
+        self._this_qp = None if ws is None or layout is None else (ws, *layout)
+        return result
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:

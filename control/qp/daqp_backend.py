@@ -72,6 +72,7 @@ class DAQPSolver(QPSolver):
         self.reset()
 
     def reset(self) -> None:
+        self._lam: np.ndarray | None = None   # the last solve_from's multipliers
         self._model = None
         self._last: QPProblem | None = None   # the last problem set up or updated
         self._dims: tuple[int, int, int] | None = None
@@ -123,6 +124,7 @@ class DAQPSolver(QPSolver):
 
     def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs daqp
         t0 = time.perf_counter()
+        self._lam = None
         last = self._last
         bad = problem.data_error(last)     # (the same Hessian and rows: not rescanned)
         if bad is not None:
@@ -160,10 +162,12 @@ class DAQPSolver(QPSolver):
         these dimensions is kept (``update`` with the new data and the working set: the
         Hessian's factor stays, the rows are rescaled), else set up afresh. The
         solution is the QP's optimum whatever the start (only the iterations change);
-        the model's later :meth:`solve` calls hot start from where this one ended. Every
-        array is checked (a caller may refill its buffers between calls).
+        the model's later :meth:`solve` calls hot start from where this one ended. The
+        arrays that are the very same objects as the last problem's (a fixed Hessian and
+        box) are not checked again.
         """
         t0 = time.perf_counter()
+        self._lam = None
         m = problem.n + problem.n_eq + problem.n_in
         if not (isinstance(start, np.ndarray) and start.dtype == np.int32
                 and start.shape == (m,)):
@@ -171,7 +175,7 @@ class DAQPSolver(QPSolver):
                    if isinstance(start, np.ndarray) else type(start).__name__)
             raise InputError(f"start: an int32 array of shape ({m},) (box, equality and "
                              f"inequality rows); got a {got}")
-        bad = problem.data_error()
+        bad = problem.data_error(self._last)
         if bad is not None:
             return failed_result(problem.n, f"invalid: {bad}", self.name, t0)
         last = self._last
@@ -197,8 +201,24 @@ class DAQPSolver(QPSolver):
                                  t0)
         x = np.array(x, dtype=float)
         if exitflag >= 1:
+            self._lam = info["lam"]
             return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
         return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    def working_set(self) -> np.ndarray | None:
+        """The last :meth:`solve_from`'s active constraints, as its ``start`` (int32).
+
+        Per constraint ``[box; A rows; C rows]``: :data:`ACTIVE_UPPER`,
+        :data:`ACTIVE_LOWER` or 0, from the solution's multipliers (DAQP's sign: negative
+        at a lower bound); None after a failure or any other call.
+        """
+        lam = self._lam
+        if lam is None:
+            return None
+        ws = np.zeros(len(lam), dtype=np.int32)
+        ws[lam > 0] = ACTIVE_UPPER
+        ws[lam < 0] = ACTIVE_LOWER
+        return ws
 
     def _failure(self, x: np.ndarray, exitflag: int, iterations: int, t0: float) -> QPResult:
         """The result of a solve that stopped without a solution; the model is reset."""
@@ -239,6 +259,7 @@ class DAQPSolver(QPSolver):
         ``failure`` None when solved, else the failed call's result (the model reset;
         ``t0``: the call's start for its time).
         """
+        self._lam = None
         try:
             self._model.update(f=g, bupper=self._upper, blower=self._lower)
             x, fval, exitflag, info = self._model.solve()

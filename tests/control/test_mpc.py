@@ -479,6 +479,7 @@ class _RecordingObstacleMPC(ObstacleMPC):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.recorded = []
+        self._c_obstacle = False     # (the general path's QP tick, through _solve)
 
     def _solve(self, x0, d, ref):
         guess, past = self._guess(), self._ref_past
