@@ -57,7 +57,8 @@ def main() -> None:
         return wrapper
 
     for name in ("_c_compute", "obstacle_rows", "_unconstrained_tick", "tick_problem",
-                 "_with_rows", "_check", "_conclude", "_solve", "_affine_plan"):
+                 "_with_rows", "_check", "_conclude", "_solve", "_affine_plan",
+                 "_c_qp_tick", "_solve_qp", "_fast_plan_keeps"):
         if hasattr(mpc, name):
             setattr(mpc, name, timed(name, getattr(mpc, name)))
     solver = mpc.solver
@@ -84,8 +85,8 @@ def main() -> None:
     with frozen_gc():
         loop.run(args.ticks * loop.settings.control_dt, ball=(0.05, -0.05))
     load.append(os.getloadavg()[0])
-    names = ["controller", "_c_compute", "_solve", "obstacle_rows", "_unconstrained_tick",
-             "_affine_plan",
+    names = ["controller", "_c_compute", "_fast_plan_keeps", "_c_qp_tick", "_solve",
+             "obstacle_rows", "_unconstrained_tick", "_affine_plan", "_solve_qp",
              "tick_problem", "_with_rows", "daqp.solve", "daqp._setup", "_check", "_conclude"]
     qp = [t for t in ticks if "daqp.solve" in t]
     ctl = np.array([t["controller"] for t in ticks]) * 1e6

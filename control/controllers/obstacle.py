@@ -75,6 +75,8 @@ OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
 #: the slacks at zero, the previous working set) agree to 1e-12 (docs/qp.md), at no
 #: measurable cost in iterations.
 OBSTACLE_PRIMAL_TOL = 1e-12
+#: The QP's needed state rows are padded to a multiple of this (``_with_rows``).
+PAD_ROWS = 8
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
 
@@ -218,7 +220,6 @@ class ObstacleMPC(MPC):
     def reset(self) -> None:
         super().reset()
         self.last_slack = 0.0
-        self._pad = 0                 # (the most state rows a QP has needed: _with_rows)
         # The working set of this tick's and the last tick's QP, with the rows' layout
         # (the needed state rows, how many, padded to how many), and this QP's layout.
         self._this_qp = self._last_qp = self._layout = None
@@ -383,9 +384,10 @@ class ObstacleMPC(MPC):
         The needed state rows (``screen_rows``) and the keep-out rows stacked into one new
         array (the backend sees new rows by identity); the arrays' shapes are right by
         construction, so the problem is built unchecked (the backend checks the numbers).
-        ``pad``: the needed state rows padded to the most needed so far with idle rows
-        (a state row with infinite bounds: never active, the same QP), so that the QP's
-        dimensions stay and DAQP's model is kept (its Hessian's factor: half a setup).
+        ``pad``: the needed state rows padded with idle rows (a state row with infinite
+        bounds: never active, the same QP) to a multiple of :data:`PAD_ROWS`, so that the
+        QPs come in a few sizes and DAQP keeps a model for each (its Hessian's factor:
+        half a setup; ``DAQPSolver.solve_from``).
         """
         c_rows, lower = rows
         n_z, n_qp = self.n_z, self.n_qp
@@ -403,7 +405,7 @@ class ObstacleMPC(MPC):
             keep, n_k = None, len(lo_state)
         n_p = n_k
         if pad and keep is not None:
-            n_p = self._pad = max(self._pad, n_k)
+            n_p = min(-(-n_k // PAD_ROWS) * PAD_ROWS, len(keep))
             self._layout = (keep, n_k, n_p)
         m = n_p + self.N
         c, lo, hi = np.empty((m, n_qp)), np.empty(m), np.empty(m)

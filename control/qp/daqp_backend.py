@@ -73,6 +73,8 @@ class DAQPSolver(QPSolver):
 
     def reset(self) -> None:
         self._lam: np.ndarray | None = None   # the last solve_from's multipliers
+        # solve_from's other models by dimensions, each with its buffers (_switch)
+        self._kept_models: dict[tuple[int, int, int], tuple] = {}
         self._model = None
         self._last: QPProblem | None = None   # the last problem set up or updated
         self._dims: tuple[int, int, int] | None = None
@@ -175,12 +177,15 @@ class DAQPSolver(QPSolver):
                    if isinstance(start, np.ndarray) else type(start).__name__)
             raise InputError(f"start: an int32 array of shape ({m},) (box, equality and "
                              f"inequality rows); got a {got}")
+        dims = (problem.n, problem.n_eq, problem.n_in)
+        if dims != self._dims:
+            self._switch(dims)
         bad = problem.data_error(self._last)
         if bad is not None:
             return failed_result(problem.n, f"invalid: {bad}", self.name, t0)
         last = self._last
         try:
-            if self._model is None or (problem.n, problem.n_eq, problem.n_in) != self._dims:
+            if self._model is None or dims != self._dims:
                 self._setup(problem, start)
             else:
                 self._bounds(problem, last)
@@ -204,6 +209,30 @@ class DAQPSolver(QPSolver):
             self._lam = info["lam"]
             return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
         return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    #: How many models of other dimensions :meth:`solve_from` keeps (the oldest dropped).
+    KEPT_MODELS = 32
+
+    def _switch(self, dims: tuple[int, int, int]) -> None:
+        """Make the kept model of these dimensions the current one (if there is one).
+
+        The current model, with its buffers and its last problem, is kept for its own
+        dimensions: a caller whose QPs come in a few sizes (the obstacle MPC's padded
+        rows) sets each size up once and then only updates it.
+        """
+        kept = self._kept_models
+        if self._model is not None:
+            kept[self._dims] = (self._model, self._last, self._upper, self._lower,
+                                self._rows_upper, self._rows_lower, self._sense)
+            while len(kept) > self.KEPT_MODELS:
+                del kept[next(iter(kept))]
+        state = kept.pop(dims, None)
+        if state is None:
+            self._model, self._last, self._dims = None, None, None
+            return
+        (self._model, self._last, self._upper, self._lower, self._rows_upper,
+         self._rows_lower, self._sense) = state
+        self._dims = dims
 
     def working_set(self) -> np.ndarray | None:
         """The last :meth:`solve_from`'s active constraints, as its ``start`` (int32).

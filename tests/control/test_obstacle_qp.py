@@ -12,6 +12,7 @@ import pytest
 from stewart.control.controllers.mpc_settings import MPCSettings
 from stewart.control.controllers.obstacle import (
     OBSTACLE_PRIMAL_TOL,
+    PAD_ROWS,
     ObstacleMPC,
     ObstacleSettings,
 )
@@ -92,12 +93,11 @@ def test_the_guess_cuts_the_iterations():
 
 
 def test_padded_rows_change_no_solution():
-    """The state rows padded with idle ones (infinite bounds) to the most needed so far:
+    """The state rows padded with idle ones (infinite bounds) to a multiple of PAD_ROWS:
     the same QP, the same solution as the unpadded one."""
     mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings())
     rng = np.random.default_rng(7)
     ref = np.tile([0.07, -0.01], (mpc.N + 1, 1))
-    mpc._pad = 60
     for _ in range(5):
         x0 = np.array([-0.06, 0.1, 0.01, 0.0, 0.0, 0.0]) + rng.normal(size=6) * [
             0.01, 0.05, 0.01, 0.05, 0.02, 0.02]
@@ -106,7 +106,8 @@ def test_padded_rows_change_no_solution():
         rows = mpc.obstacle_rows(x0, d, rng.normal(size=(mpc.N, 2)) * 0.3)
         plain = mpc._with_rows(base, rows)
         padded = mpc._with_rows(base, rows, pad=True)
-        assert padded.n_in == 60 + mpc.N and plain.n_in <= padded.n_in
+        n_k = plain.n_in - mpc.N
+        assert padded.n_in - mpc.N == -(-n_k // PAD_ROWS) * PAD_ROWS
         a, b = _cold(plain), _cold(padded)
         assert a.status == b.status == "solved"
         np.testing.assert_allclose(b.x, a.x, atol=1e-9)
