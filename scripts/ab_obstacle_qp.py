@@ -1,22 +1,26 @@
-"""The obstacle MPC's QPs replayed through DAQP four ways: where its solve's time goes.
+"""The obstacle MPC's QPs replayed through DAQP six ways: where its solve's time goes.
 
 The ``kf_obstacle_mpc`` case of ``stewart bench control`` runs its closed loop once and
 keeps every QP it solves (the screened QP: the needed state rows and the N keep-out rows,
 its size changing from tick to tick). The QPs are then solved in turns, QP by QP, so that
 each way meets the same load:
 
-- ``screened, set up``: a new DAQP ``Model`` per QP (what the controller does, its
+- ``screened, set up``: a new DAQP ``Model`` per QP (what the controller did before, its
   dimensions changing);
 - ``screened, set up, warm``: the same, the setup given the previous QP's active set
   (DAQP's ``sense``, matched by row: the box, the state row, the keep-out row);
 - ``fixed 220, kept``: every state row (the idle ones with infinite bounds) and the
   keep-out rows: one ``Model``, each QP through ``update(f, A, bounds)``, hot started;
 - ``padded, kept``: the needed state rows padded with idle ones to the most any QP needs,
-  kept the same way.
+  kept the same way;
+- ``screened, set up, 1e-12``: the first way at the controller's ``OBSTACLE_PRIMAL_TOL``
+  (the truth for the rate differences of the next);
+- ``screened, guess, 1e-12``: set up per QP from the controller's first guess (the slacks
+  at zero, the rate bounds the unconstrained minimiser leaves), at that tolerance.
 
 Prints the CPU time per solve (median, p99, max [us]), DAQP's iterations and the largest
-difference of the rates from the first way's, and the setup's and ``update(A)``'s own
-times. ``docs/qp.md`` has the numbers.
+difference of the rates from the first way's (from the 1e-12 way's for the guess), and the
+setup's and ``update(A)``'s own times. ``docs/qp.md`` has the numbers.
 
 Run: ``nice .venv/bin/python scripts/ab_obstacle_qp.py --ticks 4000``.
 """
@@ -30,6 +34,7 @@ import time
 import daqp
 import numpy as np
 
+from stewart.control.controllers.obstacle import OBSTACLE_PRIMAL_TOL
 from stewart.control.loop import ControlLoop
 from stewart.control.realtime import frozen_gc
 from stewart.model import build_model
@@ -59,7 +64,7 @@ def record(case: str, ticks: int) -> tuple[object, list[dict]]:
         tick[0] += 1
         return compute(*args, **kwargs)
 
-    def spy(base, rows):
+    def spy(base, rows, pad=False):     # (recorded unpadded: the needed rows only)
         problem = with_rows(base, rows)
         keep = mpc.needed_rows(base.l, base.u)
         lb, ub = problem.box()
@@ -84,8 +89,10 @@ def record(case: str, ticks: int) -> tuple[object, list[dict]]:
 class SetUp:
     """A new ``Model`` per QP, optionally given the previous active set."""
 
-    def __init__(self, n_state: int, n_keep_out: int, warm: bool) -> None:
+    def __init__(self, n_state: int, n_keep_out: int, warm: bool,
+                 settings: dict | None = None) -> None:
         self.n_state, self.n_keep_out, self.warm, self.prev = n_state, n_keep_out, warm, None
+        self.settings = SETTINGS if settings is None else settings
 
     def __call__(self, q: dict) -> tuple[np.ndarray, int]:
         n = q["n"]
@@ -100,10 +107,35 @@ class SetUp:
             state[prev_ids[active]] = np.where(lam[active] < 0, 3, 1)   # 1 active, 2 lower
             sense = state[ids]
         model = daqp.Model()
-        model.settings = SETTINGS
+        model.settings = self.settings
         model.setup(q["H"], q["g"], q["C"], up, lo, sense)
         x, _, _, info = model.solve()
         self.prev = (ids, info["lam"])
+        return np.array(x), info["iterations"]
+
+
+class Guess:
+    """A new ``Model`` per QP from the controller's first guess (``ObstacleMPC._solve_qp``
+    without a last working set): every slack at zero, the rate bounds that the
+    unconstrained minimiser ``-H^-1 g`` reaches or leaves active; at ``primal_tol``."""
+
+    def __init__(self, n_u: int, n_qp: int, primal_tol: float) -> None:
+        self.n_u, self.n_qp, self.h_inv = n_u, n_qp, None
+        self.settings = {"primal_tol": primal_tol, "iter_limit": 1000}
+
+    def __call__(self, q: dict) -> tuple[np.ndarray, int]:
+        if self.h_inv is None:
+            self.h_inv = np.linalg.inv(q["H"])
+        up, lo = np.concatenate([q["box_u"], q["u"]]), np.concatenate([q["box_l"], q["l"]])
+        sense = np.zeros(len(up), dtype=np.int32)
+        sense[self.n_u:self.n_qp] = 3                                   # 3: active, lower
+        rates = -(self.h_inv @ q["g"])[:self.n_u]
+        sense[:self.n_u][rates >= q["box_u"][:self.n_u]] = 1
+        sense[:self.n_u][rates <= q["box_l"][:self.n_u]] = 3
+        model = daqp.Model()
+        model.settings = self.settings
+        model.setup(q["H"], q["g"], q["C"], up, lo, sense)
+        x, _, _, info = model.solve()
         return np.array(x), info["iterations"]
 
 
@@ -142,7 +174,10 @@ def main() -> None:
     mpc, qps = record(args.case, args.ticks)
     c_state, n_k = mpc._C_state_ext, mpc.N
     slots = max(len(q["need"]) for q in qps)
+    tight = {"primal_tol": OBSTACLE_PRIMAL_TOL, "iter_limit": 1000}
     ways = {"screened, set up": SetUp(len(c_state), n_k, False),
+            "screened, set up, 1e-12": SetUp(len(c_state), n_k, False, tight),
+            "screened, guess, 1e-12": Guess(mpc._n_u, mpc.n_qp, OBSTACLE_PRIMAL_TOL),
             "screened, set up, warm": SetUp(len(c_state), n_k, True),
             f"fixed {len(c_state) + n_k}, kept": Kept(c_state, None),
             f"padded {slots + n_k}, kept": Kept(c_state, slots)}
@@ -177,7 +212,8 @@ def main() -> None:
     for name in ways:
         us = np.array(times[name]) * 1e6
         it = np.array(iters[name])
-        du = max(float(np.abs(a - b).max()) for a, b in zip(plans[name], first, strict=True))
+        truth = plans["screened, set up, 1e-12"] if "guess" in name else first
+        du = max(float(np.abs(a - b).max()) for a, b in zip(plans[name], truth, strict=True))
         print(f"{name:26s} {np.median(us):8.0f} / {np.percentile(us, 99):5.0f} / "
               f"{us.max():5.0f} {np.median(it):9.0f} / {np.percentile(it, 99):3.0f} / "
               f"{it.max():3d} {du:9.1e}")
