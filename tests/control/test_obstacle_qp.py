@@ -208,3 +208,21 @@ def test_solve_from_refuses_a_wrong_start_and_reports_no_working_set_after_a_fai
     result = solver.solve_from(bad, np.zeros(4, np.int32))
     assert result.status != "solved" and solver.working_set() is None
     assert solver.solve(p).status == "solved" and solver.working_set() is None
+
+
+def test_solve_from_keeps_a_model_per_size():
+    """QPs of two sizes in turns: each size set up once, then updated, every solution the
+    cold one."""
+    rng = np.random.default_rng(5)
+    small = [_random_qp(rng, m=6) for _ in range(3)]
+    large = [_random_qp(rng, m=12) for _ in range(3)]
+    solver = DAQPSolver(primal_tol=1e-9)
+    setups = []
+    setup = solver._setup
+    solver._setup = lambda p, sense=None: (setups.append(p.n_in), setup(p, sense))[1]
+    for a, b in zip(small, large, strict=True):
+        for p in (a, b):
+            got = solver.solve_from(p, np.zeros(p.n + p.n_in, np.int32))
+            np.testing.assert_allclose(got.x, DAQPSolver(primal_tol=1e-9).solve(p).x,
+                                       atol=1e-8)
+    assert setups == [6, 12]
