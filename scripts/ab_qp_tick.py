@@ -17,8 +17,9 @@ load:
 
 for the obstacle MPC (``--case kf_obstacle_mpc`` or ``kf_obstacle_mpc_detour``):
 
-- ``obstacle_built``: its QP assembled in numpy (the tick's targets, ``build_problem``, the
-  needed state rows and the keep-out rows stacked into a checked ``QPProblem``);
+- ``obstacle_built``: its QP assembled in numpy on the general path (the tick's targets,
+  ``build_problem``, the needed state rows and the keep-out rows stacked into a checked
+  ``QPProblem``), solved by ``ObstacleMPC._solve_qp``;
 - ``obstacle_cold``: DAQP set up for each QP from an empty working set at its default
   tolerance (1e-6), the QP's rows as many as needed (before the start below);
 - ``obstacle_start``: DAQP set up for each QP from the slacks at zero and the rate bounds
@@ -77,7 +78,7 @@ def _obstacle_built(mpc) -> None:
     def targets(x0, d, ref, past):
         return x0, d, mpc.targets(ref, d, past)
 
-    def built(base, rows):          # (build_obstacle_problem's numpy assembly)
+    def built(base, rows, pad=False):   # (build_obstacle_problem's numpy assembly)
         x0, d, (xr, ur) = base
         base = mpc.build_problem(x0, d, xr, ur)
         rows, lower = rows
@@ -89,6 +90,7 @@ def _obstacle_built(mpc) -> None:
         return QPProblem(mpc._H_ext, g, C=c, l=lo, u=hi, lb=mpc._lb_ext, ub=mpc._ub_ext)
 
     mpc.tick_problem, mpc._with_rows = targets, built
+    mpc._c_obstacle = False          # (the general path: tick_problem, _with_rows)
 
 
 def _unpadded(mpc) -> None:
