@@ -21,14 +21,16 @@ the quadratic one keeps the QP strictly convex. The state and input bounds stay 
 in :mod:`stewart.control.controllers.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick. A QP tick assembles the base MPC's part in one C call (``tick_problem``, the
-MPC's C assembly), builds the keep-out rows (vectorised over the horizon) and stacks the
-needed state rows and the keep-out rows into the QP's rows. Its dimensions change with the
-screened rows, so DAQP is set up for each QP: a QP of fixed dimensions (every state row,
-the idle ones with infinite bounds) keeps DAQP's workspace and its working set (5
-iterations at the median instead of 27), but DAQP's ``update`` of the rows recomputes every
-row's factorised form, and on 220 rows that costs more than the setup of the screened QP's
-54 (docs/qp.md). As in
+every tick. A QP tick runs in two C calls around the backend, as the MPC's
+(:meth:`ObstacleMPC._c_qp_tick`: ``mpc_qp_data`` for the initial state and the base MPC's
+part, the keep-out rows vectorised over the horizon, the needed state rows and the
+keep-out rows stacked, ``mpc_qp_finish`` for the command and the plan); the general path
+(:meth:`ObstacleMPC._solve`) solves the same QP. The needed state rows are padded with idle
+ones to a multiple of :data:`PAD_ROWS`, so that DAQP keeps a model per QP size (a setup
+factorises the Hessian, an update only rescales the rows), and DAQP starts from a guess of
+the optimum's working set (:meth:`ObstacleMPC._solve_qp`: the last tick's, the slacks at
+zero, the rate bounds the unconstrained plan leaves; 2 iterations at the median instead of
+27) at the tolerance :data:`OBSTACLE_PRIMAL_TOL` (docs/qp.md). As in
 :class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
 it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
@@ -68,12 +70,13 @@ from stewart.exceptions import InputError, plain
 #: 0.25 ms with none (``stewart bench control``).
 OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
 #: DAQP's primal feasibility tolerance on the obstacle MPC's QPs. At DAQP's default (1e-6)
-#: a solve may stop at a point that violates a row by a few 1e-7 (a keep-out row in metres,
-#: a state row in its own units) while the optimum has that row active: on these QPs' flat
-#: directions the rates then differ from the optimum's by up to 0.01 rad/s, and which such
-#: point is found depends on the start. At 1e-9 the solves from every start tried (cold,
-#: the slacks at zero, the previous working set) agree to 1e-12 (docs/qp.md), at no
-#: measurable cost in iterations.
+#: a solve may stop at a point that violates a row by a few 1e-7 (a keep-out row in metres)
+#: while the optimum has that row active: on these QPs' flat directions (the Hessian's
+#: condition number is 5e6) the rates then differ from the optimum's by up to 0.01 rad/s,
+#: and which such point is found depends on the start. At 1e-9 that still happened on 2 of
+#: 453 QPs of a closed loop (3e-3 rad/s); at 1e-12 the solves from every start tried (cold,
+#: the slacks at zero, the last working set) agree to 1e-12, in the same iterations from the
+#: controller's start (docs/qp.md).
 OBSTACLE_PRIMAL_TOL = 1e-12
 #: The QP's needed state rows are padded to a multiple of this (``_with_rows``).
 PAD_ROWS = 8
