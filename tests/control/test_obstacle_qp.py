@@ -140,18 +140,26 @@ def test_a_failed_warm_solve_is_repeated_from_the_slacks():
     np.testing.assert_allclose(result.x, _cold(problem).x, atol=1e-7)
 
 
-@pytest.mark.parametrize("planner, least", [("direct", 20), ("detour", 1)])
-def test_the_c_qp_tick_is_the_general_path(planner, least):
+@pytest.mark.parametrize("planner, least, delay, d", [
+    ("direct", 20, False, None), ("detour", 1, False, None),
+    ("direct", 20, True, None),                       # the delay handling
+    ("direct", 20, False, (0.01, -0.01)),             # planning with the offset estimate
+])
+def test_the_c_qp_tick_is_the_general_path(planner, least, delay, d):
     """The QP tick in C around the backend (mpc_qp_data, mpc_qp_finish) against the
     general path (_solve, _check, _conclude) on the same closed loop: the same commands,
     plans, statuses and slacks, tick by tick."""
     runs = []
+    offset = {} if d is None else {"d": d}
     for c_tick in (True, False):
-        mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings(planner=planner))
+        mpc = ObstacleMPC(MPCSettings(solver="daqp", delay_compensation=delay),
+                          ObstacleSettings(planner=planner), use_disturbance=d is not None)
         assert mpc._c_obstacle
         mpc._c_obstacle = c_tick
-        xs, outs = simulate(mpc, [-0.07, 0, 0.015, 0, 0, 0], constant((0.07, -0.01)), 300)
-        xs2, outs2 = simulate(mpc, [0.07, 0, 0.01, 0, 0, 0], _step, 300)
+        xs, outs = simulate(mpc, [-0.07, 0, 0.015, 0, 0, 0], constant((0.07, -0.01)), 300,
+                            delay=delay, **offset)
+        xs2, outs2 = simulate(mpc, [0.07, 0, 0.01, 0, 0, 0], _step, 300, delay=delay,
+                              **offset)
         runs.append((np.vstack([xs, xs2]), outs + outs2))
     (xa, a), (xb, b) = runs
     assert sum(o.iterations > 0 for o in a) >= least      # (the detour rarely needs them)
