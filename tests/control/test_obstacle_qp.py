@@ -16,6 +16,7 @@ from stewart.control.controllers.obstacle import (
     ObstacleMPC,
     ObstacleSettings,
 )
+from stewart.control.fastpath import FAST
 from stewart.control.qp import HAVE_DAQP, DAQPSolver, QPProblem
 from stewart.control.qp.daqp_backend import ACTIVE_LOWER, ACTIVE_UPPER
 from stewart.control.qp.problem import failed_result
@@ -140,6 +141,7 @@ def test_a_failed_warm_solve_is_repeated_from_the_slacks():
     np.testing.assert_allclose(result.x, _cold(problem).x, atol=1e-7)
 
 
+@pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
 @pytest.mark.parametrize("planner, least, delay, d", [
     ("direct", 20, False, None), ("detour", 1, False, None),
     ("direct", 20, True, None),                       # the delay handling
