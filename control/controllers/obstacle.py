@@ -21,14 +21,16 @@ the quadratic one keeps the QP strictly convex. The state and input bounds stay 
 in :mod:`stewart.control.controllers.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick. A QP tick assembles the base MPC's part in one C call (``tick_problem``, the
-MPC's C assembly), builds the keep-out rows (vectorised over the horizon) and stacks the
-needed state rows and the keep-out rows into the QP's rows. Its dimensions change with the
-screened rows, so DAQP is set up for each QP: a QP of fixed dimensions (every state row,
-the idle ones with infinite bounds) keeps DAQP's workspace and its working set (5
-iterations at the median instead of 27), but DAQP's ``update`` of the rows recomputes every
-row's factorised form, and on 220 rows that costs more than the setup of the screened QP's
-54 (docs/qp.md). As in
+every tick. A QP tick runs in two C calls around the backend, as the MPC's
+(:meth:`ObstacleMPC._c_qp_tick`: ``mpc_qp_data`` for the initial state and the base MPC's
+part, the keep-out rows vectorised over the horizon, the needed state rows and the
+keep-out rows stacked, ``mpc_qp_finish`` for the command and the plan); the general path
+(:meth:`ObstacleMPC._solve`) solves the same QP. The needed state rows are padded with idle
+ones to a multiple of :data:`PAD_ROWS`, so that DAQP keeps a model per QP size (a setup
+factorises the Hessian, an update only rescales the rows), and DAQP starts from a guess of
+the optimum's working set (:meth:`ObstacleMPC._solve_qp`: the last tick's, the slacks at
+zero, the rate bounds the unconstrained plan leaves; 2 iterations at the median instead of
+27) at the tolerance :data:`OBSTACLE_PRIMAL_TOL` (docs/qp.md). As in
 :class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
 it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
@@ -52,11 +54,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart.control.controllers.mpc import MPC
+from stewart.control.controllers.mpc import _CLAMPED, _NONE, MPC
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
+from stewart.control.fastpath import FAST
 from stewart.control.interfaces import ControlOutput, Estimate
-from stewart.control.qp import HAVE_DAQP, QPProblem, QPResult
+from stewart.control.qp import HAVE_DAQP, DAQPSolver, QPProblem, QPResult
+from stewart.control.qp.daqp_backend import ACTIVE_LOWER, ACTIVE_UPPER
 from stewart.exceptions import InputError, plain
 
 #: The obstacle MPC's QP backend by default: DAQP (a project dependency; ProxSuite if it is
@@ -65,6 +69,17 @@ from stewart.exceptions import InputError, plain
 #: feasible) QP primal infeasible 8-24 times in 10,000 ticks; DAQP solves them in about
 #: 0.25 ms with none (``stewart bench control``).
 OBSTACLE_SOLVER = "daqp" if HAVE_DAQP else "proxsuite"
+#: DAQP's primal feasibility tolerance on the obstacle MPC's QPs. At DAQP's default (1e-6)
+#: a solve may stop at a point that violates a row by a few 1e-7 (a keep-out row in metres)
+#: while the optimum has that row active: on these QPs' flat directions (the Hessian's
+#: condition number is 5e6) the rates then differ from the optimum's by up to 0.01 rad/s,
+#: and which such point is found depends on the start. At 1e-9 that still happened on 2 of
+#: 453 QPs of a closed loop (3e-3 rad/s); at 1e-12 the solves from every start tried (cold,
+#: the slacks at zero, the last working set) agree to 1e-12, in the same iterations from the
+#: controller's start (docs/qp.md).
+OBSTACLE_PRIMAL_TOL = 1e-12
+#: The QP's needed state rows are padded to a multiple of this (``_with_rows``).
+PAD_ROWS = 8
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
 
@@ -193,28 +208,125 @@ class ObstacleMPC(MPC):
         self._upper_obstacle = np.full(self.N, np.inf)
         for k in range(4):     # tick_problem's maps, built now so that no QP tick pays
             self._gradient_maps[k] = self._gradient_map(k, (self.N + 1, 2))
+        # The QP tick in two C calls around the backend (_c_qp_tick): one pass per tick.
+        self._c_obstacle = self._c_tick and self.obstacle.iterations == 1 and len(self._C) > 0
+        if self._c_obstacle:
+            for k in range(4):
+                self._gradient_map_t(k, (self.N + 1, 2))
+        if type(self.solver) is DAQPSolver:     # (see OBSTACLE_PRIMAL_TOL)
+            self.solver = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL,
+                                     iter_limit=self.solver.iter_limit)
+        # This tick's reference rows and keep-out rows, made once (compute, _solve).
+        self._tick_ref: tuple[np.ndarray, np.ndarray] | None = None
+        self._tick_rows: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
 
     def reset(self) -> None:
         super().reset()
         self.last_slack = 0.0
+        # The working set of this tick's and the last tick's QP, with the rows' layout
+        # (the needed state rows, how many, padded to how many), and this QP's layout.
+        self._this_qp = self._last_qp = self._layout = None
         if self.planner is not None:
             self.planner.reset()
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:
+        # The reference rows once per tick (the C tick and the general path both ask).
+        rows = MPC._reference_rows(self, reference)
         if self.planner is not None:     # (the set point and the ball, once per tick)
             x = np.asarray(estimate.x, dtype=float)
             if x.shape == (4,):
-                target = MPC._reference_rows(self, reference)[0]
                 plans = self.planner.plans
-                self.planner.update(target, x[[0, 2]], x[[1, 3]])
+                self.planner.update(rows[0], x[[0, 2]], x[[1, 3]])
                 if self.planner.plans != plans:
                     # A new detour starts at the ball, not where the reference was: the
                     # feed-forward's differences start afresh (one-sided), without a jump.
                     self._ref_past = None
-        return super().compute(estimate, reference, plate_angles)
+            rows = self.planner.rows(rows)
+        self._tick_ref, self._tick_rows = (reference, rows), None
+        # (the last tick's QP working set, if it solved one: _solve_qp's start)
+        self._last_qp, self._this_qp, self._layout = self._this_qp, None, None
+        try:
+            return super().compute(estimate, reference, plate_angles)
+        finally:
+            self._tick_ref = self._tick_rows = None
+
+    def _c_compute(self, estimate: Estimate, reference: np.ndarray,
+                   plate_angles: np.ndarray, t0: float) -> ControlOutput | None:
+        out = super()._c_compute(estimate, reference, plate_angles, t0)
+        if out is None and self._c_obstacle:     # (the C tick left it to the QP)
+            out = self._c_qp_tick(estimate, self._reference_rows(reference), plate_angles,
+                                  t0)
+        return out
+
+    def _c_qp_tick(self, estimate: Estimate, ref: np.ndarray, plate_angles: np.ndarray,
+                   t0: float) -> ControlOutput | None:
+        """:meth:`compute` on a tick that solves the QP: C before and after the backend.
+
+        As the MPC's own C QP tick (``MPC._c_qp_compute``): one C call (``mpc_qp_data``)
+        gives the initial state, the base MPC's linear term and its rows' bounds; the
+        keep-out rows, the stacking and the solve (:meth:`_solve_qp`) follow; one C call
+        after the solve (``mpc_qp_finish``) checks the solution's rates, clips them and
+        gives the command and the plan. The general path's arithmetic (:meth:`_solve`,
+        ``_check``, ``_conclude``; tests/control/test_obstacle_qp.py); None (the general
+        path acts) for an argument that is not a float64 array or a number that is not
+        finite. A failed solve ends in the general path's fallback.
+        """
+        past = self._ref_past
+        gmap = self._gradient_maps_t.get(0 if past is None else len(past))
+        if gmap is None:
+            return None
+        m = len(self._C)
+        g, lo, hi, x0 = np.empty(self.n_z), np.empty(m), np.empty(m), np.empty(NX)
+        d = estimate.d if self.uses_disturbance else self._zero_d
+        lo_c, hi_c, _ = self._row_bounds
+        try:
+            status = FAST.mpc_qp_data(gmap, self._g0, self._row_map_t, lo_c, hi_c,
+                                      *self._model_c, estimate.x, self._x0_tail, d,
+                                      plate_angles, self._u_sent,
+                                      _NONE if past is None else past, ref,
+                                      self._qp_consts[np.inf], x0, g, lo, hi)
+        except (TypeError, ValueError):
+            return None
+        if status != 1:
+            return None
+        made = self._tick_rows
+        self._tick_rows = None
+        rows = (made[1] if made is not None and np.array_equal(made[0], x0)
+                else self.obstacle_rows(x0, d, self._guess()))
+        ux, _ = self._affine_plan(x0, d, ref)
+        base = QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
+        result = self._solve_qp(self._with_rows(base, rows,
+                                                pad=type(self.solver) is DAQPSolver),
+                                ux[:self._n_u])
+        self._remember_reference(ref)
+        if result.status == "solved":
+            n = self.N
+            plan, u, cmd = np.empty((n + 1, NX)), np.empty(self._n_u), np.empty(5)
+            status = FAST.mpc_qp_finish(result.x, self._u_accept, self._umax_all,
+                                        self._S_all_t, x0, d, plate_angles,
+                                        self._tick_consts, plan, u, cmd)
+            if status == 1:
+                self._plan_u = u.reshape(n, NU)
+                self._fallbacks = 0
+                self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
+                self.last_slack = float(np.max(result.x[self.n_z:], initial=0.0))
+                self.last_result = result
+                return ControlOutput(plate_angles=cmd[2:4], plate_rates=cmd[:2],
+                                     status=_CLAMPED if cmd[4] else "ok",
+                                     iterations=result.iterations,
+                                     solve_time=result.solve_time, plan=plan)
+            why = ("QP solution outside the input bounds" if status == 0
+                   else "QP returned a non-finite solution")
+        else:
+            why = f"QP {result.status}"
+        return self._conclude(x0, d, np.array(plate_angles, dtype=float), None, why, result,
+                              [], True, t0)
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
+        tick = self._tick_ref
+        if tick is not None and tick[0] is reference:
+            return tick[1]
         rows = super()._reference_rows(reference)
         return rows if self.planner is None else self.planner.rows(rows)
 
@@ -268,12 +380,17 @@ class ObstacleMPC(MPC):
         return self._with_rows(base, rows if rows is not None
                                else self.obstacle_rows(x0, d, u_guess))
 
-    def _with_rows(self, base: QPProblem, rows: tuple[np.ndarray, np.ndarray]) -> QPProblem:
+    def _with_rows(self, base: QPProblem, rows: tuple[np.ndarray, np.ndarray],
+                   pad: bool = False) -> QPProblem:
         """The base MPC's QP ``base`` with the keep-out rows and their slacks.
 
         The needed state rows (``screen_rows``) and the keep-out rows stacked into one new
         array (the backend sees new rows by identity); the arrays' shapes are right by
         construction, so the problem is built unchecked (the backend checks the numbers).
+        ``pad``: the needed state rows padded with idle rows (a state row with infinite
+        bounds: never active, the same QP) to a multiple of :data:`PAD_ROWS`, so that the
+        QPs come in a few sizes and DAQP keeps a model for each (its Hessian's factor:
+        half a setup; ``DAQPSolver.solve_from``).
         """
         c_rows, lower = rows
         n_z, n_qp = self.n_z, self.n_qp
@@ -289,7 +406,11 @@ class ObstacleMPC(MPC):
             n_k = int(np.count_nonzero(keep))
         else:
             keep, n_k = None, len(lo_state)
-        m = n_k + self.N
+        n_p = n_k
+        if pad and keep is not None:
+            n_p = min(-(-n_k // PAD_ROWS) * PAD_ROWS, len(keep))
+            self._layout = (keep, n_k, n_p)
+        m = n_p + self.N
         c, lo, hi = np.empty((m, n_qp)), np.empty(m), np.empty(m)
         if keep is None:
             c[:n_k], lo[:n_k], hi[:n_k] = self._C_state_ext, lo_state, hi_state
@@ -297,9 +418,13 @@ class ObstacleMPC(MPC):
             np.compress(keep, self._C_state_ext, axis=0, out=c[:n_k])
             np.compress(keep, lo_state, out=lo[:n_k])
             np.compress(keep, hi_state, out=hi[:n_k])
-        c[n_k:] = c_rows
-        lo[n_k:] = lower
-        hi[n_k:] = np.inf
+            if n_p > n_k:
+                c[n_k:n_p] = self._C_state_ext[0]
+                lo[n_k:n_p] = -np.inf
+                hi[n_k:n_p] = np.inf
+        c[n_p:] = c_rows
+        lo[n_p:] = lower
+        hi[n_p:] = np.inf
         return QPProblem.unchecked(self._H_ext, g, c, lo, hi, self._lb_ext, self._ub_ext)
 
     @property
@@ -316,33 +441,111 @@ class ObstacleMPC(MPC):
         # around the guess with zero slacks, solves this tick's QP; it also keeps out of
         # the true circle (the linearisation is conservative) and is a fixed point of
         # further linearise-and-solve passes (the row at the plan itself holds).
-        if not self._keeps_out(self.obstacle_rows(x0, d, self._guess()), u):
+        rows = self.obstacle_rows(x0, d, self._guess())
+        if not self._keeps_out(rows, u):
+            self._tick_rows = (x0, rows)     # (the same rows for this tick's QP: _solve)
             return False
         self.last_slack = 0.0
         return True
+
+    def _affine_plan(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
+                     ) -> tuple[np.ndarray, bool]:
+        """The affine law's rates and states stacked (2N + 6N,); whether they keep every bound.
+
+        The test of ``_unconstrained_tick``, which drops the plan off a bound: here its
+        rates also give the QP's start (:meth:`_solve_qp`).
+        """
+        past = self._ref_past
+        k = 0 if past is None else len(past)
+        maps = self._affine.get(k)
+        if FAST is not None and maps is not None:     # (in C: control/_fastpath.c)
+            ux = np.empty(self._ux_limit.size)
+            parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+            try:
+                keep = FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+            except (TypeError, ValueError):      # (a non-contiguous argument: numpy below)
+                pass
+            else:
+                return ux, bool(keep)
+        maps, v = self._affine_data(x0, d, ref, past)
+        ux = maps[2] @ v
+        return ux, bool((np.abs(ux) <= self._ux_limit).all())
+
+    def _solve_qp(self, problem: QPProblem, rates: np.ndarray | None) -> QPResult:
+        """The backend's solve; on DAQP from a guess of the optimum's working set.
+
+        The slacks and the rows: the last QP's working set when the last tick solved one
+        (the rows matched by what they are: the state row, the keep-out row of the same
+        node; a row new to the QP inactive), else every slack at zero (a cold start
+        spends an iteration pinning each of the 24; the unconstrained minimiser has each
+        one negative). The rate bounds: those that ``rates`` (2N,), the unconstrained
+        plan, reaches or leaves (after a set-point jump, tens of them). The solution is
+        the QP's optimum from any start (tests/control/test_obstacle_qp.py: the cold
+        solve's to DAQP's tolerance); only the iterations change (27 -> 2 at the median,
+        107 -> 77 at most on the benchmark's QPs, docs/qp.md). A solve that fails from
+        the guess is repeated from the slacks at zero.
+        """
+        solver = self.solver
+        if type(solver) is not DAQPSolver:
+            return solver.solve(problem)
+        n_u, n_qp = self._n_u, self.n_qp
+        start = np.zeros(problem.n + problem.n_in, dtype=np.int32)
+        layout = self._layout        # (a later pass of this tick starts from the one before)
+        last = self._this_qp if self._this_qp is not None else self._last_qp
+        warm = last is not None and layout is not None
+        if warm:
+            keep, n_k, n_p = layout
+            ws, keep_last, n_k_last, n_p_last = last
+            start[n_u:n_qp] = ws[n_u:n_qp]
+            if n_k and n_k_last:
+                rows = np.zeros(len(keep), dtype=np.int32)
+                rows[keep_last] = ws[n_qp:n_qp + n_k_last]
+                np.compress(keep, rows, out=start[n_qp:n_qp + n_k])
+            start[n_qp + n_p:] = ws[n_qp + n_p_last:]
+        else:
+            start[n_u:n_qp] = ACTIVE_LOWER
+        if rates is not None:
+            umax = self._umax_all
+            start[:n_u][rates >= umax] = ACTIVE_UPPER
+            start[:n_u][rates <= -umax] = ACTIVE_LOWER
+        result = solver.solve_from(problem, start)
+        if warm and result.status != "solved":
+            start[:] = 0
+            start[n_u:n_qp] = ACTIVE_LOWER
+            result = solver.solve_from(problem, start)
+        ws = solver.working_set()
+        self._this_qp = None if ws is None or layout is None else (ws, *layout)
+        return result
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
                ) -> tuple[np.ndarray | None, str, QPResult]:
         t0, c0 = time.perf_counter(), time.thread_time()
         guess = self._guess()
-        # (for the check below or the first QP)
-        rows = self.obstacle_rows(x0, d, guess)
+        # (for the check below or the first QP: the C tick's, if it made them this tick)
+        made = self._tick_rows
+        self._tick_rows = None
+        rows = (made[1] if made is not None and np.array_equal(made[0], x0)
+                else self.obstacle_rows(x0, d, guess))
+        rates = None
         if self.settings.unconstrained_first:
             # (as in _fast_plan_keeps, for the ticks that the C tick leaves to this path)
-            fast = self._unconstrained_tick(x0, d, ref, self.n_qp, t0, c0,
-                                            keeps=lambda u: self._keeps_out(rows, u))
-            if fast is not None:
+            ux, keep = self._affine_plan(x0, d, ref)
+            rates = ux[:self._n_u]
+            if keep and self._keeps_out(rows, rates):
+                self._fast_states = ux[self._n_u:]
                 self.last_slack = 0.0
-                return fast
+                return rates.reshape(self.N, NU), "", self._unconstrained_result(
+                    rates, self.n_qp, time.perf_counter() - t0, time.thread_time() - c0)
         # The base MPC's part (it depends on the state and the reference, not on the
         # linearisation: the same for every pass), in C where it can (tick_problem).
         base = self.tick_problem(x0, d, ref, self._ref_past)
+        kept = type(self.solver) is DAQPSolver       # (DAQP's model kept: _with_rows)
         u, why, result = None, "", None
         iterations, elapsed, cpu = 0, 0.0, 0.0
         for _ in range(self.obstacle.iterations):
             if rows is None:                      # later passes linearise around the plan
                 rows = self.obstacle_rows(x0, d, guess)
-            result = self.solver.solve(self._with_rows(base, rows))
+            result = self._solve_qp(self._with_rows(base, rows, pad=kept), rates)
             rows = None
             iterations += result.iterations
             elapsed += result.solve_time
@@ -351,6 +554,7 @@ class ObstacleMPC(MPC):
             if u is None:
                 break
             guess = u
+            rates = result.x[:self._n_u]        # (the next pass starts where this one ended)
         if u is not None:
             self.last_slack = float(np.max(result.x[self.n_z:], initial=0.0))
         result = QPResult(result.x, result.status, iterations, elapsed, result.objective,

@@ -10,6 +10,12 @@ dimensions, or after a failure, sets the model up afresh. Only when ``import daq
 (the MPC's C tick) writes the bounds into the kept buffers (:meth:`DAQPSolver.kept_rows`)
 and calls :meth:`DAQPSolver.solve_kept`: no problem object, no copies, no data scan.
 
+A caller that knows a better start than the previous QP's working set (the obstacle MPC:
+its slacks at zero, the rate bounds its unconstrained plan leaves) passes it to
+:meth:`DAQPSolver.solve_from` as DAQP's ``sense`` (which bounds start active, on which side):
+the model is set up afresh with that working set. The solution is the same from any start
+(an active-set method ends at the QP's optimum); only the iterations change.
+
 The box ``lb <= x <= ub`` is DAQP's simple bounds, ``l <= C x <= u`` its general rows
 and ``A x = b`` equality rows (``sense = 5``). DAQP needs a positive definite Hessian (it
 regularises a semidefinite one itself, ``eps_prox``).
@@ -37,6 +43,9 @@ except ImportError:  # pragma: no cover - depends on the environment
 _BIG = 1e30
 _EMPTY = np.zeros(0)
 _EMPTY.setflags(write=False)
+#: DAQP's ``sense`` flags: a constraint active at its upper bound, at its lower bound.
+ACTIVE_UPPER, ACTIVE_LOWER = 1, 3
+_EQUALITY = 5
 _EXITFLAGS = {-1: "primal_infeasible", -2: "cycling", -3: "unbounded", -4: "max_iter",
               -5: "nonconvex", -6: "overdetermined"}
 
@@ -63,6 +72,9 @@ class DAQPSolver(QPSolver):
         self.reset()
 
     def reset(self) -> None:
+        self._lam: np.ndarray | None = None   # the last solve_from's multipliers
+        # solve_from's other models by dimensions, each with its buffers (_switch)
+        self._kept_models: dict[tuple[int, int, int], tuple] = {}
         self._model = None
         self._last: QPProblem | None = None   # the last problem set up or updated
         self._dims: tuple[int, int, int] | None = None
@@ -88,20 +100,21 @@ class DAQPSolver(QPSolver):
             np.minimum(np.maximum(p.u, -_BIG, out=up), _BIG, out=up)
             np.minimum(np.maximum(p.l, -_BIG, out=low), _BIG, out=low)
 
-    def _setup(self, p: QPProblem) -> None:
+    def _setup(self, p: QPProblem, sense: np.ndarray | None = None) -> None:
         n, n_eq, n_in = p.n, p.n_eq, p.n_in
         m = n + n_eq + n_in
         self._upper, self._lower = np.empty(m), np.empty(m)
         self._bounds(p, None)
-        sense = np.zeros(m, dtype=np.int32)
-        sense[n:n + n_eq] = 5                                  # 5: equality
+        if sense is None:
+            sense = np.zeros(m, dtype=np.int32)
+        sense[n:n + n_eq] = _EQUALITY
         model = _daqp.Model()
         model.settings = {"primal_tol": self.primal_tol, "iter_limit": self.iter_limit}
         exitflag, _ = model.setup(np.ascontiguousarray(p.H), np.ascontiguousarray(p.g),
                                   self._rows(p), self._upper, self._lower, sense)
         if exitflag < 0:
             raise RuntimeError(f"DAQP setup failed (exitflag {exitflag})")
-        self._model, self._dims = model, (n, n_eq, n_in)
+        self._model, self._dims, self._sense = model, (n, n_eq, n_in), sense
         self._rows_upper, self._rows_lower = self._upper[n + n_eq:], self._lower[n + n_eq:]
 
     @staticmethod
@@ -113,6 +126,7 @@ class DAQPSolver(QPSolver):
 
     def solve(self, problem: QPProblem) -> QPResult:  # pragma: no cover - needs daqp
         t0 = time.perf_counter()
+        self._lam = None
         last = self._last
         bad = problem.data_error(last)     # (the same Hessian and rows: not rescanned)
         if bad is not None:
@@ -140,6 +154,100 @@ class DAQPSolver(QPSolver):
         if exitflag >= 1:
             return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
         return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    def solve_from(self, problem: QPProblem, start: np.ndarray) -> QPResult:
+        """Solve ``problem`` from the working set ``start``.
+
+        ``start`` (n + n_eq + n_in,), int32: per constraint ``[box; A rows; C rows]``
+        0 (inactive), :data:`ACTIVE_UPPER` or :data:`ACTIVE_LOWER` (the equality rows'
+        entries are overwritten: always active); written to by the call. A model of
+        these dimensions is kept (``update`` with the new data and the working set: the
+        Hessian's factor stays, the rows are rescaled), else set up afresh. The
+        solution is the QP's optimum whatever the start (only the iterations change);
+        the model's later :meth:`solve` calls hot start from where this one ended. The
+        arrays that are the very same objects as the last problem's (a fixed Hessian and
+        box) are not checked again.
+        """
+        t0 = time.perf_counter()
+        self._lam = None
+        m = problem.n + problem.n_eq + problem.n_in
+        if not (isinstance(start, np.ndarray) and start.dtype == np.int32
+                and start.shape == (m,)):
+            got = (f"{start.dtype} array of shape {start.shape}"
+                   if isinstance(start, np.ndarray) else type(start).__name__)
+            raise InputError(f"start: an int32 array of shape ({m},) (box, equality and "
+                             f"inequality rows); got a {got}")
+        dims = (problem.n, problem.n_eq, problem.n_in)
+        if dims != self._dims:
+            self._switch(dims)
+        bad = problem.data_error(self._last)
+        if bad is not None:
+            return failed_result(problem.n, f"invalid: {bad}", self.name, t0)
+        last = self._last
+        try:
+            if self._model is None or dims != self._dims:
+                self._setup(problem, start)
+            else:
+                self._bounds(problem, last)
+                start[problem.n:problem.n + problem.n_eq] = _EQUALITY
+                args = {"f": problem.g, "A": self._rows(problem), "bupper": self._upper,
+                        "blower": self._lower, "sense": start}
+                if problem.H is not last.H:
+                    args["H"] = np.ascontiguousarray(problem.H)
+                exitflag = self._model.update(**args)
+                if exitflag is not None and exitflag < 0:
+                    raise RuntimeError(f"DAQP update failed (exitflag {exitflag})")
+            # (DAQP works on the arrays it was given: keep them alive with the model)
+            self._last, self._sense = problem, start
+            x, fval, exitflag, info = self._model.solve()
+        except Exception as exc:
+            self.reset()
+            return failed_result(problem.n, f"error: {type(exc).__name__}: {exc}", self.name,
+                                 t0)
+        x = np.array(x, dtype=float)
+        if exitflag >= 1:
+            self._lam = info["lam"]
+            return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
+        return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    #: How many models of other dimensions :meth:`solve_from` keeps (the oldest dropped).
+    KEPT_MODELS = 32
+
+    def _switch(self, dims: tuple[int, int, int]) -> None:
+        """Make the kept model of these dimensions the current one (if there is one).
+
+        The current model, with its buffers and its last problem, is kept for its own
+        dimensions: a caller whose QPs come in a few sizes (the obstacle MPC's padded
+        rows) sets each size up once and then only updates it.
+        """
+        kept = self._kept_models
+        if self._model is not None:
+            kept[self._dims] = (self._model, self._last, self._upper, self._lower,
+                                self._rows_upper, self._rows_lower, self._sense)
+            while len(kept) > self.KEPT_MODELS:
+                del kept[next(iter(kept))]
+        state = kept.pop(dims, None)
+        if state is None:
+            self._model, self._last, self._dims = None, None, None
+            return
+        (self._model, self._last, self._upper, self._lower, self._rows_upper,
+         self._rows_lower, self._sense) = state
+        self._dims = dims
+
+    def working_set(self) -> np.ndarray | None:
+        """The last :meth:`solve_from`'s active constraints, as its ``start`` (int32).
+
+        Per constraint ``[box; A rows; C rows]``: :data:`ACTIVE_UPPER`,
+        :data:`ACTIVE_LOWER` or 0, from the solution's multipliers (DAQP's sign: negative
+        at a lower bound); None after a failure or any other call.
+        """
+        lam = self._lam
+        if lam is None:
+            return None
+        ws = np.zeros(len(lam), dtype=np.int32)
+        ws[lam > 0] = ACTIVE_UPPER
+        ws[lam < 0] = ACTIVE_LOWER
+        return ws
 
     def _failure(self, x: np.ndarray, exitflag: int, iterations: int, t0: float) -> QPResult:
         """The result of a solve that stopped without a solution; the model is reset."""
@@ -180,6 +288,7 @@ class DAQPSolver(QPSolver):
         ``failure`` None when solved, else the failed call's result (the model reset;
         ``t0``: the call's start for its time).
         """
+        self._lam = None
         try:
             self._model.update(f=g, bupper=self._upper, blower=self._lower)
             x, fval, exitflag, info = self._model.solve()
