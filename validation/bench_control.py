@@ -106,12 +106,19 @@ GOALS = {
 #: tick on the default backend, and the QP-heavy transients never over 1 ms. The NMPC's
 #: feedback tick (measurement to command; its preparation runs after the command,
 #: docs/nmpc.md) is held to the same: it is the latency the MPC's budget is about.
+#: "Never over 1 ms" is judged on the tick's own work, ``tick_cpu_best`` (per tick the
+#: least CPU time of ``repeats`` runs of the same loop, :func:`best_of_repeats`): a wall
+#: time's maximum here is the host's (the fixed-work floor's own reaches 2-18 ms on a shared
+#: VM), and the thread's CPU time counts the host's steal too. Run with ``repeats`` >= 3.
 BACK_TO_BACK_GOALS = {
     "kf_mpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
-    "kf_mpc_jumps": (("tick", "max_us", 1000.0),),
-    "kf_obstacle_mpc": (("tick", "max_us", 1000.0),),
+    "kf_mpc_jumps": (("tick_cpu_best", "max_us", 1000.0),),
+    "kf_obstacle_mpc": (("tick_cpu_best", "max_us", 1000.0),),
+    "kf_obstacle_mpc_detour": (("tick_cpu_best", "max_us", 1000.0),),
     "kf_nmpc": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
-    "kf_nmpc_jumps": (("tick", "max_us", 1000.0),),
+    "kf_nmpc_jumps": (("tick_cpu_best", "max_us", 1000.0),),
+    "pkf_pmpc": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
+    "pkf_pmpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
 }
 
 #: The QP-heavy transients' goals paced (``paced=True``, with the floor; ``docs/qp.md``):
@@ -119,6 +126,7 @@ BACK_TO_BACK_GOALS = {
 PACED_FLOOR_GOALS = {
     "kf_mpc_jumps": (("tick", "p99_us", 3.0),),
     "kf_obstacle_mpc": (("tick", "p99_us", 3.0),),
+    "kf_obstacle_mpc_detour": (("tick", "p99_us", 3.0),),
     "kf_nmpc_jumps": (("tick", "p99_us", 3.0),),
 }
 
@@ -286,13 +294,18 @@ def _cases() -> dict:
 def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
                           progress: bool = True, paced: bool = True, realtime: int = 0,
                           cases: list[str] | None = None, busy_wait: bool = False,
-                          floor: bool = True) -> dict:
+                          floor: bool = True, repeats: int = 1) -> dict:
     """Run every case (or those named) for ``ticks`` ticks; returns the figures [us].
 
     ``paced``: ticks on the 5 ms grid (module docstring), waiting by sleeping or, with
     ``busy_wait``, spinning; ``realtime``: SCHED_FIFO priority of the loop thread while
-    paced (0: normal scheduling); ``floor``: first :func:`machine_floor` (``"floor"``).
+    paced (0: normal scheduling); ``floor``: first :func:`machine_floor` (``"floor"``);
+    ``repeats``: runs of each case (the same closed loop, tick for tick): the figures are
+    the first run's, and ``tick_cpu_best`` per tick the least CPU time of the runs
+    (:func:`best_of_repeats`).
     """
+    if not (isinstance(repeats, int) and 1 <= repeats <= 20):
+        raise InputError(f"repeats = {repeats!r}: allowed 1 to 20")
     table = _cases()
     names = list(table) if cases is None else cases
     unknown = [n for n in names if n not in table]
@@ -319,10 +332,24 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
             figures["realtime"] = realtime if rt.active else 0
             log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
         after = host_steal_seconds()
+        runs = [log]
+        for _ in range(repeats - 1):          # the same loop again, from a fresh start
+            plant = ReducedModelPlant(stewart, SensorSettings(
+                noise=THESIS_MEASUREMENT_NOISE, seed=0))
+            if paced:
+                plant = PacedPlant(plant, plant.control_dt, busy_wait)
+            again = ControlLoop(params, plant, observer_cls(), make_controller(), reference)
+            with RealtimePriority(realtime if paced else 0), frozen_gc():
+                runs.append(again.run(ticks * again.settings.control_dt,
+                                      ball=(0.05, -0.05)).arrays())
         logs[name] = log
         entry = {}
         for part in PARTS:
             entry[part.removesuffix("_time")] = timing_stats(log[part])
+        best, same = best_of_repeats(runs)
+        entry["tick_cpu_best"] = timing_stats(best)
+        entry["repeats"] = repeats
+        entry["repeats_identical"] = same
         entry["tick_and_prepare"] = timing_stats(log["tick_time"] + log["prepare_time"])
         entry["period_cpu"] = timing_stats(log["tick_cpu_time"] + log["prepare_cpu_time"])
         entry["controller_failures"] = int(np.sum(log["controller_ok"] < 0.5))
@@ -345,6 +372,27 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
                                f"control {control_fastpath.status()}")
     figures["_logs"] = logs
     return figures
+
+
+def best_of_repeats(logs: list[dict]) -> tuple[np.ndarray, bool]:
+    """Per tick, the least ``tick_cpu_time`` over runs of one closed loop [s], (ticks,).
+
+    A case's runs are the same closed loop (the same seeds, the same commands, the same QPs
+    and solver iterations at every tick), so a tick's least CPU time over the runs is its
+    own work, and what one run adds on top is what the machine did to it then (another
+    process's caches, the host's steal, which a guest counts as the thread's CPU time). The
+    second value says whether the runs were indeed the same: equal commands and equal
+    solver iterations at every tick (else the minimum mixes different ticks, and the caller
+    should not judge by it).
+    """
+    first = logs[0]
+    n = min(len(log["tick_cpu_time"]) for log in logs)
+    same = all(len(log["tick_cpu_time"]) == n for log in logs) and all(
+        np.array_equal(log["iterations"][:n], first["iterations"][:n])
+        and np.array_equal(log["plate_angles"][:n], first["plate_angles"][:n])
+        for log in logs[1:])
+    best = np.min(np.stack([log["tick_cpu_time"][:n] for log in logs]), axis=0)
+    return best, bool(same)
 
 
 def host_steal_seconds() -> float | None:
@@ -391,6 +439,8 @@ def goal_verdicts(figures: dict) -> list[dict]:
         if name not in figures:
             continue
         for part, stat, limit in goals:
+            if part not in figures[name]:      # (figures of an older run)
+                continue
             value = figures[name][part][stat]
             verdict = {"case": name, "part": part, "statistic": stat.removesuffix("_us"),
                        "limit_us": limit, "value_us": value, "met": value < limit}
@@ -418,6 +468,8 @@ def format_table(figures: dict) -> str:
         parts = ("observer", "controller", "ik", "tick", "tick_cpu")
         if entry.get("prepare", {}).get("max_us", 0.0) > 0.0:   # (a two-phase controller)
             parts += PREPARE_PARTS
+        if entry.get("repeats", 1) > 1:
+            parts += ("tick_cpu_best",)
         for part in parts:
             f = entry[part]
             ratio = entry.get("over_floor", {}).get(part)
@@ -428,6 +480,11 @@ def format_table(figures: dict) -> str:
         lines.append(f"{'':22s} QP solved in {entry['qp_ticks']} ticks (the others: the "
                      f"unconstrained plan), controller fallbacks: "
                      f"{entry['controller_failures']}, IK refusals: {entry['ik_failures']}")
+        if entry.get("repeats", 1) > 1:
+            lines.append(f"{'':22s} tick_cpu_best: per tick the least CPU time of "
+                         f"{entry['repeats']} runs of the same loop ("
+                         + ("identical ticks" if entry["repeats_identical"] else
+                            "NOT identical: the runs differ, do not judge by it") + ")")
         over = entry["ticks_over_us"]
         lines.append(f"{'':22s} ticks over " + " / ".join(f"{float(k) / 1e3:g}" for k in over)
                      + " ms: " + " / ".join(str(v) for v in over.values()))

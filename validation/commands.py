@@ -264,6 +264,10 @@ def _configure_bench_control(parser: argparse.ArgumentParser) -> None:
                         "thread keeps its core and its caches)")
     parser.add_argument("--cases", nargs="+", metavar="CASE",
                         help="run only these cases (default: all; see the table)")
+    parser.add_argument("--repeats", type=int, default=1, metavar="N",
+                        help="runs of each case, the same closed loop (default 1): the "
+                        "goals' worst tick is per tick the least CPU time of the runs "
+                        "(tick_cpu_best); 3 for the goals")
     parser.add_argument("--no-floor", action="store_true",
                         help="skip the machine floor (a tick of fixed arithmetic, paced "
                         "the same way, timed before the cases)")
@@ -283,7 +287,8 @@ def _run_bench_control(args: argparse.Namespace) -> int:
         raise InputError(f"--realtime = {args.realtime}: allowed 0 (off) or 1-99")
     params = load_params(args.params)
     options = {"paced": not args.unpaced, "realtime": args.realtime, "cases": args.cases,
-               "busy_wait": args.busy_wait, "floor": not args.no_floor}
+               "busy_wait": args.busy_wait, "floor": not args.no_floor,
+               "repeats": args.repeats}
     if args.json:
         with _stdout_to_stderr():
             figures = run_control_benchmark(params, args.ticks, progress=False, **options)
