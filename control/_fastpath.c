@@ -3,10 +3,12 @@
  * Each function is the same arithmetic as lines of numpy in control/observers/kalman.py,
  * control/observers/kalman_platform.py, control/observers/outliers.py,
  * control/observers/mhe_unconstrained.py, control/controllers/mpc_affine.py,
- * control/controllers/mpc_qp.py, control/controllers/mpc.py or
- * control/controllers/mpc_platform.py (kf_step: a whole Kalman tick with its outlier gate;
+ * control/controllers/mpc_qp.py, control/controllers/mpc.py,
+ * control/controllers/mpc_platform.py or control/controllers/obstacle.py (kf_step: a
+ * whole Kalman tick with its outlier gate;
  * mpc_tick: the MPC's whole tick when no bound is active, for eq. 21's six states or a
- * larger model's; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after), in
+ * larger model's; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after;
+ * obstacle_qp: the obstacle MPC's keep-out rows, the QP's stacked rows and DAQP's start), in
  * one call instead of ten to forty numpy calls: on this project's target (CPython, small
  * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
  * arithmetic, and about twice that in a tick after a sleep. Results agree with the
@@ -857,6 +859,202 @@ done:
     return result;
 }
 
+/* A C-contiguous int32 buffer (the obstacle MPC's working sets and row indices); n < 0:
+ * any length. */
+static int get_i32(PyObject *obj, Buf *buf, Py_ssize_t n, int writable, const char *name) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &buf->view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: a C-contiguous int32 array%s is required", name,
+                     writable ? " (writable)" : "");
+        return -1;
+    }
+    buf->held = 1;
+    const char *f = buf->view.format;
+    if (buf->view.itemsize != 4 || f == NULL || (strcmp(f, "i") != 0 && strcmp(f, "=i") != 0
+                                                 && strcmp(f, "l") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: int32 required (format %s)", name, f ? f : "?");
+        return -1;
+    }
+    if (n >= 0 && buf->view.len / 4 != n) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd values, expected %zd", name,
+                     buf->view.len / 4, n);
+        return -1;
+    }
+    return 0;
+}
+
+#define MAX_NODES 256 /* the longest horizon of obstacle_qp */
+
+PyDoc_STRVAR(obstacle_qp_doc,
+"obstacle_qp(Pt, Su, circle, x0, d, plan, Cs, reach, lo_s, hi_s, pad, ws, keep_last,\n"
+"            n_p_last, rates, umax, c, lo, hi, keep, start) -> int\n"
+"\n"
+"The obstacle MPC's QP rows and DAQP start of a tick (ObstacleMPC._c_qp_tick; the same\n"
+"arithmetic as ObstacleMPC.obstacle_rows, _with_rows and _solve_qp). The guess is the\n"
+"previous plan's rates plan (2N; 0 values: none) shifted by one node, zero at the end;\n"
+"the positions predicted from [x0, d, guess] by P = [Sx_pos | Sd_pos | Su_pos] (2N rows,\n"
+"x and y interleaved; Pt = P^T, C-contiguous; Su = Su_pos, C-contiguous (2N, 2N)) give\n"
+"the keep-out rows round circle = [cx, cy, r] (unit normals; a position within 1e-9 of\n"
+"the centre takes the normal away from the ball's x0[0], x0[2], or [1, 0]). The state\n"
+"rows Cs (m_s, n_qp) that some rate can violate ((lo_s > -reach) | (hi_s < reach)) are\n"
+"kept, their indices written to keep (m_s int32, the first n_k), padded with idle rows\n"
+"(Cs[0], bounds -inf, inf) to n_p = min(ceil(n_k / pad) pad, m_s), and followed by the N\n"
+"keep-out rows with their slack's identity (n_qp = n_z + N) and bounds [lower, inf]: the\n"
+"first n_p + N rows of c (at least (m_s + N) n_qp values), lo and hi. start (int32, at\n"
+"least n_qp + m_s + N) gets DAQP's start: the last working set ws (n_qp + n_p_last + N;\n"
+"0 values: none) on the slacks and rows (the state rows matched by their indices\n"
+"keep_last, int32), else the slacks at their lower bound (3); the rates' bounds that\n"
+"rates (2N) reaches or leaves (+-umax) active (1 upper, 3 lower). Returns n_k; -1 if an\n"
+"input or a row's bound is not finite (the outputs then undefined).");
+
+static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 21) {
+        PyErr_Format(PyExc_TypeError, "obstacle_qp takes 21 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { ND_ = 2, UPPER_ = 1, LOWER_ = 3 };
+    Buf b[21] = {0};
+    static const char *names[21] = {"Pt", "Su", "circle", "x0", "d", "plan", "Cs", "reach",
+                                    "lo_s", "hi_s", "pad", "ws", "keep_last", "n_p_last",
+                                    "rates", "umax", "c", "lo", "hi", "keep", "start"};
+    PyObject *result = NULL;
+    Py_ssize_t pad = PyLong_AsSsize_t(args[10]), n_p_last = PyLong_AsSsize_t(args[13]);
+    if ((pad == -1 || n_p_last == -1) && PyErr_Occurred()) return NULL;
+    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[14], &b[14], -1, 0, names[14])
+            || get(args[7], &b[7], -1, 0, names[7]) || get(args[5], &b[5], -1, 0, names[5])
+            || get(args[6], &b[6], -1, 0, names[6])
+            || get_i32(args[11], &b[11], -1, 0, names[11])
+            || get_i32(args[12], &b[12], -1, 0, names[12])) goto done;
+    Py_ssize_t nx = length(&b[3]), nu = length(&b[14]), ms = length(&b[7]);
+    Py_ssize_t horizon = nu / 2, ncols = nx + ND_ + nu;
+    Py_ssize_t nqp = ms > 0 ? length(&b[6]) / ms : 0, nz = nqp - horizon;
+    Py_ssize_t nws = b[11].view.len / 4, nkl = b[12].view.len / 4;
+    if (nu < 2 || nu % 2 != 0 || horizon > MAX_NODES || nx < 3 || nx > MAX_X
+            || ncols > MAX_V || ms < 1 || ms > MAX_ROWS || length(&b[6]) != ms * nqp
+            || nz < nu || pad < 1 || (length(&b[5]) != 0 && length(&b[5]) != nu)
+            || (nws != 0 && (n_p_last < nkl || n_p_last > ms
+                             || nws != nqp + n_p_last + horizon))) {
+        PyErr_Format(PyExc_ValueError, "obstacle_qp: x0 %zd values (3 to %d), rates %zd "
+                     "(2N, even, N at most %d), %zd state rows (1 to %d) of %zd values "
+                     "(n_qp = n_z + N, n_z >= 2N), plan %zd (0 or 2N), pad %zd (>= 1), ws "
+                     "%zd (0 or n_qp + n_p_last + N), keep_last %zd (at most n_p_last %zd, "
+                     "at most the state rows)", nx, MAX_X, nu, MAX_NODES, ms, MAX_ROWS,
+                     ms > 0 ? length(&b[6]) / ms : 0, length(&b[5]), pad, nws, nkl,
+                     n_p_last);
+        goto done;
+    }
+    if (get(args[0], &b[0], ncols * nu, 0, names[0]) || get(args[1], &b[1], nu * nu, 0, names[1])
+            || get(args[2], &b[2], 3, 0, names[2]) || get(args[4], &b[4], ND_, 0, names[4])
+            || get(args[8], &b[8], ms, 0, names[8]) || get(args[9], &b[9], ms, 0, names[9])
+            || get(args[15], &b[15], nu, 0, names[15])
+            || get(args[16], &b[16], -1, 1, names[16]) || get(args[17], &b[17], -1, 1, names[17])
+            || get(args[18], &b[18], -1, 1, names[18])
+            || get_i32(args[19], &b[19], ms, 1, names[19])
+            || get_i32(args[20], &b[20], -1, 1, names[20])) goto done;
+    if (length(&b[16]) < (ms + horizon) * nqp || length(&b[17]) < ms + horizon
+            || length(&b[18]) < ms + horizon || b[20].view.len / 4 < nqp + ms + horizon) {
+        PyErr_Format(PyExc_ValueError, "obstacle_qp: c %zd, lo %zd, hi %zd, start %zd values: "
+                     "at least %zd, %zd, %zd, %zd", length(&b[16]), length(&b[17]),
+                     length(&b[18]), b[20].view.len / 4, (ms + horizon) * nqp, ms + horizon,
+                     ms + horizon, nqp + ms + horizon);
+        goto done;
+    }
+    const int *ws = (const int *)b[11].view.buf, *keep_last = (const int *)b[12].view.buf;
+    for (Py_ssize_t j = 0; j < nkl; ++j) {
+        if (keep_last[j] < 0 || keep_last[j] >= ms) {
+            PyErr_Format(PyExc_ValueError, "obstacle_qp: keep_last[%zd] = %d: a state row "
+                         "(0 to %zd)", j, keep_last[j], ms - 1);
+            goto done;
+        }
+    }
+    const double *x0 = data(&b[3]), *d = data(&b[4]), *plan = data(&b[5]);
+    const double *circle = data(&b[2]), *rates = data(&b[14]), *umax = data(&b[15]);
+    const double *lo_s = data(&b[8]), *hi_s = data(&b[9]), *reach = data(&b[7]);
+    const double *Cs = data(&b[6]), *Su = data(&b[1]), *Pt = data(&b[0]);
+    double *c = data(&b[16]), *lo = data(&b[17]), *hi = data(&b[18]);
+    int *keep = (int *)b[19].view.buf, *start = (int *)b[20].view.buf;
+    long status = -1;
+    if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, length(&b[5]))
+            || !all_finite(circle, 3) || !all_finite(rates, nu)) goto finish;
+    /* The positions: free = [Sx_pos | Sd_pos] [x0, d], pbar = free + Su_pos guess. */
+    double v[MAX_V], free_[2 * MAX_NODES], pbar[2 * MAX_NODES];
+    memcpy(v, x0, (size_t)nx * sizeof(double));
+    memcpy(v + nx, d, ND_ * sizeof(double));
+    double *guess = v + nx + ND_;
+    for (Py_ssize_t i = 0; i < nu; ++i)
+        guess[i] = (length(&b[5]) && i + 2 < nu) ? plan[i + 2] : 0.0;
+    matvec_t(Pt, v, free_, nu, nx + ND_, 0);
+    memcpy(pbar, free_, (size_t)nu * sizeof(double));
+    matvec_t(Pt + (nx + ND_) * nu, guess, pbar, nu, nu, 1);
+    const double cx = circle[0], cy = circle[1], r = circle[2];
+    /* The state rows that some rate can violate, padded with idle ones. */
+    Py_ssize_t nk = 0;
+    for (Py_ssize_t i = 0; i < ms; ++i) {
+        if (lo_s[i] > -reach[i] || hi_s[i] < reach[i]) keep[nk++] = (int)i;
+    }
+    Py_ssize_t np_ = (nk + pad - 1) / pad * pad;
+    if (np_ > ms) np_ = ms;
+    for (Py_ssize_t j = 0; j < nk; ++j) {
+        memcpy(c + j * nqp, Cs + (Py_ssize_t)keep[j] * nqp, (size_t)nqp * sizeof(double));
+        lo[j] = lo_s[keep[j]];
+        hi[j] = hi_s[keep[j]];
+    }
+    for (Py_ssize_t j = nk; j < np_; ++j) {
+        memcpy(c + j * nqp, Cs, (size_t)nqp * sizeof(double));
+        lo[j] = -INFINITY;
+        hi[j] = INFINITY;
+    }
+    /* The keep-out rows: n_i^T (Su_pos u)_i + s_i >= rhs_i - n_i^T (free_i - c). */
+    double ax = x0[0] - cx, ay = x0[2] - cy, an = sqrt(ax * ax + ay * ay);
+    for (Py_ssize_t i = 0; i < horizon; ++i) {
+        double rx = pbar[2 * i] - cx, ry = pbar[2 * i + 1] - cy, dist = hypot(rx, ry);
+        double nxi, nyi, rhs;
+        if (dist > 1e-9) {
+            nxi = rx / dist;
+            nyi = ry / dist;
+            rhs = (r * r + dist * dist) / (2.0 * dist);
+        } else {     /* a predicted position at the centre: push away from the ball */
+            nxi = an > 1e-9 ? ax / an : 1.0;
+            nyi = an > 1e-9 ? ay / an : 0.0;
+            rhs = r;
+        }
+        double *row = c + (np_ + i) * nqp;
+        const double *sx = Su + 2 * i * nu, *sy = sx + nu;
+        for (Py_ssize_t j = 0; j < nu; ++j) row[j] = nxi * sx[j] + nyi * sy[j];
+        for (Py_ssize_t j = nu; j < nqp; ++j) row[j] = 0.0;
+        row[nz + i] = 1.0;
+        lo[np_ + i] = rhs - (nxi * (free_[2 * i] - cx) + nyi * (free_[2 * i + 1] - cy));
+        hi[np_ + i] = INFINITY;
+    }
+    if (!all_finite(lo + np_, horizon)) goto finish;
+    /* DAQP's start. */
+    Py_ssize_t nstart = nqp + np_ + horizon;
+    memset(start, 0, (size_t)nstart * sizeof(int));
+    if (nws) {
+        memcpy(start + nu, ws + nu, (size_t)(nqp - nu) * sizeof(int));
+        if (nk && nkl) {
+            int rows[MAX_ROWS];
+            memset(rows, 0, (size_t)ms * sizeof(int));
+            for (Py_ssize_t j = 0; j < nkl; ++j) rows[keep_last[j]] = ws[nqp + j];
+            for (Py_ssize_t j = 0; j < nk; ++j) start[nqp + j] = rows[keep[j]];
+        }
+        memcpy(start + nqp + np_, ws + nqp + n_p_last, (size_t)horizon * sizeof(int));
+    } else {
+        for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = LOWER_;
+    }
+    for (Py_ssize_t j = 0; j < nu; ++j) {
+        if (rates[j] <= -umax[j]) start[j] = LOWER_;
+        else if (rates[j] >= umax[j]) start[j] = UPPER_;
+    }
+    status = (long)nk;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 21);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"mhe_fused", (PyCFunction)(void (*)(void))mhe_fused, METH_FASTCALL, mhe_fused_doc},
     {"affine_check", (PyCFunction)(void (*)(void))affine_check, METH_FASTCALL,
@@ -871,6 +1069,8 @@ static PyMethodDef methods[] = {
      mpc_qp_data_doc},
     {"mpc_qp_finish", (PyCFunction)(void (*)(void))mpc_qp_finish, METH_FASTCALL,
      mpc_qp_finish_doc},
+    {"obstacle_qp", (PyCFunction)(void (*)(void))obstacle_qp, METH_FASTCALL,
+     obstacle_qp_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -82,6 +82,8 @@ OBSTACLE_PRIMAL_TOL = 1e-12
 PAD_ROWS = 8
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
+_NO_INDEX = np.zeros(0, dtype=np.int32)     # (no last working set: obstacle_qp)
+_NO_INDEX.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,16 @@ class ObstacleMPC(MPC):
         if type(self.solver) is DAQPSolver:     # (see OBSTACLE_PRIMAL_TOL)
             self.solver = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL,
                                      iter_limit=self.solver.iter_limit)
+        # The keep-out rows, the stacked rows and DAQP's start in one C call
+        # (obstacle_qp, _c_keepout_qp): the position maps [Sx | Sd | Su] transposed.
+        self._c_keepout = (self._c_obstacle and self.obstacle.screen_rows
+                           and type(self.solver) is DAQPSolver
+                           and hasattr(FAST, "obstacle_qp"))
+        self._pos_maps_t = np.ascontiguousarray(
+            np.hstack([self._sx_pos, self._sd_pos, self._su_pos]).T)
+        self._su_pos_c = np.ascontiguousarray(self._su_pos)
+        self._circle = np.array([*self.obstacle.centre, self.obstacle.radius])
+        self._C_state_c = np.ascontiguousarray(self._C_state_ext)
         # This tick's reference rows and keep-out rows, made once (compute, _solve).
         self._tick_ref: tuple[np.ndarray, np.ndarray] | None = None
         self._tick_rows: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
@@ -280,6 +292,11 @@ class ObstacleMPC(MPC):
         g, lo, hi, x0 = np.empty(self.n_z), np.empty(m), np.empty(m), np.empty(NX)
         d = estimate.d if self.uses_disturbance else self._zero_d
         lo_c, hi_c, _ = self._row_bounds
+        g_qp = None
+        if self._c_keepout:     # (the base MPC's linear term straight into the QP's)
+            g_qp = np.empty(self.n_qp)
+            g_qp[self.n_z:] = self._g_obstacle
+            g = g_qp[:self.n_z]
         try:
             status = FAST.mpc_qp_data(gmap, self._g0, self._row_map_t, lo_c, hi_c,
                                       *self._model_c, estimate.x, self._x0_tail, d,
@@ -290,15 +307,21 @@ class ObstacleMPC(MPC):
             return None
         if status != 1:
             return None
+        ux, _ = self._affine_plan(x0, d, ref)
+        rates = ux[:self._n_u]
         made = self._tick_rows
         self._tick_rows = None
-        rows = (made[1] if made is not None and np.array_equal(made[0], x0)
-                else self.obstacle_rows(x0, d, self._guess()))
-        ux, _ = self._affine_plan(x0, d, ref)
-        base = QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
-        result = self._solve_qp(self._with_rows(base, rows,
-                                                pad=type(self.solver) is DAQPSolver),
-                                ux[:self._n_u])
+        started = (self._c_keepout_qp(x0, d, g_qp, lo, hi, rates) if g_qp is not None
+                   else None)
+        if started is not None:
+            result = self._solve_started(*started)
+        else:
+            rows = (made[1] if made is not None and np.array_equal(made[0], x0)
+                    else self.obstacle_rows(x0, d, self._guess()))
+            base = QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
+            result = self._solve_qp(self._with_rows(base, rows,
+                                                    pad=type(self.solver) is DAQPSolver),
+                                    rates)
         self._remember_reference(ref)
         if result.status == "solved":
             n = self.N
@@ -322,6 +345,48 @@ class ObstacleMPC(MPC):
             why = f"QP {result.status}"
         return self._conclude(x0, d, np.array(plate_angles, dtype=float), None, why, result,
                               [], True, t0)
+
+    def _c_keepout_qp(self, x0: np.ndarray, d: np.ndarray, g: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray, rates: np.ndarray
+                      ) -> tuple[QPProblem, np.ndarray, bool] | None:
+        """The tick's QP and DAQP's start in one C call (``obstacle_qp``), or None.
+
+        The same QP as :meth:`_with_rows` (padded) of :meth:`obstacle_rows` around
+        :meth:`_guess`, and the same start as :meth:`_solve_qp` (rates ``rates`` (2N,)):
+        ``g`` (n_qp,) the QP's linear term, ``lo``, ``hi`` (m_s,) the base MPC's rows'
+        bounds. Returns ``(problem, start, warm)`` for :meth:`_solve_started`; None (the
+        numpy path acts) for a number that is not finite or an argument the kernel
+        refuses.
+        """
+        m_s, n, n_qp = len(self._C), self.N, self.n_qp
+        c = np.empty((m_s + n, n_qp))
+        lo_all, hi_all = np.empty(m_s + n), np.empty(m_s + n)
+        keep = np.empty(m_s, dtype=np.int32)
+        start = np.empty(n_qp + m_s + n, dtype=np.int32)
+        last = self._this_qp if self._this_qp is not None else self._last_qp
+        if last is None:
+            ws = keep_last = _NO_INDEX
+            n_p_last = 0
+        else:
+            ws, keep_last, _, n_p_last = last
+            if keep_last.dtype != np.int32:       # (a mask, from the numpy path's tick)
+                keep_last = np.flatnonzero(keep_last).astype(np.int32)
+        plan = _NONE if self._plan_u is None else self._plan_u.ravel()
+        try:
+            n_k = FAST.obstacle_qp(self._pos_maps_t, self._su_pos_c, self._circle, x0, d,
+                                   plan, self._C_state_c, self._row_reach, lo, hi, PAD_ROWS,
+                                   ws, keep_last, n_p_last, rates, self._umax_all, c,
+                                   lo_all, hi_all, keep, start)
+        except (TypeError, ValueError):
+            return None
+        if n_k < 0:
+            return None
+        n_p = min(-(-n_k // PAD_ROWS) * PAD_ROWS, m_s)
+        m = n_p + n
+        self._layout = (keep[:n_k], n_k, n_p)
+        problem = QPProblem.unchecked(self._H_ext, g, c[:m], lo_all[:m], hi_all[:m],
+                                      self._lb_ext, self._ub_ext)
+        return problem, start[:n_qp + m], last is not None
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
         tick = self._tick_ref
@@ -508,12 +573,22 @@ class ObstacleMPC(MPC):
             umax = self._umax_all
             start[:n_u][rates >= umax] = ACTIVE_UPPER
             start[:n_u][rates <= -umax] = ACTIVE_LOWER
+        return self._solve_started(problem, start, warm)
+
+    def _solve_started(self, problem: QPProblem, start: np.ndarray, warm: bool) -> QPResult:
+        """DAQP's solve from ``start`` (:meth:`_solve_qp`); its working set kept.
+
+        ``warm``: ``start`` holds the last QP's working set (a failed solve is then
+        repeated from the slacks at zero).
+        """
+        solver = self.solver
         result = solver.solve_from(problem, start)
         if warm and result.status != "solved":
             start[:] = 0
-            start[n_u:n_qp] = ACTIVE_LOWER
+            start[self._n_u:self.n_qp] = ACTIVE_LOWER
             result = solver.solve_from(problem, start)
         ws = solver.working_set()
+        layout = self._layout
         self._this_qp = None if ws is None or layout is None else (ws, *layout)
         return result
 
