@@ -886,81 +886,87 @@ static int get_i32(PyObject *obj, Buf *buf, Py_ssize_t n, int writable, const ch
 #define MAX_NODES 256 /* the longest horizon of obstacle_qp */
 
 PyDoc_STRVAR(obstacle_qp_doc,
-"obstacle_qp(Pt, Su, circle, x0, d, plan, Cs, reach, lo_s, hi_s, pad, ws, keep_last,\n"
-"            n_p_last, rates, umax, c, lo, hi, keep, start) -> int\n"
+"obstacle_qp(Pt, Su, consts, x0, d, plan, Cs, reach, lo_s, hi_s, box_lo, box_hi, pad,\n"
+"            lam, keep_last, n_p_last, rates, umax, c, lower, upper, keep, start) -> int\n"
 "\n"
-"The obstacle MPC's QP rows and DAQP start of a tick (ObstacleMPC._c_qp_tick; the same\n"
-"arithmetic as ObstacleMPC.obstacle_rows, _with_rows and _solve_qp). The guess is the\n"
-"previous plan's rates plan (2N; 0 values: none) shifted by one node, zero at the end;\n"
-"the positions predicted from [x0, d, guess] by P = [Sx_pos | Sd_pos | Su_pos] (2N rows,\n"
-"x and y interleaved; Pt = P^T, C-contiguous; Su = Su_pos, C-contiguous (2N, 2N)) give\n"
-"the keep-out rows round circle = [cx, cy, r] (unit normals; a position within 1e-9 of\n"
-"the centre takes the normal away from the ball's x0[0], x0[2], or [1, 0]). The state\n"
-"rows Cs (m_s, n_qp) that some rate can violate ((lo_s > -reach) | (hi_s < reach)) are\n"
-"kept, their indices written to keep (m_s int32, the first n_k), padded with idle rows\n"
-"(Cs[0], bounds -inf, inf) to n_p = min(ceil(n_k / pad) pad, m_s), and followed by the N\n"
-"keep-out rows with their slack's identity (n_qp = n_z + N) and bounds [lower, inf]: the\n"
-"first n_p + N rows of c (at least (m_s + N) n_qp values), lo and hi. start (int32, at\n"
-"least n_qp + m_s + N) gets DAQP's start: the last working set ws (n_qp + n_p_last + N;\n"
-"0 values: none) on the slacks and rows (the state rows matched by their indices\n"
-"keep_last, int32), else the slacks at their lower bound (3); the rates' bounds that\n"
-"rates (2N) reaches or leaves (+-umax) active (1 upper, 3 lower). Returns n_k; -1 if an\n"
-"input or a row's bound is not finite (the outputs then undefined).");
+"The obstacle MPC's QP rows, DAQP's bounds and DAQP's start of a tick\n"
+"(ObstacleMPC._c_keepout_qp; the same arithmetic as ObstacleMPC.obstacle_rows,\n"
+"_with_rows and _solve_qp). The guess is the previous plan's rates plan (2N; 0 values:\n"
+"none) shifted by one node, zero at the end; the positions predicted from [x0, d, guess]\n"
+"by P = [Sx_pos | Sd_pos | Su_pos] (2N rows, x and y interleaved; Pt = P^T and Su =\n"
+"Su_pos (2N, 2N), C-contiguous) give the keep-out rows round consts = [cx, cy, r, clip]\n"
+"(unit normals; a position within 1e-9 of the centre takes the normal away from the\n"
+"ball's x0[0], x0[2], or [1, 0]). The state rows Cs (m_s, n_qp) that some rate can\n"
+"violate ((lo_s > -reach) | (hi_s < reach)) are kept, their indices written to keep (m_s\n"
+"int32, the first n_k), padded with idle rows (Cs[0], no bounds) to n_p = min(ceil(n_k /\n"
+"pad) pad, m_s), and followed by the N keep-out rows with their slack's identity (n_qp =\n"
+"n_z + N; bounds [lower, none]): the first n_p + N rows of c (at least (m_s + N) n_qp\n"
+"values). lower, upper (at least n_qp + m_s + N) get DAQP's bounds [box_lo, box_hi; the\n"
+"rows'] clipped to +-clip (DAQP's bound for none). start (int32, the same size) gets\n"
+"DAQP's start: the working set of the last QP's multipliers lam (n_qp + n_p_last + N;\n"
+"0 values: none; > 0 upper, < 0 lower) on the slacks and rows (the state rows matched\n"
+"by their indices keep_last, int32), else the slacks at their lower bound (3); the\n"
+"rates' bounds that rates (2N) reaches or leaves (+-umax) active (1 upper, 3 lower).\n"
+"Returns n_k; -1 if an input or a row's bound is not finite (the outputs then\n"
+"undefined).");
 
 static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 21) {
-        PyErr_Format(PyExc_TypeError, "obstacle_qp takes 21 arguments (%zd given)", nargs);
+    if (nargs != 23) {
+        PyErr_Format(PyExc_TypeError, "obstacle_qp takes 23 arguments (%zd given)", nargs);
         return NULL;
     }
     enum { ND_ = 2, UPPER_ = 1, LOWER_ = 3 };
-    Buf b[21] = {0};
-    static const char *names[21] = {"Pt", "Su", "circle", "x0", "d", "plan", "Cs", "reach",
-                                    "lo_s", "hi_s", "pad", "ws", "keep_last", "n_p_last",
-                                    "rates", "umax", "c", "lo", "hi", "keep", "start"};
+    Buf b[23] = {0};
+    static const char *names[23] = {"Pt", "Su", "consts", "x0", "d", "plan", "Cs", "reach",
+                                    "lo_s", "hi_s", "box_lo", "box_hi", "pad", "lam",
+                                    "keep_last", "n_p_last", "rates", "umax", "c", "lower",
+                                    "upper", "keep", "start"};
     PyObject *result = NULL;
-    Py_ssize_t pad = PyLong_AsSsize_t(args[10]), n_p_last = PyLong_AsSsize_t(args[13]);
+    Py_ssize_t pad = PyLong_AsSsize_t(args[12]), n_p_last = PyLong_AsSsize_t(args[15]);
     if ((pad == -1 || n_p_last == -1) && PyErr_Occurred()) return NULL;
-    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[14], &b[14], -1, 0, names[14])
+    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[16], &b[16], -1, 0, names[16])
             || get(args[7], &b[7], -1, 0, names[7]) || get(args[5], &b[5], -1, 0, names[5])
-            || get(args[6], &b[6], -1, 0, names[6])
-            || get_i32(args[11], &b[11], -1, 0, names[11])
-            || get_i32(args[12], &b[12], -1, 0, names[12])) goto done;
-    Py_ssize_t nx = length(&b[3]), nu = length(&b[14]), ms = length(&b[7]);
+            || get(args[6], &b[6], -1, 0, names[6]) || get(args[13], &b[13], -1, 0, names[13])
+            || get_i32(args[14], &b[14], -1, 0, names[14])) goto done;
+    Py_ssize_t nx = length(&b[3]), nu = length(&b[16]), ms = length(&b[7]);
     Py_ssize_t horizon = nu / 2, ncols = nx + ND_ + nu;
     Py_ssize_t nqp = ms > 0 ? length(&b[6]) / ms : 0, nz = nqp - horizon;
-    Py_ssize_t nws = b[11].view.len / 4, nkl = b[12].view.len / 4;
+    Py_ssize_t nlam = length(&b[13]), nkl = b[14].view.len / 4;
     if (nu < 2 || nu % 2 != 0 || horizon > MAX_NODES || nx < 3 || nx > MAX_X
             || ncols > MAX_V || ms < 1 || ms > MAX_ROWS || length(&b[6]) != ms * nqp
             || nz < nu || pad < 1 || (length(&b[5]) != 0 && length(&b[5]) != nu)
-            || (nws != 0 && (n_p_last < nkl || n_p_last > ms
-                             || nws != nqp + n_p_last + horizon))) {
+            || (nlam != 0 && (n_p_last < nkl || n_p_last > ms
+                              || nlam != nqp + n_p_last + horizon))) {
         PyErr_Format(PyExc_ValueError, "obstacle_qp: x0 %zd values (3 to %d), rates %zd "
                      "(2N, even, N at most %d), %zd state rows (1 to %d) of %zd values "
-                     "(n_qp = n_z + N, n_z >= 2N), plan %zd (0 or 2N), pad %zd (>= 1), ws "
+                     "(n_qp = n_z + N, n_z >= 2N), plan %zd (0 or 2N), pad %zd (>= 1), lam "
                      "%zd (0 or n_qp + n_p_last + N), keep_last %zd (at most n_p_last %zd, "
                      "at most the state rows)", nx, MAX_X, nu, MAX_NODES, ms, MAX_ROWS,
-                     ms > 0 ? length(&b[6]) / ms : 0, length(&b[5]), pad, nws, nkl,
+                     ms > 0 ? length(&b[6]) / ms : 0, length(&b[5]), pad, nlam, nkl,
                      n_p_last);
         goto done;
     }
     if (get(args[0], &b[0], ncols * nu, 0, names[0]) || get(args[1], &b[1], nu * nu, 0, names[1])
-            || get(args[2], &b[2], 3, 0, names[2]) || get(args[4], &b[4], ND_, 0, names[4])
+            || get(args[2], &b[2], 4, 0, names[2]) || get(args[4], &b[4], ND_, 0, names[4])
             || get(args[8], &b[8], ms, 0, names[8]) || get(args[9], &b[9], ms, 0, names[9])
-            || get(args[15], &b[15], nu, 0, names[15])
-            || get(args[16], &b[16], -1, 1, names[16]) || get(args[17], &b[17], -1, 1, names[17])
-            || get(args[18], &b[18], -1, 1, names[18])
-            || get_i32(args[19], &b[19], ms, 1, names[19])
-            || get_i32(args[20], &b[20], -1, 1, names[20])) goto done;
-    if (length(&b[16]) < (ms + horizon) * nqp || length(&b[17]) < ms + horizon
-            || length(&b[18]) < ms + horizon || b[20].view.len / 4 < nqp + ms + horizon) {
-        PyErr_Format(PyExc_ValueError, "obstacle_qp: c %zd, lo %zd, hi %zd, start %zd values: "
-                     "at least %zd, %zd, %zd, %zd", length(&b[16]), length(&b[17]),
-                     length(&b[18]), b[20].view.len / 4, (ms + horizon) * nqp, ms + horizon,
-                     ms + horizon, nqp + ms + horizon);
+            || get(args[10], &b[10], nqp, 0, names[10])
+            || get(args[11], &b[11], nqp, 0, names[11])
+            || get(args[17], &b[17], nu, 0, names[17])
+            || get(args[18], &b[18], -1, 1, names[18]) || get(args[19], &b[19], -1, 1, names[19])
+            || get(args[20], &b[20], -1, 1, names[20])
+            || get_i32(args[21], &b[21], ms, 1, names[21])
+            || get_i32(args[22], &b[22], -1, 1, names[22])) goto done;
+    Py_ssize_t total = nqp + ms + horizon;
+    if (length(&b[18]) < (ms + horizon) * nqp || length(&b[19]) < total
+            || length(&b[20]) < total || b[22].view.len / 4 < total) {
+        PyErr_Format(PyExc_ValueError, "obstacle_qp: c %zd, lower %zd, upper %zd, start %zd "
+                     "values: at least %zd, %zd, %zd, %zd", length(&b[18]), length(&b[19]),
+                     length(&b[20]), b[22].view.len / 4, (ms + horizon) * nqp, total, total,
+                     total);
         goto done;
     }
-    const int *ws = (const int *)b[11].view.buf, *keep_last = (const int *)b[12].view.buf;
+    const int *keep_last = (const int *)b[14].view.buf;
     for (Py_ssize_t j = 0; j < nkl; ++j) {
         if (keep_last[j] < 0 || keep_last[j] >= ms) {
             PyErr_Format(PyExc_ValueError, "obstacle_qp: keep_last[%zd] = %d: a state row "
@@ -969,14 +975,16 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
         }
     }
     const double *x0 = data(&b[3]), *d = data(&b[4]), *plan = data(&b[5]);
-    const double *circle = data(&b[2]), *rates = data(&b[14]), *umax = data(&b[15]);
+    const double *consts = data(&b[2]), *rates = data(&b[16]), *umax = data(&b[17]);
     const double *lo_s = data(&b[8]), *hi_s = data(&b[9]), *reach = data(&b[7]);
     const double *Cs = data(&b[6]), *Su = data(&b[1]), *Pt = data(&b[0]);
-    double *c = data(&b[16]), *lo = data(&b[17]), *hi = data(&b[18]);
-    int *keep = (int *)b[19].view.buf, *start = (int *)b[20].view.buf;
+    const double *lam = data(&b[13]), *box_lo = data(&b[10]), *box_hi = data(&b[11]);
+    double *c = data(&b[18]), *lower = data(&b[19]), *upper = data(&b[20]);
+    int *keep = (int *)b[21].view.buf, *start = (int *)b[22].view.buf;
     long status = -1;
     if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, length(&b[5]))
-            || !all_finite(circle, 3) || !all_finite(rates, nu)) goto finish;
+            || !all_finite(consts, 3) || !all_finite(rates, nu)) goto finish;
+    const double cx = consts[0], cy = consts[1], r = consts[2], clip = consts[3];
     /* The positions: free = [Sx_pos | Sd_pos] [x0, d], pbar = free + Su_pos guess. */
     double v[MAX_V], free_[2 * MAX_NODES], pbar[2 * MAX_NODES];
     memcpy(v, x0, (size_t)nx * sizeof(double));
@@ -987,8 +995,12 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
     matvec_t(Pt, v, free_, nu, nx + ND_, 0);
     memcpy(pbar, free_, (size_t)nu * sizeof(double));
     matvec_t(Pt + (nx + ND_) * nu, guess, pbar, nu, nu, 1);
-    const double cx = circle[0], cy = circle[1], r = circle[2];
-    /* The state rows that some rate can violate, padded with idle ones. */
+    /* The box, then the state rows that some rate can violate, padded with idle ones. */
+    for (Py_ssize_t j = 0; j < nqp; ++j) {
+        lower[j] = fmin(fmax(box_lo[j], -clip), clip);
+        upper[j] = fmin(fmax(box_hi[j], -clip), clip);
+    }
+    double *lo = lower + nqp, *hi = upper + nqp;
     Py_ssize_t nk = 0;
     for (Py_ssize_t i = 0; i < ms; ++i) {
         if (lo_s[i] > -reach[i] || hi_s[i] < reach[i]) keep[nk++] = (int)i;
@@ -997,13 +1009,13 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (np_ > ms) np_ = ms;
     for (Py_ssize_t j = 0; j < nk; ++j) {
         memcpy(c + j * nqp, Cs + (Py_ssize_t)keep[j] * nqp, (size_t)nqp * sizeof(double));
-        lo[j] = lo_s[keep[j]];
-        hi[j] = hi_s[keep[j]];
+        lo[j] = fmin(fmax(lo_s[keep[j]], -clip), clip);
+        hi[j] = fmin(fmax(hi_s[keep[j]], -clip), clip);
     }
     for (Py_ssize_t j = nk; j < np_; ++j) {
         memcpy(c + j * nqp, Cs, (size_t)nqp * sizeof(double));
-        lo[j] = -INFINITY;
-        hi[j] = INFINITY;
+        lo[j] = -clip;
+        hi[j] = clip;
     }
     /* The keep-out rows: n_i^T (Su_pos u)_i + s_i >= rhs_i - n_i^T (free_i - c). */
     double ax = x0[0] - cx, ay = x0[2] - cy, an = sqrt(ax * ax + ay * ay);
@@ -1025,24 +1037,28 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
         for (Py_ssize_t j = nu; j < nqp; ++j) row[j] = 0.0;
         row[nz + i] = 1.0;
         lo[np_ + i] = rhs - (nxi * (free_[2 * i] - cx) + nyi * (free_[2 * i + 1] - cy));
-        hi[np_ + i] = INFINITY;
+        hi[np_ + i] = clip;
     }
     if (!all_finite(lo + np_, horizon)) goto finish;
+    for (Py_ssize_t i = 0; i < horizon; ++i) lo[np_ + i] = fmin(fmax(lo[np_ + i], -clip), clip);
     /* DAQP's start. */
     Py_ssize_t nstart = nqp + np_ + horizon;
     memset(start, 0, (size_t)nstart * sizeof(int));
-    if (nws) {
-        memcpy(start + nu, ws + nu, (size_t)(nqp - nu) * sizeof(int));
+#define FLAG(l) ((l) > 0.0 ? UPPER_ : ((l) < 0.0 ? LOWER_ : 0))
+    if (nlam) {
+        for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = FLAG(lam[j]);
         if (nk && nkl) {
             int rows[MAX_ROWS];
             memset(rows, 0, (size_t)ms * sizeof(int));
-            for (Py_ssize_t j = 0; j < nkl; ++j) rows[keep_last[j]] = ws[nqp + j];
+            for (Py_ssize_t j = 0; j < nkl; ++j) rows[keep_last[j]] = FLAG(lam[nqp + j]);
             for (Py_ssize_t j = 0; j < nk; ++j) start[nqp + j] = rows[keep[j]];
         }
-        memcpy(start + nqp + np_, ws + nqp + n_p_last, (size_t)horizon * sizeof(int));
+        for (Py_ssize_t i = 0; i < horizon; ++i)
+            start[nqp + np_ + i] = FLAG(lam[nqp + n_p_last + i]);
     } else {
         for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = LOWER_;
     }
+#undef FLAG
     for (Py_ssize_t j = 0; j < nu; ++j) {
         if (rates[j] <= -umax[j]) start[j] = LOWER_;
         else if (rates[j] >= umax[j]) start[j] = UPPER_;
@@ -1051,7 +1067,7 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
 finish:
     result = PyLong_FromLong(status);
 done:
-    release(b, 21);
+    release(b, 23);
     return result;
 }
 

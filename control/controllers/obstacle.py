@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart.control.controllers.mpc import _CLAMPED, _NONE, MPC
+from stewart.control.controllers.mpc import _CLAMPED, _DAQP_NONE, _NONE, MPC
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
 from stewart.control.fastpath import FAST
@@ -226,7 +226,7 @@ class ObstacleMPC(MPC):
         self._pos_maps_t = np.ascontiguousarray(
             np.hstack([self._sx_pos, self._sd_pos, self._su_pos]).T)
         self._su_pos_c = np.ascontiguousarray(self._su_pos)
-        self._circle = np.array([*self.obstacle.centre, self.obstacle.radius])
+        self._circle = np.array([*self.obstacle.centre, self.obstacle.radius, _DAQP_NONE])
         self._C_state_c = np.ascontiguousarray(self._C_state_ext)
         # This tick's reference rows and keep-out rows, made once (compute, _solve).
         self._tick_ref: tuple[np.ndarray, np.ndarray] | None = None
@@ -347,46 +347,48 @@ class ObstacleMPC(MPC):
                               [], True, t0)
 
     def _c_keepout_qp(self, x0: np.ndarray, d: np.ndarray, g: np.ndarray, lo: np.ndarray,
-                      hi: np.ndarray, rates: np.ndarray
-                      ) -> tuple[QPProblem, np.ndarray, bool] | None:
-        """The tick's QP and DAQP's start in one C call (``obstacle_qp``), or None.
+                      hi: np.ndarray, rates: np.ndarray) -> tuple | None:
+        """The tick's QP, DAQP's bounds and its start in one C call (``obstacle_qp``).
 
         The same QP as :meth:`_with_rows` (padded) of :meth:`obstacle_rows` around
         :meth:`_guess`, and the same start as :meth:`_solve_qp` (rates ``rates`` (2N,)):
         ``g`` (n_qp,) the QP's linear term, ``lo``, ``hi`` (m_s,) the base MPC's rows'
-        bounds. Returns ``(problem, start, warm)`` for :meth:`_solve_started`; None (the
-        numpy path acts) for a number that is not finite or an argument the kernel
-        refuses.
+        bounds. Returns ``(problem, start, warm, (upper, lower))`` for
+        :meth:`_solve_started` (DAQP's bounds ``[box; rows]``, clipped); None (the numpy
+        path acts) for a number that is not finite or an argument the kernel refuses.
         """
         m_s, n, n_qp = len(self._C), self.N, self.n_qp
+        total = n_qp + m_s + n
         c = np.empty((m_s + n, n_qp))
-        lo_all, hi_all = np.empty(m_s + n), np.empty(m_s + n)
-        keep = np.empty(m_s, dtype=np.int32)
-        start = np.empty(n_qp + m_s + n, dtype=np.int32)
+        upper, lower = np.empty(total), np.empty(total)
+        keep, start = np.empty(m_s, dtype=np.int32), np.empty(total, dtype=np.int32)
         last = self._this_qp if self._this_qp is not None else self._last_qp
         if last is None:
-            ws = keep_last = _NO_INDEX
-            n_p_last = 0
+            lam, keep_last, n_p_last = _NONE, _NO_INDEX, 0
         else:
-            ws, keep_last, _, n_p_last = last
+            lam, keep_last, _, n_p_last = last
+            if lam.dtype == np.int32:     # (a working set's flags: their multipliers' sign)
+                lam = np.where(lam == ACTIVE_UPPER, 1.0, np.where(lam == ACTIVE_LOWER,
+                                                                  -1.0, 0.0))
             if keep_last.dtype != np.int32:       # (a mask, from the numpy path's tick)
                 keep_last = np.flatnonzero(keep_last).astype(np.int32)
         plan = _NONE if self._plan_u is None else self._plan_u.ravel()
         try:
             n_k = FAST.obstacle_qp(self._pos_maps_t, self._su_pos_c, self._circle, x0, d,
-                                   plan, self._C_state_c, self._row_reach, lo, hi, PAD_ROWS,
-                                   ws, keep_last, n_p_last, rates, self._umax_all, c,
-                                   lo_all, hi_all, keep, start)
+                                   plan, self._C_state_c, self._row_reach, lo, hi,
+                                   self._lb_ext, self._ub_ext, PAD_ROWS, lam, keep_last,
+                                   n_p_last, rates, self._umax_all, c, lower, upper, keep,
+                                   start)
         except (TypeError, ValueError):
             return None
         if n_k < 0:
             return None
         n_p = min(-(-n_k // PAD_ROWS) * PAD_ROWS, m_s)
-        m = n_p + n
+        t = n_qp + n_p + n
         self._layout = (keep[:n_k], n_k, n_p)
-        problem = QPProblem.unchecked(self._H_ext, g, c[:m], lo_all[:m], hi_all[:m],
-                                      self._lb_ext, self._ub_ext)
-        return problem, start[:n_qp + m], last is not None
+        problem = QPProblem.unchecked(self._H_ext, g, c[:n_p + n], lower[n_qp:t],
+                                      upper[n_qp:t], self._lb_ext, self._ub_ext)
+        return problem, start[:t], last is not None, (upper[:t], lower[:t])
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
         tick = self._tick_ref
@@ -561,6 +563,9 @@ class ObstacleMPC(MPC):
         if warm:
             keep, n_k, n_p = layout
             ws, keep_last, n_k_last, n_p_last = last
+            if ws.dtype != np.int32:      # (the multipliers: their sign)
+                ws = np.where(ws > 0, ACTIVE_UPPER, np.where(ws < 0, ACTIVE_LOWER, 0)
+                              ).astype(np.int32)
             start[n_u:n_qp] = ws[n_u:n_qp]
             if n_k and n_k_last:
                 rows = np.zeros(len(keep), dtype=np.int32)
@@ -575,21 +580,25 @@ class ObstacleMPC(MPC):
             start[:n_u][rates <= -umax] = ACTIVE_LOWER
         return self._solve_started(problem, start, warm)
 
-    def _solve_started(self, problem: QPProblem, start: np.ndarray, warm: bool) -> QPResult:
-        """DAQP's solve from ``start`` (:meth:`_solve_qp`); its working set kept.
+    def _solve_started(self, problem: QPProblem, start: np.ndarray, warm: bool,
+                       bounds: tuple[np.ndarray, np.ndarray] | None = None) -> QPResult:
+        """DAQP's solve from ``start`` (:meth:`_solve_qp`); its multipliers kept.
 
         ``warm``: ``start`` holds the last QP's working set (a failed solve is then
-        repeated from the slacks at zero).
+        repeated from the slacks at zero). ``bounds``: DAQP's ``(upper, lower)`` made by
+        the C kernel (:meth:`_c_keepout_qp`; ``DAQPSolver.solve_from_bounds``). The
+        working set is kept as the multipliers (their sign: which bound is active).
         """
         solver = self.solver
-        result = solver.solve_from(problem, start)
+        result = (solver.solve_from(problem, start) if bounds is None
+                  else solver.solve_from_bounds(problem, start, *bounds))
         if warm and result.status != "solved":
             start[:] = 0
             start[self._n_u:self.n_qp] = ACTIVE_LOWER
             result = solver.solve_from(problem, start)
-        ws = solver.working_set()
+        lam = solver.multipliers()
         layout = self._layout
-        self._this_qp = None if ws is None or layout is None else (ws, *layout)
+        self._this_qp = None if lam is None or layout is None else (lam, *layout)
         return result
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray

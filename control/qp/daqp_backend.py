@@ -210,6 +210,58 @@ class DAQPSolver(QPSolver):
             return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
         return self._failure(x, exitflag, int(info["iterations"]), t0)
 
+    def solve_from_bounds(self, problem: QPProblem, start: np.ndarray, upper: np.ndarray,
+                          lower: np.ndarray) -> QPResult:
+        """:meth:`solve_from` for a caller that has checked the numbers and made DAQP's bounds.
+
+        ``upper``, ``lower`` (n + n_in,): DAQP's bounds ``[box; C rows]`` clipped to
+        +-1e30 (its bound for none), the problem's numbers finite (the linear term, the
+        rows) and its bounds ordered, all checked by the caller (the obstacle MPC's C
+        kernel ``obstacle_qp``); ``start`` as in :meth:`solve_from`, int32 (n + n_in,);
+        ``problem.C`` C-contiguous float64, no equality rows. Only while a kept model of
+        these dimensions was last given the very same ``H`` and box (else
+        :meth:`solve_from`, which checks and sets up): then DAQP's update with the new
+        rows, bounds and working set and its solve, with no scan of the data and no
+        copies. The arrays are DAQP's until the model's next call.
+        """
+        t0 = time.perf_counter()
+        n, n_in = problem.n, problem.n_in
+        dims = (n, 0, n_in)
+        if dims != self._dims:
+            self._switch(dims)
+        last = self._last
+        if (self._model is None or last is None or last.H is not problem.H
+                or last.lb is not problem.lb or last.ub is not problem.ub
+                or problem.n_eq or start.shape != (n + n_in,)):
+            return self.solve_from(problem, start)
+        self._lam = None
+        try:
+            exitflag = self._model.update(f=problem.g, A=problem.C, bupper=upper,
+                                          blower=lower, sense=start)
+            if exitflag is not None and exitflag < 0:
+                raise RuntimeError(f"DAQP update failed (exitflag {exitflag})")
+            # (DAQP works on the arrays it was given: keep them alive with the model)
+            self._last, self._sense, self._upper, self._lower = problem, start, upper, lower
+            self._rows_upper, self._rows_lower = upper[n:], lower[n:]
+            x, fval, exitflag, info = self._model.solve()
+        except Exception as exc:
+            self.reset()
+            return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+        if exitflag >= 1:
+            self._lam = info["lam"]
+            return QPResult(x, "solved", info["iterations"], time.perf_counter() - t0,
+                            fval if math.isfinite(fval) else math.nan, _EMPTY, _EMPTY,
+                            self.name)
+        return self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    def multipliers(self) -> np.ndarray | None:
+        """The last :meth:`solve_from`'s multipliers (n + n_eq + n_in,), DAQP's sign.
+
+        Positive at an upper bound, negative at a lower one (:meth:`working_set`'s
+        flags); None after a failure or any other call.
+        """
+        return self._lam
+
     #: How many models of other dimensions :meth:`solve_from` keeps (the oldest dropped).
     KEPT_MODELS = 32
 
