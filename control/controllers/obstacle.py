@@ -568,7 +568,7 @@ class ObstacleMPC(MPC):
                               ).astype(np.int32)
             start[n_u:n_qp] = ws[n_u:n_qp]
             if n_k and n_k_last:
-                rows = np.zeros(len(keep), dtype=np.int32)
+                rows = np.zeros(len(self._C), dtype=np.int32)
                 rows[keep_last] = ws[n_qp:n_qp + n_k_last]
                 np.compress(keep, rows, out=start[n_qp:n_qp + n_k])
             start[n_qp + n_p:] = ws[n_qp + n_p_last:]

@@ -26,24 +26,26 @@ from tests.control.test_mpc import constant, simulate
 pytestmark = pytest.mark.skipif(not HAVE_DAQP, reason="needs daqp")
 
 
+def _copy(problem: QPProblem) -> QPProblem:
+    """The problem with its own arrays (the tick's buffers are DAQP's afterwards)."""
+    return QPProblem.unchecked(problem.H, problem.g.copy(), problem.C.copy(),
+                               problem.l.copy(), problem.u.copy(), problem.lb, problem.ub)
+
+
 class _Recording(ObstacleMPC):
-    """Keeps each QP the tick solved, the start it was solved from and its solution."""
+    """Keeps each QP the tick solved, the start it was solved from and its solution
+    (the C kernel's QPs and the numpy path's alike: both end in _solve_started)."""
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.recorded = []
         self.starts = []
-        solve_from = self.solver.solve_from
 
-        def spy(problem, start):
-            self.starts.append(start.copy())
-            return solve_from(problem, start)
-
-        self.solver.solve_from = spy
-
-    def _solve_qp(self, problem, rates):
-        result = super()._solve_qp(problem, rates)
-        self.recorded.append((problem, result, self._last_qp is not None))
+    def _solve_started(self, problem, start, warm, bounds=None):
+        self.starts.append(start.copy())
+        kept = _copy(problem)
+        result = super()._solve_started(problem, start, warm, bounds)
+        self.recorded.append((kept, result, warm))
         return result
 
 
@@ -236,3 +238,167 @@ def test_solve_from_keeps_a_model_per_size():
             np.testing.assert_allclose(got.x, DAQPSolver(primal_tol=1e-9).solve(p).x,
                                        atol=1e-8)
     assert setups == [6, 12]
+
+
+def _random_tick(mpc: ObstacleMPC, rng: np.random.Generator):
+    """A random estimate, its base QP (the C tick's bounds) and the unconstrained rates."""
+    x0 = np.array([-0.06, 0.1, 0.01, 0.0, 0.0, 0.0]) + rng.normal(size=6) * [
+        0.03, 0.1, 0.03, 0.1, 0.05, 0.05]
+    d = rng.normal(size=2) * 0.01
+    ref = np.tile(rng.uniform(-0.08, 0.08, 2), (mpc.N + 1, 1))
+    base = mpc.tick_problem(x0, d, ref, None)
+    rates = rng.normal(size=mpc._n_u) * 0.7 * mpc._umax_all     # (some beyond the bounds)
+    return x0, d, base, rates
+
+
+def _flags(lam: np.ndarray) -> np.ndarray:
+    ws = np.zeros(len(lam), np.int32)
+    ws[lam > 0], ws[lam < 0] = ACTIVE_UPPER, ACTIVE_LOWER
+    return ws
+
+
+def _numpy_start(mpc: ObstacleMPC, problem: QPProblem, rates: np.ndarray) -> np.ndarray:
+    """The start that the numpy path (_solve_qp) solves this QP from."""
+    starts = []
+    solve_from = mpc.solver.solve_from
+    mpc.solver.solve_from = lambda p, start: (starts.append(start.copy()),
+                                              solve_from(p, start))[1]
+    try:
+        mpc._solve_qp(problem, rates)
+    finally:
+        mpc.solver.solve_from = solve_from
+    return starts[0]
+
+
+@pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("form", ["multipliers", "flags", "none"])
+def test_the_c_kernel_is_the_numpy_rows_and_start(seed, form):
+    """obstacle_qp (_c_keepout_qp) against the numpy path on random estimates, plans and
+    last working sets: the keep-out rows around the shifted plan (obstacle_rows), the
+    screened and padded state rows (_with_rows), their bounds (clipped as DAQP's) and the
+    start (_solve_qp: the last set matched row by row, the slacks, the rate bounds), to
+    1e-12. The last set as the multipliers (the C tick's), as flags with a mask (the
+    numpy path's) or none."""
+    rng = np.random.default_rng(seed)
+    mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings(
+        centre=tuple(rng.uniform(-0.03, 0.03, 2))))
+    assert mpc._c_keepout
+    # the last tick's QP (its layout) and a random set of multipliers on it
+    x_last, d_last, base_last, _ = _random_tick(mpc, rng)
+    mpc._with_rows(base_last, mpc.obstacle_rows(x_last, d_last, mpc._guess()), pad=True)
+    keep_last, n_k_last, n_p_last = mpc._layout
+    lam = rng.choice([-1.0, 0.0, 0.0, 2.0], mpc.n_qp + n_p_last + mpc.N) * rng.uniform(
+        0.5, 2.0)
+    if seed % 2:
+        mpc._plan_u = rng.normal(size=(mpc.N, 2)) * 0.5
+    x0, d, base, rates = _random_tick(mpc, rng)
+    lasts = {"multipliers": (lam, np.flatnonzero(keep_last).astype(np.int32), n_k_last,
+                             n_p_last),
+             "flags": (_flags(lam), keep_last, n_k_last, n_p_last), "none": None}
+    mpc._this_qp, mpc._last_qp = None, lasts[form]
+    g = np.empty(mpc.n_qp)
+    g[:mpc.n_z] = base.g
+    g[mpc.n_z:] = mpc._g_obstacle
+    want = mpc._with_rows(base, mpc.obstacle_rows(x0, d, mpc._guess()), pad=True)
+    layout = mpc._layout                 # (the numpy path's: a mask)
+    got, start, warm, (upper, lower) = mpc._c_keepout_qp(x0, d, g, base.l, base.u, rates)
+    assert got.C.shape == want.C.shape and warm == (form != "none")
+    np.testing.assert_allclose(got.C, want.C, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(mpc._layout[0], np.flatnonzero(layout[0]))
+    assert mpc._layout[1:] == layout[1:]
+    big = 1e30
+    np.testing.assert_allclose(got.l, np.clip(want.l, -big, big), rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(got.u, np.clip(want.u, -big, big))
+    np.testing.assert_array_equal(upper[:mpc.n_qp], np.clip(mpc._ub_ext, -big, big))
+    np.testing.assert_array_equal(lower[:mpc.n_qp], np.clip(mpc._lb_ext, -big, big))
+    np.testing.assert_array_equal(got.g, want.g)
+    mpc._layout = layout
+    mpc._last_qp = lasts[form]
+    np.testing.assert_array_equal(start, _numpy_start(mpc, want, rates))
+
+
+@pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
+def test_the_c_kernel_at_the_centre_pushes_away_from_the_ball():
+    """A predicted position on the centre: the row's normal from the centre to the ball
+    and its bound the radius at the guess, as in obstacle_rows."""
+    mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings())
+    x0 = np.array([-0.06, 0.0, 0.02, 0.0, 0.0, 0.0])
+    d = np.zeros(2)
+    # a plan that puts the first node's position on the centre: solve Su u = -free there
+    free = mpc._sx_pos @ x0
+    u = np.linalg.lstsq(mpc._su_pos[:2], -free[:2], rcond=None)[0]
+    mpc._plan_u = np.vstack([np.zeros(2), u.reshape(mpc.N, 2)[:-1]])   # (shifted by one)
+    base = mpc.tick_problem(x0, d, np.zeros((mpc.N + 1, 2)), None)
+    rows = mpc.obstacle_rows(x0, d, mpc._guess())
+    g = np.concatenate([base.g, mpc._g_obstacle])
+    got = mpc._c_keepout_qp(x0, d, g, base.l, base.u, np.zeros(mpc._n_u))[0]
+    np.testing.assert_allclose(got.C[-mpc.N:], rows[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.l[-mpc.N:], rows[1], rtol=0, atol=1e-12)
+    # (the node at the centre: n . (pbar - c) = 0, so the row's bound at the guess is r)
+    guess = mpc._guess().ravel()
+    assert abs(rows[1][0] - rows[0][0, :mpc._n_u] @ guess - mpc.obstacle.radius) < 1e-9
+
+
+@pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
+def test_the_c_kernel_refuses_bad_arguments():
+    """obstacle_qp: the argument count, a wrong size or type, a row index out of range
+    (errors); a non-finite estimate (-1: the numpy path acts)."""
+    mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings())
+    x0, d, base, rates = _random_tick(mpc, np.random.default_rng(3))
+    m_s, n, n_qp = len(mpc._C), mpc.N, mpc.n_qp
+    total = n_qp + m_s + n
+
+    def args(**change):
+        a = dict(Pt=mpc._pos_maps_t, Su=mpc._su_pos_c, consts=mpc._circle, x0=x0, d=d,
+                 plan=np.zeros(0), Cs=mpc._C_state_c, reach=mpc._row_reach, lo_s=base.l,
+                 hi_s=base.u, box_lo=mpc._lb_ext, box_hi=mpc._ub_ext, pad=PAD_ROWS,
+                 lam=np.zeros(0), keep_last=np.zeros(0, np.int32), n_p_last=0, rates=rates,
+                 umax=mpc._umax_all, c=np.empty((m_s + n) * n_qp), lower=np.empty(total),
+                 upper=np.empty(total), keep=np.empty(m_s, np.int32),
+                 start=np.empty(total, np.int32))
+        a.update(change)
+        return list(a.values())
+
+    assert FAST.obstacle_qp(*args()) >= 0
+    with pytest.raises(TypeError, match="23 arguments"):
+        FAST.obstacle_qp(*args()[:-1])
+    with pytest.raises(ValueError, match="plan"):
+        FAST.obstacle_qp(*args(plan=np.zeros(3)))
+    with pytest.raises(ValueError, match="Su"):
+        FAST.obstacle_qp(*args(Su=np.zeros(4)))
+    with pytest.raises(ValueError, match="lam"):
+        FAST.obstacle_qp(*args(lam=np.zeros(5), n_p_last=8))
+    with pytest.raises(ValueError, match="keep_last"):
+        FAST.obstacle_qp(*args(lam=np.zeros(n_qp + 8 + n), n_p_last=8,
+                               keep_last=np.array([0, m_s], np.int32)))
+    with pytest.raises(ValueError, match="at least"):
+        FAST.obstacle_qp(*args(c=np.empty(10)))
+    with pytest.raises(TypeError, match="int32"):
+        FAST.obstacle_qp(*args(start=np.empty(total)))
+    with pytest.raises(TypeError, match="float64"):
+        FAST.obstacle_qp(*args(x0=x0.astype(np.float32)))
+    bad = x0.copy()
+    bad[1] = np.nan
+    assert FAST.obstacle_qp(*args(x0=bad)) == -1
+    assert mpc._c_keepout_qp(bad, d, np.zeros(n_qp), base.l, base.u, rates) is None
+
+
+@pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
+def test_solve_from_bounds_is_solve_from():
+    """DAQPSolver.solve_from_bounds (the kernel's bounds, no data scan) on the kept model:
+    the solution, iterations and multipliers of solve_from on the same QP and start; on
+    a model not yet set up it is solve_from."""
+    mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings())
+    rng = np.random.default_rng(4)
+    a, b = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL), DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL)
+    for _ in range(6):
+        x0, d, base, rates = _random_tick(mpc, rng)
+        g = np.concatenate([base.g, mpc._g_obstacle])
+        problem, start, _, bounds = mpc._c_keepout_qp(x0, d, g, base.l, base.u, rates)
+        want = a.solve_from(_copy(problem), start.copy())
+        got = b.solve_from_bounds(problem, start, *bounds)
+        assert got.status == want.status == "solved"
+        assert got.iterations == want.iterations
+        np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(b.multipliers() != 0, a.multipliers() != 0)
