@@ -4,10 +4,11 @@ The ``kf_obstacle_mpc`` (or ``--case kf_obstacle_mpc_detour``) closed loop of ``
 bench control``, unpaced, the garbage collector frozen. The controller's stages are timed
 by wrappers on the instance (``time.thread_time`` around each): the C unconstrained tick
 (``_c_compute`` up to its refusal), the keep-out rows, the numpy unconstrained tick, the
-base QP (``tick_problem``), the stacking (``_with_rows``), the backend's solve (DAQP's
-setup and its solve apart), the solution's check and the rest of the tick. Prints the
-stages' medians over the QP ticks and, for the slowest 1 % of the controller's ticks, the
-stages' means and the DAQP iterations.
+base QP (``tick_problem``), the stacking (``_with_rows``), the C kernel's rows, bounds and
+start (``_c_keepout_qp``), the backend's solve (DAQP's setup and its solve apart; a
+solve from a start nested in another counted twice), the solution's check and the rest
+of the tick. Prints the stages' medians over the QP ticks and, for the slowest 1 % of the
+controller's ticks, the stages' means and the DAQP iterations.
 
 Run: ``nice .venv/bin/python scripts/profile_obstacle_tick.py --ticks 10000``.
 """
@@ -58,13 +59,14 @@ def main() -> None:
 
     for name in ("_c_compute", "obstacle_rows", "_unconstrained_tick", "tick_problem",
                  "_with_rows", "_check", "_conclude", "_solve", "_affine_plan",
-                 "_c_qp_tick", "_solve_qp", "_fast_plan_keeps"):
+                 "_c_qp_tick", "_solve_qp", "_fast_plan_keeps", "_c_keepout_qp",
+                 "_solve_started"):
         if hasattr(mpc, name):
             setattr(mpc, name, timed(name, getattr(mpc, name)))
     solver = mpc.solver
-    for name in ("_setup", "solve", "solve_from"):     # (solve_from: from a start)
+    for name in ("_setup", "solve", "solve_from", "solve_from_bounds"):   # (from a start)
         if hasattr(solver, name):
-            setattr(solver, name, timed("daqp." + ("solve" if name == "solve_from" else name),
+            setattr(solver, name, timed("daqp." + ("_setup" if name == "_setup" else "solve"),
                                         getattr(solver, name)))
     compute = mpc.compute
     iters = []
@@ -86,8 +88,9 @@ def main() -> None:
         loop.run(args.ticks * loop.settings.control_dt, ball=(0.05, -0.05))
     load.append(os.getloadavg()[0])
     names = ["controller", "_c_compute", "_fast_plan_keeps", "_c_qp_tick", "_solve",
-             "obstacle_rows", "_unconstrained_tick", "_affine_plan", "_solve_qp",
-             "tick_problem", "_with_rows", "daqp.solve", "daqp._setup", "_check", "_conclude"]
+             "obstacle_rows", "_unconstrained_tick", "_affine_plan", "_c_keepout_qp",
+             "_solve_qp", "_solve_started", "tick_problem", "_with_rows", "daqp.solve",
+             "daqp._setup", "_check", "_conclude"]
     qp = [t for t in ticks if "daqp.solve" in t]
     ctl = np.array([t["controller"] for t in ticks]) * 1e6
     print(f"{args.case}: {len(ticks)} ticks, {len(qp)} QP ticks; controller CPU median / "
