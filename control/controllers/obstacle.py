@@ -21,11 +21,12 @@ the quadratic one keeps the QP strictly convex. The state and input bounds stay 
 in :mod:`stewart.control.controllers.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick. A QP tick runs in two C calls around the backend, as the MPC's
+every tick. A QP tick runs in three C calls around the backend
 (:meth:`ObstacleMPC._c_qp_tick`: ``mpc_qp_data`` for the initial state and the base MPC's
-part, the keep-out rows vectorised over the horizon, the needed state rows and the
-keep-out rows stacked, ``mpc_qp_finish`` for the command and the plan); the general path
-(:meth:`ObstacleMPC._solve`) solves the same QP. The needed state rows are padded with idle
+part; ``obstacle_qp`` for the keep-out rows, the needed state rows and the keep-out rows
+stacked, DAQP's bounds and its start (:meth:`ObstacleMPC._c_keepout_qp`); ``mpc_qp_finish``
+for the command and the plan); the general path (:meth:`ObstacleMPC._solve`, numpy)
+solves the same QP and is the reference. The needed state rows are padded with idle
 ones to a multiple of :data:`PAD_ROWS`, so that DAQP keeps a model per QP size (a setup
 factorises the Hessian, an update only rescales the rows), and DAQP starts from a guess of
 the optimum's working set (:meth:`ObstacleMPC._solve_qp`: the last tick's, the slacks at
@@ -276,11 +277,13 @@ class ObstacleMPC(MPC):
         """:meth:`compute` on a tick that solves the QP: C before and after the backend.
 
         As the MPC's own C QP tick (``MPC._c_qp_compute``): one C call (``mpc_qp_data``)
-        gives the initial state, the base MPC's linear term and its rows' bounds; the
-        keep-out rows, the stacking and the solve (:meth:`_solve_qp`) follow; one C call
-        after the solve (``mpc_qp_finish``) checks the solution's rates, clips them and
-        gives the command and the plan. The general path's arithmetic (:meth:`_solve`,
-        ``_check``, ``_conclude``; tests/control/test_obstacle_qp.py); None (the general
+        gives the initial state, the base MPC's linear term and its rows' bounds; one
+        (``obstacle_qp``, :meth:`_c_keepout_qp`) the keep-out rows, the stacked QP, DAQP's
+        bounds and its start (else numpy: :meth:`obstacle_rows`, :meth:`_with_rows`,
+        :meth:`_solve_qp`); DAQP solves; one C call after the solve (``mpc_qp_finish``)
+        checks the solution's rates, clips them and gives the command and the plan. The
+        general path's arithmetic (:meth:`_solve`, ``_check``, ``_conclude``;
+        tests/control/test_obstacle_qp.py); None (the general
         path acts) for an argument that is not a float64 array or a number that is not
         finite. A failed solve ends in the general path's fallback.
         """
