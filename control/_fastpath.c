@@ -8,7 +8,8 @@
  * whole Kalman tick with its outlier gate;
  * mpc_tick: the MPC's whole tick when no bound is active, for eq. 21's six states or a
  * larger model's; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after;
- * obstacle_qp: the obstacle MPC's keep-out rows, the QP's stacked rows and DAQP's start), in
+ * obstacle_qp: the obstacle MPC's keep-out rows, the QP's stacked rows and DAQP's start;
+ * obstacle_keeps: whether its unconstrained plan keeps the keep-out rows), in
  * one call instead of ten to forty numpy calls: on this project's target (CPython, small
  * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
  * arithmetic, and about twice that in a tick after a sleep. Results agree with the
@@ -885,6 +886,105 @@ static int get_i32(PyObject *obj, Buf *buf, Py_ssize_t n, int writable, const ch
 
 #define MAX_NODES 256 /* the longest horizon of obstacle_qp */
 
+/* The keep-out rows' normals and bounds (ObstacleMPC.obstacle_rows): the guess (the plan's
+ * rates shifted by one node, zero at the end; none if nplan == 0), the positions from
+ * Pt = [Sx_pos | Sd_pos | Su_pos]^T, per node i the unit normal nrm[2i], nrm[2i+1] and the
+ * bound lower[i] of n_i^T (Su_pos u)_i + s_i >= lower_i. Returns 0, or -1 if a bound is
+ * not finite. */
+static int keepout_core(const double *Pt, const double *consts, const double *x0,
+                        Py_ssize_t nx, const double *d, const double *plan, Py_ssize_t nplan,
+                        Py_ssize_t nu, double *nrm, double *lower) {
+    enum { ND_ = 2 };
+    double v[MAX_V], free_[2 * MAX_NODES], pbar[2 * MAX_NODES];
+    memcpy(v, x0, (size_t)nx * sizeof(double));
+    memcpy(v + nx, d, ND_ * sizeof(double));
+    double *guess = v + nx + ND_;
+    for (Py_ssize_t i = 0; i < nu; ++i) guess[i] = (nplan && i + 2 < nu) ? plan[i + 2] : 0.0;
+    matvec_t(Pt, v, free_, nu, nx + ND_, 0);
+    memcpy(pbar, free_, (size_t)nu * sizeof(double));
+    matvec_t(Pt + (nx + ND_) * nu, guess, pbar, nu, nu, 1);
+    const double cx = consts[0], cy = consts[1], r = consts[2];
+    double ax = x0[0] - cx, ay = x0[2] - cy, an = sqrt(ax * ax + ay * ay);
+    for (Py_ssize_t i = 0; i < nu / 2; ++i) {
+        double rx = pbar[2 * i] - cx, ry = pbar[2 * i + 1] - cy, dist = hypot(rx, ry);
+        double nxi, nyi, rhs;
+        if (dist > 1e-9) {
+            nxi = rx / dist;
+            nyi = ry / dist;
+            rhs = (r * r + dist * dist) / (2.0 * dist);
+        } else {     /* a predicted position at the centre: push away from the ball */
+            nxi = an > 1e-9 ? ax / an : 1.0;
+            nyi = an > 1e-9 ? ay / an : 0.0;
+            rhs = r;
+        }
+        nrm[2 * i] = nxi;
+        nrm[2 * i + 1] = nyi;
+        lower[i] = rhs - (nxi * (free_[2 * i] - cx) + nyi * (free_[2 * i + 1] - cy));
+    }
+    return all_finite(lower, nu / 2) ? 0 : -1;
+}
+
+/* A keep-out row's rate part: n_x Su_x + n_y Su_y (sx: the node's x row of Su_pos). */
+static inline double keepout_entry(const double *sx, const double *sy, double nxi,
+                                   double nyi, Py_ssize_t j) {
+    return nxi * sx[j] + nyi * sy[j];
+}
+
+PyDoc_STRVAR(obstacle_keeps_doc,
+"obstacle_keeps(Pt, Su, consts, x0, d, plan, u) -> int\n"
+"\n"
+"Whether the rates u (2N) keep every keep-out row with zero slacks\n"
+"(ObstacleMPC._fast_plan_keeps: ObstacleMPC._keeps_out of ObstacleMPC.obstacle_rows),\n"
+"the rows made as in obstacle_qp (the same arguments). Returns 1 or 0; -1 if an input or\n"
+"a row's bound is not finite.");
+
+static PyObject *obstacle_keeps(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_Format(PyExc_TypeError, "obstacle_keeps takes 7 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { ND_ = 2 };
+    Buf b[7] = {0};
+    static const char *names[7] = {"Pt", "Su", "consts", "x0", "d", "plan", "u"};
+    PyObject *result = NULL;
+    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[6], &b[6], -1, 0, names[6])
+            || get(args[5], &b[5], -1, 0, names[5])) goto done;
+    Py_ssize_t nx = length(&b[3]), nu = length(&b[6]), nplan = length(&b[5]);
+    Py_ssize_t ncols = nx + ND_ + nu;
+    if (nu < 2 || nu % 2 != 0 || nu / 2 > MAX_NODES || nx < 3 || nx > MAX_X
+            || ncols > MAX_V || (nplan != 0 && nplan != nu)) {
+        PyErr_Format(PyExc_ValueError, "obstacle_keeps: x0 %zd values (3 to %d), u %zd (2N, "
+                     "even, N at most %d), plan %zd (0 or 2N)", nx, MAX_X, nu, MAX_NODES,
+                     nplan);
+        goto done;
+    }
+    if (get(args[0], &b[0], ncols * nu, 0, names[0]) || get(args[1], &b[1], nu * nu, 0, names[1])
+            || get(args[2], &b[2], 4, 0, names[2]) || get(args[4], &b[4], ND_, 0, names[4]))
+        goto done;
+    const double *x0 = data(&b[3]), *d = data(&b[4]), *plan = data(&b[5]), *u = data(&b[6]);
+    const double *Su = data(&b[1]);
+    long status = -1;
+    double nrm[2 * MAX_NODES], lower[MAX_NODES];
+    if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, nplan)
+            || !all_finite(data(&b[2]), 3) || !all_finite(u, nu)
+            || keepout_core(data(&b[0]), data(&b[2]), x0, nx, d, plan, nplan, nu, nrm, lower))
+        goto finish;
+    status = 1;
+    for (Py_ssize_t i = 0; i < nu / 2 && status; ++i) {
+        const double *sx = Su + 2 * i * nu, *sy = sx + nu;
+        double s = 0.0;
+        for (Py_ssize_t j = 0; j < nu; ++j)
+            s += keepout_entry(sx, sy, nrm[2 * i], nrm[2 * i + 1], j) * u[j];
+        if (!(s >= lower[i])) status = 0;
+    }
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 7);
+    return result;
+}
+
 PyDoc_STRVAR(obstacle_qp_doc,
 "obstacle_qp(Pt, Su, consts, x0, d, plan, Cs, reach, lo_s, hi_s, box_lo, box_hi, pad,\n"
 "            lam, keep_last, n_p_last, rates, umax, c, lower, upper, keep, start) -> int\n"
@@ -984,17 +1084,9 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
     long status = -1;
     if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, length(&b[5]))
             || !all_finite(consts, 3) || !all_finite(rates, nu)) goto finish;
-    const double cx = consts[0], cy = consts[1], r = consts[2], clip = consts[3];
-    /* The positions: free = [Sx_pos | Sd_pos] [x0, d], pbar = free + Su_pos guess. */
-    double v[MAX_V], free_[2 * MAX_NODES], pbar[2 * MAX_NODES];
-    memcpy(v, x0, (size_t)nx * sizeof(double));
-    memcpy(v + nx, d, ND_ * sizeof(double));
-    double *guess = v + nx + ND_;
-    for (Py_ssize_t i = 0; i < nu; ++i)
-        guess[i] = (length(&b[5]) && i + 2 < nu) ? plan[i + 2] : 0.0;
-    matvec_t(Pt, v, free_, nu, nx + ND_, 0);
-    memcpy(pbar, free_, (size_t)nu * sizeof(double));
-    matvec_t(Pt + (nx + ND_) * nu, guess, pbar, nu, nu, 1);
+    const double clip = consts[3];
+    double nrm[2 * MAX_NODES], klow[MAX_NODES];
+    if (keepout_core(Pt, consts, x0, nx, d, plan, length(&b[5]), nu, nrm, klow)) goto finish;
     /* The box, then the state rows that some rate can violate, padded with idle ones. */
     for (Py_ssize_t j = 0; j < nqp; ++j) {
         lower[j] = fmin(fmax(box_lo[j], -clip), clip);
@@ -1017,30 +1109,17 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
         lo[j] = -clip;
         hi[j] = clip;
     }
-    /* The keep-out rows: n_i^T (Su_pos u)_i + s_i >= rhs_i - n_i^T (free_i - c). */
-    double ax = x0[0] - cx, ay = x0[2] - cy, an = sqrt(ax * ax + ay * ay);
+    /* The keep-out rows: n_i^T (Su_pos u)_i + s_i >= lower_i. */
     for (Py_ssize_t i = 0; i < horizon; ++i) {
-        double rx = pbar[2 * i] - cx, ry = pbar[2 * i + 1] - cy, dist = hypot(rx, ry);
-        double nxi, nyi, rhs;
-        if (dist > 1e-9) {
-            nxi = rx / dist;
-            nyi = ry / dist;
-            rhs = (r * r + dist * dist) / (2.0 * dist);
-        } else {     /* a predicted position at the centre: push away from the ball */
-            nxi = an > 1e-9 ? ax / an : 1.0;
-            nyi = an > 1e-9 ? ay / an : 0.0;
-            rhs = r;
-        }
         double *row = c + (np_ + i) * nqp;
         const double *sx = Su + 2 * i * nu, *sy = sx + nu;
-        for (Py_ssize_t j = 0; j < nu; ++j) row[j] = nxi * sx[j] + nyi * sy[j];
+        for (Py_ssize_t j = 0; j < nu; ++j)
+            row[j] = keepout_entry(sx, sy, nrm[2 * i], nrm[2 * i + 1], j);
         for (Py_ssize_t j = nu; j < nqp; ++j) row[j] = 0.0;
         row[nz + i] = 1.0;
-        lo[np_ + i] = rhs - (nxi * (free_[2 * i] - cx) + nyi * (free_[2 * i + 1] - cy));
+        lo[np_ + i] = fmin(fmax(klow[i], -clip), clip);
         hi[np_ + i] = clip;
     }
-    if (!all_finite(lo + np_, horizon)) goto finish;
-    for (Py_ssize_t i = 0; i < horizon; ++i) lo[np_ + i] = fmin(fmax(lo[np_ + i], -clip), clip);
     /* DAQP's start. */
     Py_ssize_t nstart = nqp + np_ + horizon;
     memset(start, 0, (size_t)nstart * sizeof(int));
@@ -1087,6 +1166,8 @@ static PyMethodDef methods[] = {
      mpc_qp_finish_doc},
     {"obstacle_qp", (PyCFunction)(void (*)(void))obstacle_qp, METH_FASTCALL,
      obstacle_qp_doc},
+    {"obstacle_keeps", (PyCFunction)(void (*)(void))obstacle_keeps, METH_FASTCALL,
+     obstacle_keeps_doc},
     {NULL, NULL, 0, NULL},
 };
 

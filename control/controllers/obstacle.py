@@ -511,6 +511,18 @@ class ObstacleMPC(MPC):
         # around the guess with zero slacks, solves this tick's QP; it also keeps out of
         # the true circle (the linearisation is conservative) and is a fixed point of
         # further linearise-and-solve passes (the row at the plan itself holds).
+        if self._c_keepout:     # (in C: the rows made again by the QP tick's kernel)
+            plan = _NONE if self._plan_u is None else self._plan_u.ravel()
+            try:
+                keeps = FAST.obstacle_keeps(self._pos_maps_t, self._su_pos_c, self._circle,
+                                            x0, d, plan, u)
+            except (TypeError, ValueError):
+                keeps = -1
+            if keeps == 1:
+                self.last_slack = 0.0
+                return True
+            if keeps == 0:
+                return False
         rows = self.obstacle_rows(x0, d, self._guess())
         if not self._keeps_out(rows, u):
             self._tick_rows = (x0, rows)     # (the same rows for this tick's QP: _solve)

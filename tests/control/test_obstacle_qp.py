@@ -402,3 +402,33 @@ def test_solve_from_bounds_is_solve_from():
         assert got.iterations == want.iterations
         np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(b.multipliers() != 0, a.multipliers() != 0)
+
+
+@pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
+def test_the_c_keep_out_test_is_the_numpy_one():
+    """obstacle_keeps (_fast_plan_keeps on the C tick) against _keeps_out of
+    obstacle_rows on random estimates, plans and rates, both outcomes; its refusals."""
+    rng = np.random.default_rng(9)
+    mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings())
+    outcomes = set()
+    for k in range(200):
+        x0, d, _, u = _random_tick(mpc, rng)
+        u *= 0.05
+        mpc._plan_u = None if k % 3 == 0 else rng.normal(size=(mpc.N, 2)) * 0.1
+        plan = np.zeros(0) if mpc._plan_u is None else mpc._plan_u.ravel()
+        want = mpc._keeps_out(mpc.obstacle_rows(x0, d, mpc._guess()), u)
+        got = FAST.obstacle_keeps(mpc._pos_maps_t, mpc._su_pos_c, mpc._circle, x0, d, plan,
+                                  u)
+        assert got == int(want)
+        outcomes.add(want)
+    assert outcomes == {True, False}
+    args = [mpc._pos_maps_t, mpc._su_pos_c, mpc._circle, x0, d, np.zeros(0), u]
+    with pytest.raises(TypeError, match="7 arguments"):
+        FAST.obstacle_keeps(*args[:-1])
+    with pytest.raises(ValueError, match="plan"):
+        FAST.obstacle_keeps(*args[:5], np.zeros(3), u)
+    with pytest.raises(ValueError, match="Pt"):
+        FAST.obstacle_keeps(np.zeros(5), *args[1:])
+    bad = u.copy()
+    bad[0] = np.inf
+    assert FAST.obstacle_keeps(*args[:6], bad) == -1
