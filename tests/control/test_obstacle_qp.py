@@ -144,22 +144,25 @@ def test_a_failed_warm_solve_is_repeated_from_the_slacks():
 
 
 @pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
-@pytest.mark.parametrize("planner, least, delay, d", [
-    ("direct", 20, False, None), ("detour", 1, False, None),
-    ("direct", 20, True, None),                       # the delay handling
-    ("direct", 20, False, (0.01, -0.01)),             # planning with the offset estimate
+@pytest.mark.parametrize("planner, least, delay, d, kernel", [
+    ("direct", 20, False, None, True), ("detour", 1, False, None, True),
+    ("direct", 20, True, None, True),                       # the delay handling
+    ("direct", 20, False, (0.01, -0.01), True),             # planning with the offset
+    ("direct", 20, False, None, False),     # the C tick with the numpy rows and start
 ])
-def test_the_c_qp_tick_is_the_general_path(planner, least, delay, d):
-    """The QP tick in C around the backend (mpc_qp_data, mpc_qp_finish) against the
-    general path (_solve, _check, _conclude) on the same closed loop: the same commands,
-    plans, statuses and slacks, tick by tick."""
+def test_the_c_qp_tick_is_the_general_path(planner, least, delay, d, kernel):
+    """The QP tick in C around the backend (mpc_qp_data, obstacle_qp, mpc_qp_finish;
+    obstacle_keeps on the other ticks) against the general path (_solve, _check,
+    _conclude) on the same closed loop: the same commands, plans, statuses and slacks,
+    tick by tick."""
     runs = []
     offset = {} if d is None else {"d": d}
     for c_tick in (True, False):
         mpc = ObstacleMPC(MPCSettings(solver="daqp", delay_compensation=delay),
                           ObstacleSettings(planner=planner), use_disturbance=d is not None)
-        assert mpc._c_obstacle
+        assert mpc._c_obstacle and mpc._c_keepout
         mpc._c_obstacle = c_tick
+        mpc._c_keepout = c_tick and kernel
         xs, outs = simulate(mpc, [-0.07, 0, 0.015, 0, 0, 0], constant((0.07, -0.01)), 300,
                             delay=delay, **offset)
         xs2, outs2 = simulate(mpc, [0.07, 0, 0.01, 0, 0, 0], _step, 300, delay=delay,
