@@ -3,10 +3,13 @@
  * Each function is the same arithmetic as lines of numpy in control/observers/kalman.py,
  * control/observers/kalman_platform.py, control/observers/outliers.py,
  * control/observers/mhe_unconstrained.py, control/controllers/mpc_affine.py,
- * control/controllers/mpc_qp.py, control/controllers/mpc.py or
- * control/controllers/mpc_platform.py (kf_step: a whole Kalman tick with its outlier gate;
+ * control/controllers/mpc_qp.py, control/controllers/mpc.py,
+ * control/controllers/mpc_platform.py or control/controllers/obstacle.py (kf_step: a
+ * whole Kalman tick with its outlier gate;
  * mpc_tick: the MPC's whole tick when no bound is active, for eq. 21's six states or a
- * larger model's; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after), in
+ * larger model's; mpc_qp_data and mpc_qp_finish: its QP's data and the tick after;
+ * obstacle_qp: the obstacle MPC's keep-out rows, the QP's stacked rows and DAQP's start;
+ * obstacle_keeps: whether its unconstrained plan keeps the keep-out rows), in
  * one call instead of ten to forty numpy calls: on this project's target (CPython, small
  * matrices) each numpy call costs 1-3 us of interpreter and dispatch, more than its
  * arithmetic, and about twice that in a tick after a sleep. Results agree with the
@@ -857,6 +860,296 @@ done:
     return result;
 }
 
+/* A C-contiguous int32 buffer (the obstacle MPC's working sets and row indices); n < 0:
+ * any length. */
+static int get_i32(PyObject *obj, Buf *buf, Py_ssize_t n, int writable, const char *name) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &buf->view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: a C-contiguous int32 array%s is required", name,
+                     writable ? " (writable)" : "");
+        return -1;
+    }
+    buf->held = 1;
+    const char *f = buf->view.format;
+    if (buf->view.itemsize != 4 || f == NULL || (strcmp(f, "i") != 0 && strcmp(f, "=i") != 0
+                                                 && strcmp(f, "l") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: int32 required (format %s)", name, f ? f : "?");
+        return -1;
+    }
+    if (n >= 0 && buf->view.len / 4 != n) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd values, expected %zd", name,
+                     buf->view.len / 4, n);
+        return -1;
+    }
+    return 0;
+}
+
+#define MAX_NODES 256 /* the longest horizon of obstacle_qp */
+
+/* The keep-out rows' normals and bounds (ObstacleMPC.obstacle_rows): the guess (the plan's
+ * rates shifted by one node, zero at the end; none if nplan == 0), the positions from
+ * Pt = [Sx_pos | Sd_pos | Su_pos]^T, per node i the unit normal nrm[2i], nrm[2i+1] and the
+ * bound lower[i] of n_i^T (Su_pos u)_i + s_i >= lower_i. Returns 0, or -1 if a bound is
+ * not finite. */
+static int keepout_core(const double *Pt, const double *consts, const double *x0,
+                        Py_ssize_t nx, const double *d, const double *plan, Py_ssize_t nplan,
+                        Py_ssize_t nu, double *nrm, double *lower) {
+    enum { ND_ = 2 };
+    double v[MAX_V], free_[2 * MAX_NODES], pbar[2 * MAX_NODES];
+    memcpy(v, x0, (size_t)nx * sizeof(double));
+    memcpy(v + nx, d, ND_ * sizeof(double));
+    double *guess = v + nx + ND_;
+    for (Py_ssize_t i = 0; i < nu; ++i) guess[i] = (nplan && i + 2 < nu) ? plan[i + 2] : 0.0;
+    matvec_t(Pt, v, free_, nu, nx + ND_, 0);
+    memcpy(pbar, free_, (size_t)nu * sizeof(double));
+    matvec_t(Pt + (nx + ND_) * nu, guess, pbar, nu, nu, 1);
+    const double cx = consts[0], cy = consts[1], r = consts[2];
+    double ax = x0[0] - cx, ay = x0[2] - cy, an = sqrt(ax * ax + ay * ay);
+    for (Py_ssize_t i = 0; i < nu / 2; ++i) {
+        double rx = pbar[2 * i] - cx, ry = pbar[2 * i + 1] - cy, dist = hypot(rx, ry);
+        double nxi, nyi, rhs;
+        if (dist > 1e-9) {
+            nxi = rx / dist;
+            nyi = ry / dist;
+            rhs = (r * r + dist * dist) / (2.0 * dist);
+        } else {     /* a predicted position at the centre: push away from the ball */
+            nxi = an > 1e-9 ? ax / an : 1.0;
+            nyi = an > 1e-9 ? ay / an : 0.0;
+            rhs = r;
+        }
+        nrm[2 * i] = nxi;
+        nrm[2 * i + 1] = nyi;
+        lower[i] = rhs - (nxi * (free_[2 * i] - cx) + nyi * (free_[2 * i + 1] - cy));
+    }
+    return all_finite(lower, nu / 2) ? 0 : -1;
+}
+
+/* A keep-out row's rate part: n_x Su_x + n_y Su_y (sx: the node's x row of Su_pos). */
+static inline double keepout_entry(const double *sx, const double *sy, double nxi,
+                                   double nyi, Py_ssize_t j) {
+    return nxi * sx[j] + nyi * sy[j];
+}
+
+PyDoc_STRVAR(obstacle_keeps_doc,
+"obstacle_keeps(Pt, Su, consts, x0, d, plan, u) -> int\n"
+"\n"
+"Whether the rates u (2N) keep every keep-out row with zero slacks\n"
+"(ObstacleMPC._fast_plan_keeps: ObstacleMPC._keeps_out of ObstacleMPC.obstacle_rows),\n"
+"the rows made as in obstacle_qp (the same arguments). Returns 1 or 0; -1 if an input or\n"
+"a row's bound is not finite.");
+
+static PyObject *obstacle_keeps(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_Format(PyExc_TypeError, "obstacle_keeps takes 7 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { ND_ = 2 };
+    Buf b[7] = {0};
+    static const char *names[7] = {"Pt", "Su", "consts", "x0", "d", "plan", "u"};
+    PyObject *result = NULL;
+    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[6], &b[6], -1, 0, names[6])
+            || get(args[5], &b[5], -1, 0, names[5])) goto done;
+    Py_ssize_t nx = length(&b[3]), nu = length(&b[6]), nplan = length(&b[5]);
+    Py_ssize_t ncols = nx + ND_ + nu;
+    if (nu < 2 || nu % 2 != 0 || nu / 2 > MAX_NODES || nx < 3 || nx > MAX_X
+            || ncols > MAX_V || (nplan != 0 && nplan != nu)) {
+        PyErr_Format(PyExc_ValueError, "obstacle_keeps: x0 %zd values (3 to %d), u %zd (2N, "
+                     "even, N at most %d), plan %zd (0 or 2N)", nx, MAX_X, nu, MAX_NODES,
+                     nplan);
+        goto done;
+    }
+    if (get(args[0], &b[0], ncols * nu, 0, names[0]) || get(args[1], &b[1], nu * nu, 0, names[1])
+            || get(args[2], &b[2], 4, 0, names[2]) || get(args[4], &b[4], ND_, 0, names[4]))
+        goto done;
+    const double *x0 = data(&b[3]), *d = data(&b[4]), *plan = data(&b[5]), *u = data(&b[6]);
+    const double *Su = data(&b[1]);
+    long status = -1;
+    double nrm[2 * MAX_NODES], lower[MAX_NODES];
+    if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, nplan)
+            || !all_finite(data(&b[2]), 3) || !all_finite(u, nu)
+            || keepout_core(data(&b[0]), data(&b[2]), x0, nx, d, plan, nplan, nu, nrm, lower))
+        goto finish;
+    status = 1;
+    for (Py_ssize_t i = 0; i < nu / 2 && status; ++i) {
+        const double *sx = Su + 2 * i * nu, *sy = sx + nu;
+        double s = 0.0;
+        for (Py_ssize_t j = 0; j < nu; ++j)
+            s += keepout_entry(sx, sy, nrm[2 * i], nrm[2 * i + 1], j) * u[j];
+        if (!(s >= lower[i])) status = 0;
+    }
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 7);
+    return result;
+}
+
+PyDoc_STRVAR(obstacle_qp_doc,
+"obstacle_qp(Pt, Su, consts, x0, d, plan, Cs, reach, lo_s, hi_s, box_lo, box_hi, pad,\n"
+"            lam, keep_last, n_p_last, rates, umax, c, lower, upper, keep, start) -> int\n"
+"\n"
+"The obstacle MPC's QP rows, DAQP's bounds and DAQP's start of a tick\n"
+"(ObstacleMPC._c_keepout_qp; the same arithmetic as ObstacleMPC.obstacle_rows,\n"
+"_with_rows and _solve_qp). The guess is the previous plan's rates plan (2N; 0 values:\n"
+"none) shifted by one node, zero at the end; the positions predicted from [x0, d, guess]\n"
+"by P = [Sx_pos | Sd_pos | Su_pos] (2N rows, x and y interleaved; Pt = P^T and Su =\n"
+"Su_pos (2N, 2N), C-contiguous) give the keep-out rows round consts = [cx, cy, r, clip]\n"
+"(unit normals; a position within 1e-9 of the centre takes the normal away from the\n"
+"ball's x0[0], x0[2], or [1, 0]). The state rows Cs (m_s, n_qp) that some rate can\n"
+"violate ((lo_s > -reach) | (hi_s < reach)) are kept, their indices written to keep (m_s\n"
+"int32, the first n_k), padded with idle rows (Cs[0], no bounds) to n_p = min(ceil(n_k /\n"
+"pad) pad, m_s), and followed by the N keep-out rows with their slack's identity (n_qp =\n"
+"n_z + N; bounds [lower, none]): the first n_p + N rows of c (at least (m_s + N) n_qp\n"
+"values). lower, upper (at least n_qp + m_s + N) get DAQP's bounds [box_lo, box_hi; the\n"
+"rows'] clipped to +-clip (DAQP's bound for none). start (int32, the same size) gets\n"
+"DAQP's start: the working set of the last QP's multipliers lam (n_qp + n_p_last + N;\n"
+"0 values: none; > 0 upper, < 0 lower) on the slacks and rows (the state rows matched\n"
+"by their indices keep_last, int32), else the slacks at their lower bound (3); the\n"
+"rates' bounds that rates (2N) reaches or leaves (+-umax) active (1 upper, 3 lower).\n"
+"Returns n_k; -1 if an input or a row's bound is not finite (the outputs then\n"
+"undefined).");
+
+static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 23) {
+        PyErr_Format(PyExc_TypeError, "obstacle_qp takes 23 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    enum { ND_ = 2, UPPER_ = 1, LOWER_ = 3 };
+    Buf b[23] = {0};
+    static const char *names[23] = {"Pt", "Su", "consts", "x0", "d", "plan", "Cs", "reach",
+                                    "lo_s", "hi_s", "box_lo", "box_hi", "pad", "lam",
+                                    "keep_last", "n_p_last", "rates", "umax", "c", "lower",
+                                    "upper", "keep", "start"};
+    PyObject *result = NULL;
+    Py_ssize_t pad = PyLong_AsSsize_t(args[12]), n_p_last = PyLong_AsSsize_t(args[15]);
+    if ((pad == -1 || n_p_last == -1) && PyErr_Occurred()) return NULL;
+    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[16], &b[16], -1, 0, names[16])
+            || get(args[7], &b[7], -1, 0, names[7]) || get(args[5], &b[5], -1, 0, names[5])
+            || get(args[6], &b[6], -1, 0, names[6]) || get(args[13], &b[13], -1, 0, names[13])
+            || get_i32(args[14], &b[14], -1, 0, names[14])) goto done;
+    Py_ssize_t nx = length(&b[3]), nu = length(&b[16]), ms = length(&b[7]);
+    Py_ssize_t horizon = nu / 2, ncols = nx + ND_ + nu;
+    Py_ssize_t nqp = ms > 0 ? length(&b[6]) / ms : 0, nz = nqp - horizon;
+    Py_ssize_t nlam = length(&b[13]), nkl = b[14].view.len / 4;
+    if (nu < 2 || nu % 2 != 0 || horizon > MAX_NODES || nx < 3 || nx > MAX_X
+            || ncols > MAX_V || ms < 1 || ms > MAX_ROWS || length(&b[6]) != ms * nqp
+            || nz < nu || pad < 1 || (length(&b[5]) != 0 && length(&b[5]) != nu)
+            || (nlam != 0 && (n_p_last < nkl || n_p_last > ms
+                              || nlam != nqp + n_p_last + horizon))) {
+        PyErr_Format(PyExc_ValueError, "obstacle_qp: x0 %zd values (3 to %d), rates %zd "
+                     "(2N, even, N at most %d), %zd state rows (1 to %d) of %zd values "
+                     "(n_qp = n_z + N, n_z >= 2N), plan %zd (0 or 2N), pad %zd (>= 1), lam "
+                     "%zd (0 or n_qp + n_p_last + N), keep_last %zd (at most n_p_last %zd, "
+                     "at most the state rows)", nx, MAX_X, nu, MAX_NODES, ms, MAX_ROWS,
+                     ms > 0 ? length(&b[6]) / ms : 0, length(&b[5]), pad, nlam, nkl,
+                     n_p_last);
+        goto done;
+    }
+    if (get(args[0], &b[0], ncols * nu, 0, names[0]) || get(args[1], &b[1], nu * nu, 0, names[1])
+            || get(args[2], &b[2], 4, 0, names[2]) || get(args[4], &b[4], ND_, 0, names[4])
+            || get(args[8], &b[8], ms, 0, names[8]) || get(args[9], &b[9], ms, 0, names[9])
+            || get(args[10], &b[10], nqp, 0, names[10])
+            || get(args[11], &b[11], nqp, 0, names[11])
+            || get(args[17], &b[17], nu, 0, names[17])
+            || get(args[18], &b[18], -1, 1, names[18]) || get(args[19], &b[19], -1, 1, names[19])
+            || get(args[20], &b[20], -1, 1, names[20])
+            || get_i32(args[21], &b[21], ms, 1, names[21])
+            || get_i32(args[22], &b[22], -1, 1, names[22])) goto done;
+    Py_ssize_t total = nqp + ms + horizon;
+    if (length(&b[18]) < (ms + horizon) * nqp || length(&b[19]) < total
+            || length(&b[20]) < total || b[22].view.len / 4 < total) {
+        PyErr_Format(PyExc_ValueError, "obstacle_qp: c %zd, lower %zd, upper %zd, start %zd "
+                     "values: at least %zd, %zd, %zd, %zd", length(&b[18]), length(&b[19]),
+                     length(&b[20]), b[22].view.len / 4, (ms + horizon) * nqp, total, total,
+                     total);
+        goto done;
+    }
+    const int *keep_last = (const int *)b[14].view.buf;
+    for (Py_ssize_t j = 0; j < nkl; ++j) {
+        if (keep_last[j] < 0 || keep_last[j] >= ms) {
+            PyErr_Format(PyExc_ValueError, "obstacle_qp: keep_last[%zd] = %d: a state row "
+                         "(0 to %zd)", j, keep_last[j], ms - 1);
+            goto done;
+        }
+    }
+    const double *x0 = data(&b[3]), *d = data(&b[4]), *plan = data(&b[5]);
+    const double *consts = data(&b[2]), *rates = data(&b[16]), *umax = data(&b[17]);
+    const double *lo_s = data(&b[8]), *hi_s = data(&b[9]), *reach = data(&b[7]);
+    const double *Cs = data(&b[6]), *Su = data(&b[1]), *Pt = data(&b[0]);
+    const double *lam = data(&b[13]), *box_lo = data(&b[10]), *box_hi = data(&b[11]);
+    double *c = data(&b[18]), *lower = data(&b[19]), *upper = data(&b[20]);
+    int *keep = (int *)b[21].view.buf, *start = (int *)b[22].view.buf;
+    long status = -1;
+    if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, length(&b[5]))
+            || !all_finite(consts, 3) || !all_finite(rates, nu)) goto finish;
+    const double clip = consts[3];
+    double nrm[2 * MAX_NODES], klow[MAX_NODES];
+    if (keepout_core(Pt, consts, x0, nx, d, plan, length(&b[5]), nu, nrm, klow)) goto finish;
+    /* The box, then the state rows that some rate can violate, padded with idle ones. */
+    for (Py_ssize_t j = 0; j < nqp; ++j) {
+        lower[j] = fmin(fmax(box_lo[j], -clip), clip);
+        upper[j] = fmin(fmax(box_hi[j], -clip), clip);
+    }
+    double *lo = lower + nqp, *hi = upper + nqp;
+    Py_ssize_t nk = 0;
+    for (Py_ssize_t i = 0; i < ms; ++i) {
+        if (lo_s[i] > -reach[i] || hi_s[i] < reach[i]) keep[nk++] = (int)i;
+    }
+    Py_ssize_t np_ = (nk + pad - 1) / pad * pad;
+    if (np_ > ms) np_ = ms;
+    for (Py_ssize_t j = 0; j < nk; ++j) {
+        memcpy(c + j * nqp, Cs + (Py_ssize_t)keep[j] * nqp, (size_t)nqp * sizeof(double));
+        lo[j] = fmin(fmax(lo_s[keep[j]], -clip), clip);
+        hi[j] = fmin(fmax(hi_s[keep[j]], -clip), clip);
+    }
+    for (Py_ssize_t j = nk; j < np_; ++j) {
+        memcpy(c + j * nqp, Cs, (size_t)nqp * sizeof(double));
+        lo[j] = -clip;
+        hi[j] = clip;
+    }
+    /* The keep-out rows: n_i^T (Su_pos u)_i + s_i >= lower_i. */
+    for (Py_ssize_t i = 0; i < horizon; ++i) {
+        double *row = c + (np_ + i) * nqp;
+        const double *sx = Su + 2 * i * nu, *sy = sx + nu;
+        for (Py_ssize_t j = 0; j < nu; ++j)
+            row[j] = keepout_entry(sx, sy, nrm[2 * i], nrm[2 * i + 1], j);
+        for (Py_ssize_t j = nu; j < nqp; ++j) row[j] = 0.0;
+        row[nz + i] = 1.0;
+        lo[np_ + i] = fmin(fmax(klow[i], -clip), clip);
+        hi[np_ + i] = clip;
+    }
+    /* DAQP's start. */
+    Py_ssize_t nstart = nqp + np_ + horizon;
+    memset(start, 0, (size_t)nstart * sizeof(int));
+#define FLAG(l) ((l) > 0.0 ? UPPER_ : ((l) < 0.0 ? LOWER_ : 0))
+    if (nlam) {
+        for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = FLAG(lam[j]);
+        if (nk && nkl) {
+            int rows[MAX_ROWS];
+            memset(rows, 0, (size_t)ms * sizeof(int));
+            for (Py_ssize_t j = 0; j < nkl; ++j) rows[keep_last[j]] = FLAG(lam[nqp + j]);
+            for (Py_ssize_t j = 0; j < nk; ++j) start[nqp + j] = rows[keep[j]];
+        }
+        for (Py_ssize_t i = 0; i < horizon; ++i)
+            start[nqp + np_ + i] = FLAG(lam[nqp + n_p_last + i]);
+    } else {
+        for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = LOWER_;
+    }
+#undef FLAG
+    for (Py_ssize_t j = 0; j < nu; ++j) {
+        if (rates[j] <= -umax[j]) start[j] = LOWER_;
+        else if (rates[j] >= umax[j]) start[j] = UPPER_;
+    }
+    status = (long)nk;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(b, 23);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"mhe_fused", (PyCFunction)(void (*)(void))mhe_fused, METH_FASTCALL, mhe_fused_doc},
     {"affine_check", (PyCFunction)(void (*)(void))affine_check, METH_FASTCALL,
@@ -871,6 +1164,10 @@ static PyMethodDef methods[] = {
      mpc_qp_data_doc},
     {"mpc_qp_finish", (PyCFunction)(void (*)(void))mpc_qp_finish, METH_FASTCALL,
      mpc_qp_finish_doc},
+    {"obstacle_qp", (PyCFunction)(void (*)(void))obstacle_qp, METH_FASTCALL,
+     obstacle_qp_doc},
+    {"obstacle_keeps", (PyCFunction)(void (*)(void))obstacle_keeps, METH_FASTCALL,
+     obstacle_keeps_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -21,11 +21,12 @@ the quadratic one keeps the QP strictly convex. The state and input bounds stay 
 in :mod:`stewart.control.controllers.mpc`.
 
 Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick. A QP tick runs in two C calls around the backend, as the MPC's
+every tick. A QP tick runs in three C calls around the backend
 (:meth:`ObstacleMPC._c_qp_tick`: ``mpc_qp_data`` for the initial state and the base MPC's
-part, the keep-out rows vectorised over the horizon, the needed state rows and the
-keep-out rows stacked, ``mpc_qp_finish`` for the command and the plan); the general path
-(:meth:`ObstacleMPC._solve`) solves the same QP. The needed state rows are padded with idle
+part; ``obstacle_qp`` for the keep-out rows, the needed state rows and the keep-out rows
+stacked, DAQP's bounds and its start (:meth:`ObstacleMPC._c_keepout_qp`); ``mpc_qp_finish``
+for the command and the plan); the general path (:meth:`ObstacleMPC._solve`, numpy)
+solves the same QP and is the reference. The needed state rows are padded with idle
 ones to a multiple of :data:`PAD_ROWS`, so that DAQP keeps a model per QP size (a setup
 factorises the Hessian, an update only rescales the rows), and DAQP starts from a guess of
 the optimum's working set (:meth:`ObstacleMPC._solve_qp`: the last tick's, the slacks at
@@ -54,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart.control.controllers.mpc import _CLAMPED, _NONE, MPC
+from stewart.control.controllers.mpc import _CLAMPED, _DAQP_NONE, _NONE, MPC
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
 from stewart.control.fastpath import FAST
@@ -82,6 +83,8 @@ OBSTACLE_PRIMAL_TOL = 1e-12
 PAD_ROWS = 8
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
+_NO_INDEX = np.zeros(0, dtype=np.int32)     # (no last working set: obstacle_qp)
+_NO_INDEX.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -216,6 +219,16 @@ class ObstacleMPC(MPC):
         if type(self.solver) is DAQPSolver:     # (see OBSTACLE_PRIMAL_TOL)
             self.solver = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL,
                                      iter_limit=self.solver.iter_limit)
+        # The keep-out rows, the stacked rows and DAQP's start in one C call
+        # (obstacle_qp, _c_keepout_qp): the position maps [Sx | Sd | Su] transposed.
+        self._c_keepout = (self._c_obstacle and self.obstacle.screen_rows
+                           and type(self.solver) is DAQPSolver
+                           and hasattr(FAST, "obstacle_qp"))
+        self._pos_maps_t = np.ascontiguousarray(
+            np.hstack([self._sx_pos, self._sd_pos, self._su_pos]).T)
+        self._su_pos_c = np.ascontiguousarray(self._su_pos)
+        self._circle = np.array([*self.obstacle.centre, self.obstacle.radius, _DAQP_NONE])
+        self._C_state_c = np.ascontiguousarray(self._C_state_ext)
         # This tick's reference rows and keep-out rows, made once (compute, _solve).
         self._tick_ref: tuple[np.ndarray, np.ndarray] | None = None
         self._tick_rows: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
@@ -264,11 +277,13 @@ class ObstacleMPC(MPC):
         """:meth:`compute` on a tick that solves the QP: C before and after the backend.
 
         As the MPC's own C QP tick (``MPC._c_qp_compute``): one C call (``mpc_qp_data``)
-        gives the initial state, the base MPC's linear term and its rows' bounds; the
-        keep-out rows, the stacking and the solve (:meth:`_solve_qp`) follow; one C call
-        after the solve (``mpc_qp_finish``) checks the solution's rates, clips them and
-        gives the command and the plan. The general path's arithmetic (:meth:`_solve`,
-        ``_check``, ``_conclude``; tests/control/test_obstacle_qp.py); None (the general
+        gives the initial state, the base MPC's linear term and its rows' bounds; one
+        (``obstacle_qp``, :meth:`_c_keepout_qp`) the keep-out rows, the stacked QP, DAQP's
+        bounds and its start (else numpy: :meth:`obstacle_rows`, :meth:`_with_rows`,
+        :meth:`_solve_qp`); DAQP solves; one C call after the solve (``mpc_qp_finish``)
+        checks the solution's rates, clips them and gives the command and the plan. The
+        general path's arithmetic (:meth:`_solve`, ``_check``, ``_conclude``;
+        tests/control/test_obstacle_qp.py); None (the general
         path acts) for an argument that is not a float64 array or a number that is not
         finite. A failed solve ends in the general path's fallback.
         """
@@ -280,6 +295,11 @@ class ObstacleMPC(MPC):
         g, lo, hi, x0 = np.empty(self.n_z), np.empty(m), np.empty(m), np.empty(NX)
         d = estimate.d if self.uses_disturbance else self._zero_d
         lo_c, hi_c, _ = self._row_bounds
+        g_qp = None
+        if self._c_keepout:     # (the base MPC's linear term straight into the QP's)
+            g_qp = np.empty(self.n_qp)
+            g_qp[self.n_z:] = self._g_obstacle
+            g = g_qp[:self.n_z]
         try:
             status = FAST.mpc_qp_data(gmap, self._g0, self._row_map_t, lo_c, hi_c,
                                       *self._model_c, estimate.x, self._x0_tail, d,
@@ -290,15 +310,21 @@ class ObstacleMPC(MPC):
             return None
         if status != 1:
             return None
+        ux, _ = self._affine_plan(x0, d, ref)
+        rates = ux[:self._n_u]
         made = self._tick_rows
         self._tick_rows = None
-        rows = (made[1] if made is not None and np.array_equal(made[0], x0)
-                else self.obstacle_rows(x0, d, self._guess()))
-        ux, _ = self._affine_plan(x0, d, ref)
-        base = QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
-        result = self._solve_qp(self._with_rows(base, rows,
-                                                pad=type(self.solver) is DAQPSolver),
-                                ux[:self._n_u])
+        started = (self._c_keepout_qp(x0, d, g_qp, lo, hi, rates) if g_qp is not None
+                   else None)
+        if started is not None:
+            result = self._solve_started(*started)
+        else:
+            rows = (made[1] if made is not None and np.array_equal(made[0], x0)
+                    else self.obstacle_rows(x0, d, self._guess()))
+            base = QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb, self._ub)
+            result = self._solve_qp(self._with_rows(base, rows,
+                                                    pad=type(self.solver) is DAQPSolver),
+                                    rates)
         self._remember_reference(ref)
         if result.status == "solved":
             n = self.N
@@ -322,6 +348,50 @@ class ObstacleMPC(MPC):
             why = f"QP {result.status}"
         return self._conclude(x0, d, np.array(plate_angles, dtype=float), None, why, result,
                               [], True, t0)
+
+    def _c_keepout_qp(self, x0: np.ndarray, d: np.ndarray, g: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray, rates: np.ndarray) -> tuple | None:
+        """The tick's QP, DAQP's bounds and its start in one C call (``obstacle_qp``).
+
+        The same QP as :meth:`_with_rows` (padded) of :meth:`obstacle_rows` around
+        :meth:`_guess`, and the same start as :meth:`_solve_qp` (rates ``rates`` (2N,)):
+        ``g`` (n_qp,) the QP's linear term, ``lo``, ``hi`` (m_s,) the base MPC's rows'
+        bounds. Returns ``(problem, start, warm, (upper, lower))`` for
+        :meth:`_solve_started` (DAQP's bounds ``[box; rows]``, clipped); None (the numpy
+        path acts) for a number that is not finite or an argument the kernel refuses.
+        """
+        m_s, n, n_qp = len(self._C), self.N, self.n_qp
+        total = n_qp + m_s + n
+        c = np.empty((m_s + n, n_qp))
+        upper, lower = np.empty(total), np.empty(total)
+        keep, start = np.empty(m_s, dtype=np.int32), np.empty(total, dtype=np.int32)
+        last = self._this_qp if self._this_qp is not None else self._last_qp
+        if last is None:
+            lam, keep_last, n_p_last = _NONE, _NO_INDEX, 0
+        else:
+            lam, keep_last, _, n_p_last = last
+            if lam.dtype == np.int32:     # (a working set's flags: their multipliers' sign)
+                lam = np.where(lam == ACTIVE_UPPER, 1.0, np.where(lam == ACTIVE_LOWER,
+                                                                  -1.0, 0.0))
+            if keep_last.dtype != np.int32:       # (a mask, from the numpy path's tick)
+                keep_last = np.flatnonzero(keep_last).astype(np.int32)
+        plan = _NONE if self._plan_u is None else self._plan_u.ravel()
+        try:
+            n_k = FAST.obstacle_qp(self._pos_maps_t, self._su_pos_c, self._circle, x0, d,
+                                   plan, self._C_state_c, self._row_reach, lo, hi,
+                                   self._lb_ext, self._ub_ext, PAD_ROWS, lam, keep_last,
+                                   n_p_last, rates, self._umax_all, c, lower, upper, keep,
+                                   start)
+        except (TypeError, ValueError):
+            return None
+        if n_k < 0:
+            return None
+        n_p = min(-(-n_k // PAD_ROWS) * PAD_ROWS, m_s)
+        t = n_qp + n_p + n
+        self._layout = (keep[:n_k], n_k, n_p)
+        problem = QPProblem.unchecked(self._H_ext, g, c[:n_p + n], lower[n_qp:t],
+                                      upper[n_qp:t], self._lb_ext, self._ub_ext)
+        return problem, start[:t], last is not None, (upper[:t], lower[:t])
 
     def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
         tick = self._tick_ref
@@ -441,6 +511,18 @@ class ObstacleMPC(MPC):
         # around the guess with zero slacks, solves this tick's QP; it also keeps out of
         # the true circle (the linearisation is conservative) and is a fixed point of
         # further linearise-and-solve passes (the row at the plan itself holds).
+        if self._c_keepout:     # (in C: the rows made again by the QP tick's kernel)
+            plan = _NONE if self._plan_u is None else self._plan_u.ravel()
+            try:
+                keeps = FAST.obstacle_keeps(self._pos_maps_t, self._su_pos_c, self._circle,
+                                            x0, d, plan, u)
+            except (TypeError, ValueError):
+                keeps = -1
+            if keeps == 1:
+                self.last_slack = 0.0
+                return True
+            if keeps == 0:
+                return False
         rows = self.obstacle_rows(x0, d, self._guess())
         if not self._keeps_out(rows, u):
             self._tick_rows = (x0, rows)     # (the same rows for this tick's QP: _solve)
@@ -496,9 +578,12 @@ class ObstacleMPC(MPC):
         if warm:
             keep, n_k, n_p = layout
             ws, keep_last, n_k_last, n_p_last = last
+            if ws.dtype != np.int32:      # (the multipliers: their sign)
+                ws = np.where(ws > 0, ACTIVE_UPPER, np.where(ws < 0, ACTIVE_LOWER, 0)
+                              ).astype(np.int32)
             start[n_u:n_qp] = ws[n_u:n_qp]
             if n_k and n_k_last:
-                rows = np.zeros(len(keep), dtype=np.int32)
+                rows = np.zeros(len(self._C), dtype=np.int32)
                 rows[keep_last] = ws[n_qp:n_qp + n_k_last]
                 np.compress(keep, rows, out=start[n_qp:n_qp + n_k])
             start[n_qp + n_p:] = ws[n_qp + n_p_last:]
@@ -508,13 +593,27 @@ class ObstacleMPC(MPC):
             umax = self._umax_all
             start[:n_u][rates >= umax] = ACTIVE_UPPER
             start[:n_u][rates <= -umax] = ACTIVE_LOWER
-        result = solver.solve_from(problem, start)
+        return self._solve_started(problem, start, warm)
+
+    def _solve_started(self, problem: QPProblem, start: np.ndarray, warm: bool,
+                       bounds: tuple[np.ndarray, np.ndarray] | None = None) -> QPResult:
+        """DAQP's solve from ``start`` (:meth:`_solve_qp`); its multipliers kept.
+
+        ``warm``: ``start`` holds the last QP's working set (a failed solve is then
+        repeated from the slacks at zero). ``bounds``: DAQP's ``(upper, lower)`` made by
+        the C kernel (:meth:`_c_keepout_qp`; ``DAQPSolver.solve_from_bounds``). The
+        working set is kept as the multipliers (their sign: which bound is active).
+        """
+        solver = self.solver
+        result = (solver.solve_from(problem, start) if bounds is None
+                  else solver.solve_from_bounds(problem, start, *bounds))
         if warm and result.status != "solved":
             start[:] = 0
-            start[n_u:n_qp] = ACTIVE_LOWER
+            start[self._n_u:self.n_qp] = ACTIVE_LOWER
             result = solver.solve_from(problem, start)
-        ws = solver.working_set()
-        self._this_qp = None if ws is None or layout is None else (ws, *layout)
+        lam = solver.multipliers()
+        layout = self._layout
+        self._this_qp = None if lam is None or layout is None else (lam, *layout)
         return result
 
     def _solve(self, x0: np.ndarray, d: np.ndarray, ref: np.ndarray
