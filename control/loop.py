@@ -132,9 +132,13 @@ class ControlLoop:
         if not (callable(send) and callable(receive)):
             send = receive = None
         paused = False
+        # The controller first: its reset needs no measurement (the NMPC prepares its
+        # first tick there, about a millisecond), and on the hardware the plant's reset
+        # starts the link and returns the first measurement, which the first tick should
+        # then act on at once, not after the controller's reset.
+        self.controller.reset()
         measurement = self.film.measurement(self.plant.reset(ball))
         estimate: Estimate = self.observer.reset(measurement)
-        self.controller.reset()
         angles = np.zeros(2)
         rates = np.zeros(2)
         servo, _ = self.servo_angles(angles)

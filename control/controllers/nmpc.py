@@ -23,7 +23,9 @@ multiple-shooting linearisation, condensed to the rates, in two phases:
   calls it then; a caller that does not, gets it at the start of the next
   :meth:`NMPC.compute`): the shooting nodes are the plan's predicted states shifted by
   one tick, node 0 the model's prediction of the next state under the command just sent
-  (``s_0 = F(x_0, u_sent)``), the inputs the plan's shifted (the last repeated); one
+  (``s_0 = F(x_0, u_sent)``), the inputs the plan's shifted (the last repeated; before
+  the first tick, in :meth:`NMPC.reset`: every node the model at rest, the rates zero,
+  so that the first tick is a feedback like the others); one
   mapped call gives ``F(s_k, u_k)``, ``A_k``, ``B_k``; the gaps ``F(s_k, u_k) - s_{k+1}``
   and the sensitivities are condensed to ``X = f_0 + Phi (x_0 - s_0) + Gamma U``. Then
   everything that does not need the next estimate: the QP's Hessian ``2 (Gamma' Qbar
@@ -477,6 +479,11 @@ class NMPC(Controller):
         self._fallbacks = 0
         self.last_result = None
         self.last_timing = {"feedback": 0.0, "preparation": 0.0}
+        # The first tick's preparation, now: at the model at rest (every node the
+        # equilibrium, the rates zero), so that the first compute() is a feedback like any
+        # other (the linearisation and DAQP's setup here, before the first measurement).
+        zero = np.zeros((self.N, NU))
+        self.prepare_at(self.predict(np.zeros(NX_EXACT), zero)[:-1], zero)
 
     @property
     def last_result(self) -> QPResult | None:
@@ -516,10 +523,6 @@ class NMPC(Controller):
         why, result, plan = "", None, None
         self._last_result = self._fast = None
         self._y_last, self._qp_last = None, False
-        if p is None and math.isfinite(x0.sum()):   # (the first tick: nodes from the model
-            zero = np.zeros((self.N, NU))           # at rest)
-            self.prepare_at(self.predict(x0, zero)[:-1], zero)
-            p = self._prep
         z[self._ref_slot] = ref.ravel()
         if p is not None:
             np.subtract(x0, p.s0, out=z[:nx])

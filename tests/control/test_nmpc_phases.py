@@ -2,8 +2,9 @@
 
 Truth used here: :class:`nmpc_reference.ReferenceNMPC` (the first implementation: the
 feedback from the free response, the targets and a Cholesky solve, the QP passed whole to
-the generic backend, then the preparation, in one call), run in the same closed loop; and
-the linear MPC's own feed-forward targets.
+the generic backend, then the preparation, in one call), run in the same closed loop, its
+first tick linearised at the model at rest as the NMPC's reset prepares it
+(:class:`_RestStart`); and the linear MPC's own feed-forward targets.
 """
 
 from __future__ import annotations
@@ -15,11 +16,22 @@ from nmpc_reference import ReferenceNMPC
 from stewart.control.controllers.nmpc import NMPC, NMPCSettings
 from stewart.control.interfaces import Estimate
 from stewart.control.loop import ControlLoop
+from stewart.control.models.exact_ball import NX_EXACT
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.qp import HAVE_DAQP
 from stewart.control.references import Setpoint
 from stewart.validation.nmpc_comparison import STIFF
 from stewart.validation.sil.plants import ReducedModelPlant, SensorSettings
+
+
+class _RestStart(ReferenceNMPC):
+    """The reference with its first linearisation at the model at rest, made in reset."""
+
+    def reset(self) -> None:
+        super().reset()
+        zero = np.zeros((self.N, 2))
+        self._old_prepare(self.predict(np.zeros(NX_EXACT), zero)[:-1], zero)
+
 
 #: Stiff weights and tight rate bounds from the film's corner: the QP in most ticks.
 TIGHT = STIFF.replace(input_bound=(1.0, 1.0))
@@ -44,7 +56,7 @@ def test_closed_loop_commands_equal_the_one_call_implementation(solver, step_bou
     settings = NMPCSettings(TIGHT.replace(solver=solver), step_bound=step_bound)
     two_phase = NMPC(settings)
     new = _loop(two_phase, stewart, params)
-    old = _loop(ReferenceNMPC(settings), stewart, params)
+    old = _loop(_RestStart(settings), stewart, params)
     qp = new["iterations"] > 0
     assert qp.sum() > 30 and np.array_equal(qp, old["iterations"] > 0)
     assert np.all(new["controller_ok"] > 0.5) and np.all(old["controller_ok"] > 0.5)
@@ -81,7 +93,7 @@ def test_prepare_called_or_not_gives_the_same_commands():
 def test_unconstrained_result_is_the_one_call_implementations():
     """The unconstrained tick's result, built when read: the reference's minimiser with
     the slacks at zero and its objective, tick by tick."""
-    nmpc, reference = NMPC(), ReferenceNMPC()
+    nmpc, reference = NMPC(), _RestStart()
     theta = np.zeros(2)
     for x in ([1e-3, 0, 0, 0.0], [2e-3, -1e-2, 1e-3, 0.0], [1e-3, 0, -2e-3, 3e-3]):
         out = nmpc.compute(Estimate(np.array(x)), np.zeros((21, 2)), theta)
@@ -154,3 +166,18 @@ def test_non_finite_linearisation_falls_back():
                        np.zeros(2))
     assert out.status.startswith("fallback: non-finite linearisation")
     assert np.all(np.isfinite(out.plate_angles))
+
+
+def test_reset_prepares_the_first_tick(monkeypatch):
+    """After reset() the first compute() is a feedback: no linearisation inside it, and
+    its command is the one from the model at rest's linearisation (the reference's)."""
+    nmpc, reference = NMPC(NMPCSettings(TIGHT)), _RestStart(NMPCSettings(TIGHT))
+    nmpc.compute(Estimate(np.array([0.03, 0.0, -0.02, 0.0])), np.zeros((21, 2)), np.zeros(2))
+    nmpc.reset()
+    calls = []
+    monkeypatch.setattr(nmpc, "prepare_at", lambda *a: calls.append(a))
+    x = Estimate(np.array([0.08, 0.0, -0.10, 0.0]))
+    out = nmpc.compute(x, np.zeros((21, 2)), np.zeros(2))
+    want = reference.compute(x, np.zeros((21, 2)), np.zeros(2))
+    assert calls == [] and out.status == want.status
+    np.testing.assert_allclose(out.plate_rates, want.plate_rates, rtol=0, atol=1e-7)
