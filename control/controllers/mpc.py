@@ -127,6 +127,7 @@ from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import rate_input_model
 from stewart.control.qp import DAQPSolver, QPProblem, QPResult
+from stewart.control.qp.daqp_backend import ACTIVE_LOWER, ACTIVE_UPPER
 from stewart.exceptions import InputError
 
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
@@ -222,6 +223,26 @@ class MPC(AffineLaw, CondensedQP, Controller):
         if self._c_qp:
             for k in range(4):
                 self._gradient_map_t(k, (self.N + 1, 2))
+        # DAQP's start for a QP of the unconstrained-first tick (_guess_start), per
+        # constraint [box (n_z); rows (hard, soft upper, soft lower)].
+        hard = np.flatnonzero(~self._soft)
+        self._start = np.zeros(self.n_z + len(self._C), dtype=np.int32)
+        self._plan_start = np.zeros_like(self._start)
+        self._plan_ux = np.empty(self._ux_limit.size)
+        # The shift by one tick: per constraint, the one whose state is at the next step
+        # (the same rate, the same row of the same group; the last step's itself).
+        n_u = self._n_u
+        src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
+                               np.arange(n_u, self.n_z)])]
+        at = self.n_z
+        for group in (hard, *(np.flatnonzero(self._soft),) * 2):
+            states = self._rows[group]
+            where = {int(r): i for i, r in enumerate(states)}
+            src.append(at + np.array([where.get(int(r) + nx, i)
+                                      for i, r in enumerate(states)], dtype=np.intp))
+            at += len(group)
+        self._shift_src = np.concatenate(src)
+        self._shifted = np.empty(len(self._start))
         self._S_all_t = np.ascontiguousarray(self._S_all.T)
         self._qp_consts = {clip: np.array([s.dt, float(s.delay_compensation), clip])
                            for clip in (_DAQP_NONE, np.inf)}
@@ -306,12 +327,22 @@ class MPC(AffineLaw, CondensedQP, Controller):
 
     def reset(self) -> None:
         self.solver.reset()
+        if self._c_qp and type(self.solver) is DAQPSolver:
+            # DAQP's model set up now for the QP's fixed Hessian, rows and box (its
+            # factorisation, the rows' scaling), every row's bounds none: the first QP
+            # tick then only updates it (as every later one) instead of a setup within
+            # the tick.
+            m = len(self._C)
+            self.solver.solve(QPProblem.unchecked(
+                self._H, np.concatenate([np.zeros(self._n_u), self._g_slack]), self._C,
+                np.full(m, -np.inf), np.full(m, np.inf), self._lb, self._ub))
         self._plan_u: np.ndarray | None = None     # last accepted (or shifted) plan (N, 2)
         self._u_sent = np.zeros(NU)
         self._theta_last = np.zeros(NU)
         self._fallbacks = 0
         self.last_result = None
         self._ref_past: np.ndarray | None = None     # reference rows of the last ticks
+        self._free_last = False      # the last tick's plan the unconstrained one (C tick)
 
     @property
     def last_result(self) -> QPResult | None:
@@ -423,11 +454,12 @@ class MPC(AffineLaw, CondensedQP, Controller):
             return None
         if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):
             if status == 0 and self._c_qp:     # a bound reached: the QP's tick, also in C
-                return self._c_qp_compute(estimate, ref, plate_angles, t0)
+                return self._c_qp_compute(estimate, ref, plate_angles, t0, maps)
             return None
         self._remember_reference(ref)
         self._plan_u = u.reshape(self.N, NU)
         self._fallbacks = 0
+        self._free_last = True
         self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
         elapsed = time.perf_counter() - t0
         self._last_result, self._last_fast = None, (u, elapsed, time.thread_time() - c0)
@@ -436,7 +468,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
                              solve_time=elapsed, plan=plan)
 
     def _c_qp_compute(self, estimate: Estimate, ref: np.ndarray, plate_angles: np.ndarray,
-                      t0: float) -> ControlOutput | None:
+                      t0: float, maps: tuple | None = None) -> ControlOutput | None:
         """:meth:`compute` when the tick solves the QP: C before and after the backend.
 
         One C call assembles the QP (the initial state, the linear term, the rows' bounds:
@@ -447,6 +479,11 @@ class MPC(AffineLaw, CondensedQP, Controller):
         :meth:`predict`). The same arithmetic as the general path (tests/test_fastpath.py);
         None (the general path acts) for an argument that is not a float64 array or a
         number that is not finite. A failed solve ends as the general path's fallback.
+        On DAQP, a QP tick of the unconstrained-first tick (``maps``: the affine law of
+        this reference history, from :meth:`_c_compute`) starts from
+        :meth:`_guess_start` (the last QP's working set shifted by one tick, or a guess
+        from the unconstrained plan) instead of the last working set as it was; with
+        ``unconstrained_first=False`` the hot start stays (there one iteration per tick).
         """
         solver = self.solver
         kept = (solver.kept_rows(self._H, self._C, self._lb, self._ub)
@@ -480,8 +517,11 @@ class MPC(AffineLaw, CondensedQP, Controller):
             result = solver.solve(QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb,
                                                       self._ub))
             z, failed = result.x, (None if result.status == "solved" else result)
+        elif maps is not None and self._guess_start(maps, x0, d, past, ref):
+            z, fval, iterations, failed = solver.solve_kept_from(g, self._start, t0)
         else:
             z, fval, iterations, failed = solver.solve_kept(g, t0)
+        self._free_last = False
         self._remember_reference(ref)
         theta = plate_angles
         if failed is None:
@@ -510,6 +550,55 @@ class MPC(AffineLaw, CondensedQP, Controller):
             why = f"QP {failed.status}"
         return self._conclude(x0.copy(), d, np.array(theta, dtype=float), None, why, failed,
                               [], True, t0)
+
+    def _guess_start(self, maps: tuple, x0: np.ndarray, d: np.ndarray,
+                     past: np.ndarray | None, ref: np.ndarray) -> bool:
+        """DAQP's start (``_start``) for this tick's QP, a guess of its working set.
+
+        ``x0`` (nx,) the initial state, ``d`` (2,), ``past`` (k, 2) or None, ``ref``
+        (N + 1, 2); ``maps`` the affine law of this history. Two guesses:
+
+        - the last QP's final working set shifted by one tick (each rate's bound and each
+          row's to the next step's, the last step's kept; the slacks' as they were): a
+          receding horizon's active set moves one step per tick, which a hot start from
+          the unshifted set pays with an active-set iteration per bound (13 of them per
+          tick while the rates are saturated after a jump);
+        - from the unconstrained plan of this tick: the rate bounds its rates reach or
+          leave, every slack at zero (the unconstrained minimiser has each negative), the
+          rows inactive (the angle rows its states break as well: the same iterations on
+          the jumps' QPs).
+
+        The plan's guess on the first QP after unconstrained ticks (the last working set
+        belongs to another transient, seconds old), when no working set is known, and
+        when the plan drives a rate past the bound opposite to the one the shifted set
+        holds (the plan turned: the ticks right after a jump, where the shifted set
+        needs 100 iterations and the plan's 40-60); the shifted set otherwise. False (no
+        start: the hot start stays) when the C call refuses its arguments.
+        """
+        ux, start, n_u = self._plan_ux, self._start, self._n_u
+        parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+        try:
+            FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+        except (TypeError, ValueError):
+            return False
+        plan = self._plan_start
+        plan[:] = 0
+        rates, umax = ux[:n_u], self._umax_all
+        plan[:n_u][rates >= umax] = ACTIVE_UPPER
+        plan[:n_u][rates <= -umax] = ACTIVE_LOWER
+        plan[n_u:self.n_z] = ACTIVE_LOWER
+        lam = self.solver._lam
+        if not (self._free_last or lam is None or len(lam) != len(start)):
+            np.take(lam, self._shift_src, out=self._shifted)
+            shifted = self._shifted
+            start[:] = 0
+            start[shifted > 0] = ACTIVE_UPPER
+            start[shifted < 0] = ACTIVE_LOWER
+            p, q = plan[:n_u], start[:n_u]
+            if not np.any((p != 0) & (q != 0) & (p != q)):
+                return True
+        start[:] = plan
+        return True
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:

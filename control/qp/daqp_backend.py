@@ -235,7 +235,9 @@ class DAQPSolver(QPSolver):
         self._dims = dims
 
     def working_set(self) -> np.ndarray | None:
-        """The last :meth:`solve_from`'s active constraints, as its ``start`` (int32).
+        """The last solve's active constraints, as :meth:`solve_from`'s ``start`` (int32).
+
+        (After :meth:`solve_from`, :meth:`solve_kept` or :meth:`solve_kept_from`.)
 
         Per constraint ``[box; A rows; C rows]``: :data:`ACTIVE_UPPER`,
         :data:`ACTIVE_LOWER` or 0, from the solution's multipliers (DAQP's sign: negative
@@ -286,7 +288,8 @@ class DAQPSolver(QPSolver):
         float64 array (DAQP keeps a view of it until the next update), its numbers and the
         bounds' already checked by the caller. Returns ``(x, fval, iterations, failure)``:
         ``failure`` None when solved, else the failed call's result (the model reset;
-        ``t0``: the call's start for its time).
+        ``t0``: the call's start for its time). The working set it ends with:
+        :meth:`working_set`.
         """
         self._lam = None
         try:
@@ -298,5 +301,41 @@ class DAQPSolver(QPSolver):
                                    t0)
             return failed.x, math.nan, 0, failed
         if exitflag >= 1:
+            self._lam = info["lam"]
             return x, fval, info["iterations"], None
         return x, fval, 0, self._failure(x, exitflag, int(info["iterations"]), t0)
+
+    def solve_kept_from(self, g: np.ndarray, start: np.ndarray, t0: float
+                        ) -> tuple[np.ndarray, float, int, QPResult | None]:
+        """:meth:`solve_kept` from the working set ``start`` instead of the last one.
+
+        ``start`` (n + n_rows,), int32, per constraint ``[box; rows]``: 0,
+        :data:`ACTIVE_UPPER` or :data:`ACTIVE_LOWER` (a guess of the optimum's working
+        set: DAQP's ``update`` with ``sense``; the Hessian's factor and the scaled rows
+        stay, the guessed constraints are added to the factorisation); kept with the
+        model (DAQP may work on it). A solve that fails from the guess is repeated from
+        the empty working set. The solution is the QP's optimum from any start (only
+        the iterations change). Returns as :meth:`solve_kept`, the iterations of both
+        solves counted.
+        """
+        self._lam = None
+        self._guess = start
+        try:
+            model = self._model
+            model.update(f=g, bupper=self._upper, blower=self._lower, sense=start)
+            x, fval, exitflag, info = model.solve()
+            iterations = info["iterations"]
+            if exitflag < 1:
+                start[:] = 0
+                model.update(sense=start)
+                x, fval, exitflag, info = model.solve()
+                iterations += info["iterations"]
+        except Exception as exc:
+            self.reset()
+            failed = failed_result(len(g), f"error: {type(exc).__name__}: {exc}", self.name,
+                                   t0)
+            return failed.x, math.nan, 0, failed
+        if exitflag >= 1:
+            self._lam = info["lam"]
+            return x, fval, iterations, None
+        return x, fval, 0, self._failure(x, exitflag, int(iterations), t0)

@@ -726,3 +726,60 @@ def test_tick_problem_is_build_problem_of_the_targets(cls, settings):
             np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
             finite = np.isfinite(b)
             np.testing.assert_allclose(a[finite], b[finite], rtol=1e-12, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# DAQP's start on the set-point jumps (MPC._guess_start)
+
+
+def test_guessed_starts_give_the_cold_solutions_on_the_jumps(params, stewart):
+    """The benchmark's jumps (set points 14 cm apart every 2 s) in a closed loop: every QP
+    solved from a guessed working set (the last one shifted by a tick, or the
+    unconstrained plan's) is the cold solve's (a fresh DAQP, no working set) to DAQP's
+    tolerance, in fewer iterations than the hot start from the unshifted set needs on
+    the same QPs in the same order."""
+    if not HAVE_DAQP:
+        pytest.skip("DAQP is not installed")
+    from stewart.control.loop import ControlLoop
+    from stewart.control.observers.kalman import KalmanFilter
+    from stewart.control.qp import QPProblem
+    from stewart.validation.bench_control import _Hopping
+    from stewart.validation.sil.plants import ReducedModelPlant, SensorSettings
+
+    mpc = MPC()
+    solver = mpc.solver
+    assert type(solver) is DAQPSolver
+    qps = []
+    kept_from = solver.solve_kept_from
+
+    def record(g, start, t0):
+        out = kept_from(g, start, t0)
+        qps.append((g.copy(), solver._upper.copy(), solver._lower.copy(), out))
+        return out
+
+    solver.solve_kept_from = record
+    plant = ReducedModelPlant(stewart, SensorSettings(noise=1e-3, seed=2))
+    log = ControlLoop(params, plant, KalmanFilter(), mpc, _Hopping()).run(
+        4.5, ball=(0.05, -0.05)).arrays()
+    assert np.all(log["controller_ok"] > 0.5)
+    assert len(qps) > 40                        # (two jumps' QP ticks, each guessed)
+    n = mpc.n_z
+    hot = DAQPSolver()
+    hot_iterations, guessed_iterations = [], []
+    for k, (g, upper, lower, (x, fval, iterations, failed)) in enumerate(qps):
+        assert failed is None
+        problem = QPProblem.unchecked(mpc._H, g, mpc._C, lower[n:], upper[n:], mpc._lb,
+                                      mpc._ub)
+        cold = DAQPSolver().solve(problem)
+        assert cold.ok
+        np.testing.assert_allclose(x, cold.x, rtol=0, atol=1e-7)
+        assert fval == pytest.approx(cold.objective, rel=1e-9, abs=1e-12)
+        if k:                                   # (the hot start from the QP before)
+            warm = hot.solve(problem)
+            np.testing.assert_allclose(warm.x, cold.x, rtol=0, atol=1e-7)
+            hot_iterations.append(warm.iterations)
+            guessed_iterations.append(iterations)
+        else:
+            hot.solve(problem)
+    assert max(guessed_iterations) < 0.7 * max(hot_iterations)
+    assert sum(guessed_iterations) < 0.5 * sum(hot_iterations)

@@ -14,6 +14,7 @@ import pytest
 
 from stewart.control import qp as cq
 from stewart.control.qp import ProxSuiteDense, QPProblem, QPResult, make_solver
+from stewart.control.qp.daqp_backend import ACTIVE_LOWER, ACTIVE_UPPER
 from stewart.exceptions import InputError
 
 
@@ -444,3 +445,49 @@ def test_daqp_kept_solve_reports_an_infeasible_qp_and_resets():
     assert failed is not None and not failed.ok and failed.status == "primal_infeasible"
     assert failed.x is x
     assert solver.kept_rows(p.H, p.C, p.lb, p.ub) is None
+
+
+def test_daqp_kept_solve_from_any_start_gives_the_cold_solution(recorded_qps):
+    """solve_kept_from (the MPC's guessed working set) from random starts on the recorded
+    QPs: the cold solve's solution each time, and the working set it ends with, given as
+    the start of the same QP, solves it again at once."""
+    if not cq.HAVE_DAQP:
+        pytest.skip("daqp is not installed")
+    rng = np.random.default_rng(3)
+    kept = make_solver("daqp")
+    first = recorded_qps[0]
+    kept.solve(first)
+    g = np.empty(first.n)
+    m = first.n + first.n_in
+    for p in recorded_qps[1:]:
+        upper, lower = kept.kept_rows(p.H, p.C, p.lb, p.ub)
+        upper[:], lower[:] = np.clip(p.u, -1e30, 1e30), np.clip(p.l, -1e30, 1e30)
+        g[:] = p.g
+        start = rng.choice(np.array([0, 0, 0, ACTIVE_UPPER, ACTIVE_LOWER], np.int32),
+                           size=m).astype(np.int32)
+        x, fval, _, failed = kept.solve_kept_from(g, start, 0.0)
+        cold = make_solver("daqp").solve(p)
+        assert failed is None and cold.ok
+        np.testing.assert_allclose(x, cold.x, rtol=0, atol=1e-9)
+        assert fval == pytest.approx(cold.objective, rel=1e-9, abs=1e-15)
+        again = kept.working_set()
+        assert again is not None and again.shape == (m,)
+        x2, _, iterations, failed = kept.solve_kept_from(g, again, 0.0)
+        assert failed is None and iterations <= 1
+        np.testing.assert_allclose(x2, cold.x, rtol=0, atol=1e-9)
+
+
+def test_daqp_kept_solve_from_reports_an_infeasible_qp_and_resets():
+    """An empty feasible set from a guessed start: the retry from the empty working set
+    fails too, a failed result with DAQP's status, the model reset."""
+    if not cq.HAVE_DAQP:
+        pytest.skip("daqp is not installed")
+    p = mpc_reference_problem(soft=False)
+    solver = make_solver("daqp")
+    assert solver.solve(p).ok
+    upper, lower = solver.kept_rows(p.H, p.C, p.lb, p.ub)
+    upper[:], lower[:] = 1e4, 1e3
+    start = np.full(p.n + p.n_in, ACTIVE_UPPER, dtype=np.int32)
+    _, _, _, failed = solver.solve_kept_from(np.array(p.g), start, 0.0)
+    assert failed is not None and failed.status == "primal_infeasible"
+    assert solver.kept_rows(p.H, p.C, p.lb, p.ub) is None and solver.working_set() is None
