@@ -110,6 +110,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -414,11 +415,26 @@ class MPC(AffineLaw, CondensedQP, Controller):
                ) -> tuple[np.ndarray | None, str, QPResult]:
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
         t0 = time.perf_counter()
-        if self.settings.unconstrained_first:   # (the thread's clock: a system call)
+        solver, first = self.solver, self.settings.unconstrained_first
+        if first:   # (the thread's clock: a system call)
             fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, time.thread_time())
             if fast is not None:
+                self._free_last = True
                 return fast
-        result = self.solver.solve(self.tick_problem(x0, d, ref, self._ref_past))
+        problem = self.tick_problem(x0, d, ref, self._ref_past)
+        if (first and type(solver) is DAQPSolver
+                and solver.kept_rows(self._H, self._C, self._lb, self._ub) is not None):
+            # (the C QP tick's start, _c_qp_compute: the same solve)
+            maps, v = self._affine_data(x0, d, ref, self._ref_past)
+            self._guess_start((maps[2] @ v)[:self._n_u])
+            result = solver.solve_from(problem, self._start)
+            if result.status != "solved" and not result.status.startswith("error"):
+                self._start[:] = 0       # (a failure from the guess: again from none)
+                again = solver.solve_from(problem, self._start)
+                result = replace(again, iterations=result.iterations + again.iterations)
+        else:
+            result = solver.solve(problem)
+        self._free_last = False
         u, why = self._check(result)
         return u, why, result
 
@@ -517,7 +533,8 @@ class MPC(AffineLaw, CondensedQP, Controller):
             result = solver.solve(QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb,
                                                       self._ub))
             z, failed = result.x, (None if result.status == "solved" else result)
-        elif maps is not None and self._guess_start(maps, x0, d, past, ref):
+        elif maps is not None and self._guess_start(self._c_plan_rates(maps, x0, d, past,
+                                                                        ref)):
             z, fval, iterations, failed = solver.solve_kept_from(g, self._start, t0)
         else:
             z, fval, iterations, failed = solver.solve_kept(g, t0)
@@ -551,12 +568,25 @@ class MPC(AffineLaw, CondensedQP, Controller):
         return self._conclude(x0.copy(), d, np.array(theta, dtype=float), None, why, failed,
                               [], True, t0)
 
-    def _guess_start(self, maps: tuple, x0: np.ndarray, d: np.ndarray,
-                     past: np.ndarray | None, ref: np.ndarray) -> bool:
-        """DAQP's start (``_start``) for this tick's QP, a guess of its working set.
+    def _c_plan_rates(self, maps: tuple, x0: np.ndarray, d: np.ndarray,
+                      past: np.ndarray | None, ref: np.ndarray) -> np.ndarray | None:
+        """The unconstrained plan's rates (2N,) of this tick (the affine law ``maps`` in C).
 
         ``x0`` (nx,) the initial state, ``d`` (2,), ``past`` (k, 2) or None, ``ref``
-        (N + 1, 2); ``maps`` the affine law of this history. Two guesses:
+        (N + 1, 2). None when the C call refuses its arguments.
+        """
+        ux = self._plan_ux
+        parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+        try:
+            FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+        except (TypeError, ValueError):
+            return None
+        return ux[:self._n_u]
+
+    def _guess_start(self, rates: np.ndarray | None) -> bool:
+        """DAQP's start (``_start``) for this tick's QP, a guess of its working set.
+
+        ``rates`` (2N,): the unconstrained plan's (None: no guess). Two guesses:
 
         - the last QP's final working set shifted by one tick (each rate's bound and each
           row's to the next step's, the last step's kept; the slacks' as they were): a
@@ -573,17 +603,14 @@ class MPC(AffineLaw, CondensedQP, Controller):
         when the plan drives a rate past the bound opposite to the one the shifted set
         holds (the plan turned: the ticks right after a jump, where the shifted set
         needs 100 iterations and the plan's 40-60); the shifted set otherwise. False (no
-        start: the hot start stays) when the C call refuses its arguments.
+        start: the hot start stays) without ``rates``.
         """
-        ux, start, n_u = self._plan_ux, self._start, self._n_u
-        parts = (x0, d, ref) if past is None else (x0, d, past, ref)
-        try:
-            FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
-        except (TypeError, ValueError):
+        if rates is None:
             return False
+        start, n_u = self._start, self._n_u
         plan = self._plan_start
         plan[:] = 0
-        rates, umax = ux[:n_u], self._umax_all
+        umax = self._umax_all
         plan[:n_u][rates >= umax] = ACTIVE_UPPER
         plan[:n_u][rates <= -umax] = ACTIVE_LOWER
         plan[n_u:self.n_z] = ACTIVE_LOWER
