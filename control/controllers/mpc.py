@@ -156,6 +156,50 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
     return arr
 
 
+#: DAQP's flag per sign of a multiplier + 1 (negative: at the lower bound).
+_FLAG_OF_SIGN = np.array([ACTIVE_LOWER, 0, ACTIVE_UPPER], dtype=np.int32)
+
+
+def guess_working_set(start: np.ndarray, lam: np.ndarray | None, shift: np.ndarray,
+                      rates: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      n_z: int) -> None:
+    """A guess of a receding-horizon QP's working set, written into ``start``.
+
+    ``start`` (n_z + rows,), int32, DAQP's ``sense`` per constraint ``[box; rows]``;
+    ``lam`` the last QP's multipliers (the same layout; None: unknown or seconds old);
+    ``shift`` (n_z + rows,) per constraint the one of the last QP at the next step;
+    ``rates`` (2N,) this tick's unconstrained minimiser; ``lower``, ``upper`` (2N,) the
+    rates' box; the variables after the rates (to ``n_z``) are slacks with the lower
+    bound zero. Two guesses:
+
+    - the last working set shifted by one tick (``lam[shift]``): a receding horizon's
+      active set moves one step per tick, which a hot start from the unshifted set pays
+      with an active-set iteration per bound (13 per tick while the rates are saturated
+      after a jump);
+    - the unconstrained minimiser's: the rate bounds it reaches or leaves, every slack
+      at zero (the unconstrained minimiser has each negative), the rows inactive.
+
+    The minimiser's without ``lam`` and when it drives a rate past the bound opposite to
+    the one the shifted set holds (the plan turned: the ticks right after a set-point
+    jump, where the shifted set needs 100 iterations and the minimiser's 40-60); the
+    shifted set otherwise. (Few numpy calls: each costs microseconds here.)
+    """
+    n_u = rates.size
+    if lam is not None:
+        held, r = lam[NU:n_u], rates[:n_u - NU]
+        if not (((r >= upper[:n_u - NU]) & (held < 0)).any()
+                or ((r <= lower[:n_u - NU]) & (held > 0)).any()):
+            signs = lam[shift]
+            np.sign(signs, out=signs)
+            signs += 1.0
+            np.take(_FLAG_OF_SIGN, signs.astype(np.intp), out=start)
+            return
+    start[:] = 0
+    start[:n_u][rates >= upper] = ACTIVE_UPPER
+    start[:n_u][rates <= lower] = ACTIVE_LOWER
+    start[n_u:n_z] = ACTIVE_LOWER
+
+
 class MPC(AffineLaw, CondensedQP, Controller):
     """Linear MPC on eq. 21 (condensed, a dense QP per tick), see the module docstring.
 
@@ -228,7 +272,6 @@ class MPC(AffineLaw, CondensedQP, Controller):
         # constraint [box (n_z); rows (hard, soft upper, soft lower)].
         hard = np.flatnonzero(~self._soft)
         self._start = np.zeros(self.n_z + len(self._C), dtype=np.int32)
-        self._plan_start = np.zeros_like(self._start)
         self._plan_ux = np.empty(self._ux_limit.size)
         # The shift by one tick: per constraint, the one whose state is at the next step
         # (the same rate, the same row of the same group; the last step's itself).
@@ -243,7 +286,6 @@ class MPC(AffineLaw, CondensedQP, Controller):
                                       for i, r in enumerate(states)], dtype=np.intp))
             at += len(group)
         self._shift_src = np.concatenate(src)
-        self._shifted = np.empty(len(self._start))
         self._S_all_t = np.ascontiguousarray(self._S_all.T)
         self._qp_consts = {clip: np.array([s.dt, float(s.delay_compensation), clip])
                            for clip in (_DAQP_NONE, np.inf)}
@@ -584,47 +626,18 @@ class MPC(AffineLaw, CondensedQP, Controller):
         return ux[:self._n_u]
 
     def _guess_start(self, rates: np.ndarray | None) -> bool:
-        """DAQP's start (``_start``) for this tick's QP, a guess of its working set.
+        """DAQP's start (``_start``) for this tick's QP (:func:`guess_working_set`).
 
-        ``rates`` (2N,): the unconstrained plan's (None: no guess). Two guesses:
-
-        - the last QP's final working set shifted by one tick (each rate's bound and each
-          row's to the next step's, the last step's kept; the slacks' as they were): a
-          receding horizon's active set moves one step per tick, which a hot start from
-          the unshifted set pays with an active-set iteration per bound (13 of them per
-          tick while the rates are saturated after a jump);
-        - from the unconstrained plan of this tick: the rate bounds its rates reach or
-          leave, every slack at zero (the unconstrained minimiser has each negative), the
-          rows inactive (the angle rows its states break as well: the same iterations on
-          the jumps' QPs).
-
-        The plan's guess on the first QP after unconstrained ticks (the last working set
-        belongs to another transient, seconds old), when no working set is known, and
-        when the plan drives a rate past the bound opposite to the one the shifted set
-        holds (the plan turned: the ticks right after a jump, where the shifted set
-        needs 100 iterations and the plan's 40-60); the shifted set otherwise. False (no
-        start: the hot start stays) without ``rates``.
+        ``rates`` (2N,): the unconstrained plan's (None: no guess, False). The last QP's
+        working set when the last tick solved one (on DAQP), else none.
         """
         if rates is None:
             return False
-        start, n_u = self._start, self._n_u
-        plan = self._plan_start
-        plan[:] = 0
-        umax = self._umax_all
-        plan[:n_u][rates >= umax] = ACTIVE_UPPER
-        plan[:n_u][rates <= -umax] = ACTIVE_LOWER
-        plan[n_u:self.n_z] = ACTIVE_LOWER
-        lam = self.solver._lam
-        if not (self._free_last or lam is None or len(lam) != len(start)):
-            np.take(lam, self._shift_src, out=self._shifted)
-            shifted = self._shifted
-            start[:] = 0
-            start[shifted > 0] = ACTIVE_UPPER
-            start[shifted < 0] = ACTIVE_LOWER
-            p, q = plan[:n_u], start[:n_u]
-            if not np.any((p != 0) & (q != 0) & (p != q)):
-                return True
-        start[:] = plan
+        lam = None if self._free_last else self.solver._lam
+        if lam is not None and len(lam) != len(self._start):
+            lam = None
+        guess_working_set(self._start, lam, self._shift_src, rates, -self._umax_all,
+                          self._umax_all, self.n_z)
         return True
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray

@@ -71,7 +71,7 @@ from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dtrtri as _dtrtri
 
 from stewart.ball.base import BallParams, ball_params
-from stewart.control.controllers.mpc import MPC
+from stewart.control.controllers.mpc import MPC, guess_working_set
 from stewart.control.controllers.mpc_settings import BALL_STATES, NU, MPCSettings
 from stewart.control.controllers.nmpc_qp import NONE, PreparedDAQP
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
@@ -253,6 +253,22 @@ class NMPC(Controller):
         self._y_lo = np.concatenate([-umax, -x_bound])
         self._y_hi = np.concatenate([umax, x_bound])
         self._y_reach = 1.0 / self._y_hi          # (|y| / its bound; 0 where there is none)
+        # DAQP's start on a QP tick (_guess_start), per constraint [box (n_z); rows (hard,
+        # soft upper, soft lower)]; the shift by one tick: per constraint, the one whose
+        # state is at the next step (the same rate, the same row of the same group; the
+        # last step's itself).
+        n_u = self._n_u
+        src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
+                               np.arange(n_u, self.n_z)])]
+        at = self.n_z
+        for group in (hard_idx, soft_idx, soft_idx):
+            states = self._rows[group]
+            where = {int(r): i for i, r in enumerate(states)}
+            src.append(at + np.array([where.get(int(r) + nx, i)
+                                      for i, r in enumerate(states)], dtype=np.intp))
+            at += len(group)
+        self._shift_src = np.concatenate(src)
+        self._start = np.zeros(at, dtype=np.int32)
         if s.solver == "daqp":
             self._daqp: PreparedDAQP | None = PreparedDAQP(self.n_z, len(self._row_order))
             self._daqp.g[self._n_u:] = self._g_slack
@@ -422,6 +438,7 @@ class NMPC(Controller):
                     else (y >= p.lo).all() and (y <= p.hi).all()):
                 y[n_u:n_u + nx] = x0
                 self._fast = (p, y[:n_u], time.perf_counter() - t0)
+                self._free_last = True
                 return y, "", None
         self._qp_last = True
         g = p.g_map @ z
@@ -443,7 +460,8 @@ class NMPC(Controller):
             upper[self._soft_lower] = self._none
             lower[self._soft_upper] = -self._none
         if qp is not None:
-            result = qp.solve()
+            rates = y[:n_u] if self._unconstrained_first else None
+            result = qp.solve(self._start if self._guess_start(p, rates) else None)
         else:
             problem = QPProblem.unchecked(p.hessian, np.concatenate([g, self._g_slack]),
                                           p.rows, lower, upper, p.lb, p.ub)
@@ -460,6 +478,22 @@ class NMPC(Controller):
         y[n_u + nx:] += free
         return y, "", result
 
+    def _guess_start(self, p: _Prepared, rates: np.ndarray | None) -> bool:
+        """DAQP's start (``_start``) for this tick's QP, as the linear MPC's.
+
+        ``rates`` (2N,): the unconstrained minimiser's (None: no guess, the hot start
+        from the last working set stays; False). The last QP's working set unless the
+        last tick was unconstrained; the box ``p.lb``, ``p.ub`` (the trust region's too)
+        (:func:`stewart.control.controllers.mpc.guess_working_set`).
+        """
+        free, self._free_last = self._free_last, False
+        if rates is None:
+            return False
+        n_u = self._n_u
+        guess_working_set(self._start, None if free else self._daqp.lam, self._shift_src,
+                          rates, p.lb[:n_u], p.ub[:n_u], self.n_z)
+        return True
+
     # ---------------------------------------------------------------------------------
     # Controller
 
@@ -471,6 +505,7 @@ class NMPC(Controller):
         self._k = 0                          # (the reference rows of the ticks before in z)
         self._y_last: np.ndarray | None = None    # (the last plan [U; x0; X], _qp_due)
         self._qp_last = False
+        self._free_last = False              # (the last feedback's the unconstrained one)
         self._z = np.zeros(self.n_in)
         self._z[-1] = 1.0
         self._plan_u: np.ndarray | None = None

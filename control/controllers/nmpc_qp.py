@@ -70,6 +70,9 @@ class PreparedDAQP:
         """Forget the model (the next :meth:`load` sets it up afresh)."""
         self._model = None
         self.loaded = False
+        #: The last solve's multipliers (n + n_rows,) (DAQP's sign: positive at an upper
+        #: bound, negative at a lower one), None after a failure or before a solve.
+        self.lam: np.ndarray | None = None
 
     def load(self, H: np.ndarray, C: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> None:
         """The preparation's data: Hessian (n, n), rows (n_rows, n), box ``lb``, ``ub`` (n,).
@@ -100,23 +103,43 @@ class PreparedDAQP:
             return
         self.loaded = True
 
-    def solve(self) -> QPResult:
-        """DAQP's update with :attr:`g` and the bounds, then its solve (after a load)."""
+    def solve(self, start: np.ndarray | None = None) -> QPResult:
+        """DAQP's update with :attr:`g` and the bounds, then its solve (after a load).
+
+        ``start`` (n + n_rows,), int32, or None: a guess of the optimum's working set per
+        constraint ``[box; rows]`` (0, ``ACTIVE_UPPER`` or ``ACTIVE_LOWER`` of
+        :mod:`stewart.control.qp.daqp_backend`) instead of the last solve's (DAQP's
+        ``update`` with ``sense``; kept with the model); a solve that fails from it is
+        repeated from the empty working set (the iterations of both counted). The
+        solution is the QP's optimum from any start.
+        """
         t0 = time.perf_counter()
+        self.lam = None
         if not self.loaded:
             return QPResult(np.full(self.n, np.nan), "error: DAQP could not load the QP", 0,
                             time.perf_counter() - t0, math.nan, backend=self.name)
         try:
-            self._model.update(f=self.g, bupper=self._upper, blower=self._lower)
-            x, fval, exitflag, info = self._model.solve()
+            model = self._model
+            if start is None:
+                model.update(f=self.g, bupper=self._upper, blower=self._lower)
+            else:
+                self._start = start          # (DAQP may work on it: kept with the model)
+                model.update(f=self.g, bupper=self._upper, blower=self._lower, sense=start)
+            x, fval, exitflag, info = model.solve()
+            iterations = int(info["iterations"])
+            if exitflag < 1 and start is not None:
+                start[:] = 0
+                model.update(sense=start)
+                x, fval, exitflag, info = model.solve()
+                iterations += int(info["iterations"])
         except Exception as exc:
             self.reset()
             return QPResult(np.full(self.n, np.nan), f"error: {type(exc).__name__}: {exc}", 0,
                             time.perf_counter() - t0, math.nan, backend=self.name)
         x = np.array(x, dtype=float)
         if exitflag >= 1:
-            return DAQPSolver.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
+            self.lam = info["lam"]
+            return DAQPSolver.result(x, fval, iterations, time.perf_counter() - t0)
         self.reset()                      # (the working set is no start for the next call)
         return QPResult(x, _EXITFLAGS.get(int(exitflag), f"exitflag {exitflag}"),
-                        int(info["iterations"]), time.perf_counter() - t0, math.nan,
-                        backend=self.name)
+                        iterations, time.perf_counter() - t0, math.nan, backend=self.name)
