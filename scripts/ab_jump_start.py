@@ -3,9 +3,9 @@
 The ``kf_mpc_jumps`` case of ``stewart bench control`` (Kalman filter + MPC, set points
 14 cm apart every 2 s) in one process:
 
-1. the closed loop with the guess (the default: ``MPC._guess_start`` on the first QP after
-   unconstrained ticks), every QP recorded (its linear term and bounds, the start when
-   guessed);
+1. the closed loop with the guess (the default: ``MPC._guess_start`` on every QP tick of
+   the unconstrained-first tick), every QP recorded (its linear term and bounds, the start
+   when guessed);
 2. those QPs replayed through DAQP's kept model in their order, three ways in turns per
    QP: the hot start from the last QP's working set everywhere (the MPC before), the
    guess where the loop guessed, and cold (a fresh model, the empty working set) at the
@@ -125,9 +125,9 @@ def replay(mpc, qps: list) -> None:
             sols[name].append(np.array(x, dtype=float))
     truth = np.array(sols["cold 1e-12"])
     flagged = np.array([q[3] is not None for q in qps[1:]])
-    print(f"{len(qps) - 1} QPs replayed ({flagged.sum()} guessed: the first after "
-          "unconstrained ticks); CPU per solve [us] median / p99 / max; iterations "
-          "median / p99 / max; largest |x - x_cold_1e-12|")
+    print(f"{len(qps) - 1} QPs replayed ({flagged.sum()} started from a guess in the "
+          "loop); CPU per solve [us] median / p99 / max; iterations median / p99 / max; "
+          "largest |x - x_cold_1e-12|")
     for name in ways:
         cpu, it = np.array(ways[name]), np.array(iters[name])
         diff = np.abs(np.array(sols[name]) - truth).max()
