@@ -181,3 +181,26 @@ def test_reset_prepares_the_first_tick(monkeypatch):
     want = reference.compute(x, np.zeros((21, 2)), np.zeros(2))
     assert calls == [] and out.status == want.status
     np.testing.assert_allclose(out.plate_rates, want.plate_rates, rtol=0, atol=1e-7)
+
+
+def test_the_loop_resets_the_controller_before_the_plant(stewart, params):
+    """The controller's reset (the NMPC's first preparation) runs before the plant's reset,
+    which on the hardware returns the first measurement."""
+    order = []
+
+    class Plant(ReducedModelPlant):
+        def reset(self, *args, **kwargs):
+            order.append("plant")
+            return super().reset(*args, **kwargs)
+
+    class Controller(NMPC):
+        def reset(self):
+            order.append("controller")
+            super().reset()
+
+    controller = Controller(NMPCSettings(TIGHT))
+    order.clear()
+    loop = ControlLoop(params, Plant(stewart, SensorSettings(noise=1e-3, seed=1)),
+                       KalmanFilter(), controller, Setpoint((0.0, 0.0)))
+    log = loop.run(3 * 0.005, ball=(0.02, 0.0)).arrays()
+    assert order == ["controller", "plant"] and np.all(log["controller_ok"] > 0.5)
