@@ -9,7 +9,9 @@ the feedback writes the linear term and the rows' bounds into the kept buffers
 and calls :meth:`PreparedDAQP.solve`, which passes only those (DAQP then updates its
 linear term and bounds, not its factors). The model keeps its working set between solves
 (a hot start, as :class:`stewart.control.qp.daqp_backend.DAQPSolver` does), and loading
-new data keeps it too; after a failed solve the next load sets the model up afresh.
+new data keeps it too; after a failed solve the next load sets the model up afresh. A
+caller with a better guess of the working set passes it to :meth:`PreparedDAQP.solve`
+(the NMPC's, on the set-point jumps).
 
 The arithmetic is DAQP's own in both orders (a load then a solve is what the backend's
 update with every argument does in one call); the bounds are DAQP's ``+-1e30`` for none
@@ -63,6 +65,7 @@ class PreparedDAQP:
         self._upper, self._lower = np.full(n + n_rows, NONE), np.full(n + n_rows, -NONE)
         self.upper_rows, self.lower_rows = self._upper[n:], self._lower[n:]
         self._sense = np.zeros(n + n_rows, dtype=np.int32)
+        self._start: np.ndarray | None = None     # (the last solve's start, kept alive)
         self._kept: tuple = ()
         self.reset()
 

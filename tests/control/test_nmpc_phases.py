@@ -204,3 +204,44 @@ def test_the_loop_resets_the_controller_before_the_plant(stewart, params):
                        KalmanFilter(), controller, Setpoint((0.0, 0.0)))
     log = loop.run(3 * 0.005, ball=(0.02, 0.0)).arrays()
     assert order == ["controller", "plant"] and np.all(log["controller_ok"] > 0.5)
+
+
+def test_guessed_starts_give_the_cold_solutions_on_a_jump(stewart, params):
+    """The benchmark's set-point jump in a closed loop: every QP solved from a guessed
+    working set is the cold solve's (a fresh DAQP model loaded with the same data, no
+    working set) to DAQP's tolerance."""
+    if not HAVE_DAQP:
+        pytest.skip("DAQP is not installed")
+    from stewart.control.controllers.nmpc_qp import PreparedDAQP
+    from stewart.validation.bench_control import _Hopping
+
+    nmpc = NMPC()
+    qp = nmpc._daqp
+    loaded, qps = {}, []
+    load, solve = qp.load, qp.solve
+
+    def record_load(H, C, lb, ub):
+        loaded["data"] = (H.copy(), C.copy(), lb.copy(), ub.copy())
+        return load(H, C, lb, ub)
+
+    def record_solve(start=None):
+        guessed = start is not None
+        result = solve(start)
+        qps.append((*loaded["data"], qp.g.copy(), qp.upper_rows.copy(),
+                    qp.lower_rows.copy(), guessed, result))
+        return result
+
+    qp.load, qp.solve = record_load, record_solve
+    plant = ReducedModelPlant(stewart, SensorSettings(noise=1e-3, seed=2))
+    log = ControlLoop(params, plant, KalmanFilter(), nmpc, _Hopping()).run(
+        2.3, ball=(0.05, -0.05)).arrays()
+    assert np.all(log["controller_ok"] > 0.5)
+    assert sum(q[7] for q in qps) > 15            # (the jump's QP ticks, guessed)
+    for H, C, lb, ub, g, upper, lower, _, result in qps:
+        cold = PreparedDAQP(qp.n, qp.n_rows)
+        cold.load(H, C, lb, ub)
+        cold.g[:], cold.upper_rows[:], cold.lower_rows[:] = g, upper, lower
+        want = cold.solve()
+        assert result.ok and want.ok
+        np.testing.assert_allclose(result.x, want.x, rtol=0, atol=1e-7)
+        assert result.objective == pytest.approx(want.objective, rel=1e-9, abs=1e-12)
