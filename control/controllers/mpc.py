@@ -110,6 +110,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -127,6 +128,7 @@ from stewart.control.interfaces import Controller, ControlOutput, Estimate
 from stewart.control.models.discrete import DiscreteModel
 from stewart.control.models.thesis import rate_input_model
 from stewart.control.qp import DAQPSolver, QPProblem, QPResult
+from stewart.control.qp.daqp_backend import ACTIVE_LOWER, ACTIVE_UPPER
 from stewart.exceptions import InputError
 
 _NONE = np.zeros(0)                    # (an empty history for the C tick)
@@ -152,6 +154,50 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
     if arr.shape != (size,):
         raise InputError(f"{name} must have shape ({size},); got {arr.shape}")
     return arr
+
+
+#: DAQP's flag per sign of a multiplier + 1 (negative: at the lower bound).
+_FLAG_OF_SIGN = np.array([ACTIVE_LOWER, 0, ACTIVE_UPPER], dtype=np.int32)
+
+
+def guess_working_set(start: np.ndarray, lam: np.ndarray | None, shift: np.ndarray,
+                      rates: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      n_z: int) -> None:
+    """A guess of a receding-horizon QP's working set, written into ``start``.
+
+    ``start`` (n_z + rows,), int32, DAQP's ``sense`` per constraint ``[box; rows]``;
+    ``lam`` the last QP's multipliers (the same layout; None: unknown or seconds old);
+    ``shift`` (n_z + rows,) per constraint the one of the last QP at the next step;
+    ``rates`` (2N,) this tick's unconstrained minimiser; ``lower``, ``upper`` (2N,) the
+    rates' box; the variables after the rates (to ``n_z``) are slacks with the lower
+    bound zero. Two guesses:
+
+    - the last working set shifted by one tick (``lam[shift]``): a receding horizon's
+      active set moves one step per tick, which a hot start from the unshifted set pays
+      with an active-set iteration per bound (13 per tick while the rates are saturated
+      after a jump);
+    - the unconstrained minimiser's: the rate bounds it reaches or leaves, every slack
+      at zero (the unconstrained minimiser has each negative), the rows inactive.
+
+    The minimiser's without ``lam`` and when it drives a rate past the bound opposite to
+    the one the shifted set holds (the plan turned: the ticks right after a set-point
+    jump, where the shifted set needs 100 iterations and the minimiser's 40-60); the
+    shifted set otherwise. (Few numpy calls: each costs microseconds here.)
+    """
+    n_u = rates.size
+    if lam is not None:
+        held, r = lam[NU:n_u], rates[:n_u - NU]
+        if not (((r >= upper[:n_u - NU]) & (held < 0)).any()
+                or ((r <= lower[:n_u - NU]) & (held > 0)).any()):
+            signs = lam[shift]
+            np.sign(signs, out=signs)
+            signs += 1.0
+            np.take(_FLAG_OF_SIGN, signs.astype(np.intp), out=start)
+            return
+    start[:] = 0
+    start[:n_u][rates >= upper] = ACTIVE_UPPER
+    start[:n_u][rates <= lower] = ACTIVE_LOWER
+    start[n_u:n_z] = ACTIVE_LOWER
 
 
 class MPC(AffineLaw, CondensedQP, Controller):
@@ -222,6 +268,24 @@ class MPC(AffineLaw, CondensedQP, Controller):
         if self._c_qp:
             for k in range(4):
                 self._gradient_map_t(k, (self.N + 1, 2))
+        # DAQP's start for a QP of the unconstrained-first tick (_guess_start), per
+        # constraint [box (n_z); rows (hard, soft upper, soft lower)].
+        hard = np.flatnonzero(~self._soft)
+        self._start = np.zeros(self.n_z + len(self._C), dtype=np.int32)
+        self._plan_ux = np.empty(self._ux_limit.size)
+        # The shift by one tick: per constraint, the one whose state is at the next step
+        # (the same rate, the same row of the same group; the last step's itself).
+        n_u = self._n_u
+        src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
+                               np.arange(n_u, self.n_z)])]
+        at = self.n_z
+        for group in (hard, *(np.flatnonzero(self._soft),) * 2):
+            states = self._rows[group]
+            where = {int(r): i for i, r in enumerate(states)}
+            src.append(at + np.array([where.get(int(r) + nx, i)
+                                      for i, r in enumerate(states)], dtype=np.intp))
+            at += len(group)
+        self._shift_src = np.concatenate(src)
         self._S_all_t = np.ascontiguousarray(self._S_all.T)
         self._qp_consts = {clip: np.array([s.dt, float(s.delay_compensation), clip])
                            for clip in (_DAQP_NONE, np.inf)}
@@ -306,12 +370,22 @@ class MPC(AffineLaw, CondensedQP, Controller):
 
     def reset(self) -> None:
         self.solver.reset()
+        if self._c_qp and type(self.solver) is DAQPSolver:
+            # DAQP's model set up now for the QP's fixed Hessian, rows and box (its
+            # factorisation, the rows' scaling), every row's bounds none: the first QP
+            # tick then only updates it (as every later one) instead of a setup within
+            # the tick.
+            m = len(self._C)
+            self.solver.solve(QPProblem.unchecked(
+                self._H, np.concatenate([np.zeros(self._n_u), self._g_slack]), self._C,
+                np.full(m, -np.inf), np.full(m, np.inf), self._lb, self._ub))
         self._plan_u: np.ndarray | None = None     # last accepted (or shifted) plan (N, 2)
         self._u_sent = np.zeros(NU)
         self._theta_last = np.zeros(NU)
         self._fallbacks = 0
         self.last_result = None
         self._ref_past: np.ndarray | None = None     # reference rows of the last ticks
+        self._free_last = False      # the last tick's plan the unconstrained one (C tick)
 
     @property
     def last_result(self) -> QPResult | None:
@@ -383,11 +457,26 @@ class MPC(AffineLaw, CondensedQP, Controller):
                ) -> tuple[np.ndarray | None, str, QPResult]:
         """One tick's QP(s): the plan (N, 2) or None with the reason."""
         t0 = time.perf_counter()
-        if self.settings.unconstrained_first:   # (the thread's clock: a system call)
+        solver, first = self.solver, self.settings.unconstrained_first
+        if first:   # (the thread's clock: a system call)
             fast = self._unconstrained_tick(x0, d, ref, self.n_z, t0, time.thread_time())
             if fast is not None:
+                self._free_last = True
                 return fast
-        result = self.solver.solve(self.tick_problem(x0, d, ref, self._ref_past))
+        problem = self.tick_problem(x0, d, ref, self._ref_past)
+        if (first and type(solver) is DAQPSolver
+                and solver.kept_rows(self._H, self._C, self._lb, self._ub) is not None):
+            # (the C QP tick's start, _c_qp_compute: the same solve)
+            maps, v = self._affine_data(x0, d, ref, self._ref_past)
+            self._guess_start((maps[2] @ v)[:self._n_u])
+            result = solver.solve_from(problem, self._start)
+            if result.status != "solved" and not result.status.startswith("error"):
+                self._start[:] = 0       # (a failure from the guess: again from none)
+                again = solver.solve_from(problem, self._start)
+                result = replace(again, iterations=result.iterations + again.iterations)
+        else:
+            result = solver.solve(problem)
+        self._free_last = False
         u, why = self._check(result)
         return u, why, result
 
@@ -423,11 +512,12 @@ class MPC(AffineLaw, CondensedQP, Controller):
             return None
         if status != 1 or (self._c_rows and not self._fast_plan_keeps(plan[0], d, u)):
             if status == 0 and self._c_qp:     # a bound reached: the QP's tick, also in C
-                return self._c_qp_compute(estimate, ref, plate_angles, t0)
+                return self._c_qp_compute(estimate, ref, plate_angles, t0, maps)
             return None
         self._remember_reference(ref)
         self._plan_u = u.reshape(self.N, NU)
         self._fallbacks = 0
+        self._free_last = True
         self._u_sent, self._theta_last = cmd[:2], cmd[2:4]
         elapsed = time.perf_counter() - t0
         self._last_result, self._last_fast = None, (u, elapsed, time.thread_time() - c0)
@@ -436,7 +526,7 @@ class MPC(AffineLaw, CondensedQP, Controller):
                              solve_time=elapsed, plan=plan)
 
     def _c_qp_compute(self, estimate: Estimate, ref: np.ndarray, plate_angles: np.ndarray,
-                      t0: float) -> ControlOutput | None:
+                      t0: float, maps: tuple | None = None) -> ControlOutput | None:
         """:meth:`compute` when the tick solves the QP: C before and after the backend.
 
         One C call assembles the QP (the initial state, the linear term, the rows' bounds:
@@ -447,6 +537,11 @@ class MPC(AffineLaw, CondensedQP, Controller):
         :meth:`predict`). The same arithmetic as the general path (tests/test_fastpath.py);
         None (the general path acts) for an argument that is not a float64 array or a
         number that is not finite. A failed solve ends as the general path's fallback.
+        On DAQP, a QP tick of the unconstrained-first tick (``maps``: the affine law of
+        this reference history, from :meth:`_c_compute`) starts from
+        :meth:`_guess_start` (the last QP's working set shifted by one tick, or a guess
+        from the unconstrained plan) instead of the last working set as it was; with
+        ``unconstrained_first=False`` the hot start stays (there one iteration per tick).
         """
         solver = self.solver
         kept = (solver.kept_rows(self._H, self._C, self._lb, self._ub)
@@ -480,8 +575,12 @@ class MPC(AffineLaw, CondensedQP, Controller):
             result = solver.solve(QPProblem.unchecked(self._H, g, self._C, lo, hi, self._lb,
                                                       self._ub))
             z, failed = result.x, (None if result.status == "solved" else result)
+        elif maps is not None and self._guess_start(self._c_plan_rates(maps, x0, d, past,
+                                                                        ref)):
+            z, fval, iterations, failed = solver.solve_kept_from(g, self._start, t0)
         else:
             z, fval, iterations, failed = solver.solve_kept(g, t0)
+        self._free_last = False
         self._remember_reference(ref)
         theta = plate_angles
         if failed is None:
@@ -510,6 +609,36 @@ class MPC(AffineLaw, CondensedQP, Controller):
             why = f"QP {failed.status}"
         return self._conclude(x0.copy(), d, np.array(theta, dtype=float), None, why, failed,
                               [], True, t0)
+
+    def _c_plan_rates(self, maps: tuple, x0: np.ndarray, d: np.ndarray,
+                      past: np.ndarray | None, ref: np.ndarray) -> np.ndarray | None:
+        """The unconstrained plan's rates (2N,) of this tick (the affine law ``maps`` in C).
+
+        ``x0`` (nx,) the initial state, ``d`` (2,), ``past`` (k, 2) or None, ``ref``
+        (N + 1, 2). None when the C call refuses its arguments.
+        """
+        ux = self._plan_ux
+        parts = (x0, d, ref) if past is None else (x0, d, past, ref)
+        try:
+            FAST.affine_check(maps[3], self._ux_limit, ux, *parts)
+        except (TypeError, ValueError):
+            return None
+        return ux[:self._n_u]
+
+    def _guess_start(self, rates: np.ndarray | None) -> bool:
+        """DAQP's start (``_start``) for this tick's QP (:func:`guess_working_set`).
+
+        ``rates`` (2N,): the unconstrained plan's (None: no guess, False). The last QP's
+        working set when the last tick solved one (on DAQP), else none.
+        """
+        if rates is None:
+            return False
+        lam = None if self._free_last else self.solver._lam
+        if lam is not None and len(lam) != len(self._start):
+            lam = None
+        guess_working_set(self._start, lam, self._shift_src, rates, -self._umax_all,
+                          self._umax_all, self.n_z)
+        return True
 
     def compute(self, estimate: Estimate, reference: np.ndarray, plate_angles: np.ndarray
                 ) -> ControlOutput:

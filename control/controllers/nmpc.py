@@ -23,7 +23,9 @@ multiple-shooting linearisation, condensed to the rates, in two phases:
   calls it then; a caller that does not, gets it at the start of the next
   :meth:`NMPC.compute`): the shooting nodes are the plan's predicted states shifted by
   one tick, node 0 the model's prediction of the next state under the command just sent
-  (``s_0 = F(x_0, u_sent)``), the inputs the plan's shifted (the last repeated); one
+  (``s_0 = F(x_0, u_sent)``), the inputs the plan's shifted (the last repeated; before
+  the first tick, in :meth:`NMPC.reset`: every node the model at rest, the rates zero,
+  so that the first tick is a feedback like the others); one
   mapped call gives ``F(s_k, u_k)``, ``A_k``, ``B_k``; the gaps ``F(s_k, u_k) - s_{k+1}``
   and the sensitivities are condensed to ``X = f_0 + Phi (x_0 - s_0) + Gamma U``. Then
   everything that does not need the next estimate: the QP's Hessian ``2 (Gamma' Qbar
@@ -69,7 +71,7 @@ from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dtrtri as _dtrtri
 
 from stewart.ball.base import BallParams, ball_params
-from stewart.control.controllers.mpc import MPC
+from stewart.control.controllers.mpc import MPC, guess_working_set
 from stewart.control.controllers.mpc_settings import BALL_STATES, NU, MPCSettings
 from stewart.control.controllers.nmpc_qp import NONE, PreparedDAQP
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
@@ -251,6 +253,22 @@ class NMPC(Controller):
         self._y_lo = np.concatenate([-umax, -x_bound])
         self._y_hi = np.concatenate([umax, x_bound])
         self._y_reach = 1.0 / self._y_hi          # (|y| / its bound; 0 where there is none)
+        # DAQP's start on a QP tick (_guess_start), per constraint [box (n_z); rows (hard,
+        # soft upper, soft lower)]; the shift by one tick: per constraint, the one whose
+        # state is at the next step (the same rate, the same row of the same group; the
+        # last step's itself).
+        n_u = self._n_u
+        src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
+                               np.arange(n_u, self.n_z)])]
+        at = self.n_z
+        for group in (hard_idx, soft_idx, soft_idx):
+            states = self._rows[group]
+            where = {int(r): i for i, r in enumerate(states)}
+            src.append(at + np.array([where.get(int(r) + nx, i)
+                                      for i, r in enumerate(states)], dtype=np.intp))
+            at += len(group)
+        self._shift_src = np.concatenate(src)
+        self._start = np.zeros(at, dtype=np.int32)
         if s.solver == "daqp":
             self._daqp: PreparedDAQP | None = PreparedDAQP(self.n_z, len(self._row_order))
             self._daqp.g[self._n_u:] = self._g_slack
@@ -420,6 +438,7 @@ class NMPC(Controller):
                     else (y >= p.lo).all() and (y <= p.hi).all()):
                 y[n_u:n_u + nx] = x0
                 self._fast = (p, y[:n_u], time.perf_counter() - t0)
+                self._free_last = True
                 return y, "", None
         self._qp_last = True
         g = p.g_map @ z
@@ -441,7 +460,8 @@ class NMPC(Controller):
             upper[self._soft_lower] = self._none
             lower[self._soft_upper] = -self._none
         if qp is not None:
-            result = qp.solve()
+            rates = y[:n_u] if self._unconstrained_first else None
+            result = qp.solve(self._start if self._guess_start(p, rates) else None)
         else:
             problem = QPProblem.unchecked(p.hessian, np.concatenate([g, self._g_slack]),
                                           p.rows, lower, upper, p.lb, p.ub)
@@ -458,6 +478,22 @@ class NMPC(Controller):
         y[n_u + nx:] += free
         return y, "", result
 
+    def _guess_start(self, p: _Prepared, rates: np.ndarray | None) -> bool:
+        """DAQP's start (``_start``) for this tick's QP, as the linear MPC's.
+
+        ``rates`` (2N,): the unconstrained minimiser's (None: no guess, the hot start
+        from the last working set stays; False). The last QP's working set unless the
+        last tick was unconstrained; the box ``p.lb``, ``p.ub`` (the trust region's too)
+        (:func:`stewart.control.controllers.mpc.guess_working_set`).
+        """
+        free, self._free_last = self._free_last, False
+        if rates is None:
+            return False
+        n_u = self._n_u
+        guess_working_set(self._start, None if free else self._daqp.lam, self._shift_src,
+                          rates, p.lb[:n_u], p.ub[:n_u], self.n_z)
+        return True
+
     # ---------------------------------------------------------------------------------
     # Controller
 
@@ -469,6 +505,7 @@ class NMPC(Controller):
         self._k = 0                          # (the reference rows of the ticks before in z)
         self._y_last: np.ndarray | None = None    # (the last plan [U; x0; X], _qp_due)
         self._qp_last = False
+        self._free_last = False              # (the last feedback's the unconstrained one)
         self._z = np.zeros(self.n_in)
         self._z[-1] = 1.0
         self._plan_u: np.ndarray | None = None
@@ -477,6 +514,11 @@ class NMPC(Controller):
         self._fallbacks = 0
         self.last_result = None
         self.last_timing = {"feedback": 0.0, "preparation": 0.0}
+        # The first tick's preparation, now: at the model at rest (every node the
+        # equilibrium, the rates zero), so that the first compute() is a feedback like any
+        # other (the linearisation and DAQP's setup here, before the first measurement).
+        zero = np.zeros((self.N, NU))
+        self.prepare_at(self.predict(np.zeros(NX_EXACT), zero)[:-1], zero)
 
     @property
     def last_result(self) -> QPResult | None:
@@ -516,10 +558,6 @@ class NMPC(Controller):
         why, result, plan = "", None, None
         self._last_result = self._fast = None
         self._y_last, self._qp_last = None, False
-        if p is None and math.isfinite(x0.sum()):   # (the first tick: nodes from the model
-            zero = np.zeros((self.N, NU))           # at rest)
-            self.prepare_at(self.predict(x0, zero)[:-1], zero)
-            p = self._prep
         z[self._ref_slot] = ref.ravel()
         if p is not None:
             np.subtract(x0, p.s0, out=z[:nx])

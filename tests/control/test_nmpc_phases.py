@@ -2,8 +2,9 @@
 
 Truth used here: :class:`nmpc_reference.ReferenceNMPC` (the first implementation: the
 feedback from the free response, the targets and a Cholesky solve, the QP passed whole to
-the generic backend, then the preparation, in one call), run in the same closed loop; and
-the linear MPC's own feed-forward targets.
+the generic backend, then the preparation, in one call), run in the same closed loop, its
+first tick linearised at the model at rest as the NMPC's reset prepares it
+(:class:`_RestStart`); and the linear MPC's own feed-forward targets.
 """
 
 from __future__ import annotations
@@ -15,11 +16,22 @@ from nmpc_reference import ReferenceNMPC
 from stewart.control.controllers.nmpc import NMPC, NMPCSettings
 from stewart.control.interfaces import Estimate
 from stewart.control.loop import ControlLoop
+from stewart.control.models.exact_ball import NX_EXACT
 from stewart.control.observers.kalman import KalmanFilter
 from stewart.control.qp import HAVE_DAQP
 from stewart.control.references import Setpoint
 from stewart.validation.nmpc_comparison import STIFF
 from stewart.validation.sil.plants import ReducedModelPlant, SensorSettings
+
+
+class _RestStart(ReferenceNMPC):
+    """The reference with its first linearisation at the model at rest, made in reset."""
+
+    def reset(self) -> None:
+        super().reset()
+        zero = np.zeros((self.N, 2))
+        self._old_prepare(self.predict(np.zeros(NX_EXACT), zero)[:-1], zero)
+
 
 #: Stiff weights and tight rate bounds from the film's corner: the QP in most ticks.
 TIGHT = STIFF.replace(input_bound=(1.0, 1.0))
@@ -44,7 +56,7 @@ def test_closed_loop_commands_equal_the_one_call_implementation(solver, step_bou
     settings = NMPCSettings(TIGHT.replace(solver=solver), step_bound=step_bound)
     two_phase = NMPC(settings)
     new = _loop(two_phase, stewart, params)
-    old = _loop(ReferenceNMPC(settings), stewart, params)
+    old = _loop(_RestStart(settings), stewart, params)
     qp = new["iterations"] > 0
     assert qp.sum() > 30 and np.array_equal(qp, old["iterations"] > 0)
     assert np.all(new["controller_ok"] > 0.5) and np.all(old["controller_ok"] > 0.5)
@@ -81,7 +93,7 @@ def test_prepare_called_or_not_gives_the_same_commands():
 def test_unconstrained_result_is_the_one_call_implementations():
     """The unconstrained tick's result, built when read: the reference's minimiser with
     the slacks at zero and its objective, tick by tick."""
-    nmpc, reference = NMPC(), ReferenceNMPC()
+    nmpc, reference = NMPC(), _RestStart()
     theta = np.zeros(2)
     for x in ([1e-3, 0, 0, 0.0], [2e-3, -1e-2, 1e-3, 0.0], [1e-3, 0, -2e-3, 3e-3]):
         out = nmpc.compute(Estimate(np.array(x)), np.zeros((21, 2)), theta)
@@ -154,3 +166,82 @@ def test_non_finite_linearisation_falls_back():
                        np.zeros(2))
     assert out.status.startswith("fallback: non-finite linearisation")
     assert np.all(np.isfinite(out.plate_angles))
+
+
+def test_reset_prepares_the_first_tick(monkeypatch):
+    """After reset() the first compute() is a feedback: no linearisation inside it, and
+    its command is the one from the model at rest's linearisation (the reference's)."""
+    nmpc, reference = NMPC(NMPCSettings(TIGHT)), _RestStart(NMPCSettings(TIGHT))
+    nmpc.compute(Estimate(np.array([0.03, 0.0, -0.02, 0.0])), np.zeros((21, 2)), np.zeros(2))
+    nmpc.reset()
+    calls = []
+    monkeypatch.setattr(nmpc, "prepare_at", lambda *a: calls.append(a))
+    x = Estimate(np.array([0.08, 0.0, -0.10, 0.0]))
+    out = nmpc.compute(x, np.zeros((21, 2)), np.zeros(2))
+    want = reference.compute(x, np.zeros((21, 2)), np.zeros(2))
+    assert calls == [] and out.status == want.status
+    np.testing.assert_allclose(out.plate_rates, want.plate_rates, rtol=0, atol=1e-7)
+
+
+def test_the_loop_resets_the_controller_before_the_plant(stewart, params):
+    """The controller's reset (the NMPC's first preparation) runs before the plant's reset,
+    which on the hardware returns the first measurement."""
+    order = []
+
+    class Plant(ReducedModelPlant):
+        def reset(self, *args, **kwargs):
+            order.append("plant")
+            return super().reset(*args, **kwargs)
+
+    class Controller(NMPC):
+        def reset(self):
+            order.append("controller")
+            super().reset()
+
+    controller = Controller(NMPCSettings(TIGHT))
+    order.clear()
+    loop = ControlLoop(params, Plant(stewart, SensorSettings(noise=1e-3, seed=1)),
+                       KalmanFilter(), controller, Setpoint((0.0, 0.0)))
+    log = loop.run(3 * 0.005, ball=(0.02, 0.0)).arrays()
+    assert order == ["controller", "plant"] and np.all(log["controller_ok"] > 0.5)
+
+
+def test_guessed_starts_give_the_cold_solutions_on_a_jump(stewart, params):
+    """The benchmark's set-point jump in a closed loop: every QP solved from a guessed
+    working set is the cold solve's (a fresh DAQP model loaded with the same data, no
+    working set) to DAQP's tolerance."""
+    if not HAVE_DAQP:
+        pytest.skip("DAQP is not installed")
+    from stewart.control.controllers.nmpc_qp import PreparedDAQP
+    from stewart.validation.bench_control import _Hopping
+
+    nmpc = NMPC()
+    qp = nmpc._daqp
+    loaded, qps = {}, []
+    load, solve = qp.load, qp.solve
+
+    def record_load(H, C, lb, ub):
+        loaded["data"] = (H.copy(), C.copy(), lb.copy(), ub.copy())
+        return load(H, C, lb, ub)
+
+    def record_solve(start=None):
+        guessed = start is not None
+        result = solve(start)
+        qps.append((*loaded["data"], qp.g.copy(), qp.upper_rows.copy(),
+                    qp.lower_rows.copy(), guessed, result))
+        return result
+
+    qp.load, qp.solve = record_load, record_solve
+    plant = ReducedModelPlant(stewart, SensorSettings(noise=1e-3, seed=2))
+    log = ControlLoop(params, plant, KalmanFilter(), nmpc, _Hopping()).run(
+        2.3, ball=(0.05, -0.05)).arrays()
+    assert np.all(log["controller_ok"] > 0.5)
+    assert sum(q[7] for q in qps) > 15            # (the jump's QP ticks, guessed)
+    for H, C, lb, ub, g, upper, lower, _, result in qps:
+        cold = PreparedDAQP(qp.n, qp.n_rows)
+        cold.load(H, C, lb, ub)
+        cold.g[:], cold.upper_rows[:], cold.lower_rows[:] = g, upper, lower
+        want = cold.solve()
+        assert result.ok and want.ok
+        np.testing.assert_allclose(result.x, want.x, rtol=0, atol=1e-7)
+        assert result.objective == pytest.approx(want.objective, rel=1e-9, abs=1e-12)
