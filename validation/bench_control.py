@@ -118,8 +118,10 @@ BACK_TO_BACK_GOALS = {
     "kf_nmpc": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
     "kf_nmpc_jumps": (("tick_cpu_best", "max_us", 1000.0),),
     "pkf_pmpc": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
-    "pkf_pmpc_qp_every_tick": (("tick", "median_us", 100.0), ("tick", "p99_us", 300.0)),
 }
+# (The platform pair's QP-every-tick cases, pkf_pmpc_qp_every_tick and platform_mpc_qp, are
+# measured beside them, not judged: the constrained-tick goal is the eq. 21 MPC's, whose
+# case kf_mpc_qp_every_tick carries it; docs/qp.md.)
 
 #: The QP-heavy transients' goals paced (``paced=True``, with the floor; ``docs/qp.md``):
 #: case -> (part, statistic, factor): the statistic within ``factor`` x the floor's.
