@@ -740,6 +740,10 @@ def test_guessed_starts_give_the_cold_solutions_on_the_jumps(params, stewart):
     the same QPs in the same order."""
     if not HAVE_DAQP:
         pytest.skip("DAQP is not installed")
+    from stewart.control.fastpath import FAST
+
+    if FAST is None:     # (the QPs are recorded at the C tick's call; the numpy path takes
+        pytest.skip("the C fast path is off")  # the same start: tests/test_fastpath.py)
     from stewart.control.loop import ControlLoop
     from stewart.control.observers.kalman import KalmanFilter
     from stewart.control.qp import QPProblem
