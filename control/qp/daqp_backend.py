@@ -348,14 +348,24 @@ class DAQPSolver(QPSolver):
             self._model.update(f=g, bupper=self._upper, blower=self._lower)
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:
-            self.reset()
-            failed = failed_result(len(g), f"error: {type(exc).__name__}: {exc}", self.name,
-                                   t0)
-            return failed.x, math.nan, 0, failed
+            return self._kept_error(len(g), exc, t0)
+        return self._kept_result(x, fval, exitflag, info, info["iterations"], t0)
+
+    def _kept_error(self, n: int, exc: Exception, t0: float
+                    ) -> tuple[np.ndarray, float, int, QPResult]:
+        """A kept solve that raised: the model reset, the failed result."""
+        self.reset()
+        failed = failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+        return failed.x, math.nan, 0, failed
+
+    def _kept_result(self, x: np.ndarray, fval: float, exitflag: int, info: dict,
+                     iterations: int, t0: float
+                     ) -> tuple[np.ndarray, float, int, QPResult | None]:
+        """A kept solve's return value: solved (its multipliers kept) or its failure."""
         if exitflag >= 1:
             self._lam = info["lam"]
-            return x, fval, info["iterations"], None
-        return x, fval, 0, self._failure(x, exitflag, int(info["iterations"]), t0)
+            return x, fval, iterations, None
+        return x, fval, 0, self._failure(x, exitflag, int(iterations), t0)
 
     def solve_kept_from(self, g: np.ndarray, start: np.ndarray, t0: float
                         ) -> tuple[np.ndarray, float, int, QPResult | None]:
@@ -383,11 +393,5 @@ class DAQPSolver(QPSolver):
                 x, fval, exitflag, info = model.solve()
                 iterations += info["iterations"]
         except Exception as exc:
-            self.reset()
-            failed = failed_result(len(g), f"error: {type(exc).__name__}: {exc}", self.name,
-                                   t0)
-            return failed.x, math.nan, 0, failed
-        if exitflag >= 1:
-            self._lam = info["lam"]
-            return x, fval, iterations, None
-        return x, fval, 0, self._failure(x, exitflag, int(iterations), t0)
+            return self._kept_error(len(g), exc, t0)
+        return self._kept_result(x, fval, exitflag, info, iterations, t0)
