@@ -160,6 +160,27 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
 _FLAG_OF_SIGN = np.array([ACTIVE_LOWER, 0, ACTIVE_UPPER], dtype=np.int32)
 
 
+def shift_map(n_u: int, n_z: int, rows: np.ndarray, groups: tuple[np.ndarray, ...],
+              nx: int) -> np.ndarray:
+    """Per constraint ``[box (n_z); rows by group]``, the one a tick later, (n_z + rows,).
+
+    The shift of a receding-horizon QP's working set by one tick (:func:`guess_working_set`):
+    a rate takes the next step's rate (the last step's its own), the slacks themselves, a
+    row the row of the same group whose state (``rows``: the state index of each row, one
+    step = ``nx``) is at the next step, or itself where there is none.
+    """
+    src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
+                           np.arange(n_u, n_z)])]
+    at = n_z
+    for group in groups:
+        states = rows[group]
+        where = {int(r): i for i, r in enumerate(states)}
+        src.append(at + np.array([where.get(int(r) + nx, i) for i, r in enumerate(states)],
+                                 dtype=np.intp))
+        at += len(group)
+    return np.concatenate(src)
+
+
 def guess_working_set(start: np.ndarray, lam: np.ndarray | None, shift: np.ndarray,
                       rates: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                       n_z: int) -> None:
@@ -275,17 +296,8 @@ class MPC(AffineLaw, CondensedQP, Controller):
         self._plan_ux = np.empty(self._ux_limit.size)
         # The shift by one tick: per constraint, the one whose state is at the next step
         # (the same rate, the same row of the same group; the last step's itself).
-        n_u = self._n_u
-        src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
-                               np.arange(n_u, self.n_z)])]
-        at = self.n_z
-        for group in (hard, *(np.flatnonzero(self._soft),) * 2):
-            states = self._rows[group]
-            where = {int(r): i for i, r in enumerate(states)}
-            src.append(at + np.array([where.get(int(r) + nx, i)
-                                      for i, r in enumerate(states)], dtype=np.intp))
-            at += len(group)
-        self._shift_src = np.concatenate(src)
+        soft = np.flatnonzero(self._soft)
+        self._shift_src = shift_map(self._n_u, self.n_z, self._rows, (hard, soft, soft), nx)
         self._S_all_t = np.ascontiguousarray(self._S_all.T)
         self._qp_consts = {clip: np.array([s.dt, float(s.delay_compensation), clip])
                            for clip in (_DAQP_NONE, np.inf)}

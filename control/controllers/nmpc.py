@@ -71,7 +71,7 @@ from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dtrtri as _dtrtri
 
 from stewart.ball.base import BallParams, ball_params
-from stewart.control.controllers.mpc import MPC, guess_working_set
+from stewart.control.controllers.mpc import MPC, guess_working_set, shift_map
 from stewart.control.controllers.mpc_settings import BALL_STATES, NU, MPCSettings
 from stewart.control.controllers.nmpc_qp import NONE, PreparedDAQP
 from stewart.control.interfaces import Controller, ControlOutput, Estimate
@@ -257,18 +257,9 @@ class NMPC(Controller):
         # soft upper, soft lower)]; the shift by one tick: per constraint, the one whose
         # state is at the next step (the same rate, the same row of the same group; the
         # last step's itself).
-        n_u = self._n_u
-        src = [np.concatenate([np.arange(NU, n_u), np.arange(n_u - NU, n_u),
-                               np.arange(n_u, self.n_z)])]
-        at = self.n_z
-        for group in (hard_idx, soft_idx, soft_idx):
-            states = self._rows[group]
-            where = {int(r): i for i, r in enumerate(states)}
-            src.append(at + np.array([where.get(int(r) + nx, i)
-                                      for i, r in enumerate(states)], dtype=np.intp))
-            at += len(group)
-        self._shift_src = np.concatenate(src)
-        self._start = np.zeros(at, dtype=np.int32)
+        self._shift_src = shift_map(self._n_u, self.n_z, self._rows,
+                                    (hard_idx, soft_idx, soft_idx), nx)
+        self._start = np.zeros(len(self._shift_src), dtype=np.int32)
         if s.solver == "daqp":
             self._daqp: PreparedDAQP | None = PreparedDAQP(self.n_z, len(self._row_order))
             self._daqp.g[self._n_u:] = self._g_slack
