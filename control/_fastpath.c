@@ -987,63 +987,72 @@ done:
 
 PyDoc_STRVAR(obstacle_qp_doc,
 "obstacle_qp(Pt, Su, consts, x0, d, plan, Cs, reach, lo_s, hi_s, box_lo, box_hi, pad,\n"
-"            lam, keep_last, n_p_last, rates, umax, c, lower, upper, keep, start) -> int\n"
+"            n_s, lam, keep_last, row_src, n_p_last, rates, umax, c, lower, upper, keep,\n"
+"            start) -> int\n"
 "\n"
 "The obstacle MPC's QP rows, DAQP's bounds and DAQP's start of a tick\n"
 "(ObstacleMPC._c_keepout_qp; the same arithmetic as ObstacleMPC.obstacle_rows,\n"
-"_with_rows and _solve_qp). The guess is the previous plan's rates plan (2N; 0 values:\n"
-"none) shifted by one node, zero at the end; the positions predicted from [x0, d, guess]\n"
-"by P = [Sx_pos | Sd_pos | Su_pos] (2N rows, x and y interleaved; Pt = P^T and Su =\n"
+"_with_rows and _obstacle_start). The guess is the previous plan's rates plan (2N; 0\n"
+"values: none) shifted by one node, zero at the end; the positions predicted from [x0, d,\n"
+"guess] by P = [Sx_pos | Sd_pos | Su_pos] (2N rows, x and y interleaved; Pt = P^T and Su =\n"
 "Su_pos (2N, 2N), C-contiguous) give the keep-out rows round consts = [cx, cy, r, clip]\n"
 "(unit normals; a position within 1e-9 of the centre takes the normal away from the\n"
 "ball's x0[0], x0[2], or [1, 0]). The state rows Cs (m_s, n_qp) that some rate can\n"
 "violate ((lo_s > -reach) | (hi_s < reach)) are kept, their indices written to keep (m_s\n"
 "int32, the first n_k), padded with idle rows (Cs[0], no bounds) to n_p = min(ceil(n_k /\n"
-"pad) pad, m_s), and followed by the N keep-out rows with their slack's identity (n_qp =\n"
-"n_z + N; bounds [lower, none]): the first n_p + N rows of c (at least (m_s + N) n_qp\n"
-"values). lower, upper (at least n_qp + m_s + N) get DAQP's bounds [box_lo, box_hi; the\n"
-"rows'] clipped to +-clip (DAQP's bound for none). start (int32, the same size) gets\n"
-"DAQP's start: the working set of the last QP's multipliers lam (n_qp + n_p_last + N;\n"
-"0 values: none; > 0 upper, < 0 lower) on the slacks and rows (the state rows matched\n"
-"by their indices keep_last, int32), else the slacks at their lower bound (3); the\n"
-"rates' bounds that rates (2N) reaches or leaves (+-umax) active (1 upper, 3 lower).\n"
+"pad) pad, m_s), and followed by the N keep-out rows with their slack's column (n_s = 1:\n"
+"one slack shared by the rows, n_s = N: one each; n_qp = n_z + n_s; bounds [lower,\n"
+"none]): the first n_p + N rows of c (at least (m_s + N) n_qp values). lower, upper (at\n"
+"least n_qp + m_s + N) get DAQP's bounds [box_lo, box_hi; the rows'] clipped to +-clip\n"
+"(DAQP's bound for none). start (int32, the same size) gets DAQP's start: the last\n"
+"tick's working set, the multipliers lam (n_qp + n_p_last + N; 0 values: none; > 0\n"
+"upper, < 0 lower), shifted by one tick (a rate's bound and a per-node slack's to the next\n"
+"node's, the last kept; a state row's to that of row_src (m_s int32: per state row the\n"
+"row of the state one step later) among the last QP's rows keep_last (int32), a keep-out\n"
+"row's to the next node's), unless rates (2N, the unconstrained plan) passes a bound\n"
+"opposite to the one the shifted set holds; else (and without lam) the slacks at their\n"
+"lower bound (3), the rows inactive and the rates' bounds that rates reaches or leaves\n"
+"(+-umax) active (1 upper, 3 lower).\n"
 "Returns n_k; -1 if an input or a row's bound is not finite (the outputs then\n"
 "undefined).");
 
 static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 23) {
-        PyErr_Format(PyExc_TypeError, "obstacle_qp takes 23 arguments (%zd given)", nargs);
+    if (nargs != 25) {
+        PyErr_Format(PyExc_TypeError, "obstacle_qp takes 25 arguments (%zd given)", nargs);
         return NULL;
     }
     enum { ND_ = 2, UPPER_ = 1, LOWER_ = 3 };
-    Buf b[23] = {0};
-    static const char *names[23] = {"Pt", "Su", "consts", "x0", "d", "plan", "Cs", "reach",
-                                    "lo_s", "hi_s", "box_lo", "box_hi", "pad", "lam",
-                                    "keep_last", "n_p_last", "rates", "umax", "c", "lower",
+    Buf b[25] = {0};
+    static const char *names[25] = {"Pt", "Su", "consts", "x0", "d", "plan", "Cs", "reach",
+                                    "lo_s", "hi_s", "box_lo", "box_hi", "pad", "n_s", "lam",
+                                    "keep_last", "row_src", "n_p_last", "rates", "umax", "c", "lower",
                                     "upper", "keep", "start"};
     PyObject *result = NULL;
-    Py_ssize_t pad = PyLong_AsSsize_t(args[12]), n_p_last = PyLong_AsSsize_t(args[15]);
-    if ((pad == -1 || n_p_last == -1) && PyErr_Occurred()) return NULL;
-    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[16], &b[16], -1, 0, names[16])
+    Py_ssize_t pad = PyLong_AsSsize_t(args[12]), ns = PyLong_AsSsize_t(args[13]);
+    Py_ssize_t n_p_last = PyLong_AsSsize_t(args[17]);
+    if ((pad == -1 || ns == -1 || n_p_last == -1) && PyErr_Occurred()) return NULL;
+    if (get(args[3], &b[3], -1, 0, names[3]) || get(args[18], &b[18], -1, 0, names[18])
             || get(args[7], &b[7], -1, 0, names[7]) || get(args[5], &b[5], -1, 0, names[5])
-            || get(args[6], &b[6], -1, 0, names[6]) || get(args[13], &b[13], -1, 0, names[13])
-            || get_i32(args[14], &b[14], -1, 0, names[14])) goto done;
-    Py_ssize_t nx = length(&b[3]), nu = length(&b[16]), ms = length(&b[7]);
+            || get(args[6], &b[6], -1, 0, names[6]) || get(args[14], &b[14], -1, 0, names[14])
+            || get_i32(args[15], &b[15], -1, 0, names[15])) goto done;
+    Py_ssize_t nx = length(&b[3]), nu = length(&b[18]), ms = length(&b[7]);
     Py_ssize_t horizon = nu / 2, ncols = nx + ND_ + nu;
-    Py_ssize_t nqp = ms > 0 ? length(&b[6]) / ms : 0, nz = nqp - horizon;
-    Py_ssize_t nlam = length(&b[13]), nkl = b[14].view.len / 4;
+    Py_ssize_t nqp = ms > 0 ? length(&b[6]) / ms : 0, nz = nqp - ns;
+    Py_ssize_t nlam = length(&b[14]), nkl = b[15].view.len / 4;
     if (nu < 2 || nu % 2 != 0 || horizon > MAX_NODES || nx < 3 || nx > MAX_X
             || ncols > MAX_V || ms < 1 || ms > MAX_ROWS || length(&b[6]) != ms * nqp
-            || nz < nu || pad < 1 || (length(&b[5]) != 0 && length(&b[5]) != nu)
+            || (ns != 1 && ns != horizon) || nz < nu || pad < 1
+            || (length(&b[5]) != 0 && length(&b[5]) != nu)
             || (nlam != 0 && (n_p_last < nkl || n_p_last > ms
                               || nlam != nqp + n_p_last + horizon))) {
         PyErr_Format(PyExc_ValueError, "obstacle_qp: x0 %zd values (3 to %d), rates %zd "
                      "(2N, even, N at most %d), %zd state rows (1 to %d) of %zd values "
-                     "(n_qp = n_z + N, n_z >= 2N), plan %zd (0 or 2N), pad %zd (>= 1), lam "
-                     "%zd (0 or n_qp + n_p_last + N), keep_last %zd (at most n_p_last %zd, "
+                     "(n_qp = n_z + n_s, n_z >= 2N), n_s %zd (1 or N), plan %zd (0 or 2N), "
+                     "pad %zd (>= 1), lam %zd (0 or n_qp + n_p_last + N), keep_last %zd (at "
+                     "most n_p_last %zd, "
                      "at most the state rows)", nx, MAX_X, nu, MAX_NODES, ms, MAX_ROWS,
-                     ms > 0 ? length(&b[6]) / ms : 0, length(&b[5]), pad, nlam, nkl,
+                     ms > 0 ? length(&b[6]) / ms : 0, ns, length(&b[5]), pad, nlam, nkl,
                      n_p_last);
         goto done;
     }
@@ -1052,21 +1061,22 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
             || get(args[8], &b[8], ms, 0, names[8]) || get(args[9], &b[9], ms, 0, names[9])
             || get(args[10], &b[10], nqp, 0, names[10])
             || get(args[11], &b[11], nqp, 0, names[11])
-            || get(args[17], &b[17], nu, 0, names[17])
-            || get(args[18], &b[18], -1, 1, names[18]) || get(args[19], &b[19], -1, 1, names[19])
-            || get(args[20], &b[20], -1, 1, names[20])
-            || get_i32(args[21], &b[21], ms, 1, names[21])
-            || get_i32(args[22], &b[22], -1, 1, names[22])) goto done;
+            || get(args[19], &b[19], nu, 0, names[19])
+            || get_i32(args[16], &b[16], ms, 0, names[16])
+            || get(args[20], &b[20], -1, 1, names[20]) || get(args[21], &b[21], -1, 1, names[21])
+            || get(args[22], &b[22], -1, 1, names[22])
+            || get_i32(args[23], &b[23], ms, 1, names[23])
+            || get_i32(args[24], &b[24], -1, 1, names[24])) goto done;
     Py_ssize_t total = nqp + ms + horizon;
-    if (length(&b[18]) < (ms + horizon) * nqp || length(&b[19]) < total
-            || length(&b[20]) < total || b[22].view.len / 4 < total) {
+    if (length(&b[20]) < (ms + horizon) * nqp || length(&b[21]) < total
+            || length(&b[22]) < total || b[24].view.len / 4 < total) {
         PyErr_Format(PyExc_ValueError, "obstacle_qp: c %zd, lower %zd, upper %zd, start %zd "
-                     "values: at least %zd, %zd, %zd, %zd", length(&b[18]), length(&b[19]),
-                     length(&b[20]), b[22].view.len / 4, (ms + horizon) * nqp, total, total,
+                     "values: at least %zd, %zd, %zd, %zd", length(&b[20]), length(&b[21]),
+                     length(&b[22]), b[24].view.len / 4, (ms + horizon) * nqp, total, total,
                      total);
         goto done;
     }
-    const int *keep_last = (const int *)b[14].view.buf;
+    const int *keep_last = (const int *)b[15].view.buf, *row_src = (const int *)b[16].view.buf;
     for (Py_ssize_t j = 0; j < nkl; ++j) {
         if (keep_last[j] < 0 || keep_last[j] >= ms) {
             PyErr_Format(PyExc_ValueError, "obstacle_qp: keep_last[%zd] = %d: a state row "
@@ -1074,13 +1084,20 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
             goto done;
         }
     }
+    for (Py_ssize_t j = 0; j < ms; ++j) {
+        if (row_src[j] < 0 || row_src[j] >= ms) {
+            PyErr_Format(PyExc_ValueError, "obstacle_qp: row_src[%zd] = %d: a state row "
+                         "(0 to %zd)", j, row_src[j], ms - 1);
+            goto done;
+        }
+    }
     const double *x0 = data(&b[3]), *d = data(&b[4]), *plan = data(&b[5]);
-    const double *consts = data(&b[2]), *rates = data(&b[16]), *umax = data(&b[17]);
+    const double *consts = data(&b[2]), *rates = data(&b[18]), *umax = data(&b[19]);
     const double *lo_s = data(&b[8]), *hi_s = data(&b[9]), *reach = data(&b[7]);
     const double *Cs = data(&b[6]), *Su = data(&b[1]), *Pt = data(&b[0]);
-    const double *lam = data(&b[13]), *box_lo = data(&b[10]), *box_hi = data(&b[11]);
-    double *c = data(&b[18]), *lower = data(&b[19]), *upper = data(&b[20]);
-    int *keep = (int *)b[21].view.buf, *start = (int *)b[22].view.buf;
+    const double *lam = data(&b[14]), *box_lo = data(&b[10]), *box_hi = data(&b[11]);
+    double *c = data(&b[20]), *lower = data(&b[21]), *upper = data(&b[22]);
+    int *keep = (int *)b[23].view.buf, *start = (int *)b[24].view.buf;
     long status = -1;
     if (!all_finite(x0, nx) || !all_finite(d, ND_) || !all_finite(plan, length(&b[5]))
             || !all_finite(consts, 3) || !all_finite(rates, nu)) goto finish;
@@ -1116,37 +1133,50 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
         for (Py_ssize_t j = 0; j < nu; ++j)
             row[j] = keepout_entry(sx, sy, nrm[2 * i], nrm[2 * i + 1], j);
         for (Py_ssize_t j = nu; j < nqp; ++j) row[j] = 0.0;
-        row[nz + i] = 1.0;
+        row[nz + (ns == 1 ? 0 : i)] = 1.0;
         lo[np_ + i] = fmin(fmax(klow[i], -clip), clip);
         hi[np_ + i] = clip;
     }
-    /* DAQP's start. */
+    /* DAQP's start: the last QP's working set shifted by one tick, unless the plan turned
+     * (ObstacleMPC._obstacle_start), else the unconstrained plan's. */
     Py_ssize_t nstart = nqp + np_ + horizon;
     memset(start, 0, (size_t)nstart * sizeof(int));
 #define FLAG(l) ((l) > 0.0 ? UPPER_ : ((l) < 0.0 ? LOWER_ : 0))
+    int shifted = 0;
     if (nlam) {
-        for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = FLAG(lam[j]);
+        shifted = 1;
+        for (Py_ssize_t j = 0; j + ND_ < nu && shifted; ++j) {
+            double held = lam[j + ND_];
+            if ((rates[j] >= umax[j] && held < 0.0) || (rates[j] <= -umax[j] && held > 0.0))
+                shifted = 0;
+        }
+    }
+    if (shifted) {
+        for (Py_ssize_t j = 0; j < nu; ++j) start[j] = FLAG(lam[j + ND_ < nu ? j + ND_ : j]);
+        for (Py_ssize_t j = nu; j < nz; ++j) start[j] = FLAG(lam[j]);
+        for (Py_ssize_t i = 0; i < ns; ++i) start[nz + i] = FLAG(lam[nz + (i + 1 < ns ? i + 1 : i)]);
         if (nk && nkl) {
             int rows[MAX_ROWS];
             memset(rows, 0, (size_t)ms * sizeof(int));
             for (Py_ssize_t j = 0; j < nkl; ++j) rows[keep_last[j]] = FLAG(lam[nqp + j]);
-            for (Py_ssize_t j = 0; j < nk; ++j) start[nqp + j] = rows[keep[j]];
+            for (Py_ssize_t j = 0; j < nk; ++j) start[nqp + j] = rows[row_src[keep[j]]];
         }
+        const double *kl = lam + nqp + n_p_last;
         for (Py_ssize_t i = 0; i < horizon; ++i)
-            start[nqp + np_ + i] = FLAG(lam[nqp + n_p_last + i]);
+            start[nqp + np_ + i] = FLAG(kl[i + 1 < horizon ? i + 1 : i]);
     } else {
         for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = LOWER_;
+        for (Py_ssize_t j = 0; j < nu; ++j) {
+            if (rates[j] <= -umax[j]) start[j] = LOWER_;
+            else if (rates[j] >= umax[j]) start[j] = UPPER_;
+        }
     }
 #undef FLAG
-    for (Py_ssize_t j = 0; j < nu; ++j) {
-        if (rates[j] <= -umax[j]) start[j] = LOWER_;
-        else if (rates[j] >= umax[j]) start[j] = UPPER_;
-    }
     status = (long)nk;
 finish:
     result = PyLong_FromLong(status);
 done:
-    release(b, 23);
+    release(b, 25);
     return result;
 }
 

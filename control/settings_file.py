@@ -37,7 +37,12 @@ import numpy as np
 
 from stewart.checks import is_number, range_text, type_name
 from stewart.control.controllers.mpc_settings import MPCSettings, q_per_axis
-from stewart.control.controllers.obstacle import OBSTACLE_SOLVER, PLANNERS, ObstacleSettings
+from stewart.control.controllers.obstacle import (
+    OBSTACLE_SOLVER,
+    PLANNERS,
+    SLACKS,
+    ObstacleSettings,
+)
 from stewart.control.controllers.pid import PIDSettings
 from stewart.control.models.platform import DEFAULT_TRANSPORT_HEIGHT, PlatformModelSettings
 from stewart.control.models.servo_lag import IDENTIFIED_LAG
@@ -317,6 +322,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              ("obstacle", "slack_linear"), 0, 1e9, open_low=True),
         "slack_quadratic": _num("per m^2", "quadratic penalty of the keep-out slack",
                                 ("obstacle", "slack_quadratic"), 0, 1e9, open_low=True),
+        "slack": _choice("the keep-out slack: one over the horizon (its largest violation) "
+                         "or one per node", ("obstacle", "slack"), SLACKS),
         "iterations": _int("linearise-and-solve passes per tick", ("obstacle", "iterations"),
                            1, 10),
         "planner": _choice("how to meet the circle: brake at its edge, or a reference "

@@ -83,8 +83,18 @@ OBSTACLE_PRIMAL_TOL = 1e-12
 PAD_ROWS = 8
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
+#: The keep-out rows' slacks (``ObstacleSettings.slack``, module docstring): one over the
+#: horizon (its largest violation), or one per node.
+SLACKS = ("shared", "per_node")
 _NO_INDEX = np.zeros(0, dtype=np.int32)     # (no last working set: obstacle_qp)
 _NO_INDEX.setflags(write=False)
+
+
+def _flags(ws: np.ndarray) -> np.ndarray:
+    """A working set as DAQP's flags (int32): kept flags, or multipliers by their sign."""
+    if ws.dtype == np.int32:
+        return ws
+    return np.where(ws > 0, ACTIVE_UPPER, np.where(ws < 0, ACTIVE_LOWER, 0)).astype(np.int32)
 
 
 @dataclass(frozen=True)
@@ -96,6 +106,11 @@ class ObstacleSettings:
         radius: keep-out radius [m] (thesis: 0.05).
         slack_linear: linear slack penalty [1/m] (cost units per metre of violation).
         slack_quadratic: quadratic slack penalty [1/m^2].
+        slack: "shared" (one slack for the N keep-out rows: the plan's largest violation
+            over the horizon is penalised, as the MPC's soft state bounds share one per
+            state) or "per_node" (a slack per keep-out row, their sum penalised: acados's
+            per-stage slacks). The same plan whenever the plan can keep out; the shared
+            slack's QP has N - 1 fewer variables (DAQP about twice as fast, docs/qp.md).
         iterations: linearise-and-solve passes per tick (1: one QP per tick).
         screen_rows: leave out the state-bound rows that no input within the input bounds
             can violate this tick (``|row| . u_max`` inside the row's bounds): they are
@@ -117,6 +132,7 @@ class ObstacleSettings:
     radius: float = 0.05
     slack_linear: float = 1e4
     slack_quadratic: float = 1e6
+    slack: str = "shared"
     iterations: int = 1
     screen_rows: bool = True
     planner: str = "direct"
@@ -142,6 +158,8 @@ class ObstacleSettings:
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise InputError(f"ObstacleSettings.iterations = {plain(self.iterations)}: "
                              "must be an int >= 1")
+        if self.slack not in SLACKS:
+            raise InputError(f"ObstacleSettings.slack = {plain(self.slack)}: allowed {SLACKS}")
         if self.planner not in PLANNERS:
             raise InputError(f"ObstacleSettings.planner = {plain(self.planner)}: allowed "
                              f"{PLANNERS}")
@@ -188,14 +206,16 @@ class ObstacleMPC(MPC):
             o.path_smoothing, dt=settings.dt)) if o.planner == "detour" else None
         super().__init__(settings)
         n_z = self.n_z                      # the base MPC's variables: U and state slacks
-        h = np.zeros((n_z + self.N, n_z + self.N))
+        # The keep-out slacks: one for every row, or one per row (ObstacleSettings.slack).
+        n_s = self.n_s = 1 if self.obstacle.slack == "shared" else self.N
+        h = np.zeros((n_z + n_s, n_z + n_s))
         h[:n_z, :n_z] = self._H
-        h[n_z:, n_z:] = 2.0 * self.obstacle.slack_quadratic * np.eye(self.N)
+        h[n_z:, n_z:] = 2.0 * self.obstacle.slack_quadratic * np.eye(n_s)
         self._H_ext = h
-        self._g_obstacle = np.full(self.N, self.obstacle.slack_linear)
-        self._lb_ext = np.concatenate([self._lb, np.zeros(self.N)])
-        self._ub_ext = np.concatenate([self._ub, np.full(self.N, np.inf)])
-        self._C_state_ext = np.hstack([self._C, np.zeros((len(self._C), self.N))])
+        self._g_obstacle = np.full(n_s, self.obstacle.slack_linear)
+        self._lb_ext = np.concatenate([self._lb, np.zeros(n_s)])
+        self._ub_ext = np.concatenate([self._ub, np.full(n_s, np.inf)])
+        self._C_state_ext = np.hstack([self._C, np.zeros((len(self._C), n_s))])
         # Position rows of x_1..x_N in the prediction maps, x and y interleaved: (2N, .).
         pos = np.array([[i * NX + j for j in POSITIONS] for i in range(self.N)]).ravel()
         self._su_pos = self.Su[pos]
@@ -204,9 +224,9 @@ class ObstacleMPC(MPC):
         # The x and y rows apart (N, 2N), for the rows' rate part n_x Su_x + n_y Su_y.
         self._su_x = np.ascontiguousarray(self._su_pos[0::2])
         self._su_y = np.ascontiguousarray(self._su_pos[1::2])
-        # The keep-out rows with their fixed part (the slack's identity) filled in.
-        self._rows_template = np.zeros((self.N, n_z + self.N))
-        self._rows_template[:, n_z:] = np.eye(self.N)
+        # The keep-out rows with their fixed part (their slack's column) filled in.
+        self._rows_template = np.zeros((self.N, n_z + n_s))
+        self._rows_template[:, n_z:] = 1.0 if n_s == 1 else np.eye(self.N)
         self._centre = np.asarray(self.obstacle.centre)
         self._upper_obstacle = np.full(self.N, np.inf)
         for k in range(4):     # tick_problem's maps, built now so that no QP tick pays
@@ -229,6 +249,9 @@ class ObstacleMPC(MPC):
         self._su_pos_c = np.ascontiguousarray(self._su_pos)
         self._circle = np.array([*self.obstacle.centre, self.obstacle.radius, _DAQP_NONE])
         self._C_state_c = np.ascontiguousarray(self._C_state_ext)
+        # Per state row, the row of the state one step later (the working set's shift by
+        # one tick, _obstacle_start; the base MPC's shift map's rows).
+        self._row_src = (self._shift_src[n_z:] - n_z).astype(np.int32)
         # This tick's reference rows and keep-out rows, made once (compute, _solve).
         self._tick_ref: tuple[np.ndarray, np.ndarray] | None = None
         self._tick_rows: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
@@ -354,7 +377,8 @@ class ObstacleMPC(MPC):
         """The tick's QP, DAQP's bounds and its start in one C call (``obstacle_qp``).
 
         The same QP as :meth:`_with_rows` (padded) of :meth:`obstacle_rows` around
-        :meth:`_guess`, and the same start as :meth:`_solve_qp` (rates ``rates`` (2N,)):
+        :meth:`_guess`, and the same start as :meth:`_obstacle_start` (rates ``rates``
+        (2N,), the unconstrained plan's):
         ``g`` (n_qp,) the QP's linear term, ``lo``, ``hi`` (m_s,) the base MPC's rows'
         bounds. Returns ``(problem, start, warm, (upper, lower))`` for
         :meth:`_solve_started` (DAQP's bounds ``[box; rows]``, clipped); None (the numpy
@@ -365,7 +389,7 @@ class ObstacleMPC(MPC):
         c = np.empty((m_s + n, n_qp))
         upper, lower = np.empty(total), np.empty(total)
         keep, start = np.empty(m_s, dtype=np.int32), np.empty(total, dtype=np.int32)
-        last = self._this_qp if self._this_qp is not None else self._last_qp
+        last = self._last_qp        # (the last tick's QP: one pass per tick here)
         if last is None:
             lam, keep_last, n_p_last = _NONE, _NO_INDEX, 0
         else:
@@ -379,9 +403,9 @@ class ObstacleMPC(MPC):
         try:
             n_k = FAST.obstacle_qp(self._pos_maps_t, self._su_pos_c, self._circle, x0, d,
                                    plan, self._C_state_c, self._row_reach, lo, hi,
-                                   self._lb_ext, self._ub_ext, PAD_ROWS, lam, keep_last,
-                                   n_p_last, rates, self._umax_all, c, lower, upper, keep,
-                                   start)
+                                   self._lb_ext, self._ub_ext, PAD_ROWS, self.n_s, lam,
+                                   keep_last, self._row_src, n_p_last, rates, self._umax_all,
+                                   c, lower, upper, keep, start)
         except (TypeError, ValueError):
             return None
         if n_k < 0:
@@ -499,7 +523,8 @@ class ObstacleMPC(MPC):
 
     @property
     def n_qp(self) -> int:
-        return self.n_z + self.N
+        """The QP's variables: the base MPC's ``n_z`` and the keep-out slacks ``n_s``."""
+        return self.n_z + self.n_s
 
     @staticmethod
     def _keeps_out(rows: tuple[np.ndarray, np.ndarray], u: np.ndarray) -> bool:
@@ -556,31 +581,30 @@ class ObstacleMPC(MPC):
     def _solve_qp(self, problem: QPProblem, rates: np.ndarray | None) -> QPResult:
         """The backend's solve; on DAQP from a guess of the optimum's working set.
 
-        The slacks and the rows: the last QP's working set when the last tick solved one
-        (the rows matched by what they are: the state row, the keep-out row of the same
-        node; a row new to the QP inactive), else every slack at zero (a cold start
-        spends an iteration pinning each of the 24; the unconstrained minimiser has each
-        one negative). The rate bounds: those that ``rates`` (2N,), the unconstrained
-        plan, reaches or leaves (after a set-point jump, tens of them). The solution is
+        The first QP of a tick (:meth:`_obstacle_start`): the last tick's working set shifted
+        by one tick when the last tick solved a QP and the unconstrained plan ``rates``
+        (2N,) does not reverse it, else the unconstrained plan's (the rate bounds it
+        reaches or leaves, the slacks at zero, the rows inactive). A later pass of the
+        same tick (``iterations`` > 1) starts from the pass before, unshifted, its rate
+        bounds those that ``rates`` (there: the pass's solution) reaches. The solution is
         the QP's optimum from any start (tests/control/test_obstacle_qp.py: the cold
-        solve's to DAQP's tolerance); only the iterations change (27 -> 2 at the median,
-        107 -> 77 at most on the benchmark's QPs, docs/qp.md). A solve that fails from
-        the guess is repeated from the slacks at zero.
+        solve's to DAQP's tolerance); only the iterations change (docs/qp.md). A solve
+        that fails from the last working set is repeated from the slacks at zero.
         """
         solver = self.solver
         if type(solver) is not DAQPSolver:
             return solver.solve(problem)
         n_u, n_qp = self._n_u, self.n_qp
         start = np.zeros(problem.n + problem.n_in, dtype=np.int32)
-        layout = self._layout        # (a later pass of this tick starts from the one before)
-        last = self._this_qp if self._this_qp is not None else self._last_qp
-        warm = last is not None and layout is not None
+        layout = self._layout
+        if self._this_qp is None:
+            self._obstacle_start(start, rates)
+            return self._solve_started(problem, start, self._last_qp is not None)
+        warm = layout is not None
         if warm:
             keep, n_k, n_p = layout
-            ws, keep_last, n_k_last, n_p_last = last
-            if ws.dtype != np.int32:      # (the multipliers: their sign)
-                ws = np.where(ws > 0, ACTIVE_UPPER, np.where(ws < 0, ACTIVE_LOWER, 0)
-                              ).astype(np.int32)
+            ws, keep_last, n_k_last, n_p_last = self._this_qp
+            ws = _flags(ws)
             start[n_u:n_qp] = ws[n_u:n_qp]
             if n_k and n_k_last:
                 rows = np.zeros(len(self._C), dtype=np.int32)
@@ -594,6 +618,52 @@ class ObstacleMPC(MPC):
             start[:n_u][rates >= umax] = ACTIVE_UPPER
             start[:n_u][rates <= -umax] = ACTIVE_LOWER
         return self._solve_started(problem, start, warm)
+
+    def _obstacle_start(self, start: np.ndarray, rates: np.ndarray | None) -> bool:
+        """DAQP's start for a tick's first QP, written into ``start`` (n_qp + n_p + N,).
+
+        As :func:`~stewart.control.controllers.mpc.guess_working_set` for this QP's
+        layout (``_layout``: the needed state rows, padded): the last tick's working set
+        (``_last_qp``) shifted by one tick (a rate's bound and a per-node slack's to the
+        next node's, the last node's kept; a state row's to the row of the state one step
+        later, matched among the last QP's needed rows, a row new to the QP inactive; a
+        keep-out row's to the next node's) unless the unconstrained plan ``rates`` (2N,)
+        drives a rate past the bound opposite to the one the shifted set holds (the plan
+        turned); else the plan's (the rate bounds it reaches or leaves, every slack at
+        zero, the rows inactive). Returns whether the last working set was used.
+        """
+        n_u, n_qp, n = self._n_u, self.n_qp, self.N
+        last, umax = self._last_qp, self._umax_all
+        if last is not None and self._layout is not None:
+            keep, n_k, n_p = self._layout
+            ws, keep_last, n_k_last, n_p_last = last
+            ws = _flags(ws)
+            held = ws[NU:n_u]
+            r = rates[:n_u - NU] if rates is not None else None
+            if r is None or not (((r >= umax[:n_u - NU]) & (held == ACTIVE_LOWER)).any()
+                                 or ((r <= -umax[:n_u - NU]) & (held == ACTIVE_UPPER)).any()):
+                start[:n_u - NU] = held
+                start[n_u - NU:n_u] = ws[n_u - NU:n_u]
+                start[n_u:self.n_z] = ws[n_u:self.n_z]
+                slacks = ws[self.n_z:n_qp]
+                if self.n_s == 1:
+                    start[self.n_z:n_qp] = slacks
+                else:
+                    start[self.n_z:n_qp - 1] = slacks[1:]
+                    start[n_qp - 1] = slacks[-1]
+                if n_k and n_k_last:
+                    rows = np.zeros(len(self._C), dtype=np.int32)
+                    rows[keep_last] = ws[n_qp:n_qp + n_k_last]
+                    start[n_qp:n_qp + n_k] = rows[self._row_src[keep]]
+                kept = ws[n_qp + n_p_last:]
+                start[n_qp + n_p:n_qp + n_p + n - 1] = kept[1:]
+                start[n_qp + n_p + n - 1] = kept[-1]
+                return True
+        start[n_u:n_qp] = ACTIVE_LOWER
+        if rates is not None:
+            start[:n_u][rates >= umax] = ACTIVE_UPPER
+            start[:n_u][rates <= -umax] = ACTIVE_LOWER
+        return False
 
     def _solve_started(self, problem: QPProblem, start: np.ndarray, warm: bool,
                        bounds: tuple[np.ndarray, np.ndarray] | None = None) -> QPResult:

@@ -430,8 +430,9 @@ def test_obstacle_mpc_goes_around(centre, start, goal):
     assert np.min(np.hypot(plain[:, 0] - centre[0], plain[:, 2] - centre[1])) < 0.03
 
 
-def test_obstacle_rows_are_the_linearised_circle():
-    obstacle = ObstacleSettings(centre=(0.01, 0.02), radius=0.05)
+@pytest.mark.parametrize("slack", ["shared", "per_node"])
+def test_obstacle_rows_are_the_linearised_circle(slack):
+    obstacle = ObstacleSettings(centre=(0.01, 0.02), radius=0.05, slack=slack)
     mpc = ObstacleMPC(MPCSettings(), obstacle)
     rng = np.random.default_rng(4)
     x0 = np.array([0.08, 0.1, -0.03, 0.05, 0.01, 0.0])
@@ -446,11 +447,13 @@ def test_obstacle_rows_are_the_linearised_circle():
         # row . [U; 0] - lower == (h(pbar) + grad h(pbar) (p - pbar) - r^2) / (2 |pbar - c|)
         lin = (np.sum((pbar - c) ** 2, axis=1) + 2 * np.sum((pbar - c) * (p - pbar), axis=1)
                - obstacle.radius ** 2) / (2 * np.linalg.norm(pbar - c, axis=1))
-        z = np.concatenate([u.ravel(), np.zeros(mpc.n_slack + mpc.N)])
+        z = np.concatenate([u.ravel(), np.zeros(mpc.n_slack + mpc.n_s)])
         np.testing.assert_allclose(rows @ z - lower, lin, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(rows[:, :2 * mpc.N], axis=1) > 0, True)
     np.testing.assert_allclose(rows[:, 2 * mpc.N:mpc.n_z], 0.0)   # the state slacks
-    np.testing.assert_allclose(rows[:, mpc.n_z:], np.eye(mpc.N))
+    # the keep-out slacks: one column of ones shared by the rows, or one each
+    np.testing.assert_allclose(rows[:, mpc.n_z:], np.ones((mpc.N, 1)) if slack == "shared"
+                               else np.eye(mpc.N))
 
 
 def test_obstacle_rows_with_a_predicted_position_at_the_centre():

@@ -13,6 +13,7 @@ from stewart.control.controllers.mpc_settings import MPCSettings
 from stewart.control.controllers.obstacle import (
     OBSTACLE_PRIMAL_TOL,
     PAD_ROWS,
+    SLACKS,
     ObstacleMPC,
     ObstacleSettings,
 )
@@ -70,12 +71,13 @@ def _closed_loop(obstacle: ObstacleSettings, ticks: int) -> _Recording:
 
 
 @pytest.mark.parametrize("planner, least", [("direct", 100), ("detour", 1)])
-def test_warm_started_solutions_are_the_cold_solves(planner, least):
+@pytest.mark.parametrize("slack", SLACKS)
+def test_warm_started_solutions_are_the_cold_solves(planner, least, slack):
     """Every QP of a closed loop (Fig. 10's move), solved from the guessed working set
-    (the last tick's, the slacks at zero, the rate bounds the unconstrained plan leaves)
-    on the kept, padded model: the cold solve's solution (to DAQP's tolerance) and
-    objective."""
-    mpc = _closed_loop(ObstacleSettings(planner=planner), 300)
+    (the last tick's shifted by one tick, or the slacks at zero and the rate bounds the
+    unconstrained plan leaves) on the kept, padded model: the cold solve's solution (to
+    DAQP's tolerance) and objective."""
+    mpc = _closed_loop(ObstacleSettings(planner=planner, slack=slack), 300)
     assert len(mpc.recorded) >= least           # (the detour rarely needs the rows)
     if planner == "direct":
         assert sum(warm for _, _, warm in mpc.recorded) > 50    # the last tick's set used
@@ -276,16 +278,17 @@ def _numpy_start(mpc: ObstacleMPC, problem: QPProblem, rates: np.ndarray) -> np.
 @pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("form", ["multipliers", "flags", "none"])
-def test_the_c_kernel_is_the_numpy_rows_and_start(seed, form):
+@pytest.mark.parametrize("slack", SLACKS)
+def test_the_c_kernel_is_the_numpy_rows_and_start(seed, form, slack):
     """obstacle_qp (_c_keepout_qp) against the numpy path on random estimates, plans and
     last working sets: the keep-out rows around the shifted plan (obstacle_rows), the
     screened and padded state rows (_with_rows), their bounds (clipped as DAQP's) and the
-    start (_solve_qp: the last set matched row by row, the slacks, the rate bounds), to
-    1e-12. The last set as the multipliers (the C tick's), as flags with a mask (the
-    numpy path's) or none."""
+    start (_obstacle_start: the last set shifted by one tick, or the plan's where it
+    turned), to 1e-12. The last set as the multipliers (the C tick's), as flags with a
+    mask (the numpy path's) or none; one slack shared or one per node."""
     rng = np.random.default_rng(seed)
     mpc = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings(
-        centre=tuple(rng.uniform(-0.03, 0.03, 2))))
+        centre=tuple(rng.uniform(-0.03, 0.03, 2)), slack=slack))
     assert mpc._c_keepout
     # the last tick's QP (its layout) and a random set of multipliers on it
     x_last, d_last, base_last, _ = _random_tick(mpc, rng)
@@ -356,18 +359,21 @@ def test_the_c_kernel_refuses_bad_arguments():
         a = dict(Pt=mpc._pos_maps_t, Su=mpc._su_pos_c, consts=mpc._circle, x0=x0, d=d,
                  plan=np.zeros(0), Cs=mpc._C_state_c, reach=mpc._row_reach, lo_s=base.l,
                  hi_s=base.u, box_lo=mpc._lb_ext, box_hi=mpc._ub_ext, pad=PAD_ROWS,
-                 lam=np.zeros(0), keep_last=np.zeros(0, np.int32), n_p_last=0, rates=rates,
-                 umax=mpc._umax_all, c=np.empty((m_s + n) * n_qp), lower=np.empty(total),
+                 n_s=mpc.n_s, lam=np.zeros(0), keep_last=np.zeros(0, np.int32),
+                 row_src=mpc._row_src, n_p_last=0, rates=rates, umax=mpc._umax_all,
+                 c=np.empty((m_s + n) * n_qp), lower=np.empty(total),
                  upper=np.empty(total), keep=np.empty(m_s, np.int32),
                  start=np.empty(total, np.int32))
         a.update(change)
         return list(a.values())
 
     assert FAST.obstacle_qp(*args()) >= 0
-    with pytest.raises(TypeError, match="23 arguments"):
+    with pytest.raises(TypeError, match="25 arguments"):
         FAST.obstacle_qp(*args()[:-1])
     with pytest.raises(ValueError, match="plan"):
         FAST.obstacle_qp(*args(plan=np.zeros(3)))
+    with pytest.raises(ValueError, match="n_s"):
+        FAST.obstacle_qp(*args(n_s=2))
     with pytest.raises(ValueError, match="Su"):
         FAST.obstacle_qp(*args(Su=np.zeros(4)))
     with pytest.raises(ValueError, match="lam"):
@@ -375,6 +381,8 @@ def test_the_c_kernel_refuses_bad_arguments():
     with pytest.raises(ValueError, match="keep_last"):
         FAST.obstacle_qp(*args(lam=np.zeros(n_qp + 8 + n), n_p_last=8,
                                keep_last=np.array([0, m_s], np.int32)))
+    with pytest.raises(ValueError, match="row_src"):
+        FAST.obstacle_qp(*args(row_src=np.full(m_s, m_s, np.int32)))
     with pytest.raises(ValueError, match="at least"):
         FAST.obstacle_qp(*args(c=np.empty(10)))
     with pytest.raises(TypeError, match="int32"):
@@ -435,3 +443,40 @@ def test_the_c_keep_out_test_is_the_numpy_one():
     bad = u.copy()
     bad[0] = np.inf
     assert FAST.obstacle_keeps(*args[:6], bad) == -1
+
+
+def test_the_shared_slack_is_the_largest_violation_and_exact_when_the_plan_keeps_out():
+    """One slack for the N keep-out rows (slack = "shared") against one per row, on the
+    same ticks (estimates, references and linearisations): where the per-row QP keeps out
+    (every slack zero) the shared QP has the same rates and a zero slack (both are exact
+    penalties of the same hard QP); where it cannot, the shared slack is the rates' largest
+    violation of the rows (the slack's own optimality: the least s >= 0 with every row
+    held) and the per-row slacks each row's own violation."""
+    rng = np.random.default_rng(7)
+    shared = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings(slack="shared"))
+    per_node = ObstacleMPC(MPCSettings(solver="daqp"), ObstacleSettings(slack="per_node"))
+    assert shared.n_qp == shared.n_z + 1 and per_node.n_qp == per_node.n_z + per_node.N
+    kept = violated = 0
+    for _ in range(40):
+        x0, d, _, _ = _random_tick(shared, rng)
+        ref = np.tile(rng.uniform(-0.08, 0.08, 2), (shared.N + 1, 1))
+        guess = rng.normal(size=(shared.N, 2)) * 0.3
+        solved = []
+        for mpc in (shared, per_node):
+            rows, lower = mpc.obstacle_rows(x0, d, guess)
+            result = _cold(mpc._with_rows(mpc.tick_problem(x0, d, ref, None), (rows, lower)))
+            assert result.status == "solved"
+            u, s = result.x[:mpc.n_z], result.x[mpc.n_z:]
+            short = lower - rows[:, :mpc.n_z] @ u        # each row's violation by the rates
+            solved.append((u, s, short))
+        (u_a, s_a, short_a), (u_b, s_b, short_b) = solved
+        assert s_a.shape == (1,)
+        assert abs(s_a[0] - max(0.0, short_a.max())) < 1e-8
+        np.testing.assert_allclose(s_b, np.maximum(short_b, 0.0), atol=1e-8)
+        if s_b.max() < 1e-9:
+            kept += 1
+            assert s_a[0] < 1e-9
+            np.testing.assert_allclose(u_a, u_b, atol=1e-7)
+        else:
+            violated += 1
+    assert kept >= 5 and violated >= 5        # (both cases met)
