@@ -1006,10 +1006,11 @@ PyDoc_STRVAR(obstacle_qp_doc,
 "least n_qp + m_s + N) get DAQP's bounds [box_lo, box_hi; the rows'] clipped to +-clip\n"
 "(DAQP's bound for none). start (int32, the same size) gets DAQP's start: the last\n"
 "tick's working set, the multipliers lam (n_qp + n_p_last + N; 0 values: none; > 0\n"
-"upper, < 0 lower), shifted by one tick (a rate's bound and a per-node slack's to the next\n"
-"node's, the last kept; a state row's to that of row_src (m_s int32: per state row the\n"
-"row of the state one step later) among the last QP's rows keep_last (int32), a keep-out\n"
-"row's to the next node's), unless rates (2N, the unconstrained plan) passes a bound\n"
+"upper, < 0 lower), its rates and state rows shifted by one tick (a rate's bound to the\n"
+"next node's rate, the last kept; a state row's to that of row_src (m_s int32: per state\n"
+"row the row of the state one step later) among the last QP's rows keep_last (int32)),\n"
+"the slacks and keep-out rows where they were, unless rates (2N, the unconstrained plan)\n"
+"passes a bound\n"
 "opposite to the one the shifted set holds; else (and without lam) the slacks at their\n"
 "lower bound (3), the rows inactive and the rates' bounds that rates reaches or leaves\n"
 "(+-umax) active (1 upper, 3 lower).\n"
@@ -1153,17 +1154,15 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
     }
     if (shifted) {
         for (Py_ssize_t j = 0; j < nu; ++j) start[j] = FLAG(lam[j + ND_ < nu ? j + ND_ : j]);
-        for (Py_ssize_t j = nu; j < nz; ++j) start[j] = FLAG(lam[j]);
-        for (Py_ssize_t i = 0; i < ns; ++i) start[nz + i] = FLAG(lam[nz + (i + 1 < ns ? i + 1 : i)]);
+        for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = FLAG(lam[j]);   /* the slacks */
         if (nk && nkl) {
             int rows[MAX_ROWS];
             memset(rows, 0, (size_t)ms * sizeof(int));
             for (Py_ssize_t j = 0; j < nkl; ++j) rows[keep_last[j]] = FLAG(lam[nqp + j]);
             for (Py_ssize_t j = 0; j < nk; ++j) start[nqp + j] = rows[row_src[keep[j]]];
         }
-        const double *kl = lam + nqp + n_p_last;
-        for (Py_ssize_t i = 0; i < horizon; ++i)
-            start[nqp + np_ + i] = FLAG(kl[i + 1 < horizon ? i + 1 : i]);
+        for (Py_ssize_t i = 0; i < horizon; ++i)     /* the keep-out rows: their node */
+            start[nqp + np_ + i] = FLAG(lam[nqp + n_p_last + i]);
     } else {
         for (Py_ssize_t j = nu; j < nqp; ++j) start[j] = LOWER_;
         for (Py_ssize_t j = 0; j < nu; ++j) {

@@ -132,7 +132,7 @@ class ObstacleSettings:
     radius: float = 0.05
     slack_linear: float = 1e4
     slack_quadratic: float = 1e6
-    slack: str = "shared"
+    slack: str = "per_node"
     iterations: int = 1
     screen_rows: bool = True
     planner: str = "direct"
@@ -624,15 +624,19 @@ class ObstacleMPC(MPC):
 
         As :func:`~stewart.control.controllers.mpc.guess_working_set` for this QP's
         layout (``_layout``: the needed state rows, padded): the last tick's working set
-        (``_last_qp``) shifted by one tick (a rate's bound and a per-node slack's to the
-        next node's, the last node's kept; a state row's to the row of the state one step
-        later, matched among the last QP's needed rows, a row new to the QP inactive; a
-        keep-out row's to the next node's) unless the unconstrained plan ``rates`` (2N,)
-        drives a rate past the bound opposite to the one the shifted set holds (the plan
-        turned); else the plan's (the rate bounds it reaches or leaves, every slack at
-        zero, the rows inactive). Returns whether the last working set was used.
+        (``_last_qp``) with the rates' bounds and the state rows shifted by one tick (a
+        rate's bound to the next node's rate, the last node's kept; a state row's to the
+        row of the state one step later, matched among the last QP's needed rows, a row
+        new to the QP inactive) and the slacks and keep-out rows where they were (the rows
+        are made anew round the shifted plan each tick, and while the ball brakes at the
+        circle its contact stays at the same nodes: shifting them too cost 16 % more
+        iterations on the tests' closed loop, docs/qp.md), unless the unconstrained plan
+        ``rates`` (2N,) drives a rate past the bound opposite to the one the shifted set
+        holds (the plan turned); else the plan's (the rate bounds it reaches or leaves,
+        every slack at zero, the rows inactive). Returns whether the last working set was
+        used.
         """
-        n_u, n_qp, n = self._n_u, self.n_qp, self.N
+        n_u, n_qp = self._n_u, self.n_qp
         last, umax = self._last_qp, self._umax_all
         if last is not None and self._layout is not None:
             keep, n_k, n_p = self._layout
@@ -644,20 +648,12 @@ class ObstacleMPC(MPC):
                                  or ((r <= -umax[:n_u - NU]) & (held == ACTIVE_UPPER)).any()):
                 start[:n_u - NU] = held
                 start[n_u - NU:n_u] = ws[n_u - NU:n_u]
-                start[n_u:self.n_z] = ws[n_u:self.n_z]
-                slacks = ws[self.n_z:n_qp]
-                if self.n_s == 1:
-                    start[self.n_z:n_qp] = slacks
-                else:
-                    start[self.n_z:n_qp - 1] = slacks[1:]
-                    start[n_qp - 1] = slacks[-1]
+                start[n_u:n_qp] = ws[n_u:n_qp]           # (every slack where it was)
                 if n_k and n_k_last:
                     rows = np.zeros(len(self._C), dtype=np.int32)
                     rows[keep_last] = ws[n_qp:n_qp + n_k_last]
                     start[n_qp:n_qp + n_k] = rows[self._row_src[keep]]
-                kept = ws[n_qp + n_p_last:]
-                start[n_qp + n_p:n_qp + n_p + n - 1] = kept[1:]
-                start[n_qp + n_p + n - 1] = kept[-1]
+                start[n_qp + n_p:] = ws[n_qp + n_p_last:]  # (the keep-out rows: their node)
                 return True
         start[n_u:n_qp] = ACTIVE_LOWER
         if rates is not None:

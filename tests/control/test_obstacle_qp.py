@@ -41,13 +41,41 @@ class _Recording(ObstacleMPC):
         super().__init__(*args, **kwargs)
         self.recorded = []
         self.starts = []
+        self.layouts, self.ticks, self.plan_flags, self.lams = [], [], [], []
+        self.tick = 0
+        self._plan_rates = None
+
+    def compute(self, *args, **kwargs):
+        self.tick += 1
+        return super().compute(*args, **kwargs)
 
     def _solve_started(self, problem, start, warm, bounds=None):
         self.starts.append(start.copy())
         kept = _copy(problem)
+        layout = self._layout
+        self.layouts.append(None if layout is None else (
+            np.flatnonzero(layout[0]) if layout[0].dtype == bool else layout[0].copy(),
+            *layout[1:]))
+        self.ticks.append(self.tick)
+        rates = self._plan_rates
+        umax = self._umax_all
+        flags = np.zeros(self._n_u, np.int32)
+        if rates is not None:
+            flags[rates >= umax], flags[rates <= -umax] = ACTIVE_UPPER, ACTIVE_LOWER
+        self.plan_flags.append(flags)
         result = super()._solve_started(problem, start, warm, bounds)
+        lam = self.solver.multipliers()
+        self.lams.append(None if lam is None else lam.copy())
         self.recorded.append((kept, result, warm))
         return result
+
+    def _solve_qp(self, problem, rates):
+        self._plan_rates = rates
+        return super()._solve_qp(problem, rates)
+
+    def _c_keepout_qp(self, x0, d, g, lo, hi, rates):
+        self._plan_rates = rates
+        return super()._c_keepout_qp(x0, d, g, lo, hi, rates)
 
 
 def _cold(problem: QPProblem):
@@ -95,6 +123,38 @@ def test_the_guess_cuts_the_iterations():
     warm = sum(result.iterations for _, result, _ in mpc.recorded)
     cold = sum(_cold(problem).iterations for problem, _, _ in mpc.recorded)
     assert warm < 0.5 * cold
+
+
+def test_the_shift_by_one_tick_cuts_the_iterations():
+    """The last tick's working set shifted by one tick (a receding horizon's active set
+    moves a node per tick) against the same set unshifted (each row, slack and rate bound
+    where it was, the rates' bounds from the unconstrained plan): on the closed loop's QPs
+    that follow a QP tick, the same solutions in fewer DAQP iterations."""
+    mpc = _closed_loop(ObstacleSettings(), 300)
+    shifted = unshifted = followed = 0
+    for k in range(1, len(mpc.recorded)):
+        (problem, result, warm), start = mpc.recorded[k], mpc.starts[k]
+        if (not warm or mpc.layouts[k - 1] is None or mpc.lams[k - 1] is None
+                or mpc.ticks[k] != mpc.ticks[k - 1] + 1):
+            continue
+        followed += 1
+        n_qp = mpc.n_qp
+        (keep, n_k, n_p), (keep_l, n_k_l, n_p_l) = mpc.layouts[k], mpc.layouts[k - 1]
+        flags = _flags(mpc.lams[k - 1])
+        old = np.zeros_like(start)
+        old[:mpc._n_u] = mpc.plan_flags[k]
+        old[mpc._n_u:n_qp] = flags[mpc._n_u:n_qp]
+        rows = np.zeros(len(mpc._C), np.int32)
+        rows[keep_l] = flags[n_qp:n_qp + n_k_l]
+        old[n_qp:n_qp + n_k] = rows[keep]
+        old[n_qp + n_p:] = flags[n_qp + n_p_l:]
+        other = DAQPSolver(primal_tol=OBSTACLE_PRIMAL_TOL).solve_from(_copy(problem), old)
+        assert other.status == "solved"
+        np.testing.assert_allclose(other.x, result.x, atol=1e-7)
+        shifted += result.iterations
+        unshifted += other.iterations
+    assert followed > 50
+    assert shifted < unshifted             # (714 against 818 when written)
 
 
 def test_padded_rows_change_no_solution():
@@ -146,22 +206,24 @@ def test_a_failed_warm_solve_is_repeated_from_the_slacks():
 
 
 @pytest.mark.skipif(FAST is None, reason="needs the control fast path (C)")
-@pytest.mark.parametrize("planner, least, delay, d, kernel", [
-    ("direct", 20, False, None, True), ("detour", 1, False, None, True),
-    ("direct", 20, True, None, True),                       # the delay handling
-    ("direct", 20, False, (0.01, -0.01), True),             # planning with the offset
-    ("direct", 20, False, None, False),     # the C tick with the numpy rows and start
+@pytest.mark.parametrize("planner, least, delay, d, kernel, slack", [
+    ("direct", 20, False, None, True, "per_node"), ("detour", 1, False, None, True, "per_node"),
+    ("direct", 20, True, None, True, "per_node"),           # the delay handling
+    ("direct", 20, False, (0.01, -0.01), True, "per_node"),  # planning with the offset
+    ("direct", 20, False, None, False, "per_node"),  # the C tick, the numpy rows and start
+    ("direct", 20, False, None, True, "shared"), ("direct", 20, False, None, False, "shared"),
 ])
-def test_the_c_qp_tick_is_the_general_path(planner, least, delay, d, kernel):
+def test_the_c_qp_tick_is_the_general_path(planner, least, delay, d, kernel, slack):
     """The QP tick in C around the backend (mpc_qp_data, obstacle_qp, mpc_qp_finish;
     obstacle_keeps on the other ticks) against the general path (_solve, _check,
-    _conclude) on the same closed loop: the same commands, plans, statuses and slacks,
-    tick by tick."""
+    _conclude) on the same closed loop: the same commands, plans, statuses, slacks and
+    DAQP iterations (the same start), tick by tick."""
     runs = []
     offset = {} if d is None else {"d": d}
     for c_tick in (True, False):
         mpc = ObstacleMPC(MPCSettings(solver="daqp", delay_compensation=delay),
-                          ObstacleSettings(planner=planner), use_disturbance=d is not None)
+                          ObstacleSettings(planner=planner, slack=slack),
+                          use_disturbance=d is not None)
         assert mpc._c_obstacle and mpc._c_keepout
         mpc._c_obstacle = c_tick
         mpc._c_keepout = c_tick and kernel
@@ -173,11 +235,13 @@ def test_the_c_qp_tick_is_the_general_path(planner, least, delay, d, kernel):
     (xa, a), (xb, b) = runs
     assert sum(o.iterations > 0 for o in a) >= least      # (the detour rarely needs them)
     np.testing.assert_allclose(xa, xb, atol=1e-12)
+    # (the two paths' QPs agree to rounding, 1e-16 in the rows: DAQP's solutions to its
+    # tolerance on a Hessian of condition number 5e6, 1e-9 rad/s, a 1e-12 rad angle a tick)
     for oa, ob in zip(a, b, strict=True):
         assert oa.status == ob.status and oa.iterations == ob.iterations
-        np.testing.assert_allclose(oa.plate_rates, ob.plate_rates, atol=1e-12)
-        np.testing.assert_allclose(oa.plate_angles, ob.plate_angles, atol=1e-12)
-        np.testing.assert_allclose(oa.plan, ob.plan, atol=1e-12)
+        np.testing.assert_allclose(oa.plate_rates, ob.plate_rates, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(oa.plate_angles, ob.plate_angles, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(oa.plan, ob.plan, rtol=0, atol=1e-9)
 
 
 def _random_qp(rng: np.random.Generator, n: int = 8, m: int = 10) -> QPProblem:
