@@ -20,8 +20,15 @@ constraint's multiplier, makes the relaxation exact when the hard problem is fea
 the quadratic one keeps the QP strictly convex. The state and input bounds stay hard, as
 in :mod:`stewart.control.controllers.mpc`.
 
-Decision variable ``z = [U (2N); s (N)]``; the Hessian is fixed, the obstacle rows change
-every tick. A QP tick runs in three C calls around the backend
+Decision variable ``z = [U (2N); slacks]``: the base MPC's rates and state slacks, and
+the keep-out slacks, one per row (``ObstacleSettings.slack = "per_node"``, the default:
+the sum of the rows' violations penalised, as acados's per-stage slacks) or one shared by
+the N rows (``"shared"``: the plan's largest violation penalised, as the MPC's soft state
+bounds share one per state; 45 variables instead of 64, DAQP about twice as fast, but
+once the plan must enter the circle every node may go as deep for free, and braking on
+Fig. 10's line goes twice as deep: docs/obstacle.md). Both are exact penalties: the same
+plan whenever the plan can keep out (tests/control/test_obstacle_qp.py). The Hessian is
+fixed, the obstacle rows change every tick. A QP tick runs in three C calls around the backend
 (:meth:`ObstacleMPC._c_qp_tick`: ``mpc_qp_data`` for the initial state and the base MPC's
 part; ``obstacle_qp`` for the keep-out rows, the needed state rows and the keep-out rows
 stacked, DAQP's bounds and its start (:meth:`ObstacleMPC._c_keepout_qp`); ``mpc_qp_finish``
@@ -29,9 +36,10 @@ for the command and the plan); the general path (:meth:`ObstacleMPC._solve`, num
 solves the same QP and is the reference. The needed state rows are padded with idle
 ones to a multiple of :data:`PAD_ROWS`, so that DAQP keeps a model per QP size (a setup
 factorises the Hessian, an update only rescales the rows), and DAQP starts from a guess of
-the optimum's working set (:meth:`ObstacleMPC._solve_qp`: the last tick's, the slacks at
-zero, the rate bounds the unconstrained plan leaves; 2 iterations at the median instead of
-27) at the tolerance :data:`OBSTACLE_PRIMAL_TOL` (docs/qp.md). As in
+the optimum's working set (:meth:`ObstacleMPC._obstacle_start`: the last tick's with its
+rate bounds and state rows shifted by one tick, or the slacks at zero and the rate bounds
+the unconstrained plan leaves; 2 iterations at the median instead of 27) at the tolerance
+:data:`OBSTACLE_PRIMAL_TOL` (docs/qp.md). As in
 :class:`~stewart.control.controllers.mpc.MPC`, the unconstrained plan is tried first and kept when
 it satisfies every row with zero slacks (away from the circle); only the other ticks solve the QP.
 
@@ -106,11 +114,13 @@ class ObstacleSettings:
         radius: keep-out radius [m] (thesis: 0.05).
         slack_linear: linear slack penalty [1/m] (cost units per metre of violation).
         slack_quadratic: quadratic slack penalty [1/m^2].
-        slack: "shared" (one slack for the N keep-out rows: the plan's largest violation
-            over the horizon is penalised, as the MPC's soft state bounds share one per
-            state) or "per_node" (a slack per keep-out row, their sum penalised: acados's
-            per-stage slacks). The same plan whenever the plan can keep out; the shared
-            slack's QP has N - 1 fewer variables (DAQP about twice as fast, docs/qp.md).
+        slack: "per_node" (a slack per keep-out row, their sum penalised: acados's
+            per-stage slacks) or "shared" (one slack for the N keep-out rows: the plan's
+            largest violation over the horizon penalised, as the MPC's soft state bounds
+            share one per state). The same plan whenever the plan can keep out; the
+            shared slack's QP has N - 1 fewer variables (DAQP about twice as fast), but a
+            plan that must enter the circle then goes as deep at every node (module
+            docstring).
         iterations: linearise-and-solve passes per tick (1: one QP per tick).
         screen_rows: leave out the state-bound rows that no input within the input bounds
             can violate this tick (``|row| . u_max`` inside the row's bounds): they are

@@ -103,7 +103,10 @@ def test_adversarial_commands_never_reach_the_wire(params, rig_factory):
 
 
 def test_delay_handling_sends_the_planned_input_on_arrival(params, rig_factory):
-    rig = rig_factory(hil=HilSettings(send_on_arrival=True))
+    # (a watchdog that a stall of a loaded machine does not trip: a hold would send the last
+    # command again instead of the request; the subject is which command is written when)
+    rig = rig_factory(hil=HilSettings(send_on_arrival=True, failsafe=FailSafeSettings(
+        watchdog_timeout=0.5, level_after=1.0)))
     plant = rig.plant
     plant.reset()
     level = plant.guard.level
