@@ -322,8 +322,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              ("obstacle", "slack_linear"), 0, 1e9, open_low=True),
         "slack_quadratic": _num("per m^2", "quadratic penalty of the keep-out slack",
                                 ("obstacle", "slack_quadratic"), 0, 1e9, open_low=True),
-        "slack": _choice("the keep-out slack: one over the horizon (its largest violation) "
-                         "or one per node", ("obstacle", "slack"), SLACKS),
+        "slack": _choice("the keep-out slack: one per node, or one over the horizon (its "
+                         "largest violation)", ("obstacle", "slack"), SLACKS),
         "iterations": _int("linearise-and-solve passes per tick", ("obstacle", "iterations"),
                            1, 10),
         "planner": _choice("how to meet the circle: brake at its edge, or a reference "

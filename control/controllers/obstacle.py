@@ -91,9 +91,9 @@ OBSTACLE_PRIMAL_TOL = 1e-12
 PAD_ROWS = 8
 #: The ways to meet the circle (``ObstacleSettings.planner``, module docstring).
 PLANNERS = ("direct", "detour")
-#: The keep-out rows' slacks (``ObstacleSettings.slack``, module docstring): one over the
-#: horizon (its largest violation), or one per node.
-SLACKS = ("shared", "per_node")
+#: The keep-out rows' slacks (``ObstacleSettings.slack``, module docstring): one per node,
+#: or one over the horizon (its largest violation).
+SLACKS = ("per_node", "shared")
 _NO_INDEX = np.zeros(0, dtype=np.int32)     # (no last working set: obstacle_qp)
 _NO_INDEX.setflags(write=False)
 
@@ -639,8 +639,8 @@ class ObstacleMPC(MPC):
         row of the state one step later, matched among the last QP's needed rows, a row
         new to the QP inactive) and the slacks and keep-out rows where they were (the rows
         are made anew round the shifted plan each tick, and while the ball brakes at the
-        circle its contact stays at the same nodes: shifting them too cost 16 % more
-        iterations on the tests' closed loop, docs/qp.md), unless the unconstrained plan
+        circle its contact stays at the same nodes: shifting them too took 1,041 instead
+        of 714 iterations on the tests' closed loop, docs/qp.md), unless the unconstrained plan
         ``rates`` (2N,) drives a rate past the bound opposite to the one the shifted set
         holds (the plan turned); else the plan's (the rate bounds it reaches or leaves,
         every slack at zero, the rows inactive). Returns whether the last working set was
