@@ -207,14 +207,39 @@ def guess_working_set(start: np.ndarray, lam: np.ndarray | None, shift: np.ndarr
     """
     n_u = rates.size
     if lam is not None:
-        held, r = lam[NU:n_u], rates[:n_u - NU]
-        if not (((r >= upper[:n_u - NU]) & (held < 0)).any()
-                or ((r <= lower[:n_u - NU]) & (held > 0)).any()):
+        held = lam[NU:n_u]
+        if not plan_turned(rates, lower, upper, held < 0, held > 0):
             signs = lam[shift]
             np.sign(signs, out=signs)
             signs += 1.0
             np.take(_FLAG_OF_SIGN, signs.astype(np.intp), out=start)
             return
+    plan_working_set(start, rates, lower, upper, n_z)
+
+
+def plan_turned(rates: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                held_lower: np.ndarray, held_upper: np.ndarray) -> bool:
+    """Whether the unconstrained plan turned against the last working set shifted a tick.
+
+    ``rates`` (2N,) the plan's, ``lower``, ``upper`` (2N,) the rates' box; ``held_lower``,
+    ``held_upper`` (2N - 2,) bool: the shifted set's rate bounds (the last set's rates
+    from the second node on). True when a rate reaches the bound opposite to the one the
+    shifted set holds (the ticks right after a set-point jump).
+    """
+    n = held_lower.size
+    r = rates[:n]
+    return bool(((r >= upper[:n]) & held_lower).any() or ((r <= lower[:n]) & held_upper).any())
+
+
+def plan_working_set(start: np.ndarray, rates: np.ndarray, lower: np.ndarray,
+                     upper: np.ndarray, n_z: int) -> None:
+    """The unconstrained plan's guess of the working set, written into ``start``.
+
+    The rate bounds that ``rates`` (2N,) reaches or leaves (``lower``, ``upper`` (2N,) the
+    box), every slack (the variables after the rates, to ``n_z``) at its lower bound zero
+    (the unconstrained minimiser has each negative), every row inactive.
+    """
+    n_u = rates.size
     start[:] = 0
     start[:n_u][rates >= upper] = ACTIVE_UPPER
     start[:n_u][rates <= lower] = ACTIVE_LOWER

@@ -63,7 +63,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stewart.control.controllers.mpc import _CLAMPED, _DAQP_NONE, _NONE, MPC
+from stewart.control.controllers.mpc import (
+    _CLAMPED,
+    _DAQP_NONE,
+    _NONE,
+    MPC,
+    plan_turned,
+    plan_working_set,
+)
 from stewart.control.controllers.mpc_settings import NU, NX, POSITIONS, MPCSettings
 from stewart.control.controllers.obstacle_path import DetourPlanner, DetourSettings
 from stewart.control.fastpath import FAST
@@ -617,8 +624,7 @@ class ObstacleMPC(MPC):
             ws = _flags(ws)
             start[n_u:n_qp] = ws[n_u:n_qp]
             if n_k and n_k_last:
-                rows = np.zeros(len(self._C), dtype=np.int32)
-                rows[keep_last] = ws[n_qp:n_qp + n_k_last]
+                rows = self._state_row_flags(ws, keep_last, n_k_last)
                 np.compress(keep, rows, out=start[n_qp:n_qp + n_k])
             start[n_qp + n_p:] = ws[n_qp + n_p_last:]
         else:
@@ -629,7 +635,17 @@ class ObstacleMPC(MPC):
             start[:n_u][rates <= -umax] = ACTIVE_LOWER
         return self._solve_started(problem, start, warm)
 
-    def _obstacle_start(self, start: np.ndarray, rates: np.ndarray | None) -> bool:
+    def _state_row_flags(self, ws: np.ndarray, keep_last: np.ndarray, n_k_last: int
+                         ) -> np.ndarray:
+        """The last QP's flags ``ws`` on its needed state rows, per state row (m_s,).
+
+        ``keep_last``: those rows (indices or a mask), ``n_k_last`` of them; the others 0.
+        """
+        rows = np.zeros(len(self._C), dtype=np.int32)
+        rows[keep_last] = ws[self.n_qp:self.n_qp + n_k_last]
+        return rows
+
+    def _obstacle_start(self, start: np.ndarray, rates: np.ndarray | None) -> None:
         """DAQP's start for a tick's first QP, written into ``start`` (n_qp + n_p + N,).
 
         As :func:`~stewart.control.controllers.mpc.guess_working_set` for this QP's
@@ -642,9 +658,8 @@ class ObstacleMPC(MPC):
         circle its contact stays at the same nodes: shifting them too took 1,041 instead
         of 714 iterations on the tests' closed loop, docs/qp.md), unless the unconstrained plan
         ``rates`` (2N,) drives a rate past the bound opposite to the one the shifted set
-        holds (the plan turned); else the plan's (the rate bounds it reaches or leaves,
-        every slack at zero, the rows inactive). Returns whether the last working set was
-        used.
+        holds (the plan turned, :func:`~stewart.control.controllers.mpc.plan_turned`); else
+        the plan's (:func:`~stewart.control.controllers.mpc.plan_working_set`).
         """
         n_u, n_qp = self._n_u, self.n_qp
         last, umax = self._last_qp, self._umax_all
@@ -653,23 +668,21 @@ class ObstacleMPC(MPC):
             ws, keep_last, n_k_last, n_p_last = last
             ws = _flags(ws)
             held = ws[NU:n_u]
-            r = rates[:n_u - NU] if rates is not None else None
-            if r is None or not (((r >= umax[:n_u - NU]) & (held == ACTIVE_LOWER)).any()
-                                 or ((r <= -umax[:n_u - NU]) & (held == ACTIVE_UPPER)).any()):
+            if rates is None or not plan_turned(rates, -umax, umax, held == ACTIVE_LOWER,
+                                                held == ACTIVE_UPPER):
                 start[:n_u - NU] = held
                 start[n_u - NU:n_u] = ws[n_u - NU:n_u]
                 start[n_u:n_qp] = ws[n_u:n_qp]           # (every slack where it was)
                 if n_k and n_k_last:
-                    rows = np.zeros(len(self._C), dtype=np.int32)
-                    rows[keep_last] = ws[n_qp:n_qp + n_k_last]
+                    rows = self._state_row_flags(ws, keep_last, n_k_last)
                     start[n_qp:n_qp + n_k] = rows[self._row_src[keep]]
                 start[n_qp + n_p:] = ws[n_qp + n_p_last:]  # (the keep-out rows: their node)
-                return True
-        start[n_u:n_qp] = ACTIVE_LOWER
-        if rates is not None:
-            start[:n_u][rates >= umax] = ACTIVE_UPPER
-            start[:n_u][rates <= -umax] = ACTIVE_LOWER
-        return False
+                return
+        if rates is None:
+            start[:] = 0
+            start[n_u:n_qp] = ACTIVE_LOWER
+        else:
+            plan_working_set(start, rates, -umax, umax, n_qp)
 
     def _solve_started(self, problem: QPProblem, start: np.ndarray, warm: bool,
                        bounds: tuple[np.ndarray, np.ndarray] | None = None) -> QPResult:
