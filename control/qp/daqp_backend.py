@@ -148,8 +148,7 @@ class DAQPSolver(QPSolver):
             self._last = problem
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:
-            self.reset()
-            return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+            return self._error(n, exc, t0)
         x = np.array(x, dtype=float)
         if exitflag >= 1:
             return self.result(x, fval, int(info["iterations"]), time.perf_counter() - t0)
@@ -201,9 +200,7 @@ class DAQPSolver(QPSolver):
             self._last, self._sense = problem, start
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:
-            self.reset()
-            return failed_result(problem.n, f"error: {type(exc).__name__}: {exc}", self.name,
-                                 t0)
+            return self._error(problem.n, exc, t0)
         x = np.array(x, dtype=float)
         if exitflag >= 1:
             self._lam = info["lam"]
@@ -245,8 +242,7 @@ class DAQPSolver(QPSolver):
             self._rows_upper, self._rows_lower = upper[n:], lower[n:]
             x, fval, exitflag, info = self._model.solve()
         except Exception as exc:
-            self.reset()
-            return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+            return self._error(n, exc, t0)
         if exitflag >= 1:
             self._lam = info["lam"]
             return QPResult(x, "solved", info["iterations"], time.perf_counter() - t0,
@@ -351,11 +347,15 @@ class DAQPSolver(QPSolver):
             return self._kept_error(len(g), exc, t0)
         return self._kept_result(x, fval, exitflag, info, info["iterations"], t0)
 
+    def _error(self, n: int, exc: Exception, t0: float) -> QPResult:
+        """A solve that raised: the model reset, the failed result (``n`` variables)."""
+        self.reset()
+        return failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+
     def _kept_error(self, n: int, exc: Exception, t0: float
                     ) -> tuple[np.ndarray, float, int, QPResult]:
-        """A kept solve that raised: the model reset, the failed result."""
-        self.reset()
-        failed = failed_result(n, f"error: {type(exc).__name__}: {exc}", self.name, t0)
+        """A kept solve that raised: :meth:`_error` as a kept solve's return value."""
+        failed = self._error(n, exc, t0)
         return failed.x, math.nan, 0, failed
 
     def _kept_result(self, x: np.ndarray, fval: float, exitflag: int, info: dict,
