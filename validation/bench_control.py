@@ -74,7 +74,7 @@ from stewart.control.realtime import RealtimePriority, check_sleeps, frozen_gc
 from stewart.control.references import Reference, Setpoint, Square
 from stewart.control.settings_file import DEFAULT_SETTINGS
 from stewart.exceptions import InputError
-from stewart.model import build_model
+from stewart.model import StewartModel, build_model
 from stewart.params import PlatformParams
 from stewart.validation.sil.plants import (
     THESIS_MEASUREMENT_NOISE,
@@ -323,27 +323,14 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         with RealtimePriority(realtime if paced else 0):
             figures["floor"] = machine_floor(ticks, paced, busy_wait)
     for name in tqdm(names, desc="bench control", disable=not progress):
-        observer_cls, make_controller, reference = table[name]
-        plant = ReducedModelPlant(stewart, SensorSettings(noise=THESIS_MEASUREMENT_NOISE,
-                                                          seed=0))
-        if paced:
-            plant = PacedPlant(plant, plant.control_dt, busy_wait)
-        loop = ControlLoop(params, plant, observer_cls(), make_controller(), reference)
+        case = table[name]
         steal = host_steal_seconds()
-        with RealtimePriority(realtime if paced else 0) as rt, frozen_gc():
-            figures["realtime"] = realtime if rt.active else 0
-            log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
+        log, active, control_dt = _run_case(params, stewart, case, ticks, paced, busy_wait,
+                                            realtime)
         after = host_steal_seconds()
-        runs = [log]
-        for _ in range(repeats - 1):          # the same loop again, from a fresh start
-            plant = ReducedModelPlant(stewart, SensorSettings(
-                noise=THESIS_MEASUREMENT_NOISE, seed=0))
-            if paced:
-                plant = PacedPlant(plant, plant.control_dt, busy_wait)
-            again = ControlLoop(params, plant, observer_cls(), make_controller(), reference)
-            with RealtimePriority(realtime if paced else 0), frozen_gc():
-                runs.append(again.run(ticks * again.settings.control_dt,
-                                      ball=(0.05, -0.05)).arrays())
+        figures["realtime"] = realtime if active else 0
+        runs = [log] + [_run_case(params, stewart, case, ticks, paced, busy_wait,
+                                  realtime)[0] for _ in range(repeats - 1)]
         logs[name] = log
         entry = {}
         for part in PARTS:
@@ -357,7 +344,7 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
         entry["controller_failures"] = int(np.sum(log["controller_ok"] < 0.5))
         entry["ik_failures"] = int(np.sum(log["ik_ok"] < 0.5))
         entry["qp_ticks"] = int(np.sum(log["iterations"] > 0))
-        entry["over_period"] = int(np.sum(log["tick_time"] > loop.settings.control_dt))
+        entry["over_period"] = int(np.sum(log["tick_time"] > control_dt))
         entry["ticks_over_us"] = {str(int(limit)): int(np.sum(log["tick_time"] * 1e6 > limit))
                                   for limit in OVER_US}
         entry["host_steal_ms"] = steal_ms(steal, after)
@@ -374,6 +361,24 @@ def run_control_benchmark(params: PlatformParams, ticks: int = 10_000,
                                f"control {control_fastpath.status()}")
     figures["_logs"] = logs
     return figures
+
+
+def _run_case(params: PlatformParams, stewart: StewartModel, case: tuple, ticks: int,
+              paced: bool, busy_wait: bool, realtime: int) -> tuple[dict, bool, float]:
+    """One closed loop of a case from a fresh start (the same seeds every time).
+
+    ``case``: ``(observer class, controller factory, reference)`` of :func:`_cases`.
+    Returns the log's arrays, whether SCHED_FIFO was active and the control period [s].
+    """
+    observer_cls, make_controller, reference = case
+    plant = ReducedModelPlant(stewart, SensorSettings(noise=THESIS_MEASUREMENT_NOISE, seed=0))
+    if paced:
+        plant = PacedPlant(plant, plant.control_dt, busy_wait)
+    loop = ControlLoop(params, plant, observer_cls(), make_controller(), reference)
+    with RealtimePriority(realtime if paced else 0) as rt, frozen_gc():
+        log = loop.run(ticks * loop.settings.control_dt, ball=(0.05, -0.05)).arrays()
+        active = rt.active
+    return log, active, loop.settings.control_dt
 
 
 def best_of_repeats(logs: list[dict]) -> tuple[np.ndarray, bool]:
