@@ -22,6 +22,9 @@
 #define MAX_N 16      /* the largest SPD system (the MHE's is 6 x 6) */
 #define MAX_V 512     /* the largest stacked data vector of affine_check */
 
+/* v limited to [lo, hi] (fmin / fmax: a NaN v gives lo). */
+static inline double clamp(double v, double lo, double hi) { return fmin(fmax(v, lo), hi); }
+
 /* Solve a x = b for a symmetric positive definite a (n x n, row-major; only its lower
  * triangle is read) by Cholesky. Returns 0, or -1 if a is not positive definite. */
 static int spd_solve(const double *a, const double *b, double *x, int n) {
@@ -571,8 +574,8 @@ static void bounded_command(const double *c, const double *r, const double *thet
     int clamped = 0;
     for (int i = 0; i < 2; ++i) {
         double umax = c[2 + i], amax = c[4 + i], th = theta[i];
-        double nxt = fmin(fmax(th + dt * fmin(fmax(r[i], -umax), umax), -amax), amax);
-        double out = fmin(fmax((nxt - th) / dt, -umax), umax);
+        double nxt = clamp(th + dt * clamp(r[i], -umax, umax), -amax, amax);
+        double out = clamp((nxt - th) / dt, -umax, umax);
         clamped = clamped || fabs(out - r[i]) > 1e-3 * umax;
         cmd[i] = out;
         cmd[2 + i] = nxt;
@@ -845,7 +848,7 @@ static PyObject *mpc_qp_finish(PyObject *self, PyObject *const *args, Py_ssize_t
     double v[MAX_V], *u = data(&b[9]), *plan = data(&b[8]), *cmd = data(&b[10]);
     memcpy(v, x0, (size_t)nx * sizeof(double));
     for (Py_ssize_t i = 0; i < nu; ++i) {
-        u[i] = fmin(fmax(z[i], -umax_all[i]), umax_all[i]);
+        u[i] = clamp(z[i], -umax_all[i], umax_all[i]);
         v[nx + i] = u[i];
     }
     memcpy(v + nx + nu, data(&b[5]), ND_ * sizeof(double));
@@ -1107,8 +1110,8 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (keepout_core(Pt, consts, x0, nx, d, plan, length(&b[5]), nu, nrm, klow)) goto finish;
     /* The box, then the state rows that some rate can violate, padded with idle ones. */
     for (Py_ssize_t j = 0; j < nqp; ++j) {
-        lower[j] = fmin(fmax(box_lo[j], -clip), clip);
-        upper[j] = fmin(fmax(box_hi[j], -clip), clip);
+        lower[j] = clamp(box_lo[j], -clip, clip);
+        upper[j] = clamp(box_hi[j], -clip, clip);
     }
     double *lo = lower + nqp, *hi = upper + nqp;
     Py_ssize_t nk = 0;
@@ -1119,8 +1122,8 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (np_ > ms) np_ = ms;
     for (Py_ssize_t j = 0; j < nk; ++j) {
         memcpy(c + j * nqp, Cs + (Py_ssize_t)keep[j] * nqp, (size_t)nqp * sizeof(double));
-        lo[j] = fmin(fmax(lo_s[keep[j]], -clip), clip);
-        hi[j] = fmin(fmax(hi_s[keep[j]], -clip), clip);
+        lo[j] = clamp(lo_s[keep[j]], -clip, clip);
+        hi[j] = clamp(hi_s[keep[j]], -clip, clip);
     }
     for (Py_ssize_t j = nk; j < np_; ++j) {
         memcpy(c + j * nqp, Cs, (size_t)nqp * sizeof(double));
@@ -1135,7 +1138,7 @@ static PyObject *obstacle_qp(PyObject *self, PyObject *const *args, Py_ssize_t n
             row[j] = keepout_entry(sx, sy, nrm[2 * i], nrm[2 * i + 1], j);
         for (Py_ssize_t j = nu; j < nqp; ++j) row[j] = 0.0;
         row[nz + (ns == 1 ? 0 : i)] = 1.0;
-        lo[np_ + i] = fmin(fmax(klow[i], -clip), clip);
+        lo[np_ + i] = clamp(klow[i], -clip, clip);
         hi[np_ + i] = clip;
     }
     /* DAQP's start: the last QP's working set shifted by one tick, unless the plan turned
