@@ -75,21 +75,23 @@ _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
 #: of these tests gets one rerun (pytest-rerunfailures; shown as ``R`` in the summary, and a
 #: test that fails twice fails). Tests elsewhere get none.
 WALL_CLOCK_DIRS = ("hil/",)
+#: Single tests elsewhere that run such a device too: (path under tests/, test name).
+WALL_CLOCK_TESTS = (("test_readme.py", "test_the_readme_hil_recipe_on_a_tilted_base"),)
 #: The rerun: how many, and the pause before it [s] (for the machine's load to pass).
 WALL_CLOCK_RERUNS, WALL_CLOCK_RERUN_DELAY = 1, 2.0
 
 
 def pytest_collection_modifyitems(config, items):
     """Mark the tests of :data:`E2E_MODULES` and :data:`E2E_TESTS` with ``e2e``, and give
-    the tests of :data:`WALL_CLOCK_DIRS` their rerun."""
-    singles = set(E2E_TESTS)
+    the tests of :data:`WALL_CLOCK_DIRS` and :data:`WALL_CLOCK_TESTS` their rerun."""
+    singles, clocked = set(E2E_TESTS), set(WALL_CLOCK_TESTS)
     rerun = config.pluginmanager.hasplugin("rerunfailures")
     for item in items:
         path = os.path.relpath(str(item.path), _TESTS_DIR).replace(os.sep, "/")
         name = item.name.split("[", 1)[0]
         if path in E2E_MODULES or (path, name) in singles:
             item.add_marker(pytest.mark.e2e)
-        if rerun and path.startswith(WALL_CLOCK_DIRS):
+        if rerun and (path.startswith(WALL_CLOCK_DIRS) or (path, name) in clocked):
             item.add_marker(pytest.mark.flaky(reruns=WALL_CLOCK_RERUNS,
                                               reruns_delay=WALL_CLOCK_RERUN_DELAY))
 
